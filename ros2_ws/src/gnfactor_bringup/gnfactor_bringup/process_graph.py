@@ -1,0 +1,132 @@
+"""Start ROS 2 nodes as separate processes, the way `ros2 run` does, and stop them cleanly.
+
+No rclpy here: this module only finds installed executables and manages processes, so the
+same code serves the bringup commands, the tests and machines without the `ros2` CLI.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+
+def executable_path(package: str, executable: str) -> Path:
+    """Return the installed path of `executable` of `package` (what `ros2 run` runs).
+
+    Looks the package prefix up in the ament index of the sourced workspace
+    (AMENT_PREFIX_PATH), then `<prefix>/lib/<package>/<executable>`.
+    """
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / 'lib' / package / executable
+    if not path.is_file():
+        raise FileNotFoundError(f'{package} has no executable {executable!r} (looked at {path})')
+    return path
+
+
+def share_path(package: str, *parts: str) -> Path:
+    """Return a path under the installed share directory of `package`."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory(package), *parts)
+
+
+@dataclass
+class NodeProcess:
+    """One node to run: package, executable, parameter files and single parameter overrides."""
+
+    package: str
+    executable: str
+    params_files: Sequence[str | os.PathLike] = ()
+    parameters: Mapping[str, object] = field(default_factory=dict)
+    arguments: Sequence[str] = ()
+    name: str | None = None
+
+    def command(self) -> list[str]:
+        """The argv that runs this node, `ros2 run` style."""
+        cmd = [str(executable_path(self.package, self.executable)), *self.arguments]
+        ros_args: list[str] = []
+        for f in self.params_files:
+            ros_args += ['--params-file', str(f)]
+        for key, value in self.parameters.items():
+            ros_args += ['-p', f'{key}:={_param_literal(value)}']
+        if self.name:
+            ros_args += ['-r', f'__node:={self.name}']
+        return cmd + (['--ros-args', *ros_args] if ros_args else [])
+
+
+def _param_literal(value: object) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_literal(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value)
+
+
+class ProcessGraph:
+    """A set of node processes started together and always shut down together.
+
+    Use as a context manager. SIGINT first (rclpy's clean shutdown), then SIGTERM, then SIGKILL.
+    """
+
+    def __init__(self, nodes: Sequence[NodeProcess], env: Mapping[str, str] | None = None,
+                 log_dir: str | os.PathLike | None = None) -> None:
+        self.nodes = list(nodes)
+        self.env = dict(os.environ if env is None else env)
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.processes: dict[str, subprocess.Popen] = {}
+        self._logs: list = []
+
+    def start(self) -> 'ProcessGraph':
+        """Start every node; each gets its own process group so Ctrl-C handling stays ours."""
+        for node in self.nodes:
+            key = node.name or node.executable
+            out = None
+            if self.log_dir:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                out = open(self.log_dir / f'{key}.log', 'wb')
+                self._logs.append(out)
+            self.processes[key] = subprocess.Popen(
+                node.command(), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
+                start_new_session=True)
+        return self
+
+    def failed(self) -> dict[str, int]:
+        """Nodes that have exited already, with their return codes."""
+        return {k: p.returncode for k, p in self.processes.items() if p.poll() is not None}
+
+    def stop(self, timeout: float = 5.0) -> dict[str, int]:
+        """Stop all nodes (SIGINT, then SIGTERM, then SIGKILL) and return their exit codes."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [p for p in self.processes.values() if p.poll() is None]
+            if not alive:
+                break
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+                time.sleep(0.05)
+        for f in self._logs:
+            f.close()
+        return {k: p.wait() for k, p in self.processes.items()}
+
+    def __enter__(self) -> 'ProcessGraph':
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def which_ros2() -> str | None:
+    """The `ros2` CLI if this machine has one (apt installs), else None (pip wheels)."""
+    return shutil.which('ros2')

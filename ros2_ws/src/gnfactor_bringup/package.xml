@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>gnfactor_bringup</name>
+  <version>0.1.0</version>
+  <description>Configs, graph start-up, collection and evaluation commands for GNFactor on the xArm.</description>
+  <maintainer email="maintainers@gnfactor-ros.dev">GNFactor ROS maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>xarm_motion</exec_depend>
+  <exec_depend>xarm_sim_bridge</exec_depend>
+  <exec_depend>gnfactor_perception</exec_depend>
+  <exec_depend>gnfactor_policy</exec_depend>
+  <exec_depend>vive_teleop</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

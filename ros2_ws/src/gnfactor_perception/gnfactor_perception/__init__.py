@@ -1,0 +1,1 @@
+"""RealSense RGB-D topics to GNFactor's voxel observation."""

@@ -1,0 +1,56 @@
+"""Fixtures for system tests: real node processes and an rclpy probe node, on a private DDS domain.
+
+Every pytest run uses its own ROS_DOMAIN_ID (scripts/test.sh picks a free one; a bare `pytest`
+picks one from its pid) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so runs cannot cross-talk.
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+os.environ.setdefault('PYTHONUNBUFFERED', '1')
+
+from gnfactor_bringup.process_graph import NodeProcess, ProcessGraph  # noqa: E402
+
+
+@pytest.fixture
+def graph(tmp_path):
+    """Start node processes: `graph(NodeProcess(...), ...)`; all are stopped after the test.
+
+    Each node's output goes to tmp_path/logs/<name>.log; the test fails if one died early.
+    """
+    graphs: list[ProcessGraph] = []
+
+    def start(*nodes: NodeProcess) -> ProcessGraph:
+        g = ProcessGraph(nodes, log_dir=tmp_path / 'logs').start()
+        graphs.append(g)
+        return g
+
+    yield start
+    for g in graphs:
+        g.stop()
+
+
+@pytest.fixture
+def probe():
+    """An rclpy node in the test process, spun by a background executor thread."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(f'test_probe_{os.getpid()}', context=context)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+    thread.join(timeout=2.0)
