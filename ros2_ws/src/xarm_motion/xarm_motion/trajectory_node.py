@@ -1,2 +1,255 @@
-def main():
-    print('hi')
+"""`trajectory`: keyframe pose -> Pinocchio IK -> Ruckig joint trajectory -> the xArm controller.
+
+Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interfaces.md.
+"""
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from action_msgs.msg import GoalStatus
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
+                                 StampPairer, Workspace, make_keyframe)
+from .kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
+from .trajectory_planning import JointLimits, JointMotionPlanner
+
+GRIPPER_JOINT = 'drive_joint'
+
+
+@dataclass
+class _Execution:
+    stamp: Time
+    goal_id: bytes
+    plan: ArmPlan
+    phase: str           # 'arm' -> 'settle' -> 'gripper'
+    phase_end: float     # node-clock seconds when the phase's motion time is over
+    settle_deadline: float = 0.0
+
+
+def _duration(seconds: float) -> Duration:
+    sec = int(seconds)
+    return Duration(sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
+
+
+class TrajectoryNode(Node):
+    """Executes keyframes on the arm and the gripper; reports each one on the status topic."""
+
+    def __init__(self) -> None:
+        super().__init__('trajectory')
+        p = self._declare
+        urdf = p('urdf_path', '', "robot URDF; '' = the xArm6 with gripper that pybullet ships")
+        joints = p('arm_joints', list(XARM6_JOINTS), 'arm joints, base outwards (7 for an xArm7)')
+        tcp_parent = p('tcp_parent_link', 'xarm_gripper_base_link', 'link the TCP is fixed to')
+        tcp_offset = p('tcp_offset', list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in that link, m')
+        controller = p('controller_name', 'xarm6_traj_controller',
+                       'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)')
+        gripper_ctrl = p('gripper_controller_name', 'xarm_gripper_traj_controller',
+                         'gripper JointTrajectoryController on drive_joint')
+        vel = p('max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt default)')
+        acc = p('max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
+        jerk = p('max_jerk', 50.0, 'joint jerk limit, rad/s^3')
+        ws_min = p('workspace_min', [0.05, -0.6, -0.02], 'TCP workspace box minimum, m, link_base')
+        ws_max = p('workspace_max', [0.9, 0.6, 0.8], 'TCP workspace box maximum, m, link_base')
+        approach = p('approach_distance', 0.10,
+                     'pre-pose back-off along tool z when ignore_collisions is 0, m')
+        approach_steps = p('approach_steps', 1, 'IK-solved steps of the straight-in approach')
+        self.pair_timeout = p('pair_timeout', 0.5, 'a lone pose or gripper half is dropped, s')
+        self.max_state_age = p('max_joint_state_age', 0.5, 'refuse keyframes on older state, s')
+        ik_pos = p('ik_position_tolerance', 0.001, 'IK residual accepted, m')
+        ik_rot = p('ik_rotation_tolerance', 0.01, 'IK residual accepted, rad')
+        self.arrival_tolerance = p('arrival_tolerance', 0.01, 'joint error counted as arrived, rad')
+        self.settle_timeout = p('settle_timeout', 2.0, 'time allowed to arrive after the motion, s')
+        self.gripper_duration = p('gripper_duration', 1.0, 'time to move the gripper fully, s')
+        dt = p('sample_period', 0.01, 'trajectory point spacing, s')
+
+        kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
+        limits = JointLimits.uniform(kinematics.dof, vel, acc, jerk)
+        self.planner = KeyframePlanner(kinematics, JointMotionPlanner(limits),
+                                       approach_distance=approach, approach_steps=approach_steps,
+                                       position_tolerance=ik_pos, rotation_tolerance=ik_rot, dt=dt)
+        self.workspace = Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float))
+        self.arm_joints = list(joints)
+        self.pairer: StampPairer = StampPairer(self.pair_timeout)
+        self.joint_positions: dict[str, float] = {}
+        self.joint_state_time: float | None = None
+        self.estop = False
+        self.execution: _Execution | None = None
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.arm_pub = self.create_publisher(JointTrajectory, f'/{controller}/joint_trajectory',
+                                             reliable)
+        self.gripper_pub = self.create_publisher(
+            JointTrajectory, f'/{gripper_ctrl}/joint_trajectory', reliable)
+        self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
+        self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
+        self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
+        self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
+                                 reliable)
+        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self.create_timer(0.02, self._tick)
+        self.get_logger().info(
+            f'ready: {len(self.arm_joints)} joints -> /{controller}/joint_trajectory, '
+            f'limits {vel} rad/s, {acc} rad/s^2, {jerk} rad/s^3')
+
+    def _declare(self, name: str, default, description: str):
+        return self.declare_parameter(
+            name, default, ParameterDescriptor(description=description)).value
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        if len(msg.name) != len(msg.position):
+            self.get_logger().warn('/joint_states: name and position lengths differ; ignored',
+                                   throttle_duration_sec=5.0)
+            return
+        self.joint_positions.update(zip(msg.name, msg.position))
+        self.joint_state_time = self._now()
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        pair = self.pairer.add_pose(key, msg, self._now())
+        if pair:
+            self._execute(*pair)
+
+    def _on_gripper(self, msg: JointState) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        pair = self.pairer.add_gripper(key, msg, self._now())
+        if pair:
+            self._execute(*pair)
+
+    def _on_estop(self, msg: Bool) -> None:
+        if msg.data and not self.estop:
+            self.estop = True
+            # An empty trajectory makes the controller hold its current position at once.
+            self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
+            self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
+            if self.execution:
+                self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
+            self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
+        elif not msg.data and self.estop:
+            self.estop = False
+            self.get_logger().info('estop released')
+
+    # --- execution ------------------------------------------------------------------------
+    def _current_arm_joints(self) -> np.ndarray:
+        return np.array([self.joint_positions[j] for j in self.arm_joints])
+
+    def _execute(self, pose: PoseStamped, gripper: JointState) -> None:
+        stamp = pose.header.stamp
+        goal_id = uuid.uuid4().bytes
+        try:
+            if self.estop:
+                raise KeyframeRejected('estop is active')
+            age = None if self.joint_state_time is None else self._now() - self.joint_state_time
+            if age is None or age > self.max_state_age:
+                raise KeyframeRejected(
+                    'no /joint_states yet' if age is None else
+                    f'/joint_states is {age:.2f} s old (limit {self.max_state_age} s)')
+            missing = [j for j in self.arm_joints if j not in self.joint_positions]
+            if missing:
+                raise KeyframeRejected(f'/joint_states lacks {missing}')
+            o, q = pose.pose.position, pose.pose.orientation
+            keyframe: Keyframe = make_keyframe(
+                pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
+                gripper.name, gripper.position, self.workspace)
+            plan = self.planner.plan(keyframe, self._current_arm_joints())
+        except (KeyframeRejected, ValueError) as exc:
+            self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
+            self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: {exc}')
+            return
+        if self.execution:
+            self._finish(GoalStatus.STATUS_ABORTED, 'replaced by a newer keyframe')
+        self.execution = _Execution(stamp, goal_id, plan, 'arm',
+                                    self._now() + plan.trajectory.duration)
+        self._publish_status(stamp, goal_id, GoalStatus.STATUS_EXECUTING)
+        self.arm_pub.publish(self._arm_message(plan))
+        self.get_logger().info(
+            f'keyframe {stamp.sec}.{stamp.nanosec:09d}: {len(plan.waypoints) - 1} segment(s), '
+            f'{plan.trajectory.duration:.2f} s, gripper -> {plan.gripper_position:.2f}')
+
+    def _arm_message(self, plan: ArmPlan) -> JointTrajectory:
+        msg = JointTrajectory(joint_names=self.arm_joints)  # stamp 0 = start now
+        traj = plan.trajectory
+        for t, p, v, a in zip(traj.times, traj.positions, traj.velocities, traj.accelerations):
+            msg.points.append(JointTrajectoryPoint(
+                positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(),
+                time_from_start=_duration(float(t))))
+        return msg
+
+    def _gripper_message(self, target: float) -> tuple[JointTrajectory, float]:
+        current = float(self.joint_positions.get(GRIPPER_JOINT, target))
+        duration = max(0.05, self.gripper_duration * abs(target - current) / 0.85)
+        msg = JointTrajectory(joint_names=[GRIPPER_JOINT])
+        msg.points = [JointTrajectoryPoint(positions=[current], time_from_start=_duration(0.0)),
+                      JointTrajectoryPoint(positions=[target], time_from_start=_duration(duration))]
+        return msg, duration
+
+    def _tick(self) -> None:
+        now = self._now()
+        for kind, stamp in self.pairer.expire(now):
+            other = 'gripper' if kind == 'pose' else 'pose'
+            self.get_logger().warn(f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
+                                   f'{other} within {self.pair_timeout} s; dropped')
+        ex = self.execution
+        if ex is None or now < ex.phase_end:
+            return
+        if ex.phase == 'arm':
+            ex.phase, ex.settle_deadline = 'settle', now + self.settle_timeout
+        if ex.phase == 'settle':
+            error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
+            if error <= self.arrival_tolerance:
+                msg, duration = self._gripper_message(ex.plan.gripper_position)
+                self.gripper_pub.publish(msg)
+                ex.phase, ex.phase_end = 'gripper', now + duration + 0.1
+            elif now > ex.settle_deadline:
+                self._finish(GoalStatus.STATUS_ABORTED,
+                             f'arm did not reach the goal: joint error {error:.3f} rad')
+            return
+        if ex.phase == 'gripper':
+            self._finish(GoalStatus.STATUS_SUCCEEDED, None)
+
+    def _finish(self, status: int, reason: str | None) -> None:
+        ex = self.execution
+        self.execution = None
+        self._publish_status(ex.stamp, ex.goal_id, status)
+        name = {GoalStatus.STATUS_SUCCEEDED: 'SUCCEEDED'}.get(status, 'ABORTED')
+        text = f'keyframe {ex.stamp.sec}.{ex.stamp.nanosec:09d} {name}'
+        if reason:
+            self.get_logger().warn(f'{text}: {reason}')
+        else:
+            self.get_logger().info(text)
+
+    def _publish_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
+        msg = GoalStatus(status=status)
+        msg.goal_info.stamp = stamp
+        msg.goal_info.goal_id.uuid = list(goal_id)
+        self.status_pub.publish(msg)
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run xarm_motion trajectory`."""
+    rclpy.init(args=args)
+    node = TrajectoryNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,25 @@
+# `trajectory` defaults for the xArm6 with the UFACTORY gripper (the pybullet stand-in too).
+# For an xArm7: urdf_path to its URDF, arm_joints joint1..joint7, controller_name xarm7_traj_controller.
+/**:
+  ros__parameters:
+    urdf_path: ''
+    arm_joints: [joint1, joint2, joint3, joint4, joint5, joint6]
+    tcp_parent_link: xarm_gripper_base_link
+    tcp_offset: [0.0, 0.0, 0.172]
+    controller_name: xarm6_traj_controller
+    gripper_controller_name: xarm_gripper_traj_controller
+    max_velocity: 2.14
+    max_acceleration: 10.0
+    max_jerk: 50.0
+    workspace_min: [0.05, -0.6, -0.02]
+    workspace_max: [0.9, 0.6, 0.8]
+    approach_distance: 0.10
+    approach_steps: 1
+    pair_timeout: 0.5
+    max_joint_state_age: 0.5
+    ik_position_tolerance: 0.001
+    ik_rotation_tolerance: 0.01
+    arrival_tolerance: 0.01
+    settle_timeout: 2.0
+    gripper_duration: 1.0
+    sample_period: 0.01

@@ -1,0 +1,177 @@
+"""Keyframe checks, pose/gripper pairing and keyframe -> joint trajectory planning (no ROS).
+
+A keyframe is a link_tcp target pose in link_base (metres, quaternion xyzw) plus two flags:
+gripper_open and ignore_collisions. See docs/interfaces.md, "Keyframe execution rules".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Generic, Hashable, Sequence, TypeVar
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .kinematics import ArmKinematics
+from .trajectory_planning import JointMotionPlanner, SampledTrajectory
+
+GRIPPER_OPEN_POSITION = 0.0     # drive_joint, rad
+GRIPPER_CLOSED_POSITION = 0.85  # drive_joint, rad
+
+
+class KeyframeRejected(ValueError):
+    """A keyframe that must not be executed; the message says why."""
+
+
+@dataclass
+class Keyframe:
+    """A validated keyframe: position (m) and unit quaternion xyzw of link_tcp in link_base."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+    gripper_open: bool
+    ignore_collisions: bool
+
+    def matrix(self) -> np.ndarray:
+        """The target as a 4x4 homogeneous transform link_base <- link_tcp."""
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_quat(self.quaternion).as_matrix()
+        T[:3, 3] = self.position
+        return T
+
+
+@dataclass
+class Workspace:
+    """Axis-aligned box in link_base (metres) that every TCP target must lie in."""
+
+    minimum: np.ndarray
+    maximum: np.ndarray
+
+    def contains(self, p: np.ndarray) -> bool:
+        """True if point p (m, link_base) lies inside the box, bounds included."""
+        return bool(np.all(p >= self.minimum) and np.all(p <= self.maximum))
+
+
+def make_keyframe(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
+                  gripper_names: Sequence[str], gripper_values: Sequence[float],
+                  workspace: Workspace) -> Keyframe:
+    """Validate a keyframe's raw fields and return it, or raise KeyframeRejected saying why.
+
+    Quaternions with a norm in [0.9, 1.1] are normalised; a (near-)zero one or one far from
+    unit length is refused rather than guessed at.
+    """
+    if frame_id != 'link_base':
+        raise KeyframeRejected(f"pose frame_id is {frame_id!r}, expected 'link_base'")
+    p = np.asarray(position, float)
+    q = np.asarray(quaternion, float)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        raise KeyframeRejected(f'pose has non-finite values: position {p}, orientation {q}')
+    norm = float(np.linalg.norm(q))
+    if norm < 1e-6:
+        raise KeyframeRejected('pose orientation is a zero quaternion')
+    if abs(norm - 1.0) > 0.1:
+        raise KeyframeRejected(f'pose orientation quaternion has norm {norm:.3f}, not a rotation')
+    if not workspace.contains(p):
+        raise KeyframeRejected(
+            f'position {np.round(p, 4).tolist()} m is outside the workspace '
+            f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}')
+    flags = dict(zip(gripper_names, gripper_values))
+    for name in ('gripper_open', 'ignore_collisions'):
+        value = flags.get(name)
+        if value is None or not np.isfinite(value) or value not in (0.0, 1.0):
+            raise KeyframeRejected(f'gripper message needs {name} = 0.0 or 1.0, got {value}')
+    return Keyframe(p, q / norm, bool(flags['gripper_open']), bool(flags['ignore_collisions']))
+
+
+@dataclass
+class ArmPlan:
+    """The arm part of an executable keyframe, and the gripper position to apply after it."""
+
+    trajectory: SampledTrajectory
+    goal: np.ndarray               # rad, final arm joints
+    gripper_position: float        # drive_joint rad after arrival
+    waypoints: list = field(default_factory=list)  # joint waypoints the motion rests at
+
+
+class KeyframePlanner:
+    """IK + Ruckig: turns a Keyframe and the current joints into a joint trajectory."""
+
+    def __init__(self, kinematics: ArmKinematics, planner: JointMotionPlanner, *,
+                 approach_distance: float = 0.10, approach_steps: int = 1,
+                 position_tolerance: float = 1e-3, rotation_tolerance: float = 0.01,
+                 dt: float = 0.01) -> None:
+        self.kinematics = kinematics
+        self.planner = planner
+        self.approach_distance = approach_distance
+        self.approach_steps = max(1, approach_steps)
+        self.position_tolerance = position_tolerance
+        self.rotation_tolerance = rotation_tolerance
+        self.dt = dt
+
+    def _ik(self, target: np.ndarray, q_seed: np.ndarray, what: str) -> np.ndarray:
+        result = self.kinematics.solve(target, q_seed,
+                                       position_tolerance=self.position_tolerance,
+                                       rotation_tolerance=self.rotation_tolerance)
+        if not result.success:
+            raise KeyframeRejected(
+                f'{what} is unreachable: IK residual {result.position_error * 1000:.1f} mm, '
+                f'{np.degrees(result.rotation_error):.2f} deg')
+        return result.q
+
+    def plan(self, keyframe: Keyframe, q_current: Sequence[float]) -> ArmPlan:
+        """Plan the arm motion for `keyframe` from joints q_current (rad).
+
+        ignore_collisions: one joint-space motion to the target. Otherwise: to a pre-pose
+        `approach_distance` back along the target's tool z, then straight in along tool z in
+        `approach_steps` IK-solved steps, each a rest-to-rest segment.
+        """
+        q_current = np.asarray(q_current, float)
+        target = keyframe.matrix()
+        waypoints = [q_current]
+        if not keyframe.ignore_collisions and self.approach_distance > 0:
+            for step in range(self.approach_steps, 0, -1):
+                backed = target.copy()
+                offset = self.approach_distance * step / self.approach_steps
+                backed[:3, 3] = target[:3, 3] - offset * target[:3, 2]
+                waypoints.append(self._ik(backed, waypoints[-1], f'pre-pose {offset:.3f} m back'))
+        waypoints.append(self._ik(target, waypoints[-1], 'target pose'))
+        trajectory = self.planner.plan(waypoints, dt=self.dt)
+        gripper = GRIPPER_OPEN_POSITION if keyframe.gripper_open else GRIPPER_CLOSED_POSITION
+        return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
+
+
+K = TypeVar('K', bound=Hashable)
+
+
+class StampPairer(Generic[K]):
+    """Pairs the pose and gripper halves of keyframes by stamp; lone halves expire.
+
+    Times are seconds on any monotonic clock the caller uses consistently.
+    """
+
+    def __init__(self, timeout: float) -> None:
+        self.timeout = timeout
+        self._poses: dict[K, tuple[float, object]] = {}
+        self._grippers: dict[K, tuple[float, object]] = {}
+
+    def add_pose(self, stamp: K, pose: object, now: float):
+        """Store a pose; return (pose, gripper) if its gripper half is already here."""
+        if stamp in self._grippers:
+            return pose, self._grippers.pop(stamp)[1]
+        self._poses[stamp] = (now, pose)
+        return None
+
+    def add_gripper(self, stamp: K, gripper: object, now: float):
+        """Store a gripper half; return (pose, gripper) if its pose is already here."""
+        if stamp in self._poses:
+            return self._poses.pop(stamp)[1], gripper
+        self._grippers[stamp] = (now, gripper)
+        return None
+
+    def expire(self, now: float) -> list[tuple[str, K]]:
+        """Drop halves older than the timeout; return [('pose' | 'gripper', stamp), ...]."""
+        dropped = []
+        for kind, store in (('pose', self._poses), ('gripper', self._grippers)):
+            for stamp in [s for s, (t, _) in store.items() if now - t > self.timeout]:
+                del store[stamp]
+                dropped.append((kind, stamp))
+        return dropped

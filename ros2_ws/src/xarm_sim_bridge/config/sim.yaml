@@ -1,0 +1,17 @@
+# `sim` defaults: the 640x480 RealSense-like profile at real-time pacing.
+/**:
+  ros__parameters:
+    control_period: 0.01
+    physics_timestep: 0.0025
+    realtime: true
+    controller_name: xarm6_traj_controller
+    gripper_controller_name: xarm_gripper_traj_controller
+    camera_namespace: /camera/camera
+    camera_rate: 30.0
+    image_width: 640
+    image_height: 480
+    focal_length: 615.0
+    camera_position: [1.1, 0.0, 0.55]
+    camera_target: [0.45, 0.0, 0.05]
+    calibration_file: /tmp/gnfactor_sim/camera_calibration.yaml
+    camera_frame_id: camera_color_optical_frame

@@ -1,0 +1,255 @@
+"""`sim`: the pybullet xArm6, seen by the graph exactly as the xArm driver and a RealSense.
+
+Publishes /joint_states and the realsense-ros camera topics, executes JointTrajectory messages
+on the arm and gripper controller topics, offers /sim/reset. Physics runs in its own thread
+(the only thread that touches pybullet); ROS callbacks only hand it requests.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from .camera_model import PinholeCamera, look_at
+from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
+                                        TrajectoryRejected)
+from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimConfig, SimWorld
+
+
+def _to_time(seconds: float) -> Time:
+    sec = int(seconds)
+    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+
+
+def _seconds(duration) -> float:
+    return duration.sec + duration.nanosec * 1e-9
+
+
+class SimNode(Node):
+    """The simulated robot and camera."""
+
+    def __init__(self) -> None:
+        super().__init__('sim')
+        p = self._declare
+        self.control_period = p('control_period', 0.01,
+                                'control and /joint_states period, s (100 Hz)')
+        physics_dt = p('physics_timestep', 0.0025, 'physics step, s (4 per control period)')
+        self.realtime = p('realtime', True, 'pace to the wall clock; false = as fast as possible, '
+                          'publishing /clock (run the other nodes with use_sim_time:=true)')
+        controller = p('controller_name', 'xarm6_traj_controller', 'arm controller name')
+        gripper_ctrl = p('gripper_controller_name', 'xarm_gripper_traj_controller',
+                         'gripper controller name')
+        ns = p('camera_namespace', '/camera/camera', 'realsense-ros namespace of the camera')
+        self.camera_rate = p('camera_rate', 30.0, 'RGB-D frame rate, Hz (0 = no camera)')
+        width = p('image_width', 640, 'image width, px (640x480 and 128x128 profiles)')
+        height = p('image_height', 480, 'image height, px')
+        focal = p('focal_length', 615.0, 'fx = fy, px (615 ~ D435 colour at 640x480)')
+        eye = p('camera_position', [1.1, 0.0, 0.55], 'camera optical centre in link_base, m')
+        target = p('camera_target', [0.45, 0.0, 0.05], 'point the camera looks at, m')
+        self.calibration_file = p('calibration_file', '/tmp/gnfactor_sim/camera_calibration.yaml',
+                                  'where to write the camera extrinsics (voxelizer input)')
+        self.frame_id = p('camera_frame_id', 'camera_color_optical_frame', 'optical frame id')
+
+        self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
+        self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
+        self.substeps = max(1, int(round(self.control_period / physics_dt)))
+        names, q, _ = self.world.joint_state()
+        self.arm = JointTrajectoryFollower(ARM_JOINTS, q[:6])
+        self.gripper = JointTrajectoryFollower([GRIPPER_JOINT], q[6:])
+        self._write_calibration()
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        camera_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.joint_pub = self.create_publisher(JointState, '/joint_states', reliable)
+        self.tcp_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose', reliable)
+        self.color_pub = self.create_publisher(Image, f'{ns}/color/image_raw', camera_qos)
+        self.depth_pub = self.create_publisher(Image, f'{ns}/aligned_depth_to_color/image_raw',
+                                               camera_qos)
+        self.info_pub = self.create_publisher(CameraInfo, f'{ns}/color/camera_info', camera_qos)
+        self.clock_pub = None if self.realtime else self.create_publisher(Clock, '/clock', 10)
+        self.create_subscription(JointTrajectory, f'/{controller}/joint_trajectory',
+                                 lambda m: self._on_trajectory(m, self.arm, controller), reliable)
+        self.create_subscription(JointTrajectory, f'/{gripper_ctrl}/joint_trajectory',
+                                 lambda m: self._on_trajectory(m, self.gripper, gripper_ctrl),
+                                 reliable)
+        self.create_service(Trigger, '/sim/reset', self._on_reset)
+
+        self._lock = threading.Lock()
+        self._pending: list = []  # (follower, msg) received since the last control tick
+        self._reset_request: threading.Event | None = None
+        self.sim_time = 0.0
+        self._wall_start = time.monotonic()
+        self.stats = {'ticks': 0, 'frames': 0, 'behind': 0}
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, name='physics', daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f'sim ready: {width}x{height} camera at {self.camera_rate} Hz on {ns}, '
+            f'{"real time" if self.realtime else "faster than real time (/clock)"}, '
+            f'calibration written to {self.calibration_file}')
+
+    def _declare(self, name: str, default, description: str):
+        return self.declare_parameter(
+            name, default, ParameterDescriptor(description=description)).value
+
+    def _write_calibration(self) -> None:
+        from gnfactor_perception.calibration import save_camera_extrinsics
+
+        T = self.camera.T_base_optical
+        path = Path(self.calibration_file)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Written under a temporary name and renamed, so a reader never sees half a file.
+        tmp = path.with_name(f'.{path.name}.{id(self)}.tmp')
+        save_camera_extrinsics(tmp, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat()
+                               .tolist())
+        tmp.replace(path)
+
+    # --- ROS callbacks (executor thread): queue work for the physics thread ---------------
+    def _on_trajectory(self, msg: JointTrajectory, follower: JointTrajectoryFollower,
+                       controller: str) -> None:
+        with self._lock:
+            self._pending.append((follower, msg, controller))
+
+    def _on_reset(self, request, response):
+        done = threading.Event()
+        with self._lock:
+            self._reset_request = done
+        response.success = done.wait(timeout=5.0)
+        response.message = 'reset to home' if response.success else 'physics thread did not answer'
+        return response
+
+    # --- physics thread -----------------------------------------------------------------------
+    def now(self) -> float:
+        """Controller time: sim time when not real time, else the node's (wall) clock."""
+        return self.sim_time if not self.realtime else self.get_clock().now().nanoseconds * 1e-9
+
+    def _apply_pending(self, q: np.ndarray, v: np.ndarray) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, []
+            reset, self._reset_request = self._reset_request, None
+        if reset is not None:
+            self.world.reset()
+            _, q, v = self.world.joint_state()
+            self.arm.hold(q[:6])
+            self.gripper.hold(q[6:])
+            reset.set()
+        for follower, msg, controller in pending:
+            current = q[:6] if follower is self.arm else q[6:]
+            current_v = v[:6] if follower is self.arm else v[6:]
+            points = [TrajectoryPoint(_seconds(pt.time_from_start), np.asarray(pt.positions),
+                                      np.asarray(pt.velocities) if len(pt.velocities) else None,
+                                      np.asarray(pt.accelerations) if len(pt.accelerations)
+                                      else None) for pt in msg.points]
+            start = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            try:
+                follower.set_trajectory(msg.joint_names, points, start, self.now(), current,
+                                        current_v)
+            except TrajectoryRejected as exc:
+                self.get_logger().error(f'/{controller}/joint_trajectory refused: {exc}')
+
+    def _loop(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # noqa: BLE001 - a dying physics thread must say why
+            if rclpy.ok(context=self.context) and self._running:
+                self.get_logger().fatal(f'physics thread stopped: {exc!r}')
+                raise
+
+    def _run(self) -> None:
+        camera_period = 1.0 / self.camera_rate if self.camera_rate > 0 else None
+        next_frame = 0.0
+        next_tick = time.monotonic()
+        while self._running and rclpy.ok(context=self.context):
+            _, q, v = self.world.joint_state()
+            self._apply_pending(q, v)
+            now = self.now()
+            arm_q, arm_v = self.arm.sample(now)
+            self.world.set_arm_targets(arm_q, arm_v)
+            self.world.set_gripper_target(float(self.gripper.sample(now)[0][0]))
+            self.world.step(self.substeps)
+            self.sim_time += self.control_period
+            if self.clock_pub is not None:
+                self.clock_pub.publish(Clock(clock=_to_time(self.sim_time)))
+            stamp = _to_time(self.now())
+            self._publish_joint_state(stamp)
+            if camera_period is not None and self.sim_time >= next_frame:
+                next_frame = max(next_frame + camera_period, self.sim_time - camera_period)
+                self._publish_camera(stamp)
+            self.stats['ticks'] += 1
+            if self.realtime:
+                next_tick += self.control_period
+                delay = next_tick - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -0.1:  # far behind: don't try to catch up in a burst
+                    self.stats['behind'] += 1
+                    next_tick = time.monotonic()
+
+    def _publish_joint_state(self, stamp: Time) -> None:
+        names, q, v = self.world.joint_state()
+        msg = JointState(name=names, position=q.tolist(), velocity=v.tolist())
+        msg.header.stamp = stamp
+        self.joint_pub.publish(msg)
+        T = self.world.tcp_pose()
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, 'link_base'
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = T[:3, 3].tolist()
+        qx, qy, qz, qw = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+        pose.pose.orientation.x, pose.pose.orientation.y = qx, qy
+        pose.pose.orientation.z, pose.pose.orientation.w = qz, qw
+        self.tcp_pub.publish(pose)
+
+    def _publish_camera(self, stamp: Time) -> None:
+        rgb, depth_m = self.world.render(self.camera)
+        depth_mm = np.round(depth_m * 1000.0).clip(0, 65535).astype(np.uint16)
+        cam = self.camera
+        color = Image(height=cam.height, width=cam.width, encoding='rgb8', step=cam.width * 3)
+        color.header.stamp, color.header.frame_id = stamp, self.frame_id
+        color.data = rgb.tobytes()
+        depth = Image(height=cam.height, width=cam.width, encoding='16UC1', step=cam.width * 2)
+        depth.header = color.header
+        depth.data = depth_mm.tobytes()
+        info = CameraInfo(height=cam.height, width=cam.width, distortion_model='plumb_bob')
+        info.header = color.header
+        info.d = [0.0] * 5
+        info.k = cam.K.reshape(-1).tolist()
+        info.r = np.eye(3).reshape(-1).tolist()
+        info.p = np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1).tolist()
+        self.color_pub.publish(color)
+        self.depth_pub.publish(depth)
+        self.info_pub.publish(info)
+        self.stats['frames'] += 1
+
+    def shutdown(self) -> None:
+        """Stop the physics thread and the pybullet client."""
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self.world.close()
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run xarm_sim_bridge sim`."""
+    rclpy.init(args=args)
+    node = SimNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,186 @@
+"""System test: `sim` and `trajectory` as separate processes, keyframes over DDS.
+
+Checks the contract of docs/interfaces.md: reached keyframes (5 mm, 2 deg) with SUCCEEDED,
+refusals with ABORTED and no motion, estop stopping the arm within 100 ms.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from action_msgs.msg import GoalStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from gnfactor_bringup.process_graph import NodeProcess, share_path
+from support import read_log, wait_for
+
+DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))  # tool z pointing at the table
+
+
+class Probe:
+    """Publishes keyframes and records joint states, TCP poses and statuses."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pose_pub = node.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
+        self.grip_pub = node.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
+        self.estop_pub = node.create_publisher(Bool, '/gnfactor/estop', latched)
+        self.lock = threading.Lock()
+        self.joints: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.tcp: PoseStamped | None = None
+        self.statuses: dict[tuple[int, int], list[int]] = {}
+        node.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
+        node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
+        node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status,
+                                 reliable)
+        self._stamp = 1
+
+    def _on_joints(self, msg: JointState) -> None:
+        with self.lock:
+            self.joints.append((time.monotonic(), np.array(msg.position[:6]),
+                                np.array(msg.velocity[:6])))
+
+    def _on_tcp(self, msg: PoseStamped) -> None:
+        self.tcp = msg
+
+    def _on_status(self, msg: GoalStatus) -> None:
+        key = (msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec)
+        with self.lock:
+            self.statuses.setdefault(key, []).append(msg.status)
+
+    def send(self, position, rotation: Rotation = DOWN, gripper_open=1.0, ignore_collisions=1.0,
+             frame_id='link_base', quaternion=None) -> tuple[int, int]:
+        """Publish one keyframe (pose + gripper, same stamp); return its stamp key."""
+        self._stamp += 1
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.header.stamp.sec, pose.header.stamp.nanosec = 1000 + self._stamp, 0
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, position)
+        q = rotation.as_quat() if quaternion is None else quaternion
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = map(float, q)
+        grip = JointState(name=['gripper_open', 'ignore_collisions'],
+                          position=[float(gripper_open), float(ignore_collisions)])
+        grip.header.stamp = pose.header.stamp
+        self.grip_pub.publish(grip)
+        self.pose_pub.publish(pose)
+        return (pose.header.stamp.sec, 0)
+
+    def final_status(self, key, timeout: float) -> int:
+        wait_for(lambda: any(s in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED)
+                             for s in self.statuses.get(key, [])), timeout,
+                 f'a final status for keyframe {key}')
+        return self.statuses[key][-1]
+
+    def last_joints(self) -> np.ndarray:
+        with self.lock:
+            return self.joints[-1][1].copy()
+
+
+@pytest.fixture
+def robot(graph, probe, tmp_path):
+    sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
+    motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
+    g = graph(
+        NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
+                    {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))
+    p = Probe(probe)
+    wait_for(lambda: p.tcp is not None and len(p.joints) > 10, 20.0, 'sim joint states')
+    # The motion node is up once it has matched our keyframe publishers.
+    wait_for(lambda: p.pose_pub.get_subscription_count() > 0 and
+             p.grip_pub.get_subscription_count() > 0, 20.0, 'trajectory subscriptions')
+    time.sleep(0.5)
+    yield p
+    assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "trajectory")}'
+
+
+def _tcp_error(tcp: PoseStamped, position, rotation: Rotation) -> tuple[float, float]:
+    p = tcp.pose.position
+    o = tcp.pose.orientation
+    dpos = np.linalg.norm(np.array([p.x, p.y, p.z]) - np.asarray(position))
+    drot = (Rotation.from_quat([o.x, o.y, o.z, o.w]) * rotation.inv()).magnitude()
+    return float(dpos), float(np.degrees(drot))
+
+
+def test_keyframes_reached_with_succeeded(robot, tmp_path):
+    tilt = Rotation.from_euler('y', 20, degrees=True) * DOWN
+    targets = [((0.40, 0.10, 0.20), DOWN, 1.0, 1.0),
+               ((0.45, -0.15, 0.12), tilt, 0.0, 0.0),   # with the approach pre-pose, closing
+               ((0.30, 0.0, 0.30), DOWN, 1.0, 0.0)]
+    for position, rotation, grip, ignore in targets:
+        key = robot.send(position, rotation, gripper_open=grip, ignore_collisions=ignore)
+        status = robot.final_status(key, 15.0)
+        assert status == GoalStatus.STATUS_SUCCEEDED, read_log(tmp_path, 'trajectory')
+        time.sleep(0.1)
+        dpos, drot = _tcp_error(robot.tcp, position, rotation)
+        assert dpos < 0.005, f'TCP {dpos * 1000:.1f} mm from {position}'
+        assert drot < 2.0, f'TCP {drot:.2f} deg from the target orientation'
+        assert robot.statuses[key][0] == GoalStatus.STATUS_EXECUTING
+
+
+@pytest.mark.parametrize('kwargs, reason', [
+    (dict(position=(0.88, 0.55, 0.75)), 'unreachable'),
+    (dict(position=(1.5, 0.0, 0.2)), 'outside the workspace'),
+    (dict(position=(0.4, float('nan'), 0.2)), 'non-finite'),
+    (dict(position=(0.4, 0.0, 0.2), quaternion=(0.0, 0.0, 0.0, 0.0)), 'zero quaternion'),
+    (dict(position=(0.4, 0.0, 0.2), frame_id='world'), "frame_id is 'world'"),
+])
+def test_refused_keyframes_abort_without_motion(robot, tmp_path, kwargs, reason):
+    before = robot.last_joints()
+    key = robot.send(**kwargs)
+    assert robot.final_status(key, 10.0) == GoalStatus.STATUS_ABORTED
+    time.sleep(0.5)
+    assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'the arm moved'
+    wait_for(lambda: reason in read_log(tmp_path, 'trajectory'), 5.0, f'log line: {reason}')
+
+
+def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
+    key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0,
+             'EXECUTING')
+    wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
+    t_estop = time.monotonic()
+    robot.estop_pub.publish(Bool(data=True))
+    assert robot.final_status(key, 2.0) == GoalStatus.STATUS_ABORTED
+
+    def stopped_at() -> float | None:
+        with robot.lock:
+            for t, _, v in robot.joints:
+                if t > t_estop and np.max(np.abs(v)) < 0.05:
+                    return t
+        return None
+    wait_for(lambda: stopped_at() is not None, 2.0, 'the arm at rest after estop')
+    latency = stopped_at() - t_estop
+    assert latency < 0.1, f'arm stopped {latency * 1000:.0f} ms after estop'
+    held = robot.last_joints()
+    # While estop is on, keyframes are refused and nothing moves.
+    key2 = robot.send((0.3, 0.0, 0.3))
+    assert robot.final_status(key2, 5.0) == GoalStatus.STATUS_ABORTED
+    time.sleep(0.3)
+    assert np.max(np.abs(robot.last_joints() - held)) < 2e-3
+    robot.estop_pub.publish(Bool(data=False))
+    wait_for(lambda: 'estop released' in read_log(tmp_path, 'trajectory'), 5.0, 'release')
+    key3 = robot.send((0.3, 0.0, 0.3))
+    assert robot.final_status(key3, 15.0) == GoalStatus.STATUS_SUCCEEDED
+
+
+def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
+    motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
+    graph(NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))
+    p = Probe(probe)
+    wait_for(lambda: p.pose_pub.get_subscription_count() > 0 and
+             p.grip_pub.get_subscription_count() > 0, 20.0, 'trajectory subscriptions')
+    time.sleep(0.3)
+    key = p.send((0.3, 0.0, 0.3))
+    assert p.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
+    wait_for(lambda: 'no /joint_states yet' in read_log(tmp_path, 'trajectory'), 5.0, 'reason')
