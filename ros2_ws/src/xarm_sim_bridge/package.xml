@@ -21,6 +21,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>xarm_motion</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -14,7 +14,7 @@
     workspace_min: [0.05, -0.6, -0.02]
     workspace_max: [0.9, 0.6, 0.8]
     approach_distance: 0.10
-    approach_steps: 1
+    approach_steps: 3
     pair_timeout: 0.5
     max_joint_state_age: 0.5
     ik_position_tolerance: 0.001

@@ -96,7 +96,7 @@ class KeyframePlanner:
     """IK + Ruckig: turns a Keyframe and the current joints into a joint trajectory."""
 
     def __init__(self, kinematics: ArmKinematics, planner: JointMotionPlanner, *,
-                 approach_distance: float = 0.10, approach_steps: int = 1,
+                 approach_distance: float = 0.10, approach_steps: int = 3,
                  position_tolerance: float = 1e-3, rotation_tolerance: float = 0.01,
                  dt: float = 0.01) -> None:
         self.kinematics = kinematics

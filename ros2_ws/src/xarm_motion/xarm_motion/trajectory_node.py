@@ -64,7 +64,8 @@ class TrajectoryNode(Node):
         ws_max = p('workspace_max', [0.9, 0.6, 0.8], 'TCP workspace box maximum, m, link_base')
         approach = p('approach_distance', 0.10,
                      'pre-pose back-off along tool z when ignore_collisions is 0, m')
-        approach_steps = p('approach_steps', 1, 'IK-solved steps of the straight-in approach')
+        approach_steps = p('approach_steps', 3, 'IK-solved rest-to-rest steps of the straight-in '
+                                                 'approach (1 step: up to ~5 mm off the line)')
         self.pair_timeout = p('pair_timeout', 0.5, 'a lone pose or gripper half is dropped, s')
         self.max_state_age = p('max_joint_state_age', 0.5, 'refuse keyframes on older state, s')
         ik_pos = p('ik_position_tolerance', 0.001, 'IK residual accepted, m')

@@ -44,10 +44,12 @@ class PinholeCamera:
     def projection_matrix(self) -> list[float]:
         """pybullet's projectionMatrix (OpenGL, column-major) that renders exactly K.
 
-        OpenGL's NDC -1 is the left edge of pixel 0, so OpenCV's cx maps to cx + 0.5 there.
+        pybullet's TinyRenderer (3.2.7) samples pixel column i at window x = i and returns row
+        j = h - 1 - window y, so in its window coordinates OpenCV's (cx, cy) is (cx, cy + 1).
+        test_camera_model.py checks this by rendering markers at known 3D points.
         """
         w, h, n, f = self.width, self.height, self.near, self.far
-        cx, cy = self.cx + 0.5, self.cy + 0.5
+        cx, cy = self.cx, self.cy + 1.0
         P = np.array([
             [2 * self.fx / w, 0.0, 1.0 - 2 * cx / w, 0.0],
             [0.0, 2 * self.fy / h, 2 * cy / h - 1.0, 0.0],

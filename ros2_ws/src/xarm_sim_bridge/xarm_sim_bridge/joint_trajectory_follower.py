@@ -107,13 +107,13 @@ class JointTrajectoryFollower:
         reordered: list[TrajectoryPoint] = []
         last_t = -np.inf
         for i, p in enumerate(points):
+            if len(p.positions) != len(names):
+                raise TrajectoryRejected(f'point {i}: positions missing or of the wrong length')
             for field, values in (('positions', p.positions), ('velocities', p.velocities),
                                   ('accelerations', p.accelerations)):
                 if values is not None and len(values) and len(values) != len(names):
                     raise TrajectoryRejected(f'point {i}: {field} has {len(values)} values for '
                                              f'{len(names)} joints')
-            if len(p.positions) != len(names):
-                raise TrajectoryRejected(f'point {i}: positions missing')
             values = [np.asarray(p.positions, float)]
             if not np.all(np.isfinite(values[0])):
                 raise TrajectoryRejected(f'point {i}: non-finite positions')

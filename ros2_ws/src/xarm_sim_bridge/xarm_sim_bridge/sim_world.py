@@ -141,7 +141,7 @@ class SimWorld:
                                          forces=[self.config.gripper_max_force] * len(self.mimic),
                                          physicsClientId=c)
             pb.stepSimulation(physicsClientId=c)
-        self._update_grasp()
+            self._update_grasp()
 
     def _update_grasp(self) -> None:
         if self._grasped is not None:
@@ -164,7 +164,9 @@ class SimWorld:
         parent = pb.getLinkState(self.robot, self.tcp_parent, computeForwardKinematics=True,
                                  physicsClientId=c)
         obj_pos, obj_orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        inv_pos, inv_orn = pb.invertTransform(parent[4], parent[5])
+        # Constraint frames are relative to the links' centres of mass (state[0], state[1]),
+        # not their URDF frames: the gripper base's inertial origin is 4.8 cm up its z.
+        inv_pos, inv_orn = pb.invertTransform(parent[0], parent[1])
         rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
         self._grasp_constraint = pb.createConstraint(
             self.robot, self.tcp_parent, body, -1, pb.JOINT_FIXED, [0, 0, 0],

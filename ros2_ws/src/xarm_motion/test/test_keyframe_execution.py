@@ -1,0 +1,76 @@
+"""Keyframe validation, pairing by stamp and the approach rule."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from xarm_motion.keyframe_execution import (KeyframePlanner, KeyframeRejected, StampPairer,
+                                            Workspace, make_keyframe)
+from xarm_motion.kinematics import ArmKinematics
+from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
+
+HOME = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])
+WS = Workspace(np.array([0.05, -0.6, -0.02]), np.array([0.9, 0.6, 0.8]))
+DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0])).as_quat()
+NAMES = ['gripper_open', 'ignore_collisions']
+
+
+def test_valid_keyframe_is_normalised():
+    kf = make_keyframe('link_base', (0.4, 0, 0.2), DOWN * 1.05, NAMES, [1.0, 0.0], WS)
+    assert np.isclose(np.linalg.norm(kf.quaternion), 1.0)
+    assert kf.gripper_open and not kf.ignore_collisions
+
+
+@pytest.mark.parametrize('args, match', [
+    (('world', (0.4, 0, 0.2), DOWN, [1.0, 1.0]), "frame_id is 'world'"),
+    (('link_base', (0.4, np.inf, 0.2), DOWN, [1.0, 1.0]), 'non-finite'),
+    (('link_base', (0.4, 0, 0.2), (0, 0, 0, 0), [1.0, 1.0]), 'zero quaternion'),
+    (('link_base', (0.4, 0, 0.2), (0, 0, 0, 3.0), [1.0, 1.0]), 'norm 3.000'),
+    (('link_base', (0.4, 0, 0.95), DOWN, [1.0, 1.0]), 'outside the workspace'),
+    (('link_base', (0.4, 0, 0.2), DOWN, [0.5, 1.0]), 'gripper_open = 0.0 or 1.0'),
+])
+def test_bad_keyframes_are_rejected_with_the_reason(args, match):
+    frame, position, quaternion, values = args
+    with pytest.raises(KeyframeRejected, match=match):
+        make_keyframe(frame, position, quaternion, NAMES, values, WS)
+
+
+def test_approach_goes_through_a_pre_pose_backed_off_along_tool_z():
+    kin = ArmKinematics()
+    planner = KeyframePlanner(kin, JointMotionPlanner(JointLimits.uniform(6)),
+                              approach_distance=0.1, approach_steps=3)
+    tilted = (Rotation.from_euler('y', 30, degrees=True) * Rotation.from_quat(DOWN)).as_quat()
+    kf = make_keyframe('link_base', (0.45, 0.1, 0.15), tilted, NAMES, [0.0, 0.0], WS)
+    plan = planner.plan(kf, HOME)
+    assert len(plan.waypoints) == 5 and plan.gripper_position == 0.85
+    pre, goal = kin.fk(plan.waypoints[1]), kin.fk(plan.waypoints[-1])
+    np.testing.assert_allclose(goal[:3, 3], kf.position, atol=1e-3)
+    np.testing.assert_allclose(pre[:3, 3], kf.position - 0.1 * goal[:3, 2], atol=1e-3)
+    # The straight-in part stays within 2 mm of the line (joint-space interpolation between
+    # IK answers 3.3 cm apart; a single 10 cm step strays ~5 mm).
+    seg = plan.trajectory.positions[plan.trajectory.times >= plan.trajectory.times[
+        np.argmin(np.linalg.norm(plan.trajectory.positions - plan.waypoints[1], axis=1))]]
+    line = goal[:3, 2]
+    for q in seg:
+        p = kin.fk(q)[:3, 3] - kf.position
+        assert np.linalg.norm(p - np.dot(p, line) * line) < 0.002
+    ignore = make_keyframe('link_base', (0.45, 0.1, 0.15), tilted, NAMES, [1.0, 1.0], WS)
+    assert len(planner.plan(ignore, HOME).waypoints) == 2
+
+
+def test_unreachable_keyframe_raises():
+    planner = KeyframePlanner(ArmKinematics(), JointMotionPlanner(JointLimits.uniform(6)))
+    kf = make_keyframe('link_base', (0.88, 0.55, 0.75), DOWN, NAMES, [1.0, 1.0], WS)
+    with pytest.raises(KeyframeRejected, match='unreachable'):
+        planner.plan(kf, HOME)
+
+
+def test_pairer_pairs_by_stamp_in_either_order_and_expires_lone_halves():
+    pairer = StampPairer(timeout=0.5)
+    assert pairer.add_pose((1, 0), 'pose1', now=0.0) is None
+    assert pairer.add_gripper((2, 0), 'grip2', now=0.1) is None
+    assert pairer.add_gripper((1, 0), 'grip1', now=0.2) == ('pose1', 'grip1')
+    assert pairer.add_pose((2, 0), 'pose2', now=0.3) == ('pose2', 'grip2')
+    assert pairer.add_pose((3, 0), 'pose3', now=0.4) is None
+    assert pairer.expire(now=0.8) == []
+    assert pairer.expire(now=1.0) == [('pose', (3, 0))]
+    assert pairer.add_gripper((3, 0), 'late', now=1.1) is None
