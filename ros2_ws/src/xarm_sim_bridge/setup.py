@@ -8,6 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={package_name: ['robot/*.urdf', 'robot/meshes/**/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -15,7 +16,7 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
     description='A pybullet xArm6 that looks to the ROS graph like the xArm driver and a RealSense camera, plus the simulated task suite.',

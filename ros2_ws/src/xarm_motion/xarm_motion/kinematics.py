@@ -106,8 +106,10 @@ class ArmKinematics:
             best.q = self._nearest_equivalent(best.q, q_current)
             return best
         solutions: list[IkResult] = []
-        for _ in range(restarts):
-            result = self._clik(self._rng.uniform(self.lower, self.upper), *args)
+        seeds = self._structured_seeds(q_current, oMdes.translation)
+        seeds += [self._rng.uniform(self.lower, self.upper) for _ in range(restarts)]
+        for seed in seeds:
+            result = self._clik(seed, *args)
             if result.success:
                 result.q = self._nearest_equivalent(result.q, q_current)
                 solutions.append(result)
@@ -124,16 +126,25 @@ class ArmKinematics:
               max_iterations: int) -> IkResult:
         # Damped least squares on log6 of the error, with the Jlog6 correction (Pinocchio CLIK).
         q = q0.copy()
+        history: list[float] = []
+        model, data = self.model, self.data
         for it in range(max_iterations):
-            current = self._tcp_in_base(q)
+            # One kinematics pass gives both the frame placements and the joint Jacobians.
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            current = data.oMf[self.base_frame].actInv(data.oMf[self.tcp_frame])
             iMd = current.actInv(oMdes)
             err = pin.log6(iMd).vector
             pos_err = float(np.linalg.norm(current.translation - oMdes.translation))
             rot_err = float(np.linalg.norm(err[3:]))
             if pos_err < pos_tol and rot_err < rot_tol:
                 return IkResult(q, True, pos_err, rot_err, it)
+            # Stuck (a joint limit or a local minimum): give up early so a restart gets the time.
+            history.append(pos_err + 0.1 * rot_err)
+            if len(history) > 8 and history[-1] > 0.98 * history[-9]:
+                return IkResult(q, False, pos_err, rot_err, it)
             # Base frame is fixed in the world, so the LOCAL Jacobian of the TCP is the one we need.
-            J = pin.computeFrameJacobian(self.model, self.data, q, self.tcp_frame, pin.LOCAL)
+            J = pin.getFrameJacobian(model, data, self.tcp_frame, pin.LOCAL)
             J = -pin.Jlog6(iMd.inverse()) @ J
             v = -J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), err)
             # Clamping the step keeps far-from-seed solves from oscillating (measured: 99% vs 87%).
@@ -147,6 +158,22 @@ class ArmKinematics:
         rot_err = float(np.linalg.norm(err[3:]))
         return IkResult(q, pos_err < pos_tol and rot_err < rot_tol, pos_err, rot_err,
                         max_iterations)
+
+    def _structured_seeds(self, q: np.ndarray, target_position: np.ndarray) -> list[np.ndarray]:
+        # Cheap guesses that fix the usual warm-start failures before random restarts: joints
+        # near a +-2 pi limit recentred, the arm turned towards the target, the wrist flipped.
+        wide = (self.upper - self.lower) > 2 * np.pi + 1e-6
+        centred = np.where(wide, q - 2 * np.pi * np.round(q / (2 * np.pi)), q)
+        facing = centred.copy()
+        facing[0] = np.arctan2(target_position[1], target_position[0])
+        seeds = [centred, facing]
+        if self.dof == 6:
+            for base in (centred, facing):
+                flipped = base.copy()
+                flipped[3], flipped[4], flipped[5] = base[3] + np.pi, -base[4], base[5] + np.pi
+                seeds.append(np.where(wide, flipped - 2 * np.pi * np.round(flipped / (2 * np.pi)),
+                                      flipped))
+        return [np.clip(s, self.lower, self.upper) for s in seeds]
 
     def _nearest_equivalent(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
         turns = np.round((reference - q) / (2 * np.pi))

@@ -63,3 +63,26 @@ def test_grasped_block_stays_in_the_fingers_while_the_arm_moves(world):
     assert world.grasped_object is None
     pos, _ = pb.getBasePositionAndOrientation(block, physicsClientId=world.client)
     assert pos[2] < 0.05, 'released block should fall to the table'
+
+
+def test_render_model_has_the_kinematics_of_pybullets_urdf(world):
+    # The decimated render model must not change the robot: same link frames for random joints.
+    from pathlib import Path
+
+    import pybullet_data
+    original = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / 'xarm' /
+                               'xarm6_with_gripper.urdf'), [0, 0, 0], useFixedBase=True,
+                           physicsClientId=world.client)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(-2, 2, 6)
+        for body in (world.robot, original):
+            for idx, value in zip(world.arm, q):
+                pb.resetJointState(body, idx, value, physicsClientId=world.client)
+        for link in range(pb.getNumJoints(original, physicsClientId=world.client)):
+            a = pb.getLinkState(world.robot, link, computeForwardKinematics=True,
+                                physicsClientId=world.client)
+            b = pb.getLinkState(original, link, computeForwardKinematics=True,
+                                physicsClientId=world.client)
+            np.testing.assert_allclose(a[4], b[4], atol=1e-9)
+            np.testing.assert_allclose(a[5], b[5], atol=1e-9)

@@ -2,7 +2,10 @@
 
 World frame = link_base (the robot base sits at the origin on the table top, z = 0).
 Grasping works as in RLBench: when the closing fingers touch an object on both sides, the
-object is attached to the gripper with a fixed constraint; opening releases it. The five
+object is attached to the gripper with a fixed constraint; opening releases it. Each object is
+registered with the links that may be grasped: the base (-1) of a free block, the handle link
+of an articulated body (a drawer or tap handle is then held by a fixed constraint to that link,
+so the arm pulls or turns it along its joint), or none (buttons, pushed blocks). The five
 mimic joints of the gripper follow drive_joint by position control every step.
 """
 from __future__ import annotations
@@ -27,6 +30,9 @@ TCP_OFFSET = np.array([0.0, 0.0, 0.172])
 # TCP 0.35 m in front of the base, 0.3 m above the table, tool z pointing down.
 HOME_JOINTS = (0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0)
 GRIPPER_CLOSED = 0.85
+# pybullet's xArm6 + gripper with visual meshes decimated to 10% (tools/make_render_model.py):
+# same kinematics, ~8x cheaper to render.
+RENDER_URDF = Path(__file__).resolve().parent / 'robot' / 'xarm6_with_gripper.urdf'
 RELEASE_BELOW = 0.3  # drive_joint target under which a grasped object is released, rad
 
 
@@ -35,7 +41,7 @@ class SimConfig:
     """Physics and robot settings of the scene."""
 
     physics_timestep: float = 1.0 / 400.0  # s
-    urdf_path: str = ''  # '' = pybullet_data/xarm/xarm6_with_gripper.urdf
+    urdf_path: str = ''  # '' = RENDER_URDF
     home_joints: Sequence[float] = HOME_JOINTS
     arm_max_force: float = 300.0   # N m, position-control effort (a real xArm is stiff)
     gripper_max_force: float = 40.0
@@ -53,8 +59,7 @@ class SimWorld:
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
         pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
         pb.setTimeStep(config.physics_timestep, physicsClientId=self.client)
-        urdf = config.urdf_path or str(Path(pybullet_data.getDataPath()) / 'xarm' /
-                                       'xarm6_with_gripper.urdf')
+        urdf = config.urdf_path or str(RENDER_URDF)
         self.robot = pb.loadURDF(urdf, [0, 0, 0], useFixedBase=True,
                                  flags=pb.URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS,
                                  physicsClientId=self.client)
@@ -72,8 +77,9 @@ class SimWorld:
         self.cameras: dict[str, PinholeCamera] = dict(config.cameras)
         self._build_table()
         self.objects: list[int] = []
+        self._grasp_links: dict[int, frozenset[int]] = {}
         self._grasp_constraint: int | None = None
-        self._grasped: int | None = None
+        self._grasped: tuple[int, int] | None = None
         self.gripper_target = 0.0
         self.reset()
 
@@ -88,9 +94,13 @@ class SimWorld:
                                         [self.config.table_centre_x, 0, -0.025],
                                         physicsClientId=c)
 
-    def add_object(self, body: int) -> int:
-        """Register a body created by a task (so it is cleared on the next reset)."""
+    def add_object(self, body: int, grasp_links: Sequence[int] = (-1,)) -> int:
+        """Register a body created by a task (removed by clear_objects).
+
+        grasp_links: the body's links the gripper may attach to (-1 = the base; () = none).
+        """
         self.objects.append(body)
+        self._grasp_links[body] = frozenset(grasp_links)
         return body
 
     def clear_objects(self) -> None:
@@ -99,6 +109,7 @@ class SimWorld:
         for body in self.objects:
             pb.removeBody(body, physicsClientId=self.client)
         self.objects = []
+        self._grasp_links = {}
 
     def reset(self, arm_joints: Sequence[float] | None = None) -> None:
         """Arm to `arm_joints` (default home), gripper open, at rest; motors hold there."""
@@ -154,26 +165,31 @@ class SimWorld:
         for link in self.fingers:
             contacts = pb.getContactPoints(bodyA=self.robot, linkIndexA=link,
                                            physicsClientId=self.client)
-            touching.append({c[2] for c in contacts if c[2] in self.objects})
+            touching.append({(c[2], c[4]) for c in contacts
+                             if c[4] in self._grasp_links.get(c[2], ())})
         both = touching[0] & touching[1]
         if both:
-            self._attach(min(both))
+            self._attach(*min(both))
 
-    def _attach(self, body: int) -> None:
+    def _attach(self, body: int, link: int = -1) -> None:
         c = self.client
         parent = pb.getLinkState(self.robot, self.tcp_parent, computeForwardKinematics=True,
                                  physicsClientId=c)
-        obj_pos, obj_orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        if link == -1:
+            obj_pos, obj_orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        else:  # a link's centre-of-mass frame, like the base's
+            obj_pos, obj_orn = pb.getLinkState(body, link, computeForwardKinematics=True,
+                                               physicsClientId=c)[:2]
         # Constraint frames are relative to the links' centres of mass (state[0], state[1]),
         # not their URDF frames: the gripper base's inertial origin is 4.8 cm up its z.
         inv_pos, inv_orn = pb.invertTransform(parent[0], parent[1])
         rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
         self._grasp_constraint = pb.createConstraint(
-            self.robot, self.tcp_parent, body, -1, pb.JOINT_FIXED, [0, 0, 0],
+            self.robot, self.tcp_parent, body, link, pb.JOINT_FIXED, [0, 0, 0],
             parentFramePosition=rel_pos, childFramePosition=[0, 0, 0],
             parentFrameOrientation=rel_orn, physicsClientId=c)
         pb.changeConstraint(self._grasp_constraint, maxForce=200, physicsClientId=c)
-        self._grasped = body
+        self._grasped = (body, link)
 
     def _release(self) -> None:
         if self._grasp_constraint is not None:
@@ -184,6 +200,11 @@ class SimWorld:
     @property
     def grasped_object(self) -> int | None:
         """pybullet body id of the object held by the gripper, if any."""
+        return None if self._grasped is None else self._grasped[0]
+
+    @property
+    def grasped_link(self) -> tuple[int, int] | None:
+        """(body id, link index; -1 = base) held by the gripper, if any."""
         return self._grasped
 
     # --- state ----------------------------------------------------------------------------
