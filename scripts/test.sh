@@ -14,7 +14,10 @@ echo "== tests on ROS_DOMAIN_ID=$ROS_DOMAIN_ID"
 status=0
 ( cd ros2_ws && colcon --log-base log test --event-handlers console_direct+ \
     --pytest-args -q -p no:cacheprovider ) || status=1
-( cd ros2_ws && colcon --log-base log test-result --verbose ) || status=1
+results=$(cd ros2_ws && colcon --log-base log test-result --verbose) || status=1
+echo "$results"
+# A package whose tests silently ran as zero (e.g. unittest instead of pytest) must fail too.
+case "$results" in *"Summary: 0 tests"*) echo "== colcon test ran no tests"; status=1 ;; esac
 python -m pytest -q -p no:cacheprovider tests "$@" || status=1
 if [ "$status" -ne 0 ]; then echo "== SOME TESTS FAILED"; fi
 exit "$status"

@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
@@ -23,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'trajectory = xarm_motion.trajectory_node:main',
+            'servo = xarm_motion.servo_node:main',
         ],
     },
 )

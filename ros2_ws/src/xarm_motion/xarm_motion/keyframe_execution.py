@@ -51,10 +51,9 @@ class Workspace:
         return bool(np.all(p >= self.minimum) and np.all(p <= self.maximum))
 
 
-def make_keyframe(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
-                  gripper_names: Sequence[str], gripper_values: Sequence[float],
-                  workspace: Workspace) -> Keyframe:
-    """Validate a keyframe's raw fields and return it, or raise KeyframeRejected saying why.
+def validate_pose(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
+                  workspace: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """Check a link_tcp target; return (position m, unit quaternion xyzw) or raise saying why.
 
     Quaternions with a norm in [0.9, 1.1] are normalised; a (near-)zero one or one far from
     unit length is refused rather than guessed at.
@@ -74,12 +73,20 @@ def make_keyframe(frame_id: str, position: Sequence[float], quaternion: Sequence
         raise KeyframeRejected(
             f'position {np.round(p, 4).tolist()} m is outside the workspace '
             f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}')
+    return p, q / norm
+
+
+def make_keyframe(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
+                  gripper_names: Sequence[str], gripper_values: Sequence[float],
+                  workspace: Workspace) -> Keyframe:
+    """Validate a keyframe's raw fields (see validate_pose) and return it, or raise saying why."""
+    p, q = validate_pose(frame_id, position, quaternion, workspace)
     flags = dict(zip(gripper_names, gripper_values))
     for name in ('gripper_open', 'ignore_collisions'):
         value = flags.get(name)
         if value is None or not np.isfinite(value) or value not in (0.0, 1.0):
             raise KeyframeRejected(f'gripper message needs {name} = 0.0 or 1.0, got {value}')
-    return Keyframe(p, q / norm, bool(flags['gripper_open']), bool(flags['ignore_collisions']))
+    return Keyframe(p, q, bool(flags['gripper_open']), bool(flags['ignore_collisions']))
 
 
 @dataclass

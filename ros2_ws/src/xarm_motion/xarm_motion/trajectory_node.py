@@ -4,28 +4,27 @@ Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interf
 """
 from __future__ import annotations
 
+import functools
 import uuid
 from dataclasses import dataclass
 
 import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
-                                 StampPairer, Workspace, make_keyframe)
-from .kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
-from .trajectory_planning import JointLimits, JointMotionPlanner
-
-GRIPPER_JOINT = 'drive_joint'
+                                 StampPairer, make_keyframe)
+from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
+                         joint_trajectory_message)
+from .trajectory_planning import JointMotionPlanner
 
 
 @dataclass
@@ -38,30 +37,13 @@ class _Execution:
     settle_deadline: float = 0.0
 
 
-def _duration(seconds: float) -> Duration:
-    sec = int(seconds)
-    return Duration(sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
-
-
 class TrajectoryNode(Node):
     """Executes keyframes on the arm and the gripper; reports each one on the status topic."""
 
     def __init__(self) -> None:
         super().__init__('trajectory')
-        p = self._declare
-        urdf = p('urdf_path', '', "robot URDF; '' = the xArm6 with gripper that pybullet ships")
-        joints = p('arm_joints', list(XARM6_JOINTS), 'arm joints, base outwards (7 for an xArm7)')
-        tcp_parent = p('tcp_parent_link', 'xarm_gripper_base_link', 'link the TCP is fixed to')
-        tcp_offset = p('tcp_offset', list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in that link, m')
-        controller = p('controller_name', 'xarm6_traj_controller',
-                       'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)')
-        gripper_ctrl = p('gripper_controller_name', 'xarm_gripper_traj_controller',
-                         'gripper JointTrajectoryController on drive_joint')
-        vel = p('max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt default)')
-        acc = p('max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
-        jerk = p('max_jerk', 50.0, 'joint jerk limit, rad/s^3')
-        ws_min = p('workspace_min', [0.05, -0.6, -0.02], 'TCP workspace box minimum, m, link_base')
-        ws_max = p('workspace_max', [0.9, 0.6, 0.8], 'TCP workspace box maximum, m, link_base')
+        robot = declare_robot(self)
+        p = functools.partial(declare, self)
         approach = p('approach_distance', 0.10,
                      'pre-pose back-off along tool z when ignore_collisions is 0, m')
         approach_steps = p('approach_steps', 3, 'IK-solved rest-to-rest steps of the straight-in '
@@ -72,16 +54,14 @@ class TrajectoryNode(Node):
         ik_rot = p('ik_rotation_tolerance', 0.01, 'IK residual accepted, rad')
         self.arrival_tolerance = p('arrival_tolerance', 0.01, 'joint error counted as arrived, rad')
         self.settle_timeout = p('settle_timeout', 2.0, 'time allowed to arrive after the motion, s')
-        self.gripper_duration = p('gripper_duration', 1.0, 'time to move the gripper fully, s')
         dt = p('sample_period', 0.01, 'trajectory point spacing, s')
 
-        kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
-        limits = JointLimits.uniform(kinematics.dof, vel, acc, jerk)
-        self.planner = KeyframePlanner(kinematics, JointMotionPlanner(limits),
+        self.planner = KeyframePlanner(robot.kinematics, JointMotionPlanner(robot.limits),
                                        approach_distance=approach, approach_steps=approach_steps,
                                        position_tolerance=ik_pos, rotation_tolerance=ik_rot, dt=dt)
-        self.workspace = Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float))
-        self.arm_joints = list(joints)
+        self.workspace = robot.workspace
+        self.gripper_duration = robot.gripper_duration
+        self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.joint_positions: dict[str, float] = {}
         self.joint_state_time: float | None = None
@@ -91,10 +71,8 @@ class TrajectoryNode(Node):
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.arm_pub = self.create_publisher(JointTrajectory, f'/{controller}/joint_trajectory',
-                                             reliable)
-        self.gripper_pub = self.create_publisher(
-            JointTrajectory, f'/{gripper_ctrl}/joint_trajectory', reliable)
+        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
+        self.gripper_pub = self.create_publisher(JointTrajectory, robot.gripper_topic, reliable)
         self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
         self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
@@ -102,13 +80,11 @@ class TrajectoryNode(Node):
                                  reliable)
         self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
         self.create_timer(0.02, self._tick)
+        lim = robot.limits
         self.get_logger().info(
-            f'ready: {len(self.arm_joints)} joints -> /{controller}/joint_trajectory, '
-            f'limits {vel} rad/s, {acc} rad/s^2, {jerk} rad/s^3')
-
-    def _declare(self, name: str, default, description: str):
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description)).value
+            f'ready: {len(self.arm_joints)} joints -> {robot.arm_topic}, limits '
+            f'{lim.max_velocity[0]} rad/s, {lim.max_acceleration[0]} rad/s^2, '
+            f'{lim.max_jerk[0]} rad/s^3')
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -179,27 +155,10 @@ class TrajectoryNode(Node):
         self.execution = _Execution(stamp, goal_id, plan, 'arm',
                                     self._now() + plan.trajectory.duration)
         self._publish_status(stamp, goal_id, GoalStatus.STATUS_EXECUTING)
-        self.arm_pub.publish(self._arm_message(plan))
+        self.arm_pub.publish(joint_trajectory_message(self.arm_joints, plan.trajectory))
         self.get_logger().info(
             f'keyframe {stamp.sec}.{stamp.nanosec:09d}: {len(plan.waypoints) - 1} segment(s), '
             f'{plan.trajectory.duration:.2f} s, gripper -> {plan.gripper_position:.2f}')
-
-    def _arm_message(self, plan: ArmPlan) -> JointTrajectory:
-        msg = JointTrajectory(joint_names=self.arm_joints)  # stamp 0 = start now
-        traj = plan.trajectory
-        for t, p, v, a in zip(traj.times, traj.positions, traj.velocities, traj.accelerations):
-            msg.points.append(JointTrajectoryPoint(
-                positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(),
-                time_from_start=_duration(float(t))))
-        return msg
-
-    def _gripper_message(self, target: float) -> tuple[JointTrajectory, float]:
-        current = float(self.joint_positions.get(GRIPPER_JOINT, target))
-        duration = max(0.05, self.gripper_duration * abs(target - current) / 0.85)
-        msg = JointTrajectory(joint_names=[GRIPPER_JOINT])
-        msg.points = [JointTrajectoryPoint(positions=[current], time_from_start=_duration(0.0)),
-                      JointTrajectoryPoint(positions=[target], time_from_start=_duration(duration))]
-        return msg, duration
 
     def _tick(self) -> None:
         now = self._now()
@@ -215,7 +174,9 @@ class TrajectoryNode(Node):
         if ex.phase == 'settle':
             error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
             if error <= self.arrival_tolerance:
-                msg, duration = self._gripper_message(ex.plan.gripper_position)
+                current = float(self.joint_positions.get(GRIPPER_JOINT, ex.plan.gripper_position))
+                msg, duration = gripper_message(current, ex.plan.gripper_position,
+                                                self.gripper_duration)
                 self.gripper_pub.publish(msg)
                 ex.phase, ex.phase_end = 'gripper', now + duration + 0.1
             elif now > ex.settle_deadline:

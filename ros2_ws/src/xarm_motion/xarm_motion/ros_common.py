@@ -1,0 +1,91 @@
+"""ROS plumbing shared by the `trajectory` and `servo` nodes: robot parameters and messages."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .keyframe_execution import GRIPPER_CLOSED_POSITION, Workspace
+from .kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
+from .trajectory_planning import JointLimits, SampledTrajectory
+
+GRIPPER_JOINT = 'drive_joint'
+
+
+def declare(node: Node, name: str, default, description: str):
+    """Declare a parameter with a description and return its value."""
+    return node.declare_parameter(name, default,
+                                  ParameterDescriptor(description=description)).value
+
+
+@dataclass
+class RobotSetup:
+    """The arm model, limits, workspace and controller topics from the node's parameters."""
+
+    kinematics: ArmKinematics
+    limits: JointLimits
+    workspace: Workspace
+    arm_topic: str
+    gripper_topic: str
+    gripper_duration: float  # s for a full open <-> close
+
+
+def declare_robot(node: Node) -> RobotSetup:
+    """Declare the robot parameters common to the motion nodes and build the arm model."""
+    urdf = declare(node, 'urdf_path', '', "robot URDF; '' = the xArm6 with gripper of pybullet")
+    joints = declare(node, 'arm_joints', list(XARM6_JOINTS),
+                     'arm joints, base outwards (joint1..joint7 for an xArm7)')
+    tcp_parent = declare(node, 'tcp_parent_link', 'xarm_gripper_base_link',
+                         'link the TCP is fixed to')
+    tcp_offset = declare(node, 'tcp_offset', list(XARM_GRIPPER_TCP_OFFSET),
+                         'TCP offset in that link, m')
+    controller = declare(node, 'controller_name', 'xarm6_traj_controller',
+                         'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)')
+    gripper_ctrl = declare(node, 'gripper_controller_name', 'xarm_gripper_traj_controller',
+                           'gripper JointTrajectoryController on drive_joint')
+    vel = declare(node, 'max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt)')
+    acc = declare(node, 'max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
+    jerk = declare(node, 'max_jerk', 50.0, 'joint jerk limit, rad/s^3')
+    ws_min = declare(node, 'workspace_min', [0.05, -0.6, -0.02],
+                     'TCP workspace box minimum, m, link_base')
+    ws_max = declare(node, 'workspace_max', [0.9, 0.6, 0.8],
+                     'TCP workspace box maximum, m, link_base')
+    gripper_duration = declare(node, 'gripper_duration', 1.0,
+                               'time to move the gripper fully, s')
+    kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
+    return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel, acc, jerk),
+                      Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float)),
+                      f'/{controller}/joint_trajectory', f'/{gripper_ctrl}/joint_trajectory',
+                      gripper_duration)
+
+
+def to_duration(seconds: float) -> Duration:
+    """builtin_interfaces/Duration from seconds."""
+    sec = int(seconds)
+    return Duration(sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
+
+
+def joint_trajectory_message(joint_names, trajectory: SampledTrajectory) -> JointTrajectory:
+    """JointTrajectory (stamp 0 = start on receipt) with positions, velocities, accelerations."""
+    msg = JointTrajectory(joint_names=list(joint_names))
+    for t, p, v, a in zip(trajectory.times, trajectory.positions, trajectory.velocities,
+                          trajectory.accelerations):
+        msg.points.append(JointTrajectoryPoint(
+            positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(),
+            time_from_start=to_duration(float(t))))
+    return msg
+
+
+def gripper_message(current: float, target: float,
+                    full_duration: float) -> tuple[JointTrajectory, float]:
+    """A drive_joint move from `current` to `target` (rad) and its duration (s)."""
+    duration = max(0.05, full_duration * abs(target - current) / GRIPPER_CLOSED_POSITION)
+    msg = JointTrajectory(joint_names=[GRIPPER_JOINT])
+    msg.points = [JointTrajectoryPoint(positions=[float(current)], time_from_start=to_duration(0)),
+                  JointTrajectoryPoint(positions=[float(target)],
+                                       time_from_start=to_duration(duration))]
+    return msg, duration

@@ -1,0 +1,148 @@
+"""`servo`: follow a streamed link_tcp target (teleoperation) with IK and Ruckig online.
+
+Thin ROS layer over xarm_motion.servo; topics and rules in docs/interfaces.md ("Servo mode").
+"""
+from __future__ import annotations
+
+import functools
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from trajectory_msgs.msg import JointTrajectory
+
+from .keyframe_execution import GRIPPER_CLOSED_POSITION, KeyframeRejected, validate_pose
+from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
+                         joint_trajectory_message)
+from .servo import ServoController, ServoRejected
+
+
+class ServoNode(Node):
+    """Streams short joint trajectories that follow /gnfactor/servo/target."""
+
+    def __init__(self) -> None:
+        super().__init__('servo')
+        robot = declare_robot(self)
+        p = functools.partial(declare, self)
+        self.stale_timeout = p('stale_timeout', 0.2, 'brake when no target came for this long, s')
+        self.max_state_age = p('max_joint_state_age', 0.5, 'refuse targets on older state, s')
+        jump = p('max_joint_jump', 0.5, 'refuse a target needing a larger joint step, rad')
+        self.servo = ServoController(robot.kinematics, robot.limits, max_joint_jump=jump)
+        self.workspace = robot.workspace
+        self.gripper_duration = robot.gripper_duration
+        self.arm_joints = list(robot.kinematics.joint_names)
+        self.joint_positions: dict[str, float] = {}
+        self.joint_state_time: float | None = None
+        self.last_target_time: float | None = None
+        self.active = False
+        self.estop = False
+        self.gripper_target: float | None = None
+        self.latencies: list[float] = []
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
+        self.gripper_pub = self.create_publisher(JointTrajectory, robot.gripper_topic, reliable)
+        self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
+        self.create_subscription(PoseStamped, '/gnfactor/servo/target', self._on_target,
+                                 reliable)
+        self.create_subscription(JointState, '/gnfactor/servo/gripper', self._on_gripper,
+                                 reliable)
+        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self.create_timer(0.02, self._watchdog)
+        self.get_logger().info(f'servo ready: /gnfactor/servo/target -> {robot.arm_topic}')
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if len(msg.name) == len(msg.position):
+            self.joint_positions.update(zip(msg.name, msg.position))
+            self.joint_state_time = self._now()
+
+    def _refuse(self, what: str) -> None:
+        self.get_logger().warn(f'servo target ignored: {what}', throttle_duration_sec=1.0)
+
+    def _on_target(self, msg: PoseStamped) -> None:
+        received = time.perf_counter()
+        now = self._now()
+        if self.estop:
+            return self._refuse('estop is active')
+        age = None if self.joint_state_time is None else now - self.joint_state_time
+        if age is None or age > self.max_state_age:
+            return self._refuse('no /joint_states yet' if age is None else
+                                f'/joint_states is {age:.2f} s old')
+        o, q = msg.pose.position, msg.pose.orientation
+        try:
+            position, quat = validate_pose(msg.header.frame_id, (o.x, o.y, o.z),
+                                           (q.x, q.y, q.z, q.w), self.workspace)
+            if not self.active:
+                # (Re)start from the measured joints, at rest.
+                self.servo.reset(np.array([self.joint_positions[j] for j in self.arm_joints]))
+            target = np.eye(4)
+            target[:3, :3] = Rotation.from_quat(quat).as_matrix()
+            target[:3, 3] = position
+            trajectory = self.servo.follow(target, now)
+        except (KeyframeRejected, ServoRejected, KeyError) as exc:
+            return self._refuse(str(exc))
+        self.arm_pub.publish(joint_trajectory_message(self.arm_joints, trajectory))
+        self.active = True
+        self.last_target_time = now
+        self.latencies.append(time.perf_counter() - received)
+        if len(self.latencies) >= 500:
+            lat = np.array(self.latencies) * 1e3
+            self.get_logger().info(f'servo: target -> trajectory median {np.median(lat):.2f} ms, '
+                                   f'p99 {np.percentile(lat, 99):.2f} ms (last 500)')
+            self.latencies.clear()
+
+    def _on_gripper(self, msg: JointState) -> None:
+        values = dict(zip(msg.name, msg.position))
+        target = values.get(GRIPPER_JOINT)
+        if target is None or not np.isfinite(target) or self.estop:
+            return self._refuse(f'/gnfactor/servo/gripper needs a finite {GRIPPER_JOINT}')
+        target = float(np.clip(target, 0.0, GRIPPER_CLOSED_POSITION))
+        if self.gripper_target is not None and abs(target - self.gripper_target) < 1e-3:
+            return
+        self.gripper_target = target
+        current = float(self.joint_positions.get(GRIPPER_JOINT, target))
+        self.gripper_pub.publish(gripper_message(current, target, self.gripper_duration)[0])
+
+    def _on_estop(self, msg: Bool) -> None:
+        if msg.data and not self.estop:
+            self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
+            self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
+            self.active = False
+            self.get_logger().warn('ESTOP: arm held; servo targets refused')
+        elif not msg.data and self.estop:
+            self.get_logger().info('estop released')
+        self.estop = bool(msg.data)
+
+    def _watchdog(self) -> None:
+        if not self.active or self.last_target_time is None:
+            return
+        if self._now() - self.last_target_time > self.stale_timeout:
+            self.arm_pub.publish(joint_trajectory_message(self.arm_joints,
+                                                          self.servo.brake(self._now())))
+            self.active = False
+            self.get_logger().warn(f'servo stream stale (> {self.stale_timeout} s): braking')
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run xarm_motion servo`."""
+    rclpy.init(args=args)
+    node = ServoNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
