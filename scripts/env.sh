@@ -9,4 +9,7 @@ case $- in *u*) _nounset=1; set +u ;; *) _nounset= ;; esac
 [ -n "$_nounset" ] && set -u
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+# 640x480 images whole over shared memory: with Fast DDS defaults they are UDP fragments that
+# reliable publishers lose under load (docs/performance.md, Recorder).
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_root/ros2_ws/install/gnfactor_bringup/share/gnfactor_bringup/config/fastdds_large_data.xml}
 unset _root _nounset

@@ -13,6 +13,14 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- recorder -->
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags (pip only: requirements.txt) writes and reads the episode bags -->
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>xarm_motion</exec_depend>
+  <!-- openvr (pip, optional: only for device:=openvr with SteamVR) -->
 
   <test_depend>python3-pytest</test_depend>
 

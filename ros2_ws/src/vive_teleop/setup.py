@@ -23,6 +23,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'record = vive_teleop.record_node:main',
+            'vive = vive_teleop.vive_node:main',
+            'teleop = vive_teleop.teleop_node:main',
+            'calibrate = vive_teleop.calibrate_command:main',
         ],
     },
 )

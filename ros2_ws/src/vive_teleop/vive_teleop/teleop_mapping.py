@@ -16,9 +16,12 @@ matrices, never by adding Euler angles. No clutch: no target (a dead-man switch)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
 
 
 @dataclass
@@ -158,3 +161,24 @@ def calibrate_rotation(x_motion_vr: np.ndarray, y_motion_vr: np.ndarray) -> np.n
     z = np.cross(x, y)
     R_vr_base = np.column_stack([x, y, z])  # robot axes expressed in VR
     return R_vr_base.T
+
+
+def load_vr_calibration(path: str | Path) -> np.ndarray:
+    """R_base_vr (3x3) from a calibration YAML (`rotation_xyzw`, link_base <- vive_standing)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+        q = np.asarray(data['rotation_xyzw'], float)
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f'VR calibration {path}: {exc}') from exc
+    if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise ValueError(f'VR calibration {path}: rotation_xyzw must be a unit quaternion')
+    return Rotation.from_quat(q).as_matrix()
+
+
+def save_vr_calibration(path: str | Path, R_base_vr: np.ndarray) -> None:
+    """Write R_base_vr as the calibration YAML that `teleop` reads."""
+    q = Rotation.from_matrix(R_base_vr).as_quat().tolist()
+    Path(path).write_text(yaml.safe_dump({'parent_frame': 'link_base',
+                                          'child_frame': 'vive_standing',
+                                          'rotation_xyzw': q}, sort_keys=False))

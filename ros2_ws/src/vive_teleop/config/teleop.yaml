@@ -1,0 +1,14 @@
+# `teleop` and `vive` defaults. Set vr_calibration_file to the file `calibrate` wrote.
+/**:
+  ros__parameters:
+    vr_calibration_file: ''
+    scale: 1.0
+    workspace_min: [0.05, -0.6, 0.0]
+    workspace_max: [0.9, 0.6, 0.8]
+    max_jump: 0.05
+    control_recorder: true
+    device: openvr
+    replay_file: ''
+    loop: false
+    rate: 90.0
+    frame_id: vive_standing

@@ -1,0 +1,328 @@
+"""`record`: the episode recorder. One rosbag2 (MCAP) bag per episode, from raw CDR bytes.
+
+Services /recorder/start, /recorder/stop, /recorder/discard (std_srvs/Trigger); episode metadata
+from /recorder/metadata (std_msgs/String JSON, transient local); status on /diagnostics.
+Subscriptions are raw (bytes as received, never deserialised); callbacks only queue the bytes,
+a writer thread in `episode_bag.EpisodeWriter` writes them. See docs/interfaces.md, "Recorder".
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from . import episode_bag as eb
+
+INSTRUCTION_TOPIC = '/gnfactor/instruction'
+CAMERA_INFO_TOPIC = '/camera/camera/color/camera_info'
+
+
+def _message_class(msgtype: str):
+    """The rclpy message class of 'pkg/msg/Type'."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+class RecordNode(Node):
+    """Subscribes to the recorded topics and runs one EpisodeWriter per episode."""
+
+    def __init__(self) -> None:
+        super().__init__('record')
+        p = self._declare
+        self.output_dir = Path(p('output_dir', '~/gnfactor_episodes',
+                                 'directory that receives one episode_<UTC>_<n> bag per '
+                                 'episode')).expanduser()
+        topics = list(p('topics', list(eb.DEFAULT_TOPIC_TYPES), 'topics recorded'))
+        topics += [t for t in p('extra_topics', [''], 'more topics recorded (types discovered '
+                                'from the graph when not in topic_types)') if t]
+        self.topics = list(dict.fromkeys(topics))
+        types = p('topic_types', [f'{t}={m}' for t, m in eb.DEFAULT_TOPIC_TYPES.items()],
+                  "known types, 'topic=pkg/msg/Type'; others are discovered from the graph")
+        self.types: dict[str, str] = {}
+        for entry in types:
+            topic, sep, msgtype = entry.partition('=')
+            if not sep or msgtype.count('/') != 2:
+                self.get_logger().error(f"parameter topic_types: {entry!r} is not "
+                                        f"'topic=pkg/msg/Type'; ignored")
+                continue
+            self.types[topic.strip()] = msgtype.strip()
+        self.transient_local = set(p('transient_local_topics', list(eb.DEFAULT_TRANSIENT_LOCAL),
+                                     'latched topics: subscribed transient local, their last '
+                                     'message is written at each episode start'))
+        self.best_effort = set(p('best_effort_topics', [''], 'topics subscribed best effort '
+                                 '(also chosen automatically when a publisher is best effort)'))
+        self.depth = p('queue_depth', 100, 'subscription history depth (reliable keep-last)')
+        self.compression = p('compression', 'none', "'none' or 'zstd' (MCAP chunk compression)")
+        self.chunk_period = p('chunk_period', 1.0, 'longest time between MCAP chunk writes, s '
+                              '(data lost by a SIGKILL is at most this)')
+        self.min_free_bytes = p('min_free_bytes', 512 << 20, 'the episode stops (incomplete) '
+                                'when the disk has less free space, bytes')
+        self.max_queue_bytes = p('max_queue_bytes', 1 << 30, 'received-but-unwritten bytes '
+                                 'allowed before messages are dropped (and counted)')
+        self.robot_model = p('robot_model', '', "metadata robot_model default (e.g. 'xarm6')")
+        self.calibration_file = p('camera_calibration_file', '', 'camera extrinsics YAML '
+                                  '(interfaces.md) stored in the metadata camera_calibration')
+        recover = p('recover_on_start', True, 'recover unclosed bags in output_dir at start')
+        period = p('discovery_period', 1.0, 'how often missing topic types are looked up, s')
+
+        self._lock = threading.Lock()
+        self._writer: eb.EpisodeWriter | None = None
+        self._last_result: eb.EpisodeResult | None = None
+        self._latched: dict[str, bytes] = {}
+        self._camera_info: bytes | None = None
+        self._pending_metadata: dict[str, Any] = {}
+        self._subs: dict[str, Any] = {}
+        self._qos_of: dict[str, Any] = {}
+        self._last_warn: dict[str, float] = {}
+
+        if recover:
+            self._recover_unclosed()
+        self.create_service(Trigger, '/recorder/start', self._on_start)
+        self.create_service(Trigger, '/recorder/stop', self._on_stop)
+        self.create_service(Trigger, '/recorder/discard', self._on_discard)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(String, '/recorder/metadata', self._on_metadata, latched)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._discover()
+        self.create_timer(period, self._discover)
+        self.get_logger().info(f'recording {len(self.topics)} topics into {self.output_dir}')
+
+    def _declare(self, name: str, default, description: str):
+        return self.declare_parameter(
+            name, default, ParameterDescriptor(description=description)).value
+
+    def _warn_throttled(self, key: str, text: str, period: float = 5.0) -> None:
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -1e9) >= period:
+            self._last_warn[key] = now
+            self.get_logger().error(text)
+
+    # -- subscriptions ----------------------------------------------------------------------
+    def _discover(self) -> None:
+        """Subscribe to every topic whose type is known (parameter) or now seen in the graph."""
+        missing = [t for t in self.topics if t not in self._subs]
+        if not missing:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic in missing:
+            msgtype = self.types.get(topic) or next(iter(graph.get(topic, [])), None)
+            if msgtype is None:
+                continue
+            if not eb.is_known_type(msgtype):
+                self._warn_throttled(topic, f'topic {topic}: type {msgtype} is not in the Jazzy '
+                                     f'typestore, cannot record it', 30.0)
+                continue
+            self._subscribe(topic, msgtype)
+
+    def _subscribe(self, topic: str, msgtype: str) -> None:
+        best_effort = topic in self.best_effort or any(
+            i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+            for i in self.get_publishers_info_by_topic(topic))
+        latched = topic in self.transient_local
+        qos = QoSProfile(depth=1 if latched else self.depth,
+                         reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                                      else ReliabilityPolicy.RELIABLE),
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                     else DurabilityPolicy.VOLATILE))
+        try:
+            cls = _message_class(msgtype)
+        except (ImportError, AttributeError, ValueError) as err:
+            self._warn_throttled(topic, f'topic {topic}: no Python message class for {msgtype} '
+                                 f'({err}); not recorded', 30.0)
+            return
+        self.types[topic] = msgtype
+        self._qos_of[topic] = eb.qos_profile(latched, best_effort, qos.depth)
+        self._subs[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+        with self._lock:
+            if self._writer is not None and self._writer.active:
+                self._writer.add_topic(topic, msgtype, self._qos_of[topic])
+        self.get_logger().info(f'subscribed {topic} [{msgtype}]'
+                               f'{" best effort" if best_effort else ""}'
+                               f'{" transient local" if latched else ""}')
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        t_ns = self.get_clock().now().nanoseconds  # recording time = receive time
+        if topic in self.transient_local:
+            self._latched[topic] = data
+        elif topic == CAMERA_INFO_TOPIC:
+            self._camera_info = data
+        writer = self._writer
+        if writer is not None and writer.active and not writer.put(topic, t_ns, data):
+            if writer.active:
+                self._warn_throttled('queue', f'recorder queue over max_queue_bytes: dropped a '
+                                     f'message on {topic} (counted in the episode metadata)')
+
+    def _on_metadata(self, msg: String) -> None:
+        try:
+            values = eb.parse_json_object(msg.data, '/recorder/metadata')
+        except ValueError as err:
+            self._warn_throttled('metadata', f'{err}; ignored')
+            return
+        with self._lock:
+            if self._writer is not None and self._writer.active:
+                self._writer.update_metadata(values)
+            else:
+                # The setup of the next episode: replaces (does not merge with) older setups.
+                self._pending_metadata = values
+
+    # -- episodes ---------------------------------------------------------------------------
+    def _recover_unclosed(self) -> None:
+        for bag in eb.unclosed_bags(self.output_dir):
+            try:
+                eb.recover_bag(bag)
+                self.get_logger().warning(f'recovered unclosed bag {bag} (marked incomplete)')
+            except (eb.EpisodeError, OSError) as err:
+                self.get_logger().error(f'cannot recover unclosed bag {bag}: {err}')
+
+    def _base_metadata(self) -> dict[str, Any]:
+        meta: dict[str, Any] = {'robot_model': self.robot_model, 'operator_note': ''}
+        if self.calibration_file:
+            try:
+                meta['camera_calibration'] = {
+                    'extrinsics': yaml.safe_load(Path(self.calibration_file).read_text())}
+            except (OSError, yaml.YAMLError) as err:
+                self.get_logger().error(f'parameter camera_calibration_file: cannot read '
+                                        f'{self.calibration_file}: {err}')
+        meta.update(self._pending_metadata)
+        return meta
+
+    def _fill_from_topics(self, meta: dict[str, Any]) -> dict[str, Any]:
+        """Values the topics carry but the metadata message left out (instruction, intrinsics)."""
+        extra: dict[str, Any] = {}
+        if not meta.get('instruction') and INSTRUCTION_TOPIC in self._latched:
+            extra['instruction'] = eb.string_from_cdr(self._latched[INSTRUCTION_TOPIC])
+        calib = meta.get('camera_calibration')
+        if self._camera_info is not None and (not isinstance(calib, dict)
+                                              or 'intrinsics' not in calib):
+            try:
+                intr = eb.camera_intrinsics_from_cdr(self._camera_info)
+                extra['camera_calibration'] = {**(calib if isinstance(calib, dict) else {}),
+                                               'intrinsics': intr}
+            except Exception as err:  # a bad CameraInfo must not lose the episode
+                self.get_logger().error(f'{CAMERA_INFO_TOPIC}: cannot read intrinsics: {err}')
+        return extra
+
+    def _on_start(self, request, response):
+        with self._lock:
+            if self._writer is not None and self._writer.active:
+                response.success, response.message = False, \
+                    f'already recording {self._writer.path}'
+                return response
+            writer = eb.EpisodeWriter(
+                eb.new_episode_path(self.output_dir), compression=self.compression,
+                chunk_period=self.chunk_period, min_free_bytes=self.min_free_bytes,
+                max_queue_bytes=self.max_queue_bytes, metadata=self._base_metadata(),
+                on_finished=self._on_finished)
+            start_ns = self.get_clock().now().nanoseconds
+            topics = {t: (self.types[t], self._qos_of[t]) for t in self._subs}
+            try:
+                writer.start(topics, start_ns=start_ns)
+            except eb.EpisodeError as err:
+                self.get_logger().error(f'/recorder/start: {err}')
+                response.success, response.message = False, str(err)
+                return response
+            # Latched messages arrived before the episode: each bag starts with them.
+            for topic, data in self._latched.items():
+                writer.put(topic, start_ns, data)
+            self._writer = writer
+        self.get_logger().info(f'episode started: {writer.path}')
+        response.success, response.message = True, str(writer.path)
+        return response
+
+    def _end(self, discard: bool, response):
+        with self._lock:
+            writer = self._writer
+            if writer is None or (not writer.active and writer.result is None):
+                response.success, response.message = False, 'not recording'
+                return response
+        if writer.active:
+            extra = self._fill_from_topics(writer.metadata) if not discard else {}
+            if extra:
+                writer.update_metadata(extra)
+        result = writer.discard() if discard else writer.stop()
+        with self._lock:
+            if self._writer is writer:
+                self._writer = None
+        # An episode that ended incomplete (e.g. full disk) answers success=false, reason inside.
+        response.success = result.discarded if discard else result.complete
+        response.message = json.dumps(result.as_dict())
+        return response
+
+    def _on_stop(self, request, response):
+        return self._end(False, response)
+
+    def _on_discard(self, request, response):
+        return self._end(True, response)
+
+    def _on_finished(self, result: eb.EpisodeResult) -> None:
+        """Writer thread: the episode ended (stop, discard, or a failure such as a full disk)."""
+        self._last_result = result
+        if result.discarded:
+            self.get_logger().info(f'episode discarded: {result.path} deleted')
+        elif result.complete:
+            n = sum(c['written'] for c in result.counts.values())
+            self.get_logger().info(f'episode saved: {result.path} ({n} messages)')
+        else:
+            self.get_logger().error(f'episode {result.path} ended INCOMPLETE: {result.reason}')
+
+    def shutdown(self) -> None:
+        """Close a running episode (incomplete: the recorder went down mid-episode)."""
+        writer = self._writer
+        if writer is not None and writer.active:
+            writer.update_metadata(self._fill_from_topics(writer.metadata))
+            writer.stop(reason='recorder shut down during the episode')
+
+    # -- diagnostics ------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        writer = self._writer
+        status = DiagnosticStatus(name='recorder: episode', hardware_id='recorder')
+        values = {'output_dir': str(self.output_dir), 'subscribed': str(len(self._subs))}
+        if writer is not None and writer.active:
+            dropped = sum(s.dropped for s in writer.stats.values())
+            status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
+            status.message = f'recording {writer.path.name}'
+            values.update(path=str(writer.path), queued_bytes=str(writer.queued_bytes),
+                          bytes_written=str(writer.bytes_written))
+            for topic, s in sorted(writer.stats.items()):
+                values[topic] = f'received {s.received} written {s.written} dropped {s.dropped}'
+        else:
+            last = self._last_result
+            status.level = (DiagnosticStatus.ERROR if last and not last.complete
+                            and not last.discarded else DiagnosticStatus.OK)
+            status.message = 'idle' if last is None else (
+                f'idle; last episode {last.path.name}: '
+                f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}')
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run vive_teleop record`."""
+    rclpy.init(args=args)
+    node = RecordNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,182 @@
+"""`teleop`: maps the VIVE controller onto a TCP target for the servo node, and drives the recorder.
+
+Grip = clutch (dead-man), trigger = gripper, menu = mark a keyframe, trackpad = start/stop an
+episode. Thin ROS layer over vive_teleop.teleop_mapping; docs/interfaces.md, "Teleoperation".
+"""
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray, JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from xarm_motion.kinematics import ArmKinematics
+from xarm_motion.ros_common import declare
+
+from .teleop_mapping import (ControllerSample, TeleopConfig, TeleopMapper,
+                             load_vr_calibration)
+
+GRIPPER_CLOSED = 0.85
+
+
+class TeleopNode(Node):
+    """Controller pose + buttons -> servo target, gripper, keyframe marks, episode control."""
+
+    def __init__(self) -> None:
+        super().__init__('teleop')
+        p = functools.partial(declare, self)
+        calibration = p('vr_calibration_file', '',
+                        "R_base_vr YAML from `calibrate`; '' = identity (VR axes = robot axes)")
+        scale = p('scale', 1.0, 'robot motion per controller motion')
+        ws_min = p('workspace_min', [0.05, -0.6, 0.0], 'TCP target box minimum, m, link_base')
+        ws_max = p('workspace_max', [0.9, 0.6, 0.8], 'TCP target box maximum, m, link_base')
+        jump = p('max_jump', 0.05, 'controller step between samples treated as a glitch, m')
+        urdf = p('urdf_path', '', "robot URDF for the TCP anchor; '' = pybullet's xArm6")
+        joints = p('arm_joints', ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6'],
+                   'arm joints, base outwards')
+        self.control_recorder = p('control_recorder', True,
+                                  'trackpad starts/stops episodes through /recorder/*')
+        R = load_vr_calibration(calibration) if calibration else np.eye(3)
+        self.mapper = TeleopMapper(TeleopConfig(R, scale, np.asarray(ws_min, float),
+                                                np.asarray(ws_max, float), jump))
+        self.kinematics = ArmKinematics(urdf or None, joints)
+        self.joint_positions: dict[str, float] = {}
+        self.joy: Joy | None = None
+        self.recording = False
+        self.want_recording = False
+        self.call_in_flight = False
+        self.keyframes_marked = 0
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.target_pub = self.create_publisher(PoseStamped, '/gnfactor/servo/target', qos)
+        self.gripper_pub = self.create_publisher(JointState, '/gnfactor/servo/gripper', qos)
+        self.event_pub = self.create_publisher(String, '/gnfactor/episode/event', qos)
+        self.haptic_pub = self.create_publisher(JoyFeedbackArray, '/vive/haptic', qos)
+        self.start_client = self.create_client(Trigger, '/recorder/start')
+        self.stop_client = self.create_client(Trigger, '/recorder/stop')
+        self.create_subscription(JointState, '/joint_states', self._on_joint_state, qos)
+        self.create_subscription(Joy, '/vive/controller/joy', self._on_joy, qos)
+        self.create_subscription(PoseStamped, '/vive/controller/pose', self._on_pose, qos)
+        self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
+                               'menu marks a keyframe, trackpad starts/stops an episode')
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if len(msg.name) == len(msg.position):
+            self.joint_positions.update(zip(msg.name, msg.position))
+
+    def _on_joy(self, msg: Joy) -> None:
+        self.joy = msg
+
+    def _robot_tcp(self) -> np.ndarray | None:
+        try:
+            q = [self.joint_positions[j] for j in self.kinematics.joint_names]
+        except KeyError:
+            return None
+        return self.kinematics.fk(q)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        joy, tcp = self.joy, self._robot_tcp()
+        if joy is None or len(joy.buttons) < 5 or not joy.axes:
+            self.get_logger().warn('no controller buttons yet on /vive/controller/joy',
+                                   throttle_duration_sec=2.0)
+            return
+        if tcp is None:
+            self.get_logger().warn('no /joint_states yet: holding', throttle_duration_sec=2.0)
+            return
+        o, q = msg.pose.position, msg.pose.orientation
+        pose = np.eye(4)
+        quat = np.array([q.x, q.y, q.z, q.w])
+        norm = np.linalg.norm(quat)
+        pose[:3, :3] = Rotation.from_quat(quat).as_matrix() if np.isfinite(norm) and \
+            norm > 1e-9 else np.nan
+        pose[:3, 3] = [o.x, o.y, o.z]
+        b = joy.buttons
+        sample = ControllerSample(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose,
+                                  valid=bool(b[3]), connected=bool(b[4]), grip=bool(b[0]),
+                                  trigger=float(joy.axes[0]), keyframe_button=bool(b[1]),
+                                  episode_button=bool(b[2]))
+        out = self.mapper.update(sample, tcp)
+        if out.warning:
+            self.get_logger().warn(f'teleop holding: {out.warning}', throttle_duration_sec=1.0)
+        if out.target is not None:
+            target = PoseStamped()
+            target.header.stamp, target.header.frame_id = msg.header.stamp, 'link_base'
+            p = target.pose.position
+            p.x, p.y, p.z = map(float, out.target[:3, 3])
+            r = target.pose.orientation
+            r.x, r.y, r.z, r.w = map(float, Rotation.from_matrix(out.target[:3, :3]).as_quat())
+            self.target_pub.publish(target)
+        if out.gripper_closed is not None:
+            grip = JointState(name=['drive_joint'],
+                              position=[GRIPPER_CLOSED if out.gripper_closed else 0.0])
+            grip.header.stamp = msg.header.stamp
+            self.gripper_pub.publish(grip)
+        if out.at_bound:
+            self._pulse(0.5)
+        if out.mark_keyframe:
+            self.event_pub.publish(String(data=json.dumps(
+                {'event': 'keyframe', 'index': self.keyframes_marked, 'source': 'teleop'})))
+            self.keyframes_marked += 1
+            self._pulse(1.0)
+        if out.toggle_episode and self.control_recorder:
+            self._toggle_episode()
+
+    def _pulse(self, intensity: float) -> None:
+        self.haptic_pub.publish(JoyFeedbackArray(array=[JoyFeedback(
+            type=JoyFeedback.TYPE_RUMBLE, id=0, intensity=float(intensity))]))
+
+    def _toggle_episode(self) -> None:
+        # The button sets the wanted state; calls are issued one at a time until the recorder
+        # matches it, so a press while a slow start/stop is in flight is not lost or doubled.
+        self.want_recording = not self.want_recording
+        self._sync_recorder()
+
+    def _sync_recorder(self) -> None:
+        if self.call_in_flight or self.want_recording == self.recording:
+            return
+        client = self.start_client if self.want_recording else self.stop_client
+        if not client.service_is_ready():
+            self.get_logger().error(f'{client.srv_name} is not available: is `record` running?')
+            self.want_recording = self.recording
+            return
+        self.call_in_flight = True
+        future = client.call_async(Trigger.Request())
+        future.add_done_callback(lambda f, c=client: self._on_episode_reply(c, f))
+
+    def _on_episode_reply(self, client, future) -> None:
+        self.call_in_flight = False
+        reply = future.result()
+        if reply is None or not reply.success:
+            self.get_logger().error(f'{client.srv_name} failed: '
+                                    f'{reply.message if reply else future.exception()}')
+            self.want_recording = self.recording
+            return
+        self.recording = client is self.start_client
+        if self.recording:
+            self.keyframes_marked = 0
+        self.get_logger().info(f'{client.srv_name}: {reply.message}')
+        self._pulse(1.0)
+        self._sync_recorder()
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run vive_teleop teleop`."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TeleopNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,88 @@
+"""`vive`: publishes a VIVE controller's pose and buttons (OpenVR, or a replay file).
+
+Topics (docs/interfaces.md, "Teleoperation"): /vive/controller/pose (geometry_msgs/PoseStamped,
+frame vive_standing, y up), /vive/controller/joy (sensor_msgs/Joy: axes [trigger], buttons
+[grip, keyframe, episode, pose_valid, connected]); haptic pulses from /vive/haptic
+(sensor_msgs/JoyFeedbackArray, intensity 0..1 of the longest pulse).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Joy, JoyFeedbackArray
+from xarm_motion.ros_common import declare
+
+from .controller_device import OpenVRDevice, ReplayDevice
+
+MAX_PULSE_S = 0.004
+
+
+class ViveNode(Node):
+    """Polls the controller device at `rate` Hz and publishes it."""
+
+    def __init__(self) -> None:
+        super().__init__('vive')
+        p = functools.partial(declare, self)
+        device = p('device', 'openvr', "'openvr' (SteamVR) or 'replay' (replay_file)")
+        replay_file = p('replay_file', '', 'CSV controller trajectory for device:=replay')
+        loop = p('loop', False, 'replay: start again at the end')
+        rate = p('rate', 90.0, 'publish rate, Hz (>= 60)')
+        self.frame_id = p('frame_id', 'vive_standing', 'frame of the published poses')
+        if device == 'replay':
+            self.device = ReplayDevice(replay_file, loop=loop)
+        elif device == 'openvr':
+            self.device = OpenVRDevice()
+        else:
+            raise ValueError(f"device must be 'openvr' or 'replay', got {device!r}")
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pose_pub = self.create_publisher(PoseStamped, '/vive/controller/pose', qos)
+        self.joy_pub = self.create_publisher(Joy, '/vive/controller/joy', qos)
+        self.create_subscription(JoyFeedbackArray, '/vive/haptic', self._on_haptic, qos)
+        self.create_timer(1.0 / rate, self._tick)
+        self.get_logger().info(f'vive: {device} device at {rate:g} Hz')
+
+    def _tick(self) -> None:
+        s = self.device.read()
+        stamp = self.get_clock().now().to_msg()
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, self.frame_id
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = \
+            map(float, s.pose[:3, 3])
+        R = s.pose[:3, :3]
+        q = Rotation.from_matrix(R).as_quat() if np.all(np.isfinite(R)) else [np.nan] * 4
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = map(float, q)
+        joy = Joy(axes=[float(s.trigger)],
+                  buttons=[int(s.grip), int(s.keyframe_button), int(s.episode_button),
+                           int(s.valid), int(s.connected)])
+        joy.header = pose.header
+        self.joy_pub.publish(joy)
+        self.pose_pub.publish(pose)
+
+    def _on_haptic(self, msg: JoyFeedbackArray) -> None:
+        strongest = max((f.intensity for f in msg.array), default=0.0)
+        if strongest > 0:
+            self.device.pulse(MAX_PULSE_S * min(1.0, strongest))
+
+
+def main(args=None) -> None:
+    """Entry point of `ros2 run vive_teleop vive`."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ViveNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.device.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
