@@ -23,6 +23,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'train = gnfactor_policy.train:main',
+            'inspect = gnfactor_policy.inspect_model:main',
         ],
     },
 )

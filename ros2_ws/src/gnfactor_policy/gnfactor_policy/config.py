@@ -1,0 +1,300 @@
+"""Typed configuration of the GNFactor model, its field, data and training.
+
+Every size of the model comes from one :class:`GNFactorConfig` loaded from a YAML file
+(``config/tiny.yaml``, ``config/full.yaml``). A checkpoint stores the same structure next to its
+weights, so the scene bounds (metres, ``link_base``), grid size, episode length and language
+encoder a model was trained with travel with it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from dataclasses import field as _dc_field
+from pathlib import Path
+from typing import Any, Union, get_args, get_origin, get_type_hints
+
+import yaml
+
+
+@dataclass
+class ModelConfig:
+    """Voxel encoder + Perceiver IO policy sizes (paper defaults in ``full``)."""
+
+    grid_size: int = 100
+    # [xmin, ymin, zmin, xmax, ymax, zmax] in metres, link_base.
+    scene_bounds: list = _dc_field(default_factory=lambda: [0.2, -0.5, 0.0, 1.2, 0.5, 1.0])
+    in_channels: int = 10
+    # UNet stage widths: conv0, conv1/2, conv3/4, conv5/6.
+    unet_channels: list = _dc_field(default_factory=lambda: [8, 16, 32, 64])
+    volume_channels: int = 128
+    patch_size: int = 5
+    patch_channels: int = 128
+    proprio_dim: int = 4
+    proprio_channels: int = 128
+    lang_tokens: int = 77
+    # Width of each token the perceiver sees (= patch_channels + proprio_channels).
+    token_dim: int = 256
+    num_latents: int = 2048
+    latent_dim: int = 512
+    cross_heads: int = 1
+    cross_dim_head: int = 64
+    self_layers: int = 6
+    self_heads: int = 8
+    self_dim_head: int = 64
+    decoder_heads: int = 1
+    decoder_dim_head: int = 64
+    ff_mult: int = 4
+    attn_dropout: float = 0.1
+    # Translation head: conv(patch grid) -> trilinear x patch_size -> conv(grid) at this width.
+    up_channels: int = 128
+    up_kernel: int = 5
+    final_channels: int = 128
+    head_hidden: list = _dc_field(default_factory=lambda: [256, 128])
+    rotation_resolution_deg: float = 5.0
+    spatial_softmax_temperature: float = 0.01
+    # Exact polyphase form of upsample+conv (same function, ~s^3/(k/s+1)^3 fewer FLOPs).
+    fast_upsample: bool = True
+
+    @property
+    def rotation_bins(self) -> int:
+        """Bins per Euler axis (72 for 5 degrees)."""
+        return int(round(360.0 / self.rotation_resolution_deg))
+
+    @property
+    def patch_grid(self) -> int:
+        """Tokens per axis after patchifying the volume."""
+        return self.grid_size // self.patch_size
+
+
+@dataclass
+class FieldConfig:
+    """Generalizable neural feature field (training only)."""
+
+    enabled: bool = True
+    hidden: int = 512
+    blocks: int = 5
+    feature_dim: int = 512
+    pe_freqs: int = 6
+    pe_freq_factor: float = 1.5
+    n_coarse: int = 64
+    n_fine_depth: int = 32
+    n_fine_uniform: int = 32
+    # Std (m) of the depth-guided fine samples around the measured (or coarse expected) depth.
+    depth_std: float = 0.01
+    near: float = 0.1
+    far: float = 4.0
+    rays_per_step: int = 512
+    chunk_points: int = 65536
+    lambda_recon: float = 0.01
+    lambda_feat: float = 0.01
+
+
+@dataclass
+class LanguageConfig:
+    """Instruction encoder: token features [tokens, width] fed to the policy."""
+
+    # 'minilm' (embedded offline default), 'clip' (local weights directory) or 'hash' (tests).
+    encoder: str = "minilm"
+    path: str = ""
+    tokens: int = 77
+    width: int = 384
+
+
+@dataclass
+class TeacherConfig:
+    """2D teacher features for the field (Stable Diffusion VAE decoder features)."""
+
+    # 'none' switches the feature loss off; 'sd_vae' loads a local diffusers model directory.
+    kind: str = "none"
+    path: str = ""
+    image_size: int = 512
+    cache_dir: str = ""
+
+
+@dataclass
+class DataConfig:
+    """Samples, keyframes and augmentation."""
+
+    # Episode length L of the time feature (1 - k/(L-1))*2 - 1, used in training and acting.
+    episode_length: int = 25
+    target_size: list = _dc_field(default_factory=lambda: [128, 128])  # [width, height]
+    demo_augmentation_every: int = 10
+    se3_translation_fraction: float = 0.125
+    se3_yaw_deg: float = 45.0
+    se3_yaw_step_deg: float = 5.0
+    se3_retries: int = 10
+    keyframe_velocity_threshold: float = 0.1
+    keyframe_cooldown: int = 4
+    gripper_open_threshold: float = 0.425
+    finger_range: list = _dc_field(default_factory=lambda: [0.0, 0.85])
+
+
+@dataclass
+class TrainConfig:
+    """Optimiser and loop (paper Table 9)."""
+
+    lr: float = 5e-4
+    weight_decay: float = 1e-6
+    betas: list = _dc_field(default_factory=lambda: [0.9, 0.999])
+    eps: float = 1e-6
+    trust_clip: float = 10.0
+    batch_size: int = 2
+    iterations: int = 100000
+    checkpoint_every: int = 10000
+    log_every: int = 100
+    image_every: int = 1000
+    seed: int = 0
+    bf16: bool = True
+    num_workers: int = 2
+    augment: bool = True
+
+
+@dataclass
+class GNFactorConfig:
+    """The whole configuration (one YAML file)."""
+
+    name: str = "full"
+    model: ModelConfig = _dc_field(default_factory=ModelConfig)
+    field: FieldConfig = _dc_field(default_factory=FieldConfig)
+    language: LanguageConfig = _dc_field(default_factory=LanguageConfig)
+    teacher: TeacherConfig = _dc_field(default_factory=TeacherConfig)
+    data: DataConfig = _dc_field(default_factory=DataConfig)
+    train: TrainConfig = _dc_field(default_factory=TrainConfig)
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first inconsistent setting."""
+        m = self.model
+        if len(m.scene_bounds) != 6:
+            raise ValueError(f"model.scene_bounds needs 6 values, got {m.scene_bounds}")
+        lo, hi = m.scene_bounds[:3], m.scene_bounds[3:]
+        if any(b <= a for a, b in zip(lo, hi)):
+            raise ValueError(f"model.scene_bounds max must exceed min: {m.scene_bounds}")
+        if m.grid_size % m.patch_size:
+            raise ValueError(f"model.grid_size {m.grid_size} is not a multiple of patch_size {m.patch_size}")
+        if m.token_dim != m.patch_channels + m.proprio_channels:
+            raise ValueError("model.token_dim must equal patch_channels + proprio_channels")
+        if len(m.unet_channels) != 4:
+            raise ValueError("model.unet_channels needs 4 widths")
+        if abs(360.0 / m.rotation_resolution_deg - m.rotation_bins) > 1e-9:
+            raise ValueError("model.rotation_resolution_deg must divide 360")
+        if m.up_kernel % 2 != 1:
+            raise ValueError("model.up_kernel must be odd")
+        if self.data.episode_length < 2:
+            raise ValueError("data.episode_length must be >= 2")
+        if self.language.encoder not in ("minilm", "clip", "hash"):
+            raise ValueError(f"language.encoder must be minilm, clip or hash, got {self.language.encoder!r}")
+        if self.teacher.kind not in ("none", "sd_vae"):
+            raise ValueError(f"teacher.kind must be none or sd_vae, got {self.teacher.kind!r}")
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (YAML/JSON serialisable)."""
+        return dataclasses.asdict(self)
+
+    def to_yaml(self, path: Union[str, Path, None] = None) -> str:
+        """Serialise to YAML text; write it to ``path`` when given."""
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "GNFactorConfig":
+        """Build from a nested dict; unknown keys or wrong types raise ValueError."""
+        cfg = _from_dict(cls, data, "config")
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def from_yaml(cls, path: Union[str, Path]) -> "GNFactorConfig":
+        """Load a YAML file (a path, or a bundled config name like 'tiny')."""
+        p = resolve_config_path(path)
+        data = yaml.safe_load(p.read_text()) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{p}: the top level must be a mapping")
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{p}: {exc}") from None
+
+
+def resolve_config_path(path: Union[str, Path]) -> Path:
+    """A file path, or the name of a config shipped with the package (tiny, full)."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    for base in _bundled_config_dirs():
+        cand = base / f"{path}.yaml"
+        if cand.is_file():
+            return cand
+    raise FileNotFoundError(f"config {path!s}: no such file and no bundled config of that name")
+
+
+def _bundled_config_dirs() -> list:
+    here = Path(__file__).resolve().parent
+    dirs = [here.parent / "config"]  # source tree
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory("gnfactor_policy")) / "config")
+    except Exception:  # not in a sourced ROS workspace: the share dir by prefix guess
+        pass
+    # Installed layout: <prefix>/lib/pythonX/site-packages/gnfactor_policy -> <prefix>/share/...
+    for parent in here.parents:
+        cand = parent / "share" / "gnfactor_policy" / "config"
+        if cand.is_dir():
+            dirs.append(cand)
+            break
+    return dirs
+
+
+def _from_dict(cls: Any, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
+    hints = get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    extra = set(data) - names
+    if extra:
+        raise ValueError(f"{where}: unknown keys {sorted(extra)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        kwargs[f.name] = _convert(hints[f.name], data[f.name], f"{where}.{f.name}")
+    return cls(**kwargs)
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    if dataclasses.is_dataclass(tp):
+        return _from_dict(tp, value, where)
+    origin = get_origin(tp)
+    if origin is Union:  # Optional[X]
+        if value is None:
+            return None
+        args = [a for a in get_args(tp) if a is not type(None)]
+        return _convert(args[0], value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    if tp is list or origin is list:
+        if not isinstance(value, list):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        return list(value)
+    return value
+
+
+__all__ = [
+    "ModelConfig", "FieldConfig", "LanguageConfig", "TeacherConfig", "DataConfig", "TrainConfig",
+    "GNFactorConfig", "resolve_config_path",
+]

@@ -1,0 +1,122 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gnfactor_policy.config import GNFactorConfig
+from gnfactor_policy.data import (SampleCache, build_cache, demo_chains, downscale_view, extract_keyframes,
+                                  make_sample, sample_se3_augmentation, transform_pose, transform_views)
+from synthetic import plane_view, reference_voxelize, synthetic_episode
+
+
+def test_keyframe_heuristic_on_synthetic_trajectories():
+    ep = synthetic_episode()
+    vel = np.stack([f.joint_velocities for f in ep.frames])
+    grip = np.array([f.gripper_joint < 0.425 for f in ep.frames])
+    assert extract_keyframes(vel, grip) == [9, 15, 22, 29]
+    # Cool-down: a long stop gives one keyframe per cooldown window.
+    vel2 = vel.copy()
+    vel2[3:9] = 0
+    assert extract_keyframes(vel2, grip, cooldown=4)[:2] == [3, 8]
+    # Explicit marks win over the heuristic; the last frame is always a keyframe.
+    marks = np.zeros(30, bool)
+    marks[[5, 17]] = True
+    assert extract_keyframes(vel, grip, marks) == [5, 17, 29]
+    # Adjacent final keyframes: the earlier is dropped.
+    g3 = np.ones(10, bool)
+    g3[9] = False
+    assert extract_keyframes(np.ones((10, 6)), g3) == [9]
+    with pytest.raises(ValueError, match="frames"):
+        extract_keyframes(np.ones((3, 6)), np.ones(4, bool))
+
+
+def test_demo_chains():
+    chains = demo_chains(30, [9, 15, 22, 29], 10)
+    assert chains[:4] == [(0, 9, 0), (9, 15, 1), (15, 22, 2), (22, 29, 3)]
+    assert (10, 15, 1) in chains and (20, 22, 2) in chains
+    assert len(chains) == 4 + 3 + 2
+
+
+def _rot_err(q1, q2):
+    return (Rotation.from_quat(q1).inv() * Rotation.from_quat(q2)).magnitude()
+
+
+def test_se3_augmentation_is_consistent_for_any_orientation():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    rng = np.random.default_rng(0)
+    views = [plane_view()]
+    for q in Rotation.random(50, random_state=3).as_quat():
+        p = rng.uniform([0.5, -0.2, 0.2], [0.9, 0.2, 0.6])
+        a = sample_se3_augmentation(rng, p, cfg.model.scene_bounds, cfg.data)
+        yaw = np.rad2deg(Rotation.from_matrix(a[:3, :3]).as_rotvec()[2])
+        assert abs(yaw) <= 45 + 1e-9 and abs(yaw / 5 - round(yaw / 5)) < 1e-9
+        assert np.allclose(Rotation.from_matrix(a[:3, :3]).as_rotvec()[:2], 0)
+        p2, q2 = transform_pose(a, p, q)
+        v2 = transform_views(a, views)[0]
+        # The keyframe seen from the moved camera is unchanged: position and full orientation.
+        rel1 = np.linalg.inv(views[0].T_base_optical) @ _pose(p, q)
+        rel2 = np.linalg.inv(v2.T_base_optical) @ _pose(p2, q2)
+        assert np.allclose(rel1, rel2, atol=1e-9)
+        lo, hi = np.array(cfg.model.scene_bounds[:3]), np.array(cfg.model.scene_bounds[3:])
+        assert np.all(p2 >= lo) and np.all(p2 < hi)
+
+
+def _pose(p, q):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(q).as_matrix()
+    T[:3, 3] = p
+    return T
+
+
+def test_augmented_sample_moves_points_and_target_together():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    vox_fn = lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size)  # noqa: E731
+    view = plane_view(depth=0.9)  # plane at z = 0.1 m in link_base
+    p = np.array([0.7, 0.0, 0.1])  # the keyframe lies on the plane
+    q = Rotation.from_euler("xyz", [170, 20, 30], degrees=True).as_quat()
+    s = make_sample([view], [view], "x", np.zeros(4), p, q, True, False, cfg, vox_fn, np.random.default_rng(4))
+    # The target cell is occupied in the augmented observation (points moved with the target).
+    i, j, k = s.target.trans_index
+    assert s.voxels[9, i, j, k] == 1.0
+    assert abs(s.voxels[5, i, j, k] - s.position[2]) < 0.06
+    # The orientation moved by the augmentation's yaw only (world z), whatever the grasp orientation.
+    yaw_only = Rotation.from_quat(s.quaternion) * Rotation.from_quat(q).inv()
+    assert np.allclose(yaw_only.as_rotvec()[:2], 0, atol=1e-9)
+    base = make_sample([view], [view], "x", np.zeros(4), p, q, True, False, cfg, vox_fn, None)
+    assert np.allclose(base.position, p)
+
+
+def test_downscaled_view_keeps_projection():
+    v = plane_view(width=64, height=48)
+    small = downscale_view(v, (16, 12))
+    assert small.rgb.shape == (12, 16, 3) and small.depth.shape == (12, 16)
+    P = np.array([0.72, 0.03, 0.1, 1.0])
+    pc = np.linalg.inv(v.T_base_optical) @ P
+    uv_big = (v.K @ pc[:3])[:2] / pc[2]
+    uv_small = (small.K @ pc[:3])[:2] / pc[2]
+    assert np.allclose((uv_big + 0.5) / 4.0 - 0.5, uv_small)
+
+
+def test_cache_build_resume_parallel_and_read(tmp_path):
+    cfg = GNFactorConfig.from_yaml("tiny")
+    eps = [synthetic_episode(seed=s) for s in range(3)]
+    m = build_cache(eps[:2], str(tmp_path / "c"), cfg, workers=0, progress=False)
+    assert m["samples"] == 2 * 9
+    shard = tmp_path / "c" / m["shards"][0]["name"]
+    mtime = (shard / "DONE").stat().st_mtime_ns
+    m2 = build_cache(eps, str(tmp_path / "c"), cfg, workers=2, progress=False)  # resumes, adds one
+    assert m2["samples"] == 3 * 9 and (shard / "DONE").stat().st_mtime_ns == mtime
+    m3 = build_cache(eps, str(tmp_path / "p"), cfg, workers=2, progress=False)
+    assert [s["samples"] for s in m3["shards"]] == [9, 9, 9]
+    vox_fn = lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size)  # noqa: E731
+    ds = SampleCache(str(tmp_path / "c"), cfg, vox_fn)
+    s = ds[1]
+    assert s.voxels.shape == (10, 20, 20, 20) and s.target_rgb.shape == (1, 16, 16, 3)
+    assert s.instruction == "pick up the red block"
+    assert s.proprio[3] == pytest.approx((1 - 1 / 24) * 2 - 1)  # second sample: one keyframe done
+    assert s.target.gripper_open == 0  # keyframe 15: gripper just closed
+    aug = SampleCache(str(tmp_path / "c"), cfg, vox_fn, augment=True)
+    assert any(not np.allclose(aug[1].position, s.position) for _ in range(5))
+    bad = cfg.to_dict()
+    bad["model"]["grid_size"] = 25
+    with pytest.raises(ValueError, match="bounds/grid"):
+        SampleCache(str(tmp_path / "c"), GNFactorConfig.from_dict(bad), vox_fn)

@@ -1,0 +1,125 @@
+import numpy as np
+import torch
+
+from gnfactor_policy.config import GNFactorConfig
+from gnfactor_policy.field import render_rays
+from gnfactor_policy.inspect_model import inspect
+from gnfactor_policy.model import ConcatConv3d, GNFactorModel, decode_outputs, policy_losses
+from gnfactor_policy.optim import Lamb
+from gnfactor_policy.upsample import UpsampleConv3d
+
+
+def test_full_parameter_counts_match_the_paper():
+    r = inspect(GNFactorConfig.from_yaml("full"), "meta")
+    p = r["parameters"]
+    assert p["policy.encoder"] == 294192  # the original's MultiLayer3DEncoderShallow
+    assert abs(r["policy_parameters"] - 41.8e6) / 41.8e6 < 0.01
+    assert r["field_parameters"] == 170 * 512 + 512 + 5 * 2 * (512 * 512 + 512) + 512 * 516 + 516
+    mo = r["module_outputs"]
+    assert mo["policy.encoder"] == [1, 128, 100, 100, 100]
+    assert mo["policy.patchify"] == [1, 128, 20, 20, 20]
+    assert mo["policy.perceiver"] == [1, 77 + 8000, 256]
+    assert mo["policy.up_conv"] == [1, 128, 100, 100, 100]
+    assert mo["policy.mlp"] == [1, 3 * 72 + 4]
+    assert r["outputs"]["trans"] == [1, 100, 100, 100]
+    assert mo["field.render.coarse"]["samples_per_ray"] == 64
+    assert mo["field.render.fine"]["samples_per_ray"] == 128
+    assert mo["field.render.fine"]["feat"] == [1, 8, 512]
+
+
+def test_tiny_forward_shapes_on_cpu():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    r = inspect(cfg, "cpu")
+    assert r["outputs"] == {"trans": [1, 20, 20, 20], "rot": [1, 3, 72], "grip": [1, 2], "coll": [1, 2],
+                            "volume": [1, 16, 20, 20, 20]}
+    assert r["module_outputs"]["policy.perceiver"] == [1, 77 + 64, 32]
+    assert r["forward_s"] < 5.0
+
+
+def test_fast_upsample_equals_direct_computation():
+    torch.manual_seed(0)
+    for n, s, k in [(4, 5, 5), (3, 2, 3), (2, 3, 7)]:
+        m = UpsampleConv3d(3, 4, k, s).double()
+        x = torch.randn(2, 3, n, n + 1, n + 2, dtype=torch.float64, requires_grad=True)
+        y_fast, y_ref = m(x), m.forward_reference(x)
+        assert y_fast.shape == (2, 4, n * s, (n + 1) * s, (n + 2) * s)
+        assert torch.allclose(y_fast, y_ref, atol=1e-12)
+        g1 = torch.autograd.grad(y_fast.square().sum(), [x, m.weight, m.bias])
+        g2 = torch.autograd.grad(y_ref.square().sum(), [x, m.weight, m.bias])
+        for a, b in zip(g1, g2):
+            assert torch.allclose(a, b, atol=1e-9)
+    with torch.no_grad():  # the cached inference kernel follows weight updates
+        m = UpsampleConv3d(2, 2, 5, 5)
+        x = torch.randn(1, 2, 3, 3, 3)
+        m(x)
+        m.weight.mul_(2.0)
+        assert torch.allclose(m(x), m.forward_reference(x), atol=1e-5)
+
+
+def test_concat_conv_equals_conv_of_concatenation():
+    m = ConcatConv3d(3, 2, 4, 3)
+    a, b = torch.randn(1, 3, 5, 5, 5), torch.randn(1, 2, 5, 5, 5)
+    assert torch.allclose(m(a, b), m.conv(torch.cat([a, b], 1)), atol=1e-5)
+
+
+def _batch(cfg, seed=0, b=2):
+    g = torch.Generator().manual_seed(seed)
+    n = cfg.model.grid_size
+    vox = torch.zeros(b, 10, n, n, n)
+    vox[:, :3] = torch.rand(b, 3, n, n, n, generator=g) * 2 - 1
+    vox[:, 9] = (torch.rand(b, n, n, n, generator=g) > 0.7).float()
+    return vox, torch.rand(b, 4, generator=g), torch.randn(b, 77, cfg.language.width, generator=g)
+
+
+def test_gradients_reach_every_trainable_module():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    torch.manual_seed(0)
+    model = GNFactorModel(cfg)
+    vox, pro, lang = _batch(cfg)
+    out = model(vox, pro, lang)
+    tgt = dict(trans_index=torch.tensor([[1, 2, 3], [4, 5, 6]]), rot_bins=torch.tensor([[0, 36, 71], [5, 6, 7]]),
+               gripper_open=torch.tensor([0, 1]), ignore_collisions=torch.tensor([1, 0]))
+    loss = sum(policy_losses(out, **tgt).values())
+    origins = torch.tensor([[[0.7, 0.0, 1.2]]]).expand(2, 16, 3)
+    dirs = torch.randn(2, 16, 3) * 0.2 + torch.tensor([0.0, 0.0, -1.0])
+    ren = render_rays(lambda p, d: model.field(out["volume"], p, d), origins, dirs, cfg.field)
+    loss = loss + sum(r.rgb.sum() + r.feat.square().sum() for r in ren.values())
+    loss.backward()
+    dead = [n for n, p in model.named_parameters() if p.requires_grad and (p.grad is None or p.grad.abs().sum() == 0)]
+    assert dead == []
+
+
+def test_bf16_autocast_forward_on_cpu():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    model = GNFactorModel(cfg, with_field=False).eval()
+    vox, pro, lang = _batch(cfg, b=1)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(vox, pro, lang)
+    assert all(torch.isfinite(v.float()).all() for v in out.values())
+
+
+def test_tiny_overfits_one_keyframe():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    torch.manual_seed(0)
+    model = GNFactorModel(cfg, with_field=False)
+    vox, pro, lang = _batch(cfg, b=1)
+    tgt = dict(trans_index=torch.tensor([[13, 4, 7]]), rot_bins=torch.tensor([[0, 40, 17]]),
+               gripper_open=torch.tensor([0]), ignore_collisions=torch.tensor([1]))
+    opt = Lamb(model.parameters(), lr=5e-3)
+    solved_at = None
+    for step in range(1, 301):
+        out = model(vox, pro, lang)
+        loss = sum(policy_losses(out, **tgt).values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % 10 == 0:
+            model.eval()
+            with torch.no_grad():
+                d = decode_outputs(model(vox, pro, lang))[0]
+            model.train()
+            if (np.array_equal(d.trans_index, [13, 4, 7]) and np.array_equal(d.rot_bins, [0, 40, 17])
+                    and d.gripper_open == 0 and d.ignore_collisions == 1):
+                solved_at = step
+                break
+    assert solved_at is not None, f"not overfitted in 300 steps (last loss {float(loss):.3f})"
