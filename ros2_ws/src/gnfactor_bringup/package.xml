@@ -13,6 +13,8 @@
   <exec_depend>gnfactor_policy</exec_depend>
   <exec_depend>vive_teleop</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

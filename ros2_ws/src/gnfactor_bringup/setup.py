@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'demo = gnfactor_bringup.demo:main',
+            'tasks = gnfactor_bringup.tasks_command:main',
         ],
     },
 )

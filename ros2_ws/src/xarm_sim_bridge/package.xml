@@ -15,13 +15,14 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>
+  <!-- xarm_motion: the in-process expert evaluator (xarm_sim_bridge.expert) plans with it -->
+  <exec_depend>xarm_motion</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <!-- pybullet: pip only (requirements.txt) -->
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>xarm_motion</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -15,3 +15,8 @@
     camera_target: [0.45, 0.0, 0.05]
     calibration_file: /tmp/gnfactor_sim/camera_calibration.yaml
     camera_frame_id: camera_color_optical_frame
+    # Task suite: an episode built at start-up ('' = empty table); later ones via /sim/episode.
+    task: ''
+    variation: 0
+    seed: 0
+    task_state_rate: 5.0

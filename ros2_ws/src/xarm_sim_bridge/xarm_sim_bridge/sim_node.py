@@ -1,11 +1,15 @@
 """`sim`: the pybullet xArm6, seen by the graph exactly as the xArm driver and a RealSense.
 
 Publishes /joint_states and the realsense-ros camera topics, executes JointTrajectory messages
-on the arm and gripper controller topics, offers /sim/reset. Physics runs in its own thread
-(the only thread that touches pybullet); ROS callbacks only hand it requests.
+on the arm and gripper controller topics, offers /sim/reset, and runs the task suite: a JSON
+request on /sim/episode builds (task, variation, seed); the instruction goes out on
+/gnfactor/instruction, the expert's keyframes on /sim/expert_keyframes, success and task state on
+/sim/task_state. Physics runs in its own thread (the only thread that touches pybullet); ROS
+callbacks only hand it requests.
 """
 from __future__ import annotations
 
+import json
 import threading
 import time
 from pathlib import Path
@@ -17,10 +21,11 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -28,6 +33,7 @@ from .camera_model import PinholeCamera, look_at
 from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
                                         TrajectoryRejected)
 from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimConfig, SimWorld
+from .tasks import EpisodeRequest, TaskEpisode, parse_episode_request, start_episode
 
 
 def _to_time(seconds: float) -> Time:
@@ -63,6 +69,10 @@ class SimNode(Node):
         self.calibration_file = p('calibration_file', '/tmp/gnfactor_sim/camera_calibration.yaml',
                                   'where to write the camera extrinsics (voxelizer input)')
         self.frame_id = p('camera_frame_id', 'camera_color_optical_frame', 'optical frame id')
+        start_task = p('task', '', "task episode to build at start-up ('' = empty table)")
+        start_variation = p('variation', 0, 'variation of that start-up episode')
+        start_seed = p('seed', 0, 'layout seed of that start-up episode')
+        self.task_state_period = 1.0 / p('task_state_rate', 5.0, '/sim/task_state rate, Hz')
 
         self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
@@ -87,10 +97,27 @@ class SimNode(Node):
                                  lambda m: self._on_trajectory(m, self.gripper, gripper_ctrl),
                                  reliable)
         self.create_service(Trigger, '/sim/reset', self._on_reset)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.instruction_pub = self.create_publisher(String, '/gnfactor/instruction', latched)
+        self.expert_pub = self.create_publisher(String, '/sim/expert_keyframes', latched)
+        self.task_state_pub = self.create_publisher(String, '/sim/task_state', reliable)
+        self.create_subscription(String, '/sim/episode', self._on_episode, latched)
 
         self._lock = threading.Lock()
         self._pending: list = []  # (follower, msg) received since the last control tick
         self._reset_request: threading.Event | None = None
+        self._episode_request: EpisodeRequest | None = None
+        self.episode: TaskEpisode | None = None
+        self.episode_info: dict = {}
+        self._episode_count = 0
+        if start_task:
+            try:
+                self._episode_request = parse_episode_request(json.dumps(
+                    {'task': start_task, 'variation': start_variation, 'seed': start_seed}),
+                    self._next_episode_id())
+            except (KeyError, ValueError) as exc:
+                self.get_logger().error(f'parameters task/variation/seed: {exc}; no episode')
         self.sim_time = 0.0
         self._wall_start = time.monotonic()
         self.stats = {'ticks': 0, 'frames': 0, 'behind': 0}
@@ -101,6 +128,10 @@ class SimNode(Node):
             f'sim ready: {width}x{height} camera at {self.camera_rate} Hz on {ns}, '
             f'{"real time" if self.realtime else "faster than real time (/clock)"}, '
             f'calibration written to {self.calibration_file}')
+
+    def _next_episode_id(self) -> str:
+        self._episode_count += 1
+        return str(self._episode_count)
 
     def _declare(self, name: str, default, description: str):
         return self.declare_parameter(
@@ -124,6 +155,18 @@ class SimNode(Node):
         with self._lock:
             self._pending.append((follower, msg, controller))
 
+    def _on_episode(self, msg: String) -> None:
+        try:
+            request = parse_episode_request(msg.data, self._next_episode_id())
+        except (KeyError, ValueError) as exc:
+            self.get_logger().error(f'/sim/episode: {exc}; request ignored: {msg.data[:200]!r}',
+                                    throttle_duration_sec=1.0)
+            self.task_state_pub.publish(String(data=json.dumps(
+                {'error': f'/sim/episode: {exc}', 'request': msg.data[:200]})))
+            return
+        with self._lock:
+            self._episode_request = request
+
     def _on_reset(self, request, response):
         done = threading.Event()
         with self._lock:
@@ -141,6 +184,12 @@ class SimNode(Node):
         with self._lock:
             pending, self._pending = self._pending, []
             reset, self._reset_request = self._reset_request, None
+            episode, self._episode_request = self._episode_request, None
+        if episode is not None:
+            self._start_episode(episode)
+            _, q, v = self.world.joint_state()
+            self.arm.hold(q[:6])
+            self.gripper.hold(q[6:])
         if reset is not None:
             self.world.reset()
             _, q, v = self.world.joint_state()
@@ -161,6 +210,30 @@ class SimNode(Node):
             except TrajectoryRejected as exc:
                 self.get_logger().error(f'/{controller}/joint_trajectory refused: {exc}')
 
+    def _start_episode(self, request: EpisodeRequest) -> None:
+        """Physics thread: arm home, previous objects removed, the requested episode built."""
+        t0 = time.perf_counter()
+        self.episode = start_episode(self.world, request.task, request.variation, request.seed)
+        self.episode_info = {'task': request.task, 'variation': request.variation,
+                             'seed': request.seed, 'episode_id': request.episode_id,
+                             'instruction': self.episode.instruction}
+        keyframes = [k.as_dict() for k in self.episode.expert_keyframes(self.world)]
+        self.instruction_pub.publish(String(data=self.episode.instruction))
+        self.expert_pub.publish(String(data=json.dumps({**self.episode_info,
+                                                        'keyframes': keyframes})))
+        self._publish_task_state()
+        self.get_logger().info(
+            f'episode {request.episode_id}: {request.task} variation {request.variation} seed '
+            f'{request.seed} "{self.episode.instruction}" built in '
+            f'{(time.perf_counter() - t0) * 1000:.0f} ms')
+
+    def _publish_task_state(self) -> None:
+        if self.episode is None:
+            return
+        state = {**self.episode_info, 'success': bool(self.episode.success(self.world)),
+                 'sim_time': round(self.sim_time, 3), **self.episode.state(self.world)}
+        self.task_state_pub.publish(String(data=json.dumps(state)))
+
     def _loop(self) -> None:
         try:
             self._run()
@@ -172,6 +245,7 @@ class SimNode(Node):
     def _run(self) -> None:
         camera_period = 1.0 / self.camera_rate if self.camera_rate > 0 else None
         next_frame = 0.0
+        next_state = 0.0
         next_tick = time.monotonic()
         while self._running and rclpy.ok(context=self.context):
             _, q, v = self.world.joint_state()
@@ -182,6 +256,11 @@ class SimNode(Node):
             self.world.set_gripper_target(float(self.gripper.sample(now)[0][0]))
             self.world.step(self.substeps)
             self.sim_time += self.control_period
+            if self.episode is not None:
+                self.episode.update(self.world)
+                if self.sim_time >= next_state:
+                    next_state = self.sim_time + self.task_state_period
+                    self._publish_task_state()
             if self.clock_pub is not None:
                 self.clock_pub.publish(Clock(clock=_to_time(self.sim_time)))
             stamp = _to_time(self.now())

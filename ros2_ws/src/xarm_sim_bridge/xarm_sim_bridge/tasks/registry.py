@@ -1,0 +1,91 @@
+"""The task registry and episode start: (task, variation, seed) -> a reproducible scene (no ROS)."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Task, TaskEpisode
+from .open_drawer import OpenDrawer
+from .push_buttons import PushButtons
+from .slide_block import SlideBlock
+from .stack_blocks import StackBlocks
+from .turn_tap import TurnTap
+
+TASKS: dict[str, Task] = {t.name: t for t in (OpenDrawer(), TurnTap(), SlideBlock(),
+                                              PushButtons(), StackBlocks())}
+# Physics steps run after building, so objects placed at rest heights settle identically.
+SETTLE_STEPS = 40
+
+
+class UnknownTask(KeyError):
+    """A task name that is not in the registry; the message lists the known ones."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def get_task(name: str) -> Task:
+    """The registered task `name`, or UnknownTask naming the valid ones."""
+    if name not in TASKS:
+        raise UnknownTask(f'unknown task {name!r}; tasks are: {", ".join(TASKS)}')
+    return TASKS[name]
+
+
+def episode_rng(seed: int) -> np.random.Generator:
+    """The generator an episode's layout is drawn from (only the seed matters)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f'seed must be a non-negative integer, got {seed!r}')
+    return np.random.default_rng(int(seed))
+
+
+def start_episode(world, task: str, variation: int, seed: int) -> TaskEpisode:
+    """Clear the previous task's bodies, send the arm home, build (task, variation, seed).
+
+    Raises UnknownTask / ValueError (bad variation or seed) before touching the world.
+    """
+    t = get_task(task)
+    variation = t.check_variation(variation)
+    rng = episode_rng(seed)
+    world.clear_objects()
+    world.reset()
+    episode = t.build(world, variation, rng)
+    episode.seed = int(seed)
+    world.step(SETTLE_STEPS)
+    return episode
+
+
+@dataclass
+class EpisodeRequest:
+    """A validated request to start (task, variation, seed); episode_id is echoed back."""
+
+    task: str
+    variation: int
+    seed: int
+    episode_id: str
+
+
+def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
+    """Parse the JSON of an /sim/episode message, e.g. {"task": "push_buttons", "variation": 3,
+    "seed": 7, "episode_id": "optional"}; ValueError names the bad field and why.
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'not JSON ({exc.msg} at character {exc.pos})') from None
+    if not isinstance(doc, dict):
+        raise ValueError(f'expected a JSON object, got {type(doc).__name__}')
+    missing = [k for k in ('task', 'variation', 'seed') if k not in doc]
+    if missing:
+        raise ValueError(f'missing field(s) {missing}')
+    if not isinstance(doc['task'], str):
+        raise ValueError(f'field "task" must be a string, got {doc["task"]!r}')
+    task = get_task(doc['task'])
+    variation = doc['variation']
+    if isinstance(variation, bool) or not isinstance(variation, int):
+        raise ValueError(f'field "variation" must be an integer, got {variation!r}')
+    task.check_variation(variation)
+    episode_rng(doc['seed'])  # validates the seed
+    episode_id = doc.get('episode_id', default_id)
+    return EpisodeRequest(task.name, variation, int(doc['seed']), str(episode_id))
