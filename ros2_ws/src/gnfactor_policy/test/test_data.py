@@ -5,7 +5,8 @@ from scipy.spatial.transform import Rotation
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import (SampleCache, build_cache, demo_chains, downscale_view, extract_keyframes,
                                   make_sample, sample_se3_augmentation, transform_pose, transform_views)
-from synthetic import plane_view, reference_voxelize, synthetic_episode
+from gnfactor_policy.train import perception_voxelizer
+from synthetic import plane_view, synthetic_episode
 
 
 def test_keyframe_heuristic_on_synthetic_trajectories():
@@ -69,7 +70,7 @@ def _pose(p, q):
 
 def test_augmented_sample_moves_points_and_target_together():
     cfg = GNFactorConfig.from_yaml("tiny")
-    vox_fn = lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size)  # noqa: E731
+    vox_fn = perception_voxelizer(cfg)
     view = plane_view(depth=0.9)  # plane at z = 0.1 m in link_base
     p = np.array([0.7, 0.0, 0.1])  # the keyframe lies on the plane
     q = Rotation.from_euler("xyz", [170, 20, 30], degrees=True).as_quat()
@@ -107,7 +108,7 @@ def test_cache_build_resume_parallel_and_read(tmp_path):
     assert m2["samples"] == 3 * 9 and (shard / "DONE").stat().st_mtime_ns == mtime
     m3 = build_cache(eps, str(tmp_path / "p"), cfg, workers=2, progress=False)
     assert [s["samples"] for s in m3["shards"]] == [9, 9, 9]
-    vox_fn = lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size)  # noqa: E731
+    vox_fn = perception_voxelizer(cfg)
     ds = SampleCache(str(tmp_path / "c"), cfg, vox_fn)
     s = ds[1]
     assert s.voxels.shape == (10, 20, 20, 20) and s.target_rgb.shape == (1, 16, 16, 3)

@@ -6,7 +6,7 @@ import torch
 from gnfactor_policy.config import FieldConfig, GNFactorConfig
 from gnfactor_policy.field import (NeuralFeatureField, PositionalEncoding, camera_rays, field_losses, render_rays,
                                    sample_volume)
-from synthetic import look_at
+from gnfactor_perception.calibration import look_at
 
 SIGMA, R = 3.0, 0.5
 COLOUR = torch.tensor([0.2, 0.6, 0.9])

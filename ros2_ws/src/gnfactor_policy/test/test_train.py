@@ -8,8 +8,9 @@ import torch.multiprocessing as tmp_mp
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import build_cache
+from gnfactor_policy.train import perception_voxelizer
 from gnfactor_policy.train import latest_checkpoint, train
-from synthetic import reference_voxelize, synthetic_episode
+from synthetic import synthetic_episode
 
 
 def _setup(tmp_path, iterations=4):
@@ -17,7 +18,7 @@ def _setup(tmp_path, iterations=4):
     d["train"].update(iterations=iterations, checkpoint_every=2, log_every=1, image_every=2, batch_size=2)
     cfg = GNFactorConfig.from_dict(d)
     build_cache([synthetic_episode(seed=0)], str(tmp_path / "cache"), cfg, progress=False)
-    return cfg, (lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size))
+    return cfg, perception_voxelizer(cfg)
 
 
 def test_training_writes_checkpoints_images_scalars_and_resumes(tmp_path, caplog):
@@ -42,7 +43,7 @@ def _ddp_worker(rank, world, port, cache, out, cfg_dict):
                       MASTER_PORT=str(port))
     torch.set_num_threads(1)
     cfg = GNFactorConfig.from_dict(cfg_dict)
-    train(cfg, cache, out, lambda vs: reference_voxelize(vs, cfg.model.scene_bounds, cfg.model.grid_size),
+    train(cfg, cache, out, perception_voxelizer(cfg),
           iterations=2, device="cpu", progress=False)
     torch.distributed.destroy_process_group()
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+# One look_at for the sim and perception's test scenes (re-exported here for the sim's users).
+from gnfactor_perception.calibration import look_at  # noqa: F401
 
 # Optical frame (x right, y down, z forward) -> OpenGL camera frame (x right, y up, z back).
 _OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -74,27 +75,3 @@ class PinholeCamera:
         p = np.linalg.inv(self.T_base_optical) @ np.append(np.asarray(point_base, float), 1.0)
         uvw = self.K @ p[:3]
         return uvw[:2] / uvw[2]
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])
-            ) -> np.ndarray:
-    """T_base_optical for a camera at `eye` looking at `target` (m, link_base), image up ~ `up`."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        raise ValueError('camera looks along its up vector: choose another up')
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
-
-
-def pose_to_matrix(translation, rotation_xyzw) -> np.ndarray:
-    """4x4 transform from a translation (m) and a quaternion xyzw."""
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(rotation_xyzw).as_matrix()
-    T[:3, 3] = translation
-    return T

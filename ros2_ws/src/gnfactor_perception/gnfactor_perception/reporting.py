@@ -1,0 +1,104 @@
+"""Log throttling and the voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Hashable
+
+# DiagnosticStatus levels (diagnostic_msgs/DiagnosticStatus).
+OK, WARN, ERROR = 0, 1, 2
+
+
+class LogThrottle:
+    """At most one log line per key per `period` seconds; counts what it held back.
+
+    The key is (topic, problem), so a new kind of problem is always reported at once while a
+    stream of the same bad frames prints one line per period.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = float(period)
+        self._last: dict[Hashable, float] = {}
+        self._held: Counter = Counter()
+
+    def check(self, key: Hashable, now: float) -> int | None:
+        """None to stay silent, else how many messages of this key were held back since."""
+        last = self._last.get(key)
+        if last is not None and now - last < self.period:
+            self._held[key] += 1
+            return None
+        self._last[key] = now
+        return self._held.pop(key, 0)
+
+
+@dataclass
+class VoxelizerStats:
+    """Frames in, out and dropped (with why), processing time: what /diagnostics reports."""
+
+    frames_in: Counter = field(default_factory=Counter)      # per input topic
+    dropped: Counter = field(default_factory=Counter)        # per reason
+    frames_out: int = 0
+    last_cells: int = 0
+    last_error: str = ''
+    _times: list = field(default_factory=list)
+    _period_in: int = 0
+    _period_out: int = 0
+    _period_bad: int = 0
+    total_processing: float = 0.0
+    max_processing: float = 0.0
+
+    def received(self, topic: str) -> None:
+        """One message arrived on `topic`."""
+        self.frames_in[topic] += 1
+        self._period_in += 1
+
+    def drop(self, reason: str, count: int = 1, error: str = '') -> None:
+        """`count` frames were not published because of `reason` (a short key)."""
+        if count > 0:
+            self.dropped[reason] += count
+            if reason.startswith('bad_'):
+                self._period_bad += count
+        if error:
+            self.last_error = error
+
+    def published(self, seconds: float, cells: int) -> None:
+        """A cloud of `cells` occupied cells went out after `seconds` of processing."""
+        self.frames_out += 1
+        self._period_out += 1
+        self.last_cells = cells
+        self._times.append(seconds)
+        self.total_processing += seconds
+        self.max_processing = max(self.max_processing, seconds)
+
+    def report(self, extra: dict[str, str]) -> tuple[int, str, list[tuple[str, str]]]:
+        """(level, message, key-values) for one DiagnosticStatus; starts a new period.
+
+        WARN when frames came in but no cloud has gone out during the period, or frames were
+        dropped for bad input (reasons starting with 'bad_'); `extra` (bounds, grid size, ...)
+        is appended as given.
+        """
+        times = self._times
+        if self._period_out:
+            mean = 1e3 * sum(times) / len(times)
+            level, message = OK, f'{self._period_out} clouds, {mean:.1f} ms each'
+        elif self._period_in:
+            level, message = WARN, 'frames arrive but no cloud is published'
+        else:
+            level, message = OK, 'waiting for camera frames'
+        if self._period_bad:
+            level = WARN
+            message += f'; {self._period_bad} bad frames, last error: {self.last_error}'
+        values = [(f'frames_in {topic}', str(n)) for topic, n in sorted(self.frames_in.items())]
+        values += [('frames_out', str(self.frames_out))]
+        values += [(f'dropped {reason}', str(n)) for reason, n in sorted(self.dropped.items())]
+        values += [('dropped total', str(sum(self.dropped.values()))),
+                   ('processing_ms last period mean',
+                    f'{1e3 * sum(times) / len(times):.3f}' if times else 'n/a'),
+                   ('processing_ms last period max', f'{1e3 * max(times):.3f}' if times else 'n/a'),
+                   ('processing_ms max', f'{1e3 * self.max_processing:.3f}'),
+                   ('occupied_cells last', str(self.last_cells)),
+                   ('last_error', self.last_error or 'none')]
+        values += list(extra.items())
+        self._times = []
+        self._period_in = self._period_out = self._period_bad = 0
+        return level, message, values
