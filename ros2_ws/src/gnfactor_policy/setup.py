@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'train = gnfactor_policy.train:main',
             'inspect = gnfactor_policy.inspect_model:main',
+            'act = gnfactor_policy.act_node:main',
         ],
     },
 )

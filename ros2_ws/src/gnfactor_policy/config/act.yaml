@@ -1,0 +1,22 @@
+# gnfactor_policy act (ros2 run gnfactor_policy act --ros-args --params-file ... -p checkpoint:=DIR)
+/**:
+  ros__parameters:
+    # REQUIRED: a checkpoint directory (model.safetensors, config.yaml, manifest.json); no default
+    # on purpose, pass it per deployment: -p checkpoint:=/path/to/checkpoint
+    checkpoint: ''
+    # Must equal the voxelizer's parameters AND the checkpoint's (start-up refuses a mismatch).
+    scene_bounds: [0.2, -0.5, 0.0, 1.2, 0.5, 1.0]
+    grid_size: 100
+    device: cpu            # cpu, cuda, cuda:N
+    precision: bf16        # fp32, bf16 (autocast; fast on AMX CPUs and GPUs), fp16 (CUDA only)
+    num_threads: 0         # torch CPU threads (0 = torch default)
+    keyframe_budget: 25    # keyframes per episode (= the checkpoint's data.episode_length)
+    top_k: 20              # translation cells drawn on /gnfactor/policy/markers
+    max_joint_state_age: 0.5
+    status_timeout: 60.0
+    wait_warning: 2.0
+    voxel_topic: /gnfactor/voxels
+    warmup: true
+    diagnostics_period: 1.0
+    log_throttle: 5.0
+    debug_inference_delay: 0.0   # TEST ONLY: leave 0

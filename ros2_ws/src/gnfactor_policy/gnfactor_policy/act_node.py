@@ -1,0 +1,407 @@
+"""`act`: the GNFactor policy node. Voxel clouds + instruction + gripper state -> keyframes.
+
+Thin node: parameters, QoS, message conversion, one worker thread for inference. The model
+work is `policy_runner.PolicyRunner`, the keyframe loop `policy_runner.EpisodeLoop`
+(docs/interfaces.md, "Policy node (`act`)").
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from typing import Any
+
+import rclpy
+from action_msgs.msg import GoalStatus
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import Bool, ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from gnfactor_perception.reporting import ERROR, OK, WARN, LogThrottle
+
+from .policy_runner import (EpisodeEvent, EpisodeLoop, Job, Phase, PolicyRunner, Prediction, axes_segments,
+                            in_scene, probability_colours, voxelizer_mismatch)
+
+FRAME_ID = 'link_base'
+GRIPPER_JOINT = 'drive_joint'
+
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    'checkpoint': ('', 'REQUIRED: checkpoint directory (model.safetensors, config.yaml, manifest.json)'),
+    'scene_bounds': ([0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
+                     "the voxelizer's [xmin, ymin, zmin, xmax, ymax, zmax] (m, link_base); must be "
+                     "the checkpoint's"),
+    'grid_size': (100, "the voxelizer's cells per axis; must be the checkpoint's"),
+    'device': ('cpu', "torch device: 'cpu', 'cuda' or 'cuda:N'"),
+    'precision': ('fp32', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
+    'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
+    'keyframe_budget': (25, 'keyframes per episode before it ends with reason budget'),
+    'top_k': (20, 'translation cells shown on /gnfactor/policy/markers'),
+    'max_joint_state_age': (0.5, 'newest /joint_states must be younger than this to act (s)'),
+    'status_timeout': (60.0, 'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)'),
+    'wait_warning': (2.0, 'log that the node is waiting for input after this long (s)'),
+    'voxel_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 from the voxelizer'),
+    'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
+    'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
+    'log_throttle': (5.0, 'seconds between repeated log lines of one problem'),
+    'debug_inference_delay': (0.0, 'TEST ONLY: extra seconds added to every inference (to test '
+                              'estop during inference); leave 0'),
+}
+
+
+class StartupError(Exception):
+    """A parameter or checkpoint that makes the node unable to run."""
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class ActNode(Node):
+    """Runs the keyframe loop; inference on a worker thread so callbacks (estop) stay live."""
+
+    def __init__(self) -> None:
+        super().__init__('act')
+        try:
+            self._configure()
+        except StartupError:
+            self.destroy_node()
+            raise
+
+    def _param(self, name: str) -> Any:
+        default, description = PARAMETERS[name]
+        return self.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                                         read_only=True)).value
+
+    def _configure(self) -> None:
+        p = {name: self._param(name) for name in PARAMETERS}
+        for name, ok in (('keyframe_budget', p['keyframe_budget'] >= 1), ('top_k', p['top_k'] >= 1),
+                         ('max_joint_state_age', p['max_joint_state_age'] > 0),
+                         ('status_timeout', p['status_timeout'] > 0),
+                         ('diagnostics_period', p['diagnostics_period'] > 0),
+                         ('num_threads', p['num_threads'] >= 0),
+                         ('debug_inference_delay', p['debug_inference_delay'] >= 0)):
+            if not ok:
+                raise StartupError(f'parameter {name} = {p[name]} is out of range')
+        if p['num_threads']:
+            import torch
+            torch.set_num_threads(int(p['num_threads']))
+        try:
+            self.runner = PolicyRunner.from_checkpoint(
+                p['checkpoint'], list(p['scene_bounds']), int(p['grid_size']), p['device'], p['precision'],
+                int(p['top_k']))
+        except (FileNotFoundError, ValueError, ImportError) as exc:
+            raise StartupError(str(exc)) from None
+        self.params = p
+        self.loop = EpisodeLoop(int(p['keyframe_budget']), int(p['max_joint_state_age'] * 1e9),
+                                int(p['status_timeout'] * 1e9))
+        self.lock = threading.Condition()
+        self.throttle = LogThrottle(p['log_throttle'])
+        self.voxelizer_error: str | None = None
+        self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'inference_ms': [],
+                      'latency_ms': [], 'observation_age_ms': None, 'last_error': ''}
+        self.wait_since: float | None = None
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pose_pub = self.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
+        self.gripper_pub = self.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
+        self.marker_pub = self.create_publisher(MarkerArray, '/gnfactor/policy/markers', reliable)
+        self.episode_pub = self.create_publisher(String, '/gnfactor/policy/episode', reliable)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(String, '/gnfactor/instruction', self._on_instruction, latched)
+        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self.create_subscription(PointCloud2, p['voxel_topic'], self._on_cloud,
+                                 QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
+        self.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status, reliable)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self.create_timer(0.1, self._tick)
+
+        if p['warmup']:
+            self.get_logger().info(f'warm-up forward took {self.runner.warm_up():.2f} s')
+        self._running = True
+        self.worker = threading.Thread(target=self._work, name='act-inference', daemon=True)
+        self.worker.start()
+        cfg = self.runner.cfg
+        self.get_logger().info(
+            f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}), grid '
+            f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, budget {p["keyframe_budget"]} '
+            f'keyframes, language {self.runner.encoder.name}')
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _log_throttled(self, key: str, text: str, level: str = 'warn') -> None:
+        held = self.throttle.check(key, time.monotonic())
+        if held is not None:
+            more = f' ({held} more since the last report)' if held else ''
+            # rclpy fixes one severity per call site: one call per level.
+            if level == 'error':
+                self.get_logger().error(text + more)
+            else:
+                self.get_logger().warn(text + more)
+
+    def _emit(self, events) -> None:
+        for ev in events:
+            text = json.dumps(ev.data)
+            self.episode_pub.publish(String(data=text))
+            self.get_logger().info(f'episode: {text}')
+
+    # -- callbacks ----------------------------------------------------------------------------
+    def _on_instruction(self, msg: String) -> None:
+        with self.lock:
+            events = self.loop.start(msg.data.strip(), self._now_ns())
+            self.wait_since = time.monotonic()
+            self.lock.notify_all()
+        self._emit(events)
+
+    def _on_estop(self, msg: Bool) -> None:
+        with self.lock:
+            was_inferring = self.loop.phase is Phase.INFERRING
+            events = self.loop.set_estop(msg.data, self._now_ns())
+            self.lock.notify_all()
+        if msg.data:
+            self.get_logger().warn('estop: episode ended' + (', the inference in flight will be dropped'
+                                                             if was_inferring else ''))
+        self._emit(events)
+
+    def _on_joints(self, msg: JointState) -> None:
+        if GRIPPER_JOINT not in msg.name:
+            self._log_throttled('joints', f'/joint_states: no {GRIPPER_JOINT} in name {list(msg.name)}')
+            return
+        i = list(msg.name).index(GRIPPER_JOINT)
+        if i >= len(msg.position):
+            self._log_throttled('joints', f'/joint_states: position has no value for {GRIPPER_JOINT}')
+            return
+        with self.lock:
+            self.loop.on_joint_state(msg.position[i], self._now_ns())
+            self.lock.notify_all()
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        self.stats['clouds_in'] += 1
+        with self.lock:
+            if not self.loop.wants_observation():
+                return
+            mismatch = self.voxelizer_error
+        topic = self.params['voxel_topic']
+        if mismatch:
+            self.stats['clouds_refused'] += 1
+            self._log_throttled('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
+            return
+        try:
+            sparse = self.runner.decode_cloud(msg)
+        except ValueError as exc:
+            self.stats['clouds_refused'] += 1
+            self.stats['last_error'] = f'{topic}: {exc}'
+            self._log_throttled('cloud', f'{topic}: cloud refused: {exc}', 'error')
+            return
+        with self.lock:
+            self.loop.on_observation(sparse, _stamp_ns(msg.header.stamp))
+            self.lock.notify_all()
+
+    def _on_status(self, msg: GoalStatus) -> None:
+        with self.lock:
+            events = self.loop.on_status((msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), msg.status,
+                                         self._now_ns())
+            if not events and self.loop.phase is Phase.WAIT_OBSERVATION:
+                self.wait_since = time.monotonic()
+            self.lock.notify_all()
+        self._emit(events)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if not status.name.startswith('voxelizer'):
+                continue
+            error = voxelizer_mismatch({kv.key: kv.value for kv in status.values}, self.runner.spec)
+            if error and error != self.voxelizer_error:
+                self.get_logger().error(f'/diagnostics "{status.name}": {error}; refusing its clouds')
+            elif not error and self.voxelizer_error:
+                self.get_logger().info(f'/diagnostics "{status.name}": bounds and grid match again')
+            self.voxelizer_error = error
+
+    def _tick(self) -> None:
+        """Status timeouts, and saying what the loop waits for when it waits long."""
+        with self.lock:
+            now = self._now_ns()
+            events = self.loop.check_timeouts(now)
+            waiting = self.loop.waiting_for(now) if self.loop.wants_observation() else None
+            since = self.wait_since
+        self._emit(events)
+        if waiting and since is not None and time.monotonic() - since > self.params['wait_warning']:
+            self._log_throttled('waiting', f'keyframe {self.loop.keyframe_index}: waiting for {waiting}')
+
+    # -- inference worker -------------------------------------------------------------------
+    def _work(self) -> None:
+        encoded = set()
+        while self._running:
+            with self.lock:
+                job = self.loop.take_job(self._now_ns())
+                instruction = self.loop.instruction if self.loop.active else ''
+                if job is None and (not instruction or instruction in encoded):
+                    self.lock.wait(0.1)
+                    continue
+            if job is None:  # encode the new instruction before its first observation arrives
+                self.runner.instruction_features(instruction)
+                encoded.add(instruction)
+                continue
+            self._infer(job)
+
+    def _infer(self, job: Job) -> None:
+        start_ns = self._now_ns()
+        self.stats['observation_age_ms'] = (start_ns - job.cloud_stamp_ns) * 1e-6
+        try:
+            pred = self.runner.predict(job.observation, job.instruction, job.drive_joint, job.keyframe_index)
+            error = None if in_scene(pred.keyframe.position, self.runner.spec) else \
+                f'predicted position {pred.keyframe.position.tolist()} is outside the scene bounds'
+        except Exception as exc:  # noqa: BLE001 - a failing forward ends the episode, not the node
+            pred, error = None, f'inference failed: {exc!r}'
+        delay = self.params['debug_inference_delay']
+        if delay:
+            time.sleep(delay)
+        with self.lock:
+            if error is not None:
+                events = self.loop.failed(job, error, self._now_ns())
+                self.stats['last_error'] = error
+                self.get_logger().error(f'keyframe {job.keyframe_index}: {error}; nothing published')
+            else:
+                stamp = self.get_clock().now().to_msg()
+                # The cancellation check and the publish happen under the lock the estop
+                # callback takes: after an estop has been handled, nothing is published.
+                if self.loop.issued(job, (stamp.sec, stamp.nanosec), _stamp_ns(stamp)):
+                    self._publish_keyframe(pred, stamp)
+                    latency = (_stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
+                    self._record(pred.timings_ms['total'], latency)
+                    events = [EpisodeEvent(_keyframe_event(job, pred, stamp, latency))]
+                else:
+                    self.stats['dropped_results'] += 1
+                    self.get_logger().warn(f'keyframe {job.keyframe_index}: episode {job.episode} ended '
+                                           'during inference; result dropped, nothing published')
+                    events = []
+            self.wait_since = time.monotonic()
+        self._emit(events)
+
+    def _record(self, inference_ms: float, latency_ms: float) -> None:
+        for key, value in (('inference_ms', inference_ms), ('latency_ms', latency_ms)):
+            self.stats[key] = (self.stats[key] + [value])[-100:]
+
+    def _publish_keyframe(self, pred: Prediction, stamp) -> None:
+        kf = pred.keyframe
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, FRAME_ID
+        pos, q = pose.pose.position, pose.pose.orientation
+        pos.x, pos.y, pos.z = (float(v) for v in kf.position)
+        q.x, q.y, q.z, q.w = (float(v) for v in kf.quaternion)
+        gripper = JointState(name=['gripper_open', 'ignore_collisions'],
+                             position=[float(kf.gripper_open), float(kf.ignore_collisions)])
+        gripper.header.stamp = stamp
+        self.gripper_pub.publish(gripper)
+        self.pose_pub.publish(pose)
+        self.marker_pub.publish(self._markers(pred, stamp))
+
+    def _markers(self, pred: Prediction, stamp) -> MarkerArray:
+        kf = pred.keyframe
+        markers = []
+        colours = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        for axis, (segment, rgb) in enumerate(zip(axes_segments(kf.position, kf.quaternion), colours)):
+            m = Marker(ns='policy_keyframe', id=axis, type=Marker.ARROW, action=Marker.ADD)
+            m.header.stamp, m.header.frame_id = stamp, FRAME_ID
+            m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in segment]
+            m.scale.x, m.scale.y, m.scale.z = 0.008, 0.016, 0.02  # shaft, head diameters, head length
+            m.color = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0)
+            m.pose.orientation.w = 1.0
+            m.lifetime = Duration(sec=0)
+            markers.append(m)
+        cells = Marker(ns='policy_translation', id=0, type=Marker.CUBE_LIST, action=Marker.ADD)
+        cells.header.stamp, cells.header.frame_id = stamp, FRAME_ID
+        res = self.runner.spec.resolution
+        cells.scale.x, cells.scale.y, cells.scale.z = (float(v) for v in res)
+        cells.pose.orientation.w = 1.0
+        cells.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pred.top_positions]
+        cells.colors = [ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
+                        for c in probability_colours(pred.top_probabilities)]
+        markers.append(cells)
+        return MarkerArray(markers=markers)
+
+    def _publish_diagnostics(self) -> None:
+        with self.lock:
+            loop = self.loop
+            state = {'state': loop.phase.value, 'episode': str(loop.episode),
+                     'keyframe_index': str(loop.keyframe_index), 'keyframes issued': str(loop.issued_total),
+                     'estop': str(loop.estop).lower(), 'instruction': loop.instruction if loop.active else ''}
+        s = self.stats
+        inf, lat = s['inference_ms'], s['latency_ms']
+        values = dict(state)
+        values.update({
+            'inference_ms last': f'{inf[-1]:.1f}' if inf else '',
+            'inference_ms max': f'{max(inf):.1f}' if inf else '',
+            'latency_ms last': f'{lat[-1]:.1f}' if lat else '',
+            'observation_age_ms': '' if s['observation_age_ms'] is None else f'{s["observation_age_ms"]:.1f}',
+            'clouds_in': str(s['clouds_in']), 'clouds_refused': str(s['clouds_refused']),
+            'dropped_results': str(s['dropped_results']), 'last_error': s['last_error'],
+            'checkpoint': self.params['checkpoint'], 'config': self.runner.cfg.name,
+            'device': self.params['device'], 'precision': self.params['precision'],
+            'scene_bounds': str(list(self.runner.spec.bounds)), 'grid_size': str(self.runner.spec.grid_size),
+            'instructions_cached': str(len(self.runner.encoder)),
+        })
+        level, message = OK, state['state']
+        if self.voxelizer_error:
+            level, message = ERROR, self.voxelizer_error
+        elif s['clouds_refused']:
+            level, message = WARN, f'{state["state"]}; {s["clouds_refused"]} clouds refused'
+        status = DiagnosticStatus(level=bytes([level]), name='policy: act', message=message,
+                                  hardware_id=self.params['device'],
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def shutdown(self) -> None:
+        """Stop the worker (it finishes the forward in flight, if any)."""
+        self._running = False
+        with self.lock:
+            self.lock.notify_all()
+        self.worker.join(timeout=5.0)
+
+
+def _keyframe_event(job: Job, pred: Prediction, stamp, latency_ms: float) -> dict:
+    kf = pred.keyframe
+    return {'event': 'keyframe', 'episode': job.episode, 'index': job.keyframe_index,
+            'stamp': [stamp.sec, stamp.nanosec], 'position': [round(float(v), 5) for v in kf.position],
+            'quaternion': [round(float(v), 6) for v in kf.quaternion], 'gripper_open': bool(kf.gripper_open),
+            'ignore_collisions': bool(kf.ignore_collisions), 'latency_ms': round(latency_ms, 2),
+            'inference_ms': round(pred.timings_ms['total'], 2)}
+
+
+def main(args: list[str] | None = None) -> int:
+    """`ros2 run gnfactor_policy act --ros-args -p checkpoint:=DIR`; exits 1 when it cannot start."""
+    rclpy.init(args=args)
+    try:
+        node = ActNode()
+    except StartupError as exc:
+        rclpy.logging.get_logger('act').fatal(f'cannot start: {exc}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
