@@ -32,6 +32,8 @@ for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
 
 CASES = {  # name: (config, precision, naive baseline too, repeats cap)
     'tiny': ('tiny', 'fp32', True, None),
+    'sim50_bf16': ('sim50', 'bf16', True, None),   # the shipped config
+    'sim50_fp32': ('sim50', 'fp32', False, None),
     'small_bf16': ('small', 'bf16', True, None),
     'small_fp32': ('small', 'fp32', False, None),
     'full_bf16': ('full', 'bf16', False, 1),

@@ -25,6 +25,8 @@ setup(
         'console_scripts': [
             'demo = gnfactor_bringup.demo:main',
             'tasks = gnfactor_bringup.tasks_command:main',
+            'collect = gnfactor_bringup.collect_command:main',
+            'evaluate = gnfactor_bringup.evaluate_command:main',
         ],
     },
 )

@@ -288,7 +288,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description="Train GNFactor from a sample cache (see docs/model.md).")
     ap.add_argument("--config", required=True, help="YAML file or bundled name (tiny, full)")
-    ap.add_argument("--data", required=True, help="sample cache directory (gnfactor_policy.data.build_cache)")
+    ap.add_argument("--data", required=True, help="sample cache directory (gnfactor_policy.data.build_cache), "
+                    "or recorded episodes (a collect index.json, its directory or a folder of bags): "
+                    "their cache is built (resumably) in OUT/sample_cache first")
+    ap.add_argument("--cache-workers", type=int, default=2, help="processes building a cache from bags")
     ap.add_argument("--out", required=True, help="output directory (checkpoints, tb, images)")
     ap.add_argument("--iterations", type=int, default=None, help="override train.iterations")
     ap.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: cuda if available)")
@@ -299,7 +302,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = GNFactorConfig.from_yaml(args.config)
-    result = train(cfg, args.data, args.out, perception_voxelizer(cfg), iterations=args.iterations,
+    from .episode_dataset import prepare_training_data
+    data = prepare_training_data(args.data, args.out, cfg, workers=args.cache_workers,
+                                 rank=int(os.environ.get("RANK", "0")))
+    result = train(cfg, data, args.out, perception_voxelizer(cfg), iterations=args.iterations,
                    device=args.device, resume=not args.no_resume)
     if int(os.environ.get("RANK", "0")) == 0:
         print(json.dumps({"final_losses": result}))

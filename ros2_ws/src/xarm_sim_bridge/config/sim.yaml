@@ -20,3 +20,11 @@
     variation: 0
     seed: 0
     task_state_rate: 5.0
+    # Neural-field targets: N extra RGB-D views on a ring, rendered at each keyframe mark
+    # (/gnfactor/episode/event) and on /sim/nerf_views/request; 0 = off.
+    nerf_views: 0
+    nerf_image_size: [128, 128]
+    nerf_focal_length: 110.0
+    nerf_centre: [0.45, 0.0, 0.1]
+    nerf_radius: 0.7
+    nerf_height: 0.5

@@ -4,8 +4,11 @@ Publishes /joint_states and the realsense-ros camera topics, executes JointTraje
 on the arm and gripper controller topics, offers /sim/reset, and runs the task suite: a JSON
 request on /sim/episode builds (task, variation, seed); the instruction goes out on
 /gnfactor/instruction, the expert's keyframes on /sim/expert_keyframes, success and task state on
-/sim/task_state. Physics runs in its own thread (the only thread that touches pybullet); ROS
-callbacks only hand it requests.
+/sim/task_state. With `nerf_views` > 0 it renders that many extra RGB-D views on a ring
+around the workspace at each keyframe mark on /gnfactor/episode/event (or a request on
+/sim/nerf_views/request) and publishes them on /sim/nerf_views/* (the neural-field targets).
+Physics runs in its own thread (the only thread that touches pybullet); ROS callbacks only hand
+it requests.
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .camera_model import PinholeCamera, look_at
+from .nerf_views import ring_cameras
 from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
                                         TrajectoryRejected)
 from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimConfig, SimWorld
@@ -73,8 +77,17 @@ class SimNode(Node):
         start_variation = p('variation', 0, 'variation of that start-up episode')
         start_seed = p('seed', 0, 'layout seed of that start-up episode')
         self.task_state_period = 1.0 / p('task_state_rate', 5.0, '/sim/task_state rate, Hz')
+        nerf_count = p('nerf_views', 0, 'extra RGB-D views rendered on a ring at each keyframe '
+                       'mark (neural-field targets; 0 = off)')
+        nerf_size = p('nerf_image_size', [128, 128], 'width, height of the ring views, px')
+        nerf_focal = p('nerf_focal_length', 110.0, 'fx = fy of the ring views, px')
+        nerf_centre = p('nerf_centre', [0.45, 0.0, 0.1], 'point the ring views look at, m')
+        nerf_radius = p('nerf_radius', 0.7, 'ring radius about nerf_centre (horizontal), m')
+        nerf_height = p('nerf_height', 0.5, 'height of the ring cameras above the table, m')
 
         self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
+        self.nerf_cameras = ring_cameras(int(nerf_count), int(nerf_size[0]), int(nerf_size[1]),
+                                         nerf_focal, nerf_centre, nerf_radius, nerf_height)
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
         self.substeps = max(1, int(round(self.control_period / physics_dt)))
         names, q, _ = self.world.joint_state()
@@ -103,6 +116,19 @@ class SimNode(Node):
         self.expert_pub = self.create_publisher(String, '/sim/expert_keyframes', latched)
         self.task_state_pub = self.create_publisher(String, '/sim/task_state', reliable)
         self.create_subscription(String, '/sim/episode', self._on_episode, latched)
+        self._nerf_requests = 0
+        if self.nerf_cameras:
+            # A whole ring goes out in one burst: keep every view of it queued for a reliable
+            # reader (a shorter history would overwrite views before they are acknowledged).
+            nerf_qos = QoSProfile(depth=max(10, 2 * len(self.nerf_cameras)),
+                                  reliability=ReliabilityPolicy.RELIABLE)
+            self.nerf_pubs = tuple(self.create_publisher(cls, f'/sim/nerf_views/{name}', nerf_qos)
+                                   for cls, name in ((Image, 'color'), (Image, 'depth'),
+                                                     (CameraInfo, 'camera_info'),
+                                                     (PoseStamped, 'pose')))
+            self.create_subscription(String, '/gnfactor/episode/event', self._on_event, reliable)
+            self.create_subscription(String, '/sim/nerf_views/request',
+                                     lambda m: self._request_nerf_views(), reliable)
 
         self._lock = threading.Lock()
         self._pending: list = []  # (follower, msg) received since the last control tick
@@ -167,6 +193,20 @@ class SimNode(Node):
         with self._lock:
             self._episode_request = request
 
+    def _on_event(self, msg: String) -> None:
+        try:
+            event = json.loads(msg.data)
+        except json.JSONDecodeError:
+            self.get_logger().warn('/gnfactor/episode/event: not JSON; no NeRF views rendered',
+                                   throttle_duration_sec=5.0)
+            return
+        if isinstance(event, dict) and event.get('event') == 'keyframe':
+            self._request_nerf_views()
+
+    def _request_nerf_views(self) -> None:
+        with self._lock:
+            self._nerf_requests += 1
+
     def _on_reset(self, request, response):
         done = threading.Event()
         with self._lock:
@@ -185,6 +225,7 @@ class SimNode(Node):
             pending, self._pending = self._pending, []
             reset, self._reset_request = self._reset_request, None
             episode, self._episode_request = self._episode_request, None
+            nerf, self._nerf_requests = self._nerf_requests, 0
         if episode is not None:
             self._start_episode(episode)
             _, q, v = self.world.joint_state()
@@ -196,6 +237,9 @@ class SimNode(Node):
             self.arm.hold(q[:6])
             self.gripper.hold(q[6:])
             reset.set()
+        if nerf:
+            # Rendered here, between physics steps: every view shows the same instant.
+            self._publish_nerf_views(_to_time(self.now()))
         for follower, msg, controller in pending:
             current = q[:6] if follower is self.arm else q[6:]
             current_v = v[:6] if follower is self.arm else v[6:]
@@ -292,12 +336,13 @@ class SimNode(Node):
         pose.pose.orientation.z, pose.pose.orientation.w = qz, qw
         self.tcp_pub.publish(pose)
 
-    def _publish_camera(self, stamp: Time) -> None:
-        rgb, depth_m = self.world.render(self.camera)
+    def _render_messages(self, cam: PinholeCamera, stamp: Time, frame_id: str
+                         ) -> tuple[Image, Image, CameraInfo]:
+        """Render `cam`: rgb8 colour, 16UC1 depth (mm, 0 = none) and its CameraInfo."""
+        rgb, depth_m = self.world.render(cam)
         depth_mm = np.round(depth_m * 1000.0).clip(0, 65535).astype(np.uint16)
-        cam = self.camera
         color = Image(height=cam.height, width=cam.width, encoding='rgb8', step=cam.width * 3)
-        color.header.stamp, color.header.frame_id = stamp, self.frame_id
+        color.header.stamp, color.header.frame_id = stamp, frame_id
         color.data = rgb.tobytes()
         depth = Image(height=cam.height, width=cam.width, encoding='16UC1', step=cam.width * 2)
         depth.header = color.header
@@ -308,10 +353,32 @@ class SimNode(Node):
         info.k = cam.K.reshape(-1).tolist()
         info.r = np.eye(3).reshape(-1).tolist()
         info.p = np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1).tolist()
+        return color, depth, info
+
+    def _publish_camera(self, stamp: Time) -> None:
+        color, depth, info = self._render_messages(self.camera, stamp, self.frame_id)
         self.color_pub.publish(color)
         self.depth_pub.publish(depth)
         self.info_pub.publish(info)
         self.stats['frames'] += 1
+
+    def _publish_nerf_views(self, stamp: Time) -> None:
+        """Physics thread: the ring views, one stamp; view k has frame_id nerf_view_<k>."""
+        color_pub, depth_pub, info_pub, pose_pub = self.nerf_pubs
+        for k, cam in enumerate(self.nerf_cameras):
+            color, depth, info = self._render_messages(cam, stamp, f'nerf_view_{k}')
+            pose = PoseStamped()
+            pose.header.stamp, pose.header.frame_id = stamp, 'link_base'
+            T = cam.T_base_optical
+            p, o = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = T[:3, 3].tolist()
+            o.x, o.y, o.z, o.w = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+            # The pose first: a reader that has a view's image always has its pose already.
+            pose_pub.publish(pose)
+            info_pub.publish(info)
+            depth_pub.publish(depth)
+            color_pub.publish(color)
+        self.stats['nerf_sets'] = self.stats.get('nerf_sets', 0) + 1
 
     def shutdown(self) -> None:
         """Stop the physics thread and the pybullet client."""

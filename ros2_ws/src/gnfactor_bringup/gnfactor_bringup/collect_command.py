@@ -1,0 +1,599 @@
+"""`ros2 run gnfactor_bringup collect --task T --episodes N --out DIR`: expert demonstrations.
+
+Starts, per worker process, one long-lived graph on its own ROS_DOMAIN_ID: `sim` (faster than
+real time, publishing /clock; 128x128 camera; optional NeRF ring views), `trajectory` and
+`record` (both on sim time). Each episode: the sim builds (task, variation, seed), the recorder
+gets the episode metadata and starts a bag, the scripted expert runs its keyframes (a mark per
+reached keyframe; the sim renders the ring views there), the success flag goes into the
+metadata and the bag is closed. Failed expert episodes are discarded (they are no
+demonstrations) and only counted. DIR gets one bag per successful episode and `index.json`,
+rewritten atomically after every episode with `"complete": false` until the run has finished.
+Seeds are `--seed + episode index`; variations cycle through `--variations`.
+
+A bad task, variation or output path prints an error and exits 2 before anything is written.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import queue
+import shutil
+import sys
+import threading
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+from .expert_agent import ExpertAgent
+from .process_graph import NodeProcess, ProcessGraph, share_path
+
+INDEX_NAME = 'index.json'
+INDEX_FORMAT = 'gnfactor-episodes/1'
+NERF_TOPICS = {'/sim/nerf_views/color': 'sensor_msgs/msg/Image',
+               '/sim/nerf_views/depth': 'sensor_msgs/msg/Image',
+               '/sim/nerf_views/camera_info': 'sensor_msgs/msg/CameraInfo',
+               '/sim/nerf_views/pose': 'geometry_msgs/msg/PoseStamped'}
+CAMERA_COLOR = '/camera/camera/color/image_raw'
+
+
+class UsageError(ValueError):
+    """A bad command-line value (task, variation, output path); the command exits 2."""
+
+
+# ------------------------------------------------------------------------------ validation
+def resolve_variations(task: str, variations: Sequence[int] | None) -> list[int]:
+    """The variations to run of `task` (all of them when None); UsageError on a bad one."""
+    from xarm_sim_bridge.tasks import UnknownTask, get_task
+
+    try:
+        t = get_task(task)
+    except UnknownTask as exc:
+        raise UsageError(str(exc)) from None
+    if not variations:
+        return list(range(t.variation_count()))
+    out = []
+    for v in variations:
+        try:
+            out.append(t.check_variation(v))
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    return list(dict.fromkeys(out))
+
+
+def check_output_dir(path: str | os.PathLike, what: str = '--out') -> Path:
+    """An output directory that is absent or empty and can be created/written; else UsageError.
+
+    Nothing is created here (the command writes only after every argument is valid).
+    """
+    out = Path(path).expanduser().absolute()
+    if out.exists():
+        if not out.is_dir():
+            raise UsageError(f'{what} {out} exists and is not a directory')
+        if any(out.iterdir()):
+            raise UsageError(f'{what} {out} exists and is not empty (refusing to mix runs)')
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise UsageError(f'{what} {out} is not writable')
+        return out
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f'{what} {out}: cannot create it ({parent} is not a writable directory)')
+    return out
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run: its position in the run, (task, variation, seed) and a label."""
+
+    index: int
+    task: str
+    variation: int
+    seed: int
+    group: int = 0  # evaluate: the evaluation seed this episode belongs to
+
+
+def episode_plan(task: str, variations: Sequence[int], episodes: int, seed: int = 0
+                 ) -> list[EpisodeJob]:
+    """Episode i: variation variations[i % len], layout seed `seed + i` (deterministic)."""
+    return [EpisodeJob(i, task, int(variations[i % len(variations)]), int(seed) + i)
+            for i in range(episodes)]
+
+
+def write_json_atomic(path: Path, value: Any) -> None:
+    """Write JSON under a temporary name and rename: readers see the old or the new file."""
+    tmp = path.with_name(f'.{path.name}.tmp')
+    tmp.write_text(json.dumps(value, indent=1))
+    os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------------------ worker pool
+def domain_ids(base: int, workers: int) -> list[int]:
+    """ROS_DOMAIN_IDs base .. base + workers - 1 (0..232 are valid with the default ports)."""
+    ids = list(range(base, base + workers))
+    if base < 0 or ids[-1] > 232:
+        raise UsageError(f'--domain-id {base} with {workers} workers leaves 0..232')
+    return ids
+
+
+def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers: int,
+             domain_base: int, on_result: Callable[[dict], None], desc: str,
+             start_timeout: float = 120.0) -> list[str]:
+    """Run `jobs` on `workers` processes, each `worker(k, domain_id, config, jobs_q, out_q)`.
+
+    Jobs are handed out as workers get free; `on_result` gets each result dict in the calling
+    process (progress bar here). Returns the errors of workers that died or failed to start.
+    """
+    from tqdm import tqdm
+
+    ctx = mp.get_context('spawn')  # a clean interpreter per worker: no inherited DDS state
+    jobs_q, out_q = ctx.Queue(), ctx.Queue()
+    for job in jobs:
+        jobs_q.put(asdict(job))
+    workers = max(1, min(workers, len(jobs)))
+    for _ in range(workers):
+        jobs_q.put(None)
+    procs = [ctx.Process(target=worker, args=(k, d, config, jobs_q, out_q), daemon=False)
+             for k, d in enumerate(domain_ids(domain_base, workers))]
+    for p in procs:
+        p.start()
+    errors: list[str] = []
+    done = 0
+    finished: set[int] = set()
+    bar = tqdm(total=len(jobs), desc=desc, unit='episode', file=sys.stderr)
+    try:
+        while len(finished) < len(procs):
+            try:
+                msg = out_q.get(timeout=1.0)
+            except queue.Empty:
+                for k, p in enumerate(procs):
+                    if k not in finished and not p.is_alive():
+                        finished.add(k)
+                        errors.append(f'worker {k} exited with code {p.exitcode}')
+                continue
+            if msg['type'] == 'result':
+                done += 1
+                bar.update(1)
+                on_result(msg['result'])
+                bar.set_postfix_str(msg.get('postfix', ''))
+            elif msg['type'] == 'error':
+                errors.append(f'worker {msg["worker"]}: {msg["error"]}')
+            elif msg['type'] == 'done':
+                finished.add(msg['worker'])
+    except KeyboardInterrupt:
+        errors.append('interrupted')
+    finally:
+        bar.close()
+        for p in procs:
+            p.join(timeout=30.0)
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=5.0)
+    return errors
+
+
+def worker_jobs(jobs_q) -> Iterable[EpisodeJob]:
+    """The jobs of one worker until its end marker."""
+    while True:
+        item = jobs_q.get()
+        if item is None:
+            return
+        yield EpisodeJob(**item)
+
+
+class SimSession:
+    """A worker's graph (node processes on one domain) and its rclpy node on sim time."""
+
+    def __init__(self, nodes: Sequence[NodeProcess], domain_id: int, log_dir: Path,
+                 use_sim_time: bool = True) -> None:
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(
+            share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')))
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        self.log_dir = log_dir
+        self.graph = ProcessGraph(nodes, log_dir=log_dir).start()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(
+            f'gnfactor_worker_{domain_id}', context=self.context,
+            parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        self._clients: dict = {}
+        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin.start()
+
+    def sim_now(self) -> float:
+        """The node clock (sim time, s)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
+        """Poll until true; RuntimeError naming `what` (and dead nodes) after `timeout` s wall."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            dead = self.graph.failed()
+            if dead:
+                raise RuntimeError(f'node(s) exited: {dead} (logs in {self.log_dir})')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what} '
+                                   f'(logs in {self.log_dir})')
+            time.sleep(0.01)
+
+    def sleep_sim(self, seconds: float, timeout: float = 30.0) -> None:
+        """Wait `seconds` of sim time (the sim runs faster than the wall clock)."""
+        end = self.sim_now() + seconds
+        self.wait(lambda: self.sim_now() >= end, timeout, f'{seconds} s of sim time')
+
+    def call_trigger(self, service: str, timeout: float = 30.0):
+        """Call a std_srvs/Trigger service; its response."""
+        from std_srvs.srv import Trigger
+
+        client = self._clients.get(service)
+        if client is None:
+            client = self._clients[service] = self.node.create_client(Trigger, service)
+        self.wait(client.service_is_ready, timeout, f'service {service}')
+        future = client.call_async(Trigger.Request())
+        self.wait(future.done, timeout, f'{service} response')
+        return future.result()
+
+    def close(self) -> None:
+        """Stop the spinner, the node and every node process."""
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._spin.join(timeout=2.0)
+        self.graph.stop()
+
+
+def sim_node(config: dict, calibration_file: Path) -> NodeProcess:
+    """The `sim` of a collect/evaluate graph: 128x128 camera, realtime off (publishes /clock)."""
+    return NodeProcess('xarm_sim_bridge', 'sim',
+                       [share_path('xarm_sim_bridge', 'config', 'sim.yaml'),
+                        share_path('xarm_sim_bridge', 'config', 'sim_128x128.yaml')],
+                       {'realtime': config.get('realtime', False),
+                        'camera_rate': float(config['camera_rate']),
+                        'nerf_views': int(config.get('nerf_views', 0)),
+                        'calibration_file': str(calibration_file)})
+
+
+def trajectory_node(config: dict) -> NodeProcess:
+    """The motion node on the sim clock."""
+    return NodeProcess('xarm_motion', 'trajectory',
+                       [share_path('xarm_motion', 'config', 'trajectory.yaml')],
+                       {'use_sim_time': not config.get('realtime', False)})
+
+
+# ------------------------------------------------------------------------------ collect worker
+def _topic_types(nerf: bool) -> list[str]:
+    from vive_teleop.episode_bag import DEFAULT_TOPIC_TYPES
+
+    types = dict(DEFAULT_TOPIC_TYPES, **(NERF_TOPICS if nerf else {}))
+    return [f'{t}={m}' for t, m in types.items()]
+
+
+def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
+                 make_runner: Callable[[SimSession], Any], postfix: Callable[[Any], str]
+                 ) -> None:
+    """A worker process's body: start() its graph, make_runner(session) (with run(job) ->
+    result dict), then run every job it is handed; results, errors and the end on out_q."""
+    session = None
+    try:
+        session = start()
+        runner = make_runner(session)
+        for job in worker_jobs(jobs_q):
+            result = runner.run(job)
+            out_q.put({'type': 'result', 'result': result, 'postfix': postfix(runner)})
+    except Exception as exc:  # noqa: BLE001 - reported to the parent, which exits non-zero
+        out_q.put({'type': 'error', 'worker': k,
+                   'error': f'{exc}\n{traceback.format_exc(limit=3)}'})
+    finally:
+        if session is not None:
+            session.close()
+        out_q.put({'type': 'done', 'worker': k})
+
+
+def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
+    """Worker process: one graph, then the episodes it is handed (results on out_q)."""
+    out = Path(config['out'])
+    incoming = out / '.incoming' / f'worker_{k}'
+
+    def start() -> SimSession:
+        incoming.mkdir(parents=True, exist_ok=True)
+        calibration = incoming / 'camera_calibration.yaml'
+        nerf = int(config['nerf_views']) > 0
+        nodes = [sim_node(config, calibration), trajectory_node(config),
+                 NodeProcess('vive_teleop', 'record',
+                             [share_path('vive_teleop', 'config', 'record.yaml')],
+                             {'use_sim_time': not config['realtime'],
+                              'output_dir': str(incoming),
+                              'camera_calibration_file': str(calibration),
+                              'extra_topics': list(NERF_TOPICS) if nerf else [''],
+                              'topic_types': _topic_types(nerf),
+                              'min_free_bytes': int(config['min_free_bytes']),
+                              'chunk_period': 1.0, 'recover_on_start': False})]
+        return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}',
+                          use_sim_time=not config['realtime'])
+
+    serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeCollector(session, config),
+                 lambda c: f'worker {k}: {c.successes} ok, {c.failures} failed')
+
+
+class EpisodeCollector:
+    """Runs and records expert episodes on a started SimSession (see the module docstring)."""
+
+    def __init__(self, session: SimSession, config: dict) -> None:
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+
+        self.session, self.config = session, config
+        node = session.node
+        self.agent = PreparedExpert(node)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.meta_pub = node.create_publisher(String, '/recorder/metadata', latched)
+        self.nerf_views = int(config['nerf_views'])
+        self._nerf_poses = 0
+        if self.nerf_views:
+            from geometry_msgs.msg import PoseStamped
+            node.create_subscription(PoseStamped, '/sim/nerf_views/pose', self._on_nerf_pose,
+                                     QoSProfile(depth=100,
+                                                reliability=ReliabilityPolicy.RELIABLE))
+        self.successes = self.failures = 0
+        # The recorder stamps messages with its clock: it must have /clock before an episode
+        # (its sim-time diagnostics timer fires only then, with a non-zero stamp).
+        self._recorder_clock = False
+        from diagnostic_msgs.msg import DiagnosticArray
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        session.wait(lambda: self.agent.keyframes.connected() and
+                     self.agent.episode_pub.get_subscription_count() > 0 and
+                     self.meta_pub.get_subscription_count() > 0 and session.sim_now() > 0 and
+                     self._recorder_clock,
+                     float(config.get('start_timeout', 120.0)), 'sim, trajectory and record')
+        session.sleep_sim(0.5)  # the recorder matches the camera publishers
+
+    def _on_diagnostics(self, msg) -> None:
+        if any(st.name == 'recorder: episode' for st in msg.status) and \
+                (msg.header.stamp.sec or msg.header.stamp.nanosec):
+            self._recorder_clock = True
+
+    def _on_nerf_pose(self, msg) -> None:
+        self._nerf_poses += 1
+
+    def _metadata(self, values: dict) -> None:
+        from std_msgs.msg import String
+
+        self.meta_pub.publish(String(data=json.dumps(values)))
+
+    def run(self, job: EpisodeJob) -> dict:
+        """Record one expert episode; its index entry (kept) or failure entry (discarded)."""
+        session, cfg = self.session, self.config
+        out = Path(cfg['out'])
+        t_wall, t_sim = time.monotonic(), session.sim_now()
+        base = {'index': job.index, 'task': job.task, 'variation': job.variation,
+                'seed': job.seed}
+        plan = self.agent.prepare(job.task, job.variation, job.seed)
+        setup = {**base, 'instruction': plan['instruction'], 'episode_id': plan['episode_id'],
+                 'source': 'expert', 'nerf_views': self.nerf_views,
+                 'keyframes_planned': len(plan['keyframes'])}
+        self._metadata(setup)
+        started = session.call_trigger('/recorder/start')
+        if not started.success:
+            raise RuntimeError(f'/recorder/start refused: {started.message}')
+        # Merged into the open episode too, in case the setup reached the recorder after start.
+        self._metadata(setup)
+        nerf_before = self._nerf_poses
+        # The first camera frames (the observation of keyframe 0) go into the bag first.
+        session.sleep_sim(float(cfg['settle_time']))
+        result = self.agent.run(job.task, job.variation, job.seed,
+                                keyframe_timeout=float(cfg['keyframe_timeout']))
+        reached = sum(s == 'SUCCEEDED' for s in result.statuses)
+        if self.nerf_views and reached:
+            want = nerf_before + reached * self.nerf_views
+            session.wait(lambda: self._nerf_poses >= want, 30.0, 'the NeRF views')
+        session.sleep_sim(float(cfg['settle_time']))  # the frames at the last keyframe
+        self._metadata({'success': bool(result.success), 'statuses': result.statuses})
+        time.sleep(0.2)  # the metadata message ahead of the stop request
+        entry = {**base, 'instruction': result.instruction, 'keyframes': len(result.statuses),
+                 'statuses': result.statuses,
+                 'sim_seconds': round(session.sim_now() - t_sim, 3),
+                 'wall_seconds': round(time.monotonic() - t_wall, 3)}
+        if not result.success:
+            session.call_trigger('/recorder/discard')
+            self.failures += 1
+            return {**entry, 'success': False,
+                    'reason': f'expert failed: statuses {result.statuses}, last state '
+                              f'{json.dumps(result.last_state)[:300]}'}
+        stopped = session.call_trigger('/recorder/stop')
+        summary = json.loads(stopped.message) if stopped.message.startswith('{') else {}
+        problem = self._check_bag(stopped.success, summary, reached)
+        if problem:
+            shutil.rmtree(summary.get('path', ''), ignore_errors=True)
+            self.failures += 1
+            return {**entry, 'success': False, 'reason': problem}
+        name = f'episode_{job.index:06d}_{job.task}_v{job.variation}_s{job.seed}'
+        os.replace(summary['path'], out / name)
+        self.successes += 1
+        return {**entry, 'success': True, 'path': name, 'nerf_views': self.nerf_views,
+                'messages': {t: c['written'] for t, c in summary['topics'].items()}}
+
+    def _check_bag(self, complete: bool, summary: dict, reached: int) -> str:
+        """'' when the closed bag is a usable demonstration, else why not."""
+        from vive_teleop.episode_bag import read_episode_metadata
+
+        if not complete or not summary.get('path'):
+            return f'recorder: incomplete bag: {summary.get("reason", summary)}'
+        counts = summary.get('topics', {})
+        if counts.get(CAMERA_COLOR, {}).get('written', 0) == 0:
+            return 'recorder: no camera frames in the bag'
+        for topic in NERF_TOPICS if self.nerf_views else ():
+            n = counts.get(topic, {}).get('written', 0)
+            if n != reached * self.nerf_views:
+                return f'recorder: {topic} has {n} messages, want {reached * self.nerf_views}'
+        meta = read_episode_metadata(summary['path'])
+        if meta.get('success') is not True:
+            return 'recorder: the success flag did not reach the bag metadata'
+        return ''
+
+
+class PreparedExpert(ExpertAgent):
+    """ExpertAgent whose next run() uses an episode built beforehand by prepare().
+
+    The recorder must start after the scene is built and before the first keyframe: prepare()
+    builds and returns the plan (for the metadata), run() then executes that same episode.
+    """
+
+    _prepared: dict | None = None
+
+    def prepare(self, task: str, variation: int, seed: int) -> dict:
+        """Build (task, variation, seed) in the sim; its expert plan."""
+        self._prepared = super().start(task, variation, seed)
+        return self._prepared
+
+    def start(self, task: str, variation: int, seed: int, timeout: float = 10.0) -> dict:
+        """The prepared plan if it is this episode's, else a new build (ExpertAgent.start)."""
+        plan, self._prepared = self._prepared, None
+        if plan is not None and (plan['task'], plan['variation'], plan['seed']) == \
+                (task, variation, seed):
+            return plan
+        return super().start(task, variation, seed, timeout)
+
+
+# ------------------------------------------------------------------------------ command
+@dataclass
+class CollectIndex:
+    """index.json: the run's settings, kept episodes and discarded failures."""
+
+    task: str
+    variations: list[int]
+    requested: int
+    seed: int
+    nerf_views: int
+    camera_rate: float
+    episodes: list[dict] = field(default_factory=list)
+    failed: list[dict] = field(default_factory=list)
+    complete: bool = False
+    errors: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        """JSON-able form (format tag first)."""
+        return {'format': INDEX_FORMAT, **asdict(self)}
+
+
+def read_index(path: str | os.PathLike) -> dict:
+    """A collect index (the file or its directory); ValueError when it is not one."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / INDEX_NAME
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f'{p}: not a readable collect index ({exc})') from None
+    if not isinstance(doc, dict) or doc.get('format') != INDEX_FORMAT:
+        raise ValueError(f'{p}: not a collect index (format {INDEX_FORMAT!r} expected)')
+    return doc
+
+
+def _parse(argv):
+    ap = argparse.ArgumentParser(prog='collect', description=__doc__.splitlines()[0])
+    ap.add_argument('--task', required=True, help='task name (`tasks` lists them)')
+    ap.add_argument('--variations', type=int, nargs='+', help='variations (default: all)')
+    ap.add_argument('--episodes', type=int, required=True, help='episodes to run')
+    ap.add_argument('--out', required=True, help='new or empty output directory')
+    ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
+    ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)')
+    ap.add_argument('--nerf-views', type=int, default=0,
+                    help='ring views rendered at each keyframe (neural-field targets)')
+    ap.add_argument('--camera-rate', type=float, default=10.0, help='input camera rate, Hz')
+    ap.add_argument('--settle-time', type=float, default=0.3,
+                    help='sim seconds recorded before the first and after the last keyframe')
+    ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='per keyframe, wall s')
+    ap.add_argument('--realtime', action='store_true',
+                    help='pace the sim to the wall clock (the slow baseline of bench_collect)')
+    ap.add_argument('--min-free-mb', type=int, default=512, help="recorder's min free space")
+    return ap.parse_args(argv)
+
+
+def validate(args) -> tuple[list[int], Path]:
+    """Variations and output directory of the arguments; UsageError on any bad value."""
+    if args.episodes < 1:
+        raise UsageError(f'--episodes must be >= 1, got {args.episodes}')
+    if args.workers < 1:
+        raise UsageError(f'--workers must be >= 1, got {args.workers}')
+    if args.seed < 0:
+        raise UsageError(f'--seed must be >= 0, got {args.seed}')
+    if getattr(args, 'nerf_views', 0) < 0:
+        raise UsageError(f'--nerf-views must be >= 0, got {args.nerf_views}')
+    if getattr(args, 'camera_rate', 1.0) <= 0:
+        raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
+    variations = resolve_variations(args.task, args.variations)
+    out = check_output_dir(args.out)
+    return variations, out
+
+
+def default_domain(args) -> int:
+    """--domain-id, else $ROS_DOMAIN_ID, else 40."""
+    if args.domain_id is not None:
+        return args.domain_id
+    return int(os.environ.get('ROS_DOMAIN_ID', '40'))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Collect; 0 when every episode ran (failed expert episodes included), 1 on a worker
+    error, 2 on bad arguments."""
+    args = _parse(sys.argv[1:] if argv is None else argv)
+    try:
+        variations, out = validate(args)
+        domain = default_domain(args)
+        domain_ids(domain, min(args.workers, args.episodes))
+    except UsageError as exc:
+        print(f'collect: error: {exc}', file=sys.stderr)
+        return 2
+    jobs = episode_plan(args.task, variations, args.episodes, args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    index = CollectIndex(args.task, variations, args.episodes, args.seed, args.nerf_views,
+                         args.camera_rate)
+    index_path = out / INDEX_NAME
+    write_json_atomic(index_path, index.as_dict())
+    config = {'out': str(out), 'nerf_views': args.nerf_views, 'camera_rate': args.camera_rate,
+              'settle_time': args.settle_time, 'keyframe_timeout': args.keyframe_timeout,
+              'min_free_bytes': args.min_free_mb << 20, 'realtime': args.realtime}
+    t0 = time.monotonic()
+
+    def on_result(result: dict) -> None:
+        (index.episodes if result['success'] else index.failed).append(result)
+        index.episodes.sort(key=lambda e: e['index'])
+        index.failed.sort(key=lambda e: e['index'])
+        write_json_atomic(index_path, index.as_dict())
+
+    errors = run_pool(_collect_worker, config, jobs, args.workers, domain, on_result, 'collect')
+    wall = time.monotonic() - t0
+    index.errors = errors
+    index.complete = not errors and len(index.episodes) + len(index.failed) == len(jobs)
+    write_json_atomic(index_path, index.as_dict())
+    if index.complete:  # failed runs keep their logs and unfinished bags for a post-mortem
+        shutil.rmtree(out / '.incoming', ignore_errors=True)
+    sim = sum(e['sim_seconds'] for e in index.episodes + index.failed)
+    print(json.dumps({'out': str(out), 'episodes': len(index.episodes),
+                      'failed': len(index.failed), 'complete': index.complete,
+                      'wall_seconds': round(wall, 1), 'sim_seconds': round(sim, 1),
+                      'episodes_per_minute': round(60 * (len(index.episodes) + len(index.failed))
+                                                   / max(wall, 1e-9), 2)}))
+    for e in errors:
+        print(f'collect: error: {e}', file=sys.stderr)
+    return 0 if index.complete else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,331 @@
+"""`ros2 run gnfactor_bringup evaluate --task T --episodes N --agent expert|policy --seeds S`.
+
+Runs episodes through the ROS graph (per worker: `sim` faster than real time, `trajectory`; for
+the policy also `voxelizer` and `act` with --checkpoint) and reports the success rate per task
+and variation as mean +- std over the S evaluation seeds (GNFactor's Tables 7/8 form): each seed
+s runs N episodes per variation with layout seeds `--seed + 1000 s + i`. Writes results.json
+and results.md in --out (optionally a GIF of each episode's camera stream with --gif).
+
+Success is the sim's /sim/task_state flag of the episode. The expert agent runs the sim's
+scripted keyframes; the policy is driven by the instruction the sim publishes at the episode
+start (`act` starts on /gnfactor/instruction) and the episode ends when `act` reports it
+finished on /gnfactor/policy/episode, the task succeeds, or --episode-timeout passes.
+
+A bad task, variation, output path or checkpoint prints an error and exits 2, writing nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .collect_command import (EpisodeJob, SimSession, UsageError, check_output_dir,
+                              default_domain, domain_ids, resolve_variations, run_pool,
+                              serve_worker, sim_node, trajectory_node, write_json_atomic)
+from .process_graph import NodeProcess, executable_path, share_path
+
+SEED_STRIDE = 1000
+
+
+def evaluation_plan(tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int
+                    ) -> list[EpisodeJob]:
+    """Every (task, variation) x evaluation seed s x episode i; layout seed seed + 1000 s + i."""
+    jobs = []
+    for task, variations in tasks.items():
+        for s in range(seeds):
+            for v in variations:
+                for i in range(episodes):
+                    jobs.append(EpisodeJob(len(jobs), task, v, seed + SEED_STRIDE * s + i, s))
+    return jobs
+
+
+def summarise(results: Sequence[dict], seeds: int) -> dict:
+    """Success rate per (task, variation) and per task: per-seed rates, mean and std (%).
+
+    std is the population standard deviation of the per-seed rates (0 with one seed).
+    """
+    def stats(rows: list[dict]) -> dict:
+        per_seed = []
+        for s in range(seeds):
+            group = [r['success'] for r in rows if r['group'] == s]
+            per_seed.append(100.0 * float(np.mean(group)) if group else float('nan'))
+        rates = np.array(per_seed)
+        return {'per_seed': [round(r, 2) for r in per_seed],
+                'mean': round(float(np.nanmean(rates)), 2),
+                'std': round(float(np.nanstd(rates)), 2), 'episodes': len(rows)}
+
+    out: dict = {}
+    for task in dict.fromkeys(r['task'] for r in results):
+        rows = [r for r in results if r['task'] == task]
+        variations = {}
+        for v in sorted({r['variation'] for r in rows}):
+            vr = [r for r in rows if r['variation'] == v]
+            variations[str(v)] = {'instruction': vr[0].get('instruction', ''), **stats(vr)}
+        out[task] = {'all': stats(rows), 'variations': variations}
+    return out
+
+
+def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
+    """The success table in Markdown (mean +- std over seeds, %)."""
+    lines = [f'# Evaluation: {agent}', '',
+             f'Success rate (%), mean +- std over {seeds} seed(s), {episodes} episode(s) per '
+             f'variation and seed.', '',
+             '| task | variation | instruction | success % | per seed | episodes |',
+             '|---|---|---|---|---|---|']
+    for task, t in summary.items():
+        for v, s in t['variations'].items():
+            lines.append(f'| {task} | {v} | {s["instruction"]} | {s["mean"]:.1f} +- '
+                         f'{s["std"]:.1f} | {", ".join(f"{x:.0f}" for x in s["per_seed"])} | '
+                         f'{s["episodes"]} |')
+        a = t['all']
+        lines.append(f'| **{task}** | all | | **{a["mean"]:.1f} +- {a["std"]:.1f}** | '
+                     f'{", ".join(f"{x:.0f}" for x in a["per_seed"])} | {a["episodes"]} |')
+    return '\n'.join(lines) + '\n'
+
+
+# ------------------------------------------------------------------------------ worker
+class EpisodeEvaluator:
+    """Runs evaluation episodes on a started SimSession."""
+
+    def __init__(self, session: SimSession, config: dict) -> None:
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Image
+        from std_msgs.msg import String
+
+        from .expert_agent import ExpertAgent
+
+        self.session, self.config = session, config
+        node = session.node
+        self.agent = ExpertAgent(node)
+        self._lock = threading.Lock()
+        self._frames: list[np.ndarray] | None = None
+        self._policy_events: list[dict] = []
+        self._success: set[str] = set()
+        self.successes = 0
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(String, '/sim/task_state', self._on_state, reliable)
+        if config['gif']:
+            node.create_subscription(Image, '/camera/camera/color/image_raw', self._on_image,
+                                     QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+        if config['agent'] == 'policy':
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction',
+                                                         latched)
+            node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy,
+                                     reliable)
+        session.wait(lambda: self.agent.keyframes.connected() and
+                     self.agent.episode_pub.get_subscription_count() > 0 and
+                     session.sim_now() > 0, float(config.get('start_timeout', 120.0)),
+                     'sim and trajectory' + (' and act' if config['agent'] == 'policy' else ''))
+        session.sleep_sim(0.5)
+
+    def _on_state(self, msg) -> None:
+        try:
+            doc = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(doc, dict) and doc.get('success') is True:
+            with self._lock:
+                self._success.add(str(doc.get('episode_id')))
+
+    def _on_policy(self, msg) -> None:
+        try:
+            doc = json.loads(msg.data)
+        except ValueError:
+            self.session.node.get_logger().warn('/gnfactor/policy/episode: not JSON; ignored',
+                                                throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._policy_events.append(doc if isinstance(doc, dict) else {'value': doc})
+
+    def _on_image(self, msg) -> None:
+        frames = self._frames
+        if frames is not None and msg.encoding == 'rgb8' and len(msg.data) == \
+                msg.height * msg.width * 3:
+            frames.append(np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height,
+                                                                           msg.width, 3))
+
+    def run(self, job: EpisodeJob) -> dict:
+        """One episode; {task, variation, seed, group, success, instruction, ...}."""
+        out = Path(self.config['out'])
+        t0, sim0 = time.monotonic(), self.session.sim_now()
+        self._frames = [] if self.config['gif'] else None
+        if self.config['agent'] == 'expert':
+            r = self.agent.run(job.task, job.variation, job.seed,
+                               keyframe_timeout=float(self.config['keyframe_timeout']))
+            row = {'instruction': r.instruction, 'success': bool(r.success),
+                   'keyframes': len(r.statuses), 'statuses': r.statuses}
+        else:
+            row = self._run_policy(job)
+        frames, self._frames = self._frames, None
+        self.successes += bool(row['success'])
+        row.update(index=job.index, task=job.task, variation=job.variation, seed=job.seed,
+                   group=job.group, sim_seconds=round(self.session.sim_now() - sim0, 3),
+                   wall_seconds=round(time.monotonic() - t0, 3))
+        if frames:
+            from PIL import Image as PILImage
+
+            gif = out / 'gifs' / f'{job.task}_v{job.variation}_seed{job.seed}.gif'
+            gif.parent.mkdir(parents=True, exist_ok=True)
+            images = [PILImage.fromarray(f) for f in frames]
+            images[0].save(gif, save_all=True, append_images=images[1:],
+                           duration=int(1000 / self.config['camera_rate']), loop=0)
+            row['gif'] = str(gif.relative_to(out))
+        return row
+
+    def _run_policy(self, job: EpisodeJob) -> dict:
+        from std_msgs.msg import String
+
+        with self._lock:
+            seen = len(self._policy_events)
+        plan = self.agent.start(job.task, job.variation, job.seed)  # the sim publishes the
+        episode_id = plan['episode_id']                              # instruction: act starts
+        deadline = time.monotonic() + float(self.config['episode_timeout'])
+        reason = 'timeout'
+        while time.monotonic() < deadline:
+            with self._lock:
+                events = self._policy_events[seen:]
+                success = episode_id in self._success
+            finished = [e for e in events if e.get('event') == 'finished']
+            if finished:
+                reason = str(finished[-1].get('reason', 'finished'))
+                break
+            if success:
+                reason = 'success'
+                break
+            if self.session.graph.failed():
+                raise RuntimeError(f'node(s) exited: {self.session.graph.failed()}')
+            time.sleep(0.05)
+        if reason in ('success', 'timeout'):
+            self.instruction_pub.publish(String(data=''))  # ends act's episode
+        self.session.sleep_sim(0.5)  # the last motion settles before success is read
+        with self._lock:
+            success = episode_id in self._success
+        return {'instruction': plan['instruction'], 'success': success, 'end': reason}
+
+
+def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
+    """Worker process: one graph, then its episodes."""
+    out = Path(config['out'])
+
+    def start() -> SimSession:
+        work = out / '.work' / f'worker_{k}'
+        work.mkdir(parents=True, exist_ok=True)
+        calibration = work / 'camera_calibration.yaml'
+        nodes = [sim_node(config, calibration), trajectory_node(config)]
+        if config['agent'] == 'policy':
+            nodes += [
+                NodeProcess('gnfactor_perception', 'voxelizer',
+                            [share_path('gnfactor_perception', 'config', 'voxelizer.yaml')],
+                            {'use_sim_time': True, 'calibration_files': [str(calibration)]}),
+                NodeProcess('gnfactor_policy', 'act', [],
+                            {'use_sim_time': True, 'checkpoint': config['checkpoint']})]
+        return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}')
+
+    serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeEvaluator(session, config),
+                 lambda e: f'worker {k}: {e.successes} success')
+
+
+# ------------------------------------------------------------------------------ command
+def _parse(argv):
+    ap = argparse.ArgumentParser(prog='evaluate', description=__doc__.splitlines()[0])
+    ap.add_argument('--task', required=True, nargs='+', help='task name(s)')
+    ap.add_argument('--variations', type=int, nargs='+',
+                    help='variations (default: all of each task)')
+    ap.add_argument('--episodes', type=int, required=True, help='per variation and seed')
+    ap.add_argument('--agent', choices=('expert', 'policy'), default='expert')
+    ap.add_argument('--checkpoint', help='checkpoint directory (--agent policy)')
+    ap.add_argument('--seeds', type=int, default=3, help='evaluation seeds (mean +- std)')
+    ap.add_argument('--seed', type=int, default=100000,
+                    help='first layout seed (default away from collect\'s 0..)')
+    ap.add_argument('--out', required=True, help='new or empty results directory')
+    ap.add_argument('--gif', action='store_true', help='a GIF of each episode (camera)')
+    ap.add_argument('--workers', type=int, default=1)
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)')
+    ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
+    ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='expert, wall s')
+    ap.add_argument('--episode-timeout', type=float, default=300.0, help='policy, wall s')
+    return ap.parse_args(argv)
+
+
+def validate(args) -> tuple[dict[str, list[int]], Path]:
+    """{task: variations} and the output directory; UsageError on any bad value."""
+    for name, value, low in (('--episodes', args.episodes, 1), ('--seeds', args.seeds, 1),
+                             ('--workers', args.workers, 1), ('--seed', args.seed, 0)):
+        if value < low:
+            raise UsageError(f'{name} must be >= {low}, got {value}')
+    if args.camera_rate <= 0:
+        raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
+    tasks = {t: resolve_variations(t, args.variations) for t in dict.fromkeys(args.task)}
+    if args.agent == 'policy':
+        if not args.checkpoint:
+            raise UsageError('--agent policy needs --checkpoint DIR')
+        ckpt = Path(args.checkpoint).expanduser()
+        if not (ckpt / 'manifest.json').is_file() or not (ckpt / 'model.safetensors').is_file():
+            raise UsageError(f'--checkpoint {ckpt}: not a checkpoint directory (manifest.json '
+                             f'and model.safetensors expected)')
+        try:
+            executable_path('gnfactor_policy', 'act')
+            executable_path('gnfactor_perception', 'voxelizer')
+        except Exception as exc:  # noqa: BLE001 - PackageNotFoundError or FileNotFoundError
+            raise UsageError(f'--agent policy: {exc}') from None
+    elif args.checkpoint:
+        raise UsageError('--checkpoint is only used with --agent policy')
+    return tasks, check_output_dir(args.out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Evaluate; 0 when every episode ran, 1 on a worker error, 2 on bad arguments."""
+    args = _parse(sys.argv[1:] if argv is None else argv)
+    try:
+        tasks, out = validate(args)
+        jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed)
+        domain = default_domain(args)
+        domain_ids(domain, min(args.workers, len(jobs)))
+    except UsageError as exc:
+        print(f'evaluate: error: {exc}', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    config = {'out': str(out), 'agent': args.agent, 'gif': args.gif,
+              'checkpoint': str(Path(args.checkpoint).expanduser().absolute())
+              if args.checkpoint else '',
+              'camera_rate': args.camera_rate, 'nerf_views': 0,
+              'keyframe_timeout': args.keyframe_timeout, 'episode_timeout': args.episode_timeout}
+    results: list[dict] = []
+    t0 = time.monotonic()
+    errors = run_pool(_evaluate_worker, config, jobs, args.workers, domain, results.append,
+                      f'evaluate {args.agent}')
+    results.sort(key=lambda r: r['index'])
+    complete = not errors and len(results) == len(jobs)
+    summary = summarise(results, args.seeds)
+    doc = {'agent': args.agent, 'checkpoint': config['checkpoint'], 'seeds': args.seeds,
+           'episodes_per_variation_and_seed': args.episodes, 'first_seed': args.seed,
+           'complete': complete, 'errors': errors, 'wall_seconds': round(time.monotonic() - t0, 1),
+           'summary': summary, 'episodes': results}
+    write_json_atomic(out / 'results.json', doc)
+    md = markdown(summary, args.agent, args.seeds, args.episodes)
+    if not complete:
+        md = f'**INCOMPLETE** ({len(results)} of {len(jobs)} episodes): {errors}\n\n' + md
+    tmp = out / '.results.md.tmp'
+    tmp.write_text(md)
+    os.replace(tmp, out / 'results.md')
+    if complete:
+        import shutil
+        shutil.rmtree(out / '.work', ignore_errors=True)
+    print(md)
+    for e in errors:
+        print(f'evaluate: error: {e}', file=sys.stderr)
+    return 0 if complete else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

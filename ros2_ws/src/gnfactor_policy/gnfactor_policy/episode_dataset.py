@@ -1,0 +1,477 @@
+"""Recorded episodes (rosbag2 MCAP bags of the recorder) -> in-memory :class:`data.Episode`.
+
+No ROS: the bags are read with ``vive_teleop.episode_bag`` (rosbags). One :class:`Frame` per
+input camera frame (colour paired with aligned depth by stamp, as the voxelizer pairs them),
+with the joint state received last before it. Times are the recorder's receive times (one
+clock for every topic: sim time when the graph ran on /clock).
+
+Keyframes, in order of preference:
+- expert bags (keyframes sent on /gnfactor/keyframe/pose + /gripper, marks on
+  /gnfactor/episode/event when each SUCCEEDED): the frame at keyframe i's mark is marked and its
+  target is the pose sent (link_tcp in link_base) with its gripper_open and ignore_collisions;
+  the observation of keyframe i is the frame at mark i - 1 (the robot at rest just before
+  keyframe i was sent; for i = 0 the episode start). Frames after the last mark are dropped.
+- marks without keyframe topics (teleop): the marked frames, TCP pose by forward kinematics of
+  their joint states, the measured gripper state;
+- no marks: every frame, and ``data.extract_keyframes``' heuristic decides.
+
+Neural-field targets: the views recorded on /sim/nerf_views/* after a mark (one set per mark,
+matched by time) plus the input camera's frame form that keyframe's target views; without ring
+views data.py uses the input views. Units: metres, radians, quaternions xyzw, link_base.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, List, Optional, Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
+from .config import DataConfig
+
+log = logging.getLogger(__name__)
+
+CAMERA_NS = '/camera/camera'
+COLOR = f'{CAMERA_NS}/color/image_raw'
+DEPTH = f'{CAMERA_NS}/aligned_depth_to_color/image_raw'
+INFO = f'{CAMERA_NS}/color/camera_info'
+JOINTS = '/joint_states'
+KF_POSE = '/gnfactor/keyframe/pose'
+KF_GRIPPER = '/gnfactor/keyframe/gripper'
+EVENT = '/gnfactor/episode/event'
+INSTRUCTION = '/gnfactor/instruction'
+NERF = '/sim/nerf_views'
+NERF_TOPICS = {f'{NERF}/color': 'color', f'{NERF}/depth': 'depth',
+               f'{NERF}/camera_info': 'info', f'{NERF}/pose': 'pose'}
+ARM_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
+GRIPPER_JOINT = 'drive_joint'
+GRIPPER_CLOSED = 0.85  # drive_joint radians
+PAIR_TOLERANCE_NS = 10_000_000  # colour/depth pairing, as the voxelizer's pair_tolerance
+
+
+class EpisodeDataError(ValueError):
+    """A bag cannot be turned into an episode; the message names the bag and the problem."""
+
+
+@dataclass
+class _KeyframeCommand:
+    stamp: int
+    position: np.ndarray
+    quaternion: np.ndarray
+    gripper_open: Optional[bool] = None
+    ignore_collisions: Optional[bool] = None
+
+
+@dataclass
+class _NerfSet:
+    t_ns: int  # receive time of its first message
+    poses: list = field(default_factory=list)
+    colors: list = field(default_factory=list)
+    depths: list = field(default_factory=list)
+    infos: list = field(default_factory=list)
+
+
+def _header_stamp(raw: bytes) -> int:
+    """Header stamp (ns) of a CDR message that starts with std_msgs/Header, without decoding."""
+    sec, nsec = struct.unpack_from('<iI', raw, 4)  # after the 4-byte CDR encapsulation header
+    return sec * 1_000_000_000 + nsec
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def bag_paths(source: str | os.PathLike) -> List[Path]:
+    """Episode bags of a collect index file, a directory with `index.json`, a directory of bag
+    directories, or one bag directory; sorted, kept episodes only for an index.
+
+    Raises EpisodeDataError when nothing is found.
+    """
+    p = Path(source).expanduser()
+    index = p / 'index.json' if p.is_dir() else p
+    if index.is_file():
+        try:
+            doc = json.loads(index.read_text())
+            entries = doc['episodes']
+        except (ValueError, KeyError, TypeError) as exc:
+            raise EpisodeDataError(f'{index}: not a collect index ({exc})') from None
+        return [index.parent / e['path'] for e in entries if e.get('success', True)]
+    if (p / 'metadata.yaml').is_file():
+        return [p]
+    bags = sorted(d for d in p.glob('*') if (d / 'metadata.yaml').is_file()) if p.is_dir() else []
+    if not bags:
+        raise EpisodeDataError(f'{p}: no episode bags (directories with metadata.yaml) and no '
+                               f'index.json')
+    return bags
+
+
+def _extrinsics(meta: dict, bag: Path) -> np.ndarray:
+    from gnfactor_perception.calibration import CalibrationError, extrinsics_matrix
+
+    calib = meta.get('camera_calibration')
+    ext = calib.get('extrinsics') if isinstance(calib, dict) else None
+    if not isinstance(ext, dict):
+        raise EpisodeDataError(f'{bag}: metadata camera_calibration.extrinsics is missing (the '
+                               f'recorder needs camera_calibration_file)')
+    if ext.get('parent_frame', 'link_base') != 'link_base':
+        raise EpisodeDataError(f'{bag}: camera_calibration.extrinsics.parent_frame is '
+                               f'{ext.get("parent_frame")!r}, must be link_base')
+    try:
+        return extrinsics_matrix(ext.get('translation'), ext.get('rotation_xyzw'),
+                                 f'{bag}: camera_calibration.extrinsics')
+    except CalibrationError as exc:
+        raise EpisodeDataError(str(exc)) from None
+
+
+def _view(color, depth, info, T: np.ndarray, name: str) -> CameraView:
+    from gnfactor_perception.image_conversion import FrameError, camera_frame, camera_intrinsics
+
+    try:
+        f = camera_frame(color, depth, camera_intrinsics(info), T, name)
+    except (FrameError, ValueError) as exc:
+        raise EpisodeDataError(f'{name}: {exc}') from None
+    return CameraView(f.rgb, f.depth, f.K, f.T_base_optical)
+
+
+def _pose_matrix(msg) -> np.ndarray:
+    p, o = msg.pose.position, msg.pose.orientation
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
+    T[:3, 3] = [p.x, p.y, p.z]
+    return T
+
+
+class _BagScan:
+    """Pass 1 over a bag: everything but the image payloads."""
+
+    def __init__(self, bag: Path) -> None:
+        from gnfactor_perception.sync import StampMatcher
+        from vive_teleop.episode_bag import read_episode
+
+        self.joints: list[tuple[int, dict, dict]] = []  # (t, position by name, velocity)
+        self.frames: list[tuple[int, int, int]] = []  # (t colour, colour stamp, depth stamp)
+        self.info = None
+        self.marks: list[tuple[int, dict]] = []
+        self.commands: dict[int, _KeyframeCommand] = {}
+        self.nerf: dict[int, _NerfSet] = {}
+        self.instruction = ''
+        matcher = StampMatcher(2, PAIR_TOLERANCE_NS, max_queue=16)
+        color_t: dict[int, int] = {}
+        topics = [COLOR, DEPTH, INFO, JOINTS, KF_POSE, KF_GRIPPER, EVENT, INSTRUCTION,
+                  *NERF_TOPICS]
+        for m in read_episode(bag, topics):
+            if m.topic in (COLOR, DEPTH):
+                stamp = _header_stamp(m.raw)
+                if m.topic == COLOR:
+                    color_t[stamp] = m.t_ns
+                pair = matcher.push(0 if m.topic == COLOR else 1, stamp, None)
+                if pair is not None:
+                    (cs, ds), _ = pair
+                    self.frames.append((color_t.pop(cs, m.t_ns), cs, ds))
+            elif m.topic == JOINTS:
+                msg = m.msg
+                names = list(msg.name)
+                self.joints.append((m.t_ns, dict(zip(names, np.asarray(msg.position, float))),
+                                    dict(zip(names, np.asarray(msg.velocity, float)))
+                                    if len(msg.velocity) == len(names) else {}))
+            elif m.topic == INFO and self.info is None:
+                self.info = m.msg
+            elif m.topic == EVENT:
+                try:
+                    event = json.loads(m.msg.data)
+                except ValueError:
+                    continue
+                if isinstance(event, dict) and event.get('event') == 'keyframe':
+                    self.marks.append((m.t_ns, event))
+            elif m.topic == KF_POSE:
+                stamp = _stamp_ns(m.msg.header.stamp)
+                T = _pose_matrix(m.msg)
+                cmd = self.commands.setdefault(stamp, _KeyframeCommand(stamp, None, None))
+                cmd.position, cmd.quaternion = T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat()
+            elif m.topic == KF_GRIPPER:
+                msg = m.msg
+                values = dict(zip(msg.name, msg.position))
+                cmd = self.commands.setdefault(_stamp_ns(msg.header.stamp), _KeyframeCommand(
+                    _stamp_ns(msg.header.stamp), None, None))
+                cmd.gripper_open = bool(values.get('gripper_open', 1.0) >= 0.5)
+                cmd.ignore_collisions = bool(values.get('ignore_collisions', 0.0) >= 0.5)
+            elif m.topic == INSTRUCTION:
+                self.instruction = m.msg.data
+            elif m.topic in NERF_TOPICS:
+                stamp = _header_stamp(m.raw)
+                s = self.nerf.setdefault(stamp, _NerfSet(m.t_ns))
+                kind = NERF_TOPICS[m.topic]
+                if kind == 'pose':
+                    s.poses.append(_pose_matrix(m.msg))
+                elif kind == 'info':
+                    s.infos.append(m.msg)
+        self.marks.sort(key=lambda x: x[0])
+
+
+def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[dict, dict, dict]:
+    """Pass 2: the colour/depth messages of the wanted stamps, the wanted NeRF sets' images."""
+    from vive_teleop.episode_bag import read_episode
+
+    colors: dict[int, Any] = {}
+    depths: dict[int, Any] = {}
+    nerf: dict[int, dict[str, list]] = {}
+    topics = [COLOR, DEPTH] + ([f'{NERF}/color', f'{NERF}/depth'] if nerf_wanted else [])
+    for m in read_episode(bag, topics):
+        stamp = _header_stamp(m.raw)
+        if m.topic == COLOR and stamp in wanted:
+            colors[stamp] = m.msg
+        elif m.topic == DEPTH and stamp in wanted:
+            depths[stamp] = m.msg
+        elif stamp in nerf_wanted:
+            nerf.setdefault(stamp, {'color': [], 'depth': []})[
+                'color' if m.topic.endswith('color') else 'depth'].append(m.msg)
+    return colors, depths, nerf
+
+
+def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = None,
+                 kinematics=None, require_success: bool = True) -> Episode:
+    """One recorded bag as an :class:`Episode` (see the module docstring).
+
+    With ``data_cfg`` only the frames the cache builder reads (observation frames of the demo
+    chains and keyframes) get their images decoded (memory: a 640x480 teleop bag is GBs raw).
+    ``kinematics``: an object with ``fk(q) -> 4x4`` (link_tcp in link_base) for the TCP pose of
+    frames; default ``xarm_motion.kinematics.ArmKinematics()``. Raises EpisodeDataError for an
+    unclosed, incomplete or failed (``success`` false) bag, or one without camera frames.
+    """
+    from vive_teleop.episode_bag import BagNotClosedError, EpisodeError, read_episode_metadata
+
+    bag = Path(bag_path)
+    try:
+        meta = read_episode_metadata(bag)
+    except (BagNotClosedError, EpisodeError, OSError) as exc:
+        raise EpisodeDataError(f'{bag}: {exc}') from None
+    if meta.get('complete') is False:
+        raise EpisodeDataError(f'{bag}: incomplete episode ({meta.get("reason", "")})')
+    if require_success and meta.get('success') is False:
+        raise EpisodeDataError(f'{bag}: a failed episode (success false) is no demonstration')
+    T_cam = _extrinsics(meta, bag)
+    scan = _BagScan(bag)
+    if not scan.frames:
+        raise EpisodeDataError(f'{bag}: no paired colour/depth frames on {COLOR} and {DEPTH}')
+    if scan.info is None:
+        raise EpisodeDataError(f'{bag}: no {INFO} message')
+    frame_t = np.array([t for t, _, _ in scan.frames], dtype=np.int64)
+    n = len(frame_t)
+
+    # The joint state received last before each frame (or the first one).
+    if not scan.joints:
+        raise EpisodeDataError(f'{bag}: no {JOINTS} messages')
+    joint_t = np.array([t for t, _, _ in scan.joints], dtype=np.int64)
+    ji = np.clip(np.searchsorted(joint_t, frame_t, side='right') - 1, 0, len(joint_t) - 1)
+    try:
+        q = np.array([[scan.joints[j][1][name] for name in ARM_JOINTS] for j in ji])
+        drive = np.array([scan.joints[j][1].get(GRIPPER_JOINT, 0.0) for j in ji])
+    except KeyError as exc:
+        raise EpisodeDataError(f'{bag}: {JOINTS} lacks joint {exc}') from None
+    v = np.array([[scan.joints[j][2].get(name, 0.0) for name in ARM_JOINTS] for j in ji])
+
+    # Marks -> frames (the first frame received at or after the mark).
+    mark_frames = [min(int(np.searchsorted(frame_t, t, side='left')), n - 1) for t, _ in scan.marks]
+    commands = [c for c in scan.commands.values() if c.quaternion is not None
+                and c.gripper_open is not None]
+    by_stamp = {c.stamp: c for c in commands}
+    kf_cmd: list[Optional[_KeyframeCommand]] = []
+    for _, event in scan.marks:
+        stamp = event.get('stamp')
+        cmd = by_stamp.get(int(stamp[0]) * 1_000_000_000 + int(stamp[1])) \
+            if isinstance(stamp, list) and len(stamp) == 2 else None
+        kf_cmd.append(cmd)
+    expert = bool(scan.marks) and all(c is not None for c in kf_cmd)
+    if scan.marks:
+        n = mark_frames[-1] + 1  # the episode ends at its last keyframe
+
+    if kinematics is None:
+        from xarm_motion.kinematics import ArmKinematics
+        kinematics = ArmKinematics()
+    poses = [kinematics.fk(q[i]) for i in range(n)]
+    tcp_p = [T[:3, 3] for T in poses]
+    tcp_q = [Rotation.from_matrix(T[:3, :3]).as_quat() for T in poses]
+    gripper = drive[:n].copy()
+    ignore = np.zeros(n, dtype=bool)
+    marked = np.zeros(n, dtype=bool)
+    for f in mark_frames:
+        marked[f] = True
+    if expert:
+        # Targets are the commands; the gripper state is the command once the keyframe is done
+        # (a closed gripper stopped by the object it holds reads "open" by drive_joint).
+        # Frames after mark i - 1 up to mark i moved towards keyframe i: its ignore_collisions.
+        start = 0
+        for f, cmd in zip(mark_frames, kf_cmd):
+            tcp_p[f], tcp_q[f] = np.asarray(cmd.position), np.asarray(cmd.quaternion)
+            ignore[start:f + 1] = cmd.ignore_collisions
+            gripper[f:] = 0.0 if cmd.gripper_open else GRIPPER_CLOSED
+            start = f + 1
+
+    # Which frames need images: all, or what the cache builder will read.
+    if data_cfg is not None:
+        open_state = gripper_open_states(gripper, data_cfg.gripper_open_threshold)
+        kfs = extract_keyframes(v[:n], open_state, marked if marked.any() else None,
+                                data_cfg.keyframe_velocity_threshold, data_cfg.keyframe_cooldown)
+        needed = {c[0] for c in demo_chains(n, kfs, data_cfg.demo_augmentation_every)} | set(kfs)
+    else:
+        needed = set(range(n))
+
+    nerf_for_frame = _assign_nerf_sets(scan, mark_frames, frame_t, bag) if scan.marks else {}
+    nerf_needed = {s for f, s in nerf_for_frame.items() if f in needed}
+    colors, depths, nerf_images = _load_images(
+        bag, {scan.frames[i][1] for i in needed} | {scan.frames[i][2] for i in needed},
+        nerf_needed)
+    frames: List[Frame] = []
+    for i in range(n):
+        views: List[CameraView] = []
+        target_views = None
+        if i in needed:
+            _, cs, ds = scan.frames[i]
+            views = [_view(colors[cs], depths[ds], scan.info, T_cam, f'{bag.name} frame {i}')]
+            s = nerf_for_frame.get(i)
+            if s is not None:
+                ns, imgs = scan.nerf[s], nerf_images[s]
+                target_views = views + [
+                    _view(c, d, info, T, f'{bag.name} NeRF view {k} at frame {i}')
+                    for k, (c, d, info, T) in enumerate(zip(imgs['color'], imgs['depth'],
+                                                            ns.infos, ns.poses))]
+        frames.append(Frame(
+            joint_positions=q[i], joint_velocities=v[i], gripper_joint=float(gripper[i]),
+            finger_positions=np.array([drive[i], drive[i]]), tcp_position=np.asarray(tcp_p[i]),
+            tcp_quaternion=np.asarray(tcp_q[i]), views=views, target_views=target_views,
+            keyframe_mark=bool(marked[i]), ignore_collisions=bool(ignore[i])))
+    instruction = meta.get('instruction') or scan.instruction
+    if not instruction:
+        raise EpisodeDataError(f'{bag}: no instruction (metadata or {INSTRUCTION})')
+    return Episode(instruction=str(instruction), frames=frames, name=bag.name)
+
+
+def _assign_nerf_sets(scan: _BagScan, mark_frames: Sequence[int], frame_t: np.ndarray,
+                      bag: Path) -> dict[int, int]:
+    """{mark frame: NeRF set stamp}: each set goes to the last mark received before it.
+
+    Only when every mark has a complete set of the same size (data.py stores the same number of
+    target views per keyframe); otherwise none are used.
+    """
+    if not scan.nerf:
+        return {}
+    mark_t = [t for t, _ in scan.marks]
+    out: dict[int, int] = {}
+    sizes = set()
+    for stamp, s in sorted(scan.nerf.items(), key=lambda kv: kv[1].t_ns):
+        i = int(np.searchsorted(mark_t, s.t_ns, side='right')) - 1
+        if i < 0 or len(s.poses) != len(s.infos):
+            continue
+        out.setdefault(mark_frames[i], stamp)
+        sizes.add(len(s.poses))
+    if len(out) != len(set(mark_frames)) or len(sizes) != 1:
+        log.warning(
+            '%s: NeRF views for %d of %d keyframes (sizes %s): using the input views as the '
+            'field targets', bag, len(out), len(set(mark_frames)), sorted(sizes))
+        return {}
+    return out
+
+
+class BagEpisode(Episode):
+    """An Episode read from its bag on first access to ``frames`` (pickles as the path only).
+
+    build_cache's worker processes then read the bags themselves, in parallel, and the main
+    process never holds more than one episode's images.
+    """
+
+    def __init__(self, bag: str | os.PathLike, data_cfg: Optional[DataConfig] = None,
+                 instruction: str = '') -> None:
+        self.bag, self.data_cfg = Path(bag), data_cfg
+        self._episode: Optional[Episode] = None
+        self.name = self.bag.name
+        self._instruction = instruction
+
+    def _load(self) -> Episode:
+        if self._episode is None:
+            self._episode = load_episode(self.bag, self.data_cfg)
+        return self._episode
+
+    @property
+    def frames(self) -> List[Frame]:  # type: ignore[override]
+        return self._load().frames
+
+    @frames.setter
+    def frames(self, value) -> None:
+        raise AttributeError('BagEpisode frames come from the bag')
+
+    @property
+    def instruction(self) -> str:  # type: ignore[override]
+        return self._load().instruction
+
+    @instruction.setter
+    def instruction(self, value) -> None:
+        raise AttributeError('BagEpisode instruction comes from the bag')
+
+    def __getstate__(self) -> dict:
+        return {'bag': self.bag, 'data_cfg': self.data_cfg, '_episode': None,
+                'name': self.name, '_instruction': self._instruction}
+
+
+def iter_bag_episodes(source: str | os.PathLike, data_cfg: Optional[DataConfig] = None
+                      ) -> Iterator[BagEpisode]:
+    """Lazy episodes of every bag of `source` (see :func:`bag_paths`), in order."""
+    for bag in bag_paths(source):
+        yield BagEpisode(bag, data_cfg)
+
+
+def is_episode_source(path: str | os.PathLike) -> bool:
+    """True if `path` holds recorded episodes (index.json or bags) rather than a sample cache."""
+    p = Path(path).expanduser()
+    if (p / 'manifest.json').is_file():
+        return False
+    try:
+        return bool(bag_paths(p))
+    except EpisodeDataError:
+        return False
+
+
+def build_cache_from_bags(source: str | os.PathLike, out_dir: str | os.PathLike, cfg,
+                          workers: int = 0, teacher=None, progress: bool = True) -> dict:
+    """data.build_cache over the episodes of `source` (bags read in the worker processes)."""
+    from .data import build_cache
+
+    return build_cache(iter_bag_episodes(source, cfg.data), str(out_dir), cfg, workers=workers,
+                       teacher=teacher, progress=progress)
+
+
+def prepare_training_data(data: str | os.PathLike, out_dir: str | os.PathLike, cfg,
+                          workers: int = 0, teacher=None, rank: int = 0,
+                          wait_timeout: float = 24 * 3600.0) -> str:
+    """The sample cache to train from: `data` itself when it is one, else a cache built (or
+    resumed) from its recorded episodes in ``out_dir/sample_cache``.
+
+    Under DDP only rank 0 builds; the other ranks wait until the cache's manifest lists a shard
+    per bag of `data` (shard names are deterministic, so a resumed cache counts too).
+    """
+    if not is_episode_source(data):
+        return str(data)
+    cache = Path(out_dir) / 'sample_cache'
+    if rank == 0:
+        build_cache_from_bags(data, cache, cfg, workers=workers, teacher=teacher)
+        return str(cache)
+    want = len(bag_paths(data))
+    deadline = time.monotonic() + wait_timeout
+    while True:
+        try:
+            shards = json.loads((cache / 'manifest.json').read_text())['shards']
+            if len(shards) == want and all((cache / s['name'] / 'DONE').is_file()
+                                           for s in shards):
+                return str(cache)
+        except (OSError, ValueError, KeyError):
+            pass
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'rank {rank}: sample cache {cache} not built within '
+                               f'{wait_timeout:.0f} s')
+        time.sleep(1.0)

@@ -1,0 +1,241 @@
+"""Core tests of gnfactor_policy.episode_dataset: recorder bags -> Episodes -> cached samples.
+
+The bags are written with the recorder's own EpisodeWriter (no ROS), with the topics and
+timing of an expert episode: camera frames at 10 Hz, joint states at 100 Hz, keyframes sent on
+/gnfactor/keyframe/{pose,gripper}, a mark on /gnfactor/episode/event when each is reached, and
+a ring of NeRF views after each mark.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gnfactor_policy import episode_dataset as ed
+from gnfactor_policy.action import position_to_index
+from gnfactor_policy.config import GNFactorConfig
+from gnfactor_policy.data import SampleCache
+from gnfactor_policy.train import perception_voxelizer
+from vive_teleop import episode_bag as eb
+from xarm_motion.kinematics import ArmKinematics
+
+TS = eb.typestore()
+T = TS.types
+S = 1_000_000_000
+W, H = 32, 24
+K = [30.0, 0.0, 15.5, 0.0, 30.0, 11.5, 0.0, 0.0, 1.0]
+# Camera 0.8 m above (0.5, 0, 0), looking straight down (optical z = -world z) at z = 0.1.
+CAM_Q = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0])).as_quat().tolist()
+CALIB = {'extrinsics': {'parent_frame': 'link_base', 'child_frame': 'camera_color_optical_frame',
+                        'translation': [0.5, 0.0, 0.8], 'rotation_xyzw': CAM_Q}}
+HOME = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])
+KEYFRAMES = [  # (sent s, reached s, position, gripper_open, ignore_collisions)
+    (0.35, 0.9, [0.45, 0.05, 0.15], False, True),
+    (0.95, 1.6, [0.45, 0.05, 0.05], False, False),
+    (1.65, 2.3, [0.55, -0.10, 0.20], True, True),
+]
+DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0])).as_quat()
+NERF_VIEWS = 2
+
+
+def _header(t_ns: int, frame: str = 'cam'):
+    return T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](t_ns // S, t_ns % S), frame)
+
+
+def _ser(msg, kind: str) -> bytes:
+    return TS.serialize_cdr(msg, kind)
+
+
+def _images(t_ns: int, shade: int, frame: str = 'cam') -> tuple[bytes, bytes, bytes]:
+    color = T['sensor_msgs/msg/Image'](_header(t_ns, frame), H, W, 'rgb8', 0, W * 3,
+                                       np.full(H * W * 3, shade, np.uint8))
+    depth = np.full((H, W), 700, np.uint16).view(np.uint8).reshape(-1)
+    depth_msg = T['sensor_msgs/msg/Image'](_header(t_ns, frame), H, W, '16UC1', 0, W * 2, depth)
+    roi = T['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False)
+    info = T['sensor_msgs/msg/CameraInfo'](_header(t_ns, frame), H, W, 'plumb_bob',
+                                           np.zeros(5), np.array(K), np.eye(3).reshape(-1),
+                                           np.zeros(12), 0, 0, roi)
+    return (_ser(color, 'sensor_msgs/msg/Image'), _ser(depth_msg, 'sensor_msgs/msg/Image'),
+            _ser(info, 'sensor_msgs/msg/CameraInfo'))
+
+
+def _pose(t_ns: int, position, quat) -> bytes:
+    P = T['geometry_msgs/msg/Point'](*map(float, position))
+    Q = T['geometry_msgs/msg/Quaternion'](*map(float, quat))
+    msg = T['geometry_msgs/msg/PoseStamped'](_header(t_ns, 'link_base'),
+                                             T['geometry_msgs/msg/Pose'](P, Q))
+    return _ser(msg, 'geometry_msgs/msg/PoseStamped')
+
+
+def _joints(t_ns: int, names, position, velocity) -> bytes:
+    msg = T['sensor_msgs/msg/JointState'](_header(t_ns, ''), list(names), np.asarray(position, float),
+                                          np.asarray(velocity, float), np.zeros(0))
+    return _ser(msg, 'sensor_msgs/msg/JointState')
+
+
+def _string(text: str) -> bytes:
+    return _ser(T['std_msgs/msg/String'](text), 'std_msgs/msg/String')
+
+
+def joint_trajectory(t: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Arm joints (moving between keyframes, at rest around each reach), velocity, drive."""
+    q = HOME.copy()
+    v = np.zeros(6)
+    for sent, reached, _, grip_open, _ in KEYFRAMES:
+        if sent <= t < reached - 0.2:  # moving, then 0.2 s of gripper action at rest
+            v[0] = 0.5
+        q[0] += 0.5 * np.clip(t - sent, 0.0, reached - 0.2 - sent)
+    drive = 0.0
+    for sent, reached, _, grip_open, _ in KEYFRAMES:
+        if t >= reached - 0.2:
+            drive = 0.0 if grip_open else 0.3  # fingers stopped by an object at 0.3 rad
+    return q, v, drive
+
+
+def write_bag(out_dir, *, expert: bool = True, marks: bool = True, nerf: bool = True,
+              metadata: dict | None = None) -> str:
+    """One recorded episode (see the module docstring); returns the bag path."""
+    topics = {ed.COLOR: 'sensor_msgs/msg/Image', ed.DEPTH: 'sensor_msgs/msg/Image',
+              ed.INFO: 'sensor_msgs/msg/CameraInfo', ed.JOINTS: 'sensor_msgs/msg/JointState',
+              ed.KF_POSE: 'geometry_msgs/msg/PoseStamped',
+              ed.KF_GRIPPER: 'sensor_msgs/msg/JointState', ed.EVENT: 'std_msgs/msg/String',
+              ed.INSTRUCTION: 'std_msgs/msg/String',
+              **{t: ('geometry_msgs/msg/PoseStamped' if k == 'pose' else
+                     'sensor_msgs/msg/CameraInfo' if k == 'info' else 'sensor_msgs/msg/Image')
+                 for t, k in ed.NERF_TOPICS.items()}}
+    path = eb.new_episode_path(out_dir)
+    meta = {'task': 'slide_block', 'variation': 0, 'seed': 3, 'success': True,
+            'instruction': 'slide the block to green target', 'camera_calibration': CALIB,
+            **(metadata or {})}
+    w = eb.EpisodeWriter(path, metadata=meta, min_free_bytes=0, reserve_bytes=0)
+    w.start({t: (m, eb.qos_profile(False)) for t, m in topics.items()}, start_ns=0)
+    msgs: list[tuple[str, int, bytes]] = [(ed.INSTRUCTION, 0, _string(meta['instruction']))]
+    end = KEYFRAMES[-1][1] + 0.3
+    names = list(ed.ARM_JOINTS) + [ed.GRIPPER_JOINT]
+    for i in range(int(end * 100)):
+        t = i * 0.01
+        q, v, drive = joint_trajectory(t)
+        msgs.append((ed.JOINTS, int(t * S), _joints(int(t * S), names, [*q, drive], [*v, 0.0])))
+    for i in range(int(end * 10)):
+        t = int(i * 0.1 * S) + 1000  # received just after the joint state of that instant
+        c, d, info = _images(t, 10 + i)
+        msgs += [(ed.COLOR, t, c), (ed.DEPTH, t + 10, d), (ed.INFO, t + 20, info)]
+    for k, (sent, reached, position, grip_open, ignore) in enumerate(KEYFRAMES):
+        stamp = int(sent * S)
+        if expert:
+            msgs.append((ed.KF_POSE, stamp, _pose(stamp, position, DOWN)))
+            msgs.append((ed.KF_GRIPPER, stamp, _joints(stamp, ['gripper_open', 'ignore_collisions'],
+                                                       [float(grip_open), float(ignore)], [])))
+        if marks:
+            event = {'event': 'keyframe', 'index': k, 'source': 'expert',
+                     'stamp': [stamp // S, stamp % S]}
+            msgs.append((ed.EVENT, int(reached * S), _string(json.dumps(event))))
+        if nerf:
+            t = int(reached * S) + 5_000_000
+            for view in range(NERF_VIEWS):
+                c, d, info = _images(t, 200 + 10 * k + view, f'nerf_view_{view}')
+                msgs += [(f'{ed.NERF}/pose', t + 1, _pose(t, [0.5 + view, 0.7, 0.5],
+                                                        Rotation.from_euler('x', 120, degrees=True)
+                                                        .as_quat())),
+                         (f'{ed.NERF}/camera_info', t + 2, info), (f'{ed.NERF}/depth', t + 3, d),
+                         (f'{ed.NERF}/color', t + 4, c)]
+    for topic, t, data in sorted(msgs, key=lambda m: m[1]):
+        assert w.put(topic, t, data)
+    assert w.stop().complete
+    return str(path)
+
+
+def test_expert_bag_gives_the_sent_keyframes_as_targets(tmp_path):
+    ep = ed.load_episode(write_bag(tmp_path))
+    frame_t = [0.1 * i for i in range(len(ep.frames))]
+    marked = [i for i, f in enumerate(ep.frames) if f.keyframe_mark]
+    # The first camera frame received at or after each mark; the episode ends at the last one.
+    assert marked == [int(np.ceil(r * 10 - 1e-6)) for _, r, *_ in KEYFRAMES]
+    assert len(ep.frames) == marked[-1] + 1 and frame_t[marked[-1]] >= KEYFRAMES[-1][1]
+    assert ep.instruction == 'slide the block to green target'
+    for f, (_, _, position, grip_open, _) in zip(marked, KEYFRAMES):
+        assert np.allclose(ep.frames[f].tcp_position, position)
+        assert np.allclose(abs(np.dot(ep.frames[f].tcp_quaternion, DOWN)), 1.0)
+        # The command, not drive_joint (0.3 rad: held object, would read "open").
+        assert ep.frames[f].gripper_joint == (0.0 if grip_open else ed.GRIPPER_CLOSED)
+        assert ep.frames[f].finger_positions[0] == pytest.approx(0.0 if grip_open else 0.3)
+    # ignore_collisions of a frame = that of the keyframe the arm is moving to.
+    ic = [f.ignore_collisions for f in ep.frames]
+    assert ic[:marked[0] + 1] == [True] * (marked[0] + 1)
+    assert ic[marked[0] + 1:marked[1] + 1] == [False] * (marked[1] - marked[0])
+    assert ic[marked[1] + 1:] == [True] * (marked[2] - marked[1])
+    # Other frames: TCP by forward kinematics of the joint state received before them.
+    q, _, _ = joint_trajectory(0.5)
+    assert np.allclose(ep.frames[5].tcp_position, ArmKinematics().fk(q)[:3, 3], atol=1e-9)
+    assert np.allclose(ep.frames[5].joint_positions, q)
+    # Field targets at each keyframe: the input view + the ring views, poses from the bag.
+    for k, f in enumerate(marked):
+        views = ep.frames[f].target_views
+        assert len(views) == 1 + NERF_VIEWS
+        assert views[1].rgb[0, 0, 0] == 200 + 10 * k and views[2].rgb[0, 0, 0] == 201 + 10 * k
+        assert np.allclose(views[2].T_base_optical[:3, 3], [1.5, 0.7, 0.5])
+        assert np.allclose(views[1].K, np.reshape(K, (3, 3)))
+        assert np.allclose(views[0].depth, 0.7)
+    assert all(f.target_views is None for i, f in enumerate(ep.frames) if i not in marked)
+    cam = ep.frames[0].views[0]
+    assert np.allclose(cam.T_base_optical[:3, 3], [0.5, 0.0, 0.8])
+
+
+def test_teleop_marks_use_forward_kinematics_and_no_marks_use_every_frame(tmp_path):
+    teleop = ed.load_episode(write_bag(tmp_path / 'a', expert=False, nerf=False))
+    marked = [i for i, f in enumerate(teleop.frames) if f.keyframe_mark]
+    assert len(marked) == 3
+    kin = ArmKinematics()
+    for f in marked:
+        fr = teleop.frames[f]
+        assert np.allclose(fr.tcp_position, kin.fk(fr.joint_positions)[:3, 3])
+        assert fr.target_views is None
+    assert teleop.frames[marked[1]].gripper_joint == pytest.approx(0.3)  # measured
+    plain = ed.load_episode(write_bag(tmp_path / 'b', expert=False, marks=False, nerf=False))
+    assert not any(f.keyframe_mark for f in plain.frames)
+    assert len(plain.frames) == int((KEYFRAMES[-1][1] + 0.3) * 10)
+
+
+def test_bags_become_cached_samples(tmp_path):
+    cfg = GNFactorConfig.from_yaml('tiny')
+    bags = tmp_path / 'bags'
+    for _ in range(2):
+        write_bag(bags)
+    # Only the frames the cache reads have images decoded.
+    ep = ed.load_episode(ed.bag_paths(bags)[0], cfg.data)
+    with_views = [i for i, f in enumerate(ep.frames) if f.views]
+    assert 0 < len(with_views) < len(ep.frames)
+    cache = ed.prepare_training_data(bags, tmp_path / 'run', cfg, workers=2)
+    assert cache == str(tmp_path / 'run' / 'sample_cache')
+    samples = SampleCache(cache, cfg, perception_voxelizer(cfg))
+    assert samples.instructions() == ['slide the block to green target']
+    n = cfg.model.grid_size
+    targets = set()
+    for i in range(len(samples)):
+        s = samples[i]
+        assert s.voxels.shape == (10, n, n, n) and s.voxels[9].sum() > 0
+        assert np.all((s.target.trans_index >= 0) & (s.target.trans_index < n))
+        assert s.target_rgb.shape[0] == 1 + NERF_VIEWS
+        targets.add(tuple(s.target.trans_index))
+    want = {tuple(position_to_index(np.array(p), cfg.model.scene_bounds, n))
+            for _, _, p, _, _ in KEYFRAMES}
+    assert targets == want
+    # A cache is used as it is; resuming the build from the bags is a no-op.
+    assert ed.prepare_training_data(cache, tmp_path / 'x', cfg) == cache
+    assert ed.build_cache_from_bags(bags, cache, cfg, progress=False)['samples'] == len(samples)
+
+
+def test_bad_bags_are_refused_with_the_reason(tmp_path):
+    with pytest.raises(ed.EpisodeDataError, match='failed episode'):
+        ed.load_episode(write_bag(tmp_path / 'a', metadata={'success': False}))
+    with pytest.raises(ed.EpisodeDataError, match='camera_calibration.extrinsics is missing'):
+        ed.load_episode(write_bag(tmp_path / 'b', metadata={'camera_calibration': {}}))
+    with pytest.raises(ed.EpisodeDataError, match='no episode bags'):
+        ed.bag_paths(tmp_path / 'empty')
+    good = write_bag(tmp_path / 'c')
+    (tmp_path / 'c' / 'index.json').write_text(json.dumps({'episodes': [
+        {'path': good.rsplit('/', 1)[1], 'success': True}]}))
+    assert [str(p) for p in ed.bag_paths(tmp_path / 'c')] == [good]
+    assert ed.is_episode_source(tmp_path / 'c') and not ed.is_episode_source(tmp_path / 'empty')

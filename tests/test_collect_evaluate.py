@@ -1,0 +1,145 @@
+"""System tests of `collect` and `evaluate` (gnfactor_bringup): real graphs, sim faster than
+real time.
+
+`collect` records two short slide_block episodes with NeRF ring views; the bags are read back
+with gnfactor_policy.episode_dataset into training samples. `evaluate --agent expert` reports
+mean +- std over two seeds. Bad arguments exit 2 and write nothing.
+
+Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=47 python -m pytest tests/test_collect_evaluate.py -q
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from gnfactor_bringup.process_graph import executable_path
+from vive_teleop import episode_bag as eb
+
+DOMAIN = os.environ.get('ROS_DOMAIN_ID', '47')
+
+
+def run(command: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    exe = executable_path('gnfactor_bringup', command)
+    return subprocess.run([str(exe), *args, '--domain-id', DOMAIN], capture_output=True,
+                          text=True, timeout=timeout, env={**os.environ, 'OMP_NUM_THREADS': '1'})
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--task', 'fly'], "unknown task 'fly'"),
+    (['--task', 'turn_tap', '--variations', '0', '7'], "task 'turn_tap': variation 7 is not in 0..1"),
+    (['--task', 'turn_tap', '--episodes', '0'], '--episodes must be >= 1'),
+])
+def test_bad_arguments_exit_2_and_write_nothing(tmp_path, args, message):
+    out = tmp_path / 'out'
+    full = args + (['--episodes', '1'] if '--episodes' not in args else [])
+    for command in ('collect', 'evaluate'):
+        r = run(command, *full, '--out', str(out), timeout=60)
+        assert r.returncode == 2, r.stderr
+        assert message in r.stderr and f'{command}: error:' in r.stderr
+        assert not out.exists()
+
+
+def test_bad_output_paths_and_checkpoint_exit_2(tmp_path):
+    full = tmp_path / 'full'
+    full.mkdir()
+    (full / 'old.txt').write_text('x')
+    r = run('collect', '--task', 'turn_tap', '--episodes', '1', '--out', str(full))
+    assert r.returncode == 2 and 'is not empty' in r.stderr
+    assert sorted(p.name for p in full.iterdir()) == ['old.txt']
+    locked = tmp_path / 'locked'
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if not os.access(locked, os.W_OK):  # root writes anywhere: nothing to test then
+            r = run('collect', '--task', 'turn_tap', '--episodes', '1', '--out',
+                    str(locked / 'new'))
+            assert r.returncode == 2 and 'cannot create it' in r.stderr
+    finally:
+        locked.chmod(0o700)
+    r = run('evaluate', '--task', 'turn_tap', '--episodes', '1', '--agent', 'policy',
+            '--checkpoint', str(tmp_path / 'nope'), '--out', str(tmp_path / 'e'))
+    assert r.returncode == 2 and 'not a checkpoint directory' in r.stderr
+    assert not (tmp_path / 'e').exists()
+    r = run('evaluate', '--task', 'turn_tap', '--episodes', '1', '--agent', 'policy',
+            '--out', str(tmp_path / 'e'))
+    assert r.returncode == 2 and 'needs --checkpoint' in r.stderr
+
+
+def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
+    from gnfactor_policy.config import GNFactorConfig
+    from gnfactor_policy.data import SampleCache
+    from gnfactor_policy.episode_dataset import bag_paths, load_episode, prepare_training_data
+    from gnfactor_policy.train import perception_voxelizer
+
+    out = tmp_path / 'demos'
+    r = run('collect', '--task', 'slide_block', '--variations', '1', '2', '--episodes', '2',
+            '--nerf-views', '3', '--seed', '5', '--out', str(out), timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary['episodes'] == 2 and summary['complete']
+    index = json.loads((out / 'index.json').read_text())
+    assert index['complete'] and index['failed'] == []
+    assert [(e['variation'], e['seed']) for e in index['episodes']] == [(1, 5), (2, 6)]
+    assert not (out / '.incoming').exists()
+    for e in index['episodes']:
+        bag = out / e['path']
+        meta = eb.read_episode_metadata(bag)
+        assert meta['success'] is True and meta['complete'] is True
+        assert (meta['task'], meta['variation'], meta['seed']) == ('slide_block', e['variation'],
+                                                                    e['seed'])
+        assert meta['camera_calibration']['intrinsics']['width'] == 128
+        # Receive times are sim time: ordered, starting at the recorder's start, spanning
+        # about the episode's sim seconds (the sim ran faster than the wall clock). (A message
+        # whose callback read the clock just before the start can land in the bag: 0.5 s slack.)
+        times = [m.t_ns for m in eb.read_episode(bag)]
+        assert times == sorted(times) and times[0] >= meta['start_time_ns'] - 500_000_000
+        span = (times[-1] - times[0]) * 1e-9
+        assert 3.0 < span <= e['sim_seconds'] + 0.5  # the same 0.5 s start slack
+        assert e['sim_seconds'] > e['wall_seconds'] * 0.8
+        n_kf = e['keyframes']
+        assert n_kf == 6 and e['messages']['/sim/nerf_views/color'] == 3 * n_kf
+        assert e['messages']['/camera/camera/color/image_raw'] >= 8 * span  # ~10 Hz
+        ep = load_episode(bag)
+        marked = [f for f in ep.frames if f.keyframe_mark]
+        assert len(marked) == n_kf and ep.frames[-1].keyframe_mark
+        assert all(len(f.target_views) == 4 for f in marked)
+        assert ep.instruction == meta['instruction']
+    assert len(bag_paths(out)) == 2
+
+    cfg = GNFactorConfig.from_yaml('tiny')
+    cache = prepare_training_data(out, tmp_path / 'run', cfg, workers=2)
+    samples = SampleCache(cache, cfg, perception_voxelizer(cfg))
+    n = cfg.model.grid_size
+    assert len(samples) >= 12
+    assert samples.instructions() == ['slide the block to blue target',
+                                      'slide the block to rose target']
+    for i in (0, len(samples) - 1):
+        s = samples[i]
+        assert s.voxels.shape == (10, n, n, n) and s.voxels[9].sum() > 20
+        assert np.all((s.target.trans_index >= 0) & (s.target.trans_index < n))
+        w, h = cfg.data.target_size  # the 128x128 views downscaled to the config's size
+        assert s.target_rgb.shape == (4, h, w, 3)  # input view + 3 ring views
+        assert s.instruction in samples.instructions()
+
+
+def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
+    out = tmp_path / 'eval'
+    r = run('evaluate', '--task', 'turn_tap', '--variations', '1', '--episodes', '1',
+            '--seeds', '2', '--agent', 'expert', '--gif', '--out', str(out), timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    doc = json.loads((out / 'results.json').read_text())
+    assert doc['complete'] and len(doc['episodes']) == 2
+    assert sorted(e['seed'] for e in doc['episodes']) == [100000, 101000]
+    v = doc['summary']['turn_tap']['variations']['1']
+    assert v['per_seed'] == [100.0, 100.0] and v['mean'] == 100.0 and v['std'] == 0.0
+    assert v['instruction'] == 'turn right tap'
+    md = (out / 'results.md').read_text()
+    assert '| turn_tap | 1 | turn right tap | 100.0 +- 0.0 | 100, 100 | 2 |' in md
+    for e in doc['episodes']:
+        from PIL import Image
+        with Image.open(out / e['gif']) as gif:
+            assert gif.n_frames > 10 and gif.size == (128, 128)
