@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Set everything up, then run the main job headless: for now the simulated xArm executing a
-# keyframe tour through the motion node (prints each keyframe; GIF and summary in out/demo/).
+# Set everything up, then run the main job headless: the shipped GNFactor checkpoint acting in
+# simulation (sim + voxelizer + act + trajectory), printing each keyframe and the outcome; the
+# GIF and results land in out/demo/<time>/.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh

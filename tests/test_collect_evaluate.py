@@ -143,3 +143,23 @@ def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
         from PIL import Image
         with Image.open(out / e['gif']) as gif:
             assert gif.n_frames > 10 and gif.size == (128, 128)
+
+
+def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path):
+    """The policy path end to end with a tiny random checkpoint: act's keyframes are printed,
+    it stops at its budget, and the episode is scored (a random policy is expected to fail)."""
+    from gnfactor_policy.checkpoint import save_checkpoint
+    from gnfactor_policy.config import GNFactorConfig
+    from gnfactor_policy.model import GNFactorModel
+    cfg = GNFactorConfig.from_yaml('tiny')
+    checkpoint = save_checkpoint(tmp_path / 'tiny', GNFactorModel(cfg), cfg)
+    out = tmp_path / 'eval'
+    r = run('evaluate', '--task', 'turn_tap', '--variations', '0', '--episodes', '1', '--seeds',
+            '1', '--agent', 'policy', '--checkpoint', str(checkpoint), '--keyframe-budget', '2',
+            '--verbose', '--out', str(out), timeout=240)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert 'keyframe 0: TCP' in r.stdout and 'keyframe 1: TCP' in r.stdout
+    assert 'episode finished (budget)' in r.stdout
+    doc = json.loads((out / 'results.json').read_text())
+    assert doc['complete'] and len(doc['episodes']) == 1
+    assert doc['episodes'][0]['end'] in ('budget', 'success')

@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'demo = gnfactor_bringup.demo:main',
+            'motion_tour = gnfactor_bringup.motion_tour:main',
             'tasks = gnfactor_bringup.tasks_command:main',
             'collect = gnfactor_bringup.collect_command:main',
             'evaluate = gnfactor_bringup.evaluate_command:main',

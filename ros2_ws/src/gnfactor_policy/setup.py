@@ -13,6 +13,11 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # The shipped checkpoint (docs/model.md): weights, config and manifest, no optimizer.
+        ('share/' + package_name + '/checkpoints/sim50_open_drawer',
+         glob('checkpoints/sim50_open_drawer/*.json') +
+         glob('checkpoints/sim50_open_drawer/*.yaml') +
+         glob('checkpoints/sim50_open_drawer/model.safetensors')),
     ],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},

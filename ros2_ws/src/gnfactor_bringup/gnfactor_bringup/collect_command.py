@@ -249,9 +249,10 @@ class SimSession:
         import rclpy
 
         self.executor.shutdown()
+        # The spinner must leave its wait before the context goes (else it raises on exit).
+        self._spin.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._spin.join(timeout=2.0)
         self.graph.stop()
 
 

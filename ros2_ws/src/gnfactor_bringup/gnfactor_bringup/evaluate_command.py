@@ -121,9 +121,14 @@ class EpisodeEvaluator:
                                                          latched)
             node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy,
                                      reliable)
+        policy = config['agent'] == 'policy'
+        # With the policy, also wait until act's event publisher has matched ours: events sent
+        # before that (the first keyframe's) would be lost to this volatile subscription.
         session.wait(lambda: self.agent.keyframes.connected() and
                      self.agent.episode_pub.get_subscription_count() > 0 and
-                     session.sim_now() > 0, float(config.get('start_timeout', 120.0)),
+                     session.sim_now() > 0 and
+                     (not policy or node.count_publishers('/gnfactor/policy/episode') > 0),
+                     float(config.get('start_timeout', 120.0)),
                      'sim and trajectory' + (' and act' if config['agent'] == 'policy' else ''))
         session.sleep_sim(0.5)
 
@@ -143,6 +148,8 @@ class EpisodeEvaluator:
             self.session.node.get_logger().warn('/gnfactor/policy/episode: not JSON; ignored',
                                                 throttle_duration_sec=5.0)
             return
+        if self.config.get('verbose') and isinstance(doc, dict):
+            print(describe_policy_event(doc), flush=True)
         with self._lock:
             self._policy_events.append(doc if isinstance(doc, dict) else {'value': doc})
 
@@ -212,6 +219,31 @@ class EpisodeEvaluator:
         return {'instruction': plan['instruction'], 'success': success, 'end': reason}
 
 
+def describe_policy_event(doc: dict) -> str:
+    """One line for an `act` episode event (started / keyframe / finished / refused)."""
+    if doc.get('event') == 'keyframe':
+        p = ', '.join(f'{v:+.3f}' for v in doc.get('position', []))
+        return (f"  keyframe {doc.get('index')}: TCP ({p}) m, gripper "
+                f"{'open' if doc.get('gripper_open') else 'closed'}, ignore_collisions "
+                f"{int(bool(doc.get('ignore_collisions')))}, {doc.get('latency_ms', 0):.0f} ms "
+                f"from the voxel cloud's stamp")
+    if doc.get('event') == 'finished':
+        return f"  act: episode finished ({doc.get('reason', '?')})"
+    return f"  act: {json.dumps(doc)}"
+
+
+def checkpoint_grid(checkpoint: str) -> dict:
+    """scene_bounds and grid_size from a checkpoint's config.yaml (the voxelizer must match)."""
+    import yaml
+    path = Path(checkpoint) / 'config.yaml'
+    try:
+        model = yaml.safe_load(path.read_text())['model']
+        return {'scene_bounds': [float(v) for v in model['scene_bounds']],
+                'grid_size': int(model['grid_size'])}
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
+        raise UsageError(f'checkpoint {checkpoint}: cannot read its config.yaml ({exc})') from exc
+
+
 def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
     """Worker process: one graph, then its episodes."""
     out = Path(config['out'])
@@ -225,9 +257,13 @@ def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> Non
             nodes += [
                 NodeProcess('gnfactor_perception', 'voxelizer',
                             [share_path('gnfactor_perception', 'config', 'voxelizer.yaml')],
-                            {'use_sim_time': True, 'calibration_files': [str(calibration)]}),
-                NodeProcess('gnfactor_policy', 'act', [],
-                            {'use_sim_time': True, 'checkpoint': config['checkpoint']})]
+                            {'use_sim_time': True, 'calibration_files': [str(calibration)],
+                             **config['grid']}, after_file=calibration),
+                NodeProcess('gnfactor_policy', 'act',
+                            [share_path('gnfactor_policy', 'config', 'act.yaml')],
+                            {'use_sim_time': True, 'checkpoint': config['checkpoint'],
+                             'keyframe_budget': config['keyframe_budget'],
+                             'num_threads': 1, **config['grid']})]
         return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}')
 
     serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeEvaluator(session, config),
@@ -254,6 +290,8 @@ def _parse(argv):
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
     ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='expert, wall s')
     ap.add_argument('--episode-timeout', type=float, default=300.0, help='policy, wall s')
+    ap.add_argument('--keyframe-budget', type=int, default=10, help='policy: keyframes per episode')
+    ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     return ap.parse_args(argv)
 
 
@@ -288,6 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:
         tasks, out = validate(args)
+        grid = checkpoint_grid(args.checkpoint) if args.agent == 'policy' else {}
         jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed)
         domain = default_domain(args)
         domain_ids(domain, min(args.workers, len(jobs)))
@@ -299,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
               'checkpoint': str(Path(args.checkpoint).expanduser().absolute())
               if args.checkpoint else '',
               'camera_rate': args.camera_rate, 'nerf_views': 0,
-              'keyframe_timeout': args.keyframe_timeout, 'episode_timeout': args.episode_timeout}
+              'keyframe_timeout': args.keyframe_timeout, 'episode_timeout': args.episode_timeout,
+              'grid': grid, 'keyframe_budget': args.keyframe_budget, 'verbose': args.verbose}
     results: list[dict] = []
     t0 = time.monotonic()
     errors = run_pool(_evaluate_worker, config, jobs, args.workers, domain, results.append,

@@ -46,6 +46,8 @@ class NodeProcess:
     parameters: Mapping[str, object] = field(default_factory=dict)
     arguments: Sequence[str] = ()
     name: str | None = None
+    # Start only once this file exists (e.g. the camera calibration the sim writes at start-up).
+    after_file: str | os.PathLike | None = None
 
     def command(self) -> list[str]:
         """The argv that runs this node, `ros2 run` style."""
@@ -88,6 +90,8 @@ class ProcessGraph:
         """Start every node; each gets its own process group so Ctrl-C handling stays ours."""
         for node in self.nodes:
             key = node.name or node.executable
+            if node.after_file is not None:
+                self._wait_for_file(Path(node.after_file), key)
             out = None
             if self.log_dir:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -97,6 +101,15 @@ class ProcessGraph:
                 node.command(), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
                 start_new_session=True)
         return self
+
+    def _wait_for_file(self, path: Path, key: str, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not path.exists():
+            if self.failed() or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f'{key} waits for {path}, which did not appear '
+                                   f'(exited nodes: {self.failed()})')
+            time.sleep(0.05)
 
     def failed(self) -> dict[str, int]:
         """Nodes that have exited already, with their return codes."""

@@ -1,13 +1,23 @@
 # The shipped simulation config: the `small` widths on a 50^3 grid over the workspace box
 # (0.64 m cube in front of the robot, 1.28 cm cells, holds every expert keyframe of the task
-# suite), so it trains on a CPU in under an hour and acts within ~150 ms on one core.
+# suite), and a lighter field pass (64 rays, 32 + 16 + 16 samples), so it trains on a CPU in under an hour and acts within ~150 ms on one core.
 # The voxelizer must use the same scene_bounds and grid_size (gnfactor_bringup's sim configs do).
 name: sim50
 model:
   grid_size: 50
-  scene_bounds: [0.16, -0.32, -0.02, 0.8, 0.32, 0.62]
+  scene_bounds:
+  - 0.16
+  - -0.32
+  - -0.02
+  - 0.8
+  - 0.32
+  - 0.62
   in_channels: 10
-  unet_channels: [8, 16, 32, 32]
+  unet_channels:
+  - 8
+  - 16
+  - 32
+  - 32
   volume_channels: 8
   patch_size: 5
   patch_channels: 64
@@ -29,18 +39,44 @@ model:
   up_channels: 8
   up_kernel: 3
   final_channels: 8
-  head_hidden: [128, 128]
+  head_hidden:
+  - 128
+  - 128
   rotation_resolution_deg: 5.0
   spatial_softmax_temperature: 0.01
   fast_upsample: true
-field: {enabled: true, hidden: 128, blocks: 3, feature_dim: 512, pe_freqs: 6, pe_freq_factor: 1.5,
-  n_coarse: 64, n_fine_depth: 32, n_fine_uniform: 32, depth_std: 0.01, near: 0.1,
-  far: 4.0, rays_per_step: 256, chunk_points: 65536, lambda_recon: 0.01, lambda_feat: 0.01}
-language: {encoder: minilm, path: '', tokens: 77, width: 384}
-teacher: {kind: none, path: '', image_size: 512, cache_dir: ''}
+field:
+  enabled: true
+  hidden: 128
+  blocks: 3
+  feature_dim: 512
+  pe_freqs: 6
+  pe_freq_factor: 1.5
+  n_coarse: 32
+  n_fine_depth: 16
+  n_fine_uniform: 16
+  depth_std: 0.01
+  near: 0.1
+  far: 4.0
+  rays_per_step: 64
+  chunk_points: 65536
+  lambda_recon: 0.01
+  lambda_feat: 0.01
+language:
+  encoder: minilm
+  path: ''
+  tokens: 77
+  width: 384
+teacher:
+  kind: none
+  path: ''
+  image_size: 512
+  cache_dir: ''
 data:
   episode_length: 25
-  target_size: [128, 128]
+  target_size:
+  - 128
+  - 128
   demo_augmentation_every: 10
   se3_translation_fraction: 0.125
   se3_yaw_deg: 45.0
@@ -49,18 +85,22 @@ data:
   keyframe_velocity_threshold: 0.1
   keyframe_cooldown: 4
   gripper_open_threshold: 0.425
-  finger_range: [0.0, 0.85]
+  finger_range:
+  - 0.0
+  - 0.85
 train:
   lr: 0.0005
   weight_decay: 1.0e-06
-  betas: [0.9, 0.999]
+  betas:
+  - 0.9
+  - 0.999
   eps: 1.0e-06
   trust_clip: 10.0
   batch_size: 2
-  iterations: 3000
-  checkpoint_every: 500
-  log_every: 50
-  image_every: 500
+  iterations: 750
+  checkpoint_every: 250
+  log_every: 25
+  image_every: 250
   seed: 0
   bf16: true
   num_workers: 0

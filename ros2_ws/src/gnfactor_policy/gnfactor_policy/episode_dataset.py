@@ -229,7 +229,8 @@ def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[di
             colors[stamp] = m.msg
         elif m.topic == DEPTH and stamp in wanted:
             depths[stamp] = m.msg
-        elif stamp in nerf_wanted:
+        elif m.topic.startswith(NERF) and stamp in nerf_wanted:
+            # (The input camera can share a stamp with a ring set: match by topic, not stamp.)
             nerf.setdefault(stamp, {'color': [], 'depth': []})[
                 'color' if m.topic.endswith('color') else 'depth'].append(m.msg)
     return colors, depths, nerf

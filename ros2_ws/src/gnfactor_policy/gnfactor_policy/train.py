@@ -53,7 +53,17 @@ def perception_voxelizer(cfg: GNFactorConfig) -> VoxelizeFn:
 
 
 def collate(samples: List[Sample]) -> Dict[str, object]:
-    """Stack samples into tensors (target views: one chosen per sample by the trainer)."""
+    """Stack samples into tensors, with one neural-field target view chosen per sample.
+
+    Samples can carry different numbers of views (a keyframe with its ring of views, a chain
+    frame with only the input view), so the view is picked here (numpy's RNG, seeded per
+    worker), as the original picks one target view per step.
+    """
+    picks = [int(np.random.randint(len(s.target_rgb))) for s in samples]
+
+    def one_view(name: str) -> np.ndarray:
+        return np.stack([getattr(s, name)[i:i + 1] for s, i in zip(samples, picks)])
+
     out: Dict[str, object] = {
         "voxels": torch.from_numpy(np.stack([s.voxels for s in samples])),
         "proprio": torch.from_numpy(np.stack([s.proprio for s in samples])),
@@ -62,13 +72,13 @@ def collate(samples: List[Sample]) -> Dict[str, object]:
         "gripper_open": torch.tensor([s.target.gripper_open for s in samples]).long(),
         "ignore_collisions": torch.tensor([s.target.ignore_collisions for s in samples]).long(),
         "instruction": [s.instruction for s in samples],
-        "target_rgb": torch.from_numpy(np.stack([s.target_rgb for s in samples])),
-        "target_depth": torch.from_numpy(np.stack([s.target_depth for s in samples])),
-        "target_K": torch.from_numpy(np.stack([s.target_K for s in samples])).float(),
-        "target_T": torch.from_numpy(np.stack([s.target_T for s in samples])).float(),
+        "target_rgb": torch.from_numpy(one_view("target_rgb")),
+        "target_depth": torch.from_numpy(one_view("target_depth")),
+        "target_K": torch.from_numpy(one_view("target_K")).float(),
+        "target_T": torch.from_numpy(one_view("target_T")).float(),
     }
     if all(s.target_feat is not None for s in samples):
-        out["target_feat"] = torch.from_numpy(np.stack([s.target_feat for s in samples]))
+        out["target_feat"] = torch.from_numpy(one_view("target_feat"))
     return out
 
 

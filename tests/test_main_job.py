@@ -1,0 +1,60 @@
+"""The main job and the recipe behind its checkpoint, as a user runs them.
+
+- `demo` runs one episode of the shipped checkpoint through sim + voxelizer + act + trajectory.
+- The shipped checkpoint's recipe (collect -> train -> evaluate) reproduced at a tiny scale.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+from gnfactor_bringup.process_graph import executable_path, share_path
+
+DOMAIN = os.environ.get('ROS_DOMAIN_ID', '0')
+
+
+def run(package: str, command: str, *args: str, timeout: float) -> subprocess.CompletedProcess:
+    exe = executable_path(package, command)
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_shipped_checkpoint_is_installed_and_valid():
+    from gnfactor_policy.checkpoint import load_model
+    ckpt = share_path('gnfactor_policy', 'checkpoints', 'sim50_open_drawer')
+    _, cfg, manifest = load_model(ckpt)
+    assert manifest['step'] > 0
+    assert cfg.model.grid_size == 50 and cfg.name == 'sim50'
+    size = sum(p.stat().st_size for p in ckpt.iterdir())
+    assert size < 16 * 2 ** 20, f'shipped checkpoint is {size / 2 ** 20:.1f} MiB'
+
+
+def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
+    out = tmp_path / 'demo'
+    r = run('gnfactor_bringup', 'demo', '--out', str(out), timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert 'keyframe 0: TCP' in r.stdout
+    assert 'episode outcome: ' in r.stdout
+    doc = json.loads((out / 'results.json').read_text())
+    assert doc['complete'] and doc['agent'] == 'policy' and len(doc['episodes']) == 1
+    gifs = list((out / 'gifs').glob('*.gif'))
+    assert len(gifs) == 1 and gifs[0].stat().st_size > 10_000
+
+
+def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
+    data, ckpt, evaluation = tmp_path / 'data', tmp_path / 'train', tmp_path / 'eval'
+    r = run('gnfactor_bringup', 'collect', '--task', 'open_drawer', '--variations', '0',
+            '--episodes', '1', '--nerf-views', '2', '--domain-id', DOMAIN, '--out', str(data),
+            timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    r = run('gnfactor_policy', 'train', '--config', 'tiny', '--data', str(data), '--out',
+            str(ckpt), '--iterations', '3', '--threads', '2', timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    checkpoints = sorted((ckpt / 'checkpoints').glob('step_*'))
+    assert checkpoints and (checkpoints[-1] / 'manifest.json').is_file(), list(ckpt.rglob('*'))
+    r = run('gnfactor_bringup', 'evaluate', '--task', 'open_drawer', '--variations', '0',
+            '--episodes', '1', '--seeds', '1', '--agent', 'policy', '--checkpoint',
+            str(checkpoints[-1]), '--keyframe-budget', '1', '--domain-id', DOMAIN, '--out',
+            str(evaluation), timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert json.loads((evaluation / 'results.json').read_text())['complete']
