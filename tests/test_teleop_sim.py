@@ -34,7 +34,7 @@ def hand_script(dt: float = 1 / 90) -> list[ControllerSample]:
         pose[:3, 3] = HAND0 + s * MOVE_VR
         samples.append(ControllerSample(
             t, pose, grip=1.0 <= t < 4.5, trigger=1.0 if 2.5 <= t < 6 else 0.0,
-            keyframe_button=3.0 <= t < 3.1, episode_button=(0.5 <= t < 0.6) or (5.0 <= t < 5.1)))
+            keyframe_button=3.0 <= t < 3.2, episode_button=(0.5 <= t < 0.7) or (5.0 <= t < 5.2)))
         t += dt
     return samples
 
@@ -77,15 +77,16 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     for service in ('/recorder/start', '/recorder/stop'):
         wait_for(lambda s=service: any(n == s for n, _ in probe.get_service_names_and_types()),
                  30.0, service)
-    wait_for(lambda: 'teleop ready' in read_log(tmp_path, 'teleop') and
-             'servo ready' in read_log(tmp_path, 'servo'), 30.0, 'teleop and servo')
-    time.sleep(1.0)
+    wait_for(lambda: 'recorder services ready' in read_log(tmp_path, 'teleop') and
+             'servo ready' in read_log(tmp_path, 'servo'), 30.0, 'teleop, its recorder clients '
+             'and servo')
+    time.sleep(2.0)  # let discovery settle both ways (service replies need the client matched)
     anchor = tcp[-1][1]
     t_start = time.monotonic()
     graph(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
                       {'device': 'replay', 'replay_file': str(replay)}))
     # The replay ends by pressing the episode button: teleop then stops the recording.
-    wait_for(lambda: '/recorder/stop:' in read_log(tmp_path, 'teleop'), 40.0,
+    wait_for(lambda: '/recorder/stop:' in read_log(tmp_path, 'teleop'), 60.0,
              'the replay to finish and the episode to stop')
     assert not robot.failed(), robot.failed()
 

@@ -46,6 +46,7 @@ class ReplayDevice:
         self._clock = clock
         self._start = clock()
         self._times = np.array([s.time for s in self.samples])
+        self._last_index = -1
         self.pulses: list[float] = []  # recorded for tests and logs
 
     @property
@@ -65,8 +66,13 @@ class ReplayDevice:
             t = self._times[0] + (t - self._times[0]) % self.duration
         i = max(0, int(np.searchsorted(self._times, t, side='right')) - 1)
         s = self.samples[i]
+        # A button pressed at any sample since the last read counts as pressed now, as a
+        # real controller's latched press would: a late read must not skip a short press.
+        since = self.samples[min(self._last_index + 1, i):i + 1] if i > self._last_index else [s]
+        self._last_index = i
         return ControllerSample(t, s.pose.copy(), s.valid, s.connected, s.grip, s.trigger,
-                                s.keyframe_button, s.episode_button)
+                                any(x.keyframe_button for x in since),
+                                any(x.episode_button for x in since))
 
     def pulse(self, seconds: float) -> None:
         """Record the pulse (a replay has no actuator)."""

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
+import time
 
 import numpy as np
 import rclpy
@@ -25,6 +26,7 @@ from .teleop_mapping import (ControllerSample, TeleopConfig, TeleopMapper,
                              load_vr_calibration)
 
 GRIPPER_CLOSED = 0.85
+CALL_TIMEOUT = 5.0  # s before an unanswered recorder call is sent again
 
 
 class TeleopNode(Node):
@@ -53,6 +55,7 @@ class TeleopNode(Node):
         self.recording = False
         self.want_recording = False
         self.call_in_flight = False
+        self._pending_call = None
         self.keyframes_marked = 0
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -67,6 +70,15 @@ class TeleopNode(Node):
         self.create_subscription(PoseStamped, '/vive/controller/pose', self._on_pose, qos)
         self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
                                'menu marks a keyframe, trackpad starts/stops an episode')
+        if self.control_recorder:
+            self._recorder_timer = self.create_timer(0.5, self._check_recorder)
+            self.create_timer(0.5, self._retry_lost_call)
+
+    def _check_recorder(self) -> None:
+        # Say once when the recorder's services are reachable (the episode button needs them).
+        if self.start_client.service_is_ready() and self.stop_client.service_is_ready():
+            self.get_logger().info('recorder services ready')
+            self._recorder_timer.cancel()
 
     def _on_joint_state(self, msg: JointState) -> None:
         if len(msg.name) == len(msg.position):
@@ -149,12 +161,32 @@ class TeleopNode(Node):
             return
         self.call_in_flight = True
         future = client.call_async(Trigger.Request())
+        self._pending_call = (client, future, time.monotonic())
         future.add_done_callback(lambda f, c=client: self._on_episode_reply(c, f))
 
-    def _on_episode_reply(self, client, future) -> None:
+    def _retry_lost_call(self) -> None:
+        # A request sent while discovery is still settling can be lost (DDS services): give
+        # up on a call unanswered for CALL_TIMEOUT s and send it again.
+        pending = self._pending_call
+        if not self.call_in_flight or pending is None:
+            return
+        client, future, sent = pending
+        if time.monotonic() - sent < CALL_TIMEOUT or future.done():
+            return
+        client.remove_pending_request(future)
+        self.get_logger().warn(f'{client.srv_name}: no answer in {CALL_TIMEOUT:.0f} s; retrying')
         self.call_in_flight = False
+        self._sync_recorder()
+
+    def _on_episode_reply(self, client, future) -> None:
+        if future.cancelled() or self._pending_call is None or future is not self._pending_call[1]:
+            return  # an abandoned (retried) call
+        self.call_in_flight = False
+        self._pending_call = None
         reply = future.result()
-        if reply is None or not reply.success:
+        if reply is not None and not reply.success and reply.message.startswith(
+                'already recording' if client is self.start_client else 'not recording'):
+            reply.success = True  # a retried call whose first try did arrive
             self.get_logger().error(f'{client.srv_name} failed: '
                                     f'{reply.message if reply else future.exception()}')
             self.want_recording = self.recording
