@@ -269,6 +269,14 @@ class ActNode(Node):
         delay = self.params['debug_inference_delay']
         if delay:
             time.sleep(delay)
+        # Never publish into the void: a keyframe sent before the motion node has matched our
+        # publishers is lost (volatile topics) and the episode would wait for its status.
+        while error is None and self._running and self.loop.active and not (
+                self.pose_pub.get_subscription_count() > 0 and
+                self.gripper_pub.get_subscription_count() > 0):
+            self._log_throttled('no_motion', 'waiting for the motion node: nothing subscribes to '
+                                '/gnfactor/keyframe/pose and /gnfactor/keyframe/gripper yet')
+            time.sleep(0.05)
         with self.lock:
             if error is not None:
                 events = self.loop.failed(job, error, self._now_ns())
