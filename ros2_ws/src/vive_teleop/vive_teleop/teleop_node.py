@@ -10,9 +10,7 @@ import json
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
@@ -20,7 +18,7 @@ from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from xarm_motion.kinematics import ArmKinematics
-from xarm_motion.ros_common import declare
+from xarm_motion.ros_common import declare, spin_node
 
 from .teleop_mapping import (ControllerSample, TeleopConfig, TeleopMapper,
                              load_vr_calibration)
@@ -201,14 +199,4 @@ class TeleopNode(Node):
 
 def main(args=None) -> None:
     """Entry point of `ros2 run vive_teleop teleop`."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TeleopNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(TeleopNode, args)

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -89,3 +91,16 @@ def gripper_message(current: float, target: float,
                   JointTrajectoryPoint(positions=[float(target)],
                                        time_from_start=to_duration(duration))]
     return msg, duration
+
+
+def spin_node(node_class, args=None) -> None:
+    """Init rclpy, spin one node of `node_class` until Ctrl-C or shutdown, then clean up."""
+    rclpy.init(args=args)
+    node = node_class()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

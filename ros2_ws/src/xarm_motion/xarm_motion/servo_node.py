@@ -8,9 +8,7 @@ import functools
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
@@ -20,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .keyframe_execution import GRIPPER_CLOSED_POSITION, KeyframeRejected, validate_pose
 from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
-                         joint_trajectory_message)
+                         joint_trajectory_message, spin_node)
 from .servo import ServoController, ServoRejected
 
 
@@ -137,12 +135,4 @@ class ServoNode(Node):
 
 def main(args=None) -> None:
     """Entry point of `ros2 run xarm_motion servo`."""
-    rclpy.init(args=args)
-    node = ServoNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(ServoNode, args)

@@ -9,11 +9,9 @@ import uuid
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -23,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
                                  StampPairer, make_keyframe)
 from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
-                         joint_trajectory_message)
+                         joint_trajectory_message, spin_node)
 from .trajectory_planning import JointMotionPlanner
 
 
@@ -206,12 +204,4 @@ class TrajectoryNode(Node):
 
 def main(args=None) -> None:
     """Entry point of `ros2 run xarm_motion trajectory`."""
-    rclpy.init(args=args)
-    node = TrajectoryNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(TrajectoryNode, args)
