@@ -20,6 +20,6 @@ echo "$results"
 case "$results" in *"Summary: 0 tests"*) echo "== colcon test ran no tests"; status=1 ;; esac
 # System tests start several node processes on 2 cores; a timing-sensitive one that fails is
 # run again (up to 2 more times) and reported as rerun: a real failure still fails.
-python -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 tests "$@" || status=1
+python -m pytest -q -rR -p no:cacheprovider --reruns 2 --reruns-delay 2 tests "$@" || status=1
 if [ "$status" -ne 0 ]; then echo "== SOME TESTS FAILED"; fi
 exit "$status"

@@ -134,6 +134,11 @@ class TrainConfig:
     """Optimiser and loop (paper Table 9)."""
 
     lr: float = 5e-4
+    # constant (the paper) or cosine: linear warm-up over warmup_steps, then cosine decay to
+    # lr_min_fraction * lr at `iterations` (lets a short CPU run use a larger lr and still settle).
+    lr_schedule: str = "constant"
+    warmup_steps: int = 0
+    lr_min_fraction: float = 0.0
     weight_decay: float = 1e-6
     betas: list = _dc_field(default_factory=lambda: [0.9, 0.999])
     eps: float = 1e-6
@@ -147,6 +152,9 @@ class TrainConfig:
     bf16: bool = True
     num_workers: int = 2
     augment: bool = True
+    # Policy convolutions on channels-last volumes: ~1.5x faster training steps on the CPU
+    # (oneDNN), the preferred cuDNN layout for bf16 as well.
+    channels_last: bool = True
 
 
 @dataclass
@@ -183,6 +191,10 @@ class GNFactorConfig:
             raise ValueError("data.episode_length must be >= 2")
         if self.language.encoder not in ("minilm", "clip", "hash"):
             raise ValueError(f"language.encoder must be minilm, clip or hash, got {self.language.encoder!r}")
+        if self.train.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"train.lr_schedule must be constant or cosine, got {self.train.lr_schedule!r}")
+        if self.train.warmup_steps < 0 or not 0.0 <= self.train.lr_min_fraction <= 1.0:
+            raise ValueError("train.warmup_steps must be >= 0 and train.lr_min_fraction in [0, 1]")
         if self.teacher.kind not in ("none", "sd_vae"):
             raise ValueError(f"teacher.kind must be none or sd_vae, got {self.teacher.kind!r}")
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import random
 import time
@@ -21,7 +22,7 @@ import torch.distributed as dist
 from torch import nn
 
 from .checkpoint import load_optimizer_state, read_checkpoint, check_state_dict, save_checkpoint
-from .config import GNFactorConfig
+from .config import GNFactorConfig, TrainConfig
 from .data import Sample, SampleCache, VoxelizeFn
 from .field import camera_rays, field_losses, render_rays
 from .language import build_language_encoder
@@ -50,6 +51,21 @@ def perception_voxelizer(cfg: GNFactorConfig) -> VoxelizeFn:
         return dense_voxels([CameraFrame(v.rgb, v.depth, v.K, v.T_base_optical) for v in views], spec)
 
     return voxelize
+
+
+def lr_at(step: int, tc: TrainConfig, iterations: Optional[int] = None) -> float:
+    """Learning rate for optimiser step ``step`` (0-based) under ``tc``'s schedule.
+
+    ``iterations`` (default ``tc.iterations``) is where the cosine schedule ends.
+    """
+    warm = max(0, int(tc.warmup_steps))
+    scale = (step + 1) / warm if step < warm else 1.0
+    if tc.lr_schedule == "cosine":
+        span = max(1, int(tc.iterations if iterations is None else iterations) - warm)
+        t = min(1.0, max(0, step - warm) / span)
+        lo = tc.lr_min_fraction
+        scale *= lo + (1.0 - lo) * 0.5 * (1.0 + math.cos(math.pi * t))
+    return tc.lr * scale
 
 
 def collate(samples: List[Sample]) -> Dict[str, object]:
@@ -200,6 +216,8 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     lang_enc.encode(dataset.instructions())  # every instruction encoded once, then cached
 
     model = GNFactorModel(cfg, lang_width=lang_enc.width).to(dev)
+    memory_format = torch.channels_last_3d if tc.channels_last else torch.contiguous_format
+    model.policy.to(memory_format=memory_format)
     opt = Lamb(model.parameters(), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay,
                trust_clip=tc.trust_clip)
     step = 0
@@ -234,7 +252,7 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     bar = tqdm(total=total_iters, initial=step, disable=not (progress and is_main), unit="it")
     last: Dict[str, float] = {}
     model.train()
-    t0 = time.time()
+    t0, start_step = time.time(), step
     while step < total_iters:
         batch = next(it)
         if feat_on is None:
@@ -246,11 +264,15 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
                                  f"field.feature_dim is {cfg.field.feature_dim}")
         batch["lang"] = lang_enc.encode(batch["instruction"])
         tensors = {k: (v.to(dev, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+        tensors["voxels"] = tensors["voxels"].contiguous(memory_format=memory_format)
         rays = None
         if model.field is not None:
             rays = {k: v.to(dev) for k, v in sample_rays(batch, cfg.field.rays_per_step, ray_gen).items()}
         with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=use_bf16):
             losses = stepper(tensors, rays)
+        lr = lr_at(step, tc, total_iters)
+        for group in opt.param_groups:
+            group["lr"] = lr
         opt.zero_grad(set_to_none=True)
         losses["total"].backward()
         opt.step()
@@ -260,7 +282,8 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
             last = {k: float(v.detach()) for k, v in losses.items()}
             for k, v in last.items():
                 writer.add_scalar(f"loss/{k}", v, step)
-            writer.add_scalar("time/step_s", (time.time() - t0) / max(1, step), step)
+            writer.add_scalar("time/step_s", (time.time() - t0) / max(1, step - start_step), step)
+            writer.add_scalar("train/lr", lr, step)
             bar.set_postfix(loss=f"{last['total']:.3f}")
         if is_main and model.field is not None and (step % tc.image_every == 0 or step == total_iters):
             _log_images(model, tensors, writer, out / "images", step)

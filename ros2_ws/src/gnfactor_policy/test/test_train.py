@@ -57,3 +57,57 @@ def test_ddp_gloo_two_processes(tmp_path):
         port = s.getsockname()[1]
     tmp_mp.spawn(_ddp_worker, args=(2, port, str(tmp_path / "cache"), str(tmp_path / "ddp"), d), nprocs=2)
     assert latest_checkpoint(tmp_path / "ddp").name == "step_0000002"
+
+
+def test_lr_schedule_constant_warmup_and_cosine():
+    from gnfactor_policy.config import TrainConfig
+    from gnfactor_policy.train import lr_at
+
+    const = TrainConfig(lr=1e-3, iterations=100)
+    assert [lr_at(s, const) for s in (0, 50, 99)] == [1e-3, 1e-3, 1e-3]
+    cos = TrainConfig(lr=1e-3, iterations=110, lr_schedule="cosine", warmup_steps=10, lr_min_fraction=0.1)
+    assert np.isclose(lr_at(0, cos), 1e-4) and np.isclose(lr_at(9, cos), 1e-3)  # linear warm-up
+    assert np.isclose(lr_at(10, cos), 1e-3)
+    assert np.isclose(lr_at(60, cos), 1e-3 * (0.1 + 0.9 * 0.5))  # half way down the cosine
+    assert np.isclose(lr_at(110, cos), 1e-4) and np.isclose(lr_at(500, cos), 1e-4)  # floor after the end
+    decay = [lr_at(s, cos) for s in range(10, 111)]
+    assert all(a >= b for a, b in zip(decay, decay[1:]))
+    # --iterations overrides where the cosine ends.
+    assert np.isclose(lr_at(60, cos, iterations=210), 1e-3 * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * 0.25))))
+
+
+def test_bad_schedule_is_refused_with_the_key():
+    import pytest
+
+    d = GNFactorConfig.from_yaml("tiny").to_dict()
+    d["train"]["lr_schedule"] = "linear"
+    with pytest.raises(ValueError, match="train.lr_schedule"):
+        GNFactorConfig.from_dict(d)
+
+
+def test_channels_last_training_step_matches_contiguous(tmp_path):
+    """The channels-last policy layout (the training default) computes the same losses and gradients."""
+    from gnfactor_policy.data import SampleCache
+    from gnfactor_policy.language import build_language_encoder
+    from gnfactor_policy.model import GNFactorModel
+    from gnfactor_policy.train import TrainStep, collate
+
+    cfg, vox = _setup(tmp_path)
+    ds = SampleCache(str(tmp_path / "cache"), cfg, vox)
+    np.random.seed(0)
+    batch = collate([ds[0], ds[1]])
+    batch["lang"] = build_language_encoder(cfg.language).encode(batch["instruction"])
+    torch.manual_seed(0)
+    model = GNFactorModel(cfg, lang_width=cfg.language.width).eval()  # eval: no dropout
+    results = []
+    for fmt in (torch.contiguous_format, torch.channels_last_3d):
+        model.policy.to(memory_format=fmt)
+        b = dict(batch, voxels=batch["voxels"].contiguous(memory_format=fmt))
+        model.zero_grad()
+        losses = TrainStep(model)(b, None)
+        losses["total"].backward()
+        results.append((float(losses["total"]), [p.grad.clone() for p in model.policy.parameters() if p.grad is not None]))
+    assert np.isclose(results[0][0], results[1][0], rtol=1e-5)
+    assert len(results[0][1]) == len(results[1][1]) > 10
+    for a, b in zip(results[0][1], results[1][1]):
+        assert torch.allclose(a, b, rtol=1e-3, atol=1e-5)
