@@ -78,6 +78,15 @@ def test_bag_has_every_message_and_metadata_round_trips(tmp_path):
     assert meta['message_counts']['/camera/camera/color/image_raw'] == {
         'received': 8, 'written': 8, 'dropped': 0}
     assert meta['start_time_ns'] == 1_000 and 'reason' not in meta
+    # Started on the caller's clock (sim time) and stopped without a time: the last message's.
+    assert meta['stop_time_ns'] == max(t for _, t, _ in sent)
+
+
+def test_stop_time_is_on_the_callers_clock(tmp_path):
+    w, sent = write_episode(tmp_path / 'ep')
+    w.stop(stop_ns=123_456_789)
+    meta = eb.read_episode_metadata(tmp_path / 'ep')
+    assert meta['start_time_ns'] == 1_000 and meta['stop_time_ns'] == 123_456_789
 
 
 def test_zstd_compression_is_readable_and_smaller(tmp_path):

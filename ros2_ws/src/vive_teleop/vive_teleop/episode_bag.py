@@ -253,6 +253,11 @@ class EpisodeWriter:
         self._connections: dict[str, Connection] = {}
         self._thread: threading.Thread | None = None
         self.start_ns = 0
+        # The caller's clock (e.g. /clock sim time) when start() was given start_ns: stop times
+        # then come from that clock too (the stop call's stop_ns, else the last message time).
+        self._external_clock = False
+        self._last_t_ns = 0
+        self._stop_ns: int | None = None
 
     # -- caller side --------------------------------------------------------------------------
     @property
@@ -277,6 +282,7 @@ class EpisodeWriter:
             raise EpisodeError(f'{parent}: only {free >> 20} MiB free, need min_free_bytes '
                                f'({self.min_free_bytes >> 20} MiB) + reserve')
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        self._external_clock = start_ns is not None
         self.metadata.setdefault('start_time_ns', self.start_ns)
         try:
             writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
@@ -317,6 +323,7 @@ class EpisodeWriter:
                 stats.dropped += 1
                 return False
             self._queued_bytes += len(data)
+            self._last_t_ns = max(self._last_t_ns, int(t_ns))
         self._queue.put(('msg', topic, t_ns, data))
         return True
 
@@ -324,11 +331,14 @@ class EpisodeWriter:
         """Merge `values` into the episode metadata (saved in episode.json now, the bag at close)."""
         self._queue.put(('meta', dict(values)))
 
-    def stop(self, reason: str = '', timeout: float = 60.0) -> EpisodeResult:
+    def stop(self, reason: str = '', timeout: float = 60.0, stop_ns: int | None = None) -> EpisodeResult:
         """Write everything received so far, close the bag, return the result.
 
         A non-empty `reason` marks the episode incomplete (e.g. recorder shut down mid-episode).
+        `stop_ns`: the stop time on the clock start() was given (metadata stop_time_ns).
         """
+        if stop_ns is not None:
+            self._stop_ns = int(stop_ns)
         return self._finish(reason=reason, discard=False, timeout=timeout)
 
     def discard(self, timeout: float = 60.0) -> EpisodeResult:
@@ -449,7 +459,13 @@ class EpisodeWriter:
         if complete and dropped:
             complete, reason = False, f'{dropped} messages dropped (writer queue over ' \
                                       f'max_queue_bytes)'
-        meta = {**self.metadata, 'stop_time_ns': time.time_ns(), 'message_counts': counts,
+        if self._stop_ns is not None:
+            stop_ns = self._stop_ns
+        elif self._external_clock:  # a stop from inside (full disk): the last message time
+            stop_ns = max(self.start_ns, self._last_t_ns)
+        else:
+            stop_ns = time.time_ns()
+        meta = {**self.metadata, 'stop_time_ns': stop_ns, 'message_counts': counts,
                 'complete': complete}
         if not complete:
             meta['reason'] = reason

@@ -255,7 +255,7 @@ class RecordNode(Node):
             extra = self._fill_from_topics(writer.metadata) if not discard else {}
             if extra:
                 writer.update_metadata(extra)
-        result = writer.discard() if discard else writer.stop()
+        result = writer.discard() if discard else writer.stop(stop_ns=self.get_clock().now().nanoseconds)
         with self._lock:
             if self._writer is writer:
                 self._writer = None
@@ -286,7 +286,8 @@ class RecordNode(Node):
         writer = self._writer
         if writer is not None and writer.active:
             writer.update_metadata(self._fill_from_topics(writer.metadata))
-            writer.stop(reason='recorder shut down during the episode')
+            writer.stop(reason='recorder shut down during the episode',
+                        stop_ns=self.get_clock().now().nanoseconds)
 
     # -- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
