@@ -45,6 +45,7 @@ model:
   rotation_resolution_deg: 5.0
   spatial_softmax_temperature: 0.01
   fast_upsample: true
+  proprio_skip: true
 field:
   enabled: true
   hidden: 128
@@ -100,7 +101,7 @@ train:
   eps: 1.0e-06
   trust_clip: 10.0
   batch_size: 2
-  iterations: 8000
+  iterations: 5000
   checkpoint_every: 1000
   log_every: 50
   image_every: 1000

@@ -54,6 +54,12 @@ class ModelConfig:
     spatial_softmax_temperature: float = 0.01
     # Exact polyphase form of upsample+conv (same function, ~s^3/(k/s+1)^3 fewer FLOPs).
     fast_upsample: bool = True
+    # Not in the paper: the proprio vector, with a sin/cos encoding, also goes straight to the
+    # action heads (concatenated to the MLP's pooled features, and a FiLM scale/shift per channel
+    # of the perceiver's output volume before the translation decoder, zero-initialised). In a short CPU run the paper's only path, proprio tiled
+    # onto the perceiver's input tokens, was learned away (the time feature stopped reaching the
+    # output), so the policy could not tell which keyframe came next.
+    proprio_skip: bool = False
 
     @property
     def rotation_bins(self) -> int:

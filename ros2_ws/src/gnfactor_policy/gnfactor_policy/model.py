@@ -8,6 +8,8 @@ proprio [B, 4] (gripper open, two finger positions, time feature), language toke
 """
 from __future__ import annotations
 
+import math
+
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -72,6 +74,25 @@ def _lrelu() -> nn.Module:
     return nn.LeakyReLU(0.02, inplace=True)
 
 
+PROPRIO_FREQUENCIES = 4
+
+
+def proprio_encoding_dim(proprio_dim: int) -> int:
+    """Width of ``proprio_encoding`` for a proprio vector of ``proprio_dim`` values."""
+    return proprio_dim * (1 + 2 * PROPRIO_FREQUENCIES)
+
+
+def proprio_encoding(proprio: torch.Tensor) -> torch.Tensor:
+    """[B, P] -> [B, P * 9]: the values and sin/cos(2^j pi v), j = 0..3.
+
+    Consecutive keyframes differ by only 2/(L-1) = 0.083 in the time feature; at 8 pi that is a
+    2 pi/3 phase step, so the heads can tell keyframes apart with small weights.
+    """
+    freqs = (2.0 ** torch.arange(PROPRIO_FREQUENCIES, device=proprio.device, dtype=proprio.dtype)) * math.pi
+    ang = proprio[..., None] * freqs  # [B, P, F]
+    return torch.cat([proprio, torch.sin(ang).flatten(1), torch.cos(ang).flatten(1)], dim=1)
+
+
 class GNFactorPolicy(nn.Module):
     """Voxel encoder + Perceiver IO + action heads (the part that runs at inference)."""
 
@@ -96,6 +117,13 @@ class GNFactorPolicy(nn.Module):
         self.trans_out = nn.Conv3d(cfg.final_channels, 1, 3, padding=1)
         self.spatial_softmax = SpatialSoftmax3D(cfg.spatial_softmax_temperature)
         feat_dim = 4 * (cfg.volume_channels + cfg.token_dim + cfg.final_channels)
+        if cfg.proprio_skip:
+            # FiLM of the perceiver's output by the proprio (scale in (0, 2) through tanh, and
+            # shift, per channel), starting as the identity.
+            self.proprio_skip = nn.Linear(proprio_encoding_dim(cfg.proprio_dim), 2 * cfg.token_dim)
+            nn.init.zeros_(self.proprio_skip.weight)
+            nn.init.zeros_(self.proprio_skip.bias)
+            feat_dim += proprio_encoding_dim(cfg.proprio_dim)
         h0, h1 = cfg.head_hidden
         self.mlp = nn.Sequential(nn.Linear(feat_dim, h0), _lrelu(), nn.Linear(h0, h1), _lrelu(),
                                  nn.Linear(h1, 3 * cfg.rotation_bins + 4))
@@ -121,12 +149,18 @@ class GNFactorPolicy(nn.Module):
         tokens = torch.cat([self.lang_proj(lang), vox_tokens], 1) + self.pos_embed
         x = self.perceiver(tokens)[:, cfg.lang_tokens:]
         x = x.transpose(1, 2).reshape(b, cfg.token_dim, g, g, g)
+        pe = proprio_encoding(proprio.float()) if cfg.proprio_skip else None
+        if pe is not None:
+            scale, shift = self.proprio_skip(pe.to(x.dtype))[:, :, None, None, None].chunk(2, dim=1)
+            x = x * (1.0 + torch.tanh(scale)) + shift
         feats += self._pool(x)
         u = F.leaky_relu(self.up_conv(self.up_in(x)), 0.02, inplace=True)
         u = F.leaky_relu(self.final(u, volume), 0.02, inplace=True)
         trans = self.trans_out(u)[:, 0]
         feats += self._pool(u)
         del u
+        if pe is not None:
+            feats.append(pe.to(feats[0].dtype))
         out = self.mlp(torch.cat(feats, 1))
         nb = cfg.rotation_bins
         return {

@@ -123,3 +123,40 @@ def test_tiny_overfits_one_keyframe():
                 solved_at = step
                 break
     assert solved_at is not None, f"not overfitted in 300 steps (last loss {float(loss):.3f})"
+
+
+def _with_proprio_skip(on: bool) -> GNFactorConfig:
+    d = GNFactorConfig.from_yaml("tiny").to_dict()
+    d["model"]["proprio_skip"] = on
+    return GNFactorConfig.from_dict(d)
+
+
+def test_proprio_skip_is_optional_and_off_by_default():
+    assert GNFactorConfig.from_yaml("full").model.proprio_skip is False
+    names = {n for n, _ in GNFactorModel(_with_proprio_skip(False), with_field=False).named_parameters()}
+    assert not any("proprio_skip" in n for n in names)  # paper layout: older checkpoints load unchanged
+    names = {n for n, _ in GNFactorModel(_with_proprio_skip(True), with_field=False).named_parameters()}
+    assert {"policy.proprio_skip.weight", "policy.proprio_skip.bias"} <= names
+
+
+def test_proprio_skip_lets_the_time_feature_pick_the_keyframe():
+    """One observation, two keyframe indices (time feature only) -> two different targets."""
+    cfg = _with_proprio_skip(True)
+    torch.manual_seed(0)
+    model = GNFactorModel(cfg, with_field=False)
+    vox, _, lang = _batch(cfg, b=1)
+    vox, lang = vox.expand(2, -1, -1, -1, -1), lang.expand(2, -1, -1)
+    pro = torch.tensor([[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 11 / 12]])  # keyframes 0 and 1 of L = 25
+    tgt = dict(trans_index=torch.tensor([[3, 4, 5], [15, 12, 9]]), rot_bins=torch.tensor([[0, 0, 0], [9, 9, 9]]),
+               gripper_open=torch.tensor([1, 0]), ignore_collisions=torch.tensor([0, 0]))
+    opt = Lamb(model.parameters(), lr=5e-3)
+    for step in range(300):
+        loss = sum(policy_losses(model(vox, pro, lang), **tgt).values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        d = decode_outputs(model(vox, pro, lang))
+    assert [x.trans_index.tolist() for x in d] == [[3, 4, 5], [15, 12, 9]]
+    assert [x.gripper_open for x in d] == [1, 0]
