@@ -41,6 +41,7 @@ model:
   rotation_resolution_deg: 5.0
   spatial_softmax_temperature: 0.01
   fast_upsample: true
+  proprio_skip: true
 field:
   enabled: true
   hidden: 128
@@ -75,7 +76,7 @@ data:
   - 128
   demo_augmentation_every: 10
   se3_translation_fraction: 0.125
-  se3_yaw_deg: 45.0
+  se3_yaw_deg: 15.0
   se3_yaw_step_deg: 5.0
   se3_retries: 10
   keyframe_velocity_threshold: 0.1
@@ -85,7 +86,10 @@ data:
   - 0.0
   - 0.85
 train:
-  lr: 0.0005
+  lr: 0.003
+  lr_schedule: cosine
+  warmup_steps: 200
+  lr_min_fraction: 0.05
   weight_decay: 1.0e-06
   betas:
   - 0.9
@@ -93,11 +97,12 @@ train:
   eps: 1.0e-06
   trust_clip: 10.0
   batch_size: 2
-  iterations: 1100
-  checkpoint_every: 250
-  log_every: 25
-  image_every: 250
+  iterations: 5000
+  checkpoint_every: 1000
+  log_every: 50
+  image_every: 1000
   seed: 0
   bf16: true
   num_workers: 0
   augment: true
+  channels_last: true
