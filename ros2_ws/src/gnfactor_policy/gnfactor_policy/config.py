@@ -55,10 +55,10 @@ class ModelConfig:
     # Exact polyphase form of upsample+conv (same function, ~s^3/(k/s+1)^3 fewer FLOPs).
     fast_upsample: bool = True
     # Not in the paper: the proprio vector, with a sin/cos encoding, also goes straight to the
-    # action heads (concatenated to the MLP's pooled features, and a FiLM scale/shift per channel
-    # of the perceiver's output volume before the translation decoder, zero-initialised). In a short CPU run the paper's only path, proprio tiled
-    # onto the perceiver's input tokens, was learned away (the time feature stopped reaching the
-    # output), so the policy could not tell which keyframe came next.
+    # action heads (concatenated to the MLP's pooled features, and a zero-initialised FiLM scale
+    # (1 + tanh) and shift per channel of the perceiver's output before the translation decoder).
+    # In a short CPU run the paper's only path, proprio tiled onto the perceiver's input tokens,
+    # was learned away, so the policy could not tell which keyframe came next (docs/model.md).
     proprio_skip: bool = False
 
     @property
@@ -158,7 +158,7 @@ class TrainConfig:
     bf16: bool = True
     num_workers: int = 2
     augment: bool = True
-    # Policy convolutions on channels-last volumes: ~1.5x faster training steps on the CPU
+    # Policy convolutions on channels-last volumes: 1.5-1.8x faster training steps on the CPU
     # (oneDNN), the preferred cuDNN layout for bf16 as well.
     channels_last: bool = True
 
