@@ -6,9 +6,12 @@ real time, publishing /clock; 128x128 camera; optional NeRF ring views), `trajec
 gets the episode metadata and starts a bag, the scripted expert runs its keyframes (a mark per
 reached keyframe; the sim renders the ring views there), the success flag goes into the
 metadata and the bag is closed. Failed expert episodes are discarded (they are no
-demonstrations) and only counted. DIR gets one bag per successful episode and `index.json`,
-rewritten atomically after every episode with `"complete": false` until the run has finished.
-Seeds are `--seed + episode index`; variations cycle through `--variations`.
+demonstrations) and counted; each is replaced by an episode of the same variation on a new
+layout, up to --max-replacements, so that --episodes demonstrations are kept. DIR gets one bag
+per successful episode and `index.json`, rewritten atomically after every episode with
+`"complete": false` until the run has finished. Seeds are `--seed + episode index` (the
+replacements continue the numbering after the planned episodes); variations cycle through
+`--variations`.
 
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
@@ -104,6 +107,33 @@ def episode_plan(task: str, variations: Sequence[int], episodes: int, seed: int 
             for i in range(episodes)]
 
 
+@dataclass
+class DemonstrationQuota:
+    """Replaces failed expert episodes until `requested` demonstrations are kept.
+
+    A failed episode gets a replacement of the same task and variation with the next unused
+    episode index (layout seed `seed + index`), at most `max_replacements` in all.
+    """
+
+    requested: int
+    seed: int
+    max_replacements: int
+    kept: int = 0
+    replaced: int = 0
+
+    def on_result(self, job: EpisodeJob, success: bool) -> list[EpisodeJob]:
+        """The jobs to add after `job` finished: one replacement when it failed and the
+        budget allows, else none."""
+        if success:
+            self.kept += 1
+            return []
+        if self.replaced >= self.max_replacements:
+            return []
+        self.replaced += 1
+        index = self.requested + self.replaced - 1
+        return [EpisodeJob(index, job.task, job.variation, self.seed + index, job.group)]
+
+
 def write_json_atomic(path: Path, value: Any) -> None:
     """Write JSON under a temporary name and rename: readers see the old or the new file."""
     tmp = path.with_name(f'.{path.name}.tmp')
@@ -121,12 +151,13 @@ def domain_ids(base: int, workers: int) -> list[int]:
 
 
 def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers: int,
-             domain_base: int, on_result: Callable[[dict], None], desc: str,
-             start_timeout: float = 120.0) -> list[str]:
+             domain_base: int, on_result: Callable[[dict], Sequence[EpisodeJob] | None],
+             desc: str, start_timeout: float = 120.0) -> list[str]:
     """Run `jobs` on `workers` processes, each `worker(k, domain_id, config, jobs_q, out_q)`.
 
     Jobs are handed out as workers get free; `on_result` gets each result dict in the calling
-    process (progress bar here). Returns the errors of workers that died or failed to start.
+    process (progress bar here) and may return more jobs to run. Returns the errors of workers
+    that died or failed to start.
     """
     from tqdm import tqdm
 
@@ -135,8 +166,17 @@ def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers
     for job in jobs:
         jobs_q.put(asdict(job))
     workers = max(1, min(workers, len(jobs)))
-    for _ in range(workers):
-        jobs_q.put(None)
+    outstanding, closed = len(jobs), False
+
+    def close() -> None:  # the end markers go in once no job can be added any more
+        nonlocal closed
+        if not closed:
+            closed = True
+            for _ in range(workers):
+                jobs_q.put(None)
+
+    if outstanding == 0:
+        close()
     procs = [ctx.Process(target=worker, args=(k, d, config, jobs_q, out_q), daemon=False)
              for k, d in enumerate(domain_ids(domain_base, workers))]
     for p in procs:
@@ -154,16 +194,27 @@ def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers
                     if k not in finished and not p.is_alive():
                         finished.add(k)
                         errors.append(f'worker {k} exited with code {p.exitcode}')
+                        close()  # its job is lost: the others must not wait for it
                 continue
             if msg['type'] == 'result':
                 done += 1
+                outstanding -= 1
+                more = list(on_result(msg['result']) or []) if not closed else []
+                for job in more:
+                    jobs_q.put(asdict(job))
+                outstanding += len(more)
+                if more:
+                    bar.total += len(more)
                 bar.update(1)
-                on_result(msg['result'])
                 bar.set_postfix_str(msg.get('postfix', ''))
+                if outstanding == 0:
+                    close()
             elif msg['type'] == 'error':
                 errors.append(f'worker {msg["worker"]}: {msg["error"]}')
+                close()
             elif msg['type'] == 'done':
                 finished.add(msg['worker'])
+                close()
     except KeyboardInterrupt:
         errors.append('interrupted')
     finally:
@@ -480,6 +531,8 @@ class CollectIndex:
     seed: int
     nerf_views: int
     camera_rate: float
+    max_replacements: int = 0
+    replaced: int = 0  # failed expert episodes replaced so far
     episodes: list[dict] = field(default_factory=list)
     failed: list[dict] = field(default_factory=list)
     complete: bool = False
@@ -508,7 +561,11 @@ def _parse(argv):
     ap = argparse.ArgumentParser(prog='collect', description=__doc__.splitlines()[0])
     ap.add_argument('--task', required=True, help='task name (`tasks` lists them)')
     ap.add_argument('--variations', type=int, nargs='+', help='variations (default: all)')
-    ap.add_argument('--episodes', type=int, required=True, help='episodes to run')
+    ap.add_argument('--episodes', type=int, required=True,
+                    help='demonstrations to keep (failed expert episodes are replaced)')
+    ap.add_argument('--max-replacements', type=int, default=None,
+                    help='failed expert episodes replaced at most (default: --episodes; 0 keeps '
+                         'only the planned episodes that succeed)')
     ap.add_argument('--out', required=True, help='new or empty output directory')
     ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
     ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
@@ -534,6 +591,8 @@ def validate(args) -> tuple[list[int], Path]:
         raise UsageError(f'--workers must be >= 1, got {args.workers}')
     if args.seed < 0:
         raise UsageError(f'--seed must be >= 0, got {args.seed}')
+    if getattr(args, 'max_replacements', None) is not None and args.max_replacements < 0:
+        raise UsageError(f'--max-replacements must be >= 0, got {args.max_replacements}')
     if getattr(args, 'nerf_views', 0) < 0:
         raise UsageError(f'--nerf-views must be >= 0, got {args.nerf_views}')
     if getattr(args, 'camera_rate', 1.0) <= 0:
@@ -551,8 +610,9 @@ def default_domain(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Collect; 0 when every episode ran (failed expert episodes included), 1 on a worker
-    error, 2 on bad arguments."""
+    """Collect; 0 when every episode ran (failed expert episodes and their replacements
+    included), 1 on a worker error, 2 on bad arguments. Fewer demonstrations than --episodes
+    (the replacements ran out) is a warning, not an error."""
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:
         variations, out = validate(args)
@@ -563,8 +623,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     jobs = episode_plan(args.task, variations, args.episodes, args.seed)
     out.mkdir(parents=True, exist_ok=True)
+    quota = DemonstrationQuota(args.episodes, args.seed, args.episodes
+                               if args.max_replacements is None else args.max_replacements)
     index = CollectIndex(args.task, variations, args.episodes, args.seed, args.nerf_views,
-                         args.camera_rate)
+                         args.camera_rate, quota.max_replacements)
     index_path = out / INDEX_NAME
     write_json_atomic(index_path, index.as_dict())
     config = {'out': str(out), 'nerf_views': args.nerf_views, 'camera_rate': args.camera_rate,
@@ -572,16 +634,21 @@ def main(argv: list[str] | None = None) -> int:
               'min_free_bytes': args.min_free_mb << 20, 'realtime': args.realtime}
     t0 = time.monotonic()
 
-    def on_result(result: dict) -> None:
+    def on_result(result: dict) -> list[EpisodeJob]:
         (index.episodes if result['success'] else index.failed).append(result)
         index.episodes.sort(key=lambda e: e['index'])
         index.failed.sort(key=lambda e: e['index'])
+        job = EpisodeJob(result['index'], result['task'], result['variation'], result['seed'])
+        more = quota.on_result(job, bool(result['success']))
+        index.replaced = quota.replaced
         write_json_atomic(index_path, index.as_dict())
+        return more
 
     errors = run_pool(_collect_worker, config, jobs, args.workers, domain, on_result, 'collect')
     wall = time.monotonic() - t0
     index.errors = errors
-    index.complete = not errors and len(index.episodes) + len(index.failed) == len(jobs)
+    index.complete = not errors and \
+        len(index.episodes) + len(index.failed) == len(jobs) + quota.replaced
     write_json_atomic(index_path, index.as_dict())
     if index.complete:  # failed runs keep their logs and unfinished bags for a post-mortem
         shutil.rmtree(out / '.incoming', ignore_errors=True)
@@ -593,6 +660,10 @@ def main(argv: list[str] | None = None) -> int:
                                                    / max(wall, 1e-9), 2)}))
     for e in errors:
         print(f'collect: error: {e}', file=sys.stderr)
+    if index.complete and len(index.episodes) < args.episodes:
+        print(f'collect: warning: {len(index.episodes)} of {args.episodes} demonstrations kept: '
+              f'{len(index.failed)} expert episodes failed and --max-replacements '
+              f'{quota.max_replacements} ran out', file=sys.stderr)
     return 0 if index.complete else 1
 
 

@@ -1,0 +1,57 @@
+"""collect's episode plan, the replacement of failed expert episodes and the worker pool
+(fake workers in plain processes: no ROS graph)."""
+from gnfactor_bringup.collect_command import (DemonstrationQuota, EpisodeJob, episode_plan,
+                                              run_pool, worker_jobs)
+
+
+def test_failed_episodes_are_replaced_on_new_layouts_until_the_budget_runs_out():
+    quota = DemonstrationQuota(requested=3, seed=10, max_replacements=2)
+    plan = episode_plan('open_drawer', [0, 1, 2], 3, seed=10)
+    assert [(j.index, j.variation, j.seed) for j in plan] == [(0, 0, 10), (1, 1, 11), (2, 2, 12)]
+    assert quota.on_result(plan[0], True) == []
+    first = quota.on_result(plan[1], False)
+    # Same variation, the next unused index, its layout seed: never a planned episode's layout.
+    assert [(j.index, j.task, j.variation, j.seed) for j in first] == [(3, 'open_drawer', 1, 13)]
+    second = quota.on_result(first[0], False)
+    assert [(j.index, j.variation, j.seed) for j in second] == [(4, 1, 14)]
+    assert quota.on_result(second[0], False) == []  # the budget of 2 is spent
+    assert quota.on_result(plan[2], True) == []
+    assert (quota.kept, quota.replaced) == (2, 2)
+
+
+def test_no_replacements_keeps_the_old_behaviour():
+    quota = DemonstrationQuota(requested=2, seed=0, max_replacements=0)
+    assert quota.on_result(EpisodeJob(0, 'turn_tap', 1, 0), False) == []
+    assert quota.replaced == 0
+
+
+def _fake_worker(k, domain_id, config, jobs_q, out_q):
+    """Succeeds on odd layout seeds only; reports like serve_worker does."""
+    for job in worker_jobs(jobs_q):
+        out_q.put({'type': 'result', 'result': {'index': job.index, 'task': job.task,
+                                                'variation': job.variation, 'seed': job.seed,
+                                                'success': job.seed % 2 == 1, 'worker': k}})
+    out_q.put({'type': 'done', 'worker': k})
+
+
+def test_pool_runs_the_replacements_that_results_ask_for():
+    quota = DemonstrationQuota(requested=4, seed=0, max_replacements=4)
+    results = []
+
+    def on_result(r):
+        results.append(r)
+        return quota.on_result(EpisodeJob(r['index'], r['task'], r['variation'], r['seed']),
+                               r['success'])
+
+    jobs = episode_plan('open_drawer', [0, 1], 4, seed=0)  # seeds 0..3: two fail
+    errors = run_pool(_fake_worker, {}, jobs, 2, 150, on_result, 'test')
+    assert errors == []
+    # Even seeds fail: 0 and 2 are replaced by 4 and 5, 4 by 6, 6 by 7: 4 kept, 4 replaced.
+    kept = sorted(r['seed'] for r in results if r['success'])
+    assert kept == [1, 3, 5, 7]
+    assert sorted(r['index'] for r in results) == list(range(8))
+    assert quota.replaced == 4
+    # A replacement keeps its failed episode's variation (the failures were all variation 0).
+    variation = {r['index']: r['variation'] for r in results}
+    assert [variation[i] for i in range(4, 8)] == [0, 0, 0, 0]
+    assert variation[1] == variation[3] == 1
