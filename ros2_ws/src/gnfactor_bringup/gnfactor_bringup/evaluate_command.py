@@ -216,7 +216,22 @@ class EpisodeEvaluator:
         self.session.sleep_sim(0.5)  # the last motion settles before success is read
         with self._lock:
             success = episode_id in self._success
-        return {'instruction': plan['instruction'], 'success': success, 'end': reason}
+            events = self._policy_events[seen:]
+        return {'instruction': plan['instruction'], 'success': success, 'end': reason,
+                **episode_trace(events)}
+
+
+def episode_trace(events: Sequence[dict]) -> dict:
+    """What `act` did in one episode, from its /gnfactor/policy/episode events: each
+    keyframe (index, TCP position in link_base (m), quaternion (x, y, z, w), gripper,
+    ignore_collisions, latency ms) and each keyframe's SUCCEEDED/ABORTED outcome."""
+    keys = ('index', 'position', 'quaternion', 'gripper_open', 'ignore_collisions', 'latency_ms')
+    keyframes = [{k: e[k] for k in keys if k in e} for e in events if e.get('event') == 'keyframe']
+    finished = [e for e in events if e.get('event') == 'finished']
+    outcomes = list(finished[-1].get('outcomes', [])) if finished else []
+    for kf, outcome in zip(keyframes, outcomes):
+        kf['outcome'] = outcome
+    return {'keyframes': keyframes, 'outcomes': outcomes}
 
 
 def describe_policy_event(doc: dict) -> str:

@@ -1,0 +1,39 @@
+"""evaluate's per-episode trace of act's events and its success summary (no ROS graph)."""
+from gnfactor_bringup.evaluate_command import episode_trace, evaluation_plan, summarise
+
+
+def _keyframe(i, x):
+    return {'event': 'keyframe', 'episode': 3, 'index': i, 'stamp': [1, 0],
+            'position': [x, 0.0, 0.2], 'quaternion': [0.0, 0.0, 0.0, 1.0], 'gripper_open': i != 1,
+            'ignore_collisions': True, 'latency_ms': 80.0, 'inference_ms': 60.0}
+
+
+def test_trace_pairs_each_keyframe_with_its_outcome():
+    events = [{'event': 'started', 'episode': 3}, _keyframe(0, 0.4), _keyframe(1, 0.5),
+              _keyframe(2, 0.45),
+              {'event': 'finished', 'episode': 3, 'reason': 'instruction cleared',
+               'keyframes': 2, 'outcomes': ['SUCCEEDED', 'ABORTED']}]
+    trace = episode_trace(events)
+    assert trace['outcomes'] == ['SUCCEEDED', 'ABORTED']
+    assert [k['position'][0] for k in trace['keyframes']] == [0.4, 0.5, 0.45]
+    assert [k.get('outcome') for k in trace['keyframes']] == ['SUCCEEDED', 'ABORTED', None]
+    assert trace['keyframes'][1]['gripper_open'] is False
+    assert 'stamp' not in trace['keyframes'][0] and 'episode' not in trace['keyframes'][0]
+
+
+def test_trace_of_an_episode_without_events_is_empty():
+    assert episode_trace([]) == {'keyframes': [], 'outcomes': []}
+
+
+def test_summary_is_mean_and_population_std_over_seeds():
+    jobs = evaluation_plan({'open_drawer': [0, 1]}, episodes=2, seeds=2, seed=100)
+    assert [(j.variation, j.seed, j.group) for j in jobs[:4]] == \
+        [(0, 100, 0), (0, 101, 0), (1, 100, 0), (1, 101, 0)]
+    assert jobs[4].seed == 1100 and jobs[4].group == 1
+    wins = {0: [True, True, True, False], 1: [False, False, False, False]}  # per job order
+    rows = [{'task': j.task, 'variation': j.variation, 'group': j.group,
+             'success': wins[j.variation][(j.group * 2) + j.seed % 2]} for j in jobs]
+    s = summarise(rows, seeds=2)['open_drawer']
+    assert s['variations']['0']['per_seed'] == [100.0, 50.0]
+    assert s['variations']['0']['mean'] == 75.0 and s['variations']['0']['std'] == 25.0
+    assert s['all']['per_seed'] == [50.0, 25.0] and s['all']['episodes'] == 8
