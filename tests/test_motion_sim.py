@@ -35,6 +35,7 @@ class Probe:
         self.grip_pub = node.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
         self.estop_pub = node.create_publisher(Bool, '/gnfactor/estop', latched)
         self.lock = threading.Lock()
+        # (header stamp, s; positions; velocities): the sim's stamps are its wall clock
         self.joints: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.tcp: PoseStamped | None = None
         self.statuses: dict[tuple[int, int], list[int]] = {}
@@ -46,8 +47,8 @@ class Probe:
 
     def _on_joints(self, msg: JointState) -> None:
         with self.lock:
-            self.joints.append((time.monotonic(), np.array(msg.position[:6]),
-                                np.array(msg.velocity[:6])))
+            self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                                np.array(msg.position[:6]), np.array(msg.velocity[:6])))
 
     def _on_tcp(self, msg: PoseStamped) -> None:
         self.tcp = msg
@@ -149,7 +150,10 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
     wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0,
              'EXECUTING')
     wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
-    t_estop = time.monotonic()
+    # Measured on the sim's stamps (its wall clock, not sim time, in real-time mode): the
+    # bound covers estop delivery, the motion node and the arm's deceleration, not the
+    # delivery of joint states back to this process, which a loaded CI machine can delay.
+    t_estop = time.time()
     robot.estop_pub.publish(Bool(data=True))
     assert robot.final_status(key, 2.0) == GoalStatus.STATUS_ABORTED
 
