@@ -161,6 +161,11 @@ class TrainConfig:
     # Policy convolutions on channels-last volumes: 1.5-1.8x faster training steps on the CPU
     # (oneDNN), the preferred cuDNN layout for bf16 as well.
     channels_last: bool = True
+    # uniform: every cached sample alike (the paper's replay buffer). keyframe_balanced: each
+    # keyframe number drawn equally often (weight 1 / count of the sample's keyframe number).
+    # The first keyframe has one or two observations per demonstration (2 % of sim50's
+    # samples) and was the one sim50 never fitted (docs/model.md).
+    sampling: str = "uniform"
 
 
 @dataclass
@@ -197,6 +202,8 @@ class GNFactorConfig:
             raise ValueError("data.episode_length must be >= 2")
         if self.language.encoder not in ("minilm", "clip", "hash"):
             raise ValueError(f"language.encoder must be minilm, clip or hash, got {self.language.encoder!r}")
+        if self.train.sampling not in ("uniform", "keyframe_balanced"):
+            raise ValueError(f"train.sampling must be uniform or keyframe_balanced, got {self.train.sampling!r}")
         if self.train.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"train.lr_schedule must be constant or cosine, got {self.train.lr_schedule!r}")
         if self.train.warmup_steps < 0 or not 0.0 <= self.train.lr_min_fraction <= 1.0:

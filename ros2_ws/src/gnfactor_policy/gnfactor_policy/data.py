@@ -394,6 +394,10 @@ class SampleCache:
         """Distinct instructions (to pre-encode)."""
         return sorted({m["instruction"] for m in self._meta.values()})
 
+    def keyframe_numbers(self) -> List[int]:
+        """For each sample (in index order), the number of the keyframe it targets (0-based)."""
+        return [int(self._meta[shard]["samples"][i]["kf"]) for shard, i in self.index]
+
     def _arr(self, shard: str, name: str) -> Optional[np.ndarray]:
         key = (shard, name)
         if key not in self._arrays:

@@ -14,7 +14,7 @@ import os
 import random
 import time
 from pathlib import Path
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -180,6 +180,29 @@ def _save_png(path: Path, img: np.ndarray) -> None:
     Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).save(path)
 
 
+def keyframe_balanced_weights(keyframe_numbers: Sequence[int]) -> np.ndarray:
+    """Sampling weights that draw every keyframe number equally often: 1 / its count."""
+    kf = np.asarray(keyframe_numbers, dtype=np.int64)
+    counts = np.bincount(kf)
+    return 1.0 / counts[kf]
+
+
+class EndlessWeightedSampler(torch.utils.data.Sampler):
+    """Indices drawn with replacement from fixed weights, without end, 1024 at a time
+    (torch's WeightedRandomSampler draws all of num_samples up front)."""
+
+    def __init__(self, weights: Sequence[float], generator: torch.Generator, chunk: int = 1024) -> None:
+        self.weights = torch.as_tensor(np.asarray(weights, dtype=np.float64))
+        self.generator, self.chunk = generator, int(chunk)
+
+    def __iter__(self):
+        while True:
+            yield from torch.multinomial(self.weights, self.chunk, True, generator=self.generator).tolist()
+
+    def __len__(self) -> int:
+        return 10 ** 9
+
+
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
     """The newest complete step_* checkpoint under out_dir/checkpoints."""
     ck = out_dir / "checkpoints"
@@ -234,8 +257,11 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
         stepper = nn.parallel.DistributedDataParallel(stepper, device_ids=[dev.index] if dev.type == "cuda" else None)
 
     total_iters = tc.iterations if iterations is None else iterations
-    sampler = torch.utils.data.RandomSampler(dataset, replacement=True, num_samples=10 ** 9,
-                                             generator=torch.Generator().manual_seed(tc.seed + rank + step))
+    sample_gen = torch.Generator().manual_seed(tc.seed + rank + step)
+    if tc.sampling == "keyframe_balanced":
+        sampler = EndlessWeightedSampler(keyframe_balanced_weights(dataset.keyframe_numbers()), sample_gen)
+    else:
+        sampler = torch.utils.data.RandomSampler(dataset, replacement=True, num_samples=10 ** 9, generator=sample_gen)
     loader = torch.utils.data.DataLoader(dataset, batch_size=tc.batch_size, sampler=sampler, collate_fn=collate,
                                          num_workers=tc.num_workers, persistent_workers=tc.num_workers > 0)
     it = iter(loader)

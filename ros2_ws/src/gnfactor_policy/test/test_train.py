@@ -111,3 +111,38 @@ def test_channels_last_training_step_matches_contiguous(tmp_path):
     assert len(results[0][1]) == len(results[1][1]) > 10
     for a, b in zip(results[0][1], results[1][1]):
         assert torch.allclose(a, b, rtol=1e-3, atol=1e-5)
+
+
+def test_keyframe_balanced_sampling_draws_each_keyframe_number_equally():
+    from gnfactor_policy.train import EndlessWeightedSampler, keyframe_balanced_weights
+
+    kf = [0] * 2 + [1] * 10 + [2] * 28  # the first keyframe is rare, as in collected demonstrations
+    w = keyframe_balanced_weights(kf)
+    assert np.allclose([w[np.asarray(kf) == k].sum() for k in (0, 1, 2)], 1.0)
+    it = iter(EndlessWeightedSampler(w, torch.Generator().manual_seed(0), chunk=100))
+    drawn = np.asarray([kf[next(it)] for _ in range(6000)])  # crosses many chunks
+    shares = np.bincount(drawn, minlength=3) / len(drawn)
+    assert np.all(np.abs(shares - 1 / 3) < 0.03), shares
+    uniform = np.bincount(np.asarray(kf)[torch.randint(0, 40, (6000,)).numpy()], minlength=3) / 6000
+    assert uniform[0] < 0.1  # what uniform sampling gives the first keyframe (2 of 40 samples)
+
+
+def test_training_runs_with_keyframe_balanced_sampling(tmp_path):
+    cfg, vox = _setup(tmp_path)
+    d = cfg.to_dict()
+    d["train"]["sampling"] = "keyframe_balanced"
+    cfg = GNFactorConfig.from_dict(d)
+    losses = train(cfg, str(tmp_path / "cache"), str(tmp_path / "run"), vox, iterations=2, device="cpu",
+                   progress=False)
+    assert all(np.isfinite(v) for v in losses.values())
+    assert latest_checkpoint(tmp_path / "run").name == "step_0000002"
+    assert GNFactorConfig.from_yaml(tmp_path / "run" / "config.yaml").train.sampling == "keyframe_balanced"
+
+
+def test_bad_sampling_is_refused_with_the_key():
+    import pytest
+
+    d = GNFactorConfig.from_yaml("tiny").to_dict()
+    d["train"]["sampling"] = "balanced"
+    with pytest.raises(ValueError, match="train.sampling"):
+        GNFactorConfig.from_dict(d)
