@@ -92,11 +92,11 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         assert (meta['task'], meta['variation'], meta['seed']) == ('slide_block', e['variation'],
                                                                     e['seed'])
         assert meta['camera_calibration']['intrinsics']['width'] == 128
-        # Receive times are sim time: ordered, starting at the recorder's start, spanning
-        # about the episode's sim seconds (the sim ran faster than the wall clock). (A message
-        # whose callback read the clock just before the start can land in the bag: 0.5 s slack.)
+        # Receive times are sim time: ordered, starting at the recorder's start (a message
+        # received before it is left out even when its callback runs late), spanning about the
+        # episode's sim seconds (the sim ran faster than the wall clock).
         times = [m.t_ns for m in eb.read_episode(bag)]
-        assert times == sorted(times) and times[0] >= meta['start_time_ns'] - 500_000_000
+        assert times == sorted(times) and times[0] >= meta['start_time_ns']
         span = (times[-1] - times[0]) * 1e-9
         # (Under load the recorder's start/stop service calls lag the worker's sim clock reads
         # by up to ~1.5 s of sim time, so compare loosely.)

@@ -89,6 +89,17 @@ def test_stop_time_is_on_the_callers_clock(tmp_path):
     assert meta['start_time_ns'] == 1_000 and meta['stop_time_ns'] == 123_456_789
 
 
+def test_messages_received_before_the_start_are_left_out(tmp_path):
+    w = eb.EpisodeWriter(tmp_path / 'ep', min_free_bytes=0, reserve_bytes=4096)
+    w.start(TOPICS, start_ns=5_000)
+    assert w.put('/camera/camera/color/image_raw', 4_999, image_cdr(1, 64))  # before the start
+    assert w.put('/camera/camera/color/image_raw', 5_000, image_cdr(2, 64))
+    assert w.stop().complete
+    assert [m.t_ns for m in eb.read_episode(tmp_path / 'ep')] == [5_000]
+    counts = eb.read_episode_metadata(tmp_path / 'ep')['message_counts']
+    assert counts['/camera/camera/color/image_raw'] == {'received': 1, 'written': 1, 'dropped': 0}
+
+
 def test_zstd_compression_is_readable_and_smaller(tmp_path):
     plain, _ = write_episode(tmp_path / 'plain')
     plain.stop()
@@ -209,7 +220,7 @@ def test_write_error_stops_episode_cleanly(tmp_path):
 def test_queue_limit_drops_are_counted_and_mark_incomplete(tmp_path):
     w = eb.EpisodeWriter(tmp_path / 'ep', min_free_bytes=0, reserve_bytes=0,
                          max_queue_bytes=2_000_000)
-    w.start(TOPICS)
+    w.start(TOPICS, start_ns=0)
     accepted = [w.put('/camera/camera/color/image_raw', i, image_cdr(i)) for i in range(40)]
     result = w.stop()
     dropped = result.counts['/camera/camera/color/image_raw']['dropped']

@@ -313,10 +313,17 @@ class EpisodeWriter:
         self._queue.put(('conn', topic, msgtype, qos))
 
     def put(self, topic: str, t_ns: int, data: bytes) -> bool:
-        """Queue one raw CDR message received at `t_ns`; False if not recording or queue full."""
+        """Queue one raw CDR message received at `t_ns`; False if not recording or queue full.
+
+        A message received before the episode's start (t_ns < start_ns) is no part of it: it is
+        left out (True, not counted). A subscriber thread can read its receive time, then lose
+        the CPU while start() runs, and only then hand the message over.
+        """
         stats = self.stats[topic]
         if not self._accepting:
             return False
+        if int(t_ns) < self.start_ns:
+            return True
         stats.received += 1
         with self._lock:
             if self._queued_bytes + len(data) > self.max_queue_bytes:
