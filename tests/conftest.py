@@ -56,6 +56,9 @@ def probe():
     thread.join(timeout=2.0)
 
 
+_CONFIG = None  # the session's pytest config (its terminal reporter prints rerun reasons)
+
+
 def pytest_runtest_logreport(report) -> None:
     """Say why a test is rerun: pytest-rerunfailures names it only, so a flaky system test's
     first failure (its last lines) goes to the terminal, where CI output keeps it."""
@@ -68,9 +71,6 @@ def pytest_runtest_logreport(report) -> None:
     if reporter is not None:
         reporter.write_line('')
         reporter.write_line(text)
-
-
-_CONFIG = None
 
 
 def pytest_configure(config) -> None:

@@ -199,7 +199,9 @@ def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers
             if msg['type'] == 'result':
                 done += 1
                 outstanding -= 1
-                more = list(on_result(msg['result']) or []) if not closed else []
+                more = list(on_result(msg['result']) or [])  # recorded even after an error
+                if closed:
+                    more = []  # no new work once the end markers are in
                 for job in more:
                     jobs_q.put(asdict(job))
                 outstanding += len(more)

@@ -1,5 +1,7 @@
 """collect's episode plan, the replacement of failed expert episodes and the worker pool
 (fake workers in plain processes: no ROS graph)."""
+import time
+
 from gnfactor_bringup.collect_command import (DemonstrationQuota, EpisodeJob, episode_plan,
                                               run_pool, worker_jobs)
 
@@ -55,3 +57,31 @@ def test_pool_runs_the_replacements_that_results_ask_for():
     variation = {r['index']: r['variation'] for r in results}
     assert [variation[i] for i in range(4, 8)] == [0, 0, 0, 0]
     assert variation[1] == variation[3] == 1
+
+
+def _failing_worker(k, domain_id, config, jobs_q, out_q):
+    """Worker 0 dies on its first job at once; the others report theirs slowly."""
+    for job in worker_jobs(jobs_q):
+        if k == 0:
+            out_q.put({'type': 'error', 'worker': k, 'error': 'graph failed'})
+            break
+        time.sleep(0.2)
+        out_q.put({'type': 'result', 'result': {'index': job.index, 'task': job.task,
+                                                'variation': job.variation, 'seed': job.seed,
+                                                'success': False}})
+    out_q.put({'type': 'done', 'worker': k})
+
+
+def test_results_after_a_worker_error_are_still_recorded_but_add_no_jobs():
+    results = []
+
+    def on_result(r):
+        results.append(r)
+        return [EpisodeJob(100 + r['index'], r['task'], r['variation'], 100 + r['seed'])]
+
+    jobs = episode_plan('open_drawer', [0], 4, seed=0)
+    errors = run_pool(_failing_worker, {}, jobs, 2, 150, on_result, 'test')
+    assert errors == ['worker 0: graph failed']
+    # Worker 0 took one job and died; worker 1 ran the other three, which reached on_result
+    # after the error; the replacements they asked for were not run.
+    assert len(results) == 3 and all(r['index'] < 4 for r in results)
