@@ -131,17 +131,23 @@ class FakeWorld(PolicyProbe):
         msg.header.stamp = self._now().to_msg()
         self.joint_pub.publish(msg)
 
+    def use_cloud_spec(self, spec: VoxelGridSpec) -> None:
+        """Publish clouds under `spec` from now on: a cloud of the old spec being built in the
+        timer thread is published (and stamped) before this returns."""
+        with self.lock:
+            self.cloud_spec = spec
+
     def _cloud(self) -> None:
         if not self.clouds_on:
             return
-        spec = self.cloud_spec
-        rng = np.random.default_rng(len(self.cloud_stamps))
-        idx = np.unique(rng.integers(0, spec.num_cells, 300))
-        xyz = spec.cell_centres(spec.unravel_index(idx)).astype(np.float32)
-        sparse = SparseVoxels(idx, np.ones(len(idx), np.int64), np.zeros((len(idx), 3), np.float32), xyz)
-        now = self._now()
-        self.cloud_pub.publish(cloud_message(sparse, spec, Header(stamp=now.to_msg(), frame_id='link_base')))
-        with self.lock:
+        with self.lock:  # one cloud per spec switch: see use_cloud_spec
+            spec = self.cloud_spec
+            rng = np.random.default_rng(len(self.cloud_stamps))
+            idx = np.unique(rng.integers(0, spec.num_cells, 300))
+            xyz = spec.cell_centres(spec.unravel_index(idx)).astype(np.float32)
+            sparse = SparseVoxels(idx, np.ones(len(idx), np.int64), np.zeros((len(idx), 3), np.float32), xyz)
+            now = self._now()
+            self.cloud_pub.publish(cloud_message(sparse, spec, Header(stamp=now.to_msg(), frame_id='link_base')))
             self.cloud_stamps.append(now.nanoseconds * 1e-9)
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -235,14 +241,16 @@ def world(graph, probe, tiny_checkpoint):
 
 def test_mismatched_clouds_are_refused_until_they_match(world, tmp_path):
     w = world(keyframe_budget=2)
-    w.cloud_spec = VoxelGridSpec((0.0, -0.5, 0.0, 1.0, 0.5, 1.0), GRID)  # a voxelizer with other bounds
+    # A voxelizer with other bounds. (Switched under the cloud timer's lock: a good cloud built
+    # before the switch but stamped after the instruction would be a valid observation.)
+    w.use_cloud_spec(VoxelGridSpec((0.0, -0.5, 0.0, 1.0, 0.5, 1.0), GRID))
     w.instruction_pub.publish(String(data='open the drawer'))
     wait_for(lambda: 'cloud refused' in read_log(tmp_path, 'act'), 10.0, 'the cloud refusal')
     assert 'do not lie in their cells' in read_log(tmp_path, 'act')
     w.voxelizer_diagnostics(w.cloud_spec.bounds, GRID)
     wait_for(lambda: 'the voxelizer runs with scene_bounds [0.0' in read_log(tmp_path, 'act'), 10.0,
              'the diagnostics mismatch error')
-    w.cloud_spec = w.spec  # good clouds, but the voxelizer still reports other bounds: act on nothing
+    w.use_cloud_spec(w.spec)  # good clouds, but the voxelizer still reports other bounds: act on nothing
     time.sleep(1.0)
     assert not w.poses
     assert w.act_state['clouds_refused'] != '0'
@@ -278,4 +286,6 @@ def test_estop_during_inference_publishes_nothing_after_it(world, tmp_path):
     wait_for(lambda: 'result dropped' in read_log(tmp_path, 'act'), 5.0, 'the dropped inference')
     time.sleep(0.5)
     assert not w.poses and not w.grippers, 'a keyframe was published after the estop'
+    # act's diagnostics come once a second: wait for the one after the drop.
+    wait_for(lambda: w.act_state.get('dropped_results') != '0', 3.0, 'diagnostics after the drop')
     assert w.act_state['dropped_results'] == '1'
