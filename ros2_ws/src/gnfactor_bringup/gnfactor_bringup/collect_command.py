@@ -11,7 +11,10 @@ layout, up to --max-replacements, so that --episodes demonstrations are kept. DI
 per successful episode and `index.json`, rewritten atomically after every episode with
 `"complete": false` until the run has finished. Seeds are `--seed + episode index` (the
 replacements continue the numbering after the planned episodes); variations cycle through
-`--variations`.
+`--variations`. `--approach-noise M` shifts the expert's free-space approach keyframes by a
+seeded random offset of up to M metres per axis (gnfactor_bringup.expert_noise), so that the
+demonstrations show recovering from a slightly wrong start; the shifts go into the bag's
+metadata and index.json.
 
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import queue
@@ -436,9 +440,10 @@ class EpisodeCollector:
         base = {'index': job.index, 'task': job.task, 'variation': job.variation,
                 'seed': job.seed}
         plan = self.agent.prepare(job.task, job.variation, job.seed)
+        noise = float(cfg.get('approach_noise', 0.0))
         setup = {**base, 'instruction': plan['instruction'], 'episode_id': plan['episode_id'],
                  'source': 'expert', 'nerf_views': self.nerf_views,
-                 'keyframes_planned': len(plan['keyframes'])}
+                 'keyframes_planned': len(plan['keyframes']), 'approach_noise': noise}
         self._metadata(setup)
         started = session.call_trigger('/recorder/start')
         if not started.success:
@@ -449,16 +454,18 @@ class EpisodeCollector:
         # The first camera frames (the observation of keyframe 0) go into the bag first.
         session.sleep_sim(float(cfg['settle_time']))
         result = self.agent.run(job.task, job.variation, job.seed,
-                                keyframe_timeout=float(cfg['keyframe_timeout']))
+                                keyframe_timeout=float(cfg['keyframe_timeout']),
+                                approach_noise=noise)
         reached = sum(s == 'SUCCEEDED' for s in result.statuses)
         if self.nerf_views and reached:
             want = nerf_before + reached * self.nerf_views
             session.wait(lambda: self._nerf_poses >= want, 30.0, 'the NeRF views')
         session.sleep_sim(float(cfg['settle_time']))  # the frames at the last keyframe
-        self._metadata({'success': bool(result.success), 'statuses': result.statuses})
+        self._metadata({'success': bool(result.success), 'statuses': result.statuses,
+                        'approach_shifts': result.approach_shifts})
         time.sleep(0.2)  # the metadata message ahead of the stop request
         entry = {**base, 'instruction': result.instruction, 'keyframes': len(result.statuses),
-                 'statuses': result.statuses,
+                 'statuses': result.statuses, 'approach_shifts': result.approach_shifts,
                  'sim_seconds': round(session.sim_now() - t_sim, 3),
                  'wall_seconds': round(time.monotonic() - t_wall, 3)}
         if not result.success:
@@ -534,6 +541,7 @@ class CollectIndex:
     nerf_views: int
     camera_rate: float
     max_replacements: int = 0
+    approach_noise: float = 0.0  # m, expert_noise.perturb_approach
     replaced: int = 0  # failed expert episodes replaced so far
     episodes: list[dict] = field(default_factory=list)
     failed: list[dict] = field(default_factory=list)
@@ -569,6 +577,9 @@ def _parse(argv):
                     help='failed expert episodes replaced at most (default: --episodes; 0 keeps '
                          'only the planned episodes that succeed)')
     ap.add_argument('--out', required=True, help='new or empty output directory')
+    ap.add_argument('--approach-noise', type=float, default=0.0,
+                    help="shift the expert's free-space approach keyframes by up to this many "
+                         "metres per axis (seeded; demonstrations that recover; default 0)")
     ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
     ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
     ap.add_argument('--domain-id', type=int, default=None,
@@ -595,6 +606,9 @@ def validate(args) -> tuple[list[int], Path]:
         raise UsageError(f'--seed must be >= 0, got {args.seed}')
     if getattr(args, 'max_replacements', None) is not None and args.max_replacements < 0:
         raise UsageError(f'--max-replacements must be >= 0, got {args.max_replacements}')
+    noise = getattr(args, 'approach_noise', 0.0)
+    if not math.isfinite(noise) or not 0.0 <= noise <= 0.1:
+        raise UsageError(f'--approach-noise must be in [0, 0.1] m, got {noise}')
     if getattr(args, 'nerf_views', 0) < 0:
         raise UsageError(f'--nerf-views must be >= 0, got {args.nerf_views}')
     if getattr(args, 'camera_rate', 1.0) <= 0:
@@ -628,11 +642,12 @@ def main(argv: list[str] | None = None) -> int:
     quota = DemonstrationQuota(args.episodes, args.seed, args.episodes
                                if args.max_replacements is None else args.max_replacements)
     index = CollectIndex(args.task, variations, args.episodes, args.seed, args.nerf_views,
-                         args.camera_rate, quota.max_replacements)
+                         args.camera_rate, quota.max_replacements, args.approach_noise)
     index_path = out / INDEX_NAME
     write_json_atomic(index_path, index.as_dict())
     config = {'out': str(out), 'nerf_views': args.nerf_views, 'camera_rate': args.camera_rate,
               'settle_time': args.settle_time, 'keyframe_timeout': args.keyframe_timeout,
+              'approach_noise': args.approach_noise,
               'min_free_bytes': args.min_free_mb << 20, 'realtime': args.realtime}
     t0 = time.monotonic()
 

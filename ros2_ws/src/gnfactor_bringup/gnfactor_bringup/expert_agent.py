@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from .expert_noise import approach_rng, perturb_approach
 from .keyframe_client import KeyframeClient, KeyframeGoal
 
 EVENT_TOPIC = '/gnfactor/episode/event'
@@ -36,6 +37,7 @@ class ExpertEpisode:
     statuses: list[str] = field(default_factory=list)
     success: bool = False
     last_state: dict = field(default_factory=dict)
+    approach_shifts: list[list[float]] = field(default_factory=list)  # m, link_base
 
 
 class ExpertAgent:
@@ -102,14 +104,18 @@ class ExpertAgent:
         return plan
 
     def run(self, task: str, variation: int, seed: int, keyframe_timeout: float = 30.0,
-            success_timeout: float = 2.0) -> ExpertEpisode:
+            success_timeout: float = 2.0, approach_noise: float = 0.0) -> ExpertEpisode:
         """Start the episode, execute every expert keyframe, return the outcome.
 
-        Stops at the first keyframe that is not SUCCEEDED. success comes from /sim/task_state.
+        approach_noise > 0 (m) shifts the free-space approach keyframes by a random offset drawn
+        from the seed (expert_noise.perturb_approach); the shifts are in the result. Stops at
+        the first keyframe that is not SUCCEEDED. success comes from /sim/task_state.
         """
         plan = self.start(task, variation, seed)
         result = ExpertEpisode(task, variation, seed, plan['episode_id'], plan['instruction'])
-        for index, kf in enumerate(plan['keyframes']):
+        keyframes, result.approach_shifts = perturb_approach(plan['keyframes'], approach_noise,
+                                                             approach_rng(seed))
+        for index, kf in enumerate(keyframes):
             key = self.keyframes.send(KeyframeGoal(kf['position'], kf['quaternion'],
                                                    kf['gripper_open'], kf['ignore_collisions']))
             status = self.keyframes.wait(key, keyframe_timeout)
