@@ -28,7 +28,7 @@ import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, List, Optional, Sequence
+from typing import Any, Iterator, List, Optional, Sequence, Union
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -88,12 +88,20 @@ def _stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def bag_paths(source: str | os.PathLike) -> List[Path]:
-    """Episode bags of a collect index file, a directory with `index.json`, a directory of bag
-    directories, or one bag directory; sorted, kept episodes only for an index.
+Sources = Union[str, os.PathLike, Sequence[Union[str, os.PathLike]]]
 
-    Raises EpisodeDataError when nothing is found.
+
+def bag_paths(source: Sources) -> List[Path]:
+    """Episode bags of a collect index file, a directory with `index.json`, a directory of bag
+    directories, or one bag directory; sorted, kept episodes only for an index. A list of such
+    sources gives their bags one source after the other (e.g. clean and noisy demonstrations).
+
+    Raises EpisodeDataError when nothing is found (in any one source of a list).
     """
+    if isinstance(source, (list, tuple)):
+        if not source:
+            raise EpisodeDataError('no episode sources given')
+        return [bag for one in source for bag in bag_paths(one)]
     p = Path(source).expanduser()
     index = p / 'index.json' if p.is_dir() else p
     if index.is_file():
@@ -420,15 +428,18 @@ class BagEpisode(Episode):
                 'name': self.name, '_instruction': self._instruction}
 
 
-def iter_bag_episodes(source: str | os.PathLike, data_cfg: Optional[DataConfig] = None
+def iter_bag_episodes(source: Sources, data_cfg: Optional[DataConfig] = None
                       ) -> Iterator[BagEpisode]:
     """Lazy episodes of every bag of `source` (see :func:`bag_paths`), in order."""
     for bag in bag_paths(source):
         yield BagEpisode(bag, data_cfg)
 
 
-def is_episode_source(path: str | os.PathLike) -> bool:
-    """True if `path` holds recorded episodes (index.json or bags) rather than a sample cache."""
+def is_episode_source(path: Sources) -> bool:
+    """True if `path` holds recorded episodes (index.json or bags) rather than a sample cache;
+    for a list, if every one of them does."""
+    if isinstance(path, (list, tuple)):
+        return bool(path) and all(is_episode_source(p) for p in path)
     p = Path(path).expanduser()
     if (p / 'manifest.json').is_file():
         return False
@@ -438,7 +449,7 @@ def is_episode_source(path: str | os.PathLike) -> bool:
         return False
 
 
-def build_cache_from_bags(source: str | os.PathLike, out_dir: str | os.PathLike, cfg,
+def build_cache_from_bags(source: Sources, out_dir: str | os.PathLike, cfg,
                           workers: int = 0, teacher=None, progress: bool = True) -> dict:
     """data.build_cache over the episodes of `source` (bags read in the worker processes)."""
     from .data import build_cache
@@ -447,15 +458,25 @@ def build_cache_from_bags(source: str | os.PathLike, out_dir: str | os.PathLike,
                        teacher=teacher, progress=progress)
 
 
-def prepare_training_data(data: str | os.PathLike, out_dir: str | os.PathLike, cfg,
+def prepare_training_data(data: Sources, out_dir: str | os.PathLike, cfg,
                           workers: int = 0, teacher=None, rank: int = 0,
                           wait_timeout: float = 24 * 3600.0) -> str:
     """The sample cache to train from: `data` itself when it is one, else a cache built (or
-    resumed) from its recorded episodes in ``out_dir/sample_cache``.
+    resumed) from its recorded episodes in ``out_dir/sample_cache``. `data` may be a list of
+    episode sources (their bags in order), or a list of one sample cache; EpisodeDataError for
+    a list that mixes a sample cache with other sources.
 
     Under DDP only rank 0 builds; the other ranks wait until the cache's manifest lists a shard
     per bag of `data` (shard names are deterministic, so a resumed cache counts too).
     """
+    if isinstance(data, (list, tuple)):
+        if len(data) == 1:
+            data = data[0]
+        elif not is_episode_source(data):
+            caches = [str(d) for d in data if not is_episode_source(d)]
+            raise EpisodeDataError(f'{caches}: a sample cache (or no episodes) among several '
+                                   f'training sources; give one sample cache, or only recorded '
+                                   f'episodes')
     if not is_episode_source(data):
         return str(data)
     cache = Path(out_dir) / 'sample_cache'

@@ -347,9 +347,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description="Train GNFactor from a sample cache (see docs/model.md).")
     ap.add_argument("--config", required=True, help="YAML file or bundled name (tiny, full)")
-    ap.add_argument("--data", required=True, help="sample cache directory (gnfactor_policy.data.build_cache), "
-                    "or recorded episodes (a collect index.json, its directory or a folder of bags): "
-                    "their cache is built (resumably) in OUT/sample_cache first")
+    ap.add_argument("--data", required=True, nargs="+",
+                    help="sample cache directory (gnfactor_policy.data.build_cache), or recorded episodes "
+                    "(collect index.json files, their directories or folders of bags; several are joined "
+                    "in order): their cache is built (resumably) in OUT/sample_cache first")
     ap.add_argument("--cache-workers", type=int, default=2, help="processes building a cache from bags")
     ap.add_argument("--out", required=True, help="output directory (checkpoints, tb, images)")
     ap.add_argument("--iterations", type=int, default=None, help="override train.iterations")

@@ -8,6 +8,7 @@ a ring of NeRF views after each mark.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -225,6 +226,18 @@ def test_bags_become_cached_samples(tmp_path):
     # A cache is used as it is; resuming the build from the bags is a no-op.
     assert ed.prepare_training_data(cache, tmp_path / 'x', cfg) == cache
     assert ed.build_cache_from_bags(bags, cache, cfg, progress=False)['samples'] == len(samples)
+    # Several sources are joined in order, into the same (resumed) cache.
+    more = tmp_path / 'more'
+    write_bag(more)
+    joined = ed.prepare_training_data([str(bags), str(more)], tmp_path / 'run', cfg)
+    assert joined == cache
+    manifest = json.loads((Path(cache) / 'manifest.json').read_text())
+    assert len(manifest['shards']) == 3 and manifest['samples'] == len(samples) * 3 // 2
+    assert [str(p) for p in ed.bag_paths([bags, more])] == \
+        [str(p) for p in ed.bag_paths(bags) + ed.bag_paths(more)]
+    assert ed.prepare_training_data([cache], tmp_path / 'y', cfg) == cache
+    with pytest.raises(ed.EpisodeDataError, match='a sample cache'):
+        ed.prepare_training_data([cache, str(more)], tmp_path / 'z', cfg)
 
 
 def test_bad_bags_are_refused_with_the_reason(tmp_path):
