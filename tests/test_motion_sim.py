@@ -16,6 +16,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
+from trajectory_msgs.msg import JointTrajectory
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 from support import read_log, wait_for
@@ -43,12 +44,22 @@ class Probe:
         node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
         node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status,
                                  reliable)
+        # Receive times (wall s) of the motion node's empty (= hold) arm trajectories: they split
+        # an estop's latency into the motion node's part and the sim's.
+        self.holds: list[float] = []
+        node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
+                                 self._on_arm_trajectory, reliable)
         self._stamp = 1
 
     def _on_joints(self, msg: JointState) -> None:
         with self.lock:
             self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
                                 np.array(msg.position[:6]), np.array(msg.velocity[:6])))
+
+    def _on_arm_trajectory(self, msg: JointTrajectory) -> None:
+        if not msg.points:
+            with self.lock:
+                self.holds.append(time.time())
 
     def _on_tcp(self, msg: PoseStamped) -> None:
         self.tcp = msg
@@ -165,7 +176,13 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
         return None
     wait_for(lambda: stopped_at() is not None, 2.0, 'the arm at rest after estop')
     latency = stopped_at() - t_estop
-    assert latency < 0.1, f'arm stopped {latency * 1000:.0f} ms after estop'
+    with robot.lock:
+        hold = next((t for t in robot.holds if t > t_estop), None)
+    # The hold's receive time here is an upper bound on when the motion node sent it.
+    where = ('no hold trajectory seen here' if hold is None else
+             f'the hold trajectory reached this process {(hold - t_estop) * 1000:.0f} ms after '
+             f'the estop')
+    assert latency < 0.1, f'arm stopped {latency * 1000:.0f} ms after estop ({where})'
     held = robot.last_joints()
     # While estop is on, keyframes are refused and nothing moves.
     key2 = robot.send((0.3, 0.0, 0.3))
