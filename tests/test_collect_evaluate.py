@@ -95,8 +95,12 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         # Receive times are sim time: ordered, starting at the recorder's start (a message
         # received before it is left out even when its callback runs late), spanning about the
         # episode's sim seconds (the sim ran faster than the wall clock).
-        times = [m.t_ns for m in eb.read_episode(bag)]
-        assert times == sorted(times) and times[0] >= meta['start_time_ns']
+        msgs = list(eb.read_episode(bag))
+        times = [m.t_ns for m in msgs]
+        back = [(msgs[i - 1].topic, times[i - 1], msgs[i].topic, times[i])
+                for i in range(1, len(times)) if times[i] < times[i - 1]]
+        assert not back, f'{len(back)} messages out of time order, first {back[0]}'
+        assert times[0] >= meta['start_time_ns']
         span = (times[-1] - times[0]) * 1e-9
         # (Under load the recorder's start/stop service calls lag the worker's sim clock reads
         # by up to ~1.5 s of sim time, so compare loosely.)

@@ -400,10 +400,12 @@ class EpisodeCollector:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.meta_pub = node.create_publisher(String, '/recorder/metadata', latched)
         self.nerf_views = int(config['nerf_views'])
-        self._nerf_poses = 0
+        self._nerf_images = 0
         if self.nerf_views:
-            from geometry_msgs.msg import PoseStamped
-            node.create_subscription(PoseStamped, '/sim/nerf_views/pose', self._on_nerf_pose,
+            # Counts the colour images, which the sim publishes last per view (the pose first):
+            # counting poses let a bag close while a view's images were still on their way.
+            from sensor_msgs.msg import Image
+            node.create_subscription(Image, '/sim/nerf_views/color', self._on_nerf_image,
                                      QoSProfile(depth=100,
                                                 reliability=ReliabilityPolicy.RELIABLE))
         self.successes = self.failures = 0
@@ -424,8 +426,8 @@ class EpisodeCollector:
                 (msg.header.stamp.sec or msg.header.stamp.nanosec):
             self._recorder_clock = True
 
-    def _on_nerf_pose(self, msg) -> None:
-        self._nerf_poses += 1
+    def _on_nerf_image(self, msg) -> None:
+        self._nerf_images += 1
 
     def _metadata(self, values: dict) -> None:
         from std_msgs.msg import String
@@ -450,7 +452,7 @@ class EpisodeCollector:
             raise RuntimeError(f'/recorder/start refused: {started.message}')
         # Merged into the open episode too, in case the setup reached the recorder after start.
         self._metadata(setup)
-        nerf_before = self._nerf_poses
+        nerf_before = self._nerf_images
         # The first camera frames (the observation of keyframe 0) go into the bag first.
         session.sleep_sim(float(cfg['settle_time']))
         result = self.agent.run(job.task, job.variation, job.seed,
@@ -459,7 +461,7 @@ class EpisodeCollector:
         reached = sum(s == 'SUCCEEDED' for s in result.statuses)
         if self.nerf_views and reached:
             want = nerf_before + reached * self.nerf_views
-            session.wait(lambda: self._nerf_poses >= want, 30.0, 'the NeRF views')
+            session.wait(lambda: self._nerf_images >= want, 30.0, 'the NeRF views')
         session.sleep_sim(float(cfg['settle_time']))  # the frames at the last keyframe
         self._metadata({'success': bool(result.success), 'statuses': result.statuses,
                         'approach_shifts': result.approach_shifts})
