@@ -7,6 +7,7 @@ from the latest, bf16 autocast on CUDA, multi-GPU DDP under torchrun, seeds.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import logging
 import math
@@ -224,6 +225,10 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
         torch.cuda.set_device(dev)
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    if iterations is not None and iterations != cfg.train.iterations:
+        # The config saved with the run and each checkpoint records the schedule actually run.
+        cfg = copy.deepcopy(cfg)
+        cfg.train.iterations = int(iterations)
     tc = cfg.train
     seed_everything(tc.seed + rank)
     out = Path(out_dir)
@@ -256,7 +261,7 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     if world > 1:
         stepper = nn.parallel.DistributedDataParallel(stepper, device_ids=[dev.index] if dev.type == "cuda" else None)
 
-    total_iters = tc.iterations if iterations is None else iterations
+    total_iters = tc.iterations
     sample_gen = torch.Generator().manual_seed(tc.seed + rank + step)
     if tc.sampling == "keyframe_balanced":
         sampler = EndlessWeightedSampler(keyframe_balanced_weights(dataset.keyframe_numbers()), sample_gen)

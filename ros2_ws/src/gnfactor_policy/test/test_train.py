@@ -36,6 +36,10 @@ def test_training_writes_checkpoints_images_scalars_and_resumes(tmp_path, caplog
     assert latest_checkpoint(out).name == "step_0000004"
     model, cfg2, manifest = load_model(latest_checkpoint(out))
     assert manifest["step"] == 4 and cfg2.data.episode_length == 25
+    # An --iterations override is what the saved configs record, not the YAML's value.
+    train(cfg, str(tmp_path / "cache"), str(out), vox, iterations=6, device="cpu", progress=False)
+    assert load_model(latest_checkpoint(out))[1].train.iterations == 6 and cfg.train.iterations == 4
+    assert GNFactorConfig.from_yaml(out / "config.yaml").train.iterations == 6
 
 
 def _ddp_worker(rank, world, port, cache, out, cfg_dict):
