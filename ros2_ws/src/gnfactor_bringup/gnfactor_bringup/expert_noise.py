@@ -2,7 +2,7 @@
 
 A policy trained only on the expert's exact poses never sees the arm a few centimetres off
 the expert's path, so one small error in its first keyframe compounds: later keyframes learn to
-follow the gripper rather than the object (docs/model.md, "Why the shipped checkpoint fails").
+follow the gripper rather than the object (docs/model.md, "The shipped checkpoint").
 Shifting the free-space approach keyframes of a demonstration by a random offset (the DART
 idea: noise injected into the expert's own motion) puts the arm at slightly wrong places that
 the following, unperturbed keyframes then recover from.
