@@ -44,6 +44,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
     'keyframe_budget': (25, 'keyframes per episode before it ends with reason budget'),
     'top_k': (20, 'translation cells shown on /gnfactor/policy/markers'),
+    'translation_refinement': (0, 'cells around the translation argmax averaged by probability for a '
+                               'sub-cell position (0 = the argmax cell centre)'),
     'max_joint_state_age': (0.5, 'newest /joint_states must be younger than this to act (s)'),
     'status_timeout': (60.0, 'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)'),
     'wait_warning': (2.0, 'log that the node is waiting for input after this long (s)'),
@@ -83,6 +85,7 @@ class ActNode(Node):
     def _configure(self) -> None:
         p = {name: self._param(name) for name in PARAMETERS}
         for name, ok in (('keyframe_budget', p['keyframe_budget'] >= 1), ('top_k', p['top_k'] >= 1),
+                         ('translation_refinement', p['translation_refinement'] >= 0),
                          ('max_joint_state_age', p['max_joint_state_age'] > 0),
                          ('status_timeout', p['status_timeout'] > 0),
                          ('diagnostics_period', p['diagnostics_period'] > 0),
@@ -96,7 +99,7 @@ class ActNode(Node):
         try:
             self.runner = PolicyRunner.from_checkpoint(
                 p['checkpoint'], list(p['scene_bounds']), int(p['grid_size']), p['device'], p['precision'],
-                int(p['top_k']))
+                int(p['top_k']), refine_radius=int(p['translation_refinement']))
         except (FileNotFoundError, ValueError, ImportError) as exc:
             raise StartupError(str(exc)) from None
         self.params = p

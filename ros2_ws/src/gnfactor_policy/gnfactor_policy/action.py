@@ -46,6 +46,33 @@ def index_to_position(index: np.ndarray, bounds: Sequence[float], grid_size: int
     return lo + res * (np.asarray(index, dtype=np.float64) + 0.5)
 
 
+def refine_position(probs: np.ndarray, index: np.ndarray, radius: int, bounds: Sequence[float]) -> np.ndarray:
+    """Sub-cell translation (metres, link_base): the probability-weighted mean of the cell centres
+    within ``radius`` cells (per axis, clipped at the grid's faces) of ``index``.
+
+    ``probs`` is the (G, G, G) softmax of the translation logits and ``index`` its argmax cell.
+    The model is trained on one-hot cells of continuous positions (under continuous SE(3)
+    shifts), so the probability a target near a cell face puts on the neighbour says where in
+    the cell it lies. ``radius`` 0 gives the argmax cell's centre. The result stays inside the
+    window's cells, so inside the scene bounds.
+    """
+    if radius < 0:
+        raise ValueError(f"refinement radius must be >= 0 cells, got {radius}")
+    grid_size = probs.shape[0]
+    centre = np.asarray(index, dtype=np.int64)
+    if radius == 0:
+        return index_to_position(centre, bounds, grid_size)
+    lo = np.maximum(centre - radius, 0)
+    hi = np.minimum(centre + radius + 1, grid_size)
+    w = np.asarray(probs[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]], dtype=np.float64)
+    total = w.sum()
+    if not np.isfinite(total) or total <= 0:
+        return index_to_position(centre, bounds, grid_size)
+    mean = [float((w.sum(axis=tuple(a for a in range(3) if a != axis)) * np.arange(lo[axis], hi[axis])).sum() / total)
+            for axis in range(3)]
+    return index_to_position(np.array(mean), bounds, grid_size)
+
+
 def flat_index(index: np.ndarray, grid_size: int) -> np.ndarray:
     """Flatten (..., 3) cell indices in the [X, Y, Z] (C-order) layout of the logits volume."""
     index = np.asarray(index, dtype=np.int64)

@@ -6,8 +6,9 @@ are integer nanoseconds of the node's ROS clock (the camera stamps' clock in the
 - :class:`PolicyRunner` loads a checkpoint (validated by ``checkpoint.load_model``), refuses
   one whose scene bounds or grid differ from the voxelizer's, turns a /gnfactor/voxels cloud into
   the dense observation with the perception package's own functions, and infers one keyframe
-  (the argmax of every head, decoded by ``action.decode_keyframe``) plus the top translation
-  cells for RViz.
+  (the argmax of every head, decoded by ``action.decode_keyframe``; optionally the translation
+  refined below the cell size by ``action.refine_position``) plus the top translation cells for
+  RViz.
 - :class:`EpisodeLoop` is the keyframe loop as a state machine: instruction -> wait for a cloud
   stamped after the last keyframe finished and a fresh /joint_states -> infer -> publish -> wait
   for SUCCEEDED/ABORTED -> repeat until the budget is spent; estop, an empty instruction or an
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass, field
@@ -30,7 +32,7 @@ from torch import nn
 from gnfactor_perception.voxel_cloud import sparse_from_cloud
 from gnfactor_perception.voxelization import DenseGrid, SparseVoxels, VoxelGridSpec
 
-from .action import Keyframe, decode_keyframe, proprio_vector
+from .action import Keyframe, decode_keyframe, proprio_vector, refine_position
 from .checkpoint import check_scene, load_model
 from .config import GNFactorConfig
 from .data import gripper_open_states
@@ -128,10 +130,14 @@ class PolicyRunner:
     """
 
     def __init__(self, model: nn.Module, cfg: GNFactorConfig, device: str = "cpu", precision: str = "fp32",
-                 encoder: Optional[CachedEncoder] = None, top_k: int = 20, fold_bn: bool = True) -> None:
+                 encoder: Optional[CachedEncoder] = None, top_k: int = 20, fold_bn: bool = True,
+                 refine_radius: int = 0) -> None:
         check_precision(device, precision)
         if top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {top_k}")
+        if refine_radius < 0:
+            raise ValueError(f"translation refinement radius must be >= 0 cells, got {refine_radius}")
+        self.refine_radius = int(refine_radius)
         self.cfg = cfg
         self.device = torch.device(device)
         self.precision = precision
@@ -156,7 +162,8 @@ class PolicyRunner:
     @classmethod
     def from_checkpoint(cls, path: str, scene_bounds: Optional[Sequence[float]] = None,
                         grid_size: Optional[int] = None, device: str = "cpu", precision: str = "fp32",
-                        top_k: int = 20, encoder: Optional[CachedEncoder] = None) -> "PolicyRunner":
+                        top_k: int = 20, encoder: Optional[CachedEncoder] = None,
+                        refine_radius: int = 0) -> "PolicyRunner":
         """Load and validate a checkpoint directory; refuse it when bounds/grid differ from the given.
 
         Raises FileNotFoundError (no such directory) or ValueError naming the problem (corrupted
@@ -174,7 +181,7 @@ class PolicyRunner:
             except ValueError as exc:
                 raise ValueError(f"checkpoint {path}: the voxelizer's {exc} (parameters scene_bounds/"
                                  "grid_size must be the voxelizer's)") from None
-        return cls(model, cfg, device, precision, encoder, top_k)
+        return cls(model, cfg, device, precision, encoder, top_k, refine_radius=refine_radius)
 
     # -- inputs -----------------------------------------------------------------------------
     def decode_cloud(self, msg: Any) -> SparseVoxels:
@@ -221,12 +228,17 @@ class PolicyRunner:
             out = self.model(vox, pro, lang)
         trans = out["trans"][0].float().flatten()
         k = min(self.top_k, trans.numel())
-        probs, flat = torch.softmax(trans, 0).topk(k)
+        softmax = torch.softmax(trans, 0)
+        probs, flat = softmax.topk(k)
         target = decode_outputs({name: out[name].float() for name in ("trans", "rot", "grip", "coll")})[0]
         probs, flat = probs.cpu().numpy(), flat.cpu().numpy()  # synchronises a CUDA device
         t2 = time.perf_counter()
         m = self.cfg.model
         kf = decode_keyframe(target, m.scene_bounds, m.grid_size, m.rotation_resolution_deg)
+        if self.refine_radius:
+            g = m.grid_size
+            kf = dataclasses.replace(kf, position=refine_position(
+                softmax.reshape(g, g, g).cpu().numpy(), target.trans_index, self.refine_radius, m.scene_bounds))
         top = self.spec.cell_centres(self.spec.unravel_index(flat.astype(np.int64)))
         t3 = time.perf_counter()
         return Prediction(kf, np.asarray(target.trans_index), np.asarray(top, dtype=np.float64),

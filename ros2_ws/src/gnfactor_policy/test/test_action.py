@@ -4,7 +4,7 @@ from scipy.spatial.transform import Rotation
 
 from gnfactor_policy.action import (bins_to_quaternion, decode_keyframe, encode_keyframe, flat_index,
                                     index_to_position, position_to_index, quaternion_to_bins, time_feature,
-                                    unflatten_index)
+                                    unflatten_index, refine_position)
 
 B = [0.2, -0.5, 0.0, 1.2, 0.5, 1.0]
 
@@ -73,3 +73,20 @@ def test_time_feature():
     assert time_feature(24, 25) == -1.0
     assert time_feature(40, 25) == -1.0
     assert time_feature(12, 25) == pytest.approx(0.0)
+
+
+def test_refined_translation_weighs_the_neighbours_and_stays_in_the_window():
+    bounds, g = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0], 10  # 0.1 m cells
+    probs = np.zeros((g, g, g))
+    probs[4, 5, 5], probs[5, 5, 5], probs[9, 0, 0] = 0.3, 0.6, 0.1  # a far mode outside the window
+    argmax = np.array([5, 5, 5])
+    assert np.allclose(refine_position(probs, argmax, 0, bounds), [0.55, 0.55, 0.55])
+    # Within one cell of the argmax: (0.3 * 0.45 + 0.6 * 0.55) / 0.9 on x; y and z unchanged.
+    assert np.allclose(refine_position(probs, argmax, 1, bounds), [(0.3 * 0.45 + 0.6 * 0.55) / 0.9, 0.55, 0.55])
+    # At the grid's face the window is clipped, and the result stays inside the scene.
+    edge = np.zeros((g, g, g))
+    edge[9, 9, 9], edge[8, 9, 9] = 0.5, 0.5
+    p = refine_position(edge, np.array([9, 9, 9]), 2, bounds)
+    assert np.allclose(p, [0.9, 0.95, 0.95]) and np.all(p < 1.0)
+    with pytest.raises(ValueError, match="radius"):
+        refine_position(probs, argmax, -1, bounds)

@@ -7,7 +7,7 @@ import torch
 
 from gnfactor_perception.voxel_cloud import VOXEL_CLOUD_FIELDS, pack_voxel_cloud
 from gnfactor_perception.voxelization import SparseVoxels, VoxelGridSpec, sparse_to_dense
-from gnfactor_policy.action import index_to_position
+from gnfactor_policy.action import index_to_position, refine_position
 from gnfactor_policy.checkpoint import save_checkpoint
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.model import GNFactorModel, decode_outputs
@@ -93,6 +93,27 @@ def test_prediction_is_the_models_argmax_decoded(tiny, checkpoint):
     again = runner.predict(runner.decode_cloud(cloud_msg(sparse, runner.spec)), "open the top drawer", 0.85, 3)
     np.testing.assert_array_equal(again.trans_index, pred.trans_index)
     assert len(runner.encoder) == 1  # the instruction was encoded once
+
+
+def test_refined_translation_is_the_probability_weighted_window(tiny, checkpoint):
+    cfg, model = tiny
+    plain = PolicyRunner.from_checkpoint(str(checkpoint), BOUNDS, 20)
+    refined = PolicyRunner.from_checkpoint(str(checkpoint), BOUNDS, 20, refine_radius=1)
+    sparse = random_sparse(plain.spec, 800, seed=3)
+    a = plain.predict(sparse, "open the top drawer", 0.85, 3)
+    b = refined.predict(sparse, "open the top drawer", 0.85, 3)
+    np.testing.assert_array_equal(a.trans_index, b.trans_index)  # same argmax; only the decoding differs
+    x = torch.from_numpy(sparse_to_dense(sparse, plain.spec))[None]
+    pro = torch.tensor([[0.0, 0.85, 0.85, (1 - 3 / 24) * 2 - 1]])
+    with torch.no_grad():
+        logits = model(x, pro, plain.encoder.encode(["open the top drawer"]))["trans"][0].flatten()
+    probs = torch.softmax(logits, 0).reshape(20, 20, 20).numpy()
+    np.testing.assert_allclose(b.keyframe.position, refine_position(probs, a.trans_index, 1, BOUNDS), atol=1e-6)
+    cell = (np.array(BOUNDS[3:]) - np.array(BOUNDS[:3])) / 20
+    assert np.all(np.abs(b.keyframe.position - a.keyframe.position) <= cell + 1e-9)
+    assert not np.allclose(b.keyframe.position, a.keyframe.position)  # an untrained model is not one-hot
+    with pytest.raises(ValueError, match="refinement radius"):
+        PolicyRunner.from_checkpoint(str(checkpoint), BOUNDS, 20, refine_radius=-1)
 
 
 def test_bf16_runs_on_cpu_and_fp16_is_refused(checkpoint):
