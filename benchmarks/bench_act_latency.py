@@ -40,6 +40,15 @@ CASES = {  # name: (config, precision, naive baseline too, repeats cap)
 }
 
 
+def _shipped_refinement() -> int:
+    """act.yaml's translation_refinement (the act path decodes as the node does)."""
+    import yaml
+    from gnfactor_bringup.process_graph import share_path
+
+    doc = yaml.safe_load(open(share_path('gnfactor_policy', 'config', 'act.yaml')))
+    return int(doc['/**']['ros__parameters'].get('translation_refinement', 0))
+
+
 def _case(name: str, naive: bool, repeat: int) -> dict:
     import numpy as np
     import rclpy
@@ -67,7 +76,7 @@ def _case(name: str, naive: bool, repeat: int) -> dict:
             runner = PolicyRunner(model, cfg, 'cpu', 'fp32', fold_bn=False)
         else:
             runner = PolicyRunner.from_checkpoint(str(ck), cfg.model.scene_bounds, cfg.model.grid_size, 'cpu',
-                                                  precision)
+                                                  precision, refine_radius=_shipped_refinement())
         load_s = time.perf_counter() - t0
     if naive:  # no instruction cache, a fresh dense grid per cloud
         inner = runner.encoder.inner

@@ -12,6 +12,7 @@
     num_threads: 0         # torch CPU threads (0 = torch default)
     keyframe_budget: 25    # keyframes per episode (= the checkpoint's data.episode_length)
     top_k: 20              # translation cells drawn on /gnfactor/policy/markers
+    translation_refinement: 2   # cells around the argmax averaged for a sub-cell position (0 = cell centre)
     max_joint_state_age: 0.5
     status_timeout: 60.0
     wait_warning: 2.0
