@@ -51,9 +51,10 @@ def probe():
     thread.start()
     yield node
     executor.shutdown()
+    # The spin thread must be out of its wait before the context goes, or it raises on it.
+    thread.join(timeout=2.0)
     node.destroy_node()
     rclpy.shutdown(context=context)
-    thread.join(timeout=2.0)
 
 
 _CONFIG = None  # the session's pytest config (its terminal reporter prints rerun reasons)

@@ -184,6 +184,11 @@ def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_
         act(tiny_checkpoint, keyframe_budget=3))
     p = PolicyProbe(probe)
     wait_for(lambda: p.act_state.get('state') == 'idle', 40.0, 'act up and idle (its diagnostics)')
+    # The motion node can refuse a keyframe at once: its one status must not go out before this
+    # probe has discovered the publisher (seen missing under CI load).
+    wait_for(lambda: probe.count_publishers('/gnfactor/keyframe/status') >= 1 and
+             probe.count_publishers('/gnfactor/keyframe/pose') >= 1, 20.0,
+             "this probe to discover trajectory's status and act's pose publishers")
     p.instruction_pub.publish(String(data='push the red button'))
     wait_for(lambda: p.finished() is not None, 60.0, 'the episode to finish')
     assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "act")}'
