@@ -190,7 +190,12 @@ def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_
              probe.count_publishers('/gnfactor/keyframe/pose') >= 1, 20.0,
              "this probe to discover trajectory's status and act's pose publishers")
     p.instruction_pub.publish(String(data='push the red button'))
-    wait_for(lambda: p.finished() is not None, 60.0, 'the episode to finish')
+    deadline = time.monotonic() + 60.0
+    while p.finished() is None:
+        if time.monotonic() > deadline:
+            pytest.fail('no finished episode within 60 s; act log:\n' + read_log(tmp_path, 'act')[-4000:] +
+                        '\ntrajectory log:\n' + read_log(tmp_path, 'trajectory')[-2000:])
+        time.sleep(0.05)
     assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "act")}'
     done = p.finished()
     assert done['reason'] == 'budget' and done['keyframes'] == 3, done
