@@ -185,6 +185,7 @@ class TeleopNode(Node):
         if reply is not None and not reply.success and reply.message.startswith(
                 'already recording' if client is self.start_client else 'not recording'):
             reply.success = True  # a retried call whose first try did arrive
+        if reply is None or not reply.success:
             self.get_logger().error(f'{client.srv_name} failed: '
                                     f'{reply.message if reply else future.exception()}')
             self.want_recording = self.recording
