@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vive_teleop.teleop_mapping import (ControllerSample, TeleopConfig, TeleopMapper,
+from vive_teleop.teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
                                         calibrate_rotation)
 
 # VR standing frame: x right, y up, z towards the operator. With the operator facing the
@@ -119,3 +119,18 @@ def test_calibration_recovers_the_rotation():
     assert Rotation.from_matrix(R.T @ R_true).magnitude() < np.radians(2)
     with pytest.raises(ValueError, match='parallel'):
         calibrate_rotation([0.3, 0, 0], [0.2, 0.001, 0])
+
+
+def test_button_latch_keeps_presses_between_two_poses():
+    latch = ButtonLatch(presses=(1, 2))
+    for buttons in ([1, 0, 0, 1, 1], [1, 0, 1, 1, 1], [0, 0, 0, 1, 0]):  # an episode press in between
+        latch.add(buttons)
+    # The press counts; grip, pose_valid and connected are the newest message's.
+    assert latch.take() == [0, 0, 1, 1, 0]
+    assert latch.take() == [0, 0, 0, 1, 0]  # no new message: the newest state, the press is used
+    latch.add([0, 1, 0, 1, 1])
+    assert latch.take() == [0, 1, 0, 1, 1]
+    latch.add([0, 1, 0, 1, 1])  # still held: stays 1 (the mapper makes one edge of it)
+    assert latch.take() == [0, 1, 0, 1, 1]
+    latch.add([0, 0, 0, 1, 1])
+    assert latch.take() == [0, 0, 0, 1, 1]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 import yaml
@@ -141,6 +141,36 @@ class TeleopMapper:
         clipped = np.clip(position, self.config.workspace_min, self.config.workspace_max)
         target[:3, 3] = clipped
         return target, bool(np.any(clipped != position))
+
+
+class ButtonLatch:
+    """Joy buttons between two pose samples: a press in any message in between counts.
+
+    The controller's buttons and pose come on two topics; on a loaded machine several Joy
+    messages can arrive between two handled poses, and a short press must still give an edge.
+    """
+
+    def __init__(self, presses: Sequence[int]) -> None:
+        self.presses = tuple(presses)  # indices of edge-triggered buttons; the rest are states
+        self._held: dict[int, bool] = {}
+        self._newest: list[int] = []
+
+    def add(self, buttons: Sequence[int]) -> None:
+        """One Joy message's buttons (0/1)."""
+        self._newest = [int(b) for b in buttons]
+        for i in self.presses:
+            if i < len(self._newest):
+                self._held[i] = self._held.get(i, False) or bool(self._newest[i])
+
+    def take(self) -> list[int]:
+        """Buttons for the next pose sample: the newest message's, with each press button 1
+        if it was down in any message since the last take."""
+        out = list(self._newest)
+        for i, down in self._held.items():
+            if i < len(out):
+                out[i] = int(down or out[i])
+        self._held = {}
+        return out
 
 
 def calibrate_rotation(x_motion_vr: np.ndarray, y_motion_vr: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from xarm_motion.kinematics import ArmKinematics
 from xarm_motion.ros_common import declare, spin_node
 
-from .teleop_mapping import (ControllerSample, TeleopConfig, TeleopMapper,
+from .teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
                              load_vr_calibration)
 
 GRIPPER_CLOSED = 0.85
@@ -50,6 +50,7 @@ class TeleopNode(Node):
         self.kinematics = ArmKinematics(urdf or None, joints)
         self.joint_positions: dict[str, float] = {}
         self.joy: Joy | None = None
+        self.buttons = ButtonLatch(presses=(1, 2))  # keyframe (menu), episode (trackpad)
         self.recording = False
         self.want_recording = False
         self.call_in_flight = False
@@ -64,7 +65,9 @@ class TeleopNode(Node):
         self.start_client = self.create_client(Trigger, '/recorder/start')
         self.stop_client = self.create_client(Trigger, '/recorder/stop')
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, qos)
-        self.create_subscription(Joy, '/vive/controller/joy', self._on_joy, qos)
+        # Deep enough for 1 s of 90 Hz button states: presses must not be overwritten.
+        self.create_subscription(Joy, '/vive/controller/joy', self._on_joy,
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(PoseStamped, '/vive/controller/pose', self._on_pose, qos)
         self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
                                'menu marks a keyframe, trackpad starts/stops an episode')
@@ -84,6 +87,7 @@ class TeleopNode(Node):
 
     def _on_joy(self, msg: Joy) -> None:
         self.joy = msg
+        self.buttons.add(msg.buttons)
 
     def _robot_tcp(self) -> np.ndarray | None:
         try:
@@ -108,7 +112,7 @@ class TeleopNode(Node):
         pose[:3, :3] = Rotation.from_quat(quat).as_matrix() if np.isfinite(norm) and \
             norm > 1e-9 else np.nan
         pose[:3, 3] = [o.x, o.y, o.z]
-        b = joy.buttons
+        b = self.buttons.take()
         sample = ControllerSample(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose,
                                   valid=bool(b[3]), connected=bool(b[4]), grip=bool(b[0]),
                                   trigger=float(joy.axes[0]), keyframe_button=bool(b[1]),

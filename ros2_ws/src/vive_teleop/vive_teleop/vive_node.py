@@ -43,7 +43,9 @@ class ViveNode(Node):
             raise ValueError(f"device must be 'openvr' or 'replay', got {device!r}")
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pose_pub = self.create_publisher(PoseStamped, '/vive/controller/pose', qos)
-        self.joy_pub = self.create_publisher(Joy, '/vive/controller/joy', qos)
+        # Deep: a button press must reach teleop even when it falls behind for a moment.
+        self.joy_pub = self.create_publisher(
+            Joy, '/vive/controller/joy', QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(JoyFeedbackArray, '/vive/haptic', self._on_haptic, qos)
         self.create_timer(1.0 / rate, self._tick)
         self.get_logger().info(f'vive: {device} device at {rate:g} Hz')
