@@ -114,6 +114,7 @@ class FakeWorld(PolicyProbe):
         self.cloud_spec = self.spec
         self.clouds_on = True
         self.motion_time = motion_time
+        self.lose_poses = 0  # poses to ignore, as if DDS had lost them
         self.cloud_pub = node.create_publisher(PointCloud2, '/gnfactor/voxels', QoSProfile(
             depth=2, reliability=ReliabilityPolicy.RELIABLE))
         self.joint_pub = node.create_publisher(JointState, '/joint_states', RELIABLE)
@@ -152,6 +153,10 @@ class FakeWorld(PolicyProbe):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         super()._on_pose(msg)
+        with self.lock:
+            if self.lose_poses > 0:
+                self.lose_poses -= 1
+                return
         stamp = msg.header.stamp
         self._status(stamp, GoalStatus.STATUS_EXECUTING)
         threading.Timer(self.motion_time, self._status, (stamp, GoalStatus.STATUS_SUCCEEDED)).start()
@@ -205,8 +210,12 @@ def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_
     assert 'ABORTED' in done['outcomes'][:2], done
     with p.lock:
         poses, grippers = list(p.poses), list(p.grippers)
-    assert len(poses) == 3, 'exactly the budget of keyframes is published'
-    assert [_stamp_s(m.header.stamp) for m in grippers] == [_stamp_s(m.header.stamp) for m in poses]
+    # A keyframe the motion node has not answered is published again with its stamp (resend_period):
+    # the budget counts stamps.
+    stamps = sorted({_stamp_s(m.header.stamp) for m in poses})
+    assert len(stamps) == 3, 'exactly the budget of keyframes is published'
+    assert sorted({_stamp_s(m.header.stamp) for m in grippers}) == stamps
+    poses = [next(m for m in poses if _stamp_s(m.header.stamp) == t) for t in stamps]
     spec = VoxelGridSpec(tuple(BOUNDS), GRID)
     for pose in poses:
         pos = pose.pose.position
@@ -299,3 +308,23 @@ def test_estop_during_inference_publishes_nothing_after_it(world, tmp_path):
     # act's diagnostics come once a second: wait for the one after the drop.
     wait_for(lambda: w.act_state.get('dropped_results') != '0', 3.0, 'diagnostics after the drop')
     assert w.act_state['dropped_results'] == '1'
+
+
+def test_a_keyframe_the_motion_node_never_heard_is_published_again(world, tmp_path):
+    w = world(keyframe_budget=2, resend_period=0.5)
+    w.lose_poses = 2  # the first keyframe is lost twice
+    w.instruction_pub.publish(String(data='open the drawer'))
+    wait_for(lambda: w.finished() is not None, 20.0, 'the episode despite the lost keyframes')
+    assert w.finished()['reason'] == 'budget' and w.finished()['outcomes'] == ['SUCCEEDED'] * 2
+    with w.lock:
+        stamps = [_stamp_s(m.header.stamp) for m in w.poses]
+        gripper_stamps = [_stamp_s(m.header.stamp) for m in w.grippers]
+    # Three copies of keyframe 0 (same stamp), then keyframe 1 once: it was answered at once.
+    assert len(stamps) == 4 and len(set(stamps[:3])) == 1 and stamps[3] > stamps[0], stamps
+    assert gripper_stamps == stamps
+    assert [e['index'] for e in w.keyframe_events()] == [0, 1], 'a repeat is not a new keyframe'
+    log = read_log(tmp_path, 'act')
+    assert 'keyframe 0: no status from the motion node 0.5 s after publishing it; published again, ' \
+           'same stamp (repeat 2)' in log, log
+    assert 'repeat 3' not in log
+    wait_for(lambda: w.act_state.get('keyframes resent') == '2', 3.0, "diagnostics' resend count")

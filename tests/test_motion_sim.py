@@ -85,7 +85,14 @@ class Probe:
         grip.header.stamp = pose.header.stamp
         self.grip_pub.publish(grip)
         self.pose_pub.publish(pose)
+        self.last_sent = (grip, pose)
         return (pose.header.stamp.sec, 0)
+
+    def repeat(self) -> None:
+        """Publish the last keyframe again, same stamp (what a sender does without a status)."""
+        grip, pose = self.last_sent
+        self.grip_pub.publish(grip)
+        self.pose_pub.publish(pose)
 
     def final_status(self, key, timeout: float) -> int:
         wait_for(lambda: any(s in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED)
@@ -138,6 +145,26 @@ def test_keyframes_reached_with_succeeded(robot, tmp_path):
         assert dpos < 0.005, f'TCP {dpos * 1000:.1f} mm from {position}'
         assert drot < 2.0, f'TCP {drot:.2f} deg from the target orientation'
         assert robot.statuses[key][0] == GoalStatus.STATUS_EXECUTING
+
+
+def test_a_repeated_keyframe_runs_once_and_gets_its_status_again(robot, tmp_path):
+    # A long motion (base turn and wrist turn), so that the repeat comes during it.
+    key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
+    robot.repeat()  # during the motion: answered EXECUTING, the motion is not restarted
+    wait_for(lambda: robot.statuses[key].count(GoalStatus.STATUS_EXECUTING) == 2, 5.0,
+             'EXECUTING again for the repeat')
+    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED
+    time.sleep(0.2)
+    before = robot.last_joints()
+    robot.repeat()  # after it: answered SUCCEEDED, nothing moves
+    wait_for(lambda: len(robot.statuses[key]) == 4, 5.0, 'the final status again')
+    assert robot.statuses[key] == [GoalStatus.STATUS_EXECUTING] * 2 + [GoalStatus.STATUS_SUCCEEDED] * 2
+    time.sleep(0.5)
+    assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'a repeated keyframe moved the arm'
+    log = read_log(tmp_path, 'trajectory')
+    assert log.count(f'keyframe {key[0]}.000000000:') == 1, log  # planned and executed once
+    assert log.count(f'keyframe {key[0]}.000000000 received again') == 2, log
 
 
 @pytest.mark.parametrize('kwargs, reason', [

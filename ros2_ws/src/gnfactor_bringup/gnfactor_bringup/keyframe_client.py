@@ -1,7 +1,9 @@
 """Send keyframes to the motion node and wait for their outcome, from any rclpy node.
 
 Used by the demo, the expert agent and tests: one pose + gripper pair per keyframe, with one
-stamp, then the final GoalStatus on /gnfactor/keyframe/status (docs/interfaces.md).
+stamp, then the final GoalStatus on /gnfactor/keyframe/status (docs/interfaces.md). A keyframe
+that got no status at all within `resend_period` is published again with its stamp, as `act`
+does: the motion node runs a stamp once and answers repeats with its status.
 """
 from __future__ import annotations
 
@@ -33,8 +35,10 @@ class KeyframeGoal:
 class KeyframeClient:
     """Publishes keyframes and collects statuses; thread-safe, needs a spinning executor."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, resend_period: float = 1.0) -> None:
         self.node = node
+        self.resend_period = resend_period  # s; 0: never publish a keyframe twice
+        self._sent: dict[tuple[int, int], tuple[JointState, PoseStamped]] = {}
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pose_pub = node.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', qos)
         self.gripper_pub = node.create_publisher(JointState, '/gnfactor/keyframe/gripper', qos)
@@ -66,18 +70,36 @@ class KeyframeClient:
         gripper.header.stamp = stamp
         self.gripper_pub.publish(gripper)
         self.pose_pub.publish(pose)
-        return stamp.sec, stamp.nanosec
+        key = (stamp.sec, stamp.nanosec)
+        with self._cond:
+            self._sent[key] = (gripper, pose)
+        return key
 
     def wait(self, key: tuple[int, int], timeout: float) -> str:
         """Block until keyframe `key` ends; return 'SUCCEEDED', 'ABORTED' or 'TIMEOUT'."""
         deadline = time.monotonic() + timeout
+        resend_at = time.monotonic() + self.resend_period
         with self._cond:
-            while self._statuses.get(key) not in FINAL:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return 'TIMEOUT'
-                self._cond.wait(left)
-            return FINAL[self._statuses[key]]
+            try:
+                while self._statuses.get(key) not in FINAL:
+                    now = time.monotonic()
+                    if now >= deadline:
+                        return 'TIMEOUT'
+                    if self.resend_period > 0 and key not in self._statuses and key in self._sent:
+                        if now >= resend_at:
+                            gripper, pose = self._sent[key]
+                            self.gripper_pub.publish(gripper)
+                            self.pose_pub.publish(pose)
+                            self.node.get_logger().warn(
+                                f'keyframe {key[0]}.{key[1]:09d}: no status after '
+                                f'{self.resend_period:.1f} s; published again, same stamp')
+                            resend_at = now + self.resend_period
+                        self._cond.wait(min(deadline, resend_at) - now)
+                    else:
+                        self._cond.wait(deadline - now)
+                return FINAL[self._statuses[key]]
+            finally:
+                self._sent.pop(key, None)
 
     def execute(self, goal: KeyframeGoal, timeout: float = 30.0) -> str:
         """send() then wait(); the keyframe's final status name."""

@@ -15,6 +15,7 @@
     translation_refinement: 2   # cells around the argmax averaged for a sub-cell position (0 = cell centre)
     max_joint_state_age: 0.5
     status_timeout: 60.0
+    resend_period: 1.0     # no status at all for a keyframe after this: publish it again (same stamp)
     wait_warning: 2.0
     voxel_topic: /gnfactor/voxels
     warmup: true

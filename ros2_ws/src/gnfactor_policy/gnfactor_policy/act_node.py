@@ -48,6 +48,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                                'sub-cell position (0 = the argmax cell centre)'),
     'max_joint_state_age': (0.5, 'newest /joint_states must be younger than this to act (s)'),
     'status_timeout': (60.0, 'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)'),
+    'resend_period': (1.0, 'a keyframe that got no status at all within this is published again, same '
+                           'stamp (s; 0 = never)'),
     'wait_warning': (2.0, 'log that the node is waiting for input after this long (s)'),
     'voxel_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
@@ -88,6 +90,7 @@ class ActNode(Node):
                          ('translation_refinement', p['translation_refinement'] >= 0),
                          ('max_joint_state_age', p['max_joint_state_age'] > 0),
                          ('status_timeout', p['status_timeout'] > 0),
+                         ('resend_period', p['resend_period'] >= 0),
                          ('diagnostics_period', p['diagnostics_period'] > 0),
                          ('num_threads', p['num_threads'] >= 0),
                          ('debug_inference_delay', p['debug_inference_delay'] >= 0)):
@@ -104,11 +107,12 @@ class ActNode(Node):
             raise StartupError(str(exc)) from None
         self.params = p
         self.loop = EpisodeLoop(int(p['keyframe_budget']), int(p['max_joint_state_age'] * 1e9),
-                                int(p['status_timeout'] * 1e9))
+                                int(p['status_timeout'] * 1e9), int(p['resend_period'] * 1e9))
+        self.sent_keyframe: tuple[JointState, PoseStamped] | None = None
         self.lock = threading.Condition()
         self.throttle = LogThrottle(p['log_throttle'])
         self.voxelizer_error: str | None = None
-        self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'inference_ms': [],
+        self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'resends': 0, 'inference_ms': [],
                       'latency_ms': [], 'observation_age_ms': None, 'last_error': ''}
         self.wait_since: float | None = None
 
@@ -238,6 +242,15 @@ class ActNode(Node):
         with self.lock:
             now = self._now_ns()
             events = self.loop.check_timeouts(now)
+            if self.loop.due_resend(now) and self.sent_keyframe is not None:
+                # Under the lock the estop callback takes: no repeat after an estop was handled.
+                self.stats['resends'] += 1
+                for msg in self.sent_keyframe:
+                    (self.gripper_pub if isinstance(msg, JointState) else self.pose_pub).publish(msg)
+                self.get_logger().warn(
+                    f'keyframe {self.loop.keyframe_index}: no status from the motion node '
+                    f'{self.params["resend_period"]:.1f} s after publishing it; published again, same '
+                    f'stamp (repeat {self.loop.resends})')
             waiting = self.loop.waiting_for(now) if self.loop.wants_observation() else None
             since = self.wait_since
         self._emit(events)
@@ -318,6 +331,7 @@ class ActNode(Node):
         gripper.header.stamp = stamp
         self.gripper_pub.publish(gripper)
         self.pose_pub.publish(pose)
+        self.sent_keyframe = (gripper, pose)
         self.marker_pub.publish(self._markers(pred, stamp))
 
     def _markers(self, pred: Prediction, stamp) -> MarkerArray:
@@ -349,6 +363,7 @@ class ActNode(Node):
             loop = self.loop
             state = {'state': loop.phase.value, 'episode': str(loop.episode),
                      'keyframe_index': str(loop.keyframe_index), 'keyframes issued': str(loop.issued_total),
+                     'keyframes resent': str(self.stats['resends']),
                      'estop': str(loop.estop).lower(), 'instruction': loop.instruction if loop.active else ''}
         s = self.stats
         inf, lat = s['inference_ms'], s['latency_ms']

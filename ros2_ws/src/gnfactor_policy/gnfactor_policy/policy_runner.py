@@ -329,12 +329,17 @@ class EpisodeLoop:
 
     budget: keyframes per episode; max_joint_state_age_ns: the newest /joint_states must be
     younger than this to act; status_timeout_ns: no final status for a published keyframe within
-    this ends the episode with an error.
+    this ends the episode with an error; resend_period_ns: a published keyframe that got no status
+    at all (not even EXECUTING) within this is published again, with its stamp (0: never). DDS
+    discovery is not symmetric: our publisher can match the motion node's subscription before that
+    subscription matches us, and the motion node then never sees the keyframe. The motion node
+    executes a stamp once and answers a repeat with the status it already has.
     """
 
     budget: int
     max_joint_state_age_ns: int
     status_timeout_ns: int
+    resend_period_ns: int = 1_000_000_000
     phase: Phase = Phase.IDLE
     episode: int = 0
     generation: int = 0
@@ -343,6 +348,9 @@ class EpisodeLoop:
     finished_ns: int = 0  # the last keyframe's end (or the episode's start)
     pending: Optional[Tuple[int, int]] = None  # stamp (sec, nanosec) of the keyframe in flight
     sent_ns: int = 0
+    acknowledged: bool = False  # some status arrived for the keyframe in flight
+    resent_ns: int = 0
+    resends: int = 0  # repeats of the keyframe in flight
     outcomes: List[str] = field(default_factory=list)
     estop: bool = False
     observation: Any = None
@@ -407,7 +415,10 @@ class EpisodeLoop:
 
     def on_status(self, stamp: Tuple[int, int], status: int, now_ns: int) -> List[EpisodeEvent]:
         """A GoalStatus: the keyframe in flight finished when it is SUCCEEDED or ABORTED."""
-        if self.phase is not Phase.WAIT_STATUS or stamp != self.pending or status not in FINAL_STATUSES:
+        if self.phase is not Phase.WAIT_STATUS or stamp != self.pending:
+            return []
+        self.acknowledged = True
+        if status not in FINAL_STATUSES:
             return []
         self.outcomes.append(FINAL_STATUSES[status])
         self.keyframe_index += 1
@@ -457,8 +468,19 @@ class EpisodeLoop:
             return False
         self.phase = Phase.WAIT_STATUS
         self.pending = (int(stamp[0]), int(stamp[1]))
-        self.sent_ns = int(now_ns)
+        self.sent_ns = self.resent_ns = int(now_ns)
+        self.acknowledged, self.resends = False, 0
         self.issued_total += 1
+        return True
+
+    def due_resend(self, now_ns: int) -> bool:
+        """True when the keyframe in flight should be published again (same stamp): no status
+        for it at all within resend_period_ns of its last publication. Counts the repeat."""
+        if self.phase is not Phase.WAIT_STATUS or self.acknowledged or self.resend_period_ns <= 0 or \
+                now_ns - self.resent_ns < self.resend_period_ns:
+            return False
+        self.resent_ns = int(now_ns)
+        self.resends += 1
         return True
 
     def failed(self, job: Job, reason: str, now_ns: int) -> List[EpisodeEvent]:

@@ -248,6 +248,33 @@ def test_estop_or_new_instruction_during_inference_drops_the_result():
     assert loop.start("", 10)[0].data["reason"] == "instruction cleared" and not loop.active
 
 
+def test_a_keyframe_without_any_status_is_resent_until_one_arrives():
+    loop = EpisodeLoop(budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S, resend_period_ns=S)
+    loop.start("x", 0)
+    _ready(loop, 1, 1)
+    assert not loop.due_resend(1)  # nothing in flight
+    loop.issued(loop.take_job(1), (1, 0), S)
+    assert not loop.due_resend(2 * S - 1)
+    assert loop.due_resend(2 * S) and loop.resends == 1
+    assert not loop.due_resend(2 * S + 1)  # one repeat per period
+    assert loop.due_resend(3 * S) and loop.resends == 2
+    assert loop.on_status((99, 0), 2, 3 * S + 1) == []  # another keyframe's status is no answer
+    assert loop.due_resend(4 * S)
+    loop.on_status((1, 0), 2, 4 * S + 1)  # EXECUTING: the motion node has it
+    assert not loop.due_resend(9 * S)
+    loop.on_status((1, 0), STATUS_SUCCEEDED, 9 * S)
+    _ready(loop, 10 * S, 10 * S)
+    loop.issued(loop.take_job(10 * S), (10, 0), 10 * S)
+    assert loop.resends == 0 and loop.due_resend(11 * S)  # each keyframe starts unanswered
+    loop.set_estop(True, 11 * S + 1)
+    assert not loop.due_resend(20 * S)  # nothing is repeated after an estop
+    never = EpisodeLoop(budget=1, max_joint_state_age_ns=S, status_timeout_ns=10 * S, resend_period_ns=0)
+    never.start("x", 0)
+    _ready(never, 1, 1)
+    never.issued(never.take_job(1), (1, 0), S)
+    assert not never.due_resend(5 * S)
+
+
 def test_missing_status_and_failed_inference_end_the_episode():
     loop = EpisodeLoop(budget=3, max_joint_state_age_ns=S, status_timeout_ns=2 * S)
     loop.start("x", 0)

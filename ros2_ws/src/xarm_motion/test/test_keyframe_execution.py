@@ -4,7 +4,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from xarm_motion.keyframe_execution import (KeyframePlanner, KeyframeRejected, StampPairer,
-                                            Workspace, make_keyframe)
+                                            StatusMemory, Workspace, make_keyframe)
 from xarm_motion.kinematics import ArmKinematics
 from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
 
@@ -74,3 +74,15 @@ def test_pairer_pairs_by_stamp_in_either_order_and_expires_lone_halves():
     assert pairer.expire(now=0.8) == []
     assert pairer.expire(now=1.0) == [('pose', (3, 0))]
     assert pairer.add_gripper((3, 0), 'late', now=1.1) is None
+
+
+def test_status_memory_keeps_the_latest_status_of_recent_stamps():
+    memory = StatusMemory(capacity=2)
+    assert memory.get((1, 0)) is None
+    memory.record((1, 0), b'a', 2)
+    memory.record((1, 0), b'a', 4)
+    assert memory.get((1, 0)) == (b'a', 4)
+    memory.record((2, 0), b'b', 6)
+    memory.record((1, 0), b'a', 4)  # touched again: (2, 0) is now the oldest
+    memory.record((3, 0), b'c', 2)
+    assert memory.get((2, 0)) is None and memory.get((1, 0)) == (b'a', 4) and memory.get((3, 0)) == (b'c', 2)

@@ -5,6 +5,7 @@ gripper_open and ignore_collisions. See docs/interfaces.md, "Keyframe execution 
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Generic, Hashable, Sequence, TypeVar
 
@@ -182,3 +183,27 @@ class StampPairer(Generic[K]):
                 del store[stamp]
                 dropped.append((kind, stamp))
         return dropped
+
+
+class StatusMemory(Generic[K]):
+    """The latest status of the most recent keyframes, by stamp.
+
+    A sender that heard no status may publish a keyframe again with the same stamp (DDS can lose
+    a message sent before discovery has finished both ways). A stamp found here is not executed
+    again: its stored status is sent back instead.
+    """
+
+    def __init__(self, capacity: int = 64) -> None:
+        self.capacity = capacity
+        self._status: OrderedDict[K, tuple[bytes, int]] = OrderedDict()
+
+    def record(self, stamp: K, goal_id: bytes, status: int) -> None:
+        """Remember `status` (action_msgs/GoalStatus code) as the keyframe's latest."""
+        self._status[stamp] = (goal_id, status)
+        self._status.move_to_end(stamp)
+        while len(self._status) > self.capacity:
+            self._status.popitem(last=False)
+
+    def get(self, stamp: K) -> tuple[bytes, int] | None:
+        """(goal_id, latest status) of a keyframe seen before; None for a new stamp."""
+        return self._status.get(stamp)

@@ -19,7 +19,7 @@ from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
-                                 StampPairer, make_keyframe)
+                                 StampPairer, StatusMemory, make_keyframe)
 from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
                          joint_trajectory_message, spin_node)
 from .trajectory_planning import JointMotionPlanner
@@ -61,6 +61,7 @@ class TrajectoryNode(Node):
         self.gripper_duration = robot.gripper_duration
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
+        self.seen: StatusMemory = StatusMemory()
         self.joint_positions: dict[str, float] = {}
         self.joint_state_time: float | None = None
         self.estop = False
@@ -96,14 +97,29 @@ class TrajectoryNode(Node):
         self.joint_positions.update(zip(msg.name, msg.position))
         self.joint_state_time = self._now()
 
+    def _repeated(self, key: tuple[int, int], stamp: Time) -> bool:
+        """A half of a keyframe already handled: answer with its status, do not run it again."""
+        known = self.seen.get(key)
+        if known is None:
+            return False
+        goal_id, status = known
+        self._publish_status(stamp, goal_id, status)
+        self.get_logger().info(f'keyframe {key[0]}.{key[1]:09d} received again: not executed '
+                               f'again, its status ({status}) sent again')
+        return True
+
     def _on_pose(self, msg: PoseStamped) -> None:
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self._repeated(key, msg.header.stamp):
+            return
         pair = self.pairer.add_pose(key, msg, self._now())
         if pair:
             self._execute(*pair)
 
     def _on_gripper(self, msg: JointState) -> None:
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self.seen.get(key) is not None:  # the pose half answers a repeat
+            return
         pair = self.pairer.add_gripper(key, msg, self._now())
         if pair:
             self._execute(*pair)
@@ -199,6 +215,7 @@ class TrajectoryNode(Node):
         msg = GoalStatus(status=status)
         msg.goal_info.stamp = stamp
         msg.goal_info.goal_id.uuid = list(goal_id)
+        self.seen.record((stamp.sec, stamp.nanosec), goal_id, status)
         self.status_pub.publish(msg)
 
 
