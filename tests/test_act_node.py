@@ -272,7 +272,8 @@ def test_mismatched_clouds_are_refused_until_they_match(world, tmp_path):
     w.use_cloud_spec(w.spec)  # good clouds, but the voxelizer still reports other bounds: act on nothing
     time.sleep(1.0)
     assert not w.poses
-    assert w.act_state['clouds_refused'] != '0'
+    # act's diagnostics come once a second: wait for one sent after the refusals.
+    wait_for(lambda: w.act_state.get('clouds_refused', '0') != '0', 3.0, 'clouds_refused in the diagnostics')
     w.voxelizer_diagnostics(BOUNDS, GRID)
     wait_for(lambda: w.finished() is not None, 20.0, 'the episode with matching clouds')
     assert w.finished()['reason'] == 'budget' and len(w.poses) == 2
