@@ -189,8 +189,7 @@ class EpisodeEvaluator:
         return row
 
     def _run_policy(self, job: EpisodeJob) -> dict:
-        from std_msgs.msg import String
-
+        self._end_act_episode()  # a stale act episode would take the new instruction for its end
         with self._lock:
             seen = len(self._policy_events)
         plan = self.agent.start(job.task, job.variation, job.seed)  # the sim publishes the
@@ -199,7 +198,7 @@ class EpisodeEvaluator:
         reason = 'timeout'
         while time.monotonic() < deadline:
             with self._lock:
-                events = self._policy_events[seen:]
+                events = own_episode(self._policy_events[seen:], plan['instruction'])
                 success = episode_id in self._success
             finished = [e for e in events if e.get('event') == 'finished']
             if finished:
@@ -212,13 +211,52 @@ class EpisodeEvaluator:
                 raise RuntimeError(f'node(s) exited: {self.session.graph.failed()}')
             time.sleep(0.05)
         if reason in ('success', 'timeout'):
-            self.instruction_pub.publish(String(data=''))  # ends act's episode
+            self._end_act_episode()
         self.session.sleep_sim(0.5)  # the last motion settles before success is read
         with self._lock:
             success = episode_id in self._success
-            events = self._policy_events[seen:]
+            events = own_episode(self._policy_events[seen:], plan['instruction'])
         return {'instruction': plan['instruction'], 'success': success, 'end': reason,
                 **episode_trace(events)}
+
+    def _end_act_episode(self, timeout: float = 10.0) -> None:
+        """End act's running episode (an empty instruction) and wait until act says so."""
+        with self._lock:
+            running = active_episode(self._policy_events)
+        if running is None:
+            return
+        from std_msgs.msg import String
+        self.instruction_pub.publish(String(data=''))
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if active_episode(self._policy_events) != running:
+                    return
+            time.sleep(0.02)
+        raise RuntimeError(f"act's episode {running} did not end within {timeout:.0f} s of an "
+                           'empty instruction')
+
+
+def own_episode(events: Sequence[dict], instruction: str) -> list[dict]:
+    """The events of the first act episode started with `instruction` in `events` (act's
+    /gnfactor/policy/episode stream since the instruction went out); [] before it starts.
+    Events of other episodes (an earlier one ending with 'new instruction') are left out."""
+    number = next((e.get('episode') for e in events if e.get('event') == 'started' and
+                   e.get('instruction') == instruction), None)
+    if number is None:
+        return []
+    return [e for e in events if e.get('episode') == number]
+
+
+def active_episode(events: Sequence[dict]) -> int | None:
+    """The number of act's episode that started and has not finished yet, or None."""
+    running = None
+    for e in events:
+        if e.get('event') == 'started':
+            running = e.get('episode')
+        elif e.get('event') == 'finished' and e.get('episode') == running:
+            running = None
+    return running
 
 
 def episode_trace(events: Sequence[dict]) -> dict:

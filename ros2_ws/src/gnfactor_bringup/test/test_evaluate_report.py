@@ -1,5 +1,6 @@
 """evaluate's per-episode trace of act's events and its success summary (no ROS graph)."""
-from gnfactor_bringup.evaluate_command import episode_trace, evaluation_plan, summarise
+from gnfactor_bringup.evaluate_command import (active_episode, episode_trace, evaluation_plan,
+                                              own_episode, summarise)
 
 
 def _keyframe(i, x):
@@ -37,3 +38,27 @@ def test_summary_is_mean_and_population_std_over_seeds():
     assert s['variations']['0']['per_seed'] == [100.0, 50.0]
     assert s['variations']['0']['mean'] == 75.0 and s['variations']['0']['std'] == 25.0
     assert s['all']['per_seed'] == [50.0, 25.0] and s['all']['episodes'] == 8
+
+
+def test_an_episode_is_matched_to_its_own_act_episode():
+    # act's previous episode was still running when the new instruction came: its
+    # 'new instruction' end must not be taken for the new episode's end.
+    events = [{'event': 'finished', 'episode': 4, 'reason': 'new instruction'},
+              {'event': 'started', 'episode': 5, 'instruction': 'push the lime button'},
+              {'event': 'keyframe', 'episode': 5, 'index': 0},
+              {'event': 'finished', 'episode': 5, 'reason': 'budget', 'outcomes': ['SUCCEEDED']}]
+    assert own_episode(events[:1], 'push the lime button') == []
+    assert [e['event'] for e in own_episode(events, 'push the lime button')] == \
+        ['started', 'keyframe', 'finished']
+    assert own_episode(events, 'push the gray button') == []
+    assert own_episode(events, 'push the lime button')[-1]['reason'] == 'budget'
+
+
+def test_the_running_act_episode_is_the_last_started_one_not_finished():
+    assert active_episode([]) is None
+    started = [{'event': 'started', 'episode': 1}]
+    assert active_episode(started) == 1
+    assert active_episode(started + [{'event': 'finished', 'episode': 1}]) is None
+    assert active_episode(started + [{'event': 'finished', 'episode': 1},
+                                     {'event': 'started', 'episode': 2},
+                                     {'event': 'keyframe', 'episode': 2}]) == 2
