@@ -9,7 +9,9 @@ import json
 import os
 import subprocess
 
-from gnfactor_bringup.process_graph import executable_path, share_path
+import pytest
+
+from gnfactor_bringup.process_graph import executable_path
 
 DOMAIN = os.environ.get('ROS_DOMAIN_ID', '0')
 
@@ -19,9 +21,11 @@ def run(package: str, command: str, *args: str, timeout: float) -> subprocess.Co
     return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=timeout)
 
 
-def test_shipped_checkpoint_is_installed_and_valid():
+@pytest.mark.parametrize('task', ['push_buttons', 'open_drawer'])
+def test_shipped_checkpoints_are_installed_and_valid(task):
+    from gnfactor_bringup.demo import shipped_checkpoint
     from gnfactor_policy.checkpoint import load_model
-    ckpt = share_path('gnfactor_policy', 'checkpoints', 'sim50_open_drawer')
+    ckpt = shipped_checkpoint(task)
     _, cfg, manifest = load_model(ckpt)
     assert manifest['step'] > 0
     assert cfg.model.grid_size == 50 and cfg.name == 'sim50'

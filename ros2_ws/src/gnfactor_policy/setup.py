@@ -3,6 +3,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 package_name = 'gnfactor_policy'
+# The shipped checkpoints (docs/model.md): weights, config and manifest, no optimizer state.
+CHECKPOINTS = ['sim50_push_buttons', 'sim50_open_drawer']
 
 setup(
     name=package_name,
@@ -13,12 +15,9 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        # The shipped checkpoint (docs/model.md): weights, config and manifest, no optimizer.
-        ('share/' + package_name + '/checkpoints/sim50_open_drawer',
-         glob('checkpoints/sim50_open_drawer/*.json') +
-         glob('checkpoints/sim50_open_drawer/*.yaml') +
-         glob('checkpoints/sim50_open_drawer/model.safetensors')),
-    ],
+    ] + [('share/' + package_name + '/checkpoints/' + name,
+          glob(f'checkpoints/{name}/*.json') + glob(f'checkpoints/{name}/*.yaml') +
+          glob(f'checkpoints/{name}/model.safetensors')) for name in CHECKPOINTS],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
     zip_safe=True,

@@ -18,24 +18,37 @@ from pathlib import Path
 from .evaluate_command import main as evaluate_main
 from .process_graph import share_path
 
-SHIPPED_TASK = 'open_drawer'
+# task -> (its checkpoint in share/gnfactor_policy/checkpoints, the demo's variation and layout
+# seed). 100000 is the first layout of `evaluate`'s first seed group (never a demonstration).
+SHIPPED = {'push_buttons': ('sim50_push_buttons', 1, 100000),
+           'open_drawer': ('sim50_open_drawer', 0, 7)}
+SHIPPED_TASK = 'push_buttons'
 
 
-def shipped_checkpoint() -> Path:
-    """The checkpoint installed with gnfactor_policy (share/gnfactor_policy/checkpoints/...)."""
-    return share_path('gnfactor_policy', 'checkpoints', 'sim50_open_drawer')
+def shipped_checkpoint(task: str = SHIPPED_TASK) -> Path:
+    """The checkpoint installed with gnfactor_policy for `task` (KeyError: none ships)."""
+    return share_path('gnfactor_policy', 'checkpoints', SHIPPED[task][0])
 
 
 def main(argv=None) -> int:
     """One episode of the shipped policy; exit code 0 when it ran (success or not)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--task', default=SHIPPED_TASK, help='task (the checkpoint knows one)')
-    parser.add_argument('--variation', type=int, default=0)
-    parser.add_argument('--seed', type=int, default=7, help='layout seed of the episode')
+    parser.add_argument('--task', default=SHIPPED_TASK,
+                        help=f'task; checkpoints ship for {sorted(SHIPPED)}')
+    parser.add_argument('--variation', type=int, default=None,
+                        help="default: the shipped checkpoint's demo variation (else 0)")
+    parser.add_argument('--seed', type=int, default=None,
+                        help="layout seed of the episode (default: the shipped task's, else 7)")
     parser.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
     parser.add_argument('--out', default=None, help='default: out/demo/<UTC time>')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint()
+    if not args.checkpoint and args.task not in SHIPPED:
+        parser.error(f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): '
+                     'give --checkpoint')
+    _, variation, seed = SHIPPED.get(args.task, (None, 0, 7))
+    args.variation = variation if args.variation is None else args.variation
+    args.seed = seed if args.seed is None else args.seed
+    checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)
     out = Path(args.out) if args.out else Path('out', 'demo', datetime.datetime.now(
         datetime.timezone.utc).strftime('%Y%m%dT%H%M%S'))
     print(f'demo: {args.task} variation {args.variation}, seed {args.seed}, '

@@ -1,6 +1,7 @@
 """The simulated policy graph for apt-installed ROS 2 Jazzy: sim + voxelizer + trajectory + act.
 
-`ros2 launch gnfactor_bringup sim_policy.launch.py [checkpoint:=DIR] [task:=open_drawer]`
+`ros2 launch gnfactor_bringup sim_policy.launch.py [task:=push_buttons] [variation:=1] [seed:=100000] [checkpoint:=DIR]`
+(without checkpoint: the one gnfactor_policy ships for the task, as `demo` picks it).
 Same parameter files as `ros2 run gnfactor_bringup demo` (config/sim_policy.yaml over each
 package's defaults). Publish an instruction on /gnfactor/instruction to start an episode.
 """
@@ -19,9 +20,11 @@ def _share(package, *parts):
 
 def _nodes(context):
     graph = _share('gnfactor_bringup', 'config', 'sim_policy.yaml')
+    task = LaunchConfiguration('task').perform(context)
     checkpoint = LaunchConfiguration('checkpoint').perform(context) or \
-        _share('gnfactor_policy', 'checkpoints', 'sim50_open_drawer')
-    episode = {'task': LaunchConfiguration('task').perform(context), 'variation': 0, 'seed': 7}
+        _share('gnfactor_policy', 'checkpoints', f'sim50_{task}')
+    episode = {'task': task, 'variation': int(LaunchConfiguration('variation').perform(context)),
+               'seed': int(LaunchConfiguration('seed').perform(context))}
     return [
         Node(package='xarm_sim_bridge', executable='sim', name='sim', output='screen',
              parameters=[_share('xarm_sim_bridge', 'config', 'sim.yaml'), graph, episode]),
@@ -41,6 +44,8 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('checkpoint', default_value=''),
-        DeclareLaunchArgument('task', default_value='open_drawer'),
+        DeclareLaunchArgument('task', default_value='push_buttons'),
+        DeclareLaunchArgument('variation', default_value='1'),
+        DeclareLaunchArgument('seed', default_value='100000'),
         OpaqueFunction(function=_nodes),
     ])
