@@ -222,6 +222,38 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
     assert robot.final_status(key3, 15.0) == GoalStatus.STATUS_SUCCEEDED
 
 
+def test_estop_during_planning_wins(graph, probe, tmp_path):
+    # Planning made slow (1.5 s): the estop is handled at once, in its own executor thread, and
+    # the keyframe being planned is never sent to the controller.
+    sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
+    motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
+    g = graph(NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
+                          {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
+              NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 1.5}))
+    robot = Probe(probe)
+    arm_msgs: list[tuple[float, int]] = []  # (receive time, points) of every arm trajectory
+    probe.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
+                              lambda m: arm_msgs.append((time.time(), len(m.points))),
+                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: len(robot.joints) > 10 and robot.pose_pub.get_subscription_count() > 0 and
+             robot.grip_pub.get_subscription_count() > 0, 20.0, 'sim joint states and trajectory')
+    time.sleep(0.5)
+    before = robot.last_joints()
+    key = robot.send((0.35, 0.05, 0.25))
+    time.sleep(0.5)  # inside the 1.5 s planning
+    t_estop = time.time()
+    robot.estop_pub.publish(Bool(data=True))
+    wait_for(lambda: any(t > t_estop and n == 0 for t, n in arm_msgs), 2.0, 'the hold trajectory')
+    hold = next(t for t, n in arm_msgs if t > t_estop and n == 0)
+    assert hold - t_estop < 0.5, f'the hold came {(hold - t_estop) * 1000:.0f} ms after the estop'
+    assert robot.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
+    time.sleep(0.5)
+    assert not [n for _, n in arm_msgs if n > 0], 'the keyframe planned during the estop was sent'
+    assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'the arm moved'
+    assert 'estop pressed while it was being planned' in read_log(tmp_path, 'trajectory')
+    assert not g.failed()
+
+
 def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     graph(NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))

@@ -23,3 +23,4 @@
     settle_timeout: 2.0
     gripper_duration: 1.0
     sample_period: 0.01
+    debug_planning_delay: 0.0   # TEST ONLY: leave 0

@@ -7,7 +7,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -93,12 +93,15 @@ def gripper_message(current: float, target: float,
     return msg, duration
 
 
-def spin_node(node_class, args=None) -> None:
-    """Init rclpy, spin one node of `node_class` until Ctrl-C or shutdown, then clean up."""
+def spin_node(node_class, args=None, threads: int = 1) -> None:
+    """Init rclpy, spin one node of `node_class` until Ctrl-C or shutdown, then clean up.
+
+    threads > 1: a MultiThreadedExecutor, so callbacks in separate callback groups (an estop)
+    run while another callback (IK planning) is busy."""
     rclpy.init(args=args)
     node = node_class()
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, MultiThreadedExecutor(threads) if threads > 1 else None)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -5,6 +5,8 @@ Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interf
 from __future__ import annotations
 
 import functools
+import threading
+import time
 import uuid
 from dataclasses import dataclass
 
@@ -12,6 +14,7 @@ import numpy as np
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -53,6 +56,8 @@ class TrajectoryNode(Node):
         self.arrival_tolerance = p('arrival_tolerance', 0.01, 'joint error counted as arrived, rad')
         self.settle_timeout = p('settle_timeout', 2.0, 'time allowed to arrive after the motion, s')
         dt = p('sample_period', 0.01, 'trajectory point spacing, s')
+        self.debug_planning_delay = p('debug_planning_delay', 0.0,
+                                      'TEST ONLY: s added to every plan, to estop during one')
 
         self.planner = KeyframePlanner(robot.kinematics, JointMotionPlanner(robot.limits),
                                        approach_distance=approach, approach_steps=approach_steps,
@@ -66,6 +71,9 @@ class TrajectoryNode(Node):
         self.joint_state_time: float | None = None
         self.estop = False
         self.execution: _Execution | None = None
+        # The estop runs in its own callback group (a second executor thread), so it is handled
+        # at once even while a keyframe is being planned; this lock orders the two.
+        self.lock = threading.RLock()
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -77,7 +85,8 @@ class TrajectoryNode(Node):
         self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
         self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
                                  reliable)
-        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(0.02, self._tick)
         lim = robot.limits
         self.get_logger().info(
@@ -125,7 +134,11 @@ class TrajectoryNode(Node):
             self._execute(*pair)
 
     def _on_estop(self, msg: Bool) -> None:
-        if msg.data and not self.estop:
+        with self.lock:
+            self._set_estop(bool(msg.data))
+
+    def _set_estop(self, active: bool) -> None:
+        if active and not self.estop:
             self.estop = True
             # An empty trajectory makes the controller hold its current position at once.
             self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
@@ -133,7 +146,7 @@ class TrajectoryNode(Node):
             if self.execution:
                 self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
             self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
-        elif not msg.data and self.estop:
+        elif not active and self.estop:
             self.estop = False
             self.get_logger().info('estop released')
 
@@ -160,10 +173,21 @@ class TrajectoryNode(Node):
                 pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
                 gripper.name, gripper.position, self.workspace)
             plan = self.planner.plan(keyframe, self._current_arm_joints())
+            if self.debug_planning_delay:
+                time.sleep(self.debug_planning_delay)
         except (KeyframeRejected, ValueError) as exc:
             self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
             self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: {exc}')
             return
+        with self.lock:  # an estop handled during the planning wins: nothing is sent
+            if self.estop:
+                self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
+                self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
+                                        'estop pressed while it was being planned')
+                return
+            self._start(stamp, goal_id, plan)
+
+    def _start(self, stamp: Time, goal_id: bytes, plan: ArmPlan) -> None:
         if self.execution:
             self._finish(GoalStatus.STATUS_ABORTED, 'replaced by a newer keyframe')
         self.execution = _Execution(stamp, goal_id, plan, 'arm',
@@ -175,6 +199,10 @@ class TrajectoryNode(Node):
             f'{plan.trajectory.duration:.2f} s, gripper -> {plan.gripper_position:.2f}')
 
     def _tick(self) -> None:
+        with self.lock:
+            self._step()
+
+    def _step(self) -> None:
         now = self._now()
         for kind, stamp in self.pairer.expire(now):
             other = 'gripper' if kind == 'pose' else 'pose'
@@ -212,6 +240,10 @@ class TrajectoryNode(Node):
             self.get_logger().info(text)
 
     def _publish_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
+        with self.lock:
+            self._send_status(stamp, goal_id, status)
+
+    def _send_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
         msg = GoalStatus(status=status)
         msg.goal_info.stamp = stamp
         msg.goal_info.goal_id.uuid = list(goal_id)
@@ -221,4 +253,4 @@ class TrajectoryNode(Node):
 
 def main(args=None) -> None:
     """Entry point of `ros2 run xarm_motion trajectory`."""
-    spin_node(TrajectoryNode, args)
+    spin_node(TrajectoryNode, args, threads=2)
