@@ -47,12 +47,19 @@ def probe():
     node = rclpy.create_node(f'test_probe_{os.getpid()}', context=context)
     executor = MultiThreadedExecutor(num_threads=2, context=context)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+    thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     yield node
+    # Stop the spin loop before the executor goes: shutting it down under a spinning thread
+    # destroys the guard condition that thread may be triggering (InvalidHandle at teardown).
+    stop.set()
+    thread.join(timeout=5.0)
     executor.shutdown()
-    # The spin thread must be out of its wait before the context goes, or it raises on it.
-    thread.join(timeout=2.0)
     node.destroy_node()
     rclpy.shutdown(context=context)
 
