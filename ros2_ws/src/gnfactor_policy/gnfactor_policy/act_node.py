@@ -245,8 +245,9 @@ class ActNode(Node):
             if self.loop.due_resend(now) and self.sent_keyframe is not None:
                 # Under the lock the estop callback takes: no repeat after an estop was handled.
                 self.stats['resends'] += 1
-                for msg in self.sent_keyframe:
-                    (self.gripper_pub if isinstance(msg, JointState) else self.pose_pub).publish(msg)
+                gripper, pose = self.sent_keyframe
+                self.gripper_pub.publish(gripper)
+                self.pose_pub.publish(pose)
                 self.get_logger().warn(
                     f'keyframe {self.loop.keyframe_index}: no status from the motion node '
                     f'{self.params["resend_period"]:.1f} s after publishing it; published again, same '

@@ -134,21 +134,18 @@ class TrajectoryNode(Node):
             self._execute(*pair)
 
     def _on_estop(self, msg: Bool) -> None:
-        with self.lock:
-            self._set_estop(bool(msg.data))
-
-    def _set_estop(self, active: bool) -> None:
-        if active and not self.estop:
-            self.estop = True
-            # An empty trajectory makes the controller hold its current position at once.
-            self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
-            self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
-            if self.execution:
-                self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
-            self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
-        elif not active and self.estop:
-            self.estop = False
-            self.get_logger().info('estop released')
+        with self.lock:  # runs in its own executor thread
+            if msg.data and not self.estop:
+                self.estop = True
+                # An empty trajectory makes the controller hold its current position at once.
+                self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
+                self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
+                if self.execution:
+                    self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
+                self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
+            elif not msg.data and self.estop:
+                self.estop = False
+                self.get_logger().info('estop released')
 
     # --- execution ------------------------------------------------------------------------
     def _current_arm_joints(self) -> np.ndarray:
@@ -199,34 +196,32 @@ class TrajectoryNode(Node):
             f'{plan.trajectory.duration:.2f} s, gripper -> {plan.gripper_position:.2f}')
 
     def _tick(self) -> None:
-        with self.lock:
-            self._step()
-
-    def _step(self) -> None:
-        now = self._now()
-        for kind, stamp in self.pairer.expire(now):
-            other = 'gripper' if kind == 'pose' else 'pose'
-            self.get_logger().warn(f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
-                                   f'{other} within {self.pair_timeout} s; dropped')
-        ex = self.execution
-        if ex is None or now < ex.phase_end:
-            return
-        if ex.phase == 'arm':
-            ex.phase, ex.settle_deadline = 'settle', now + self.settle_timeout
-        if ex.phase == 'settle':
-            error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
-            if error <= self.arrival_tolerance:
-                current = float(self.joint_positions.get(GRIPPER_JOINT, ex.plan.gripper_position))
-                msg, duration = gripper_message(current, ex.plan.gripper_position,
-                                                self.gripper_duration)
-                self.gripper_pub.publish(msg)
-                ex.phase, ex.phase_end = 'gripper', now + duration + 0.1
-            elif now > ex.settle_deadline:
-                self._finish(GoalStatus.STATUS_ABORTED,
-                             f'arm did not reach the goal: joint error {error:.3f} rad')
-            return
-        if ex.phase == 'gripper':
-            self._finish(GoalStatus.STATUS_SUCCEEDED, None)
+        with self.lock:  # ordered with the estop thread
+            now = self._now()
+            for kind, stamp in self.pairer.expire(now):
+                other = 'gripper' if kind == 'pose' else 'pose'
+                self.get_logger().warn(f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
+                                       f'{other} within {self.pair_timeout} s; dropped')
+            ex = self.execution
+            if ex is None or now < ex.phase_end:
+                return
+            if ex.phase == 'arm':
+                ex.phase, ex.settle_deadline = 'settle', now + self.settle_timeout
+            if ex.phase == 'settle':
+                error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
+                if error <= self.arrival_tolerance:
+                    current = float(self.joint_positions.get(GRIPPER_JOINT,
+                                                             ex.plan.gripper_position))
+                    msg, duration = gripper_message(current, ex.plan.gripper_position,
+                                                    self.gripper_duration)
+                    self.gripper_pub.publish(msg)
+                    ex.phase, ex.phase_end = 'gripper', now + duration + 0.1
+                elif now > ex.settle_deadline:
+                    self._finish(GoalStatus.STATUS_ABORTED,
+                                 f'arm did not reach the goal: joint error {error:.3f} rad')
+                return
+            if ex.phase == 'gripper':
+                self._finish(GoalStatus.STATUS_SUCCEEDED, None)
 
     def _finish(self, status: int, reason: str | None) -> None:
         ex = self.execution
@@ -240,15 +235,12 @@ class TrajectoryNode(Node):
             self.get_logger().info(text)
 
     def _publish_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
-        with self.lock:
-            self._send_status(stamp, goal_id, status)
-
-    def _send_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
         msg = GoalStatus(status=status)
         msg.goal_info.stamp = stamp
         msg.goal_info.goal_id.uuid = list(goal_id)
-        self.seen.record((stamp.sec, stamp.nanosec), goal_id, status)
-        self.status_pub.publish(msg)
+        with self.lock:  # the estop thread finishes executions too
+            self.seen.record((stamp.sec, stamp.nanosec), goal_id, status)
+            self.status_pub.publish(msg)
 
 
 def main(args=None) -> None:
