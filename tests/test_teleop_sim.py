@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -86,8 +87,12 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     graph(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
                       {'device': 'replay', 'replay_file': str(replay)}))
     # The replay ends by pressing the episode button: teleop then stops the recording.
-    wait_for(lambda: '/recorder/stop:' in read_log(tmp_path, 'teleop'), 60.0,
-             'the replay to finish and the episode to stop')
+    try:
+        wait_for(lambda: '/recorder/stop:' in read_log(tmp_path, 'teleop'), 60.0,
+                 'the replay to finish and the episode to stop')
+    except pytest.fail.Exception as exc:  # the logs say where the stop press went missing
+        pytest.fail(f'{exc}\nteleop log:\n{read_log(tmp_path, "teleop")[-3000:]}\nrecord log:\n'
+                    f'{read_log(tmp_path, "record")[-3000:]}\nvive log:\n{read_log(tmp_path, "vive")[-1500:]}')
     assert not robot.failed(), robot.failed()
 
     with lock:
