@@ -13,6 +13,7 @@ it requests.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -61,6 +62,7 @@ class SimNode(Node):
         self.realtime = p('realtime', True, 'pace to the wall clock; false = as fast as possible, '
                           'publishing /clock (run the other nodes with use_sim_time:=true)')
         controller = p('controller_name', 'xarm6_traj_controller', 'arm controller name')
+        self.arm_controller = controller
         gripper_ctrl = p('gripper_controller_name', 'xarm_gripper_traj_controller',
                          'gripper controller name')
         ns = p('camera_namespace', '/camera/camera', 'realsense-ros namespace of the camera')
@@ -91,7 +93,14 @@ class SimNode(Node):
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
         self.substeps = max(1, int(round(self.control_period / physics_dt)))
         names, q, _ = self.world.joint_state()
-        self.arm = JointTrajectoryFollower(ARM_JOINTS, q[:6])
+        # The xArm JTC's constraints (xarm_controller/config/xarm6_controllers.yaml).
+        self.arm = JointTrajectoryFollower(
+            ARM_JOINTS, q[:6], position_limits=self.world.arm_limits,
+            path_tolerance=p('path_tolerance', 1.0, 'constraints.<joint>.trajectory of the '
+                             'xArm JTC: hold when further from the trajectory, rad'),
+            goal_tolerance=p('goal_tolerance', 0.01, 'constraints.<joint>.goal, rad'),
+            goal_time=p('goal_time', 0.5, 'constraints.goal_time: hold when not within the goal '
+                        'tolerance this long after the end, s'))
         self.gripper = JointTrajectoryFollower([GRIPPER_JOINT], q[6:])
         self._write_calibration()
 
@@ -148,6 +157,7 @@ class SimNode(Node):
         self._wall_start = time.monotonic()
         self.stats = {'ticks': 0, 'frames': 0, 'behind': 0}
         self._running = True
+        self.failure: Exception | None = None
         self._thread = threading.Thread(target=self._loop, name='physics', daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -244,9 +254,8 @@ class SimNode(Node):
             current = q[:6] if follower is self.arm else q[6:]
             current_v = v[:6] if follower is self.arm else v[6:]
             points = [TrajectoryPoint(_seconds(pt.time_from_start), np.asarray(pt.positions),
-                                      np.asarray(pt.velocities) if len(pt.velocities) else None,
-                                      np.asarray(pt.accelerations) if len(pt.accelerations)
-                                      else None) for pt in msg.points]
+                                      np.asarray(pt.velocities), np.asarray(pt.accelerations),
+                                      np.asarray(pt.effort)) for pt in msg.points]
             start = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             try:
                 follower.set_trajectory(msg.joint_names, points, start, self.now(), current,
@@ -283,8 +292,11 @@ class SimNode(Node):
             self._run()
         except Exception as exc:  # noqa: BLE001 - a dying physics thread must say why
             if rclpy.ok(context=self.context) and self._running:
-                self.get_logger().fatal(f'physics thread stopped: {exc!r}')
-                raise
+                # Without physics there are no /joint_states: a live process would look like a
+                # robot that stopped reporting. End it (exit code 1) so supervisors notice.
+                self.failure = exc
+                self.get_logger().fatal(f'physics thread stopped: {exc!r}; shutting down')
+                rclpy.try_shutdown(context=self.context)
 
     def _run(self) -> None:
         camera_period = 1.0 / self.camera_rate if self.camera_rate > 0 else None
@@ -295,6 +307,9 @@ class SimNode(Node):
             _, q, v = self.world.joint_state()
             self._apply_pending(q, v)
             now = self.now()
+            violation = self.arm.check_tolerances(now, q[:6])
+            if violation:
+                self.get_logger().error(f'{self.arm_controller}: {violation}')
             arm_q, arm_v = self.arm.sample(now)
             self.world.set_arm_targets(arm_q, arm_v)
             self.world.set_gripper_target(float(self.gripper.sample(now)[0][0]))
@@ -399,3 +414,5 @@ def main(args=None) -> None:
         node.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    if node.failure is not None:
+        sys.exit(1)

@@ -70,6 +70,10 @@ class SimWorld:
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
         self.arm = [self.joint_index[j] for j in ARM_JOINTS]
+        limits = [pb.getJointInfo(self.robot, i, physicsClientId=self.client)[8:10]
+                  for i in self.arm]
+        #: (lower, upper) of joint1..6 from the URDF, rad.
+        self.arm_limits = (np.array([lo for lo, _ in limits]), np.array([hi for _, hi in limits]))
         self.drive = self.joint_index[GRIPPER_JOINT]
         self.mimic = [self.joint_index[j] for j in MIMIC_JOINTS]
         self.fingers = [self.link_index[name] for name in FINGER_LINKS]
