@@ -24,6 +24,13 @@ from support import read_log, wait_for
 DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))  # tool z pointing at the table
 
 
+def is_hold(msg: JointTrajectory) -> bool:
+    """The motion nodes' stop: one point, at time_from_start 0, zero velocities."""
+    return (len(msg.points) == 1 and msg.points[0].time_from_start.sec == 0
+            and msg.points[0].time_from_start.nanosec == 0
+            and not any(msg.points[0].velocities))
+
+
 class Probe:
     """Publishes keyframes and records joint states, TCP poses and statuses."""
 
@@ -44,8 +51,9 @@ class Probe:
         node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
         node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status,
                                  reliable)
-        # Receive times (wall s) of the motion node's empty (= hold) arm trajectories: they split
-        # an estop's latency into the motion node's part and the sim's.
+        # Receive times (wall s) of the motion node's hold trajectories (one point at
+        # time_from_start 0): they split an estop's latency into the motion node's part and the
+        # sim's.
         self.holds: list[float] = []
         node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
                                  self._on_arm_trajectory, reliable)
@@ -57,7 +65,7 @@ class Probe:
                                 np.array(msg.position[:6]), np.array(msg.velocity[:6])))
 
     def _on_arm_trajectory(self, msg: JointTrajectory) -> None:
-        if not msg.points:
+        if is_hold(msg):
             with self.lock:
                 self.holds.append(time.time())
 
@@ -231,9 +239,9 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
                           {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
               NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 1.5}))
     robot = Probe(probe)
-    arm_msgs: list[tuple[float, int]] = []  # (receive time, points) of every arm trajectory
+    arm_msgs: list[tuple[float, bool]] = []  # (receive time, is a hold) of each arm trajectory
     probe.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                              lambda m: arm_msgs.append((time.time(), len(m.points))),
+                              lambda m: arm_msgs.append((time.time(), is_hold(m))),
                               QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     wait_for(lambda: len(robot.joints) > 10 and robot.pose_pub.get_subscription_count() > 0 and
              robot.grip_pub.get_subscription_count() > 0, 20.0, 'sim joint states and trajectory')
@@ -243,12 +251,12 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
     time.sleep(0.5)  # inside the 1.5 s planning
     t_estop = time.time()
     robot.estop_pub.publish(Bool(data=True))
-    wait_for(lambda: any(t > t_estop and n == 0 for t, n in arm_msgs), 2.0, 'the hold trajectory')
-    hold = next(t for t, n in arm_msgs if t > t_estop and n == 0)
+    wait_for(lambda: any(t > t_estop and h for t, h in arm_msgs), 2.0, 'the hold trajectory')
+    hold = next(t for t, h in arm_msgs if t > t_estop and h)
     assert hold - t_estop < 0.5, f'the hold came {(hold - t_estop) * 1000:.0f} ms after the estop'
     assert robot.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
     time.sleep(0.5)
-    assert not [n for _, n in arm_msgs if n > 0], 'the keyframe planned during the estop was sent'
+    assert all(h for _, h in arm_msgs), 'the keyframe planned during the estop was sent'
     assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'the arm moved'
     assert 'estop pressed while it was being planned' in read_log(tmp_path, 'trajectory')
     assert not g.failed()
@@ -264,3 +272,119 @@ def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
     key = p.send((0.3, 0.0, 0.3))
     assert p.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
     wait_for(lambda: 'no /joint_states yet' in read_log(tmp_path, 'trajectory'), 5.0, 'reason')
+
+
+def _long_motion(robot) -> tuple[int, int]:
+    """Start a keyframe with a long joint motion (base and wrist turn); return its key."""
+    key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0,
+             'EXECUTING')
+    wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
+    return key
+
+
+def test_an_empty_trajectory_does_not_stop_the_arm_as_on_jazzy(robot, probe, tmp_path):
+    # ROS 1's JTC stopped on an empty message; Jazzy's drops it ("Empty trajectory received")
+    # and the arm goes on: the old estop would have done nothing on the real xArm.
+    arm_pub = probe.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: arm_pub.get_subscription_count() > 0, 10.0, 'the sim subscribing')
+    key = _long_motion(robot)
+    arm_pub.publish(JointTrajectory(joint_names=[f'joint{i}' for i in range(1, 7)]))
+    wait_for(lambda: 'Empty trajectory received' in read_log(tmp_path, 'sim'), 5.0,
+             'the sim refusing the empty trajectory')
+    with robot.lock:
+        moving = [t for t, _, v in robot.joints if np.max(np.abs(v)) > 0.3]
+    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED
+    with robot.lock:
+        assert any(t > moving[-1] for t, _, v in robot.joints if np.max(np.abs(v)) > 0.3) or \
+            len(moving) > 20, 'the arm stopped on the empty trajectory'
+
+
+def test_the_sim_refuses_what_the_jazzy_controller_refuses(robot, probe, tmp_path):
+    arm_pub = probe.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: arm_pub.get_subscription_count() > 0, 10.0, 'the sim subscribing')
+    names = [f'joint{i}' for i in range(1, 7)]
+    q0 = robot.last_joints()
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    def message(positions, velocities=(), accelerations=(), effort=(), t=1.0, stamp=None,
+                joint_names=names) -> JointTrajectory:
+        msg = JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
+            positions=[float(x) for x in positions], velocities=[float(x) for x in velocities],
+            accelerations=[float(x) for x in accelerations], effort=[float(x) for x in effort],
+            time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9)))])
+        if stamp is not None:
+            msg.header.stamp = stamp
+        return msg
+    target = q0 + 0.3
+    nan = [float('nan')] + [0.0] * 5
+    past = probe.get_clock().now().to_msg()
+    past.sec -= 30
+    beyond = q0.copy()
+    beyond[2] = 0.5  # joint3's upper limit is 0.19198 rad
+    cases = [
+        (message(target, velocities=nan), 'non-finite velocities'),
+        (message(target, velocities=[0.0] * 6, accelerations=nan), 'non-finite accelerations'),
+        (message(target, stamp=past), 'ends in the past'),
+        (message(beyond), 'joint3 = 0.5000 rad is beyond its limits'),
+        (message(target, effort=[1.0] * 6), 'effort fields'),
+        (message(target, velocities=[0.2] * 6), 'Velocity of last trajectory point of joint '
+                                                'joint1 is not zero'),
+        (message(target[:5], joint_names=names[:5]), "don't match the controller joints"),
+    ]
+    for msg, reason in cases:
+        arm_pub.publish(msg)
+        wait_for(lambda: reason in read_log(tmp_path, 'sim'), 5.0, f'the sim refusing: {reason}')
+    time.sleep(0.5)
+    assert np.max(np.abs(robot.last_joints() - q0)) < 1e-3, 'a refused trajectory moved the arm'
+    # The physics thread is alive: joint states keep coming, and a keyframe still works.
+    n = len(robot.joints)
+    wait_for(lambda: len(robot.joints) > n + 20, 5.0, 'joint states after the bad trajectories')
+    key = robot.send((0.3, 0.0, 0.3))
+    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED
+
+
+def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path):
+    rogue = probe.create_publisher(JointState, '/joint_states',
+                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    names = [f'joint{i}' for i in range(1, 7)]
+    wait_for(lambda: rogue.get_subscription_count() > 0, 10.0, 'the motion node subscribing')
+    q0 = robot.last_joints()
+    # Non-finite states: refused, counted, and the node lives on.
+    for _ in range(20):
+        rogue.publish(JointState(name=names, position=[float('nan')] + q0[1:].tolist()))
+        rogue.publish(JointState(name=names, position=q0.tolist(), velocity=[float('inf')] * 6))
+        time.sleep(0.01)
+    wait_for(lambda: 'non-finite position of joint1' in read_log(tmp_path, 'trajectory'), 5.0,
+             'the NaN state refused')
+    # A plausible but wrong state from a second publisher (joint1 = 1.5 rad, at 50 Hz):
+    # refused as a jump, and no keyframe starts while the two disagree.
+    stop = threading.Event()
+
+    def publish_rogue() -> None:
+        wrong = q0.copy()
+        wrong[0] = 1.5
+        while not stop.is_set():
+            rogue.publish(JointState(name=names, position=wrong.tolist()))
+            time.sleep(0.02)
+    thread = threading.Thread(target=publish_rogue, daemon=True)
+    thread.start()
+    try:
+        wait_for(lambda: 'joint1 moved' in read_log(tmp_path, 'trajectory'), 5.0,
+                 'the wrong state refused')
+        key = robot.send((0.3, 0.1, 0.3))
+        assert robot.final_status(key, 10.0) == GoalStatus.STATUS_ABORTED
+        assert 'inconsistent' in read_log(tmp_path, 'trajectory')
+        time.sleep(0.3)
+        assert np.max(np.abs(robot.last_joints() - q0)) < 1e-3, 'the arm moved'
+    finally:
+        stop.set()
+        thread.join()
+    # The rogue publisher stopped: after max_joint_state_age, motion works again.
+    time.sleep(1.0)
+    key = robot.send((0.3, 0.1, 0.3))
+    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED, \
+        read_log(tmp_path, 'trajectory')

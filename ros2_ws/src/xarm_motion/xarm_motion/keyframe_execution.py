@@ -143,6 +143,12 @@ class KeyframePlanner:
                 waypoints.append(self._ik(backed, waypoints[-1], f'pre-pose {offset:.3f} m back'))
         waypoints.append(self._ik(target, waypoints[-1], 'target pose'))
         trajectory = self.planner.plan(waypoints, dt=self.dt)
+        lower, upper = self.kinematics.lower, self.kinematics.upper
+        outside = (trajectory.positions < lower - 1e-9) | (trajectory.positions > upper + 1e-9)
+        if np.any(outside):  # the controller would refuse it (the xArm faults on such a command)
+            j = int(np.flatnonzero(outside.any(axis=0))[0])
+            raise KeyframeRejected(f'planned motion leaves the limits of '
+                                   f'{self.kinematics.joint_names[j]}')
         gripper = GRIPPER_OPEN_POSITION if keyframe.gripper_open else GRIPPER_CLOSED_POSITION
         return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
 
@@ -156,28 +162,38 @@ class StampPairer(Generic[K]):
     Times are seconds on any monotonic clock the caller uses consistently.
     """
 
-    def __init__(self, timeout: float) -> None:
+    def __init__(self, timeout: float, capacity: int = 64) -> None:
         self.timeout = timeout
+        self.capacity = capacity  # lone halves kept per kind: a flood of unpaired halves is bounded
         self._poses: dict[K, tuple[float, object]] = {}
         self._grippers: dict[K, tuple[float, object]] = {}
+        self._evicted: list[tuple[str, K]] = []
+
+    def _store(self, kind: str, store: dict, stamp: K, item: object, now: float) -> None:
+        store.pop(stamp, None)
+        store[stamp] = (now, item)
+        while len(store) > self.capacity:  # dicts keep insertion order: the oldest goes
+            self._evicted.append((kind, next(iter(store))))
+            del store[next(iter(store))]
 
     def add_pose(self, stamp: K, pose: object, now: float):
         """Store a pose; return (pose, gripper) if its gripper half is already here."""
         if stamp in self._grippers:
             return pose, self._grippers.pop(stamp)[1]
-        self._poses[stamp] = (now, pose)
+        self._store('pose', self._poses, stamp, pose, now)
         return None
 
     def add_gripper(self, stamp: K, gripper: object, now: float):
         """Store a gripper half; return (pose, gripper) if its pose is already here."""
         if stamp in self._poses:
             return self._poses.pop(stamp)[1], gripper
-        self._grippers[stamp] = (now, gripper)
+        self._store('gripper', self._grippers, stamp, gripper, now)
         return None
 
     def expire(self, now: float) -> list[tuple[str, K]]:
-        """Drop halves older than the timeout; return [('pose' | 'gripper', stamp), ...]."""
-        dropped = []
+        """Drop halves older than the timeout (or beyond the capacity); return [('pose' |
+        'gripper', stamp), ...]."""
+        dropped, self._evicted = self._evicted, []
         for kind, store in (('pose', self._poses), ('gripper', self._grippers)):
             for stamp in [s for s, (t, _) in store.items() if now - t > self.timeout]:
                 del store[stamp]

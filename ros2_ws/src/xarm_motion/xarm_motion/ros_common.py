@@ -82,6 +82,21 @@ def joint_trajectory_message(joint_names, trajectory: SampledTrajectory) -> Join
     return msg
 
 
+def hold_message(joint_names, positions) -> JointTrajectory:
+    """The stop a Jazzy JointTrajectoryController accepts: one point at `positions` (rad), zero
+    velocities, time_from_start 0, stamp 0, i.e. the controller's own set_hold_position message
+    (joint_trajectory_controller.cpp). An empty JointTrajectory is dropped by it ("Empty
+    trajectory received") and the arm would keep moving."""
+    return JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
+        positions=[float(x) for x in positions], velocities=[0.0] * len(joint_names),
+        time_from_start=to_duration(0.0))])
+
+
+def stamp_seconds(stamp) -> float | None:
+    """builtin_interfaces/Time as seconds; None for the zero stamp (not set)."""
+    return None if stamp.sec == 0 and stamp.nanosec == 0 else stamp.sec + stamp.nanosec * 1e-9
+
+
 def gripper_message(current: float, target: float,
                     full_duration: float) -> tuple[JointTrajectory, float]:
     """A drive_joint move from `current` to `target` (rad) and its duration (s)."""

@@ -16,9 +16,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
+from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import GRIPPER_CLOSED_POSITION, KeyframeRejected, validate_pose
-from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
-                         joint_trajectory_message, spin_node)
+from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message, hold_message,
+                         joint_trajectory_message, spin_node, stamp_seconds)
 from .servo import ServoController, ServoRejected
 
 
@@ -36,8 +37,8 @@ class ServoNode(Node):
         self.workspace = robot.workspace
         self.gripper_duration = robot.gripper_duration
         self.arm_joints = list(robot.kinematics.joint_names)
-        self.joint_positions: dict[str, float] = {}
-        self.joint_state_time: float | None = None
+        self.joints = JointStateMonitor(self.arm_joints, robot.limits.max_velocity,
+                                        max_age=self.max_state_age)
         self.last_target_time: float | None = None
         self.active = False
         self.estop = False
@@ -62,9 +63,11 @@ class ServoNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_joint_state(self, msg: JointState) -> None:
-        if len(msg.name) == len(msg.position):
-            self.joint_positions.update(zip(msg.name, msg.position))
-            self.joint_state_time = self._now()
+        refused = self.joints.update(msg.name, msg.position, msg.velocity, self._now(),
+                                     stamp_seconds(msg.header.stamp))
+        if refused:
+            self.get_logger().error(f'/joint_states sample refused: {refused}',
+                                    throttle_duration_sec=1.0)
 
     def _refuse(self, what: str) -> None:
         self.get_logger().warn(f'servo target ignored: {what}', throttle_duration_sec=1.0)
@@ -74,22 +77,19 @@ class ServoNode(Node):
         now = self._now()
         if self.estop:
             return self._refuse('estop is active')
-        age = None if self.joint_state_time is None else now - self.joint_state_time
-        if age is None or age > self.max_state_age:
-            return self._refuse('no /joint_states yet' if age is None else
-                                f'/joint_states is {age:.2f} s old')
         o, q = msg.pose.position, msg.pose.orientation
         try:
+            measured = self.joints.state(now)[0]
             position, quat = validate_pose(msg.header.frame_id, (o.x, o.y, o.z),
                                            (q.x, q.y, q.z, q.w), self.workspace)
             if not self.active:
                 # (Re)start from the measured joints, at rest.
-                self.servo.reset(np.array([self.joint_positions[j] for j in self.arm_joints]))
+                self.servo.reset(measured)
             target = np.eye(4)
             target[:3, :3] = Rotation.from_quat(quat).as_matrix()
             target[:3, 3] = position
             trajectory = self.servo.follow(target, now)
-        except (KeyframeRejected, ServoRejected, KeyError) as exc:
+        except (KeyframeRejected, ServoRejected, JointStateUnavailable, ValueError) as exc:
             return self._refuse(str(exc))
         self.arm_pub.publish(joint_trajectory_message(self.arm_joints, trajectory))
         self.active = True
@@ -110,13 +110,19 @@ class ServoNode(Node):
         if self.gripper_target is not None and abs(target - self.gripper_target) < 1e-3:
             return
         self.gripper_target = target
-        current = float(self.joint_positions.get(GRIPPER_JOINT, target))
+        current = float(self.joints.other.get(GRIPPER_JOINT, target))
         self.gripper_pub.publish(gripper_message(current, target, self.gripper_duration)[0])
 
     def _on_estop(self, msg: Bool) -> None:
         if msg.data and not self.estop:
-            self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
-            self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
+            # A hold point (an empty trajectory is dropped by the JTC): where the stream has
+            # the arm now, the commanded state the controller is following.
+            try:
+                hold = self.joints.state(self._now())[0]
+            except JointStateUnavailable:
+                hold = self.servo.commanded_state(self._now())[0] if self.servo.started \
+                    else np.nan_to_num(self.joints.latest())
+            self.arm_pub.publish(hold_message(self.arm_joints, hold))
             self.active = False
             self.get_logger().warn('ESTOP: arm held; servo targets refused')
         elif not msg.data and self.estop:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import threading
 import time
+import traceback
 import uuid
 from dataclasses import dataclass
 
@@ -21,10 +22,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
+from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
                                  StampPairer, StatusMemory, make_keyframe)
-from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message,
-                         joint_trajectory_message, spin_node)
+from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message, hold_message,
+                         joint_trajectory_message, spin_node, stamp_seconds)
 from .trajectory_planning import JointMotionPlanner
 
 
@@ -67,8 +69,8 @@ class TrajectoryNode(Node):
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.seen: StatusMemory = StatusMemory()
-        self.joint_positions: dict[str, float] = {}
-        self.joint_state_time: float | None = None
+        self.joints = JointStateMonitor(self.arm_joints, robot.limits.max_velocity,
+                                        max_age=self.max_state_age)
         self.estop = False
         self.execution: _Execution | None = None
         # The estop runs in its own callback group (a second executor thread), so it is handled
@@ -81,6 +83,8 @@ class TrajectoryNode(Node):
         self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
         self.gripper_pub = self.create_publisher(JointTrajectory, robot.gripper_topic, reliable)
         self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
+        # The state is read by the estop thread too: same group as the estop would serialise
+        # them, so the monitor's own updates are guarded by the lock instead.
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
         self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
         self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
@@ -99,12 +103,15 @@ class TrajectoryNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
-        if len(msg.name) != len(msg.position):
-            self.get_logger().warn('/joint_states: name and position lengths differ; ignored',
-                                   throttle_duration_sec=5.0)
-            return
-        self.joint_positions.update(zip(msg.name, msg.position))
-        self.joint_state_time = self._now()
+        with self.lock:
+            refused = self.joints.update(msg.name, msg.position, msg.velocity, self._now(),
+                                         stamp_seconds(msg.header.stamp))
+        if refused:
+            c = self.joints.counts
+            self.get_logger().error(
+                f'/joint_states sample refused: {refused} (refused so far: {c.non_finite} '
+                f'non-finite, {c.malformed} malformed, {c.implausible} implausible)',
+                throttle_duration_sec=1.0)
 
     def _repeated(self, key: tuple[int, int], stamp: Time) -> bool:
         """A half of a keyframe already handled: answer with its status, do not run it again."""
@@ -137,9 +144,8 @@ class TrajectoryNode(Node):
         with self.lock:  # runs in its own executor thread
             if msg.data and not self.estop:
                 self.estop = True
-                # An empty trajectory makes the controller hold its current position at once.
-                self.arm_pub.publish(JointTrajectory(joint_names=self.arm_joints))
-                self.gripper_pub.publish(JointTrajectory(joint_names=[GRIPPER_JOINT]))
+                # A hold point where the arm is (an empty trajectory is dropped by the JTC).
+                self.arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
                 if self.execution:
                     self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
                 self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
@@ -147,9 +153,26 @@ class TrajectoryNode(Node):
                 self.estop = False
                 self.get_logger().info('estop released')
 
+    def _hold_positions(self) -> np.ndarray:
+        """Where to stop: the measured joints if fresh, else where the running plan has the
+        arm now (what the controller is commanding), else the last measured joints."""
+        now = self._now()
+        try:
+            return self.joints.state(now)[0]
+        except JointStateUnavailable as exc:
+            ex = self.execution
+            if ex is not None:
+                traj = ex.plan.trajectory
+                t = now - (ex.phase_end - traj.duration) if ex.phase == 'arm' else traj.duration
+                i = int(np.clip(np.searchsorted(traj.times, t), 0, len(traj.times) - 1))
+                self.get_logger().error(f'estop: {exc}; holding at the planned position')
+                return traj.positions[i]
+            self.get_logger().error(f'estop: {exc}; holding at the last measured position')
+            return np.nan_to_num(self.joints.latest())
+
     # --- execution ------------------------------------------------------------------------
     def _current_arm_joints(self) -> np.ndarray:
-        return np.array([self.joint_positions[j] for j in self.arm_joints])
+        return self.joints.latest()
 
     def _execute(self, pose: PoseStamped, gripper: JointState) -> None:
         stamp = pose.header.stamp
@@ -157,24 +180,23 @@ class TrajectoryNode(Node):
         try:
             if self.estop:
                 raise KeyframeRejected('estop is active')
-            age = None if self.joint_state_time is None else self._now() - self.joint_state_time
-            if age is None or age > self.max_state_age:
-                raise KeyframeRejected(
-                    'no /joint_states yet' if age is None else
-                    f'/joint_states is {age:.2f} s old (limit {self.max_state_age} s)')
-            missing = [j for j in self.arm_joints if j not in self.joint_positions]
-            if missing:
-                raise KeyframeRejected(f'/joint_states lacks {missing}')
+            with self.lock:
+                start_joints = self.joints.state(self._now())[0]
             o, q = pose.pose.position, pose.pose.orientation
             keyframe: Keyframe = make_keyframe(
                 pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
                 gripper.name, gripper.position, self.workspace)
-            plan = self.planner.plan(keyframe, self._current_arm_joints())
+            plan = self.planner.plan(keyframe, start_joints)
             if self.debug_planning_delay:
                 time.sleep(self.debug_planning_delay)
-        except (KeyframeRejected, ValueError) as exc:
+        except (KeyframeRejected, JointStateUnavailable, ValueError) as exc:
             self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
             self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: {exc}')
+            return
+        except Exception as exc:  # noqa: BLE001 - a planner bug must not end the node
+            self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
+            self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
+                                    f'planning failed: {exc!r}\n{traceback.format_exc()}')
             return
         with self.lock:  # an estop handled during the planning wins: nothing is sent
             if self.estop:
@@ -210,8 +232,8 @@ class TrajectoryNode(Node):
             if ex.phase == 'settle':
                 error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
                 if error <= self.arrival_tolerance:
-                    current = float(self.joint_positions.get(GRIPPER_JOINT,
-                                                             ex.plan.gripper_position))
+                    current = float(self.joints.other.get(GRIPPER_JOINT,
+                                                          ex.plan.gripper_position))
                     msg, duration = gripper_message(current, ex.plan.gripper_position,
                                                     self.gripper_duration)
                     self.gripper_pub.publish(msg)

@@ -1,0 +1,103 @@
+"""The trusted arm state: non-finite, malformed, implausible and conflicting /joint_states."""
+import numpy as np
+import pytest
+
+from xarm_motion.joint_state_monitor import JointStateMonitor, JointStateUnavailable
+
+JOINTS = ['joint1', 'joint2']
+
+
+def monitor(**kwargs):
+    return JointStateMonitor(JOINTS, [2.0, 2.0], max_age=0.5, **kwargs)
+
+
+def feed(m, t, q, names=JOINTS, stamp=None, v=()):
+    return m.update(names, q, v, t, t if stamp is None else stamp)
+
+
+def test_fresh_consistent_state_is_given_and_ages_out():
+    m = monitor()
+    with pytest.raises(JointStateUnavailable, match='no /joint_states yet'):
+        m.state(0.0)
+    assert feed(m, 0.0, [0.1, 0.2], v=[0.0, 0.5]) is None
+    q, v = m.state(0.1)
+    np.testing.assert_allclose(q, [0.1, 0.2])
+    np.testing.assert_allclose(v, [0.0, 0.5])
+    with pytest.raises(JointStateUnavailable, match='s old'):
+        m.state(0.7)
+
+
+def test_a_joint_never_received_blocks_the_state():
+    m = monitor()
+    feed(m, 0.0, [0.1], names=['joint1'])
+    with pytest.raises(JointStateUnavailable, match="lacks \\['joint2'\\]"):
+        m.state(0.0)
+
+
+@pytest.mark.parametrize('names, q, v, match', [
+    (JOINTS, [np.nan, 0.0], (), 'non-finite position of joint1'),
+    (JOINTS, [0.0, np.inf], (), 'non-finite position of joint2'),
+    (JOINTS, [0.0, 0.0], [0.0, np.nan], 'non-finite velocity of joint2'),
+    (JOINTS, [0.0], (), '2 names but 1 positions'),
+    (JOINTS, [0.0, 0.0], [0.0], '2 names but 1 velocities'),
+    (['joint1', 'joint1'], [0.0, 0.0], (), 'named twice'),
+])
+def test_bad_samples_are_refused_and_change_nothing(names, q, v, match):
+    m = monitor()
+    feed(m, 0.0, [0.1, 0.2])
+    assert match in m.update(names, q, v, 0.01, 0.01)
+    np.testing.assert_allclose(m.state(0.02)[0], [0.1, 0.2])
+
+
+def test_a_second_publisher_that_disagrees_blocks_motion_until_it_stops():
+    m = monitor()
+    t = 0.0
+    for _ in range(10):  # the real arm at rest, and a rogue publisher saying joint1 = 1.5
+        assert feed(m, t, [0.0, 0.0]) is None
+        reason = feed(m, t + 0.005, [1.5, 0.0])
+        assert 'joint1 moved 1.500 rad' in reason
+        t += 0.01
+    with pytest.raises(JointStateUnavailable, match='inconsistent'):
+        m.state(t)
+    np.testing.assert_allclose(m.latest(), [0.0, 0.0])  # the rogue value was never taken
+    assert m.counts.implausible == 10
+    for _ in range(60):  # the rogue publisher stopped: 0.6 s of the real arm alone
+        feed(m, t, [0.0, 0.0])
+        t += 0.01
+    np.testing.assert_allclose(m.state(t)[0], [0.0, 0.0])
+
+
+def test_motion_within_the_velocity_limit_is_accepted_also_in_a_late_burst():
+    m = monitor()
+    feed(m, 0.0, [0.0, 0.0], stamp=0.0)
+    # 10 samples of an arm at 2 rad/s, sent 10 ms apart, delivered together at 0.2 s.
+    for k in range(1, 11):
+        assert feed(m, 0.2, [0.02 * k, 0.0], stamp=0.01 * k) is None
+    np.testing.assert_allclose(m.latest(), [0.2, 0.0])
+
+
+def test_a_forged_stamp_cannot_widen_the_bound():
+    m = monitor()
+    feed(m, 0.0, [0.0, 0.0], stamp=0.0)
+    assert 'moved' in feed(m, 0.01, [1.0, 0.0], stamp=100.0)
+
+
+def test_a_real_jump_that_persists_is_reanchored():
+    m = monitor(reanchor_time=0.3)
+    feed(m, 0.0, [0.0, 0.0])
+    t = 0.01
+    while t < 0.5:  # the arm was teleported (a simulator reset) and stays there
+        feed(m, t, [1.0, 0.0])
+        t += 0.01
+    assert m.counts.reanchored == 1
+    np.testing.assert_allclose(m.latest(), [1.0, 0.0])
+    with pytest.raises(JointStateUnavailable, match='inconsistent'):
+        m.state(t)  # the refusals before the re-anchoring still block for max_age
+    assert feed(m, t + 0.59, [1.0, 0.0]) is None
+    np.testing.assert_allclose(m.state(t + 0.6)[0], [1.0, 0.0])
+
+
+def test_other_joints_are_kept_separately():
+    m = monitor()
+    feed(m, 0.0, [0.1, 0.2, 0.4], names=['joint1', 'joint2', 'drive_joint'])
+    assert m.other == {'drive_joint': pytest.approx(0.4)}
