@@ -238,10 +238,12 @@ def test_cloud_of_synthetic_frames_and_every_kind_of_bad_input(graph, probe, tmp
     best_effort = Camera(probe, '/camera/camera', T, qos=BEST_EFFORT)
     good_frame_goes_through(best_effort, listener)
 
-    wait_for(lambda: int(listener.latest_values().get('dropped unpaired_color', 0)) >= 1, 10.0,
-             'unpaired frames in the diagnostics')
+    # Diagnostics are periodic: wait for one issued after the last cloud above, not the first
+    # that shows the unpaired frame (under load it can come between two of the good frames).
+    wait_for(lambda: int(listener.latest_values().get('dropped unpaired_color', 0)) >= 1 and
+             int(listener.latest_values().get('frames_out', 0)) >= 8, 10.0,
+             'unpaired frames and every cloud in the diagnostics')
     values = listener.latest_values()
-    assert int(values['frames_out']) >= 8
     assert int(values['dropped bad_color']) >= 1 and int(values['dropped bad_depth']) >= 3
     assert int(values['dropped bad_camera_info']) >= 3
     assert int(values[f'frames_in {color_topic}']) >= 10
