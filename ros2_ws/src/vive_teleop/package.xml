@@ -20,6 +20,7 @@
   <!-- rosbags (pip only: requirements.txt) writes and reads the episode bags -->
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>xarm_motion</exec_depend>
+  <exec_depend>gnfactor_perception</exec_depend>
   <!-- openvr (pip, optional: only for device:=openvr with SteamVR) -->
 
   <test_depend>python3-pytest</test_depend>

@@ -238,3 +238,73 @@ def test_json_helpers_reject_bad_input():
     assert json.loads(eb.keyframe_event(3, 'grasp')) == {'event': 'keyframe', 'index': 3,
                                                         'note': 'grasp'}
     assert eb.is_known_type(IMAGE) and not eb.is_known_type('xarm_msgs/msg/RobotMsg')
+
+
+def test_metadata_is_checked_before_it_reaches_an_episode():
+    assert eb.parse_metadata('{"task": "open_drawer", "variation": 2, "seed": 7, "success": true, '
+                             '"camera_calibration": {"k": [1.5]}, "extra": [1, "a"]}') == {
+        'task': 'open_drawer', 'variation': 2, 'seed': 7, 'success': True,
+        'camera_calibration': {'k': [1.5]}, 'extra': [1, 'a']}
+    bad = {
+        '{"seed": NaN}': 'NaN is not a number JSON allows',
+        '{"extra": {"x": 1e999}}': r'extra.x is inf \(values must be finite\)',
+        '{"variation": -1}': 'variation must be >= 0',
+        '{"variation": true}': 'variation must be int, got bool',
+        '{"success": "yes"}': 'success must be bool, got str',
+        '{"task": 3}': 'task must be str',
+        '{"complete": true}': r"keys \['complete'\] are written by the recorder itself",
+        '{"start_time_ns": 5}': 'written by the recorder itself',
+        json.dumps({'operator_note': 'x' * 5000}): 'string of 5000 characters',
+        json.dumps({f'k{i}': i for i in range(300)}): '300 keys, more than 256',
+        json.dumps({'a': 'x' * 70000}): 'bytes, more than 65536',
+        '[' * 20000 + ']' * 20000: 'nested too deeply|must be a JSON object',
+        '{"a": ' + '[' * 30 + ']' * 30 + '}': 'nested more than 16 levels',
+    }
+    for text, reason in bad.items():
+        with pytest.raises(ValueError, match=reason):
+            eb.parse_metadata(text)
+
+
+def test_output_dir_that_cannot_hold_bags_is_an_episode_error(tmp_path):
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a directory')
+    with pytest.raises(eb.EpisodeError, match=f'output_dir {blocker} exists but is not a directory'):
+        eb.check_output_dir(blocker)
+    with pytest.raises(eb.EpisodeError, match=f'cannot be created: {blocker} is a file'):
+        eb.check_output_dir(blocker / 'sub' / 'episodes')
+    w = eb.EpisodeWriter(blocker / 'sub' / 'episode_x', min_free_bytes=0, reserve_bytes=4096)
+    with pytest.raises(eb.EpisodeError, match='is a file, not a directory'):
+        w.start(TOPICS)
+    assert eb.check_output_dir(tmp_path / 'new' / 'dir').is_dir()  # created, parents too
+
+
+def test_camera_intrinsics_with_nan_are_refused():
+    T = TS.types
+    info = T['sensor_msgs/msg/CameraInfo'](
+        T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](0, 0), 'cam'), 480, 640,
+        'plumb_bob', np.zeros(5), np.array([600.0, 0, 320, 0, float('nan'), 240, 0, 0, 1]),
+        np.eye(3).reshape(-1), np.zeros(12), 0, 0,
+        T['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False))
+    with pytest.raises(ValueError, match='CameraInfo.k holds a NaN'):
+        eb.camera_intrinsics_from_cdr(TS.serialize_cdr(info, 'sensor_msgs/msg/CameraInfo'))
+
+
+def test_a_flood_of_metadata_updates_does_not_pile_up(tmp_path, monkeypatch):
+    writes = []
+    real_write = eb._write_json_atomic
+
+    def slow_write(path, value):  # episode.json on a slow disk: 2 ms a write
+        writes.append(path)
+        time.sleep(0.002)
+        real_write(path, value)
+    monkeypatch.setattr(eb, '_write_json_atomic', slow_write)
+    w, _ = write_episode(tmp_path / 'ep', n=2)
+    for i in range(3000):
+        w.update_metadata({'operator_note': f'note {i}', 'blob': 'x' * 2000})
+    result = w.stop()
+    assert result.complete
+    meta = eb.read_episode_metadata(tmp_path / 'ep')
+    assert meta['operator_note'] == 'note 2999'  # the last update wins, none lost
+    # One episode.json write per update would be 3000 (6 s of disk time, the queue growing
+    # meanwhile): updates that queue up are written together.
+    assert len(writes) < 300, len(writes)

@@ -19,10 +19,12 @@ from __future__ import annotations
 import errno
 import fcntl
 import json
+import math
 import os
 import queue
 import shutil
 import struct
+import tempfile
 import threading
 import time
 from collections import defaultdict
@@ -44,6 +46,7 @@ from rosbags.typesys import Stores, get_typestore
 BAG_VERSION = 9
 SIDECAR = 'episode.json'
 RESERVE = '.reserve'
+SIDECAR_PERIOD = 0.2  # s: the longest episode.json lags the metadata under a flood
 METADATA_KEYS = ('task', 'variation', 'instruction', 'success', 'seed', 'camera_calibration',
                  'robot_model', 'operator_note')
 
@@ -121,8 +124,93 @@ def parse_json_object(text: str, where: str) -> dict[str, Any]:
         value = json.loads(text)
     except ValueError as err:
         raise ValueError(f'{where}: data is not valid JSON ({err}): {text[:80]!r}') from None
+    except RecursionError:
+        raise ValueError(f'{where}: data is nested too deeply to parse') from None
     if not isinstance(value, dict):
         raise ValueError(f'{where}: data must be a JSON object, got {type(value).__name__}')
+    return value
+
+
+# /recorder/metadata bounds: one message, the keys of one episode, one string value.
+MAX_METADATA_BYTES = 64 << 10
+MAX_METADATA_KEYS = 256
+MAX_METADATA_STRING = 4096
+# Keys the recorder writes itself: a metadata message may not set them.
+RESERVED_METADATA_KEYS = ('start_time_ns', 'stop_time_ns', 'message_counts', 'complete', 'reason',
+                          'recovered_message_counts')
+_METADATA_TYPES: dict[str, tuple[type, ...]] = {
+    'task': (str,), 'instruction': (str,), 'robot_model': (str,), 'operator_note': (str,),
+    'variation': (int,), 'seed': (int,), 'success': (bool,), 'camera_calibration': (dict,)}
+
+
+class MetadataError(ValueError):
+    """A refused /recorder/metadata message; `kind` is a short key (size, json, keys, reserved,
+    type, value) for throttling its log lines per kind."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f'{name} is not a number JSON allows (values must be finite)')
+
+
+def _check_metadata_value(value: Any, path: str, depth: int = 0) -> None:
+    if depth > 16:
+        raise ValueError(f'{path}: nested more than 16 levels')
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f'{path} is {value} (values must be finite)')
+    if isinstance(value, str) and len(value) > MAX_METADATA_STRING:
+        raise ValueError(f'{path} is a string of {len(value)} characters (at most '
+                         f'{MAX_METADATA_STRING})')
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_metadata_value(v, f'{path}.{k}', depth + 1)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_metadata_value(v, f'{path}[{i}]', depth + 1)
+
+
+def parse_metadata(text: str, where: str = '/recorder/metadata') -> dict[str, Any]:
+    """Episode metadata from a /recorder/metadata payload, checked; ValueError saying what is wrong.
+
+    A JSON object of at most MAX_METADATA_BYTES (UTF-8) and MAX_METADATA_KEYS keys; no NaN or
+    infinite numbers, strings of at most MAX_METADATA_STRING characters, at most 16 levels deep;
+    none of the keys the recorder writes itself (RESERVED_METADATA_KEYS); the standard keys of
+    the right type: task, instruction, robot_model, operator_note strings, variation and seed
+    integers >= 0, success a boolean, camera_calibration an object.
+    """
+    size = len(text.encode('utf-8', 'replace'))
+    if size > MAX_METADATA_BYTES:
+        raise MetadataError('size', f'{where}: data is {size} bytes, more than {MAX_METADATA_BYTES}')
+    try:
+        value = json.loads(text, parse_constant=_reject_constant)
+    except ValueError as err:
+        kind = 'value' if 'JSON allows' in str(err) else 'json'
+        raise MetadataError(kind, f'{where}: data is not valid JSON ({err}): {text[:80]!r}') from None
+    except RecursionError:
+        raise MetadataError('json', f'{where}: data is nested too deeply to parse') from None
+    if not isinstance(value, dict):
+        raise MetadataError('json', f'{where}: data must be a JSON object, got {type(value).__name__}')
+    if len(value) > MAX_METADATA_KEYS:
+        raise MetadataError('keys', f'{where}: {len(value)} keys, more than {MAX_METADATA_KEYS}')
+    reserved = sorted(set(value) & set(RESERVED_METADATA_KEYS))
+    if reserved:
+        raise MetadataError('reserved', f'{where}: keys {reserved} are written by the recorder itself')
+    for key, v in value.items():
+        types = _METADATA_TYPES.get(key)
+        if types is not None and (not isinstance(v, types) or (bool not in types and isinstance(v, bool))):
+            raise MetadataError('type', f'{where}: {key} must be {" or ".join(t.__name__ for t in types)}, '
+                                f'got {type(v).__name__} {v!r:.80}')
+        if key in ('variation', 'seed') and v < 0:
+            raise MetadataError('value', f'{where}: {key} must be >= 0, got {v}')
+        try:
+            _check_metadata_value(v, f'{where}: {key}')
+        except RecursionError:
+            raise MetadataError('value', f'{where}: {key} is nested too deeply') from None
+        except ValueError as err:
+            raise MetadataError('value', str(err)) from None
     return value
 
 
@@ -140,8 +228,15 @@ def string_from_cdr(data: bytes) -> str:
 
 
 def camera_intrinsics_from_cdr(data: bytes) -> dict[str, Any]:
-    """Intrinsics of a CDR-serialised sensor_msgs/msg/CameraInfo (pixels; frame = its frame_id)."""
+    """Intrinsics of a CDR-serialised sensor_msgs/msg/CameraInfo (pixels; frame = its frame_id).
+
+    Raises ValueError when d, k or p hold a NaN or infinite value (not valid episode metadata).
+    """
     msg = typestore().deserialize_cdr(data, 'sensor_msgs/msg/CameraInfo')
+    for name in ('d', 'k', 'p'):
+        values = [float(x) for x in getattr(msg, name)]
+        if not all(math.isfinite(x) for x in values):
+            raise ValueError(f'CameraInfo.{name} holds a NaN or infinite value: {values}')
     return {'frame_id': msg.header.frame_id, 'width': int(msg.width), 'height': int(msg.height),
             'distortion_model': msg.distortion_model, 'd': [float(x) for x in msg.d],
             'k': [float(x) for x in msg.k], 'p': [float(x) for x in msg.p]}
@@ -160,6 +255,33 @@ def free_bytes(path: str | os.PathLike) -> int:
     """Bytes available to this user on the file system holding `path`."""
     st = os.statvfs(path)
     return st.f_bavail * st.f_frsize
+
+
+def check_output_dir(output_dir: str | os.PathLike) -> Path:
+    """Create `output_dir` (and its parents) if needed and check that files can be made there.
+
+    Returns the directory; raises EpisodeError saying why not (a path that is a file, a parent
+    that is a file, no permission, a read-only or full file system).
+    """
+    out = Path(output_dir).expanduser()
+    if not str(output_dir):
+        raise EpisodeError('output_dir is empty')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise EpisodeError(f'output_dir {out} exists but is not a directory') from None
+    except NotADirectoryError:
+        blocker = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+        raise EpisodeError(f'output_dir {out} cannot be created: '
+                           f'{blocker if blocker else "a parent"} is a file, not a directory') from None
+    except OSError as err:
+        raise EpisodeError(f'output_dir {out} cannot be created: {err.strerror or err}') from None
+    try:
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as err:
+        raise EpisodeError(f'output_dir {out} is not writable: {err.strerror or err}') from None
+    return out
 
 
 def _write_json_atomic(path: Path, value: Mapping[str, Any]) -> None:
@@ -275,9 +397,11 @@ class EpisodeWriter:
 
         Raises EpisodeError (path exists, too little free space, not writable).
         """
-        parent = self.path.parent
-        parent.mkdir(parents=True, exist_ok=True)
-        free = free_bytes(parent)
+        parent = check_output_dir(self.path.parent)
+        try:
+            free = free_bytes(parent)
+        except OSError as err:
+            raise EpisodeError(f'{parent}: cannot read its free space: {err.strerror or err}') from None
         if free < self.min_free_bytes + self.reserve_bytes:
             raise EpisodeError(f'{parent}: only {free >> 20} MiB free, need min_free_bytes '
                                f'({self.min_free_bytes >> 20} MiB) + reserve')
@@ -335,7 +459,8 @@ class EpisodeWriter:
         return True
 
     def update_metadata(self, values: Mapping[str, Any]) -> None:
-        """Merge `values` into the episode metadata (saved in episode.json now, the bag at close)."""
+        """Merge `values` into the episode metadata (saved in episode.json at once, within
+        SIDECAR_PERIOD under a flood; in the bag at close)."""
         self._queue.put(('meta', dict(values)))
 
     def stop(self, reason: str = '', timeout: float = 60.0, stop_ns: int | None = None) -> EpisodeResult:
@@ -385,6 +510,7 @@ class EpisodeWriter:
         last_chunk_close = time.monotonic()
         next_disk_check = 0.0
         n_chunks = 0
+        sidecar_dirty, last_sidecar = False, 0.0
         try:
             while True:
                 try:
@@ -406,8 +532,13 @@ class EpisodeWriter:
                         self._add_connection(*item[1:])
                     elif kind == 'meta':
                         self.metadata.update(item[1])
-                        _write_json_atomic(self.path / SIDECAR, self._sidecar())
+                        sidecar_dirty = True
                 now = time.monotonic()
+                # episode.json follows the metadata at once when the queue is idle, at most
+                # every SIDECAR_PERIOD under a flood of metadata messages (the queue keeps up).
+                if sidecar_dirty and (self._queue.empty() or now - last_sidecar >= SIDECAR_PERIOD):
+                    _write_json_atomic(self.path / SIDECAR, self._sidecar())
+                    sidecar_dirty, last_sidecar = False, now
                 # rosbags closes a chunk every 1 MiB; close it by time too, so a kill loses
                 # at most chunk_period of data, and flush so the chunk reaches the kernel.
                 if storage.chunk.msgs and now - last_chunk_close > self.chunk_period:

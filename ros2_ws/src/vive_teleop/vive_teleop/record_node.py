@@ -17,12 +17,14 @@ from typing import Any
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+
+from gnfactor_perception.callback_guard import CallbackGuard
 
 from . import episode_bag as eb
 
@@ -44,7 +46,8 @@ class RecordNode(Node):
         p = self._declare
         self.output_dir = Path(p('output_dir', '~/gnfactor_episodes',
                                  'directory that receives one episode_<UTC>_<n> bag per '
-                                 'episode')).expanduser()
+                                 'episode (created if missing; may be changed at run time, '
+                                 'it applies from the next episode)')).expanduser()
         topics = list(p('topics', list(eb.DEFAULT_TOPIC_TYPES), 'topics recorded'))
         topics += [t for t in p('extra_topics', [''], 'more topics recorded (types discovered '
                                 'from the graph when not in topic_types)') if t]
@@ -87,24 +90,65 @@ class RecordNode(Node):
         self._subs: dict[str, Any] = {}
         self._qos_of: dict[str, Any] = {}
         self._last_warn: dict[str, float] = {}
+        self._recover = recover
+        self._episode_keys: set[str] = set()  # metadata keys of the running episode
+        self.metadata_refused = 0
+        # Last line of defence: an exception that escaped the specific checks below is logged
+        # with the topic or service and the node keeps running (a service still answers).
+        self.guard = CallbackGuard(self.get_logger().error)
 
-        if recover:
-            self._recover_unclosed()
-        self.create_service(Trigger, '/recorder/start', self._on_start)
-        self.create_service(Trigger, '/recorder/stop', self._on_stop)
-        self.create_service(Trigger, '/recorder/discard', self._on_discard)
+        # A bad output_dir does not stop the node: every /recorder/start checks it again and
+        # refuses with the reason, so fixing the path (or setting output_dir) needs no restart.
+        self.output_dir_error = self._check_output_dir()
+        g = self.guard
+        self.create_service(Trigger, '/recorder/start', g.wrap_service('/recorder/start', self._on_start))
+        self.create_service(Trigger, '/recorder/stop', g.wrap_service('/recorder/stop', self._on_stop))
+        self.create_service(Trigger, '/recorder/discard',
+                            g.wrap_service('/recorder/discard', self._on_discard))
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(String, '/recorder/metadata', self._on_metadata, latched)
+        self.create_subscription(String, '/recorder/metadata',
+                                 g.wrap('/recorder/metadata', self._on_metadata), latched)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, g.wrap('diagnostics timer', self._publish_diagnostics))
         self._discover()
-        self.create_timer(period, self._discover)
+        self.create_timer(period, g.wrap('topic discovery timer', self._discover))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'recording {len(self.topics)} topics into {self.output_dir}')
 
     def _declare(self, name: str, default, description: str):
         return self.declare_parameter(
             name, default, ParameterDescriptor(description=description)).value
+
+    def _check_output_dir(self) -> str:
+        """'' when output_dir can take bags (created if missing), else why not (logged)."""
+        try:
+            eb.check_output_dir(self.output_dir)
+        except eb.EpisodeError as err:
+            self.get_logger().error(f'parameter output_dir: {err}; /recorder/start refuses until '
+                                    f'it is fixed (checked again at each start, no restart needed)')
+            return str(err)
+        if self._recover:
+            self._recover_unclosed()
+        return ''
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """output_dir may change at run time (from the next episode); other parameters may not."""
+        for param in params:
+            if param.name == 'use_sim_time':
+                continue  # rclpy's own
+            if param.name != 'output_dir':
+                return SetParametersResult(successful=False, reason=f'{param.name} is read only '
+                                           f'while the recorder runs (restart to change it)')
+            if not isinstance(param.value, str) or not param.value.strip():
+                return SetParametersResult(successful=False,
+                                           reason='output_dir must be a non-empty string')
+        for param in (p for p in params if p.name == 'output_dir'):
+            with self._lock:
+                self.output_dir = Path(param.value).expanduser()
+            self.get_logger().info(f'output_dir is now {self.output_dir} (from the next episode)')
+            self.output_dir_error = self._check_output_dir()
+        return SetParametersResult(successful=True)
 
     def _warn_throttled(self, key: str, text: str, period: float = 5.0) -> None:
         now = time.monotonic()
@@ -148,7 +192,8 @@ class RecordNode(Node):
         self.types[topic] = msgtype
         self._qos_of[topic] = eb.qos_profile(latched, best_effort, qos.depth)
         self._subs[topic] = self.create_subscription(
-            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            cls, topic, self.guard.wrap(topic, lambda data, t=topic: self._on_message(t, data)),
+            qos, raw=True)
         with self._lock:
             if self._writer is not None and self._writer.active:
                 self._writer.add_topic(topic, msgtype, self._qos_of[topic])
@@ -170,12 +215,21 @@ class RecordNode(Node):
 
     def _on_metadata(self, msg: String) -> None:
         try:
-            values = eb.parse_json_object(msg.data, '/recorder/metadata')
+            values = eb.parse_metadata(msg.data, '/recorder/metadata')
         except ValueError as err:
-            self._warn_throttled('metadata', f'{err}; ignored')
+            self.metadata_refused += 1
+            self._warn_throttled(f'metadata {getattr(err, "kind", "")}', f'{err}; ignored')
             return
         with self._lock:
             if self._writer is not None and self._writer.active:
+                keys = self._episode_keys | set(values)
+                if len(keys) > eb.MAX_METADATA_KEYS:
+                    self.metadata_refused += 1
+                    self._warn_throttled('metadata episode keys', f'/recorder/metadata: the episode would have '
+                                         f'{len(keys)} metadata keys, more than '
+                                         f'{eb.MAX_METADATA_KEYS}; ignored')
+                    return
+                self._episode_keys = keys
                 self._writer.update_metadata(values)
             else:
                 # The setup of the next episode: replaces (does not merge with) older setups.
@@ -183,7 +237,12 @@ class RecordNode(Node):
 
     # -- episodes ---------------------------------------------------------------------------
     def _recover_unclosed(self) -> None:
-        for bag in eb.unclosed_bags(self.output_dir):
+        try:
+            bags = eb.unclosed_bags(self.output_dir)
+        except OSError as err:
+            self.get_logger().error(f'cannot look for unclosed bags in {self.output_dir}: {err}')
+            return
+        for bag in bags:
             try:
                 eb.recover_bag(bag)
                 self.get_logger().warning(f'recovered unclosed bag {bag} (marked incomplete)')
@@ -206,7 +265,17 @@ class RecordNode(Node):
         """Values the topics carry but the metadata message left out (instruction, intrinsics)."""
         extra: dict[str, Any] = {}
         if not meta.get('instruction') and INSTRUCTION_TOPIC in self._latched:
-            extra['instruction'] = eb.string_from_cdr(self._latched[INSTRUCTION_TOPIC])
+            try:
+                text = eb.string_from_cdr(self._latched[INSTRUCTION_TOPIC])
+            except Exception as err:  # a bad message must not lose the episode
+                self.get_logger().error(f'{INSTRUCTION_TOPIC}: cannot read the instruction: {err}')
+                text = ''
+            if len(text) > eb.MAX_METADATA_STRING:
+                self.get_logger().error(
+                    f'{INSTRUCTION_TOPIC}: the instruction has {len(text)} characters, more than '
+                    f'{eb.MAX_METADATA_STRING}: left out of the metadata (the bag holds it)')
+            elif text:
+                extra['instruction'] = text
         calib = meta.get('camera_calibration')
         if self._camera_info is not None and (not isinstance(calib, dict)
                                               or 'intrinsics' not in calib):
@@ -215,7 +284,8 @@ class RecordNode(Node):
                 extra['camera_calibration'] = {**(calib if isinstance(calib, dict) else {}),
                                                'intrinsics': intr}
             except Exception as err:  # a bad CameraInfo must not lose the episode
-                self.get_logger().error(f'{CAMERA_INFO_TOPIC}: cannot read intrinsics: {err}')
+                self.get_logger().error(f'{CAMERA_INFO_TOPIC}: cannot read intrinsics: {err}; '
+                                        f'left out of the metadata (the bag holds the message)')
         return extra
 
     def _on_start(self, request, response):
@@ -224,23 +294,33 @@ class RecordNode(Node):
                 response.success, response.message = False, \
                     f'already recording {self._writer.path}'
                 return response
-            writer = eb.EpisodeWriter(
-                eb.new_episode_path(self.output_dir), compression=self.compression,
-                chunk_period=self.chunk_period, min_free_bytes=self.min_free_bytes,
-                max_queue_bytes=self.max_queue_bytes, metadata=self._base_metadata(),
-                on_finished=self._on_finished)
-            start_ns = self.get_clock().now().nanoseconds
-            topics = {t: (self.types[t], self._qos_of[t]) for t in self._subs}
             try:
+                # Checked at every start: a path fixed since the last refusal works now.
+                eb.check_output_dir(self.output_dir)
+                if self.output_dir_error and self._recover:
+                    self._recover_unclosed()
+                self.output_dir_error = ''
+                writer = eb.EpisodeWriter(
+                    eb.new_episode_path(self.output_dir), compression=self.compression,
+                    chunk_period=self.chunk_period, min_free_bytes=self.min_free_bytes,
+                    max_queue_bytes=self.max_queue_bytes, metadata=self._base_metadata(),
+                    on_finished=self._on_finished)
+                start_ns = self.get_clock().now().nanoseconds
+                topics = {t: (self.types[t], self._qos_of[t]) for t in self._subs}
                 writer.start(topics, start_ns=start_ns)
-            except eb.EpisodeError as err:
-                self.get_logger().error(f'/recorder/start: {err}')
-                response.success, response.message = False, str(err)
+            except (eb.EpisodeError, OSError, ValueError) as err:
+                if isinstance(err, eb.EpisodeError) and str(err).startswith('output_dir'):
+                    self.output_dir_error = str(err)
+                text = str(err) if isinstance(err, eb.EpisodeError) else \
+                    f'cannot start an episode in {self.output_dir}: {err}'
+                self.get_logger().error(f'/recorder/start refused: {text}')
+                response.success, response.message = False, text
                 return response
             # Latched messages arrived before the episode: each bag starts with them.
             for topic, data in self._latched.items():
                 writer.put(topic, start_ns, data)
             self._writer = writer
+            self._episode_keys = set(writer.metadata)
         self.get_logger().info(f'episode started: {writer.path}')
         response.success, response.message = True, str(writer.path)
         return response
@@ -255,7 +335,13 @@ class RecordNode(Node):
             extra = self._fill_from_topics(writer.metadata) if not discard else {}
             if extra:
                 writer.update_metadata(extra)
-        result = writer.discard() if discard else writer.stop(stop_ns=self.get_clock().now().nanoseconds)
+        try:
+            result = writer.discard() if discard else writer.stop(
+                stop_ns=self.get_clock().now().nanoseconds)
+        except eb.EpisodeError as err:  # the writer thread did not finish in time
+            self.get_logger().error(f'/recorder/{"discard" if discard else "stop"}: {err}')
+            response.success, response.message = False, str(err)
+            return response
         with self._lock:
             if self._writer is writer:
                 self._writer = None
@@ -293,7 +379,12 @@ class RecordNode(Node):
     def _publish_diagnostics(self) -> None:
         writer = self._writer
         status = DiagnosticStatus(name='recorder: episode', hardware_id='recorder')
-        values = {'output_dir': str(self.output_dir), 'subscribed': str(len(self._subs))}
+        values = {'output_dir': str(self.output_dir), 'subscribed': str(len(self._subs)),
+                  'output_dir_error': self.output_dir_error or 'none',
+                  'metadata_keys': str(len(self._episode_keys) if writer is not None and writer.active
+                                       else len(self._pending_metadata)),
+                  'metadata_refused': str(self.metadata_refused),
+                  'callback_errors': str(self.guard.total)}
         if writer is not None and writer.active:
             dropped = sum(s.dropped for s in writer.stats.values())
             status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
@@ -309,6 +400,9 @@ class RecordNode(Node):
             status.message = 'idle' if last is None else (
                 f'idle; last episode {last.path.name}: '
                 f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}')
+            if self.output_dir_error:
+                status.level = DiagnosticStatus.ERROR
+                status.message = f'{status.message}; cannot record: {self.output_dir_error}'
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
