@@ -4,6 +4,11 @@ _root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case $- in *u*) _nounset=1; set +u ;; *) _nounset= ;; esac
 # shellcheck disable=SC1091
 . "$_root/.venv/bin/activate"
+# Interface types without pip wheels (control_msgs, tf2_msgs), where setup.sh built them.
+if [ -f "$_root/interfaces_pip/install/local_setup.bash" ]; then
+  # shellcheck disable=SC1091
+  . "$_root/interfaces_pip/install/local_setup.bash"
+fi
 # shellcheck disable=SC1091
 . "$_root/ros2_ws/install/local_setup.bash"
 [ -n "$_nounset" ] && set -u
