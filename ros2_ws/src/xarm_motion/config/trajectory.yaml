@@ -7,7 +7,7 @@
     tcp_parent_link: xarm_gripper_base_link
     tcp_offset: [0.0, 0.0, 0.172]
     controller_name: xarm6_traj_controller
-    gripper_controller_name: xarm_gripper_traj_controller
+    gripper_action_name: /xarm_gripper/gripper_action   # xarm_api's GripperCommand action
     max_velocity: 2.14
     max_acceleration: 10.0
     max_jerk: 50.0
@@ -21,6 +21,6 @@
     ik_rotation_tolerance: 0.01
     arrival_tolerance: 0.01
     settle_timeout: 2.0
-    gripper_duration: 1.0
+    gripper_timeout: 15.0
     sample_period: 0.01
     debug_planning_delay: 0.0   # TEST ONLY: leave 0

@@ -153,6 +153,26 @@ class KeyframePlanner:
         return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
 
 
+# How far (rad) a gripper result may end from its target and count as reached: xarm_api's own
+# "reached" window, 15 pulses (xarm_driver.cpp).
+GRIPPER_REACHED_TOLERANCE = 0.015
+
+
+def gripper_outcome(target: float, final_position: float,
+                    tolerance: float = GRIPPER_REACHED_TOLERANCE) -> tuple[bool, str]:
+    """Judge a gripper action's result: (succeeded, what happened), drive_joint rad.
+
+    xarm_api's GripperCommand result carries only the final position (it never sets stalled or
+    reached_goal), so a grasp is a closing move that stopped short of its target: the fingers
+    met an object. An opening move that stopped short did not open: a failure."""
+    if abs(final_position - target) <= tolerance:
+        return True, f'gripper reached {final_position:.3f} rad'
+    if target > final_position:
+        return True, (f'gripper holding an object: stopped at {final_position:.3f} rad closing '
+                      f'to {target:.3f}')
+    return False, f'gripper stuck at {final_position:.3f} rad opening to {target:.3f}'
+
+
 K = TypeVar('K', bound=Hashable)
 
 

@@ -9,6 +9,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from action_msgs.msg import GoalStatus
+from control_msgs.action import GripperCommand
+from rclpy.action import ActionClient
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .keyframe_execution import GRIPPER_CLOSED_POSITION, Workspace
@@ -32,8 +35,8 @@ class RobotSetup:
     limits: JointLimits
     workspace: Workspace
     arm_topic: str
-    gripper_topic: str
-    gripper_duration: float  # s for a full open <-> close
+    gripper_action: str
+    gripper_timeout: float  # s
 
 
 def declare_robot(node: Node) -> RobotSetup:
@@ -47,8 +50,8 @@ def declare_robot(node: Node) -> RobotSetup:
                          'TCP offset in that link, m')
     controller = declare(node, 'controller_name', 'xarm6_traj_controller',
                          'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)')
-    gripper_ctrl = declare(node, 'gripper_controller_name', 'xarm_gripper_traj_controller',
-                           'gripper JointTrajectoryController on drive_joint')
+    gripper_action = declare(node, 'gripper_action_name', '/xarm_gripper/gripper_action',
+                             "xarm_api's control_msgs/GripperCommand action")
     vel = declare(node, 'max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt)')
     acc = declare(node, 'max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
     jerk = declare(node, 'max_jerk', 50.0, 'joint jerk limit, rad/s^3')
@@ -56,13 +59,13 @@ def declare_robot(node: Node) -> RobotSetup:
                      'TCP workspace box minimum, m, link_base')
     ws_max = declare(node, 'workspace_max', [0.9, 0.6, 0.8],
                      'TCP workspace box maximum, m, link_base')
-    gripper_duration = declare(node, 'gripper_duration', 1.0,
-                               'time to move the gripper fully, s')
+    gripper_timeout = declare(node, 'gripper_timeout', 15.0,
+                              'a gripper goal without a result this long aborts, s (xarm_api '
+                              'answers within ~1 s of the gripper stopping, at most ~10 s)')
     kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
     return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel, acc, jerk),
                       Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float)),
-                      f'/{controller}/joint_trajectory', f'/{gripper_ctrl}/joint_trajectory',
-                      gripper_duration)
+                      f'/{controller}/joint_trajectory', gripper_action, gripper_timeout)
 
 
 def to_duration(seconds: float) -> Duration:
@@ -97,15 +100,64 @@ def stamp_seconds(stamp) -> float | None:
     return None if stamp.sec == 0 and stamp.nanosec == 0 else stamp.sec + stamp.nanosec * 1e-9
 
 
-def gripper_message(current: float, target: float,
-                    full_duration: float) -> tuple[JointTrajectory, float]:
-    """A drive_joint move from `current` to `target` (rad) and its duration (s)."""
-    duration = max(0.05, full_duration * abs(target - current) / GRIPPER_CLOSED_POSITION)
-    msg = JointTrajectory(joint_names=[GRIPPER_JOINT])
-    msg.points = [JointTrajectoryPoint(positions=[float(current)], time_from_start=to_duration(0)),
-                  JointTrajectoryPoint(positions=[float(target)],
-                                       time_from_start=to_duration(duration))]
-    return msg, duration
+class GripperActionClient:
+    """Drives the gripper through xarm_api's control_msgs/GripperCommand action, one goal at a
+    time, polled: `send(position)` then `poll()` from a timer until it returns the outcome.
+
+    Polled rather than chained future callbacks: under rclpy's executors a done-callback can
+    run seconds after the result arrived, and a keyframe's end must not wait for that.
+    """
+
+    def __init__(self, node: Node, action_name: str) -> None:
+        self.node = node
+        self.action_name = action_name
+        self.client = ActionClient(node, GripperCommand, action_name)
+        self._goal_future = None
+        self._result_future = None
+        self._goal_handle = None
+        self._outcome: tuple[float | None, str | None] | None = None
+
+    def send(self, position: float) -> None:
+        """Send a goal (drive_joint rad, 0 = open, 0.85 = closed), replacing the one polled."""
+        self._goal_future = self._result_future = self._goal_handle = None
+        self._outcome = None
+        if not (0.0 <= position <= GRIPPER_CLOSED_POSITION):
+            self._outcome = (None, f'gripper target {position} outside 0..'
+                                   f'{GRIPPER_CLOSED_POSITION} rad')
+        elif not self.client.server_is_ready():
+            self._outcome = (None, f'gripper action server {self.action_name} not available')
+        else:
+            goal = GripperCommand.Goal()
+            goal.command.position = float(position)
+            goal.command.max_effort = 0.0  # xarm_api ignores it
+            self._goal_future = self.client.send_goal_async(goal)
+
+    def poll(self) -> tuple[float | None, str | None] | None:
+        """None while the goal runs; then (final position rad, None) or (None, what went
+        wrong: no server, goal rejected, goal ended without SUCCEEDED)."""
+        if self._outcome is None and self._result_future is None and \
+                self._goal_future is not None and self._goal_future.done():
+            handle = self._goal_future.result()
+            if handle is None or not handle.accepted:
+                self._outcome = (None, f'gripper goal rejected by {self.action_name}')
+            else:
+                self._goal_handle = handle
+                self._result_future = handle.get_result_async()
+        if self._outcome is None and self._result_future is not None and \
+                self._result_future.done():
+            response = self._result_future.result()
+            if response is None or response.status != GoalStatus.STATUS_SUCCEEDED:
+                status = None if response is None else response.status
+                self._outcome = (None, f'gripper goal ended with status {status} (xarm_api '
+                                       'cancels a goal on a gripper error)')
+            else:
+                self._outcome = (float(response.result.position), None)
+        return self._outcome
+
+    def cancel(self) -> None:
+        """Ask to cancel the running goal (xarm_api accepts and ignores it: the move goes on)."""
+        if self._goal_handle is not None and self._outcome is None:
+            self._goal_handle.cancel_goal_async()
 
 
 def spin_node(node_class, args=None, threads: int = 1) -> None:

@@ -18,8 +18,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import GRIPPER_CLOSED_POSITION, KeyframeRejected, validate_pose
-from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message, hold_message,
-                         joint_trajectory_message, spin_node, stamp_seconds)
+from .ros_common import (GRIPPER_JOINT, GripperActionClient, declare, declare_robot,
+                         hold_message, joint_trajectory_message, spin_node, stamp_seconds)
 from .servo import ServoController, ServoRejected
 
 
@@ -35,7 +35,6 @@ class ServoNode(Node):
         jump = p('max_joint_jump', 0.5, 'refuse a target needing a larger joint step, rad')
         self.servo = ServoController(robot.kinematics, robot.limits, max_joint_jump=jump)
         self.workspace = robot.workspace
-        self.gripper_duration = robot.gripper_duration
         self.arm_joints = list(robot.kinematics.joint_names)
         self.joints = JointStateMonitor(self.arm_joints, robot.limits.max_velocity,
                                         max_age=self.max_state_age)
@@ -49,7 +48,7 @@ class ServoNode(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
-        self.gripper_pub = self.create_publisher(JointTrajectory, robot.gripper_topic, reliable)
+        self.gripper = GripperActionClient(self, robot.gripper_action)
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
         self.create_subscription(PoseStamped, '/gnfactor/servo/target', self._on_target,
                                  reliable)
@@ -110,8 +109,7 @@ class ServoNode(Node):
         if self.gripper_target is not None and abs(target - self.gripper_target) < 1e-3:
             return
         self.gripper_target = target
-        current = float(self.joints.other.get(GRIPPER_JOINT, target))
-        self.gripper_pub.publish(gripper_message(current, target, self.gripper_duration)[0])
+        self.gripper.send(target)
 
     def _on_estop(self, msg: Bool) -> None:
         if msg.data and not self.estop:
@@ -130,6 +128,10 @@ class ServoNode(Node):
         self.estop = bool(msg.data)
 
     def _watchdog(self) -> None:
+        outcome = self.gripper.poll()
+        if outcome is not None and outcome[1] and self.gripper_target is not None:
+            self.gripper_target = None  # send the next request again
+            self.get_logger().error(f'gripper: {outcome[1]}', throttle_duration_sec=1.0)
         if not self.active or self.last_target_time is None:
             return
         if self._now() - self.last_target_time > self.stale_timeout:

@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
-                                 StampPairer, StatusMemory, make_keyframe)
-from .ros_common import (GRIPPER_JOINT, declare, declare_robot, gripper_message, hold_message,
+                                 StampPairer, StatusMemory, gripper_outcome, make_keyframe)
+from .ros_common import (GripperActionClient, declare, declare_robot, hold_message,
                          joint_trajectory_message, spin_node, stamp_seconds)
 from .trajectory_planning import JointMotionPlanner
 
@@ -37,7 +37,8 @@ class _Execution:
     plan: ArmPlan
     phase: str           # 'arm' -> 'settle' -> 'gripper'
     phase_end: float     # node-clock seconds when the phase's motion time is over
-    settle_deadline: float = 0.0
+    settle_deadline: float = 0.0  # arrival, then a gripper result, is due by then (s)
+    gripper_sent: bool = False  # False: the gripper is at the target already
 
 
 class TrajectoryNode(Node):
@@ -65,7 +66,10 @@ class TrajectoryNode(Node):
                                        approach_distance=approach, approach_steps=approach_steps,
                                        position_tolerance=ik_pos, rotation_tolerance=ik_rot, dt=dt)
         self.workspace = robot.workspace
-        self.gripper_duration = robot.gripper_duration
+        self.gripper_timeout = robot.gripper_timeout
+        # The last target the gripper was sent and reached (or closed on an object at); a
+        # keyframe with the same target does not send it again (the driver takes ~1 s to answer).
+        self.gripper_target: float | None = None
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.seen: StatusMemory = StatusMemory()
@@ -81,7 +85,7 @@ class TrajectoryNode(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
-        self.gripper_pub = self.create_publisher(JointTrajectory, robot.gripper_topic, reliable)
+        self.gripper = GripperActionClient(self, robot.gripper_action)
         self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
         # The state is read by the estop thread too: same group as the estop would serialise
         # them, so the monitor's own updates are guarded by the lock instead.
@@ -146,6 +150,9 @@ class TrajectoryNode(Node):
                 self.estop = True
                 # A hold point where the arm is (an empty trajectory is dropped by the JTC).
                 self.arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
+                if self.execution and self.execution.phase == 'gripper':
+                    self.gripper.cancel()  # accepted and ignored by xarm_api: it finishes
+                    self.gripper_target = None
                 if self.execution:
                     self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
                 self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
@@ -232,20 +239,42 @@ class TrajectoryNode(Node):
             if ex.phase == 'settle':
                 error = float(np.max(np.abs(self._current_arm_joints() - ex.plan.goal)))
                 if error <= self.arrival_tolerance:
-                    current = float(self.joints.other.get(GRIPPER_JOINT,
-                                                          ex.plan.gripper_position))
-                    msg, duration = gripper_message(current, ex.plan.gripper_position,
-                                                    self.gripper_duration)
-                    self.gripper_pub.publish(msg)
-                    ex.phase, ex.phase_end = 'gripper', now + duration + 0.1
+                    ex.phase, ex.settle_deadline = 'gripper', now + self.gripper_timeout
+                    target = ex.plan.gripper_position
+                    if self.gripper_target is None or self.gripper_target != target:
+                        self.gripper_target = None
+                        self.gripper.send(target)
+                        ex.gripper_sent = True
                 elif now > ex.settle_deadline:
                     self._finish(GoalStatus.STATUS_ABORTED,
                                  f'arm did not reach the goal: joint error {error:.3f} rad')
                 return
             if ex.phase == 'gripper':
-                self._finish(GoalStatus.STATUS_SUCCEEDED, None)
+                self._gripper_phase(ex, now)
 
-    def _finish(self, status: int, reason: str | None) -> None:
+    def _gripper_phase(self, ex: _Execution, now: float) -> None:
+        """The keyframe ends on the gripper action's result, never on a timer."""
+        if not ex.gripper_sent:  # the gripper is at the target already
+            self._finish(GoalStatus.STATUS_SUCCEEDED, None)
+            return
+        outcome = self.gripper.poll()
+        if outcome is None:
+            if now > ex.settle_deadline:
+                self._finish(GoalStatus.STATUS_ABORTED, f'the gripper action '
+                             f'{self.gripper.action_name} gave no result within '
+                             f'{self.gripper_timeout} s')
+            return
+        position, error = outcome
+        if error:
+            self._finish(GoalStatus.STATUS_ABORTED, error)
+            return
+        ok, what = gripper_outcome(ex.plan.gripper_position, position)
+        if ok:
+            self.gripper_target = ex.plan.gripper_position
+        self._finish(GoalStatus.STATUS_SUCCEEDED if ok else GoalStatus.STATUS_ABORTED,
+                     None if ok else what, detail=what)
+
+    def _finish(self, status: int, reason: str | None, detail: str | None = None) -> None:
         ex = self.execution
         self.execution = None
         self._publish_status(ex.stamp, ex.goal_id, status)
@@ -254,7 +283,7 @@ class TrajectoryNode(Node):
         if reason:
             self.get_logger().warn(f'{text}: {reason}')
         else:
-            self.get_logger().info(text)
+            self.get_logger().info(f'{text} ({detail})' if detail else text)
 
     def _publish_status(self, stamp: Time, goal_id: bytes, status: int) -> None:
         msg = GoalStatus(status=status)

@@ -5,7 +5,10 @@
     physics_timestep: 0.0025
     realtime: true
     controller_name: xarm6_traj_controller
-    gripper_controller_name: xarm_gripper_traj_controller
+    gripper_action_name: /xarm_gripper/gripper_action
+    path_tolerance: 1.0
+    goal_tolerance: 0.01
+    goal_time: 0.5
     camera_namespace: /camera/camera
     camera_rate: 30.0
     image_width: 640

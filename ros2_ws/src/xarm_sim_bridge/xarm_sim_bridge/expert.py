@@ -4,7 +4,9 @@ Each expert keyframe goes through the same code as on the ROS graph: xarm_motion
 make_keyframe checks and KeyframePlanner (IK + Ruckig) plan it, the sim's
 JointTrajectoryFollower executes the joint trajectory at the control period, stepping physics,
 and the keyframe ends like in `trajectory`: arrival within `arrival_tolerance` (else ABORTED
-after `settle_timeout`), then the gripper moves. Frames: link_base, metres, radians.
+after `settle_timeout`), then a gripper goal to the sim's model of xarm_api's gripper action
+(xarm_gripper_driver) whose result is judged by xarm_motion's gripper_outcome. Frames:
+link_base, metres, radians.
 """
 from __future__ import annotations
 
@@ -15,8 +17,9 @@ from typing import Callable, Mapping
 import numpy as np
 
 from .joint_trajectory_follower import JointTrajectoryFollower, TrajectoryPoint
-from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimWorld
+from .sim_world import ARM_JOINTS, SimWorld
 from .tasks import ExpertKeyframe, TaskEpisode, start_episode
+from .xarm_gripper_driver import XArmGripperDriverModel
 
 # The `trajectory` node's defaults (xarm_motion/config/trajectory.yaml); pass that file's
 # parameters to InProcessExecutor to follow a changed configuration.
@@ -25,7 +28,7 @@ MOTION_DEFAULTS: dict = {
     'workspace_min': [0.05, -0.6, -0.02], 'workspace_max': [0.9, 0.6, 0.8],
     'approach_distance': 0.10, 'approach_steps': 3, 'ik_position_tolerance': 0.001,
     'ik_rotation_tolerance': 0.01, 'arrival_tolerance': 0.01, 'settle_timeout': 2.0,
-    'gripper_duration': 1.0, 'sample_period': 0.01,
+    'gripper_timeout': 15.0, 'sample_period': 0.01,
 }
 
 
@@ -88,7 +91,8 @@ class InProcessExecutor:
         self.substeps = max(1, int(round(control_period / world.config.physics_timestep)))
         _, q, _ = world.joint_state()
         self.arm = JointTrajectoryFollower(ARM_JOINTS, q[:6])
-        self.gripper = JointTrajectoryFollower([GRIPPER_JOINT], q[6:])
+        self.gripper = XArmGripperDriverModel()
+        self.gripper_target: float | None = None  # as `trajectory`: not sent again when equal
         self.time = 0.0
         self.on_tick: Callable[[SimWorld], None] | None = None
 
@@ -97,15 +101,16 @@ class InProcessExecutor:
         self.on_tick = on_tick
         _, q, _ = self.world.joint_state()
         self.arm.hold(q[:6])
-        self.gripper.hold(q[6:])
+        self.gripper_target = None
 
     def tick(self) -> None:
-        """One control period: sample both followers, step physics, call on_tick."""
+        """One control period: sample the arm follower, step physics, poll the gripper driver,
+        call on_tick."""
         arm_q, arm_v = self.arm.sample(self.time)
         self.world.set_arm_targets(arm_q, arm_v)
-        self.world.set_gripper_target(float(self.gripper.sample(self.time)[0][0]))
         self.world.step(self.substeps)
         self.time += self.control_period
+        self.gripper.poll(self.time, float(self.world.joint_state()[1][6]))
         if self.on_tick is not None:
             self.on_tick(self.world)
 
@@ -116,7 +121,8 @@ class InProcessExecutor:
 
     def execute(self, kf: ExpertKeyframe) -> KeyframeOutcome:
         """Plan and run one keyframe to its end (arm, arrival check, gripper)."""
-        from xarm_motion.keyframe_execution import KeyframeRejected, make_keyframe
+        from xarm_motion.keyframe_execution import (KeyframeRejected, gripper_outcome,
+                                                    make_keyframe)
 
         start = self.time
         _, q, v = self.world.joint_state()
@@ -142,14 +148,22 @@ class InProcessExecutor:
                 return KeyframeOutcome('ABORTED', f'arm did not reach the goal: joint error '
                                        f'{error:.3f} rad', self.time - start)
             self.tick()
-        current = float(self.world.joint_state()[1][6])
         target = plan.gripper_position
-        duration = max(0.05, self.params['gripper_duration'] * abs(target - current) / 0.85)
-        self.gripper.set_trajectory([GRIPPER_JOINT], [
-            TrajectoryPoint(0.0, np.array([current])),
-            TrajectoryPoint(duration, np.array([target]))], self.time, self.time, [current])
-        self.run_for(duration + 0.1)
-        return KeyframeOutcome('SUCCEEDED', '', self.time - start)
+        if self.gripper_target == target:
+            return KeyframeOutcome('SUCCEEDED', '', self.time - start)
+        self.gripper_target = None
+        goal, drive = self.gripper.start(target, self.time)
+        self.world.set_gripper_target(drive)
+        deadline = self.time + self.params['gripper_timeout']
+        while not goal.done:
+            if self.time > deadline:
+                return KeyframeOutcome('ABORTED', 'the gripper gave no result', self.time - start)
+            self.tick()
+        self.gripper.take_feedback(goal)
+        ok, what = gripper_outcome(target, goal.result)
+        if ok:
+            self.gripper_target = target
+        return KeyframeOutcome('SUCCEEDED' if ok else 'ABORTED', what, self.time - start)
 
 
 def run_expert_episode(world: SimWorld, executor: InProcessExecutor, task: str, variation: int,

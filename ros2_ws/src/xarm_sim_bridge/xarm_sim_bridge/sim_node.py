@@ -1,7 +1,9 @@
 """`sim`: the pybullet xArm6, seen by the graph exactly as the xArm driver and a RealSense.
 
 Publishes /joint_states and the realsense-ros camera topics, executes JointTrajectory messages
-on the arm and gripper controller topics, offers /sim/reset, and runs the task suite: a JSON
+on the arm controller topic (Jazzy JTC rules), serves the gripper as xarm_api does (the
+control_msgs/GripperCommand action `xarm_gripper/gripper_action`, xarm_gripper_driver), offers
+/sim/reset, and runs the task suite: a JSON
 request on /sim/episode builds (task, variation, seed); the instruction goes out on
 /gnfactor/instruction, the expert's keyframes on /sim/expert_keyframes, success and task state on
 /sim/task_state. With `nerf_views` > 0 it renders that many extra RGB-D views on a ring
@@ -13,6 +15,7 @@ it requests.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
 import time
@@ -21,9 +24,12 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from control_msgs.action import GripperCommand
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -38,7 +44,14 @@ from .nerf_views import ring_cameras
 from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
                                         TrajectoryRejected)
 from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimConfig, SimWorld
+from .xarm_gripper_driver import XArmGripperDriverModel
 from .tasks import EpisodeRequest, TaskEpisode, parse_episode_request, start_episode
+
+
+# The gripper joints xarm_api reports (xarm_params.yaml xarm_gripper.joint_names).
+XARM_GRIPPER_STATE_JOINTS = ('drive_joint', 'left_finger_joint', 'left_inner_knuckle_joint',
+                             'right_outer_knuckle_joint', 'right_finger_joint',
+                             'right_inner_knuckle_joint')
 
 
 def _to_time(seconds: float) -> Time:
@@ -63,8 +76,8 @@ class SimNode(Node):
                           'publishing /clock (run the other nodes with use_sim_time:=true)')
         controller = p('controller_name', 'xarm6_traj_controller', 'arm controller name')
         self.arm_controller = controller
-        gripper_ctrl = p('gripper_controller_name', 'xarm_gripper_traj_controller',
-                         'gripper controller name')
+        gripper_action = p('gripper_action_name', '/xarm_gripper/gripper_action',
+                           "xarm_api's GripperCommand action server name")
         ns = p('camera_namespace', '/camera/camera', 'realsense-ros namespace of the camera')
         self.camera_rate = p('camera_rate', 30.0, 'RGB-D frame rate, Hz (0 = no camera)')
         width = p('image_width', 640, 'image width, px (640x480 and 128x128 profiles)')
@@ -101,7 +114,8 @@ class SimNode(Node):
             goal_tolerance=p('goal_tolerance', 0.01, 'constraints.<joint>.goal, rad'),
             goal_time=p('goal_time', 0.5, 'constraints.goal_time: hold when not within the goal '
                         'tolerance this long after the end, s'))
-        self.gripper = JointTrajectoryFollower([GRIPPER_JOINT], q[6:])
+        self.gripper_driver = XArmGripperDriverModel()
+        self._gripper_goals_started = 0
         self._write_calibration()
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -115,9 +129,16 @@ class SimNode(Node):
         self.clock_pub = None if self.realtime else self.create_publisher(Clock, '/clock', 10)
         self.create_subscription(JointTrajectory, f'/{controller}/joint_trajectory',
                                  lambda m: self._on_trajectory(m, self.arm, controller), reliable)
-        self.create_subscription(JointTrajectory, f'/{gripper_ctrl}/joint_trajectory',
-                                 lambda m: self._on_trajectory(m, self.gripper, gripper_ctrl),
-                                 reliable)
+        # The gripper as xarm_api serves it: an action, its goals run in their own threads
+        # (the driver detaches one per goal), and the gripper joints on <hw_ns>/joint_states.
+        self.gripper_states_pub = self.create_publisher(JointState, '/xarm/joint_states', 10)
+        self._gripper_requests: list = []
+        self.gripper_server = ActionServer(
+            self, GripperCommand, gripper_action, execute_callback=self._execute_gripper,
+            goal_callback=self._accept_gripper_goal, cancel_callback=self._cancel_gripper_goal,
+            callback_group=ReentrantCallbackGroup())
+        # Until the first goal the driver reports the gripper at 2 Hz (its init loop).
+        self.create_timer(0.5, self._gripper_init_report)
         self.create_service(Trigger, '/sim/reset', self._on_reset)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -157,6 +178,7 @@ class SimNode(Node):
         self._wall_start = time.monotonic()
         self.stats = {'ticks': 0, 'frames': 0, 'behind': 0}
         self._running = True
+        self.world_drive_position = 0.0
         self.failure: Exception | None = None
         self._thread = threading.Thread(target=self._loop, name='physics', daemon=True)
         self._thread.start()
@@ -190,6 +212,61 @@ class SimNode(Node):
                        controller: str) -> None:
         with self._lock:
             self._pending.append((follower, msg, controller))
+
+    def _accept_gripper_goal(self, goal_request) -> GoalResponse:
+        c = goal_request.command
+        self.get_logger().info(f'Received gripper move goal request, position={c.position:f}, '
+                               f'max_effort={c.max_effort:f}')
+        return GoalResponse.ACCEPT  # xarm_api accepts every goal
+
+    def _cancel_gripper_goal(self, goal_handle) -> CancelResponse:
+        # xarm_api accepts the request and ignores it (its check is commented out): the move
+        # goes on and the goal still succeeds.
+        self.get_logger().info('Received request to cancel gripper move goal')
+        return CancelResponse.ACCEPT
+
+    def _gripper_init_report(self) -> None:
+        if self._gripper_goals_started == 0:
+            self._publish_gripper_states(float(self.world_drive_position))
+
+    def _publish_gripper_states(self, position: float) -> None:
+        # As the driver: six gripper joints at the drive position, velocity and effort NaN.
+        msg = JointState(name=list(XARM_GRIPPER_STATE_JOINTS), position=[position] * 6,
+                         velocity=[float('nan')] * 6, effort=[float('nan')] * 6)
+        msg.header.stamp = _to_time(self.now())
+        msg.header.frame_id = 'gripper-joint-state data'
+        self.gripper_states_pub.publish(msg)
+
+    def _execute_gripper(self, goal_handle) -> GripperCommand.Result:
+        """One goal, in its own executor thread: start it in the physics thread, then relay
+        the driver model's 10 Hz readings as feedback until its result."""
+        self._gripper_goals_started += 1
+        result = GripperCommand.Result()
+        position = goal_handle.request.command.position
+        if not math.isfinite(position):  # stricter than xarm_api, which would pass it on
+            self.get_logger().error(f'gripper goal refused: position {position} is not finite')
+            goal_handle.abort()
+            result.position = float(self.world_drive_position)
+            return result
+        started: list = []
+        with self._lock:
+            self._gripper_requests.append((position, started))
+        goal = None
+        while rclpy.ok(context=self.context) and self._running:
+            with self._lock:
+                goal = started[0] if started else None
+                readings = self.gripper_driver.take_feedback(goal) if goal else []
+                done = goal is not None and goal.done
+            for reading in readings:
+                goal_handle.publish_feedback(GripperCommand.Feedback(position=reading))
+                self._publish_gripper_states(reading)
+            if done:
+                result.position = goal.result
+                goal_handle.succeed()
+                return result
+            time.sleep(0.01)
+        goal_handle.abort()
+        return result
 
     def _on_episode(self, msg: String) -> None:
         try:
@@ -236,23 +313,25 @@ class SimNode(Node):
             reset, self._reset_request = self._reset_request, None
             episode, self._episode_request = self._episode_request, None
             nerf, self._nerf_requests = self._nerf_requests, 0
+            gripper, self._gripper_requests = self._gripper_requests, []
         if episode is not None:
             self._start_episode(episode)
             _, q, v = self.world.joint_state()
             self.arm.hold(q[:6])
-            self.gripper.hold(q[6:])
         if reset is not None:
             self.world.reset()
             _, q, v = self.world.joint_state()
             self.arm.hold(q[:6])
-            self.gripper.hold(q[6:])
             reset.set()
+        for position, started in gripper:
+            goal, drive = self.gripper_driver.start(position, self.now())
+            self.world.set_gripper_target(drive)
+            started.append(goal)
         if nerf:
             # Rendered here, between physics steps: every view shows the same instant.
             self._publish_nerf_views(_to_time(self.now()))
         for follower, msg, controller in pending:
-            current = q[:6] if follower is self.arm else q[6:]
-            current_v = v[:6] if follower is self.arm else v[6:]
+            current, current_v = q[:6], v[:6]
             points = [TrajectoryPoint(_seconds(pt.time_from_start), np.asarray(pt.positions),
                                       np.asarray(pt.velocities), np.asarray(pt.accelerations),
                                       np.asarray(pt.effort)) for pt in msg.points]
@@ -305,6 +384,7 @@ class SimNode(Node):
         next_tick = time.monotonic()
         while self._running and rclpy.ok(context=self.context):
             _, q, v = self.world.joint_state()
+            self.world_drive_position = float(q[6])
             self._apply_pending(q, v)
             now = self.now()
             violation = self.arm.check_tolerances(now, q[:6])
@@ -312,8 +392,9 @@ class SimNode(Node):
                 self.get_logger().error(f'{self.arm_controller}: {violation}')
             arm_q, arm_v = self.arm.sample(now)
             self.world.set_arm_targets(arm_q, arm_v)
-            self.world.set_gripper_target(float(self.gripper.sample(now)[0][0]))
             self.world.step(self.substeps)
+            with self._lock:
+                self.gripper_driver.poll(self.now(), float(q[6]))
             self.sim_time += self.control_period
             if self.episode is not None:
                 self.episode.update(self.world)
@@ -407,7 +488,8 @@ def main(args=None) -> None:
     rclpy.init(args=args)
     node = SimNode()
     try:
-        rclpy.spin(node)
+        # Gripper goals block their thread until done (as the driver's detached threads do).
+        rclpy.spin(node, MultiThreadedExecutor(num_threads=4))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
