@@ -11,6 +11,7 @@
     max_velocity: 2.14
     max_acceleration: 10.0
     max_jerk: 50.0
+    plausible_velocity: 3.14   # /joint_states implying faster motion are refused
     workspace_min: [0.05, -0.6, -0.02]
     workspace_max: [0.9, 0.6, 0.8]
     approach_distance: 0.10

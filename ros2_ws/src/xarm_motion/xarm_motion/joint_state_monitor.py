@@ -52,8 +52,9 @@ class _Candidate:
 class JointStateMonitor:
     """Merges /joint_states samples into one trusted arm state.
 
-    `arm_joints`: the joint names planned for, base outwards; `max_velocity`: per-joint limit
-    (rad/s) used for the plausibility bound.
+    `arm_joints`: the joint names planned for, base outwards; `max_velocity`: the fastest the
+    joints can really move (rad/s, the hardware limit, not the planning limit), per joint or one
+    for all, used for the plausibility bound.
     """
 
     arm_joints: Sequence[str]

@@ -37,6 +37,7 @@ class RobotSetup:
     arm_topic: str
     gripper_action: str
     gripper_timeout: float  # s
+    plausible_velocity: float  # rad/s, the hardware's joint speed limit
 
 
 def declare_robot(node: Node) -> RobotSetup:
@@ -53,6 +54,9 @@ def declare_robot(node: Node) -> RobotSetup:
     gripper_action = declare(node, 'gripper_action_name', '/xarm_gripper/gripper_action',
                              "xarm_api's control_msgs/GripperCommand action")
     vel = declare(node, 'max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt)')
+    plausible = declare(node, 'plausible_velocity', 3.14,
+                        'fastest a joint can really move (the xArm URDF limit, 180 deg/s), '
+                        'rad/s: /joint_states implying more (x1.5) are refused')
     acc = declare(node, 'max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
     jerk = declare(node, 'max_jerk', 50.0, 'joint jerk limit, rad/s^3')
     ws_min = declare(node, 'workspace_min', [0.05, -0.6, -0.02],
@@ -65,7 +69,8 @@ def declare_robot(node: Node) -> RobotSetup:
     kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
     return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel, acc, jerk),
                       Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float)),
-                      f'/{controller}/joint_trajectory', gripper_action, gripper_timeout)
+                      f'/{controller}/joint_trajectory', gripper_action, gripper_timeout,
+                      plausible)
 
 
 def to_duration(seconds: float) -> Duration:

@@ -36,7 +36,7 @@ class ServoNode(Node):
         self.servo = ServoController(robot.kinematics, robot.limits, max_joint_jump=jump)
         self.workspace = robot.workspace
         self.arm_joints = list(robot.kinematics.joint_names)
-        self.joints = JointStateMonitor(self.arm_joints, robot.limits.max_velocity,
+        self.joints = JointStateMonitor(self.arm_joints, robot.plausible_velocity,
                                         max_age=self.max_state_age)
         self.last_target_time: float | None = None
         self.active = False

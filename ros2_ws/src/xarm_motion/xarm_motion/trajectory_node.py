@@ -73,7 +73,7 @@ class TrajectoryNode(Node):
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.seen: StatusMemory = StatusMemory()
-        self.joints = JointStateMonitor(self.arm_joints, robot.limits.max_velocity,
+        self.joints = JointStateMonitor(self.arm_joints, robot.plausible_velocity,
                                         max_age=self.max_state_age)
         self.estop = False
         self.execution: _Execution | None = None
@@ -161,19 +161,20 @@ class TrajectoryNode(Node):
                 self.get_logger().info('estop released')
 
     def _hold_positions(self) -> np.ndarray:
-        """Where to stop: the measured joints if fresh, else where the running plan has the
-        arm now (what the controller is commanding), else the last measured joints."""
+        """Where to stop (rad): during an arm motion, where the plan has the arm now (what the
+        controller commands; the measured joints lag it by one /joint_states period plus
+        delivery, and a hold behind the arm would make it spring back), else the measured
+        joints, else the last ones measured."""
         now = self._now()
+        ex = self.execution
+        if ex is not None and ex.phase == 'arm':
+            traj = ex.plan.trajectory
+            t = now - (ex.phase_end - traj.duration)
+            i = int(np.clip(np.searchsorted(traj.times, t), 0, len(traj.times) - 1))
+            return traj.positions[i]
         try:
             return self.joints.state(now)[0]
         except JointStateUnavailable as exc:
-            ex = self.execution
-            if ex is not None:
-                traj = ex.plan.trajectory
-                t = now - (ex.phase_end - traj.duration) if ex.phase == 'arm' else traj.duration
-                i = int(np.clip(np.searchsorted(traj.times, t), 0, len(traj.times) - 1))
-                self.get_logger().error(f'estop: {exc}; holding at the planned position')
-                return traj.positions[i]
             self.get_logger().error(f'estop: {exc}; holding at the last measured position')
             return np.nan_to_num(self.joints.latest())
 
