@@ -10,5 +10,6 @@
     device: openvr
     replay_file: ''
     loop: false
+    replay_start_delay: 1.0   # replay: s after teleop subscribed before it starts
     rate: 90.0
     frame_id: vive_standing

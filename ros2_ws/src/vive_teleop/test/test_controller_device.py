@@ -32,6 +32,11 @@ def test_replay_round_trip_and_timing(tmp_path):
     now[0] += 5.0
     assert device.finished
     np.testing.assert_allclose(device.read().pose[:3, 3], samples[-1].pose[:3, 3])
+    device.restart()  # what `vive` does once teleop has subscribed
+    assert not device.finished
+    np.testing.assert_allclose(device.read().pose[:3, 3], samples[0].pose[:3, 3])
+    now[0] += 0.25
+    np.testing.assert_allclose(device.read().pose[:3, 3], samples[2].pose[:3, 3])
 
 
 def test_malformed_replay_files_are_clear_errors(tmp_path):

@@ -74,6 +74,11 @@ class ReplayDevice:
                                 any(x.keyframe_button for x in since),
                                 any(x.episode_button for x in since))
 
+    def restart(self) -> None:
+        """Start the replay again from its first sample, now."""
+        self._start = self._clock()
+        self._last_index = -1
+
     def pulse(self, seconds: float) -> None:
         """Record the pulse (a replay has no actuator)."""
         self.pulses.append(seconds)

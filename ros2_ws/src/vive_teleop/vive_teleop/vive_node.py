@@ -47,10 +47,35 @@ class ViveNode(Node):
         self.joy_pub = self.create_publisher(
             Joy, '/vive/controller/joy', QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(JoyFeedbackArray, '/vive/haptic', self._on_haptic, qos)
+        # A replay's early button presses (start the episode at 0.5 s) were lost when teleop
+        # had not matched this publisher yet: discovery is not symmetric, so the replay starts
+        # `replay_start_delay` s after teleop's subscriptions appear here, holding its first
+        # sample until then.
+        self.replay_delay = p('replay_start_delay', 1.0, 'replay: s to wait after teleop '
+                              'subscribed before the replay starts')
+        self._replay_matched: float | None = None
+        self._replay_started = device != 'replay'
         self.create_timer(1.0 / rate, self._tick)
         self.get_logger().info(f'vive: {device} device at {rate:g} Hz')
 
+    def _waiting_for_teleop(self) -> bool:
+        if self._replay_started:
+            return False
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if self._replay_matched is None:
+            if self.joy_pub.get_subscription_count() and self.pose_pub.get_subscription_count():
+                self._replay_matched = now
+            return True
+        if now - self._replay_matched < self.replay_delay:
+            return True
+        self.device.restart()
+        self._replay_started = True
+        self.get_logger().info('replay started (teleop subscribed)')
+        return False
+
     def _tick(self) -> None:
+        if self._waiting_for_teleop():
+            self.device.restart()  # hold the first sample
         s = self.device.read()
         stamp = self.get_clock().now().to_msg()
         pose = PoseStamped()
