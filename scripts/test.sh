@@ -18,8 +18,8 @@ results=$(cd ros2_ws && colcon --log-base log test-result --verbose) || status=1
 echo "$results"
 # A package whose tests silently ran as zero (e.g. unittest instead of pytest) must fail too.
 case "$results" in *"Summary: 0 tests"*) echo "== colcon test ran no tests"; status=1 ;; esac
-# System tests start several node processes on 2 cores; a timing-sensitive one that fails is
-# run again (up to 2 more times) and reported as rerun: a real failure still fails.
-python -m pytest -q -rR -p no:cacheprovider --reruns 2 --reruns-delay 2 tests "$@" || status=1
+# System tests: real node processes over DDS. No reruns: a test that needs a quiet machine is a
+# broken test (each waits for conditions with deadlines sized for a loaded 2-core machine).
+python -m pytest -q -p no:cacheprovider tests "$@" || status=1
 if [ "$status" -ne 0 ]; then echo "== SOME TESTS FAILED"; fi
 exit "$status"

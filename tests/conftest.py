@@ -62,25 +62,3 @@ def probe():
     executor.shutdown()
     node.destroy_node()
     rclpy.shutdown(context=context)
-
-
-_CONFIG = None  # the session's pytest config (its terminal reporter prints rerun reasons)
-
-
-def pytest_runtest_logreport(report) -> None:
-    """Say why a test is rerun: pytest-rerunfailures names it only, so a flaky system test's
-    first failure (its last lines) goes to the terminal, where CI output keeps it."""
-    if getattr(report, 'outcome', '') != 'rerun' or report.longrepr is None:
-        return
-    lines = str(report.longrepr).splitlines()
-    reporter = _CONFIG.pluginmanager.get_plugin('terminalreporter') if _CONFIG else None
-    text = f'RERUN {report.nodeid} ({report.when}), first failure:\n' + '\n'.join(
-        '    ' + line for line in lines[-12:])
-    if reporter is not None:
-        reporter.write_line('')
-        reporter.write_line(text)
-
-
-def pytest_configure(config) -> None:
-    global _CONFIG
-    _CONFIG = config
