@@ -23,7 +23,7 @@ if [[ ":${AMENT_PREFIX_PATH:-}:" != *:/opt/ros/* ]]; then
   ifstamp=interfaces_pip/install/.sources.sha256
   ifpkgs=$(find interfaces_pip -mindepth 2 -maxdepth 2 -name package.xml -printf '%h\n')
   # shellcheck disable=SC2086
-  ifwant=$( { find $ifpkgs -type f | LC_ALL=C sort | xargs sha256sum
+  ifwant=$( { find $ifpkgs interfaces_pip/cmake -type f | LC_ALL=C sort | xargs sha256sum
               sha256sum requirements.txt; python -VV; echo "$VIRTUAL_ENV"; } \
             | sha256sum | cut -d' ' -f1)
   if [ "$(cat "$ifstamp" 2>/dev/null)" != "$ifwant" ]; then

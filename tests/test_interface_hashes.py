@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import os
-import threading
 import time
 from pathlib import Path
 
@@ -378,18 +376,12 @@ def test_cdr_from_rclpy_reads_back_with_the_upstream_definitions(store):
     assert back.goal_time_tolerance.sec == 2
 
 
-def test_gripper_action_round_trip():
-    """An rclpy GripperCommand server and client (the xArm driver's gripper action) in one
-    process: goal, feedback and result all arrive."""
-    import rclpy
+def test_gripper_action_round_trip(probe):
+    """An rclpy GripperCommand server and client (the xArm driver's gripper action) on the
+    test's probe node: goal, feedback and result all arrive."""
     from control_msgs.action import GripperCommand
     from control_msgs.msg import GripperCommand as Command
     from rclpy.action import ActionClient, ActionServer
-    from rclpy.executors import MultiThreadedExecutor
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node(f'gripper_action_probe_{os.getpid()}', context=context)
 
     def execute(handle):
         cmd = handle.request.command
@@ -399,17 +391,8 @@ def test_gripper_action_round_trip():
         return GripperCommand.Result(position=cmd.position, effort=cmd.max_effort,
                                      stalled=False, reached_goal=True)
 
-    server = ActionServer(node, GripperCommand, 'xarm_gripper/gripper_action', execute)
-    client = ActionClient(node, GripperCommand, 'xarm_gripper/gripper_action')
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.05)
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
+    server = ActionServer(probe, GripperCommand, 'test_gripper/gripper_action', execute)
+    client = ActionClient(probe, GripperCommand, 'test_gripper/gripper_action')
     try:
         assert client.wait_for_server(timeout_sec=10.0), 'action server not discovered'
         feedback = []
@@ -429,10 +412,5 @@ def test_gripper_action_round_trip():
         assert (result.position, result.effort, result.reached_goal) == (0.85, 10.0, True)
         assert [f.position for f in feedback] == [0.425]
     finally:
-        stop.set()
-        thread.join(timeout=5.0)
-        executor.shutdown()
         server.destroy()
         client.destroy()
-        node.destroy_node()
-        rclpy.shutdown(context=context)

@@ -13,35 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES builtin_interfaces geometry_msgs
 )
 
-# The message wheels export their <pkg>__rosidl_generator_py targets with the Python and NumPy
-# include folders of the machine that built the wheels; CMake refuses a target that includes a
-# non-existent path. Point such targets at this machine's folders. Where every path exists
-# (apt ROS, or wheels built here) nothing is changed.
-get_directory_property(_imported IMPORTED_TARGETS)
-foreach(_target IN LISTS _imported)
-  if(NOT _target MATCHES "__rosidl_generator_py$")
-    continue()
-  endif()
-  get_target_property(_dirs ${_target} INTERFACE_INCLUDE_DIRECTORIES)
-  if(NOT _dirs)
-    continue()
-  endif()
-  set(_kept)
-  set(_missing FALSE)
-  foreach(_dir IN LISTS _dirs)
-    if(EXISTS "${_dir}")
-      list(APPEND _kept "${_dir}")
-    else()
-      set(_missing TRUE)
-    endif()
-  endforeach()
-  if(_missing)
-    find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
-    list(APPEND _kept ${Python3_INCLUDE_DIRS} ${Python3_NumPy_INCLUDE_DIRS})
-    list(REMOVE_DUPLICATES _kept)
-    set_target_properties(${_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_kept}")
-  endif()
-endforeach()
+# The wheels' include-path fix-up, shared by both packages (see that file).
+include(${CMAKE_CURRENT_SOURCE_DIR}/../cmake/fix_wheel_include_dirs.cmake)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()
