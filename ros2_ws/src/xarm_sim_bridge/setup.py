@@ -1,8 +1,20 @@
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = 'xarm_sim_bridge'
+
+
+def tree(source: str, target: str) -> list:
+    """data_files entries installing every file under `source` at the same place under `target`."""
+    entries = []
+    for folder, _, files in sorted(os.walk(source)):
+        if files:
+            entries.append((os.path.join(target, os.path.relpath(folder, source)),
+                            sorted(os.path.join(folder, f) for f in files)))
+    return entries
+
 
 setup(
     name=package_name,
@@ -14,6 +26,10 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # The ROS URDF (package:// mesh URIs, link_tcp) and the meshes it names, for RViz and
+        # state_publisher: share/xarm_sim_bridge/urdf, share/xarm_sim_bridge/meshes/...
+        ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
+        *tree(package_name + '/robot/meshes', 'share/' + package_name + '/meshes'),
     ],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
