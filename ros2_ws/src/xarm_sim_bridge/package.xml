@@ -15,6 +15,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>control_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>
   <!-- xarm_motion: the in-process expert evaluator (xarm_sim_bridge.expert) plans with it -->
   <exec_depend>xarm_motion</exec_depend>

@@ -41,6 +41,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim = xarm_sim_bridge.sim_node:main',
+            'state_publisher = xarm_sim_bridge.state_publisher_node:main',
         ],
     },
 )
