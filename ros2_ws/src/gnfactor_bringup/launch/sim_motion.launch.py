@@ -1,5 +1,7 @@
 """Sim + motion graph for apt-installed ROS 2 Jazzy (`ros2 launch gnfactor_bringup sim_motion.launch.py`).
 
+With state_publisher for RViz: `rviz2 -d <gnfactor_bringup share>/config/gnfactor.rviz`.
+
 Uses the same parameter files as the pip-only start-up (gnfactor_bringup.process_graph).
 Arguments: camera_profile:=640x480|128x128, realtime:=true|false.
 """
@@ -23,6 +25,9 @@ def _nodes(context):
     return [
         Node(package='xarm_sim_bridge', executable='sim', output='screen',
              parameters=[*sim_params, {'realtime': realtime}]),
+        # /tf, /tf_static (robot and camera from the sim's calibration file), /robot_description.
+        Node(package='xarm_sim_bridge', executable='state_publisher', output='screen',
+             parameters=[{'use_sim_time': not realtime}]),
         Node(package='xarm_motion', executable='trajectory', output='screen',
              parameters=[motion_cfg, {'use_sim_time': not realtime}]),
     ]

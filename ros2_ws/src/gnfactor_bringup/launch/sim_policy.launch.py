@@ -4,6 +4,7 @@
 (without checkpoint: the one gnfactor_policy ships for the task, as `demo` picks it).
 Same parameter files as `ros2 run gnfactor_bringup demo` (config/sim_policy.yaml over each
 package's defaults). Publish an instruction on /gnfactor/instruction to start an episode.
+View it with `rviz2 -d <gnfactor_bringup share>/config/gnfactor.rviz` (state_publisher feeds it).
 """
 import os
 
@@ -28,6 +29,9 @@ def _nodes(context):
     return [
         Node(package='xarm_sim_bridge', executable='sim', name='sim', output='screen',
              parameters=[_share('xarm_sim_bridge', 'config', 'sim.yaml'), graph, episode]),
+        # /tf, /tf_static (robot and camera from the sim's calibration file), /robot_description.
+        Node(package='xarm_sim_bridge', executable='state_publisher', name='state_publisher',
+             output='screen', parameters=[graph]),
         # The voxelizer reads the calibration file the sim writes at start-up: start it after.
         TimerAction(period=5.0, actions=[Node(
             package='gnfactor_perception', executable='voxelizer', name='voxelizer',
