@@ -388,3 +388,68 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
     key = robot.send((0.3, 0.1, 0.3))
     assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED, \
         read_log(tmp_path, 'trajectory')
+
+
+def _graph_with(graph, probe, tmp_path, **params) -> Probe:
+    sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
+    motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
+    graph(NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
+                      {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
+          NodeProcess('xarm_motion', 'trajectory', [motion_yaml], params))
+    robot = Probe(probe)
+    wait_for(lambda: len(robot.joints) > 10 and robot.pose_pub.get_subscription_count() > 0 and
+             robot.grip_pub.get_subscription_count() > 0, 20.0, 'sim joint states and trajectory')
+    time.sleep(0.5)
+    return robot
+
+
+def test_dry_run_plans_and_shows_but_never_moves(graph, probe, tmp_path):
+    from visualization_msgs.msg import MarkerArray
+    robot = _graph_with(graph, probe, tmp_path, dry_run=True)
+    paths: list[MarkerArray] = []
+    probe.create_subscription(MarkerArray, '/gnfactor/motion/planned_path', paths.append,
+                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    time.sleep(0.5)
+    before = robot.last_joints()
+    key = robot.send((0.35, 0.1, 0.2))
+    assert robot.final_status(key, 10.0) == GoalStatus.STATUS_ABORTED
+    wait_for(lambda: bool(paths), 5.0, 'the planned path markers')
+    line = paths[-1].markers[0]
+    end = np.array([line.points[-1].x, line.points[-1].y, line.points[-1].z])
+    assert np.linalg.norm(end - [0.35, 0.1, 0.2]) < 0.002, end
+    assert len(line.points) > 10 and line.header.frame_id == 'link_base'
+    time.sleep(0.5)
+    assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'a dry run moved the arm'
+    assert 'dry run: planned' in read_log(tmp_path, 'trajectory')
+
+
+def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
+    from std_srvs.srv import Trigger
+    robot = _graph_with(graph, probe, tmp_path, confirm=True, speed_scale=0.25,
+                        min_tcp_height=0.05)
+    confirm = probe.create_client(Trigger, '/trajectory/confirm')
+    assert confirm.wait_for_service(timeout_sec=10.0)
+    # Below the table plane anywhere along the motion: refused before anything moves.
+    low = robot.send((0.4, 0.0, 0.03))
+    assert robot.final_status(low, 10.0) == GoalStatus.STATUS_ABORTED
+    wait_for(lambda: 'below the table plane 0.050 m' in read_log(tmp_path, 'trajectory'), 5.0,
+             'the table-plane refusal')
+    before = robot.last_joints()
+    key = robot.send((0.35, 0.15, 0.25))
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 10.0,
+             'EXECUTING (planned, waiting)')
+    time.sleep(1.0)
+    assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'moved before confirmation'
+    n = len(robot.joints)
+    future = confirm.call_async(Trigger.Request())
+    wait_for(future.done, 10.0, 'the confirm service answer')
+    assert future.result().success, future.result().message
+    assert robot.final_status(key, 30.0) == GoalStatus.STATUS_SUCCEEDED, \
+        read_log(tmp_path, 'trajectory')
+    with robot.lock:
+        peak = max(float(np.max(np.abs(v))) for _, _, v in robot.joints[n:])
+    assert peak <= 0.25 * 2.14 * 1.1, f'peak joint speed {peak:.2f} rad/s with speed_scale 0.25'
+    assert peak > 0.2, 'the arm did not move'
+    again = confirm.call_async(Trigger.Request())
+    wait_for(again.done, 10.0, 'the second confirm answer')
+    assert not again.result().success  # nothing waits now

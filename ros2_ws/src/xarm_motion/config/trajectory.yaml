@@ -24,4 +24,9 @@
     settle_timeout: 2.0
     gripper_timeout: 15.0
     sample_period: 0.01
+    speed_scale: 1.0            # 0.25 for first runs on a real arm
+    min_tcp_height: -0.02       # table plane the TCP never crosses along a motion, m
+    dry_run: false              # plan and show every keyframe, never move
+    confirm: false              # each keyframe waits for ~/confirm or Enter
+    confirm_timeout: 120.0
     debug_planning_delay: 0.0   # TEST ONLY: leave 0

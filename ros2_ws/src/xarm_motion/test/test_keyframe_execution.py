@@ -86,3 +86,25 @@ def test_status_memory_keeps_the_latest_status_of_recent_stamps():
     memory.record((1, 0), b'a', 4)  # touched again: (2, 0) is now the oldest
     memory.record((3, 0), b'c', 2)
     assert memory.get((2, 0)) is None and memory.get((1, 0)) == (b'a', 4) and memory.get((3, 0)) == (b'c', 2)
+
+
+def test_the_tcp_path_is_checked_against_the_table_and_the_box():
+    from xarm_motion.keyframe_execution import KeyframeRejected, Workspace, check_tcp_path
+    ws = Workspace(np.array([0.0, -0.5, -0.02]), np.array([0.9, 0.5, 0.8]))
+    path = np.array([[0.3, 0.0, 0.3], [0.35, 0.0, 0.05], [0.4, 0.0, 0.2]])
+    check_tcp_path(path, ws, 0.0)
+    with pytest.raises(KeyframeRejected, match='below the table plane 0.100 m'):
+        check_tcp_path(path, ws, 0.1)
+    with pytest.raises(KeyframeRejected, match='outside the workspace'):
+        check_tcp_path(np.vstack([path, [[0.95, 0.0, 0.3]]]), ws, 0.0)
+
+
+def test_the_planned_tcp_path_follows_fk():
+    from xarm_motion.keyframe_execution import tcp_path
+    from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
+    kin = ArmKinematics()
+    q0 = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])
+    traj = JointMotionPlanner(JointLimits.uniform(6)).plan([q0, q0 + 0.2])
+    path = tcp_path(kin, traj, stride=5)
+    np.testing.assert_allclose(path[0], kin.fk(q0)[:3, 3])
+    np.testing.assert_allclose(path[-1], kin.fk(q0 + 0.2)[:3, 3])

@@ -153,6 +153,31 @@ class KeyframePlanner:
         return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
 
 
+def tcp_path(kinematics: ArmKinematics, trajectory: SampledTrajectory,
+             stride: int = 1) -> np.ndarray:
+    """link_tcp positions (m, link_base) along a planned joint trajectory, [N, 3]."""
+    return np.array([kinematics.fk(q)[:3, 3] for q in trajectory.positions[::max(1, stride)]]
+                    + [kinematics.fk(trajectory.positions[-1])[:3, 3]])
+
+
+def check_tcp_path(path: np.ndarray, workspace: Workspace, min_height: float) -> None:
+    """Raise KeyframeRejected if the TCP would leave the workspace box or go below the table
+    plane z = `min_height` (m, link_base) anywhere along `path` ([N, 3] m), not only at the
+    target: a joint-space motion between two good poses can sweep through the table."""
+    low = np.flatnonzero(path[:, 2] < min_height)
+    if low.size:
+        z = float(path[low[0], 2])
+        raise KeyframeRejected(f'the motion takes the TCP to z = {z:.3f} m, below the table '
+                               f'plane {min_height:.3f} m ({100 * low[0] / len(path):.0f} % of '
+                               'the way)')
+    outside = np.flatnonzero(np.any(path < workspace.minimum - 1e-9, axis=1) |
+                             np.any(path > workspace.maximum + 1e-9, axis=1))
+    if outside.size:
+        where = np.round(path[outside[0]], 3).tolist()
+        raise KeyframeRejected(f'the motion takes the TCP to {where} m, outside the workspace '
+                               f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}')
+
+
 # How far (rad) a gripper result may end from its target and count as reached: xarm_api's own
 # "reached" window, 15 pulses (xarm_driver.cpp).
 GRIPPER_REACHED_TOLERANCE = 0.015

@@ -12,7 +12,9 @@ from rclpy.node import Node
 from action_msgs.msg import GoalStatus
 from control_msgs.action import GripperCommand
 from rclpy.action import ActionClient
+from geometry_msgs.msg import Point
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from .keyframe_execution import GRIPPER_CLOSED_POSITION, Workspace
 from .kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
@@ -66,8 +68,14 @@ def declare_robot(node: Node) -> RobotSetup:
     gripper_timeout = declare(node, 'gripper_timeout', 15.0,
                               'a gripper goal without a result this long aborts, s (xarm_api '
                               'answers within ~1 s of the gripper stopping, at most ~10 s)')
+    scale = declare(node, 'speed_scale', 1.0,
+                    'fraction (0..1] of max_velocity, max_acceleration and max_jerk used; 0.25 '
+                    'for first runs on a real arm')
+    if not 0.0 < scale <= 1.0:
+        raise ValueError(f'speed_scale must be in (0, 1], got {scale}')
     kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
-    return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel, acc, jerk),
+    return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel * scale, acc * scale,
+                                                      jerk * scale),
                       Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float)),
                       f'/{controller}/joint_trajectory', gripper_action, gripper_timeout,
                       plausible)
@@ -163,6 +171,24 @@ class GripperActionClient:
         """Ask to cancel the running goal (xarm_api accepts and ignores it: the move goes on)."""
         if self._goal_handle is not None and self._outcome is None:
             self._goal_handle.cancel_goal_async()
+
+
+def planned_path_markers(path: np.ndarray, stamp) -> MarkerArray:
+    """RViz markers of a planned motion (no moveit_msgs): ns `planned_path` id 0, a LINE_STRIP
+    of the TCP positions `path` ([N, 3] m, link_base), and id 1, a SPHERE at its end."""
+    line = Marker(ns='planned_path', id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
+    line.header.frame_id, line.header.stamp = 'link_base', stamp
+    line.scale.x = 0.005
+    line.color.r, line.color.g, line.color.b, line.color.a = 0.1, 0.8, 1.0, 1.0
+    line.pose.orientation.w = 1.0
+    line.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in path]
+    end = Marker(ns='planned_path', id=1, type=Marker.SPHERE, action=Marker.ADD)
+    end.header = line.header
+    end.scale.x = end.scale.y = end.scale.z = 0.02
+    end.color.r, end.color.g, end.color.b, end.color.a = 1.0, 0.5, 0.0, 1.0
+    end.pose.orientation.w = 1.0
+    end.pose.position.x, end.pose.position.y, end.pose.position.z = map(float, path[-1])
+    return MarkerArray(markers=[line, end])
 
 
 def spin_node(node_class, args=None, threads: int = 1) -> None:

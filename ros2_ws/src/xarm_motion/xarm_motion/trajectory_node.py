@@ -5,6 +5,7 @@ Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interf
 from __future__ import annotations
 
 import functools
+import sys
 import threading
 import time
 import traceback
@@ -20,13 +21,17 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
-                                 StampPairer, StatusMemory, gripper_outcome, make_keyframe)
+                                 StampPairer, StatusMemory, check_tcp_path, gripper_outcome,
+                                 make_keyframe, tcp_path)
 from .ros_common import (GripperActionClient, declare, declare_robot, hold_message,
-                         joint_trajectory_message, spin_node, stamp_seconds)
+                         joint_trajectory_message, planned_path_markers, spin_node,
+                         stamp_seconds)
 from .trajectory_planning import JointMotionPlanner
 
 
@@ -35,7 +40,7 @@ class _Execution:
     stamp: Time
     goal_id: bytes
     plan: ArmPlan
-    phase: str           # 'arm' -> 'settle' -> 'gripper'
+    phase: str           # ('confirm' ->) 'arm' -> 'settle' -> 'gripper'
     phase_end: float     # node-clock seconds when the phase's motion time is over
     settle_deadline: float = 0.0  # arrival, then a gripper result, is due by then (s)
     gripper_sent: bool = False  # False: the gripper is at the target already
@@ -61,6 +66,14 @@ class TrajectoryNode(Node):
         dt = p('sample_period', 0.01, 'trajectory point spacing, s')
         self.debug_planning_delay = p('debug_planning_delay', 0.0,
                                       'TEST ONLY: s added to every plan, to estop during one')
+        self.min_tcp_height = p('min_tcp_height', -0.02, 'table plane: the TCP never goes below '
+                                'this z anywhere along a motion, m, link_base')
+        self.dry_run = p('dry_run', False, 'plan every keyframe and publish its path on '
+                         '/gnfactor/motion/planned_path, but never move (status ABORTED "dry run")')
+        self.confirm = p('confirm', False, 'each keyframe waits, planned and shown, for ~/confirm '
+                         '(std_srvs/Trigger) or Enter in the terminal before it moves')
+        self.confirm_timeout = p('confirm_timeout', 120.0, 'a keyframe not confirmed this long '
+                                 'is ABORTED, s')
 
         self.planner = KeyframePlanner(robot.kinematics, JointMotionPlanner(robot.limits),
                                        approach_distance=approach, approach_steps=approach_steps,
@@ -87,6 +100,15 @@ class TrajectoryNode(Node):
         self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
         self.gripper = GripperActionClient(self, robot.gripper_action)
         self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
+        self.path_pub = self.create_publisher(MarkerArray, '/gnfactor/motion/planned_path',
+                                              reliable)
+        self.kinematics = robot.kinematics
+        self._confirmed = threading.Event()
+        if self.confirm:
+            self.create_service(Trigger, '~/confirm', self._on_confirm,
+                                callback_group=MutuallyExclusiveCallbackGroup())
+            if sys.stdin is not None and sys.stdin.isatty():
+                threading.Thread(target=self._read_terminal, daemon=True).start()
         # The state is read by the estop thread too: same group as the estop would serialise
         # them, so the monitor's own updates are guarded by the lock instead.
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
@@ -195,6 +217,8 @@ class TrajectoryNode(Node):
                 pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
                 gripper.name, gripper.position, self.workspace)
             plan = self.planner.plan(keyframe, start_joints)
+            path = tcp_path(self.kinematics, plan.trajectory, stride=5)
+            check_tcp_path(path, self.workspace, self.min_tcp_height)
             if self.debug_planning_delay:
                 time.sleep(self.debug_planning_delay)
         except (KeyframeRejected, JointStateUnavailable, ValueError) as exc:
@@ -206,24 +230,80 @@ class TrajectoryNode(Node):
             self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
                                     f'planning failed: {exc!r}\n{traceback.format_exc()}')
             return
+        self.path_pub.publish(planned_path_markers(path, stamp))
         with self.lock:  # an estop handled during the planning wins: nothing is sent
             if self.estop:
                 self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
                 self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
                                         'estop pressed while it was being planned')
                 return
+            if self.dry_run:
+                self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
+                self.get_logger().info(
+                    f'keyframe {stamp.sec}.{stamp.nanosec:09d}: dry run: planned '
+                    f'{plan.trajectory.duration:.2f} s (path on /gnfactor/motion/planned_path), '
+                    'not sent')
+                return
             self._start(stamp, goal_id, plan)
 
     def _start(self, stamp: Time, goal_id: bytes, plan: ArmPlan) -> None:
         if self.execution:
             self._finish(GoalStatus.STATUS_ABORTED, 'replaced by a newer keyframe')
-        self.execution = _Execution(stamp, goal_id, plan, 'arm',
-                                    self._now() + plan.trajectory.duration)
+        now = self._now()
         self._publish_status(stamp, goal_id, GoalStatus.STATUS_EXECUTING)
+        self.execution = _Execution(stamp, goal_id, plan, 'confirm', now,
+                                    settle_deadline=now + self.confirm_timeout)
+        if not self.confirm:
+            self._send(self.execution, now)
+            return
+        self._confirmed.clear()
+        self.get_logger().warn(
+            f'keyframe {stamp.sec}.{stamp.nanosec:09d} planned ({plan.trajectory.duration:.2f} s, '
+            f'gripper -> {plan.gripper_position:.2f}): waiting for confirmation: Enter here or '
+            f'`ros2 service call {self.get_fully_qualified_name()}/confirm std_srvs/srv/Trigger`')
+
+    def _send(self, ex: _Execution, now: float) -> None:
+        """Send the keyframe's arm trajectory: its 'arm' phase starts."""
+        plan = ex.plan
+        ex.phase, ex.phase_end = 'arm', now + plan.trajectory.duration
         self.arm_pub.publish(joint_trajectory_message(self.arm_joints, plan.trajectory))
         self.get_logger().info(
-            f'keyframe {stamp.sec}.{stamp.nanosec:09d}: {len(plan.waypoints) - 1} segment(s), '
-            f'{plan.trajectory.duration:.2f} s, gripper -> {plan.gripper_position:.2f}')
+            f'keyframe {ex.stamp.sec}.{ex.stamp.nanosec:09d}: {len(plan.waypoints) - 1} '
+            f'segment(s), {plan.trajectory.duration:.2f} s, gripper -> '
+            f'{plan.gripper_position:.2f}')
+
+    def _on_confirm(self, request, response):
+        with self.lock:
+            waiting = self.execution is not None and self.execution.phase == 'confirm'
+        if waiting:
+            self._confirmed.set()
+        response.success = waiting
+        response.message = 'confirmed' if waiting else 'no keyframe is waiting for confirmation'
+        return response
+
+    def _read_terminal(self) -> None:
+        for _ in sys.stdin:  # each Enter confirms the keyframe waiting, if any
+            self._on_confirm(None, Trigger.Response())
+
+    def _confirm_phase(self, ex: _Execution, now: float) -> None:
+        if now > ex.settle_deadline:
+            self._finish(GoalStatus.STATUS_ABORTED, f'not confirmed within '
+                         f'{self.confirm_timeout} s')
+            return
+        if not self._confirmed.is_set():
+            return
+        # Planned before the wait: move only if the arm is still where the plan starts.
+        try:
+            q = self.joints.state(now)[0]
+        except JointStateUnavailable as exc:
+            self._finish(GoalStatus.STATUS_ABORTED, f'confirmed, but {exc}')
+            return
+        moved = float(np.max(np.abs(q - ex.plan.waypoints[0])))
+        if moved > self.arrival_tolerance:
+            self._finish(GoalStatus.STATUS_ABORTED, f'confirmed, but the arm moved {moved:.3f} '
+                         'rad since the plan; send the keyframe again')
+            return
+        self._send(ex, now)
 
     def _tick(self) -> None:
         with self.lock:  # ordered with the estop thread
@@ -233,6 +313,9 @@ class TrajectoryNode(Node):
                 self.get_logger().warn(f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
                                        f'{other} within {self.pair_timeout} s; dropped')
             ex = self.execution
+            if ex is not None and ex.phase == 'confirm':
+                self._confirm_phase(ex, now)
+                return
             if ex is None or now < ex.phase_end:
                 return
             if ex.phase == 'arm':
