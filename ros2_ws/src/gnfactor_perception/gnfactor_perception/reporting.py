@@ -13,11 +13,13 @@ class LogThrottle:
     """At most one log line per key per `period` seconds; counts what it held back.
 
     The key is (topic, problem), so a new kind of problem is always reported at once while a
-    stream of the same bad frames prints one line per period.
+    stream of the same bad frames prints one line per period. At most `max_keys` keys are
+    remembered (the oldest reported is forgotten first), so keys made from input stay bounded.
     """
 
-    def __init__(self, period: float) -> None:
+    def __init__(self, period: float, max_keys: int = 256) -> None:
         self.period = float(period)
+        self.max_keys = int(max_keys)
         self._last: dict[Hashable, float] = {}
         self._held: Counter = Counter()
 
@@ -27,7 +29,12 @@ class LogThrottle:
         if last is not None and now - last < self.period:
             self._held[key] += 1
             return None
-        self._last[key] = now
+        self._last.pop(key, None)
+        self._last[key] = now  # insertion order = report order
+        while len(self._last) > self.max_keys:
+            oldest = next(iter(self._last))
+            del self._last[oldest]
+            self._held.pop(oldest, None)
         return self._held.pop(key, 0)
 
 

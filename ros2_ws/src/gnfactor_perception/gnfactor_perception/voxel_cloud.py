@@ -110,8 +110,9 @@ def unpack_voxel_cloud(data: Any, fields: Sequence[Any], point_step: int, width:
     .offset, .datatype, .count per field, e.g. sensor_msgs/PointField).
 
     Raises ValueError when a field is missing or of another type, the data length is not
-    point_step * width * height, a cell index is outside the grid, a cell repeats, or the
-    points do not lie in their cells (the cloud was made with other bounds or grid size).
+    point_step * width * height, a cell index is outside the grid, a cell repeats, a position
+    or colour is NaN or infinite, a colour is outside [-1, 1], a count is 0, or the points do
+    not lie in their cells (the cloud was made with other bounds or grid size).
     """
     by_name = {f.name: f for f in fields}
     for expected in VOXEL_CLOUD_FIELDS:
@@ -140,12 +141,21 @@ def unpack_voxel_cloud(data: Any, fields: Sequence[Any], point_step: int, width:
         raise ValueError('voxel cloud repeats a cell')
     points = points[order]
     xyz = np.stack([points['x'], points['y'], points['z']], axis=1).astype(np.float32)
+    rgb = np.stack([points['mean_r'], points['mean_g'], points['mean_b']], axis=1).astype(np.float32)
+    bad = ~np.all(np.isfinite(xyz), axis=1)
+    if np.any(bad):
+        raise ValueError(f'voxel cloud has {int(bad.sum())} points with a NaN or infinite x, y or z')
+    bad = ~np.all(np.isfinite(rgb) & (np.abs(rgb) <= 1.0 + _CELL_TOLERANCE), axis=1)
+    if np.any(bad):
+        raise ValueError(f'voxel cloud has {int(bad.sum())} points whose mean_r, mean_g, mean_b are not '
+                         f'finite values in [-1, 1]')
+    if n and int(points['count'].min()) < 1:
+        raise ValueError('voxel cloud has a cell with count 0 (every cell averages at least one point)')
     u = (xyz.astype(np.float64) - spec.lower) / spec.resolution - ijk[order]
     if n and not np.all((u > -_CELL_TOLERANCE) & (u < 1.0 + _CELL_TOLERANCE)):
         raise ValueError('voxel cloud points do not lie in their cells: it was made with other '
                          'scene_bounds or grid_size than these')
-    rgb = np.stack([points['mean_r'], points['mean_g'], points['mean_b']], axis=1)
-    return SparseVoxels(indices, points['count'].astype(np.int64), rgb.astype(np.float32), xyz)
+    return SparseVoxels(indices, points['count'].astype(np.int64), rgb, xyz)
 
 
 def sparse_from_cloud(msg: Any, spec: VoxelGridSpec) -> SparseVoxels:

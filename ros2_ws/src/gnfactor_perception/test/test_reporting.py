@@ -36,3 +36,11 @@ def test_stats_report_levels_and_values():
     assert dict(values)['processing_ms last period mean'] == 'n/a'
     assert dict(values)['processing_ms max'] == '4.000'
     assert s.report({})[0] == OK                            # a new period, nothing bad in it
+
+
+def test_throttle_remembers_a_bounded_number_of_keys():
+    t = LogThrottle(5.0, max_keys=4)
+    for i in range(1000):
+        assert t.check(('/a', f'problem {i}'), 0.0) == 0
+    assert len(t._last) == 4 and len(t._held) <= 4
+    assert t.check(('/a', 'problem 999'), 1.0) is None  # the newest keys are still throttled
