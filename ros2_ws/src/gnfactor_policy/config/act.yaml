@@ -17,6 +17,8 @@
     status_timeout: 60.0
     resend_period: 1.0     # no status at all for a keyframe after this: publish it again (same stamp)
     wait_warning: 2.0
+    instruction_cache_size: 64   # encoded instructions kept, least recently used dropped (118 KB each with MiniLM: 7.6 MB)
+    max_instruction_length: 512  # characters; a longer /gnfactor/instruction is refused (the tokenizer keeps 77 tokens)
     voxel_topic: /gnfactor/voxels
     warmup: true
     diagnostics_period: 1.0

@@ -7,6 +7,7 @@ work is `policy_runner.PolicyRunner`, the keyframe loop `policy_runner.EpisodeLo
 from __future__ import annotations
 
 import json
+import re
 import sys
 import threading
 import time
@@ -25,10 +26,11 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from gnfactor_perception.callback_guard import CallbackGuard
 from gnfactor_perception.reporting import ERROR, OK, WARN, LogThrottle
 
 from .policy_runner import (EpisodeEvent, EpisodeLoop, Job, Phase, PolicyRunner, Prediction, axes_segments,
-                            in_scene, probability_colours, voxelizer_mismatch)
+                            drive_joint_from_joint_state, in_scene, probability_colours, voxelizer_mismatch)
 
 FRAME_ID = 'link_base'
 GRIPPER_JOINT = 'drive_joint'
@@ -51,6 +53,10 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'resend_period': (1.0, 'a keyframe that got no status at all within this is published again, same '
                            'stamp (s; 0 = never)'),
     'wait_warning': (2.0, 'log that the node is waiting for input after this long (s)'),
+    'instruction_cache_size': (64, 'encoded instructions kept (least recently used dropped first; '
+                               '118 KB each with MiniLM)'),
+    'max_instruction_length': (512, 'longest /gnfactor/instruction accepted, characters (a longer one is '
+                               'refused; the tokenizer keeps the first language.tokens (77) tokens)'),
     'voxel_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
@@ -62,6 +68,11 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 
 class StartupError(Exception):
     """A parameter or checkpoint that makes the node unable to run."""
+
+
+def _problem_key(text: str) -> str:
+    """A log-throttle key for a refusal text: the text without its numbers, quotes and lists."""
+    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", "#", text)[:60]
 
 
 def _stamp_ns(stamp) -> int:
@@ -91,6 +102,8 @@ class ActNode(Node):
                          ('max_joint_state_age', p['max_joint_state_age'] > 0),
                          ('status_timeout', p['status_timeout'] > 0),
                          ('resend_period', p['resend_period'] >= 0),
+                         ('instruction_cache_size', p['instruction_cache_size'] >= 1),
+                         ('max_instruction_length', p['max_instruction_length'] >= 1),
                          ('diagnostics_period', p['diagnostics_period'] > 0),
                          ('num_threads', p['num_threads'] >= 0),
                          ('debug_inference_delay', p['debug_inference_delay'] >= 0)):
@@ -102,18 +115,25 @@ class ActNode(Node):
         try:
             self.runner = PolicyRunner.from_checkpoint(
                 p['checkpoint'], list(p['scene_bounds']), int(p['grid_size']), p['device'], p['precision'],
-                int(p['top_k']), refine_radius=int(p['translation_refinement']))
+                int(p['top_k']), refine_radius=int(p['translation_refinement']),
+                instruction_cache_size=int(p['instruction_cache_size']))
         except (FileNotFoundError, ValueError, ImportError) as exc:
             raise StartupError(str(exc)) from None
         self.params = p
         self.loop = EpisodeLoop(int(p['keyframe_budget']), int(p['max_joint_state_age'] * 1e9),
-                                int(p['status_timeout'] * 1e9), int(p['resend_period'] * 1e9))
+                                int(p['status_timeout'] * 1e9), int(p['resend_period'] * 1e9),
+                                max_instruction_length=int(p['max_instruction_length']))
         self.sent_keyframe: tuple[JointState, PoseStamped] | None = None
         self.lock = threading.Condition()
         self.throttle = LogThrottle(p['log_throttle'])
         self.voxelizer_error: str | None = None
         self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'resends': 0, 'inference_ms': [],
-                      'latency_ms': [], 'observation_age_ms': None, 'last_error': ''}
+                      'latency_ms': [], 'observation_age_ms': None, 'last_error': '', 'joint_states_refused': 0,
+                      'instructions_refused': 0}
+        # Last line of defence behind the checks in each callback: an unforeseen exception is logged
+        # with the topic and the node keeps running.
+        self.guard = CallbackGuard(self.get_logger().error, p['log_throttle'])
+        g = self.guard.wrap
         self.wait_since: float | None = None
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -124,15 +144,17 @@ class ActNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, '/gnfactor/policy/markers', reliable)
         self.episode_pub = self.create_publisher(String, '/gnfactor/policy/episode', reliable)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(String, '/gnfactor/instruction', self._on_instruction, latched)
-        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
-        self.create_subscription(PointCloud2, p['voxel_topic'], self._on_cloud,
+        self.create_subscription(String, '/gnfactor/instruction', g('/gnfactor/instruction', self._on_instruction),
+                                 latched)
+        self.create_subscription(Bool, '/gnfactor/estop', g('/gnfactor/estop', self._on_estop), latched)
+        self.create_subscription(PointCloud2, p['voxel_topic'], g(p['voxel_topic'], self._on_cloud),
                                  QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
-        self.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status, reliable)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
-        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
-        self.create_timer(0.1, self._tick)
+        self.create_subscription(JointState, '/joint_states', g('/joint_states', self._on_joints), reliable)
+        self.create_subscription(GoalStatus, '/gnfactor/keyframe/status', g('/gnfactor/keyframe/status',
+                                                                            self._on_status), reliable)
+        self.create_subscription(DiagnosticArray, '/diagnostics', g('/diagnostics', self._on_diagnostics), 10)
+        self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
+        self.create_timer(0.1, g('loop timer', self._tick))
 
         if p['warmup']:
             self.get_logger().info(f'warm-up forward took {self.runner.warm_up():.2f} s')
@@ -171,6 +193,10 @@ class ActNode(Node):
             events = self.loop.start(msg.data.strip(), self._now_ns())
             self.wait_since = time.monotonic()
             self.lock.notify_all()
+        for ev in events:
+            if ev.data.get('event') == 'refused':
+                self.stats['instructions_refused'] += 1
+                self.get_logger().warn(f'/gnfactor/instruction refused: {ev.data["reason"]}')
         self._emit(events)
 
     def _on_estop(self, msg: Bool) -> None:
@@ -184,15 +210,17 @@ class ActNode(Node):
         self._emit(events)
 
     def _on_joints(self, msg: JointState) -> None:
-        if GRIPPER_JOINT not in msg.name:
-            self._log_throttled('joints', f'/joint_states: no {GRIPPER_JOINT} in name {list(msg.name)}')
-            return
-        i = list(msg.name).index(GRIPPER_JOINT)
-        if i >= len(msg.position):
-            self._log_throttled('joints', f'/joint_states: position has no value for {GRIPPER_JOINT}')
+        try:
+            drive_joint = drive_joint_from_joint_state(msg.name, msg.position, self.runner.cfg, GRIPPER_JOINT)
+        except ValueError as exc:
+            # Refused: the last good value stays, and goes stale after max_joint_state_age.
+            self.stats['joint_states_refused'] += 1
+            self.stats['last_error'] = f'/joint_states: {exc}'
+            self._log_throttled(f'joints {getattr(exc, "kind", "")}', f'/joint_states refused: {exc}; not used as '
+                                'proprio')
             return
         with self.lock:
-            self.loop.on_joint_state(msg.position[i], self._now_ns())
+            self.loop.on_joint_state(drive_joint, self._now_ns())
             self.lock.notify_all()
 
     def _on_cloud(self, msg: PointCloud2) -> None:
@@ -206,15 +234,19 @@ class ActNode(Node):
             self.stats['clouds_refused'] += 1
             self._log_throttled('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
             return
+        stamp_ns = _stamp_ns(msg.header.stamp)
         try:
+            problem = self.loop.cloud_stamp_problem(stamp_ns, self._now_ns())
+            if problem:
+                raise ValueError(problem)
             sparse = self.runner.decode_cloud(msg)
         except ValueError as exc:
             self.stats['clouds_refused'] += 1
             self.stats['last_error'] = f'{topic}: {exc}'
-            self._log_throttled('cloud', f'{topic}: cloud refused: {exc}', 'error')
+            self._log_throttled(f'cloud {_problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
             return
         with self.lock:
-            self.loop.on_observation(sparse, _stamp_ns(msg.header.stamp))
+            self.loop.on_observation(sparse, stamp_ns)
             self.lock.notify_all()
 
     def _on_status(self, msg: GoalStatus) -> None:
@@ -260,17 +292,28 @@ class ActNode(Node):
 
     # -- inference worker -------------------------------------------------------------------
     def _work(self) -> None:
-        encoded = set()
+        failed = None  # (episode, instruction) whose encoding failed: not tried again
         while self._running:
             with self.lock:
                 job = self.loop.take_job(self._now_ns())
                 instruction = self.loop.instruction if self.loop.active else ''
-                if job is None and (not instruction or instruction in encoded):
+                episode = self.loop.episode
+                if job is None and (not instruction or instruction in self.runner.encoder or
+                                    failed == (episode, instruction)):
                     self.lock.wait(0.1)
                     continue
             if job is None:  # encode the new instruction before its first observation arrives
-                self.runner.instruction_features(instruction)
-                encoded.add(instruction)
+                try:
+                    self.runner.instruction_features(instruction)
+                except Exception as exc:  # noqa: BLE001 - the episode ends, the worker goes on
+                    failed = (episode, instruction)
+                    error = f'cannot encode the instruction: {exc!r}'
+                    self.get_logger().error(f'episode {episode}: {error}')
+                    with self.lock:
+                        self.stats['last_error'] = error
+                        events = self.loop.end(f'error: {error}', self._now_ns()) \
+                            if self.loop.episode == episode and self.loop.active else []
+                    self._emit(events)
                 continue
             self._infer(job)
 
@@ -380,6 +423,11 @@ class ActNode(Node):
             'device': self.params['device'], 'precision': self.params['precision'],
             'scene_bounds': str(list(self.runner.spec.bounds)), 'grid_size': str(self.runner.spec.grid_size),
             'instructions_cached': str(len(self.runner.encoder)),
+            'instruction_cache_size': str(self.runner.encoder.max_entries),
+            'instruction_cache_bytes': str(self.runner.encoder.nbytes),
+            'instructions_refused': str(s['instructions_refused']),
+            'joint_states_refused': str(s['joint_states_refused']),
+            'callback_errors': str(self.guard.total),
         })
         level, message = OK, state['state']
         if self.voxelizer_error:

@@ -16,7 +16,8 @@ import logging
 import os
 import re
 from pathlib import Path
-from typing import Dict, List, Protocol, Sequence
+from collections import OrderedDict
+from typing import Dict, List, Optional, Protocol, Sequence
 
 import torch
 
@@ -127,27 +128,55 @@ def load_minilm_encoder(tokens: int = 77, path: str = "") -> _HFTextEncoder:
 
 
 class CachedEncoder:
-    """Memoises encode() per instruction string (instructions repeat across every sample)."""
+    """Memoises encode() per instruction string (instructions repeat across every sample).
 
-    def __init__(self, inner: LanguageEncoder):
+    max_entries: None keeps every instruction (training: a fixed, small set); N >= 1 keeps the
+    N most recently used (LRU), so a node that hears arbitrary instructions stays bounded
+    (each entry is tokens x width float32: 77 x 384 x 4 B = 118 KB for MiniLM).
+    """
+
+    def __init__(self, inner: LanguageEncoder, max_entries: Optional[int] = None):
+        if max_entries is not None and int(max_entries) < 1:
+            raise ValueError(f"instruction cache size must be >= 1 (or None: unbounded), got {max_entries}")
         self.inner = inner
         self.name, self.tokens, self.width = inner.name, inner.tokens, inner.width
-        self._cache: Dict[str, torch.Tensor] = {}
+        self.max_entries = None if max_entries is None else int(max_entries)
+        self._cache: "OrderedDict[str, torch.Tensor]" = OrderedDict()
+        self._nbytes = 0  # kept up to date, so other threads read it without walking the cache
 
     def encode(self, texts: Sequence[str]) -> torch.Tensor:
-        missing: List[str] = sorted({t for t in texts if t not in self._cache})
+        found: Dict[str, torch.Tensor] = {}
+        for t in texts:
+            if t in self._cache and t not in found:
+                self._cache.move_to_end(t)
+                found[t] = self._cache[t]
+        missing: List[str] = sorted({t for t in texts if t not in found})
         if missing:
             feats = self.inner.encode(missing)
             for t, f in zip(missing, feats):
-                self._cache[t] = f
-        return torch.stack([self._cache[t] for t in texts])
+                # A copy: a row view would keep the whole batch's storage alive in the cache.
+                found[t] = self._cache[t] = f.clone()
+                self._nbytes += f.numel() * f.element_size()
+            while self.max_entries is not None and len(self._cache) > self.max_entries:
+                _, old = self._cache.popitem(last=False)
+                self._nbytes -= old.numel() * old.element_size()
+        return torch.stack([found[t] for t in texts])
+
+    def __contains__(self, text: object) -> bool:
+        return text in self._cache
 
     def __len__(self) -> int:
         return len(self._cache)
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the cached token features."""
+        return self._nbytes
 
-def build_language_encoder(cfg: LanguageConfig) -> CachedEncoder:
-    """The configured encoder, wrapped in a per-instruction cache; checks its width matches cfg."""
+
+def build_language_encoder(cfg: LanguageConfig, max_entries: Optional[int] = None) -> CachedEncoder:
+    """The configured encoder, wrapped in a per-instruction cache (LRU of `max_entries`, None =
+    unbounded); checks its width matches cfg."""
     if cfg.encoder == "clip":
         enc: LanguageEncoder = load_clip_text_encoder(cfg.path, cfg.tokens)
     elif cfg.encoder == "minilm":
@@ -159,4 +188,4 @@ def build_language_encoder(cfg: LanguageConfig) -> CachedEncoder:
     if enc.width != cfg.width:
         raise ValueError(f"language.width is {cfg.width} but the {enc.name} encoder gives {enc.width}-wide tokens")
     log.info("language encoder %s: %d x %d token features", enc.name, enc.tokens, enc.width)
-    return CachedEncoder(enc)
+    return CachedEncoder(enc, max_entries)

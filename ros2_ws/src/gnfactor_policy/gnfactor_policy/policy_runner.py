@@ -20,6 +20,7 @@ import ast
 import contextlib
 import dataclasses
 import enum
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -123,6 +124,47 @@ def proprio_from_drive_joint(drive_joint: float, keyframe_index: int, cfg: GNFac
     return proprio_vector(is_open, [drive_joint, drive_joint], keyframe_index, d.episode_length, d.finger_range)
 
 
+class InputError(ValueError):
+    """A refused input; `kind` is a short stable key (for throttling log lines per problem)."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+# How far drive_joint may lie outside data.finger_range before /joint_states is refused (rad);
+# within it the value is clipped to the range (driver noise around 0 and 0.85).
+DRIVE_JOINT_MARGIN = 0.1
+
+
+def drive_joint_from_joint_state(names: Sequence[str], positions: Sequence[float], cfg: GNFactorConfig,
+                                 joint: str = "drive_joint") -> float:
+    """The gripper's `joint` position (rad) from a /joint_states message's name and position.
+
+    Raises InputError (a ValueError) saying what is wrong: name and position of different lengths, the joint
+    missing or named twice, a NaN or infinite value, or one more than DRIVE_JOINT_MARGIN outside
+    the checkpoint's data.finger_range (0 .. 0.85: no xArm gripper reading).
+    """
+    names, n_pos = list(names), len(positions)
+    if len(names) != n_pos:
+        raise InputError("lengths", f"name has {len(names)} entries but position has {n_pos}")
+    count = names.count(joint)
+    if count == 0:
+        shown = names[:10] + (["..."] if len(names) > 10 else [])
+        raise InputError("missing", f"no {joint} in name {shown}")
+    if count > 1:
+        raise InputError("duplicate", f"{joint} is named {count} times")
+    value = float(positions[names.index(joint)])
+    if not math.isfinite(value):
+        raise InputError("nan" if math.isnan(value) else "inf", f"{joint} position is {value}")
+    lo, hi = (float(v) for v in cfg.data.finger_range)
+    if not lo - DRIVE_JOINT_MARGIN <= value <= hi + DRIVE_JOINT_MARGIN:
+        raise InputError("range", f"{joint} position {value:.4g} rad is outside [{lo - DRIVE_JOINT_MARGIN:.2f}, "
+                         f"{hi + DRIVE_JOINT_MARGIN:.2f}] (the gripper's range {lo:g} .. {hi:g} +- "
+                         f"{DRIVE_JOINT_MARGIN:g})")
+    return value
+
+
 class PolicyRunner:
     """A loaded policy on a device and precision, with a reused dense grid and cached language.
 
@@ -131,7 +173,7 @@ class PolicyRunner:
 
     def __init__(self, model: nn.Module, cfg: GNFactorConfig, device: str = "cpu", precision: str = "fp32",
                  encoder: Optional[CachedEncoder] = None, top_k: int = 20, fold_bn: bool = True,
-                 refine_radius: int = 0) -> None:
+                 refine_radius: int = 0, instruction_cache_size: Optional[int] = None) -> None:
         check_precision(device, precision)
         if top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {top_k}")
@@ -154,7 +196,9 @@ class PolicyRunner:
         m = cfg.model
         self.spec = VoxelGridSpec(tuple(m.scene_bounds), m.grid_size)
         self.grid = DenseGrid(self.spec)
-        self.encoder = encoder if encoder is not None else build_language_encoder(cfg.language)
+        # instruction_cache_size: the LRU bound of the encoded instructions (None: unbounded).
+        self.encoder = encoder if encoder is not None else build_language_encoder(cfg.language,
+                                                                                  instruction_cache_size)
         if self.encoder.width != cfg.language.width:
             raise ValueError(f"language encoder gives {self.encoder.width}-wide tokens, the checkpoint "
                              f"takes {cfg.language.width}")
@@ -163,7 +207,7 @@ class PolicyRunner:
     def from_checkpoint(cls, path: str, scene_bounds: Optional[Sequence[float]] = None,
                         grid_size: Optional[int] = None, device: str = "cpu", precision: str = "fp32",
                         top_k: int = 20, encoder: Optional[CachedEncoder] = None,
-                        refine_radius: int = 0) -> "PolicyRunner":
+                        refine_radius: int = 0, instruction_cache_size: Optional[int] = None) -> "PolicyRunner":
         """Load and validate a checkpoint directory; refuse it when bounds/grid differ from the given.
 
         Raises FileNotFoundError (no such directory) or ValueError naming the problem (corrupted
@@ -181,7 +225,8 @@ class PolicyRunner:
             except ValueError as exc:
                 raise ValueError(f"checkpoint {path}: the voxelizer's {exc} (parameters scene_bounds/"
                                  "grid_size must be the voxelizer's)") from None
-        return cls(model, cfg, device, precision, encoder, top_k, refine_radius=refine_radius)
+        return cls(model, cfg, device, precision, encoder, top_k, refine_radius=refine_radius,
+                   instruction_cache_size=instruction_cache_size)
 
     # -- inputs -----------------------------------------------------------------------------
     def decode_cloud(self, msg: Any) -> SparseVoxels:
@@ -196,6 +241,8 @@ class PolicyRunner:
         try:
             return sparse_from_cloud(msg, self.spec)
         except ValueError as exc:
+            if "lie in their cells" not in str(exc) and "outside a grid" not in str(exc):
+                raise  # a malformed cloud (NaN, layout): its own message says it all
             raise ValueError(f"{exc}; the voxelizer's scene_bounds/grid_size may differ from the "
                              f"checkpoint's {list(self.spec.bounds)} / {self.spec.grid_size}") from None
 
@@ -253,12 +300,19 @@ class PolicyRunner:
         return time.perf_counter() - t0
 
 
+# Longest voxelizer diagnostics value parsed (scene_bounds, grid_size); a longer one is refused.
+MAX_DIAGNOSTIC_VALUE = 200
+
+
 def voxelizer_mismatch(values: Mapping[str, str], spec: VoxelGridSpec) -> Optional[str]:
     """Compare the voxelizer's /diagnostics values `scene_bounds`, `grid_size` with the policy's.
 
     Returns None when they match (or are absent), else a message saying what differs.
     """
     problems = []
+    for key in ("grid_size", "scene_bounds"):
+        if key in values and len(str(values[key])) > MAX_DIAGNOSTIC_VALUE:
+            return f"voxelizer {key} is {len(str(values[key]))} characters long (at most {MAX_DIAGNOSTIC_VALUE})"
     if "grid_size" in values:
         try:
             grid = int(values["grid_size"])
@@ -269,7 +323,7 @@ def voxelizer_mismatch(values: Mapping[str, str], spec: VoxelGridSpec) -> Option
     if "scene_bounds" in values:
         try:
             bounds = [float(v) for v in ast.literal_eval(values["scene_bounds"])]
-        except (ValueError, SyntaxError, TypeError):
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
             return f"voxelizer scene_bounds {values['scene_bounds']!r} is not a list of 6 numbers"
         if len(bounds) != 6 or not np.allclose(bounds, spec.bounds, rtol=0.0, atol=1e-6):
             problems.append(f"scene_bounds {bounds} (checkpoint: {list(spec.bounds)})")
@@ -340,6 +394,8 @@ class EpisodeLoop:
     max_joint_state_age_ns: int
     status_timeout_ns: int
     resend_period_ns: int = 1_000_000_000
+    max_instruction_length: int = 512  # characters; a longer instruction is refused
+    max_cloud_future_ns: int = 1_000_000_000  # a cloud stamped later than now + this is refused
     phase: Phase = Phase.IDLE
     episode: int = 0
     generation: int = 0
@@ -362,6 +418,8 @@ class EpisodeLoop:
     def __post_init__(self) -> None:
         if self.budget < 1:
             raise ValueError(f"keyframe budget must be >= 1, got {self.budget}")
+        if self.max_instruction_length < 1:
+            raise ValueError(f"max_instruction_length must be >= 1, got {self.max_instruction_length}")
 
     @property
     def active(self) -> bool:
@@ -370,7 +428,16 @@ class EpisodeLoop:
 
     # -- inputs -----------------------------------------------------------------------------
     def start(self, instruction: str, now_ns: int) -> List[EpisodeEvent]:
-        """A new instruction: end a running episode, start one at keyframe 0 ('' only ends)."""
+        """A new instruction: end a running episode, start one at keyframe 0 ('' only ends).
+
+        An instruction over max_instruction_length characters is refused (a `refused` event
+        with the reason and the start of the text) and changes nothing: a running episode goes on.
+        """
+        if len(instruction) > self.max_instruction_length:
+            preview = instruction[:80] + "..."
+            return [EpisodeEvent({"event": "refused", "instruction": preview,
+                                  "reason": f"instruction too long: {len(instruction)} characters, at most "
+                                            f"{self.max_instruction_length} (max_instruction_length)"})]
         events = []
         if self.active:
             events += self.end("instruction cleared" if not instruction else "new instruction", now_ns)
@@ -404,6 +471,17 @@ class EpisodeLoop:
         """/gnfactor/estop: true ends the episode and refuses new ones until false."""
         self.estop = bool(active)
         return self.end("estop", now_ns) if active else []
+
+    def cloud_stamp_problem(self, stamp_ns: int, now_ns: int) -> Optional[str]:
+        """Why a cloud with this header stamp cannot be an observation (None: it can).
+
+        A stamp more than max_cloud_future_ns after the node's clock would count as "after the
+        last keyframe" for every keyframe to come: refused.
+        """
+        if stamp_ns - now_ns > self.max_cloud_future_ns:
+            return (f"header.stamp is {(stamp_ns - now_ns) * 1e-9:.3g} s after this node's clock (at most "
+                    f"{self.max_cloud_future_ns * 1e-9:g} s ahead is accepted)")
+        return None
 
     def on_observation(self, observation: Any, stamp_ns: int) -> None:
         """A decoded voxel cloud and its header stamp."""
@@ -498,5 +576,6 @@ class EpisodeLoop:
 
 
 __all__ = ["PolicyRunner", "Prediction", "EpisodeLoop", "EpisodeEvent", "Job", "Phase", "fold_batchnorm",
+           "drive_joint_from_joint_state", "DRIVE_JOINT_MARGIN", "InputError", "MAX_DIAGNOSTIC_VALUE",
            "check_precision", "in_scene", "proprio_from_drive_joint", "voxelizer_mismatch", "axes_segments",
            "probability_colours", "PRECISIONS", "STATUS_SUCCEEDED", "STATUS_ABORTED"]

@@ -27,6 +27,27 @@ def test_hash_encoder_is_deterministic_and_cached():
     assert Counting.calls == 2 and len(enc) == 2
 
 
+def test_bounded_cache_keeps_the_most_recently_used_instructions():
+    enc = CachedEncoder(HashEncoder(77, 32), max_entries=3)
+    reference = HashEncoder(77, 32)
+    for i in range(1000):
+        enc.encode([f"push button {i}"])
+        assert len(enc) <= 3
+    assert len(enc) == 3 and enc.nbytes == 3 * 77 * 32 * 4
+    assert [t in enc for t in ("push button 997", "push button 998", "push button 999")] == [True] * 3
+    enc.encode(["push button 997"])  # used again: the newest now
+    enc.encode(["open the drawer"])  # evicts the least recently used, 998
+    assert "push button 997" in enc and "push button 998" not in enc and "open the drawer" in enc
+    # A batch with more distinct texts than the bound is still answered whole and right.
+    texts = [f"t{i}" for i in range(5)] + ["t0"]
+    assert torch.equal(enc.encode(texts), reference.encode(texts)) and len(enc) == 3
+    with pytest.raises(ValueError, match="cache size must be >= 1"):
+        CachedEncoder(HashEncoder(77, 32), max_entries=0)
+    unbounded = build_language_encoder(LanguageConfig(encoder="hash", width=32))
+    unbounded.encode([f"x{i}" for i in range(100)])
+    assert len(unbounded) == 100  # training keeps every instruction
+
+
 def _tiny_clip_tokenizer(d):
     from transformers import CLIPTokenizer
 

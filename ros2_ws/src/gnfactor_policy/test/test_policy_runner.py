@@ -11,8 +11,9 @@ from gnfactor_policy.action import index_to_position, refine_position
 from gnfactor_policy.checkpoint import save_checkpoint
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.model import GNFactorModel, decode_outputs
-from gnfactor_policy.policy_runner import (STATUS_ABORTED, STATUS_SUCCEEDED, EpisodeLoop, Phase, PolicyRunner,
-                                           axes_segments, fold_batchnorm, in_scene, probability_colours,
+from gnfactor_policy.policy_runner import (STATUS_ABORTED, STATUS_SUCCEEDED, EpisodeLoop, InputError, Phase,
+                                           PolicyRunner, axes_segments, drive_joint_from_joint_state,
+                                           fold_batchnorm, in_scene, probability_colours,
                                            proprio_from_drive_joint, voxelizer_mismatch)
 
 BOUNDS = [0.2, -0.5, 0.0, 1.2, 0.5, 1.0]
@@ -289,3 +290,72 @@ def test_missing_status_and_failed_inference_end_the_episode():
     assert event.data["reason"] == "error: inference failed" and not loop.active
     with pytest.raises(ValueError, match="budget"):
         EpisodeLoop(budget=0, max_joint_state_age_ns=S, status_timeout_ns=S)
+
+
+def test_the_runners_instruction_cache_is_bounded(checkpoint):
+    runner = PolicyRunner.from_checkpoint(str(checkpoint), BOUNDS, 20, instruction_cache_size=4)
+    for i in range(50):
+        runner.instruction_features(f"push button number {i}")
+    assert len(runner.encoder) == 4 and runner.encoder.nbytes == 4 * 77 * runner.cfg.language.width * 4
+    assert "push button number 49" in runner.encoder and "push button number 45" not in runner.encoder
+
+
+def test_joint_states_that_are_no_gripper_reading_are_refused():
+    cfg = GNFactorConfig.from_yaml("tiny")
+    assert drive_joint_from_joint_state(["joint1", "drive_joint"], [0.3, 0.42], cfg) == 0.42
+    assert drive_joint_from_joint_state(["drive_joint"], [-0.05], cfg) == -0.05  # noise: clipped later
+    bad = [(["joint1", "drive_joint"], [0.1], "lengths", "name has 2 entries but position has 1"),
+           (["joint1"], [0.1], "missing", r"no drive_joint in name \['joint1'\]"),
+           (["drive_joint", "drive_joint"], [0.1, 0.2], "duplicate", "named 2 times"),
+           (["drive_joint"], [float("nan")], "nan", "drive_joint position is nan"),
+           (["drive_joint"], [float("inf")], "inf", "drive_joint position is inf"),
+           (["drive_joint"], [5.0], "range", r"position 5 rad is outside \[-0.10, 0.95\]")]
+    for names, positions, kind, reason in bad:
+        with pytest.raises(InputError, match=reason) as info:
+            drive_joint_from_joint_state(names, positions, cfg)
+        assert info.value.kind == kind
+    many = [f"j{i}" for i in range(1000)]
+    with pytest.raises(InputError, match=r"'j9', '...'\]$"):  # a long name list is cut in the message
+        drive_joint_from_joint_state(many, [0.0] * 1000, cfg)
+
+
+def test_too_long_instructions_are_refused_and_change_nothing():
+    loop = EpisodeLoop(budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S, max_instruction_length=20)
+    assert loop.start("push the red button", S)[0].data["event"] == "started"
+    events = loop.start("push " * 100, 2 * S)
+    assert [e.data["event"] for e in events] == ["refused"]
+    assert events[0].data["reason"] == "instruction too long: 500 characters, at most 20 (max_instruction_length)"
+    assert len(events[0].data["instruction"]) == 83
+    assert loop.active and loop.instruction == "push the red button" and loop.episode == 1
+    with pytest.raises(ValueError, match="max_instruction_length must be >= 1"):
+        EpisodeLoop(budget=1, max_joint_state_age_ns=S, status_timeout_ns=S, max_instruction_length=0)
+
+
+def test_clouds_stamped_in_the_future_are_no_observation():
+    loop = EpisodeLoop(budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S)
+    assert loop.cloud_stamp_problem(10 * S + S // 2, 10 * S) is None
+    assert "100 s after this node's clock" in loop.cloud_stamp_problem(110 * S, 10 * S)
+
+
+def test_clouds_with_nan_or_out_of_range_values_are_refused(checkpoint):
+    runner = PolicyRunner.from_checkpoint(str(checkpoint), BOUNDS, 20)
+    good = random_sparse(runner.spec, 50)
+    cases = [("xyz", float("nan"), "points with a NaN or infinite x, y or z"),
+             ("rgb", float("nan"), "mean_r, mean_g, mean_b are not finite values in"),
+             ("rgb", 3.0, "mean_r, mean_g, mean_b are not finite values in"),
+             ("counts", 0, "count 0")]
+    for name, value, reason in cases:
+        arrays = {"xyz": good.xyz.copy(), "rgb": good.rgb.copy(), "counts": good.counts.copy()}
+        arrays[name].flat[7] = value
+        bad = SparseVoxels(good.indices, arrays["counts"], arrays["rgb"], arrays["xyz"])
+        with pytest.raises(ValueError, match=reason):
+            runner.decode_cloud(cloud_msg(bad, runner.spec))
+
+
+def test_voxelizer_diagnostics_that_cannot_be_parsed_are_a_mismatch():
+    spec = VoxelGridSpec(tuple(BOUNDS), 100)
+    assert "characters long" in voxelizer_mismatch({"scene_bounds": "[" * 100000}, spec)
+    assert "not a list" in voxelizer_mismatch({"scene_bounds": "[" * 99 + "]" * 99}, spec)
+    assert "not a list" in voxelizer_mismatch({"scene_bounds": "{'a': 1}"}, spec)
+    assert "not an integer" in voxelizer_mismatch({"grid_size": "1e9"}, spec)
+    assert "scene_bounds [inf" in voxelizer_mismatch({"scene_bounds": "[1e999, 0, 0, 1, 1, 1]"}, spec)
