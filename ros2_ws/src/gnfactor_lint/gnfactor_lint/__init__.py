@@ -1,0 +1,1 @@
+"""Checks shared by the workspace packages' tests (no ROS)."""
