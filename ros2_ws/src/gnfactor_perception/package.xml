@@ -17,6 +17,8 @@
   <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- gnfactor_lint: test/test_package_xml.py checks that this file declares every import -->
+  <test_depend>gnfactor_lint</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -19,11 +19,16 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- rosbags (pip only: requirements.txt) writes and reads the episode bags -->
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- optional pip: openvr; only for device:=openvr (a real VIVE), pip install openvr==2.12.1401, see docs/teleop.md -->
   <exec_depend>xarm_motion</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>
   <!-- openvr (pip, optional: only for device:=openvr with SteamVR) -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- gnfactor_lint: test/test_package_xml.py checks that this file declares every import -->
+  <test_depend>gnfactor_lint</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -20,8 +20,17 @@
   <exec_depend>python3-scipy</exec_depend>
   <!-- pin (Pinocchio) and ruckig: pip (requirements.txt) or ros-jazzy-pinocchio / pip ruckig on apt installs -->
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- ros-jazzy-pinocchio (pip pin in requirements.txt) -->
+  <exec_depend>pinocchio</exec_depend>
+  <!-- pybullet_data: the default URDF of kinematics.default_urdf_path -->
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- pip: ruckig; no rosdep key with the Python module (ros-jazzy-ruckig is the C++ library): requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- gnfactor_lint: test/test_package_xml.py checks that this file declares every import -->
+  <test_depend>gnfactor_lint</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

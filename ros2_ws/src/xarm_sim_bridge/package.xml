@@ -22,10 +22,16 @@
   <exec_depend>xarm_motion</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <!-- pybullet: pip only (requirements.txt) -->
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test_robot_model checks the TF model against Pinocchio's FK -->
+  <test_depend>pinocchio</test_depend>
+  <!-- gnfactor_lint: test/test_package_xml.py checks that this file declares every import -->
+  <test_depend>gnfactor_lint</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
