@@ -70,6 +70,13 @@ DEPENDENCIES: dict[str, Key | Pip] = {
     'transformers': Key('python3-transformers-pip'),
     'tensorboardX': Key('python3-tensorboardX-pip'),
     'huggingface_hub': Key('python3-huggingface-hub-pip'),
+    # Import names that differ from their key (none imported yet; here so the message is right).
+    'cv2': Key('python3-opencv'),
+    'sklearn': Key('python3-sklearn'),
+    'skimage': Key('python3-skimage'),
+    'matplotlib': Key('python3-matplotlib'),
+    'psutil': Key('python3-psutil'),
+    'requests': Key('python3-requests'),
     # No rosdep key (ruckig: ros-jazzy-ruckig is the 0.9 C++ library, without the Python module).
     'ruckig': Pip('ruckig'),
     'safetensors': Pip('safetensors'),

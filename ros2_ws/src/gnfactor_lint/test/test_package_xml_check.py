@@ -73,6 +73,15 @@ def test_each_missing_declaration_is_named_with_file_line_and_key(tmp_path):
     ]
 
 
+def test_import_names_map_to_rosdep_keys_not_to_themselves(tmp_path):
+    package = make_package(tmp_path, '<exec_depend>cv2</exec_depend>',
+                           {'demo_pkg/a.py': 'import cv2\nimport PIL.Image\nimport pinocchio\n'})
+    needed = [p.split(' needs ')[1] for p in check_package(package)]
+    assert needed == ['<exec_depend>python3-opencv</exec_depend> in package.xml',
+                      '<exec_depend>python3-pil</exec_depend> in package.xml',
+                      '<exec_depend>pinocchio</exec_depend> in package.xml']
+
+
 def test_only_the_documented_comment_forms_count(tmp_path):
     package = make_package(tmp_path, """
   <!-- ruckig: pip only (requirements.txt) -->
