@@ -1,6 +1,7 @@
 """Log throttling and the voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
 from __future__ import annotations
 
+import re
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Hashable
@@ -36,6 +37,12 @@ class LogThrottle:
             del self._last[oldest]
             self._held.pop(oldest, None)
         return self._held.pop(key, 0)
+
+
+def problem_key(text: str) -> str:
+    """A log-throttle key for a refusal text: the text without its numbers, quoted strings and
+    bracketed lists (which carry the input's values), cut to 60 characters."""
+    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", "#", text)[:60]
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """Log throttling per (topic, problem) and the diagnostics counters."""
-from gnfactor_perception.reporting import OK, WARN, LogThrottle, VoxelizerStats
+from gnfactor_perception.reporting import OK, WARN, LogThrottle, VoxelizerStats, problem_key
 
 
 def test_throttle_per_key_counts_what_it_held_back():
@@ -44,3 +44,10 @@ def test_throttle_remembers_a_bounded_number_of_keys():
         assert t.check(('/a', f'problem {i}'), 0.0) == 0
     assert len(t._last) == 4 and len(t._held) <= 4
     assert t.check(('/a', 'problem 999'), 1.0) is None  # the newest keys are still throttled
+
+
+def test_problem_keys_leave_the_values_out():
+    assert problem_key('drive_joint position is nan') != problem_key('drive_joint position 5 rad is outside [0, 1]')
+    assert problem_key('joint2 position is 1e999') == problem_key('joint3 position is -2.5')
+    assert problem_key("frame_id 'a' is not 'b'") == problem_key("frame_id 'xyz' is not 'b'") == 'frame_id # is not #'
+    assert len(problem_key('x' * 1000)) == 60

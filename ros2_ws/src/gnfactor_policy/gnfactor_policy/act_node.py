@@ -7,7 +7,6 @@ work is `policy_runner.PolicyRunner`, the keyframe loop `policy_runner.EpisodeLo
 from __future__ import annotations
 
 import json
-import re
 import sys
 import threading
 import time
@@ -27,7 +26,7 @@ from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from gnfactor_perception.callback_guard import CallbackGuard
-from gnfactor_perception.reporting import ERROR, OK, WARN, LogThrottle
+from gnfactor_perception.reporting import ERROR, OK, WARN, LogThrottle, problem_key
 
 from .policy_runner import (EpisodeEvent, EpisodeLoop, Job, Phase, PolicyRunner, Prediction, axes_segments,
                             drive_joint_from_joint_state, in_scene, probability_colours, voxelizer_mismatch)
@@ -68,11 +67,6 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 
 class StartupError(Exception):
     """A parameter or checkpoint that makes the node unable to run."""
-
-
-def _problem_key(text: str) -> str:
-    """A log-throttle key for a refusal text: the text without its numbers, quotes and lists."""
-    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", "#", text)[:60]
 
 
 def _stamp_ns(stamp) -> int:
@@ -243,7 +237,7 @@ class ActNode(Node):
         except ValueError as exc:
             self.stats['clouds_refused'] += 1
             self.stats['last_error'] = f'{topic}: {exc}'
-            self._log_throttled(f'cloud {_problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
+            self._log_throttled(f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
             return
         with self.lock:
             self.loop.on_observation(sparse, stamp_ns)

@@ -12,4 +12,5 @@
     loop: false
     replay_start_delay: 1.0   # replay: s after teleop subscribed before it starts
     rate: 90.0
-    frame_id: vive_standing
+    frame_id: vive_standing   # vive publishes its poses in it; teleop refuses poses in any other
+    log_throttle: 1.0         # s between repeated log lines of one refused input

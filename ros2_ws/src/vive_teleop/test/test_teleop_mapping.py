@@ -134,3 +134,58 @@ def test_button_latch_keeps_presses_between_two_poses():
     assert latch.take() == [0, 1, 0, 1, 1]
     latch.add([0, 0, 0, 1, 1])
     assert latch.take() == [0, 0, 0, 1, 1]
+
+
+def test_controller_poses_are_checked():
+    from vive_teleop.teleop_mapping import controller_pose
+
+    pose = controller_pose([0.1, 1.0, 0.2], [0.0, 0.0, 0.0, 1.05])  # within 1 +- 0.1: normalised
+    np.testing.assert_allclose(pose, [[1, 0, 0, 0.1], [0, 1, 0, 1.0], [0, 0, 1, 0.2], [0, 0, 0, 1]], atol=1e-12)
+    for position, q, reason in [([np.nan, 0, 0], [0, 0, 0, 1], 'NaN or infinite'),
+                                ([0, 0, 0], [0, 0, np.inf, 1], 'NaN or infinite'),
+                                ([0, 0, 0], [0, 0, 0, 0], 'norm 0, not within 1 \\+- 0.1'),
+                                ([0, 0, 0], [0, 0, 0, 5], 'norm 5, not within')]:
+        with pytest.raises(ValueError, match=reason):
+            controller_pose(position, q)
+
+
+def test_joy_messages_are_checked():
+    from vive_teleop.teleop_mapping import check_joy
+
+    check_joy([0.3], [1, 0, 0, 1, 1])
+    for axes, buttons, reason in [([], [1, 0, 0, 1, 1], 'axes is empty'),
+                                  ([0.3], [1, 0, 0], '3 buttons, expected 5'),
+                                  ([np.nan], [1, 0, 0, 1, 1], 'NaN or infinite'),
+                                  ([1.5], [1, 0, 0, 1, 1], 'trigger axis 1.5 is outside 0..1'),
+                                  ([0.3], [1, 2, 0, 1, 1], r'buttons must be 0 or 1, got \[2\]'),
+                                  ([0.0] * 100, [0] * 5, 'more than 64')]:
+        with pytest.raises(ValueError, match=reason):
+            check_joy(axes, buttons)
+
+
+def test_only_the_arm_joints_of_a_joint_state_are_kept():
+    from vive_teleop.teleop_mapping import arm_joint_positions
+
+    arm = ['joint1', 'joint2']
+    assert arm_joint_positions(['joint1', 'x', 'joint2'], [0.1, np.nan, 0.2], arm) == {'joint1': 0.1, 'joint2': 0.2}
+    assert arm_joint_positions([f'other{i}' for i in range(1000)], [0.0] * 1000, arm) == {}
+    for names, positions, reason in [(['joint1'], [0.1, 0.2], 'name has 1 entries but position has 2'),
+                                     (['joint1', 'joint1'], [0.1, 0.2], 'joint1 is named twice'),
+                                     (['joint2'], [np.inf], 'joint2 position is inf')]:
+        with pytest.raises(ValueError, match=reason):
+            arm_joint_positions(names, positions, arm)
+
+
+def test_hold_drops_the_anchor_so_the_next_sample_re_anchors():
+    mapper = TeleopMapper(TeleopConfig())
+    tcp = np.eye(4)
+    tcp[:3, 3] = [0.4, 0.0, 0.3]
+    first = np.eye(4)
+    mapper.update(ControllerSample(0.0, first, grip=True), tcp)
+    assert mapper.engaged
+    mapper.hold()
+    assert not mapper.engaged
+    moved = np.eye(4)
+    moved[:3, 3] = [0.3, 0.0, 0.0]  # 30 cm away: no jump check against a dropped pose
+    out = mapper.update(ControllerSample(0.1, moved, grip=True), tcp)
+    np.testing.assert_allclose(out.target, tcp)  # re-anchored: the target is the TCP, nothing jumps

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections import deque
 from pathlib import Path
 from typing import Iterable, Protocol
 
@@ -47,7 +48,7 @@ class ReplayDevice:
         self._start = clock()
         self._times = np.array([s.time for s in self.samples])
         self._last_index = -1
-        self.pulses: list[float] = []  # recorded for tests and logs
+        self.pulses: deque[float] = deque(maxlen=1000)  # the latest, for tests and logs
 
     @property
     def duration(self) -> float:

@@ -85,6 +85,11 @@ class TeleopMapper:
         """True while the clutch holds an anchor."""
         return self._anchor is not None
 
+    def hold(self) -> None:
+        """Drop the anchor (a refused input): the next good sample re-anchors, nothing jumps."""
+        self._anchor = None
+        self._last_pose = None
+
     def update(self, sample: ControllerSample, robot_tcp: np.ndarray) -> TeleopOutput:
         """Process one sample; `robot_tcp` is the current link_tcp in link_base (4x4)."""
         out = TeleopOutput()
@@ -141,6 +146,83 @@ class TeleopMapper:
         clipped = np.clip(position, self.config.workspace_min, self.config.workspace_max)
         target[:3, 3] = clipped
         return target, bool(np.any(clipped != position))
+
+
+# Joy messages: at most this many buttons / axes (the controller sends 5 and 1).
+MAX_JOY_ENTRIES = 64
+# A controller quaternion whose norm is outside 1 +- this is refused (within it: normalised).
+QUATERNION_NORM_TOLERANCE = 0.1
+
+
+def controller_pose(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> np.ndarray:
+    """The 4x4 controller pose of a /vive/controller/pose message's position and orientation.
+
+    Raises ValueError saying what is wrong: a NaN or infinite value, or a quaternion whose norm
+    is not within 1 +- QUATERNION_NORM_TOLERANCE (a zero quaternion included; one within the
+    tolerance is normalised).
+    """
+    p = np.asarray(position, dtype=float)
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        raise ValueError(f'pose has a NaN or infinite value: position {p.tolist()}, orientation '
+                         f'{q.tolist()}')
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise ValueError(f'orientation quaternion has norm {norm:.3g}, not within '
+                         f'1 +- {QUATERNION_NORM_TOLERANCE:g}')
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
+    pose[:3, 3] = p
+    return pose
+
+
+def check_joy(axes: Sequence[float], buttons: Sequence[int], n_buttons: int = 5) -> None:
+    """Check a /vive/controller/joy message: axes [trigger 0..1], buttons of 0/1.
+
+    Raises ValueError saying what is wrong: no axes, fewer than `n_buttons` buttons, more than
+    MAX_JOY_ENTRIES of either, a NaN or infinite axis, a trigger outside 0..1, or a button
+    that is not 0 or 1.
+    """
+    if not len(axes):
+        raise ValueError('axes is empty (expected [trigger])')
+    if len(buttons) < n_buttons:
+        raise ValueError(f'{len(buttons)} buttons, expected {n_buttons} '
+                         f'[grip, keyframe, episode, pose_valid, connected]')
+    if len(axes) > MAX_JOY_ENTRIES or len(buttons) > MAX_JOY_ENTRIES:
+        raise ValueError(f'{len(axes)} axes and {len(buttons)} buttons: more than '
+                         f'{MAX_JOY_ENTRIES}')
+    a = np.asarray(axes, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'axes hold a NaN or infinite value: {a.tolist()[:8]}')
+    if not 0.0 <= a[0] <= 1.0:
+        raise ValueError(f'trigger axis {a[0]:.3g} is outside 0..1')
+    bad = [int(b) for b in buttons if int(b) not in (0, 1)]
+    if bad:
+        raise ValueError(f'buttons must be 0 or 1, got {bad[:8]}')
+
+
+def arm_joint_positions(names: Sequence[str], positions: Sequence[float],
+                        wanted: Sequence[str]) -> dict[str, float]:
+    """The `wanted` joints' positions (rad) of a /joint_states message (others are ignored, so
+    a flood of unknown names holds no memory).
+
+    Raises ValueError saying what is wrong: name and position of different lengths, a wanted
+    joint named twice, or a NaN or infinite position of a wanted joint.
+    """
+    if len(names) != len(positions):
+        raise ValueError(f'name has {len(names)} entries but position has {len(positions)}')
+    wanted_set = set(wanted)
+    out: dict[str, float] = {}
+    for name, value in zip(names, positions):
+        if name not in wanted_set:
+            continue
+        if name in out:
+            raise ValueError(f'{name} is named twice')
+        value = float(value)
+        if not np.isfinite(value):
+            raise ValueError(f'{name} position is {value}')
+        out[name] = value
+    return out
 
 
 class ButtonLatch:

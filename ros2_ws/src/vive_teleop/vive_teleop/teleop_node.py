@@ -20,8 +20,11 @@ from std_srvs.srv import Trigger
 from xarm_motion.kinematics import ArmKinematics
 from xarm_motion.ros_common import declare, spin_node
 
+from gnfactor_perception.callback_guard import CallbackGuard
+from gnfactor_perception.reporting import LogThrottle, problem_key
+
 from .teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
-                             load_vr_calibration)
+                             arm_joint_positions, check_joy, controller_pose, load_vr_calibration)
 
 GRIPPER_CLOSED = 0.85
 CALL_TIMEOUT = 5.0  # s before an unanswered recorder call is sent again
@@ -44,6 +47,14 @@ class TeleopNode(Node):
                    'arm joints, base outwards')
         self.control_recorder = p('control_recorder', True,
                                   'trackpad starts/stops episodes through /recorder/*')
+        self.frame_id = p('frame_id', 'vive_standing',
+                          'frame /vive/controller/pose must be in (the vive node publishes it)')
+        throttle = p('log_throttle', 1.0, 'seconds between repeated log lines of one problem')
+        self.throttle = LogThrottle(throttle)
+        # Last line of defence behind the input checks: an unforeseen exception is logged with
+        # the topic and the node keeps running.
+        self.guard = CallbackGuard(self.get_logger().error, throttle)
+        g = self.guard.wrap
         R = load_vr_calibration(calibration) if calibration else np.eye(3)
         self.mapper = TeleopMapper(TeleopConfig(R, scale, np.asarray(ws_min, float),
                                                 np.asarray(ws_max, float), jump))
@@ -64,16 +75,19 @@ class TeleopNode(Node):
         self.haptic_pub = self.create_publisher(JoyFeedbackArray, '/vive/haptic', qos)
         self.start_client = self.create_client(Trigger, '/recorder/start')
         self.stop_client = self.create_client(Trigger, '/recorder/stop')
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, qos)
+        self.create_subscription(JointState, '/joint_states', g('/joint_states', self._on_joint_state),
+                                 qos)
         # Deep enough for 1 s of 90 Hz button states: presses must not be overwritten.
-        self.create_subscription(Joy, '/vive/controller/joy', self._on_joy,
+        self.create_subscription(Joy, '/vive/controller/joy', g('/vive/controller/joy', self._on_joy),
                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(PoseStamped, '/vive/controller/pose', self._on_pose, qos)
+        self.create_subscription(PoseStamped, '/vive/controller/pose',
+                                 g('/vive/controller/pose', self._on_pose), qos)
         self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
                                'menu marks a keyframe, trackpad starts/stops an episode')
         if self.control_recorder:
-            self._recorder_timer = self.create_timer(0.5, self._check_recorder)
-            self.create_timer(0.5, self._retry_lost_call)
+            self._recorder_timer = self.create_timer(0.5, g('recorder check timer',
+                                                            self._check_recorder))
+            self.create_timer(0.5, g('recorder retry timer', self._retry_lost_call))
 
     def _check_recorder(self) -> None:
         # Say once when the recorder's services are reachable (the episode button needs them).
@@ -81,11 +95,31 @@ class TeleopNode(Node):
             self.get_logger().info('recorder services ready')
             self._recorder_timer.cancel()
 
+    def _refuse(self, topic: str, kind: str, text: str) -> None:
+        """A refused input: a warning, throttled per topic and problem."""
+        held = self.throttle.check((topic, kind), time.monotonic())
+        if held is not None:
+            more = f' ({held} more since the last report)' if held else ''
+            self.get_logger().warn(f'{topic} refused: {text}{more}')
+
     def _on_joint_state(self, msg: JointState) -> None:
-        if len(msg.name) == len(msg.position):
-            self.joint_positions.update(zip(msg.name, msg.position))
+        try:
+            values = arm_joint_positions(msg.name, msg.position, self.kinematics.joint_names)
+        except ValueError as exc:
+            # The last good positions stay; nothing of this message is used.
+            self._refuse('/joint_states', problem_key(str(exc)), f'{exc}; not used for the TCP anchor')
+            return
+        self.joint_positions.update(values)
 
     def _on_joy(self, msg: Joy) -> None:
+        try:
+            check_joy(msg.axes, msg.buttons)
+        except ValueError as exc:
+            # No valid buttons = no clutch: hold until a good message (dead-man switch).
+            self.joy = None
+            self.mapper.hold()
+            self._refuse('/vive/controller/joy', problem_key(str(exc)), f'{exc}; holding')
+            return
         self.joy = msg
         self.buttons.add(msg.buttons)
 
@@ -94,24 +128,32 @@ class TeleopNode(Node):
             q = [self.joint_positions[j] for j in self.kinematics.joint_names]
         except KeyError:
             return None
-        return self.kinematics.fk(q)
+        tcp = self.kinematics.fk(q)
+        return tcp if np.all(np.isfinite(tcp)) else None
 
     def _on_pose(self, msg: PoseStamped) -> None:
+        o, q = msg.pose.position, msg.pose.orientation
+        problem = None
+        if msg.header.frame_id != self.frame_id:
+            problem = ('frame', f'frame_id {msg.header.frame_id[:80]!r} is not {self.frame_id!r}')
+        else:
+            try:
+                pose = controller_pose([o.x, o.y, o.z], [q.x, q.y, q.z, q.w])
+            except ValueError as exc:
+                problem = (problem_key(str(exc)), str(exc))
+        if problem:
+            # Hold, and re-anchor at the next good sample: the target never jumps.
+            self.mapper.hold()
+            self._refuse('/vive/controller/pose', problem[0], f'{problem[1]}; holding')
+            return
         joy, tcp = self.joy, self._robot_tcp()
-        if joy is None or len(joy.buttons) < 5 or not joy.axes:
-            self.get_logger().warn('no controller buttons yet on /vive/controller/joy',
+        if joy is None:
+            self.get_logger().warn('no valid controller buttons on /vive/controller/joy: holding',
                                    throttle_duration_sec=2.0)
             return
         if tcp is None:
             self.get_logger().warn('no /joint_states yet: holding', throttle_duration_sec=2.0)
             return
-        o, q = msg.pose.position, msg.pose.orientation
-        pose = np.eye(4)
-        quat = np.array([q.x, q.y, q.z, q.w])
-        norm = np.linalg.norm(quat)
-        pose[:3, :3] = Rotation.from_quat(quat).as_matrix() if np.isfinite(norm) and \
-            norm > 1e-9 else np.nan
-        pose[:3, 3] = [o.x, o.y, o.z]
         b = self.buttons.take()
         sample = ControllerSample(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose,
                                   valid=bool(b[3]), connected=bool(b[4]), grip=bool(b[0]),
@@ -164,7 +206,8 @@ class TeleopNode(Node):
         self.call_in_flight = True
         future = client.call_async(Trigger.Request())
         self._pending_call = (client, future, time.monotonic())
-        future.add_done_callback(lambda f, c=client: self._on_episode_reply(c, f))
+        future.add_done_callback(self.guard.wrap(f'{client.srv_name} reply',
+                                                 lambda f, c=client: self._on_episode_reply(c, f)))
 
     def _retry_lost_call(self) -> None:
         # A request sent while discovery is still settling can be lost (DDS services): give

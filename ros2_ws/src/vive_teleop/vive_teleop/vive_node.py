@@ -8,6 +8,8 @@ frame vive_standing, y up), /vive/controller/joy (sensor_msgs/Joy: axes [trigger
 from __future__ import annotations
 
 import functools
+import math
+import time
 
 import numpy as np
 import rclpy
@@ -16,8 +18,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import Joy, JoyFeedbackArray
+from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray
 from xarm_motion.ros_common import declare
+
+from gnfactor_perception.callback_guard import CallbackGuard
+from gnfactor_perception.reporting import LogThrottle
 
 from .controller_device import OpenVRDevice, ReplayDevice
 
@@ -35,6 +40,14 @@ class ViveNode(Node):
         loop = p('loop', False, 'replay: start again at the end')
         rate = p('rate', 90.0, 'publish rate, Hz (>= 60)')
         self.frame_id = p('frame_id', 'vive_standing', 'frame of the published poses')
+        throttle = p('log_throttle', 1.0, 'seconds between repeated log lines of one problem')
+        if not 1.0 <= rate <= 1000.0:
+            raise ValueError(f'parameter rate = {rate} Hz is out of range [1, 1000]')
+        self.throttle = LogThrottle(throttle)
+        # Last line of defence behind the input checks: an unforeseen exception is logged with
+        # the topic and the node keeps running.
+        self.guard = CallbackGuard(self.get_logger().error, throttle)
+        self._pending_pulse = 0.0  # strongest haptic intensity asked for since the last tick
         if device == 'replay':
             self.device = ReplayDevice(replay_file, loop=loop)
         elif device == 'openvr':
@@ -46,7 +59,8 @@ class ViveNode(Node):
         # Deep: a button press must reach teleop even when it falls behind for a moment.
         self.joy_pub = self.create_publisher(
             Joy, '/vive/controller/joy', QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(JoyFeedbackArray, '/vive/haptic', self._on_haptic, qos)
+        self.create_subscription(JoyFeedbackArray, '/vive/haptic',
+                                 self.guard.wrap('/vive/haptic', self._on_haptic), qos)
         # A replay's early button presses (start the episode at 0.5 s) were lost when teleop
         # had not matched this publisher yet: discovery is not symmetric, so the replay starts
         # `replay_start_delay` s after teleop's subscriptions appear here, holding its first
@@ -55,7 +69,7 @@ class ViveNode(Node):
                               'subscribed before the replay starts')
         self._replay_matched: float | None = None
         self._replay_started = device != 'replay'
-        self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(1.0 / rate, self.guard.wrap('device timer', self._tick))
         self.get_logger().info(f'vive: {device} device at {rate:g} Hz')
 
     def _waiting_for_teleop(self) -> bool:
@@ -76,6 +90,10 @@ class ViveNode(Node):
     def _tick(self) -> None:
         if self._waiting_for_teleop():
             self.device.restart()  # hold the first sample
+        # At most one haptic pulse per tick, however many /vive/haptic messages came.
+        if self._pending_pulse > 0:
+            self.device.pulse(MAX_PULSE_S * self._pending_pulse)
+            self._pending_pulse = 0.0
         s = self.device.read()
         stamp = self.get_clock().now().to_msg()
         pose = PoseStamped()
@@ -94,9 +112,18 @@ class ViveNode(Node):
         self.pose_pub.publish(pose)
 
     def _on_haptic(self, msg: JoyFeedbackArray) -> None:
-        strongest = max((f.intensity for f in msg.array), default=0.0)
-        if strongest > 0:
-            self.device.pulse(MAX_PULSE_S * min(1.0, strongest))
+        rumble = [f.intensity for f in msg.array if f.type == JoyFeedback.TYPE_RUMBLE]
+        bad = [x for x in rumble if not math.isfinite(x) or not 0.0 <= x <= 1.0]
+        if bad or len(rumble) != len(msg.array):
+            kind = 'intensity' if bad else 'type'
+            text = (f'intensity {bad[0]} is not in 0..1' if bad else
+                    f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE ({JoyFeedback.TYPE_RUMBLE})')
+            held = self.throttle.check(kind, time.monotonic())
+            if held is not None:
+                more = f' ({held} more since the last report)' if held else ''
+                self.get_logger().warn(f'/vive/haptic refused: {text}; no pulse{more}')
+            return
+        self._pending_pulse = max(self._pending_pulse, max(rumble, default=0.0))
 
 
 def main(args=None) -> None:
