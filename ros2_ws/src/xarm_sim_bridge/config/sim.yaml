@@ -18,6 +18,8 @@
     camera_target: [0.45, 0.0, 0.05]
     calibration_file: /tmp/gnfactor_sim/camera_calibration.yaml
     camera_frame_id: camera_color_optical_frame
+    # Hand-eye calibration target: a ChArUco board held in the gripper (`calibrate`).
+    calibration_board: false
     # Task suite: an episode built at start-up ('' = empty table); later ones via /sim/episode.
     task: ''
     variation: 0

@@ -104,6 +104,10 @@ class SimNode(Node):
         self.nerf_cameras = ring_cameras(int(nerf_count), int(nerf_size[0]), int(nerf_size[1]),
                                          nerf_focal, nerf_centre, nerf_radius, nerf_height)
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
+        if p('calibration_board', False, 'hold a ChArUco board in the gripper (the hand-eye '
+             'calibration target, xarm_sim_bridge.calibration_board)'):
+            from .calibration_board import attach_calibration_board
+            attach_calibration_board(self.world)
         self.substeps = max(1, int(round(self.control_period / physics_dt)))
         names, q, _ = self.world.joint_state()
         # The xArm JTC's constraints (xarm_controller/config/xarm6_controllers.yaml).
