@@ -22,5 +22,6 @@
     max_rate: 0.0
     input_reliability: best_effort
     queue_depth: 5
+    max_image_pixels: 4194304   # larger colour/depth images are refused on arrival (RealSense max: 1920x1080)
     diagnostics_period: 1.0
     log_throttle: 5.0

@@ -37,6 +37,24 @@ class FrameError(ValueError):
         self.kind = kind
 
 
+# Bytes per pixel of max_pixels a message may carry at most (rgba8 and 32FC1 need 4; the rest
+# is slack for row padding): a bigger buffer is refused before it is queued.
+MAX_BYTES_PER_PIXEL = 8
+
+
+def check_image_size(height: int, width: int, data_bytes: int, max_pixels: int, source: str,
+                     encoding: str = 'image') -> None:
+    """Refuse an image too big to queue: more than `max_pixels` pixels, or a buffer larger than
+    MAX_BYTES_PER_PIXEL * max_pixels (FrameError kind 'too_large')."""
+    pixels = int(height) * int(width)
+    if pixels > max_pixels:
+        raise FrameError(source, 'too_large', f'{encoding} image is {width}x{height} = {pixels} '
+                         f'pixels, more than max_image_pixels ({max_pixels})')
+    if data_bytes > MAX_BYTES_PER_PIXEL * max_pixels:
+        raise FrameError(source, 'too_large', f'{encoding} image data has {data_bytes} bytes, more '
+                         f'than {MAX_BYTES_PER_PIXEL} * max_image_pixels ({max_pixels})')
+
+
 def image_array(data: Any, encoding: str, height: int, width: int, step: int,
                 is_bigendian: bool, dtype: Any, channels: int, source: str) -> np.ndarray:
     """A (height, width, channels) view of an image buffer after checking its layout.

@@ -47,6 +47,9 @@ DEFAULT_MAX_DEPTH = 3.0
 _PACK_BITS = 17
 _PACK_MAX_COUNT = (1 << _PACK_BITS) // 255
 _RAY_CACHE_SIZE = 8
+# Cached camera geometry is also bounded in bytes (22 B per pixel each): a stream of changing
+# intrinsics cannot hold more than this (the newest camera is always kept).
+_RAY_CACHE_BYTES = 256 << 20
 
 
 @dataclass(frozen=True)
@@ -381,10 +384,12 @@ class Voxelizer:
         key = (h, w, frame.K.tobytes(), frame.T_base_optical.tobytes())
         geometry = self._geometry.get(key)
         if geometry is None:
-            if len(self._geometry) >= _RAY_CACHE_SIZE:
+            geometry = _CameraGeometry(frame.K, frame.T_base_optical, h, w, self.spec,
+                                       self.min_depth, self.max_depth)
+            while self._geometry and (len(self._geometry) >= _RAY_CACHE_SIZE or sum(
+                    g.nbytes for g in self._geometry.values()) + geometry.nbytes > _RAY_CACHE_BYTES):
                 self._geometry.pop(next(iter(self._geometry)))
-            geometry = self._geometry[key] = _CameraGeometry(
-                frame.K, frame.T_base_optical, h, w, self.spec, self.min_depth, self.max_depth)
+            self._geometry[key] = geometry
         return geometry
 
     def _frame_points(self, frame: CameraFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -24,8 +24,9 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
+from gnfactor_perception.callback_guard import CallbackGuard
 from gnfactor_perception.image_conversion import (CameraIntrinsics, FrameError, camera_frame,
-                                                  camera_intrinsics)
+                                                  camera_intrinsics, check_image_size)
 from gnfactor_perception.reporting import LogThrottle, VoxelizerStats
 from gnfactor_perception.sync import RateLimiter, StampMatcher, stamp_ns
 from gnfactor_perception.voxel_cloud import POINT_STEP, VOXEL_CLOUD_FIELDS, pack_voxel_cloud
@@ -88,6 +89,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'input_reliability': ('best_effort', "camera subscriptions: 'best_effort' (matches both "
                           "reliable and best-effort publishers) or 'reliable'"),
     'queue_depth': (5, 'camera subscription history depth'),
+    'max_image_pixels': (4_194_304, 'larger colour or depth images are refused when they arrive '
+                         '(memory: 8 queued per stream, 22 B per pixel of cached rays)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
     'log_throttle': (5.0, 'seconds between repeated log lines of one problem on one topic'),
 }
@@ -134,6 +137,7 @@ class VoxelizerNode(Node):
         for name, ok in (('pair_tolerance', p['pair_tolerance'] >= 0),
                          ('sync_tolerance', p['sync_tolerance'] >= 0),
                          ('max_rate', p['max_rate'] >= 0), ('queue_depth', p['queue_depth'] >= 1),
+                         ('max_image_pixels', p['max_image_pixels'] >= 1),
                          ('diagnostics_period', p['diagnostics_period'] > 0),
                          ('log_throttle', p['log_throttle'] >= 0)):
             if not ok:
@@ -143,6 +147,10 @@ class VoxelizerNode(Node):
                                f"{p['input_reliability']!r}")
         self.params = p
         self.stats = VoxelizerStats()
+        # Last line of defence behind the input checks: an unforeseen exception is logged with
+        # the topic and the node keeps running.
+        self.guard = CallbackGuard(self.get_logger().error, p['log_throttle'])
+        g = self.guard.wrap
         self.throttle = LogThrottle(p['log_throttle'])
         self.limiter = RateLimiter(p['max_rate'])
         self.cameras: list[Camera] = []
@@ -167,18 +175,21 @@ class VoxelizerNode(Node):
             # an info that arrives with its frame is taken before the images that need it.
             cam.subscriptions = [
                 self.create_subscription(CameraInfo, cam.topics['camera_info'],
-                                         lambda m, c=cam: self._on_info(c, m), qos),
+                                         g(cam.topics['camera_info'],
+                                           lambda m, c=cam: self._on_info(c, m)), qos),
                 self.create_subscription(Image, cam.topics['color'],
-                                         lambda m, c=cam: self._on_image(c, COLOR, m), qos),
+                                         g(cam.topics['color'],
+                                           lambda m, c=cam: self._on_image(c, COLOR, m)), qos),
                 self.create_subscription(Image, cam.topics['depth'],
-                                         lambda m, c=cam: self._on_image(c, DEPTH, m), qos),
+                                         g(cam.topics['depth'],
+                                           lambda m, c=cam: self._on_image(c, DEPTH, m)), qos),
             ]
         out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
         self.publisher = self.create_publisher(PointCloud2, p['output_topic'], out_qos)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
         self.get_logger().info(
             f'voxelizing {", ".join(c.namespace for c in self.cameras)} into '
             f'{self.spec.grid_size}^3 '
@@ -194,7 +205,18 @@ class VoxelizerNode(Node):
             self._report(cam, exc, count=False)
 
     def _on_image(self, cam: Camera, stream: int, msg: Image) -> None:
-        self.stats.received(cam.topics['color' if stream == COLOR else 'depth'])
+        source = 'color' if stream == COLOR else 'depth'
+        self.stats.received(cam.topics[source])
+        try:
+            # Checked before the frame is queued for pairing: nothing too big is held.
+            check_image_size(msg.height, msg.width, len(msg.data), self.params['max_image_pixels'],
+                             source, msg.encoding[:32])
+            if not 0 <= msg.header.stamp.nanosec < 1_000_000_000:
+                raise FrameError(source, 'stamp', f'header.stamp.nanosec {msg.header.stamp.nanosec} '
+                                 f'is not below 1e9')
+        except FrameError as exc:
+            self._report(cam, exc)
+            return
         matched = self._push(cam.matcher, stream, stamp_ns(msg.header.stamp.sec,
                                                             msg.header.stamp.nanosec), msg,
                              ('unpaired_color', 'unpaired_depth'))
@@ -230,8 +252,13 @@ class VoxelizerNode(Node):
                 if cam.info is None:
                     raise cam.info_error or FrameError(
                         'camera_info', 'missing', 'no CameraInfo received yet')
-                frames.append(camera_frame(color, depth, cam.info, cam.T_base_optical,
-                                           cam.namespace))
+                try:
+                    frames.append(camera_frame(color, depth, cam.info, cam.T_base_optical,
+                                               cam.namespace))
+                except FrameError:
+                    raise
+                except ValueError as exc:  # CameraFrame's own checks
+                    raise FrameError('color', 'invalid', str(exc)) from None
             except FrameError as exc:
                 self._report(cam, exc)
                 return
@@ -258,7 +285,9 @@ class VoxelizerNode(Node):
                  'min_depth': str(p['min_depth']), 'max_depth': str(p['max_depth']),
                  'frame_id': FRAME_ID, 'cameras': ' '.join(c.namespace for c in self.cameras),
                  'cloud_fields': ' '.join(f.name for f in VOXEL_CLOUD_FIELDS),
-                 'memory_bytes': str(self.voxelizer.nbytes)}
+                 'memory_bytes': str(self.voxelizer.nbytes),
+                 'max_image_pixels': str(p['max_image_pixels']),
+                 'callback_errors': str(self.guard.total)}
         level, message, values = self.stats.report(extra)
         status = DiagnosticStatus(level=bytes([level]), name=f'voxelizer: {p["output_topic"]}',
                                   message=message,

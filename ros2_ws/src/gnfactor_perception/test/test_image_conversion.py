@@ -108,3 +108,14 @@ def test_camera_frame_from_messages_checks_sizes():
     assert err.value.source == 'camera_info'
     # A CameraInfo that states no size (0 x 0) is accepted.
     camera_frame(image(RGB, 'rgb8'), depth, CameraIntrinsics(K, 0, 0), np.eye(4))
+
+
+def test_images_too_big_to_queue_are_refused():
+    from gnfactor_perception.image_conversion import check_image_size
+
+    check_image_size(480, 640, 640 * 480 * 3, 640 * 480, 'color', 'rgb8')
+    with pytest.raises(FrameError, match='rgb8 image is 641x480 = 307680 pixels, more than max_image_pixels') as info:
+        check_image_size(480, 641, 0, 640 * 480, 'color', 'rgb8')
+    assert (info.value.source, info.value.kind) == ('color', 'too_large')
+    with pytest.raises(FrameError, match='data has 2457601 bytes, more than 8 \\* max_image_pixels'):
+        check_image_size(1, 1, 8 * 640 * 480 + 1, 640 * 480, 'depth', '16UC1')

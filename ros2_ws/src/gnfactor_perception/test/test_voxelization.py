@@ -397,3 +397,20 @@ def test_voxelize_is_safe_from_several_threads():
     for r in results:
         np.testing.assert_array_equal(r.indices, expected.indices)
         np.testing.assert_array_equal(r.xyz, expected.xyz)
+
+
+def test_cached_camera_rays_stay_bounded_under_changing_intrinsics(monkeypatch):
+    import gnfactor_perception.voxelization as vz
+
+    frame = cube_views(32)[0]
+    per_camera = vz._CameraGeometry(frame.K, frame.T_base_optical, 32, 32, UNIT, 0.1, 3.0).nbytes
+    monkeypatch.setattr(vz, '_RAY_CACHE_BYTES', 3 * per_camera)   # room for three cameras
+    vox = Voxelizer(UNIT)
+    reference = vox.voxelize([frame])
+    for i in range(40):                       # a CameraInfo stream whose focal length changes
+        K = frame.K.copy()
+        K[0, 0] += i + 1
+        vox.voxelize([CameraFrame(frame.rgb, frame.depth, K, frame.T_base_optical)])
+        assert len(vox._geometry) <= 3 and vox.nbytes <= vox._slot.nbytes + 3 * per_camera
+    again = vox.voxelize([frame])             # evicted long ago: rebuilt, the same cells
+    np.testing.assert_array_equal(again.indices, reference.indices)
