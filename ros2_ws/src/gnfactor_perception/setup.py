@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'voxelizer = gnfactor_perception.voxelizer_node:main',
+            'calibrate = gnfactor_perception.calibrate_node:main',
         ],
     },
 )

@@ -163,7 +163,7 @@ class PoseResidual:
 
     def line(self) -> str:
         """One human-readable line."""
-        return (f'pose {self.index:2d} {self.label:>12s}: {self.translation_mm:6.2f} mm '
+        return (f'{self.label + ":":<14s} loop {self.translation_mm:6.2f} mm '
                 f'{self.rotation_deg:5.2f} deg  reprojection {self.reprojection_px:5.2f} px '
                 f'({self.corners} corners)')
 
@@ -370,7 +370,7 @@ def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
     check_pose_diversity(T_base_tcp, settings)
     K = np.asarray(K, np.float64).reshape(3, 3)
     dist = np.zeros(5) if dist is None else np.asarray(dist, np.float64).reshape(-1)
-    labels = list(labels) if labels is not None else [str(i) for i in range(n)]
+    labels = list(labels) if labels is not None else [f'pose {i}' for i in range(n)]
     centre = np.zeros(3) if board_centre is None else np.asarray(board_centre, float)
 
     X0, Y0 = _opencv_eye_to_hand(T_base_tcp, observations)
@@ -403,14 +403,15 @@ def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
            or r.rotation_deg > settings.max_residual_deg
            or r.reprojection_px > settings.max_reprojection_px]
     if bad:
-        worst = '; '.join(f'pose {r.index} ({r.label}) {r.translation_mm:.1f} mm '
-                          f'{r.rotation_deg:.2f} deg {r.reprojection_px:.1f} px' for r in bad)
+        bad.sort(key=lambda r: -r.reprojection_px)
+        listed = '; '.join(f'{r.label}: {r.translation_mm:.1f} mm {r.rotation_deg:.2f} deg '
+                           f'{r.reprojection_px:.1f} px' for r in bad)
         raise CalibrationRefused(
             f'residuals too large at {len(bad)} of {n} poses (limits '
             f'{settings.max_residual_mm:g} mm, {settings.max_residual_deg:g} deg, '
-            f'{settings.max_reprojection_px:g} px): {worst}. Check the board is rigid in the '
-            f'gripper, the arm was still, the board geometry and the camera intrinsics'
-            f'\n{result.report()}')
+            f'{settings.max_reprojection_px:g} px), worst first: {listed}. One bad pose spoils '
+            f'the others: check the board is rigid in the gripper and the arm was still, then '
+            f'the board geometry and the camera intrinsics\n{result.report()}')
     return result
 
 
@@ -433,7 +434,7 @@ class HandEyeCalibrator:
 
         Raises BoardNotDetected (the image is counted as missed) when the board is not found.
         """
-        label = label if label is not None else str(len(self.poses) + len(self.missed))
+        label = label if label is not None else f'pose {len(self.poses) + len(self.missed)}'
         try:
             obs = detect_board(image, self.config, self.K, self.dist, self.settings.min_corners)
         except BoardNotDetected as exc:
@@ -447,7 +448,7 @@ class HandEyeCalibrator:
         """Add a sample whose board observation is already made."""
         self.poses.append(np.asarray(T_base_tcp, float))
         self.observations.append(observation)
-        self.labels.append(label if label is not None else str(len(self.poses) - 1))
+        self.labels.append(label if label is not None else f'pose {len(self.poses) - 1}')
 
     def solve(self) -> HandEyeResult:
         """solve_eye_to_hand on the samples so far (raises CalibrationRefused)."""
@@ -525,3 +526,62 @@ def look_at_board_poses(centre: Sequence[float], camera_position: Sequence[float
         T_base_board = _transform(R, centre + offset - R @ config.centre)
         poses.append(T_base_board @ T_board_tcp)
     return poses
+
+
+class StillnessMonitor:
+    """Whether the arm has been at rest for `duration` s (before an image is taken).
+
+    Still = over the last `duration` seconds every joint moved less than `position_range`
+    (rad, max - min) and every reported |velocity| stayed under `velocity` (rad/s; NaN or
+    missing velocities are not used). Times are the caller's (e.g. receive times, s).
+    """
+
+    def __init__(self, velocity: float = 0.01, position_range: float = 0.001,
+                 duration: float = 0.5) -> None:
+        self.velocity = velocity
+        self.position_range = position_range
+        self.duration = duration
+        self._samples: list[tuple[float, np.ndarray]] = []
+        self._moving_at: float | None = None  # last time a velocity over the limit came
+
+    def update(self, t: float, positions: Sequence[float],
+               velocities: Sequence[float] | None = None) -> None:
+        """Add one joint-state sample taken (or received) at time t (s)."""
+        q = np.asarray(positions, float)
+        if velocities is not None and len(velocities) == len(q):
+            v = np.abs(np.asarray(velocities, float))
+            if np.any(v[np.isfinite(v)] >= self.velocity):
+                self._moving_at = t
+        self._samples.append((t, q))
+        keep = t - 4.0 * self.duration - 2.0
+        while len(self._samples) > 2 and self._samples[1][0] < keep:
+            self._samples.pop(0)
+
+    def reset(self) -> None:
+        """Forget every sample (after a new motion was started)."""
+        self._samples.clear()
+        self._moving_at = None
+
+    def moved_since(self, t: float) -> bool:
+        """True when a sample from time t on shows motion (a velocity over the limit, or the
+        joints spreading over more than position_range); missing samples are no evidence."""
+        if self._moving_at is not None and self._moving_at >= t:
+            return True
+        window = np.array([q for ts, q in self._samples if ts >= t])
+        return bool(len(window) > 1 and
+                    np.any(window.max(axis=0) - window.min(axis=0) >= self.position_range))
+
+    def latest(self) -> float | None:
+        """Time of the newest sample."""
+        return self._samples[-1][0] if self._samples else None
+
+    def is_still(self, now: float) -> bool:
+        """True when the samples of the last `duration` s show the arm at rest."""
+        if not self._samples or self._samples[0][0] > now - self.duration:
+            return False  # not watched long enough
+        if self._moving_at is not None and self._moving_at > now - self.duration:
+            return False
+        window = np.array([q for t, q in self._samples if t >= now - self.duration])
+        if len(window) < 2:
+            return False
+        return bool(np.all(window.max(axis=0) - window.min(axis=0) < self.position_range))

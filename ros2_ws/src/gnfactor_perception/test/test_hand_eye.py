@@ -158,7 +158,9 @@ def test_a_pose_that_does_not_fit_is_refused_by_its_residual():
     poses, obs = synthetic_samples(builtin_poses(), true_mount(), pixel_noise=0.2, seed=1)
     poses[4] = poses[4].copy()
     poses[4][:3, 3] += [0.0, 0.03, 0.0]  # the board slipped 3 cm in the gripper at pose 4
-    with pytest.raises(he.CalibrationRefused, match=r'residuals too large .* pose 4 '):
+    with pytest.raises(he.CalibrationRefused, match=r'residuals too large at \d+ of 12 poses '
+                                                    r'\(limits 10 mm, 3 deg, 2 px\), worst '
+                                                    r'first: pose 4: '):
         he.solve_eye_to_hand(poses, obs, K, board_centre=CONFIG.centre)
 
 
@@ -194,7 +196,8 @@ def test_images_without_the_board_are_counted_and_refused():
         T_ob = np.linalg.inv(T_BASE_OPTICAL) @ B @ true_mount()
         image = warp_board_image(T_ob) if k % 2 == 0 else blank
         if k % 2:
-            with pytest.raises(he.BoardNotDetected, match=r'no ChArUco corners found \(0 markers\)'):
+            with pytest.raises(he.BoardNotDetected,
+                               match=r'no ChArUco corners found \(0 markers\)'):
                 cal.add_image(image, B, label=f'p{k}')
         else:
             cal.add_image(image, B, label=f'p{k}')
@@ -232,3 +235,24 @@ def test_board_image_has_the_printed_scale():
     image = CONFIG.image(2000.0, margin=0.01)
     assert image.shape == (round(0.175 * 2000) + 40, round(0.245 * 2000) + 40)
     assert image.dtype == np.uint8 and image[0, 0] == 255
+
+
+def test_stillness_needs_the_whole_window_at_rest():
+    m = he.StillnessMonitor(velocity=0.01, position_range=0.001, duration=0.5)
+    assert not m.is_still(0.0)
+    for k in range(100):  # moving for 0.5 s, then at rest
+        t = 0.01 * k
+        q = [min(t, 0.5) * 0.2] * 6
+        m.update(t, q, [0.2 if t < 0.5 else 0.0] * 6)
+    assert not m.is_still(0.99)  # moving until 0.5 s: rest only 0.49 s long
+    m.update(1.01, [0.1] * 6, [0.0] * 6)
+    assert m.is_still(1.01)
+    assert not m.moved_since(0.6)
+    assert m.moved_since(0.4) and m.latest() == 1.01
+    m.update(1.02, [0.1] * 5 + [0.1015], [0.0] * 6)  # creeping with zero reported velocity
+    assert not m.is_still(1.02) and m.moved_since(0.6)
+    m.reset()
+    assert not m.is_still(1.02)
+    for k in range(60):  # NaN velocities (as xarm_api's gripper joints) are not used
+        m.update(2.0 + 0.01 * k, [0.3] * 6, [float('nan')] * 6)
+    assert m.is_still(2.59)
