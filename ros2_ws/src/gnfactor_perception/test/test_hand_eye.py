@@ -139,10 +139,10 @@ def test_rotations_about_one_axis_only_are_refused():
         T[:3, :3] = T[:3, :3] @ Rotation.from_euler('z', 5.0 * k, degrees=True).as_matrix()
         T[:3, 3] += np.array([0.0, 0.01 * k - 0.05, 0.01 * (k % 4)])
         poses.append(T)
-    obs = [None] * len(poses)  # refused before the observations are looked at
+    largest, across = he.rotation_spread_deg([T[:3, :3] for T in poses])
+    assert largest == pytest.approx(45.0) and across < 1e-6
     with pytest.raises(he.CalibrationRefused, match='turn about one axis only'):
         he.check_pose_diversity(poses, he.HandEyeSettings())
-    assert len(obs) == 10
 
 
 def test_small_translations_are_refused():
