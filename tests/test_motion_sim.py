@@ -22,6 +22,7 @@ from gnfactor_bringup.process_graph import NodeProcess, share_path
 from support import read_log, wait_for
 
 DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))  # tool z pointing at the table
+ROGUE = 'rogue'  # frame_id of the joint states a test publishes against the motion node
 
 
 def is_hold(msg: JointTrajectory) -> bool:
@@ -60,6 +61,8 @@ class Probe:
         self._stamp = 1
 
     def _on_joints(self, msg: JointState) -> None:
+        if msg.header.frame_id == ROGUE:  # a test's own bad publisher, not the robot
+            return
         with self.lock:
             self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
                                 np.array(msg.position[:6]), np.array(msg.velocity[:6])))
@@ -354,9 +357,13 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
     wait_for(lambda: rogue.get_subscription_count() > 0, 10.0, 'the motion node subscribing')
     q0 = robot.last_joints()
     # Non-finite states: refused, counted, and the node lives on.
+    def state(**fields) -> JointState:
+        msg = JointState(name=names, **fields)
+        msg.header.frame_id = ROGUE
+        return msg
     for _ in range(20):
-        rogue.publish(JointState(name=names, position=[float('nan')] + q0[1:].tolist()))
-        rogue.publish(JointState(name=names, position=q0.tolist(), velocity=[float('inf')] * 6))
+        rogue.publish(state(position=[float('nan')] + q0[1:].tolist()))
+        rogue.publish(state(position=q0.tolist(), velocity=[float('inf')] * 6))
         time.sleep(0.01)
     wait_for(lambda: 'non-finite position of joint1' in read_log(tmp_path, 'trajectory'), 5.0,
              'the NaN state refused')
@@ -368,7 +375,7 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
         wrong = q0.copy()
         wrong[0] = 1.5
         while not stop.is_set():
-            rogue.publish(JointState(name=names, position=wrong.tolist()))
+            rogue.publish(state(position=wrong.tolist()))
             time.sleep(0.02)
     thread = threading.Thread(target=publish_rogue, daemon=True)
     thread.start()

@@ -101,3 +101,11 @@ def test_other_joints_are_kept_separately():
     m = monitor()
     feed(m, 0.0, [0.1, 0.2, 0.4], names=['joint1', 'joint2', 'drive_joint'])
     assert m.other == {'drive_joint': pytest.approx(0.4)}
+
+
+def test_other_joints_age_out_like_the_arm():
+    m = monitor()
+    feed(m, 0.0, [0.1, 0.2, 0.4], names=['joint1', 'joint2', 'drive_joint'])
+    assert m.other_position('drive_joint', 0.3) == pytest.approx(0.4)
+    assert m.other_position('drive_joint', 0.6) is None
+    assert m.other_position('left_finger_joint', 0.0) is None

@@ -79,6 +79,8 @@ class JointStateMonitor:
         self._candidate: Optional[_Candidate] = None
         #: the other joints' latest finite positions (drive_joint, ...), by name
         self.other: dict[str, float] = {}
+        #: when each of them was received (s, the caller's clock)
+        self.other_time: dict[str, float] = {}
 
     def update(self, names: Sequence[str], positions: Sequence[float],
                velocities: Sequence[float], receive_time: float,
@@ -97,6 +99,7 @@ class JointStateMonitor:
         for name, value in values.items():
             if name not in self._index:
                 self.other[name] = float(value)
+                self.other_time[name] = receive_time
         arm = [j for j in names if j in self._index]
         if not arm:
             return None
@@ -184,6 +187,11 @@ class JointStateMonitor:
                 f'({now - self._last_refused:.2f} s ago; no motion until {self.max_age} s '
                 'without one)')
         return self._q.copy(), self._v.copy()
+
+    def other_position(self, name: str, now: float) -> Optional[float]:
+        """A non-arm joint's last position (rad), None unless received within max_age."""
+        t = self.other_time.get(name)
+        return None if t is None or now - t > self.max_age else self.other[name]
 
     def latest(self) -> np.ndarray:
         """The last accepted positions (rad; NaN for joints never received), unchecked."""

@@ -29,7 +29,7 @@ from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
                                  StampPairer, StatusMemory, check_tcp_path, gripper_outcome,
                                  make_keyframe, tcp_path)
-from .ros_common import (GripperActionClient, declare, declare_robot, hold_message,
+from .ros_common import (GRIPPER_JOINT, GripperActionClient, declare, declare_robot, hold_message,
                          joint_trajectory_message, planned_path_markers, spin_node,
                          stamp_seconds)
 from .trajectory_planning import JointMotionPlanner
@@ -80,9 +80,11 @@ class TrajectoryNode(Node):
                                        position_tolerance=ik_pos, rotation_tolerance=ik_rot, dt=dt)
         self.workspace = robot.workspace
         self.gripper_timeout = robot.gripper_timeout
-        # The last target the gripper was sent and reached (or closed on an object at); a
-        # keyframe with the same target does not send it again (the driver takes ~1 s to answer).
-        self.gripper_target: float | None = None
+        # (target, final position) of the last gripper goal that succeeded. A keyframe with the
+        # same target is not sent again (the driver takes ~1 s to answer) while a fresh
+        # drive_joint reading shows the gripper still there; anything else (no reading, as on
+        # the ros2_control robot, or a gripper opened by a reset) sends the goal.
+        self.gripper_done: tuple[float, float] | None = None
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.seen: StatusMemory = StatusMemory()
@@ -174,7 +176,7 @@ class TrajectoryNode(Node):
                 self.arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
                 if self.execution and self.execution.phase == 'gripper':
                     self.gripper.cancel()  # accepted and ignored by xarm_api: it finishes
-                    self.gripper_target = None
+                    self.gripper_done = None
                 if self.execution:
                     self._finish(GoalStatus.STATUS_ABORTED, 'estop pressed during the motion')
                 self.get_logger().warn('ESTOP: arm held; keyframes refused until estop is false')
@@ -325,8 +327,8 @@ class TrajectoryNode(Node):
                 if error <= self.arrival_tolerance:
                     ex.phase, ex.settle_deadline = 'gripper', now + self.gripper_timeout
                     target = ex.plan.gripper_position
-                    if self.gripper_target is None or self.gripper_target != target:
-                        self.gripper_target = None
+                    if not self._gripper_already_at(target, now):
+                        self.gripper_done = None
                         self.gripper.send(target)
                         ex.gripper_sent = True
                 elif now > ex.settle_deadline:
@@ -335,6 +337,12 @@ class TrajectoryNode(Node):
                 return
             if ex.phase == 'gripper':
                 self._gripper_phase(ex, now)
+
+    def _gripper_already_at(self, target: float, now: float) -> bool:
+        if self.gripper_done is None or self.gripper_done[0] != target:
+            return False
+        reading = self.joints.other_position(GRIPPER_JOINT, now)
+        return reading is not None and abs(reading - self.gripper_done[1]) <= 0.02
 
     def _gripper_phase(self, ex: _Execution, now: float) -> None:
         """The keyframe ends on the gripper action's result, never on a timer."""
@@ -354,7 +362,7 @@ class TrajectoryNode(Node):
             return
         ok, what = gripper_outcome(ex.plan.gripper_position, position)
         if ok:
-            self.gripper_target = ex.plan.gripper_position
+            self.gripper_done = (ex.plan.gripper_position, position)
         self._finish(GoalStatus.STATUS_SUCCEEDED if ok else GoalStatus.STATUS_ABORTED,
                      None if ok else what, detail=what)
 
