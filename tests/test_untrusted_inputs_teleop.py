@@ -211,3 +211,13 @@ def test_vive_refuses_bad_haptic_feedback_and_survives_a_flood(env):
     wait_for(lambda: c.vive_poses > before + 90, 20.0, 'vive still publishing at its rate after the flood')
     assert env.graph.alive('vive') and 'Traceback' not in env.graph.log('vive')
     assert 'Traceback' not in env.graph.log('teleop')
+
+
+def test_vive_refuses_a_bad_rate_at_start_up(env):
+    teleop_yaml = share_path('vive_teleop', 'config', 'teleop.yaml')
+    g = env.graph.start(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
+                                    {'device': 'replay', 'replay_file': str(env.graph.base / 'hand.csv'),
+                                     'rate': 0.0}, name='vive_rate_0'))
+    wait_for(lambda: g.failed(), 30.0, 'vive with rate 0 to exit')
+    assert g.failed() == {'vive_rate_0': 1}
+    assert 'cannot start: parameter rate = 0.0 Hz is out of range [1, 1000]' in env.graph.log('vive_rate_0')

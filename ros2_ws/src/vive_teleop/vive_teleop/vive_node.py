@@ -126,12 +126,17 @@ class ViveNode(Node):
         self._pending_pulse = max(self._pending_pulse, max(rumble, default=0.0))
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run vive_teleop vive`."""
+def main(args=None) -> int:
+    """Entry point of `ros2 run vive_teleop vive`; exits 1 when it cannot start (bad parameter,
+    no replay file, no OpenVR controller)."""
     rclpy.init(args=args)
     node = None
     try:
-        node = ViveNode()
+        try:
+            node = ViveNode()
+        except (ValueError, RuntimeError, OSError) as exc:
+            rclpy.logging.get_logger('vive').fatal(f'cannot start: {exc}')
+            return 1
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -140,3 +145,4 @@ def main(args=None) -> None:
             node.device.close()
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0
