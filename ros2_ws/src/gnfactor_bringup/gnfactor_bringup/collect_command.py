@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from .expert_agent import ExpertAgent
-from .process_graph import NodeProcess, ProcessGraph, share_path
+from .process_graph import NodeProcess, ProcessGraph, die_with_parent, share_path
 
 INDEX_NAME = 'index.json'
 INDEX_FORMAT = 'gnfactor-episodes/1'
@@ -344,6 +344,7 @@ def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
                  ) -> None:
     """A worker process's body: start() its graph, make_runner(session) (with run(job) ->
     result dict), then run every job it is handed; results, errors and the end on out_q."""
+    die_with_parent()  # a worker whose parent was killed ends, and its graph with it
     session = None
     try:
         session = start()

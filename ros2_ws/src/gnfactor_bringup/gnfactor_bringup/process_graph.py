@@ -5,14 +5,37 @@ same code serves the bringup commands, the tests and machines without the `ros2`
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
+
+
+def _load_libc():
+    try:
+        return ctypes.CDLL('libc.so.6', use_errno=True) if sys.platform.startswith('linux') \
+            else None
+    except OSError:
+        return None
+
+
+# Loaded here, not in die_with_parent: that also runs between fork and exec (preexec_fn),
+# where an import could deadlock on a lock another thread held at the fork.
+_LIBC = _load_libc()
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """Have the kernel send `sig` to this process when its parent dies (Linux prctl
+    PR_SET_PDEATHSIG; a no-op elsewhere). Node processes run in their own session, so without
+    this a killed parent (a test's timeout, a crashed evaluate) leaves its graph running."""
+    if _LIBC is not None:
+        _LIBC.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
 
 
 def executable_path(package: str, executable: str) -> Path:
@@ -99,7 +122,7 @@ class ProcessGraph:
                 self._logs.append(out)
             self.processes[key] = subprocess.Popen(
                 node.command(), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=die_with_parent)
         return self
 
     def _wait_for_file(self, path: Path, key: str, timeout: float = 120.0) -> None:

@@ -54,3 +54,36 @@ def test_launch_files_are_valid_python(launch_file):
     tree = ast.parse(launch_file.read_text())
     assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
                for n in tree.body)
+
+
+def test_a_child_dies_with_its_killed_parent(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    pid_file = tmp_path / 'child.pid'
+    parent = subprocess.Popen([sys.executable, '-c', (
+        'import subprocess, sys\n'
+        'from gnfactor_bringup.process_graph import die_with_parent\n'
+        'c = subprocess.Popen(["sleep", "60"], start_new_session=True, preexec_fn=die_with_parent)\n'
+        f'open({str(pid_file)!r}, "w").write(str(c.pid))\n'
+        'c.wait()\n')])
+    deadline = time.monotonic() + 20
+    while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child = int(pid_file.read_text())
+    os.kill(parent.pid, signal.SIGKILL)  # as subprocess.run's timeout does
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        with open(f'/proc/{child}/stat') as f:  # reaped by init? a zombie counts as gone
+            if f.read().split()[2] == 'Z':
+                return
+        time.sleep(0.05)
+    os.kill(child, signal.SIGKILL)
+    raise AssertionError('the child outlived its killed parent')
