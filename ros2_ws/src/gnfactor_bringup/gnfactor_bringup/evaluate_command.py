@@ -263,7 +263,8 @@ def episode_trace(events: Sequence[dict]) -> dict:
     """What `act` did in one episode, from its /gnfactor/policy/episode events: each
     keyframe (index, TCP position in link_base (m), quaternion (x, y, z, w), gripper,
     ignore_collisions, latency ms) and each keyframe's SUCCEEDED/ABORTED outcome."""
-    keys = ('index', 'position', 'quaternion', 'gripper_open', 'ignore_collisions', 'latency_ms')
+    keys = ('index', 'position', 'quaternion', 'gripper_open', 'ignore_collisions', 'latency_ms',
+            'inference_ms', 'latency_wall_ms', 'observation_wait_wall_ms')
     keyframes = [{k: e[k] for k in keys if k in e} for e in events if e.get('event') == 'keyframe']
     finished = [e for e in events if e.get('event') == 'finished']
     outcomes = list(finished[-1].get('outcomes', [])) if finished else []
@@ -276,10 +277,16 @@ def describe_policy_event(doc: dict) -> str:
     """One line for an `act` episode event (started / keyframe / finished / refused)."""
     if doc.get('event') == 'keyframe':
         p = ', '.join(f'{v:+.3f}' for v in doc.get('position', []))
+        timing = f"inference {doc.get('inference_ms', 0):.0f} ms"
+        if doc.get('latency_wall_ms') is not None:
+            timing += f", published {doc['latency_wall_ms']:.0f} ms (wall) after its cloud arrived"
+        if doc.get('observation_wait_wall_ms') is not None:
+            timing += (f", which came {doc['observation_wait_wall_ms']:.0f} ms (wall) after the "
+                       'previous keyframe ended')
+        timing += f"; {doc.get('latency_ms', 0):.0f} ms on the ROS clock from the cloud's stamp"
         return (f"  keyframe {doc.get('index')}: TCP ({p}) m, gripper "
                 f"{'open' if doc.get('gripper_open') else 'closed'}, ignore_collisions "
-                f"{int(bool(doc.get('ignore_collisions')))}, {doc.get('latency_ms', 0):.0f} ms "
-                f"from the voxel cloud's stamp")
+                f"{int(bool(doc.get('ignore_collisions')))}: {timing}")
     if doc.get('event') == 'finished':
         return f"  act: episode finished ({doc.get('reason', '?')})"
     return f"  act: {json.dumps(doc)}"

@@ -62,3 +62,13 @@ def test_the_running_act_episode_is_the_last_started_one_not_finished():
     assert active_episode(started + [{'event': 'finished', 'episode': 1},
                                      {'event': 'started', 'episode': 2},
                                      {'event': 'keyframe', 'episode': 2}]) == 2
+
+
+def test_keyframe_lines_give_inference_and_wall_latency():
+    from gnfactor_bringup.evaluate_command import describe_policy_event
+    line = describe_policy_event({**_keyframe(1, 0.4), 'latency_wall_ms': 95.4,
+                                  'observation_wait_wall_ms': 210.0, 'latency_ms': 1430.0})
+    assert 'inference 60 ms' in line and 'published 95 ms (wall) after its cloud arrived' in line
+    assert '210 ms (wall) after the previous keyframe ended' in line
+    assert "1430 ms on the ROS clock from the cloud's stamp" in line
+    assert 'wall' not in describe_policy_event(_keyframe(0, 0.4))  # an older act: no wall fields

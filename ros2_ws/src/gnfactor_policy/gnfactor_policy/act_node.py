@@ -121,6 +121,8 @@ class ActNode(Node):
         self.lock = threading.Condition()
         self.throttle = LogThrottle(p['log_throttle'])
         self.voxelizer_error: str | None = None
+        self.cloud_wall: dict[int, float] = {}  # cloud stamp (ns) -> its arrival, monotonic s
+        self.status_wall: float | None = None  # monotonic s of the last keyframe's final status
         self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'resends': 0, 'inference_ms': [],
                       'latency_ms': [], 'observation_age_ms': None, 'last_error': '', 'joint_states_refused': 0,
                       'instructions_refused': 0}
@@ -241,6 +243,11 @@ class ActNode(Node):
             return
         with self.lock:
             self.loop.on_observation(sparse, stamp_ns)
+            # Wall-clock arrival of the clouds in use (the ROS clock may be sim time running
+            # faster than real time): the latency a user can feel is measured from here.
+            self.cloud_wall[stamp_ns] = time.monotonic()
+            while len(self.cloud_wall) > 8:
+                del self.cloud_wall[next(iter(self.cloud_wall))]
             self.lock.notify_all()
 
     def _on_status(self, msg: GoalStatus) -> None:
@@ -248,7 +255,7 @@ class ActNode(Node):
             events = self.loop.on_status((msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), msg.status,
                                          self._now_ns())
             if not events and self.loop.phase is Phase.WAIT_OBSERVATION:
-                self.wait_since = time.monotonic()
+                self.wait_since = self.status_wall = time.monotonic()
             self.lock.notify_all()
         self._emit(events)
 
@@ -344,7 +351,13 @@ class ActNode(Node):
                     self._publish_keyframe(pred, stamp)
                     latency = (_stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
                     self._record(pred.timings_ms['total'], latency)
-                    events = [EpisodeEvent(_keyframe_event(job, pred, stamp, latency))]
+                    arrived = self.cloud_wall.get(job.cloud_stamp_ns)
+                    wall = {} if arrived is None else {
+                        'latency_wall_ms': round((time.monotonic() - arrived) * 1e3, 2),
+                        'observation_wait_wall_ms': None if self.status_wall is None or
+                        job.keyframe_index == 0 else round((arrived - self.status_wall) * 1e3, 2)}
+                    events = [EpisodeEvent({**_keyframe_event(job, pred, stamp, latency),
+                                            **wall})]
                 else:
                     self.stats['dropped_results'] += 1
                     self.get_logger().warn(f'keyframe {job.keyframe_index}: episode {job.episode} ended '
