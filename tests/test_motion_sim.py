@@ -460,3 +460,14 @@ def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
     again = confirm.call_async(Trigger.Request())
     wait_for(again.done, 10.0, 'the second confirm answer')
     assert not again.result().success  # nothing waits now
+
+
+def test_a_gripper_that_does_not_answer_aborts_the_keyframe(graph, probe, tmp_path):
+    # The motion node looks for the gripper action under a name nobody serves (as on a robot
+    # whose driver was started without add_gripper): the arm moves, the keyframe is ABORTED
+    # with the reason, never SUCCEEDED by a timer.
+    robot = _graph_with(graph, probe, tmp_path, gripper_action_name='/no_gripper/gripper_action')
+    key = robot.send((0.35, 0.1, 0.25), gripper_open=0.0)
+    assert robot.final_status(key, 20.0) == GoalStatus.STATUS_ABORTED
+    assert 'gripper action server /no_gripper/gripper_action not available' in \
+        read_log(tmp_path, 'trajectory')
