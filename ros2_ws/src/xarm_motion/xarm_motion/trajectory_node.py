@@ -22,8 +22,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
@@ -42,7 +42,7 @@ class _Execution:
     plan: ArmPlan
     phase: str           # ('confirm' ->) 'arm' -> 'settle' -> 'gripper'
     phase_end: float     # node-clock seconds when the phase's motion time is over
-    settle_deadline: float = 0.0  # arrival, then a gripper result, is due by then (s)
+    settle_deadline: float = 0.0  # the phase's deadline (s): confirmation, arrival, gripper result
     gripper_sent: bool = False  # False: the gripper is at the target already
 
 
@@ -111,8 +111,7 @@ class TrajectoryNode(Node):
                                 callback_group=MutuallyExclusiveCallbackGroup())
             if sys.stdin is not None and sys.stdin.isatty():
                 threading.Thread(target=self._read_terminal, daemon=True).start()
-        # The state is read by the estop thread too: same group as the estop would serialise
-        # them, so the monitor's own updates are guarded by the lock instead.
+        # The estop thread reads the joint state too: the monitor's updates take the lock.
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
         self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
         self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
