@@ -82,9 +82,9 @@ def declare_robot(node: Node) -> RobotSetup:
 
 
 def to_duration(seconds: float) -> Duration:
-    """builtin_interfaces/Duration from seconds."""
-    sec = int(seconds)
-    return Duration(sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
+    """builtin_interfaces/Duration from seconds (nanosec always below 1e9)."""
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return Duration(sec=sec, nanosec=nanosec)
 
 
 def joint_trajectory_message(joint_names, trajectory: SampledTrajectory) -> JointTrajectory:

@@ -55,8 +55,10 @@ XARM_GRIPPER_STATE_JOINTS = ('drive_joint', 'left_finger_joint', 'left_inner_knu
 
 
 def _to_time(seconds: float) -> Time:
-    sec = int(seconds)
-    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    """builtin_interfaces/Time from seconds. Split after rounding to whole nanoseconds: rounding
+    the fraction alone turned x.9999999999 s into x.0 s, a stamp one second back."""
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def _seconds(duration) -> float:
