@@ -82,19 +82,20 @@ def test_a_forged_stamp_cannot_widen_the_bound():
     assert 'moved' in feed(m, 0.01, [1.0, 0.0], stamp=100.0)
 
 
-def test_a_real_jump_that_persists_is_reanchored():
-    m = monitor(reanchor_time=0.3)
+def test_a_real_jump_that_persists_is_reanchored_and_forgiven():
+    m = monitor()
     feed(m, 0.0, [0.0, 0.0])
     t = 0.01
-    while t < 0.5:  # the arm was teleported (a simulator reset) and stays there
+    for _ in range(3):  # the arm was teleported (a simulator reset): refused at first
+        assert 'moved' in feed(m, t, [1.0, 0.0])
+        t += 0.01
+    with pytest.raises(JointStateUnavailable, match='inconsistent'):
+        m.state(t)
+    while m.counts.reanchored == 0 and t < 0.2:  # and it stays there: taken after 5 samples
         feed(m, t, [1.0, 0.0])
         t += 0.01
-    assert m.counts.reanchored == 1
-    np.testing.assert_allclose(m.latest(), [1.0, 0.0])
-    with pytest.raises(JointStateUnavailable, match='inconsistent'):
-        m.state(t)  # the refusals before the re-anchoring still block for max_age
-    assert feed(m, t + 0.59, [1.0, 0.0]) is None
-    np.testing.assert_allclose(m.state(t + 0.6)[0], [1.0, 0.0])
+    assert m.counts.reanchored == 1 and t < 0.1
+    np.testing.assert_allclose(m.state(t)[0], [1.0, 0.0])  # usable at once
 
 
 def test_other_joints_are_kept_separately():

@@ -10,8 +10,10 @@ believed:
   second publisher reporting another state, or a glitch. dt is the difference of the samples'
   header stamps (the driver's measurement times), never more than the receive-time difference
   + 50 ms, so a burst delivered late is judged right and a forged stamp cannot widen the bound;
-- a new, self-consistent state that persists for `reanchor_time` with no sample agreeing with
-  the old one (the arm really was moved, e.g. a simulator reset) is accepted, with a warning.
+- a new, self-consistent state that persists for `reanchor_samples` samples and
+  `reanchor_time` with no sample agreeing with the old one in between (the arm really was
+  moved, e.g. a simulator reset) is accepted, and the refusals before it are forgiven; two
+  publishers that disagree never get there, as the true one keeps agreeing with the old state.
 The state is usable (`state()`) only when every arm joint has been received, the last accepted
 sample is younger than `max_age`, and no sample was refused as implausible within `max_age`:
 two publishers that disagree block motion until one of them stops.
@@ -46,6 +48,7 @@ class _Candidate:
     positions: np.ndarray
     since: float
     last: float
+    count: int = 1
 
 
 @dataclass
@@ -62,7 +65,8 @@ class JointStateMonitor:
     max_age: float = 0.5
     jump_margin: float = 1.5
     jump_slack: float = 0.02
-    reanchor_time: float = 0.3
+    reanchor_time: float = 0.05
+    reanchor_samples: int = 5
     counts: JointStateCounts = field(default_factory=JointStateCounts)
 
     def __post_init__(self) -> None:
@@ -120,6 +124,7 @@ class JointStateMonitor:
                           'disagree or the state jumped')
                 if self._track_candidate(idx, q, receive_time):
                     reason = None
+                    self._last_refused = None  # the jump was real: its refusals are forgiven
                     self.counts.reanchored += 1
                     self.counts.last_refusal = (f'state jumped and stayed ({arm[j]} by '
                                                 f'{step[j]:.3f} rad): re-anchored')
@@ -158,15 +163,16 @@ class JointStateMonitor:
         return None
 
     def _track_candidate(self, idx: np.ndarray, q: np.ndarray, now: float) -> bool:
-        """True when the refused state has persisted self-consistently for reanchor_time."""
+        """True when the refused state has persisted self-consistently (reanchor_samples
+        samples over reanchor_time) with no accepted sample since it began."""
         c = self._candidate
         if c is not None and c.positions.shape == q.shape:
             dt = max(now - c.last, 0.0)
             if np.all(np.abs(q - c.positions) <= self.jump_margin * self._vmax[idx] * dt
                       + self.jump_slack):
-                c.positions, c.last = q, now
-                return now - c.since >= self.reanchor_time and (
-                    self._last_receive is None or self._last_receive < c.since)
+                c.positions, c.last, c.count = q, now, c.count + 1
+                return (c.count >= self.reanchor_samples and now - c.since >= self.reanchor_time
+                        and (self._last_receive is None or self._last_receive < c.since))
         self._candidate = _Candidate(q, now, now)
         return False
 
