@@ -42,7 +42,13 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
     doc = json.loads((out / 'results.json').read_text())
     assert doc['complete'] and doc['agent'] == 'policy' and len(doc['episodes']) == 1
     gifs = list((out / 'gifs').glob('*.gif'))
-    assert len(gifs) == 1 and gifs[0].stat().st_size > 10_000
+    assert len(gifs) == 1
+    from PIL import Image
+    with Image.open(gifs[0]) as gif:  # a loaded machine delivers fewer frames, never none
+        assert gif.size == (128, 128) and gif.n_frames >= 5, (gif.size, gif.n_frames)
+        total_ms = sum(gif.seek(i) or gif.info['duration'] for i in range(gif.n_frames))
+    # It plays at the episode's pace whatever was lost: the frames span the simulated episode.
+    assert total_ms >= 0.5 * 1000 * doc['episodes'][0]['sim_seconds'], total_ms
 
 
 def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):

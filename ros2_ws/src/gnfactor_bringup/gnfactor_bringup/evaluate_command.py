@@ -157,8 +157,9 @@ class EpisodeEvaluator:
         frames = self._frames
         if frames is not None and msg.encoding == 'rgb8' and len(msg.data) == \
                 msg.height * msg.width * 3:
-            frames.append(np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height,
-                                                                           msg.width, 3))
+            frames.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                           np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height,
+                                                                            msg.width, 3)))
 
     def run(self, job: EpisodeJob) -> dict:
         """One episode; {task, variation, seed, group, success, instruction, ...}."""
@@ -182,9 +183,10 @@ class EpisodeEvaluator:
 
             gif = out / 'gifs' / f'{job.task}_v{job.variation}_seed{job.seed}.gif'
             gif.parent.mkdir(parents=True, exist_ok=True)
-            images = [PILImage.fromarray(f) for f in frames]
+            images = [PILImage.fromarray(f) for _, f in frames]
             images[0].save(gif, save_all=True, append_images=images[1:],
-                           duration=int(1000 / self.config['camera_rate']), loop=0)
+                           duration=gif_durations_ms([t for t, _ in frames],
+                                                     self.config['camera_rate']), loop=0)
             row['gif'] = str(gif.relative_to(out))
         return row
 
@@ -271,6 +273,16 @@ def episode_trace(events: Sequence[dict]) -> dict:
     for kf, outcome in zip(keyframes, outcomes):
         kf['outcome'] = outcome
     return {'keyframes': keyframes, 'outcomes': outcomes}
+
+
+def gif_durations_ms(stamps: Sequence[float], camera_rate: float) -> list[int]:
+    """Per-frame GIF durations (ms) from the frames' stamps (s, sim time), so the GIF plays at
+    the episode's own pace even when a loaded evaluator received only some of the frames; the
+    last frame (and any with a missing or backward stamp) lasts one camera period."""
+    period = 1000.0 / camera_rate
+    gaps = [1000.0 * (b - a) for a, b in zip(stamps, stamps[1:])]
+    return [int(round(g)) if 0 < g < 60_000 else int(round(period)) for g in gaps] + \
+        [int(round(period))]
 
 
 def describe_policy_event(doc: dict) -> str:

@@ -72,3 +72,10 @@ def test_keyframe_lines_give_inference_and_wall_latency():
     assert '210 ms (wall) after the previous keyframe ended' in line
     assert "1430 ms on the ROS clock from the cloud's stamp" in line
     assert 'wall' not in describe_policy_event(_keyframe(0, 0.4))  # an older act: no wall fields
+
+
+def test_gif_frames_last_as_long_as_the_stamps_say():
+    from gnfactor_bringup.evaluate_command import gif_durations_ms
+    # frames lost under load: 0.1 s, then 0.5 s gaps; a backward stamp gets one period
+    assert gif_durations_ms([1.0, 1.1, 1.6, 1.5], 10.0) == [100, 500, 100, 100]
+    assert gif_durations_ms([2.0], 10.0) == [100]
