@@ -348,11 +348,18 @@ def main(args=None) -> None:
     code = 0
     node = None
     executor = None
+    stop = threading.Event()
+    spinner = None
+
+    def spin() -> None:  # stopped and joined before the executor goes (else a C++ abort at exit)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
     try:
         node = CalibrateNode(manual='--manual' in plain)
         executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
-        threading.Thread(target=executor.spin, daemon=True).start()
+        spinner = threading.Thread(target=spin, daemon=True)
+        spinner.start()
         result = node.run()
         print(result.report())
         print(f'calibration written to {Path(node.output_file).resolve()}', flush=True)
@@ -365,6 +372,9 @@ def main(args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 1
     finally:
+        stop.set()
+        if spinner is not None:
+            spinner.join(timeout=5.0)
         if executor is not None:
             executor.shutdown()
         if node is not None:
