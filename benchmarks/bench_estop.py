@@ -74,6 +74,13 @@ def main() -> None:
         with lock:
             statuses.setdefault(msg.goal_info.stamp.sec, []).append(msg.status)
     node.create_subscription(JointState, '/joint_states', on_joints, reliable)
+    holds: list[float] = []  # wall receive times of the motion node's hold messages
+
+    def on_arm(msg: JointTrajectory) -> None:
+        if len(msg.points) == 1 and not any(msg.points[0].velocities):
+            holds.append(time.time())
+    node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory', on_arm,
+                             reliable)
     node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', on_status, reliable)
     executor = MultiThreadedExecutor(2)
     executor.add_node(node)
@@ -120,12 +127,14 @@ def main() -> None:
         stop()
         wait(lambda: rest_after(t0) is not None, 10.0, 'the arm at rest')
         latency = rest_after(t0)
+        hold_latency.append(next((h - t0 for h in holds if h > t0), float('nan')))
         estop_pub.publish(Bool(data=False))
         final(key, 15.0)
         time.sleep(0.3)
         final(send(*home), 20.0)
         return latency
 
+    hold_latency: list[float] = []
     try:
         wait(lambda: len(joints) > 10 and pose_pub.get_subscription_count() > 0
              and arm_pub.get_subscription_count() > 0, 30.0, 'the graph')
@@ -150,6 +159,7 @@ def main() -> None:
         'measured_on': "sim /joint_states stamps (wall clock, real-time mode), all joints "
                        f"< {AT_REST} rad/s, from moving > {MOVING} rad/s",
         'estop_hold_point': stats(ours),
+        'estop_to_hold_message_here': stats([h for h in hold_latency[:len(ours)] if h == h]),
         'naive_empty_trajectory_ros1_stop': stats(baseline),
     }, indent=2))
 

@@ -469,5 +469,5 @@ def test_a_gripper_that_does_not_answer_aborts_the_keyframe(graph, probe, tmp_pa
     robot = _graph_with(graph, probe, tmp_path, gripper_action_name='/no_gripper/gripper_action')
     key = robot.send((0.35, 0.1, 0.25), gripper_open=0.0)
     assert robot.final_status(key, 20.0) == GoalStatus.STATUS_ABORTED
-    assert 'gripper action server /no_gripper/gripper_action not available' in \
-        read_log(tmp_path, 'trajectory')
+    reason = 'gripper action server /no_gripper/gripper_action not available'
+    wait_for(lambda: reason in read_log(tmp_path, 'trajectory'), 5.0, f'the log: {reason}')

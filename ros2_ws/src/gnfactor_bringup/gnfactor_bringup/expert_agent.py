@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from .expert_noise import approach_rng, perturb_approach
@@ -40,6 +41,9 @@ class ExpertEpisode:
     approach_shifts: list[list[float]] = field(default_factory=list)  # m, link_base
 
 
+SETTLE = 0.1  # s of sim time after an episode build before the first keyframe
+
+
 class ExpertAgent:
     """Runs (task, variation, seed) episodes with the sim's scripted expert."""
 
@@ -56,6 +60,14 @@ class ExpertAgent:
         self._states: dict[str, dict] = {}
         node.create_subscription(String, '/sim/expert_keyframes', self._on_plan, latched)
         node.create_subscription(String, '/sim/task_state', self._on_state, reliable)
+        self._joint_stamp = -1.0  # s, the newest /joint_states stamp seen (sim time)
+        node.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
+
+    def _on_joints(self, msg: JointState) -> None:
+        with self._cond:
+            self._joint_stamp = max(self._joint_stamp,
+                                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            self._cond.notify_all()
 
     def _on_plan(self, msg: String) -> None:
         self._store(msg, self._plans, '/sim/expert_keyframes')
@@ -101,6 +113,18 @@ class ExpertAgent:
         if plan is None:
             raise TimeoutError(f'no /sim/expert_keyframes for {task} variation {variation} seed '
                                f'{seed} within {timeout} s')
+        # The build teleports the arm home. Wait until the robot state shows it (joint states
+        # stamped SETTLE after the build), as an operator would: a keyframe planned from the
+        # state before the jump starts from the wrong place, and the controller holds.
+        built = self._wait(self._states, episode_id, lambda s: 'sim_time' in s, timeout)
+        if built is not None:
+            deadline = time.monotonic() + timeout
+            with self._cond:
+                while self._joint_stamp < float(built['sim_time']) + SETTLE:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
         return plan
 
     def run(self, task: str, variation: int, seed: int, keyframe_timeout: float = 30.0,

@@ -18,6 +18,7 @@
     approach_steps: 3
     pair_timeout: 0.5
     max_joint_state_age: 0.5
+    state_wait: 1.0            # a keyframe waits for a fresh, consistent state (a sim reset)
     ik_position_tolerance: 0.001
     ik_rotation_tolerance: 0.01
     arrival_tolerance: 0.01

@@ -76,13 +76,20 @@ def test_motion_within_the_velocity_limit_is_accepted_also_in_a_late_burst():
     np.testing.assert_allclose(m.latest(), [0.2, 0.0])
 
 
-def test_a_forged_stamp_cannot_widen_the_bound():
+def test_a_forged_stamp_cannot_widen_the_bound_much():
     m = monitor()
     feed(m, 0.0, [0.0, 0.0], stamp=0.0)
-    assert 'moved' in feed(m, 0.01, [1.0, 0.0], stamp=100.0)
+    assert 'moved' in feed(m, 0.01, [1.0, 0.0], stamp=100.0)  # bound 0.65 rad, not 300
 
 
-def test_a_real_jump_that_persists_is_reanchored_and_forgiven():
+def test_a_starved_subscriber_gets_a_burst_with_gaps():
+    m = monitor()
+    feed(m, 0.0, [0.0, 0.0], stamp=0.0)
+    # the newest of a dropped queue: 150 ms of motion at 2 rad/s, delivered 10 ms later
+    assert feed(m, 0.01, [0.3, 0.0], stamp=0.15) is None
+
+
+def test_a_real_jump_that_persists_is_reanchored():
     m = monitor()
     feed(m, 0.0, [0.0, 0.0])
     t = 0.01
@@ -95,7 +102,29 @@ def test_a_real_jump_that_persists_is_reanchored_and_forgiven():
         feed(m, t, [1.0, 0.0])
         t += 0.01
     assert m.counts.reanchored == 1 and t < 0.1
-    np.testing.assert_allclose(m.state(t)[0], [1.0, 0.0])  # usable at once
+    np.testing.assert_allclose(m.latest(), [1.0, 0.0])
+    with pytest.raises(JointStateUnavailable, match='inconsistent'):
+        m.state(t)  # the refusals still count for max_age
+    while t < 0.65:
+        assert feed(m, t, [1.0, 0.0]) is None
+        t += 0.01
+    np.testing.assert_allclose(m.state(t)[0], [1.0, 0.0])
+
+
+def test_a_paused_second_publisher_never_yields_a_usable_state():
+    m = monitor()
+    feed(m, 0.0, [0.0, 0.0])
+    t = 0.01
+    for _ in range(6):  # the true publisher starves; a rogue one says joint1 = 1.5
+        feed(m, t, [1.5, 0.0])
+        t += 0.01
+    assert m.counts.reanchored == 1  # taken for a real jump...
+    for _ in range(100):  # ...but the true one comes back: refused, and nothing is usable
+        assert 'moved' in feed(m, t, [0.0, 0.0])
+        feed(m, t + 0.005, [1.5, 0.0])
+        t += 0.01
+        with pytest.raises(JointStateUnavailable, match='inconsistent'):
+            m.state(t)
 
 
 def test_other_joints_are_kept_separately():
@@ -110,3 +139,14 @@ def test_other_joints_age_out_like_the_arm():
     assert m.other_position('drive_joint', 0.3) == pytest.approx(0.4)
     assert m.other_position('drive_joint', 0.6) is None
     assert m.other_position('left_finger_joint', 0.0) is None
+
+
+def test_a_jump_on_a_clock_that_stands_still_is_reanchored():
+    # Under sim time the node clock moves in /clock steps: the jump and the samples after it
+    # can share the last accepted sample's receive time.
+    m = monitor()
+    feed(m, 30.7, [0.0, 0.0], stamp=30.70)
+    for k in range(1, 12):
+        feed(m, 30.7 if k < 4 else 30.8, [2.0, 0.0], stamp=30.70 + 0.01 * k)
+    assert m.counts.reanchored == 1
+    np.testing.assert_allclose(m.latest(), [2.0, 0.0])

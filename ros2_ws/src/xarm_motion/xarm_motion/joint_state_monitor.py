@@ -9,11 +9,15 @@ believed:
   the joint velocity limit allows (`jump_margin` x max_velocity x dt + `jump_slack`), e.g. a
   second publisher reporting another state, or a glitch. dt is the difference of the samples'
   header stamps (the driver's measurement times), never more than the receive-time difference
-  + 50 ms, so a burst delivered late is judged right and a forged stamp cannot widen the bound;
+  + `burst_allowance` (0.2 s: a starved subscriber gets the newest of a queue at once, with
+  gaps of several samples), so a late burst is judged right and a forged stamp widens the
+  bound by 0.2 s at most (its next true sample then jumps back and is refused in turn);
 - a new, self-consistent state that persists for `reanchor_samples` samples and
   `reanchor_time` with no sample agreeing with the old one in between (the arm really was
-  moved, e.g. a simulator reset) is accepted, and the refusals before it are forgiven; two
-  publishers that disagree never get there, as the true one keeps agreeing with the old state.
+  moved, e.g. a simulator reset) is accepted. The refusals before it still block motion for
+  `max_age`: if the old state was a second publisher that only paused (a starved process),
+  its next samples are refused in turn and keep blocking, so motion never starts from the
+  wrong one of two disagreeing states.
 The state is usable (`state()`) only when every arm joint has been received, the last accepted
 sample is younger than `max_age`, and no sample was refused as implausible within `max_age`:
 two publishers that disagree block motion until one of them stops.
@@ -65,6 +69,7 @@ class JointStateMonitor:
     max_age: float = 0.5
     jump_margin: float = 1.5
     jump_slack: float = 0.02
+    burst_allowance: float = 0.2
     reanchor_time: float = 0.05
     reanchor_samples: int = 5
     counts: JointStateCounts = field(default_factory=JointStateCounts)
@@ -113,7 +118,7 @@ class JointStateMonitor:
         if np.any(known) and self._last_receive is not None:
             dt = max(receive_time - self._last_receive, 0.0)
             if stamp_time is not None and self._last_stamp is not None:
-                dt = min(max(stamp_time - self._last_stamp, 0.0), dt + 0.05)
+                dt = min(max(stamp_time - self._last_stamp, 0.0), dt + self.burst_allowance)
             bound = self.jump_margin * self._vmax[idx] * dt + self.jump_slack
             step = np.abs(q - self._q[idx])
             bad = known & (step > bound)
@@ -124,7 +129,6 @@ class JointStateMonitor:
                           'disagree or the state jumped')
                 if self._track_candidate(idx, q, receive_time):
                     reason = None
-                    self._last_refused = None  # the jump was real: its refusals are forgiven
                     self.counts.reanchored += 1
                     self.counts.last_refusal = (f'state jumped and stayed ({arm[j]} by '
                                                 f'{step[j]:.3f} rad): re-anchored')
@@ -171,8 +175,9 @@ class JointStateMonitor:
             if np.all(np.abs(q - c.positions) <= self.jump_margin * self._vmax[idx] * dt
                       + self.jump_slack):
                 c.positions, c.last, c.count = q, now, c.count + 1
-                return (c.count >= self.reanchor_samples and now - c.since >= self.reanchor_time
-                        and (self._last_receive is None or self._last_receive < c.since))
+                # (An accepted sample drops the candidate, so all of these came in a row; the
+                # receive times alone cannot tell, as a sim clock can stand still between them.)
+                return c.count >= self.reanchor_samples and now - c.since >= self.reanchor_time
         self._candidate = _Candidate(q, now, now)
         return False
 

@@ -17,6 +17,7 @@ from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -59,6 +60,8 @@ class TrajectoryNode(Node):
                                                  'approach (1 step: up to ~5 mm off the line)')
         self.pair_timeout = p('pair_timeout', 0.5, 'a lone pose or gripper half is dropped, s')
         self.max_state_age = p('max_joint_state_age', 0.5, 'refuse keyframes on older state, s')
+        self.state_wait = p('state_wait', 1.0, 'a keyframe waits this long for a fresh, '
+                            'consistent /joint_states before it is refused, s')
         ik_pos = p('ik_position_tolerance', 0.001, 'IK residual accepted, m')
         ik_rot = p('ik_rotation_tolerance', 0.01, 'IK residual accepted, rad')
         self.arrival_tolerance = p('arrival_tolerance', 0.01, 'joint error counted as arrived, rad')
@@ -95,6 +98,7 @@ class TrajectoryNode(Node):
         # The estop runs in its own callback group (a second executor thread), so it is handled
         # at once even while a keyframe is being planned; this lock orders the two.
         self.lock = threading.RLock()
+        self._estop_stop = threading.Event()
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -113,17 +117,42 @@ class TrajectoryNode(Node):
                 threading.Thread(target=self._read_terminal, daemon=True).start()
         # The estop thread reads the joint state too: the monitor's updates take the lock.
         self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
-        self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable)
+        # Keyframes in their own group too: planning, and waiting for a consistent state, must
+        # not block the default group, which carries the control tick and (use_sim_time) /clock.
+        keyframes = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable,
+                                 callback_group=keyframes)
         self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
-                                 reliable)
-        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+                                 reliable, callback_group=keyframes)
+        # The estop lives on a node of its own with its own single-threaded executor and
+        # thread: it is handled at once whatever this node's executor is busy with (planning,
+        # a burst of joint states), and its hold goes out on its own publisher.
+        self.estop_node = Node('trajectory_estop', context=self.context)
+        self.estop_arm_pub = self.estop_node.create_publisher(JointTrajectory, robot.arm_topic,
+                                                              reliable)
+        self.estop_node.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self._estop_executor = SingleThreadedExecutor(context=self.context)
+        self._estop_executor.add_node(self.estop_node)
+        self._estop_thread = threading.Thread(target=self._spin_estop, name='estop', daemon=True)
+        self._estop_thread.start()
         self.create_timer(0.02, self._tick)
         lim = robot.limits
         self.get_logger().info(
             f'ready: {len(self.arm_joints)} joints -> {robot.arm_topic}, limits '
             f'{lim.max_velocity[0]} rad/s, {lim.max_acceleration[0]} rad/s^2, '
             f'{lim.max_jerk[0]} rad/s^3')
+
+    def _spin_estop(self) -> None:
+        while self.context.ok() and not self._estop_stop.is_set():
+            self._estop_executor.spin_once(timeout_sec=0.05)
+
+    def destroy_node(self) -> None:
+        """Stop the estop thread before the nodes go."""
+        self._estop_stop.set()
+        self._estop_thread.join(timeout=2.0)
+        self._estop_executor.shutdown()
+        self.estop_node.destroy_node()
+        super().destroy_node()
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -172,7 +201,8 @@ class TrajectoryNode(Node):
             if msg.data and not self.estop:
                 self.estop = True
                 # A hold point where the arm is (an empty trajectory is dropped by the JTC).
-                self.arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
+                self.estop_arm_pub.publish(hold_message(self.arm_joints,
+                                                        self._hold_positions()))
                 if self.execution and self.execution.phase == 'gripper':
                     self.gripper.cancel()  # accepted and ignored by xarm_api: it finishes
                     self.gripper_done = None
@@ -182,6 +212,20 @@ class TrajectoryNode(Node):
             elif not msg.data and self.estop:
                 self.estop = False
                 self.get_logger().info('estop released')
+
+    def _wait_for_state(self) -> np.ndarray:
+        """The trusted arm joints (rad), waiting up to `state_wait` for them: a keyframe that
+        arrives with the first samples after a jump (a sim episode build teleports the arm)
+        starts once the state is consistent again instead of being refused."""
+        deadline = time.monotonic() + self.state_wait
+        while True:
+            with self.lock:
+                try:
+                    return self.joints.state(self._now())[0]
+                except JointStateUnavailable:
+                    if time.monotonic() >= deadline or self.estop:
+                        raise
+            time.sleep(0.01)
 
     def _hold_positions(self) -> np.ndarray:
         """Where to stop (rad): during an arm motion, where the plan has the arm now (what the
@@ -211,8 +255,7 @@ class TrajectoryNode(Node):
         try:
             if self.estop:
                 raise KeyframeRejected('estop is active')
-            with self.lock:
-                start_joints = self.joints.state(self._now())[0]
+            start_joints = self._wait_for_state()
             o, q = pose.pose.position, pose.pose.orientation
             keyframe: Keyframe = make_keyframe(
                 pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
@@ -387,4 +430,4 @@ class TrajectoryNode(Node):
 
 def main(args=None) -> None:
     """Entry point of `ros2 run xarm_motion trajectory`."""
-    spin_node(TrajectoryNode, args, threads=2)
+    spin_node(TrajectoryNode, args, threads=3)
