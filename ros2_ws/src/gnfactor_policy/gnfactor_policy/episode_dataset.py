@@ -364,22 +364,33 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
 
 def _assign_nerf_sets(scan: _BagScan, mark_frames: Sequence[int], frame_t: np.ndarray,
                       bag: Path) -> dict[int, int]:
-    """{mark frame: NeRF set stamp}: each set goes to the last mark received before it.
+    """{mark frame: NeRF set stamp}.
+
+    The sim renders one set per keyframe event, in the order the events come, each set under
+    one header stamp (its sim time). So when there are as many complete sets as marks, the k-th
+    set (by stamp) belongs to the k-th mark. Receive times cannot decide it: the event and the
+    views come from different publishers, and under load the recorder can receive a set before
+    the event that caused it. With any other count (extra /sim/nerf_views/request sets), each
+    set goes to the last mark received before it.
 
     Only when every mark has a complete set of the same size (data.py stores the same number of
     target views per keyframe); otherwise none are used.
     """
     if not scan.nerf:
         return {}
-    mark_t = [t for t, _ in scan.marks]
+    complete = sorted((stamp, s) for stamp, s in scan.nerf.items()
+                      if s.poses and len(s.poses) == len(s.infos))
     out: dict[int, int] = {}
-    sizes = set()
-    for stamp, s in sorted(scan.nerf.items(), key=lambda kv: kv[1].t_ns):
-        i = int(np.searchsorted(mark_t, s.t_ns, side='right')) - 1
-        if i < 0 or len(s.poses) != len(s.infos):
-            continue
-        out.setdefault(mark_frames[i], stamp)
-        sizes.add(len(s.poses))
+    sizes = {len(s.poses) for _, s in complete}
+    if len(complete) == len(scan.marks):
+        for frame, (stamp, _) in zip(mark_frames, complete):
+            out.setdefault(frame, stamp)
+    else:
+        mark_t = [t for t, _ in scan.marks]
+        for stamp, s in sorted(complete, key=lambda kv: kv[1].t_ns):
+            i = int(np.searchsorted(mark_t, s.t_ns, side='right')) - 1
+            if i >= 0:
+                out.setdefault(mark_frames[i], stamp)
     if len(out) != len(set(mark_frames)) or len(sizes) != 1:
         log.warning(
             '%s: NeRF views for %d of %d keyframes (sizes %s): using the input views as the '

@@ -252,3 +252,28 @@ def test_bad_bags_are_refused_with_the_reason(tmp_path):
         {'path': good.rsplit('/', 1)[1], 'success': True}]}))
     assert [str(p) for p in ed.bag_paths(tmp_path / 'c')] == [good]
     assert ed.is_episode_source(tmp_path / 'c') and not ed.is_episode_source(tmp_path / 'empty')
+
+
+def test_nerf_sets_pair_with_their_marks_even_when_received_before_them():
+    """The recorder received keyframe 1's views before keyframe 1's event (a loaded machine:
+    the sim renders on the event and the views overtake it). By receive time both sets would go
+    to mark 0 and mark 1 would have none; the sim renders one set per event, in order."""
+    from types import SimpleNamespace
+
+    from gnfactor_policy.episode_dataset import _assign_nerf_sets, _NerfSet
+
+    def nerf_set(t_ns):
+        return _NerfSet(t_ns, poses=[np.eye(4)] * 3, infos=[None] * 3)
+
+    marks = [(1_000, {'index': 0}), (2_000, {'index': 1})]
+    sets = {5_000_000: nerf_set(1_100), 9_000_000: nerf_set(1_900)}  # stamp -> set; 2nd early
+    scan = SimpleNamespace(marks=marks, nerf=sets)
+    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == \
+        {10: 5_000_000, 20: 9_000_000}
+    # An extra set (a /sim/nerf_views/request) breaks the count: receive times decide, and a
+    # mark left without a set means none are used.
+    sets[12_000_000] = nerf_set(1_950)
+    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == {}
+    sets[13_000_000] = nerf_set(2_100)
+    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == \
+        {10: 5_000_000, 20: 13_000_000}
