@@ -329,3 +329,19 @@ def test_a_keyframe_the_motion_node_never_heard_is_published_again(world, tmp_pa
            'same stamp (repeat 2)' in log, log
     assert 'repeat 3' not in log
     wait_for(lambda: w.act_state.get('keyframes resent') == '2', 3.0, "diagnostics' resend count")
+
+
+def test_the_instruction_parameter_starts_an_episode_without_the_topic(graph, probe, tmp_path, tiny_checkpoint):
+    """robot.launch.py's instruction:= (act's `instruction` parameter): nothing is published on
+    /gnfactor/instruction, and the episode still starts and runs to its budget."""
+    w = FakeWorld(probe)
+    seen: set[str] = set()  # act's diagnostics name the running episode's instruction
+    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: seen.update(
+        kv.value for s in m.status if s.name == 'policy: act' for kv in s.values
+        if kv.key == 'instruction'), 10)
+    graph(act(tiny_checkpoint, keyframe_budget=2, instruction='push the lime button',
+              debug_inference_delay=0.5))  # keeps the episode running for several diagnostics
+    wait_for(lambda: w.finished() is not None, 60.0, 'the episode the parameter started')
+    assert w.finished()['reason'] == 'budget' and len(w.poses) == 2
+    assert 'push the lime button' in seen, seen
+    assert "start-up instruction 'push the lime button'" in read_log(tmp_path, 'act')

@@ -23,7 +23,7 @@ def run(package: str, command: str, *args: str, timeout: float) -> subprocess.Co
 
 @pytest.mark.parametrize('task', ['push_buttons', 'open_drawer'])
 def test_shipped_checkpoints_are_installed_and_valid(task):
-    from gnfactor_bringup.demo import shipped_checkpoint
+    from gnfactor_bringup.graph import shipped_checkpoint
     from gnfactor_policy.checkpoint import load_model
     ckpt = shipped_checkpoint(task)
     _, cfg, manifest = load_model(ckpt)

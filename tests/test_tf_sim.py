@@ -236,3 +236,34 @@ def test_bad_input_gets_a_throttled_error_and_the_node_keeps_running(graph, prob
     dpos, drot = pose_error(compose(static, 'link_base', 'camera_color_optical_frame'), T)
     assert dpos < 1e-3 and drot < 0.1
     assert not g.failed()
+
+
+def test_on_the_robot_only_the_camera_edge_comes_from_state_publisher(graph, probe, tmp_path):
+    """publish_robot:=false, camera_optical_frames:=false (robot.launch.py): xarm_description's
+    robot_state_publisher and realsense2_camera own every other frame, so this node must publish
+    link_base -> camera_link alone: no /tf, no /robot_description."""
+    calibration = tmp_path / 'cam.yaml'
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler('xyz', [-110, 3, 85], degrees=True).as_matrix()
+    T[:3, 3] = [0.9, -0.1, 0.5]
+    save_camera_extrinsics(calibration, T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat())
+    link_color = [0.0, 0.015, 0.0, 0.0, 0.0, 0.0, 1.0]  # a D435's colour frame in camera_link
+    g = graph(NodeProcess('xarm_sim_bridge', 'state_publisher', [],
+                          {'calibration_file': str(calibration), 'publish_robot': False,
+                           'camera_optical_frames': False, 'camera_link_to_color': link_color}))
+    p = TfProbe(probe)
+    wait_for(lambda: bool(p.static), 20.0, '/tf_static')
+    edges = p.static_edges()
+    assert set(edges) == {'camera_link'}, f'expected only link_base -> camera_link: {edges}'
+    assert edges['camera_link'][0] == 'link_base'
+    # With the driver's camera_link -> colour optical chain, the calibration is reproduced.
+    T_link_optical = np.eye(4)  # realsense2_camera's colour -> optical rotation, quaternion_optical
+    T_link_optical[:3, :3] = Rotation.from_quat([-0.5, 0.5, -0.5, 0.5]).as_matrix()
+    T_link_optical[:3, 3] = link_color[:3]
+    dpos, drot = pose_error(edges['camera_link'][1] @ T_link_optical, T)
+    assert dpos < 1e-3 and drot < 0.1, (dpos, drot)
+    p.joint_pub.publish(JointState(name=ARM, position=TARGET.tolist()))
+    time.sleep(1.0)
+    assert not p.tf and p.description is None, 'the robot was published beside robot_state_publisher'
+    assert probe.count_publishers('/robot_description') == 0
+    assert not g.failed()

@@ -29,6 +29,7 @@ setup(
             'tasks = gnfactor_bringup.tasks_command:main',
             'collect = gnfactor_bringup.collect_command:main',
             'evaluate = gnfactor_bringup.evaluate_command:main',
+            'graph = gnfactor_bringup.graph_command:main',
         ],
     },
 )

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from .expert_agent import ExpertAgent
+from .graph import sim_node, trajectory_node
 from .process_graph import NodeProcess, ProcessGraph, die_with_parent, share_path
 
 INDEX_NAME = 'index.json'
@@ -313,22 +314,13 @@ class SimSession:
         self.graph.stop()
 
 
-def sim_node(config: dict, calibration_file: Path) -> NodeProcess:
-    """The `sim` of a collect/evaluate graph: 128x128 camera, realtime off (publishes /clock)."""
-    return NodeProcess('xarm_sim_bridge', 'sim',
-                       [share_path('xarm_sim_bridge', 'config', 'sim.yaml'),
-                        share_path('xarm_sim_bridge', 'config', 'sim_128x128.yaml')],
-                       {'realtime': config.get('realtime', False),
-                        'camera_rate': float(config['camera_rate']),
-                        'nerf_views': int(config.get('nerf_views', 0)),
-                        'calibration_file': str(calibration_file)})
-
-
-def trajectory_node(config: dict) -> NodeProcess:
-    """The motion node on the sim clock."""
-    return NodeProcess('xarm_motion', 'trajectory',
-                       [share_path('xarm_motion', 'config', 'trajectory.yaml')],
-                       {'use_sim_time': not config.get('realtime', False)})
+def sim_nodes(config: dict, calibration_file: Path) -> list[NodeProcess]:
+    """The `sim` (128x128 camera, realtime off: publishes /clock) and `trajectory` of a
+    collect/evaluate worker (gnfactor_bringup.graph)."""
+    realtime = bool(config.get('realtime', False))
+    return [sim_node(calibration_file, realtime=realtime, camera_rate=float(config['camera_rate']),
+                     nerf_views=int(config.get('nerf_views', 0))),
+            trajectory_node(use_sim_time=not realtime)]
 
 
 # ------------------------------------------------------------------------------ collect worker
@@ -370,7 +362,7 @@ def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None
         incoming.mkdir(parents=True, exist_ok=True)
         calibration = incoming / 'camera_calibration.yaml'
         nerf = int(config['nerf_views']) > 0
-        nodes = [sim_node(config, calibration), trajectory_node(config),
+        nodes = [*sim_nodes(config, calibration),
                  NodeProcess('vive_teleop', 'record',
                              [share_path('vive_teleop', 'config', 'record.yaml')],
                              {'use_sim_time': not config['realtime'],

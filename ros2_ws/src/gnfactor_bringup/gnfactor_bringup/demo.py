@@ -16,18 +16,12 @@ import sys
 from pathlib import Path
 
 from .evaluate_command import main as evaluate_main
-from .process_graph import share_path
+from .graph import shipped_checkpoint
 
-# task -> (its checkpoint in share/gnfactor_policy/checkpoints, the demo's variation and layout
-# seed). 100000 is the first layout of `evaluate`'s first seed group (never a demonstration).
-SHIPPED = {'push_buttons': ('sim50_push_buttons', 1, 100000),
-           'open_drawer': ('sim50_open_drawer', 0, 7)}
+# task with a checkpoint in share/gnfactor_policy/checkpoints -> the demo's variation and layout
+# seed. 100000 is the first layout of `evaluate`'s first seed group (never a demonstration).
+SHIPPED = {'push_buttons': (1, 100000), 'open_drawer': (0, 7)}
 SHIPPED_TASK = 'push_buttons'
-
-
-def shipped_checkpoint(task: str = SHIPPED_TASK) -> Path:
-    """The checkpoint installed with gnfactor_policy for `task` (KeyError: none ships)."""
-    return share_path('gnfactor_policy', 'checkpoints', SHIPPED[task][0])
 
 
 def main(argv=None) -> int:
@@ -45,7 +39,7 @@ def main(argv=None) -> int:
     if not args.checkpoint and args.task not in SHIPPED:
         parser.error(f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): '
                      'give --checkpoint')
-    _, variation, seed = SHIPPED.get(args.task, (None, 0, 7))
+    variation, seed = SHIPPED.get(args.task, (0, 7))
     args.variation = variation if args.variation is None else args.variation
     args.seed = seed if args.seed is None else args.seed
     checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)

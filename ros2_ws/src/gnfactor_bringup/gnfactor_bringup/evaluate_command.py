@@ -28,8 +28,9 @@ import numpy as np
 
 from .collect_command import (EpisodeJob, SimSession, UsageError, check_output_dir,
                               default_domain, domain_ids, resolve_variations, run_pool,
-                              serve_worker, sim_node, trajectory_node, write_json_atomic)
-from .process_graph import NodeProcess, executable_path, share_path
+                              serve_worker, sim_nodes, write_json_atomic)
+from .graph import GraphError, checkpoint_grid, sim_policy_nodes
+from .process_graph import executable_path
 
 SEED_STRIDE = 1000
 
@@ -304,18 +305,6 @@ def describe_policy_event(doc: dict) -> str:
     return f"  act: {json.dumps(doc)}"
 
 
-def checkpoint_grid(checkpoint: str) -> dict:
-    """scene_bounds and grid_size from a checkpoint's config.yaml (the voxelizer must match)."""
-    import yaml
-    path = Path(checkpoint) / 'config.yaml'
-    try:
-        model = yaml.safe_load(path.read_text())['model']
-        return {'scene_bounds': [float(v) for v in model['scene_bounds']],
-                'grid_size': int(model['grid_size'])}
-    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
-        raise UsageError(f'checkpoint {checkpoint}: cannot read its config.yaml ({exc})') from exc
-
-
 def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
     """Worker process: one graph, then its episodes."""
     out = Path(config['out'])
@@ -324,18 +313,12 @@ def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> Non
         work = out / '.work' / f'worker_{k}'
         work.mkdir(parents=True, exist_ok=True)
         calibration = work / 'camera_calibration.yaml'
-        nodes = [sim_node(config, calibration), trajectory_node(config)]
         if config['agent'] == 'policy':
-            nodes += [
-                NodeProcess('gnfactor_perception', 'voxelizer',
-                            [share_path('gnfactor_perception', 'config', 'voxelizer.yaml')],
-                            {'use_sim_time': True, 'calibration_files': [str(calibration)],
-                             **config['grid']}, after_file=calibration),
-                NodeProcess('gnfactor_policy', 'act',
-                            [share_path('gnfactor_policy', 'config', 'act.yaml')],
-                            {'use_sim_time': True, 'checkpoint': config['checkpoint'],
-                             'keyframe_budget': config['keyframe_budget'],
-                             'num_threads': 1, **config['grid']})]
+            nodes = sim_policy_nodes(config['checkpoint'], calibration, realtime=False,
+                                     camera_rate=float(config['camera_rate']),
+                                     keyframe_budget=int(config['keyframe_budget']))
+        else:
+            nodes = sim_nodes(config, calibration)
         return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}')
 
     serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeEvaluator(session, config),
@@ -398,7 +381,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:
         tasks, out = validate(args)
-        grid = checkpoint_grid(args.checkpoint) if args.agent == 'policy' else {}
+        if args.agent == 'policy':
+            try:
+                checkpoint_grid(args.checkpoint)  # readable before any worker starts
+            except GraphError as exc:
+                raise UsageError(str(exc)) from None
         jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed)
         domain = default_domain(args)
         domain_ids(domain, min(args.workers, len(jobs)))
@@ -411,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
               if args.checkpoint else '',
               'camera_rate': args.camera_rate, 'nerf_views': 0,
               'keyframe_timeout': args.keyframe_timeout, 'episode_timeout': args.episode_timeout,
-              'grid': grid, 'keyframe_budget': args.keyframe_budget, 'verbose': args.verbose}
+              'keyframe_budget': args.keyframe_budget, 'verbose': args.verbose}
     results: list[dict] = []
     t0 = time.monotonic()
     errors = run_pool(_evaluate_worker, config, jobs, args.workers, domain, results.append,

@@ -14,7 +14,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
+
+#: How long a node with `after_file` waits for that file before the graph gives up, s.
+AFTER_FILE_TIMEOUT = 120.0
 
 
 def _load_libc():
@@ -57,6 +60,17 @@ def share_path(package: str, *parts: str) -> Path:
     from ament_index_python.packages import get_package_share_directory
 
     return Path(get_package_share_directory(package), *parts)
+
+
+def wait_for_file(path: str | os.PathLike, timeout: float,
+                  give_up: Callable[[], bool] = lambda: False, poll: float = 0.05) -> bool:
+    """Wait until `path` exists (True), `timeout` seconds pass or `give_up()` is true (False)."""
+    deadline = time.monotonic() + timeout
+    while not Path(path).exists():
+        if give_up() or time.monotonic() > deadline:
+            return False
+        time.sleep(poll)
+    return True
 
 
 @dataclass
@@ -125,14 +139,11 @@ class ProcessGraph:
                 start_new_session=True, preexec_fn=die_with_parent)
         return self
 
-    def _wait_for_file(self, path: Path, key: str, timeout: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not path.exists():
-            if self.failed() or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f'{key} waits for {path}, which did not appear '
-                                   f'(exited nodes: {self.failed()})')
-            time.sleep(0.05)
+    def _wait_for_file(self, path: Path, key: str, timeout: float = AFTER_FILE_TIMEOUT) -> None:
+        if not wait_for_file(path, timeout, lambda: bool(self.failed())):
+            self.stop()
+            raise RuntimeError(f'{key} waits for {path}, which did not appear '
+                               f'(exited nodes: {self.failed()})')
 
     def failed(self) -> dict[str, int]:
         """Nodes that have exited already, with their return codes."""
@@ -163,6 +174,25 @@ class ProcessGraph:
         self.stop()
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT]`: exit 0 once PATH exists,
+    1 after TIMEOUT s (the launch files start an `after_file` node when this exits 0)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) not in (2, 3) or args[0] != 'wait':
+        print('usage: python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT_S]',
+              file=sys.stderr)
+        return 2
+    timeout = float(args[2]) if len(args) == 3 else AFTER_FILE_TIMEOUT
+    if wait_for_file(args[1], timeout):
+        return 0
+    print(f'{args[1]} did not appear within {timeout:g} s', file=sys.stderr)
+    return 1
+
+
 def which_ros2() -> str | None:
     """The `ros2` CLI if this machine has one (apt installs), else None (pip wheels)."""
     return shutil.which('ros2')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

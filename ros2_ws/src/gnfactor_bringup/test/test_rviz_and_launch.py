@@ -1,7 +1,8 @@
 """config/gnfactor.rviz shows what the graph publishes; the launch files start nodes that exist.
 
 No RViz and no `launch` in the pip set-up: the .rviz file is read as the YAML RViz reads, and
-the launch files are parsed (ast) for their Node(package=..., executable=...) calls.
+the launch files are parsed (ast): each is one `generate('<graph>')` call (test_launch_files.py
+expands them with the real launch API where it is installed).
 """
 import ast
 from pathlib import Path
@@ -60,23 +61,29 @@ def test_the_rviz_file_is_installed():
     assert installed.read_text() == RVIZ.read_text(), 'rebuild: the installed .rviz is stale'
 
 
-def launch_nodes(path: Path) -> list[dict]:
-    """Keyword literals of every Node(...) call in a launch file."""
-    nodes = []
+def launch_graph(path: Path) -> str | None:
+    """The graph name of a launch file's `generate('<name>')` call (None: it has none)."""
     for call in ast.walk(ast.parse(path.read_text())):
-        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
-            nodes.append({k.arg: k.value.value for k in call.keywords
-                          if isinstance(k.value, ast.Constant)})
-    return nodes
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'generate' and \
+                call.args and isinstance(call.args[0], ast.Constant):
+            return call.args[0].value
+    return None
 
 
 @pytest.mark.parametrize('launch_file', sorted((PACKAGE / 'launch').glob('*.launch.py')),
                          ids=lambda p: p.name)
-def test_launch_files_start_installed_executables_with_the_state_publisher(launch_file):
-    nodes = launch_nodes(launch_file)
-    assert nodes
-    for node in nodes:
-        assert executable_path(node['package'], node['executable']).is_file()
-    started = [(n['package'], n['executable']) for n in nodes]
-    assert ('xarm_sim_bridge', 'sim') in started
-    assert ('xarm_sim_bridge', 'state_publisher') in started
+def test_each_launch_file_is_its_graph_from_the_one_description(launch_file):
+    """A launch file holds no nodes of its own: it is `generate('<its name>')`, so it cannot
+    drift from the pip starter and evaluate (test_graph.py checks the graphs themselves)."""
+    from gnfactor_bringup.graph import GRAPHS
+
+    name = launch_file.name.removesuffix('.launch.py')
+    assert launch_graph(launch_file) == name and name in GRAPHS
+    assert 'launch_ros.actions' not in launch_file.read_text()
+
+
+def test_every_graph_has_a_launch_file():
+    from gnfactor_bringup.graph import GRAPHS
+
+    assert {p.name.removesuffix('.launch.py') for p in (PACKAGE / 'launch').glob('*.launch.py')} \
+        == set(GRAPHS)

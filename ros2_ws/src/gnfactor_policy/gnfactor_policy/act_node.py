@@ -56,6 +56,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                                '118 KB each with MiniLM)'),
     'max_instruction_length': (512, 'longest /gnfactor/instruction accepted, characters (a longer one is '
                                'refused; the tokenizer keeps the first language.tokens (77) tokens)'),
+    'instruction': ('', 'start an episode with this instruction once the node is ready, as if it came on '
+                    "/gnfactor/instruction ('' = wait for that topic; robot.launch.py's instruction:=)"),
     'voxel_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
@@ -162,6 +164,9 @@ class ActNode(Node):
             f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}), grid '
             f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, budget {p["keyframe_budget"]} '
             f'keyframes, language {self.runner.encoder.name}')
+        if p['instruction'].strip():
+            self.get_logger().info(f'start-up instruction {p["instruction"]!r} (parameter instruction)')
+            self._on_instruction(String(data=p['instruction']))
 
     # -- helpers ----------------------------------------------------------------------------
     def _now_ns(self) -> int:

@@ -88,6 +88,10 @@ class StatePublisherNode(Node):
                                   'camera extrinsics (link_base <- colour optical frame, '
                                   'docs/interfaces.md "Camera calibration file")')
         self.publish_camera = p('publish_camera', True, 'publish the camera frames on /tf_static')
+        self.publish_robot = p(
+            'publish_robot', True, 'publish the robot (/tf from /joint_states, its fixed joints on '
+            '/tf_static, /robot_description); false on the real arm, where xarm_description\'s '
+            'robot_state_publisher does (then only the camera frames come from here)')
         self.camera_name = p('camera_name', 'camera', "realsense2_camera's camera_name: frames "
                              '<name>_link, <name>_color_frame, <name>_color_optical_frame')
         self.camera_optical_frames = p(
@@ -119,26 +123,30 @@ class StatePublisherNode(Node):
 
         self.tf_pub = self.create_publisher(TFMessage, '/tf', TF_QOS)
         self.static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED_QOS)
-        self.description_pub = self.create_publisher(String, '/robot_description', LATCHED_QOS)
-        self.description_pub.publish(String(data=self.urdf_text))
         now = self.get_clock().now().to_msg()
-        self.robot_static = [transform_msg(parent, child, T, now)
-                             for parent, child, T in self.model.fixed_transforms()]
+        self.robot_static: list[TransformStamped] = []
+        if self.publish_robot:
+            self.description_pub = self.create_publisher(String, '/robot_description', LATCHED_QOS)
+            self.description_pub.publish(String(data=self.urdf_text))
+            self.robot_static = [transform_msg(parent, child, T, now)
+                                 for parent, child, T in self.model.fixed_transforms()]
         self.camera_static: list[TransformStamped] = []
         self._calibration_seen = None  # (mtime_ns, size) of the file last read successfully
         self._publish_static()
         self._last_publish: dict[str, int] = {}  # joint -> stamp (ns) of its last /tf
-        self.create_subscription(JointState, joint_topic,
-                                 self.guard.wrap(joint_topic, self._on_joint_state),
-                                 JOINT_STATE_QOS)
+        if self.publish_robot:
+            self.create_subscription(JointState, joint_topic,
+                                     self.guard.wrap(joint_topic, self._on_joint_state),
+                                     JOINT_STATE_QOS)
         if self.publish_camera:
             self._check_calibration()
             self.create_timer(self.calibration_period,
                               self.guard.wrap('calibration timer', self._check_calibration))
         self.joint_topic = joint_topic
+        robot = (f'{path} ({len(self.model_joints)} movable joints, {len(self.robot_static)} '
+                 f'fixed)' if self.publish_robot else 'off (robot_state_publisher has it)')
         self.get_logger().info(
-            f'state_publisher ready: {path} ({len(self.model_joints)} movable joints, '
-            f'{len(self.robot_static)} fixed), camera '
+            f'state_publisher ready: robot {robot}, camera '
             f'{"from " + self.calibration_file if self.publish_camera else "off"}')
 
     def _declare(self, name: str, default, description: str):
