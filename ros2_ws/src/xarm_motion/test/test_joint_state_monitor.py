@@ -150,3 +150,22 @@ def test_a_jump_on_a_clock_that_stands_still_is_reanchored():
         feed(m, 30.7 if k < 4 else 30.8, [2.0, 0.0], stamp=30.70 + 0.01 * k)
     assert m.counts.reanchored == 1
     np.testing.assert_allclose(m.latest(), [2.0, 0.0])
+
+
+def test_the_real_xarms_merged_joint_states_with_nan_gripper_velocities_are_taken():
+    """The real robot's /joint_states: joint_state_publisher's merge of xarm_api's
+    xarm/joint_states, arm joints with velocities and the six gripper joints with NaN velocity
+    (xarm_driver.cpp publishes them so). Only the joints planned for must be finite."""
+    gripper = ['drive_joint', 'left_finger_joint', 'left_inner_knuckle_joint',
+               'right_outer_knuckle_joint', 'right_finger_joint', 'right_inner_knuckle_joint']
+    m = monitor()
+    names = JOINTS + gripper
+    assert feed(m, 0.0, [0.1, 0.2] + [0.4] * 6, names=names, v=[0.0, 0.1] + [np.nan] * 6) is None
+    np.testing.assert_allclose(m.state(0.05)[1], [0.0, 0.1])
+    assert m.other['drive_joint'] == 0.4
+    # A NaN gripper position is skipped: the last finite reading stays.
+    assert feed(m, 0.1, [0.1, 0.2] + [np.nan] * 6, names=names, v=[0.0] * 8) is None
+    assert m.other['drive_joint'] == 0.4 and m.other_time['drive_joint'] == 0.0
+    # An arm joint's NaN velocity is still refused.
+    assert 'non-finite velocity of joint2' in feed(m, 0.2, [0.1, 0.2] + [0.4] * 6, names=names,
+                                                    v=[0.0, np.nan] + [np.nan] * 6)

@@ -3,8 +3,11 @@
 /joint_states is an open topic: any process may publish on it. A motion planned from a wrong
 start state makes the controller snap the arm to it, so every sample is checked before it is
 believed:
-- refused outright: a position (or velocity) that is NaN or infinite, or name / position /
-  velocity lengths that differ;
+- refused outright: an arm joint's position or velocity that is NaN or infinite, or name /
+  position / velocity lengths that differ. Other joints' non-finite values are skipped, not
+  refused: on the real xArm, /joint_states is joint_state_publisher's merge of xarm_api's
+  <hw_ns>/joint_states, whose six gripper joints always carry NaN velocity and effort
+  (xarm_driver.cpp, _init_xarm_gripper), so refusing them would refuse every sample;
 - refused as implausible: an arm joint that moved further since the last accepted sample than
   the joint velocity limit allows (`jump_margin` x max_velocity x dt + `jump_slack`), e.g. a
   second publisher reporting another state, or a glitch. dt is the difference of the samples'
@@ -106,7 +109,7 @@ class JointStateMonitor:
         values = dict(zip(names, positions))
         speeds = dict(zip(names, velocities)) if len(velocities) else {}
         for name, value in values.items():
-            if name not in self._index:
+            if name not in self._index and np.isfinite(value):
                 self.other[name] = float(value)
                 self.other_time[name] = receive_time
         arm = [j for j in names if j in self._index]
@@ -156,14 +159,12 @@ class JointStateMonitor:
         if len(set(names)) != len(names):
             self.counts.malformed += 1
             return 'a joint is named twice'
-        values = np.asarray(positions, float)
-        if not np.all(np.isfinite(values)):
-            self.counts.non_finite += 1
-            return f'non-finite position of {names[int(np.flatnonzero(~np.isfinite(values))[0])]}'
-        speeds = np.asarray(velocities, float)
-        if speeds.size and not np.all(np.isfinite(speeds)):
-            self.counts.non_finite += 1
-            return f'non-finite velocity of {names[int(np.flatnonzero(~np.isfinite(speeds))[0])]}'
+        for kind, values in (('position', positions), ('velocity', velocities)):
+            bad = [n for n, v in zip(names, np.asarray(values, float))
+                   if n in self._index and not np.isfinite(v)]
+            if bad:
+                self.counts.non_finite += 1
+                return f'non-finite {kind} of {bad[0]}'
         return None
 
     def _track_candidate(self, idx: np.ndarray, q: np.ndarray, now: float) -> bool:
