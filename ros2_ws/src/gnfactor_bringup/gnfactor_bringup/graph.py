@@ -251,10 +251,13 @@ def _robot_common(args: dict[str, str]) -> tuple[list[LaunchInclude], dict[str, 
             # xarm_controller/launch/_robot_ros2_control.launch.py (xarm_ros2, jazzy): the
             # UFRobotSystemHardware ros2_control node, robot_state_publisher, and
             # joint_state_publisher merging <hw_ns>/joint_states (arm and gripper) into
-            # /joint_states, as xarm6_control_rviz_display.launch.py includes it.
+            # /joint_states, as xarm6_control_rviz_display.launch.py includes it. report_type
+            # dev: the driver reports (xarm/joint_states) at 100 Hz, not the 5 Hz of 'normal'
+            # (xarm_ros ReadMe, "report_type argument"), which joint_state_publisher would
+            # re-stamp at 10 Hz as if fresh.
             LaunchInclude('xarm_controller', '_robot_ros2_control.launch.py', {
                 'robot_ip': _required(args, 'robot_ip'), 'dof': str(dof), 'robot_type': 'xarm',
-                'add_gripper': 'true', 'hw_ns': 'xarm'}),
+                'add_gripper': 'true', 'hw_ns': 'xarm', 'report_type': 'dev'}),
             LaunchInclude('realsense2_camera', 'rs_launch.py', {
                 'camera_name': 'camera', 'camera_namespace': 'camera',
                 'rgb_camera.color_profile': REALSENSE_PROFILE,

@@ -88,7 +88,7 @@ def test_the_robot_graph_includes_the_upstream_drivers_and_moves_slowly(robot_fi
     includes = {(i.package, i.launch_file): dict(i.arguments) for i in graph.includes}
     arm = includes[('xarm_controller', '_robot_ros2_control.launch.py')]
     assert arm == {'robot_ip': '192.168.1.201', 'dof': '6', 'robot_type': 'xarm',
-                   'add_gripper': 'true', 'hw_ns': 'xarm'}
+                   'add_gripper': 'true', 'hw_ns': 'xarm', 'report_type': 'dev'}
     camera = includes[('realsense2_camera', 'rs_launch.py')]
     assert camera['rgb_camera.color_profile'] == camera['depth_module.depth_profile'] == \
         '640,480,30'

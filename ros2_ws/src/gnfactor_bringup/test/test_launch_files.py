@@ -47,11 +47,11 @@ CHECKPOINT = Path(get_package_share_directory('gnfactor_policy')) / 'checkpoints
 
 # The upstream arguments robot.launch.py must set (xarm_controller/launch/
 # _robot_ros2_control.launch.py reads robot_ip with no default; dof, robot_type, add_gripper and
-# hw_ns select the xArm6/7 with the gripper; realsense2_camera/launch/rs_launch.py's
+# hw_ns select the xArm6/7 with the gripper, report_type dev its 100 Hz reports; realsense2_camera/launch/rs_launch.py's
 # configurable_parameters for the 640x480x30 aligned streams).
 SUBSTITUTES = {
     ('xarm_controller', '_robot_ros2_control.launch.py'):
-        ['robot_ip', 'dof', 'robot_type', 'add_gripper', 'hw_ns'],
+        ['robot_ip', 'dof', 'robot_type', 'add_gripper', 'hw_ns', 'report_type'],
     ('realsense2_camera', 'rs_launch.py'):
         ['camera_name', 'camera_namespace', 'rgb_camera.color_profile',
          'depth_module.depth_profile', 'align_depth.enable', 'serial_no'],
@@ -228,7 +228,7 @@ def test_robot_includes_the_drivers_and_starts_our_nodes(upstream, tmp_path):
         arm = given.get('xarm_controller/_robot_ros2_control.launch.py')
         if arm is not None:
             assert arm == {'robot_ip': '192.168.1.201', 'dof': '6', 'robot_type': 'xarm',
-                           'add_gripper': 'true', 'hw_ns': 'xarm'}
+                           'add_gripper': 'true', 'hw_ns': 'xarm', 'report_type': 'dev'}
         camera = given.get('realsense2_camera/rs_launch.py')
         if camera is not None:
             assert camera['rgb_camera.color_profile'] == '640,480,30'
