@@ -45,10 +45,11 @@ SHARE = Path(get_package_share_directory('gnfactor_bringup'))
 CHECKPOINT = Path(get_package_share_directory('gnfactor_policy')) / 'checkpoints' / \
     'sim50_push_buttons'
 
-# The upstream arguments robot.launch.py must set (xarm_controller/launch/
-# _robot_ros2_control.launch.py reads robot_ip with no default; dof, robot_type, add_gripper and
-# hw_ns select the xArm6/7 with the gripper, report_type dev its 100 Hz reports; realsense2_camera/launch/rs_launch.py's
-# configurable_parameters for the 640x480x30 aligned streams).
+# The upstream arguments robot.launch.py must set: xarm_controller/launch/
+# _robot_ros2_control.launch.py reads robot_ip with no default; dof, robot_type, add_gripper
+# and hw_ns select the xArm6/7 with the gripper, report_type dev its 100 Hz reports;
+# realsense2_camera/launch/rs_launch.py's configurable_parameters give the 640x480x30 aligned
+# streams.
 SUBSTITUTES = {
     ('xarm_controller', '_robot_ros2_control.launch.py'):
         ['robot_ip', 'dof', 'robot_type', 'add_gripper', 'hw_ns', 'report_type'],
