@@ -297,6 +297,13 @@ def _robot(args: dict[str, str]) -> Graph:
     return Graph(nodes, includes)
 
 
+def _robot_motion(args: dict[str, str]) -> Graph:
+    includes, motion, dof = _robot_common(args)
+    motion.update(dry_run=_flag(args, 'dry_run'), confirm=_flag(args, 'confirm'))
+    return Graph(([_spawner(dof)] if includes else []) +
+                 [trajectory_node(use_sim_time=False, robot=motion)], includes)
+
+
 def _collect_robot(args: dict[str, str]) -> Graph:
     includes, motion, dof = _robot_common(args)
     calibration = _calibration(args)
@@ -359,6 +366,12 @@ GRAPHS: dict[str, GraphSpec] = {spec.name: spec for spec in (
         Argument('dry_run', 'false', 'plan and show every keyframe, never move'),
         Argument('confirm', 'true', 'each keyframe waits for /trajectory/confirm or Enter'),
     ), _robot),
+    GraphSpec('robot_motion', 'the real xArm and RealSense with trajectory only: for '
+              '`calibrate` (which needs no calibration yet) and for jogging with keyframes',
+              tuple(a for a in _ROBOT if a.name != 'calibration_file') + (
+        Argument('dry_run', 'false', 'plan and show every keyframe, never move'),
+        Argument('confirm', 'true', 'each keyframe waits for /trajectory/confirm or Enter'),
+    ), _robot_motion),
     GraphSpec('collect_robot', 'the real xArm and RealSense with vive, teleop, servo and '
               'record, for demonstrations', _ROBOT + (
         Argument('vr_calibration_file', '~/.gnfactor/vr_calibration.yaml',

@@ -201,3 +201,12 @@ def test_the_pip_starter_prints_refuses_and_lists(capsys, robot_files):
     assert graph_main(['--list']) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in GRAPHS)
+
+
+def test_robot_motion_is_the_drivers_and_trajectory_without_a_calibration(robot_files):
+    graph = build('robot_motion', for_graph('robot_motion', robot_files))
+    check_installed(graph)
+    assert {n.executable for n in graph.nodes} == {'spawner', 'trajectory'}
+    assert len(graph.includes) == 2
+    assert params_of(by_executable(graph)['trajectory'])['speed_scale'] == 0.25
+    assert 'calibration_file' not in {a.name for a in GRAPHS['robot_motion'].arguments}

@@ -251,3 +251,10 @@ def test_collect_robot_expands(upstream, tmp_path):
     assert {Path(a[0]).name for a in out.nodes} == {'spawner', 'state_publisher', 'servo',
                                                     'vive', 'teleop', 'record'}
     assert parameters(out.node('servo'))['speed_scale'] == 0.25
+
+
+def test_robot_motion_expands_without_a_calibration(upstream):
+    out = expand('robot_motion', robot_ip='192.168.1.201')
+    check_nodes(out)
+    assert {Path(a[0]).name for a in out.nodes} == {'spawner', 'trajectory'}
+    assert len(out.includes) == 2
