@@ -1,4 +1,4 @@
-"""Benchmark of `ros2 run vive_teleop record`: nothing lost at the camera + joint-state rates.
+"""Benchmark of `ros2 run gnfactor_episodes record`: nothing lost at camera + joint-state rates.
 
 A publisher (this process, pinned to CPU 1) sends 640x480 rgb8 and aligned 16UC1 depth at 30 Hz
 and /joint_states at 100 Hz for --seconds while the recorder (pinned to CPU 0) records one
@@ -110,7 +110,7 @@ def main() -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image, JointState
     from std_srvs.srv import Trigger
-    from vive_teleop import episode_bag as eb
+    from gnfactor_episodes import episode_bag as eb
 
     rclpy.init()
     node = rclpy.create_node('bench_recorder_publisher')
@@ -199,7 +199,7 @@ def main() -> None:
                                 else 'fastdds_large_data.xml'},
                     'seconds': args.seconds, 'compression': args.compression}
 
-    record = str(executable_path('vive_teleop', 'record'))
+    record = str(executable_path('gnfactor_episodes', 'record'))
     r = run_one([record, '--ros-args', '-p', f'output_dir:={out}', '-p',
                  f'compression:={args.compression}', '-p', 'min_free_bytes:=1073741824'],
                 '/recorder/start', '/recorder/stop', args.seconds)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from gnfactor_bringup.process_graph import executable_path
-from vive_teleop import episode_bag as eb
+from gnfactor_episodes import episode_bag as eb
 
 DOMAIN = os.environ.get('ROS_DOMAIN_ID', '47')
 

@@ -1,4 +1,5 @@
-"""System tests of `ros2 run vive_teleop record`: real recorder process, rclpy probe publishing.
+"""System tests of `ros2 run gnfactor_episodes record`: real recorder process, rclpy probe
+publishing.
 
 Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=43 python -m pytest tests/test_recorder_node.py -q
 """
@@ -20,8 +21,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
+from gnfactor_episodes import episode_bag as eb
 from support import read_log, wait_for
-from vive_teleop import episode_bag as eb
 
 RGB = '/camera/camera/color/image_raw'
 DEPTH = '/camera/camera/aligned_depth_to_color/image_raw'
@@ -41,8 +42,8 @@ def large_data_transport(monkeypatch):
 
 
 def recorder(out_dir, **params) -> NodeProcess:
-    return NodeProcess('vive_teleop', 'record',
-                       params_files=[share_path('vive_teleop', 'config', 'record.yaml')],
+    return NodeProcess('gnfactor_episodes', 'record',
+                       params_files=[share_path('gnfactor_episodes', 'config', 'record.yaml')],
                        parameters={'output_dir': str(out_dir), 'chunk_period': 0.2,
                                    'min_free_bytes': 1 << 20, 'discovery_period': 0.2,
                                    **params})

@@ -60,7 +60,8 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
         NodeProcess('xarm_motion', 'servo', [motion_yaml,
                                              share_path('xarm_motion', 'config', 'servo.yaml')]),
         NodeProcess('vive_teleop', 'teleop', [teleop_yaml], {'vr_calibration_file': str(calib)}),
-        NodeProcess('vive_teleop', 'record', [share_path('vive_teleop', 'config', 'record.yaml')],
+        NodeProcess('gnfactor_episodes', 'record',
+                    [share_path('gnfactor_episodes', 'config', 'record.yaml')],
                     {'output_dir': str(episodes)}))
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -103,7 +104,7 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     assert deviation < PATH_TOLERANCE, f'TCP left the hand path by {deviation * 1000:.1f} mm'
     assert final < FINAL_TOLERANCE, f'TCP ended {final * 1000:.1f} mm from the mapped hand'
 
-    from vive_teleop.episode_bag import keyframe_marks, read_episode, read_episode_metadata
+    from gnfactor_episodes.episode_bag import keyframe_marks, read_episode, read_episode_metadata
     bags = [p for p in episodes.iterdir() if p.is_dir() and not p.name.startswith('.')]
     assert len(bags) == 1, f'expected one episode bag, found {bags}'
     meta = read_episode_metadata(bags[0])

@@ -1,4 +1,5 @@
-"""Untrusted input to `record` (vive_teleop): a bad output_dir, bad metadata, bad recorded payloads.
+"""Untrusted input to `record` (gnfactor_episodes): a bad output_dir, bad metadata, bad recorded
+payloads.
 
 One recorder process serves the whole module; after every bad input it must still be alive,
 answer its services and record a correct episode. Refusals are checked in its log.
@@ -19,9 +20,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
+from gnfactor_episodes import episode_bag as eb
 from support import wait_for
 from untrusted_support import ModuleGraph, ModuleProbe
-from vive_teleop import episode_bag as eb
 
 os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
                       str(share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')))
@@ -60,8 +61,8 @@ def rec(tmp_path_factory):
     graph = ModuleGraph(base)
     probe = ModuleProbe('untrusted_recorder_probe')
     diag = Diagnostics(probe.node)
-    graph.start(NodeProcess('vive_teleop', 'record',
-                            params_files=[share_path('vive_teleop', 'config', 'record.yaml')],
+    graph.start(NodeProcess('gnfactor_episodes', 'record',
+                            params_files=[share_path('gnfactor_episodes', 'config', 'record.yaml')],
                             parameters={'output_dir': str(blocker / 'episodes'), 'chunk_period': 0.2,
                                         'min_free_bytes': 1 << 20, 'discovery_period': 0.2}))
     clients = {name: probe.node.create_client(Trigger, f'/recorder/{name}')

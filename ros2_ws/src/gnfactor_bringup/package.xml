@@ -11,7 +11,10 @@
   <exec_depend>xarm_sim_bridge</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>
   <exec_depend>gnfactor_policy</exec_depend>
+  <!-- collect_robot's vive and teleop nodes -->
   <exec_depend>vive_teleop</exec_depend>
+  <!-- the recorder, the collection index, keyframe events -->
+  <exec_depend>gnfactor_episodes</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

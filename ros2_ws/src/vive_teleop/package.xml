@@ -3,7 +3,7 @@
 <package format="3">
   <name>vive_teleop</name>
   <version>0.1.0</version>
-  <description>VIVE-controller teleoperation of the xArm and the episode recorder that writes rosbag2 demonstrations.</description>
+  <description>VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and keyframe marks, and its calibration.</description>
   <maintainer email="maintainers@gnfactor-ros.dev">GNFactor ROS maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,14 +13,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- recorder -->
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>action_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- rosbags (pip only: requirements.txt) writes and reads the episode bags -->
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <!-- optional pip: openvr; only for device:=openvr (a real VIVE), pip install openvr==2.12.1401, see docs/teleop.md -->
   <exec_depend>xarm_motion</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>

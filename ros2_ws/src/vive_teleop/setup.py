@@ -19,11 +19,10 @@ setup(
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description='VIVE-controller teleoperation of the xArm and the episode recorder that writes rosbag2 demonstrations.',
+    description='VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and keyframe marks, and its calibration.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'record = vive_teleop.record_node:main',
             'vive = vive_teleop.vive_node:main',
             'teleop = vive_teleop.teleop_node:main',
             'calibrate = vive_teleop.calibrate_command:main',

@@ -325,7 +325,7 @@ def sim_nodes(config: dict, calibration_file: Path) -> list[NodeProcess]:
 
 # ------------------------------------------------------------------------------ collect worker
 def _topic_types(nerf: bool) -> list[str]:
-    from vive_teleop.episode_bag import DEFAULT_TOPIC_TYPES
+    from gnfactor_episodes.episode_bag import DEFAULT_TOPIC_TYPES
 
     types = dict(DEFAULT_TOPIC_TYPES, **(NERF_TOPICS if nerf else {}))
     return [f'{t}={m}' for t, m in types.items()]
@@ -363,8 +363,8 @@ def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None
         calibration = incoming / 'camera_calibration.yaml'
         nerf = int(config['nerf_views']) > 0
         nodes = [*sim_nodes(config, calibration),
-                 NodeProcess('vive_teleop', 'record',
-                             [share_path('vive_teleop', 'config', 'record.yaml')],
+                 NodeProcess('gnfactor_episodes', 'record',
+                             [share_path('gnfactor_episodes', 'config', 'record.yaml')],
                              {'use_sim_time': not config['realtime'],
                               'output_dir': str(incoming),
                               'camera_calibration_file': str(calibration),
@@ -484,7 +484,7 @@ class EpisodeCollector:
 
     def _check_bag(self, complete: bool, summary: dict, reached: int) -> str:
         """'' when the closed bag is a usable demonstration, else why not."""
-        from vive_teleop.episode_bag import read_episode_metadata
+        from gnfactor_episodes.episode_bag import read_episode_metadata
 
         if not complete or not summary.get('path'):
             return f'recorder: incomplete bag: {summary.get("reason", summary)}'

@@ -319,7 +319,7 @@ def _collect_robot(args: dict[str, str]) -> Graph:
                                             config('gnfactor_bringup', 'robot.yaml')], motion),
         NodeProcess('vive_teleop', 'vive', teleop, {'device': args['vive_device']}),
         NodeProcess('vive_teleop', 'teleop', teleop, {'vr_calibration_file': str(vr)}),
-        NodeProcess('vive_teleop', 'record', [config('vive_teleop', 'record.yaml')],
+        NodeProcess('gnfactor_episodes', 'record', [config('gnfactor_episodes', 'record.yaml')],
                     {'output_dir': _required(args, 'output_dir'),
                      'camera_calibration_file': calibration})]
     return Graph(nodes, includes)

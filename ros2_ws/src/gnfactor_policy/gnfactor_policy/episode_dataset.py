@@ -1,6 +1,6 @@
 """Recorded episodes (rosbag2 MCAP bags of the recorder) -> in-memory :class:`data.Episode`.
 
-No ROS: the bags are read with ``vive_teleop.episode_bag`` (rosbags). One :class:`Frame` per
+No ROS: bags are read with ``gnfactor_episodes.episode_bag`` (rosbags). One :class:`Frame` per
 input camera frame (colour paired with aligned depth by stamp, as the voxelizer pairs them),
 with the joint state received last before it. Times are the recorder's receive times (one
 clock for every topic: sim time when the graph ran on /clock).
@@ -161,7 +161,7 @@ class _BagScan:
 
     def __init__(self, bag: Path) -> None:
         from gnfactor_perception.sync import StampMatcher
-        from vive_teleop.episode_bag import read_episode
+        from gnfactor_episodes.episode_bag import read_episode
 
         self.joints: list[tuple[int, dict, dict]] = []  # (t, position by name, velocity)
         self.frames: list[tuple[int, int, int]] = []  # (t colour, colour stamp, depth stamp)
@@ -225,7 +225,7 @@ class _BagScan:
 
 def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[dict, dict, dict]:
     """Pass 2: the colour/depth messages of the wanted stamps, the wanted NeRF sets' images."""
-    from vive_teleop.episode_bag import read_episode
+    from gnfactor_episodes.episode_bag import read_episode
 
     colors: dict[int, Any] = {}
     depths: dict[int, Any] = {}
@@ -254,7 +254,7 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
     frames; default ``xarm_motion.kinematics.ArmKinematics()``. Raises EpisodeDataError for an
     unclosed, incomplete or failed (``success`` false) bag, or one without camera frames.
     """
-    from vive_teleop.episode_bag import BagNotClosedError, EpisodeError, read_episode_metadata
+    from gnfactor_episodes.episode_bag import BagNotClosedError, EpisodeError, read_episode_metadata
 
     bag = Path(bag_path)
     try:

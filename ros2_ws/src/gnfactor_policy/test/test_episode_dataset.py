@@ -19,7 +19,7 @@ from gnfactor_policy.action import position_to_index
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import SampleCache
 from gnfactor_policy.train import perception_voxelizer
-from vive_teleop import episode_bag as eb
+from gnfactor_episodes import episode_bag as eb
 from xarm_motion.kinematics import ArmKinematics
 
 TS = eb.typestore()

@@ -1,1 +1,2 @@
-"""VIVE-controller teleoperation of the xArm and the episode recorder that writes rosbag2 demonstrations."""
+"""VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and
+keyframe marks, and its calibration (the recorder is gnfactor_episodes)."""

@@ -1,4 +1,4 @@
-# `ros2 run vive_teleop record --ros-args --params-file config/record.yaml`
+# `ros2 run gnfactor_episodes record --ros-args --params-file config/record.yaml`
 /**:
   ros__parameters:
     output_dir: ~/gnfactor_episodes

@@ -1,4 +1,4 @@
-"""Core tests of vive_teleop.episode_bag (no rclpy): writing, metadata, recovery, full disk."""
+"""Core tests of gnfactor_episodes.episode_bag (no ROS): writing, metadata, recovery, full disk."""
 from __future__ import annotations
 
 import json
@@ -14,7 +14,7 @@ import pytest
 import yaml
 from rosbags.rosbag2 import Reader
 
-from vive_teleop import episode_bag as eb
+from gnfactor_episodes import episode_bag as eb
 
 TS = eb.typestore()
 IMAGE, STRING = 'sensor_msgs/msg/Image', 'std_msgs/msg/String'
@@ -192,7 +192,7 @@ def test_low_disk_space_stops_episode_incomplete(tmp_path, monkeypatch):
 FULL_DISK_SCRIPT = r'''
 import resource, signal, sys, time
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead
-from vive_teleop import episode_bag as eb
+from gnfactor_episodes import episode_bag as eb
 import test_episode_bag as t
 resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, resource.RLIM_INFINITY))
 w, sent = t.write_episode(sys.argv[1], n=12)

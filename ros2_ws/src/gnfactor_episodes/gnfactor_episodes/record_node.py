@@ -410,7 +410,7 @@ class RecordNode(Node):
 
 
 def main(args=None) -> None:
-    """Entry point of `ros2 run vive_teleop record`."""
+    """Entry point of `ros2 run gnfactor_episodes record`."""
     rclpy.init(args=args)
     node = RecordNode()
     try:
