@@ -15,6 +15,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- the keyframe-mark payload on /gnfactor/episode/event -->
+  <exec_depend>gnfactor_episodes</exec_depend>
   <!-- optional pip: openvr; only for device:=openvr (a real VIVE), pip install openvr==2.12.1401, see docs/teleop.md -->
   <exec_depend>xarm_motion</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>

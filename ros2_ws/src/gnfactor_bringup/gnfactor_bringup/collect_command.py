@@ -35,17 +35,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+from gnfactor_episodes.topics import (COLOR_TOPIC, DEFAULT_TOPIC_TYPES, NERF_COLOR_TOPIC,
+                                      NERF_VIEW_TOPIC_TYPES, topic_type_entries)
+
 from .expert_agent import ExpertAgent
 from .graph import sim_node, trajectory_node
 from .process_graph import NodeProcess, ProcessGraph, die_with_parent, share_path
 
 INDEX_NAME = 'index.json'
 INDEX_FORMAT = 'gnfactor-episodes/1'
-NERF_TOPICS = {'/sim/nerf_views/color': 'sensor_msgs/msg/Image',
-               '/sim/nerf_views/depth': 'sensor_msgs/msg/Image',
-               '/sim/nerf_views/camera_info': 'sensor_msgs/msg/CameraInfo',
-               '/sim/nerf_views/pose': 'geometry_msgs/msg/PoseStamped'}
-CAMERA_COLOR = '/camera/camera/color/image_raw'
 
 
 class UsageError(ValueError):
@@ -325,10 +323,7 @@ def sim_nodes(config: dict, calibration_file: Path) -> list[NodeProcess]:
 
 # ------------------------------------------------------------------------------ collect worker
 def _topic_types(nerf: bool) -> list[str]:
-    from gnfactor_episodes.episode_bag import DEFAULT_TOPIC_TYPES
-
-    types = dict(DEFAULT_TOPIC_TYPES, **(NERF_TOPICS if nerf else {}))
-    return [f'{t}={m}' for t, m in types.items()]
+    return topic_type_entries({**DEFAULT_TOPIC_TYPES, **(NERF_VIEW_TOPIC_TYPES if nerf else {})})
 
 
 def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
@@ -368,7 +363,7 @@ def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None
                              {'use_sim_time': not config['realtime'],
                               'output_dir': str(incoming),
                               'camera_calibration_file': str(calibration),
-                              'extra_topics': list(NERF_TOPICS) if nerf else [''],
+                              'extra_topics': list(NERF_VIEW_TOPIC_TYPES) if nerf else [''],
                               'topic_types': _topic_types(nerf),
                               'min_free_bytes': int(config['min_free_bytes']),
                               'chunk_period': 1.0, 'recover_on_start': False})]
@@ -398,7 +393,7 @@ class EpisodeCollector:
             # Counts the colour images, which the sim publishes last per view (the pose first):
             # counting poses let a bag close while a view's images were still on their way.
             from sensor_msgs.msg import Image
-            node.create_subscription(Image, '/sim/nerf_views/color', self._on_nerf_image,
+            node.create_subscription(Image, NERF_COLOR_TOPIC, self._on_nerf_image,
                                      QoSProfile(depth=100,
                                                 reliability=ReliabilityPolicy.RELIABLE))
         self.successes = self.failures = 0
@@ -489,9 +484,9 @@ class EpisodeCollector:
         if not complete or not summary.get('path'):
             return f'recorder: incomplete bag: {summary.get("reason", summary)}'
         counts = summary.get('topics', {})
-        if counts.get(CAMERA_COLOR, {}).get('written', 0) == 0:
+        if counts.get(COLOR_TOPIC, {}).get('written', 0) == 0:
             return 'recorder: no camera frames in the bag'
-        for topic in NERF_TOPICS if self.nerf_views else ():
+        for topic in NERF_VIEW_TOPIC_TYPES if self.nerf_views else ():
             n = counts.get(topic, {}).get('written', 0)
             if n != reached * self.nerf_views:
                 return f'recorder: {topic} has {n} messages, want {reached * self.nerf_views}'

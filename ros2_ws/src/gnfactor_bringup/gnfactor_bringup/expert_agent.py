@@ -20,6 +20,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from gnfactor_episodes.events import keyframe_event
+
 from .expert_noise import approach_rng, perturb_approach
 from .keyframe_client import KeyframeClient, KeyframeGoal
 
@@ -148,10 +150,9 @@ class ExpertAgent:
                 self.node.get_logger().warn(f'{task} v{variation} s{seed}: keyframe {index} '
                                             f'({kf.get("label", "")}) {status}')
                 break
-            self.event_pub.publish(String(data=json.dumps(
-                {'event': 'keyframe', 'index': index, 'source': 'expert',
-                 'note': kf.get('label', ''),
-                 'stamp': [key[0], key[1]], 'episode_id': result.episode_id})))
+            self.event_pub.publish(String(data=keyframe_event(
+                index, source='expert', note=kf.get('label', ''), stamp=key,
+                episode_id=result.episode_id)))
         state = self._wait(self._states, result.episode_id, lambda s: s.get('success'),
                            success_timeout)
         result.success = state is not None

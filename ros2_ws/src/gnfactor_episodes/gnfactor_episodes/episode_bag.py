@@ -43,6 +43,10 @@ from rosbags.rosbag2.storage_mcap import (
     write_string, write_uint16, write_uint32, write_uint64)
 from rosbags.typesys import Stores, get_typestore
 
+# keyframe_event and the DEFAULT_* topics are re-exported (eb.keyframe_event, ...).
+from .events import keyframe_event, parse_keyframe_event  # noqa: F401
+from .topics import DEFAULT_TOPIC_TYPES, DEFAULT_TRANSIENT_LOCAL, EVENT_TOPIC  # noqa: F401
+
 BAG_VERSION = 9
 SIDECAR = 'episode.json'
 RESERVE = '.reserve'
@@ -50,19 +54,6 @@ SIDECAR_PERIOD = 0.2  # s: the longest episode.json lags the metadata under a fl
 METADATA_KEYS = ('task', 'variation', 'instruction', 'success', 'seed', 'camera_calibration',
                  'robot_model', 'operator_note')
 
-# The recorded topics of the interface contract and their types (docs/interfaces.md).
-DEFAULT_TOPIC_TYPES: dict[str, str] = {
-    '/camera/camera/color/image_raw': 'sensor_msgs/msg/Image',
-    '/camera/camera/aligned_depth_to_color/image_raw': 'sensor_msgs/msg/Image',
-    '/camera/camera/color/camera_info': 'sensor_msgs/msg/CameraInfo',
-    '/joint_states': 'sensor_msgs/msg/JointState',
-    '/gnfactor/keyframe/pose': 'geometry_msgs/msg/PoseStamped',
-    '/gnfactor/keyframe/gripper': 'sensor_msgs/msg/JointState',
-    '/gnfactor/keyframe/status': 'action_msgs/msg/GoalStatus',
-    '/gnfactor/instruction': 'std_msgs/msg/String',
-    '/gnfactor/episode/event': 'std_msgs/msg/String',
-}
-DEFAULT_TRANSIENT_LOCAL = ('/gnfactor/instruction',)
 
 _TYPESTORE = None
 
@@ -212,14 +203,6 @@ def parse_metadata(text: str, where: str = '/recorder/metadata') -> dict[str, An
         except ValueError as err:
             raise MetadataError('value', str(err)) from None
     return value
-
-
-def keyframe_event(index: int, note: str = '') -> str:
-    """The /gnfactor/episode/event payload marking keyframe `index` (0-based) of the episode."""
-    event: dict[str, Any] = {'event': 'keyframe', 'index': int(index)}
-    if note:
-        event['note'] = note
-    return json.dumps(event)
 
 
 def string_from_cdr(data: bytes) -> str:
@@ -939,15 +922,12 @@ def read_episode(bag_path: str | os.PathLike,
 
 
 def keyframe_marks(bag_path: str | os.PathLike,
-                   topic: str = '/gnfactor/episode/event') -> list[tuple[int, dict[str, Any]]]:
+                   topic: str = EVENT_TOPIC) -> list[tuple[int, dict[str, Any]]]:
     """The (receive time ns, event dict) of each keyframe mark on the episode-event topic."""
     marks = []
     for m in read_episode(bag_path, [topic]):
-        try:
-            event = parse_json_object(m.msg.data, topic)
-        except ValueError:
-            continue  # a malformed event was still recorded; it is not a keyframe mark
-        if event.get('event') == 'keyframe':
+        event = parse_keyframe_event(m.msg.data)  # None: malformed or another event
+        if event is not None:
             marks.append((m.t_ns, event))
     return marks
 

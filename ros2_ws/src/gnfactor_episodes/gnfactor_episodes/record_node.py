@@ -27,9 +27,7 @@ from std_srvs.srv import Trigger
 from gnfactor_perception.callback_guard import CallbackGuard
 
 from . import episode_bag as eb
-
-INSTRUCTION_TOPIC = '/gnfactor/instruction'
-CAMERA_INFO_TOPIC = '/camera/camera/color/camera_info'
+from .topics import CAMERA_INFO_TOPIC, INSTRUCTION_TOPIC, topic_type_entries
 
 
 def _message_class(msgtype: str):
@@ -52,7 +50,7 @@ class RecordNode(Node):
         topics += [t for t in p('extra_topics', [''], 'more topics recorded (types discovered '
                                 'from the graph when not in topic_types)') if t]
         self.topics = list(dict.fromkeys(topics))
-        types = p('topic_types', [f'{t}={m}' for t, m in eb.DEFAULT_TOPIC_TYPES.items()],
+        types = p('topic_types', topic_type_entries(eb.DEFAULT_TOPIC_TYPES),
                   "known types, 'topic=pkg/msg/Type'; others are discovered from the graph")
         self.types: dict[str, str] = {}
         for entry in types:

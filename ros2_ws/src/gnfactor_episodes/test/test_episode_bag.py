@@ -45,7 +45,7 @@ def write_episode(path, n=8, side=640, metadata=None, **kw):
         sent.append(('/camera/camera/color/image_raw', 2_000 + i * 10, image_cdr(i, side)))
         if i % 4 == 0:
             sent.append(('/gnfactor/episode/event', 2_001 + i * 10,
-                         string_cdr(eb.keyframe_event(i // 4, f'k{i}'))))
+                         string_cdr(eb.keyframe_event(i // 4, note=f'k{i}'))))
     for topic, t, data in sent:
         assert w.put(topic, t, data)
     return w, sent
@@ -235,8 +235,8 @@ def test_json_helpers_reject_bad_input():
         eb.parse_json_object('[1, 2]', '/gnfactor/episode/event')
     assert eb.decode_custom_data({'a': '{"b": 1}', 'raw': 'not json'}) == \
         {'a': {'b': 1}, 'raw': 'not json'}
-    assert json.loads(eb.keyframe_event(3, 'grasp')) == {'event': 'keyframe', 'index': 3,
-                                                        'note': 'grasp'}
+    assert json.loads(eb.keyframe_event(3, note='grasp')) == {'event': 'keyframe', 'index': 3,
+                                                             'note': 'grasp'}
     assert eb.is_known_type(IMAGE) and not eb.is_known_type('xarm_msgs/msg/RobotMsg')
 
 

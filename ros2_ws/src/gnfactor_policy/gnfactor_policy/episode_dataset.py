@@ -33,23 +33,27 @@ from typing import Any, Iterator, List, Optional, Sequence, Union
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+import gnfactor_episodes.topics as episode_topics
+from gnfactor_episodes.events import parse_keyframe_event
+
 from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
 from .config import DataConfig
 
 log = logging.getLogger(__name__)
 
-CAMERA_NS = '/camera/camera'
-COLOR = f'{CAMERA_NS}/color/image_raw'
-DEPTH = f'{CAMERA_NS}/aligned_depth_to_color/image_raw'
-INFO = f'{CAMERA_NS}/color/camera_info'
-JOINTS = '/joint_states'
-KF_POSE = '/gnfactor/keyframe/pose'
-KF_GRIPPER = '/gnfactor/keyframe/gripper'
-EVENT = '/gnfactor/episode/event'
-INSTRUCTION = '/gnfactor/instruction'
-NERF = '/sim/nerf_views'
-NERF_TOPICS = {f'{NERF}/color': 'color', f'{NERF}/depth': 'depth',
-               f'{NERF}/camera_info': 'info', f'{NERF}/pose': 'pose'}
+COLOR = episode_topics.COLOR_TOPIC
+DEPTH = episode_topics.DEPTH_TOPIC
+INFO = episode_topics.CAMERA_INFO_TOPIC
+JOINTS = episode_topics.JOINT_STATES_TOPIC
+KF_POSE = episode_topics.KEYFRAME_POSE_TOPIC
+KF_GRIPPER = episode_topics.KEYFRAME_GRIPPER_TOPIC
+EVENT = episode_topics.EVENT_TOPIC
+INSTRUCTION = episode_topics.INSTRUCTION_TOPIC
+NERF = episode_topics.NERF_NS
+NERF_TOPICS = {episode_topics.NERF_COLOR_TOPIC: 'color',
+               episode_topics.NERF_DEPTH_TOPIC: 'depth',
+               episode_topics.NERF_CAMERA_INFO_TOPIC: 'info',
+               episode_topics.NERF_POSE_TOPIC: 'pose'}
 ARM_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
 GRIPPER_JOINT = 'drive_joint'
 GRIPPER_CLOSED = 0.85  # drive_joint radians
@@ -192,11 +196,8 @@ class _BagScan:
             elif m.topic == INFO and self.info is None:
                 self.info = m.msg
             elif m.topic == EVENT:
-                try:
-                    event = json.loads(m.msg.data)
-                except ValueError:
-                    continue
-                if isinstance(event, dict) and event.get('event') == 'keyframe':
+                event = parse_keyframe_event(m.msg.data)  # None: malformed or another event
+                if event is not None:
                     self.marks.append((m.t_ns, event))
             elif m.topic == KF_POSE:
                 stamp = _stamp_ns(m.msg.header.stamp)
@@ -230,7 +231,8 @@ def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[di
     colors: dict[int, Any] = {}
     depths: dict[int, Any] = {}
     nerf: dict[int, dict[str, list]] = {}
-    topics = [COLOR, DEPTH] + ([f'{NERF}/color', f'{NERF}/depth'] if nerf_wanted else [])
+    topics = [COLOR, DEPTH] + ([episode_topics.NERF_COLOR_TOPIC, episode_topics.NERF_DEPTH_TOPIC]
+                               if nerf_wanted else [])
     for m in read_episode(bag, topics):
         stamp = _header_stamp(m.raw)
         if m.topic == COLOR and stamp in wanted:

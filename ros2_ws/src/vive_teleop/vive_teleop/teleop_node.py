@@ -6,7 +6,6 @@ episode. Thin ROS layer over vive_teleop.teleop_mapping; docs/interfaces.md, "Te
 from __future__ import annotations
 
 import functools
-import json
 import time
 
 import numpy as np
@@ -20,6 +19,7 @@ from std_srvs.srv import Trigger
 from xarm_motion.kinematics import ArmKinematics
 from xarm_motion.ros_common import declare, spin_node
 
+from gnfactor_episodes.events import keyframe_event
 from gnfactor_perception.callback_guard import CallbackGuard
 from gnfactor_perception.reporting import LogThrottle, problem_key
 
@@ -178,8 +178,8 @@ class TeleopNode(Node):
         if out.at_bound:
             self._pulse(0.5)
         if out.mark_keyframe:
-            self.event_pub.publish(String(data=json.dumps(
-                {'event': 'keyframe', 'index': self.keyframes_marked, 'source': 'teleop'})))
+            self.event_pub.publish(String(data=keyframe_event(self.keyframes_marked,
+                                                              source='teleop')))
             self.keyframes_marked += 1
             self._pulse(1.0)
         if out.toggle_episode and self.control_recorder:
