@@ -31,19 +31,18 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+from gnfactor_episodes.collection_index import (  # write_json_atomic: evaluate_command's too
+    INDEX_NAME, CollectionIndex, IndexEntry, write_collection_index, write_json_atomic)
 from gnfactor_episodes.topics import (COLOR_TOPIC, DEFAULT_TOPIC_TYPES, NERF_COLOR_TOPIC,
                                       NERF_VIEW_TOPIC_TYPES, topic_type_entries)
 
 from .expert_agent import ExpertAgent
 from .graph import sim_node, trajectory_node
 from .process_graph import NodeProcess, ProcessGraph, die_with_parent, share_path
-
-INDEX_NAME = 'index.json'
-INDEX_FORMAT = 'gnfactor-episodes/1'
 
 
 class UsageError(ValueError):
@@ -135,13 +134,6 @@ class DemonstrationQuota:
         self.replaced += 1
         index = self.requested + self.replaced - 1
         return [EpisodeJob(index, job.task, job.variation, self.seed + index, job.group)]
-
-
-def write_json_atomic(path: Path, value: Any) -> None:
-    """Write JSON under a temporary name and rename: readers see the old or the new file."""
-    tmp = path.with_name(f'.{path.name}.tmp')
-    tmp.write_text(json.dumps(value, indent=1))
-    os.replace(tmp, path)
 
 
 # ------------------------------------------------------------------------------ worker pool
@@ -454,28 +446,32 @@ class EpisodeCollector:
         self._metadata({'success': bool(result.success), 'statuses': result.statuses,
                         'approach_shifts': result.approach_shifts})
         time.sleep(0.2)  # the metadata message ahead of the stop request
-        entry = {**base, 'instruction': result.instruction, 'keyframes': len(result.statuses),
-                 'statuses': result.statuses, 'approach_shifts': result.approach_shifts,
-                 'sim_seconds': round(session.sim_now() - t_sim, 3),
-                 'wall_seconds': round(time.monotonic() - t_wall, 3)}
+        entry = IndexEntry(**base, instruction=result.instruction,
+                           keyframes=len(result.statuses), statuses=result.statuses,
+                           approach_shifts=result.approach_shifts,
+                           sim_seconds=round(session.sim_now() - t_sim, 3),
+                           wall_seconds=round(time.monotonic() - t_wall, 3))
         if not result.success:
             session.call_trigger('/recorder/discard')
             self.failures += 1
-            return {**entry, 'success': False,
-                    'reason': f'expert failed: statuses {result.statuses}, last state '
-                              f'{json.dumps(result.last_state)[:300]}'}
+            entry.success = False
+            entry.reason = (f'expert failed: statuses {result.statuses}, last state '
+                            f'{json.dumps(result.last_state)[:300]}')
+            return entry.to_dict()
         stopped = session.call_trigger('/recorder/stop')
         summary = json.loads(stopped.message) if stopped.message.startswith('{') else {}
         problem = self._check_bag(stopped.success, summary, reached)
         if problem:
             shutil.rmtree(summary.get('path', ''), ignore_errors=True)
             self.failures += 1
-            return {**entry, 'success': False, 'reason': problem}
+            entry.success, entry.reason = False, problem
+            return entry.to_dict()
         name = f'episode_{job.index:06d}_{job.task}_v{job.variation}_s{job.seed}'
         os.replace(summary['path'], out / name)
         self.successes += 1
-        return {**entry, 'success': True, 'path': name, 'nerf_views': self.nerf_views,
-                'messages': {t: c['written'] for t, c in summary['topics'].items()}}
+        entry.path, entry.nerf_views = name, self.nerf_views
+        entry.messages = {t: c['written'] for t, c in summary['topics'].items()}
+        return entry.to_dict()
 
     def _check_bag(self, complete: bool, summary: dict, reached: int) -> str:
         """'' when the closed bag is a usable demonstration, else why not."""
@@ -520,43 +516,6 @@ class PreparedExpert(ExpertAgent):
 
 
 # ------------------------------------------------------------------------------ command
-@dataclass
-class CollectIndex:
-    """index.json: the run's settings, kept episodes and discarded failures."""
-
-    task: str
-    variations: list[int]
-    requested: int
-    seed: int
-    nerf_views: int
-    camera_rate: float
-    max_replacements: int = 0
-    approach_noise: float = 0.0  # m, expert_noise.perturb_approach
-    replaced: int = 0  # failed expert episodes replaced so far
-    episodes: list[dict] = field(default_factory=list)
-    failed: list[dict] = field(default_factory=list)
-    complete: bool = False
-    errors: list[str] = field(default_factory=list)
-
-    def as_dict(self) -> dict:
-        """JSON-able form (format tag first)."""
-        return {'format': INDEX_FORMAT, **asdict(self)}
-
-
-def read_index(path: str | os.PathLike) -> dict:
-    """A collect index (the file or its directory); ValueError when it is not one."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / INDEX_NAME
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f'{p}: not a readable collect index ({exc})') from None
-    if not isinstance(doc, dict) or doc.get('format') != INDEX_FORMAT:
-        raise ValueError(f'{p}: not a collect index (format {INDEX_FORMAT!r} expected)')
-    return doc
-
-
 def _parse(argv):
     ap = argparse.ArgumentParser(prog='collect', description=__doc__.splitlines()[0])
     ap.add_argument('--task', required=True, help='task name (`tasks` lists them)')
@@ -631,10 +590,12 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     quota = DemonstrationQuota(args.episodes, args.seed, args.episodes
                                if args.max_replacements is None else args.max_replacements)
-    index = CollectIndex(args.task, variations, args.episodes, args.seed, args.nerf_views,
-                         args.camera_rate, quota.max_replacements, args.approach_noise)
+    index = CollectionIndex(task=args.task, variations=variations, requested=args.episodes,
+                            seed=args.seed, nerf_views=args.nerf_views,
+                            camera_rate=args.camera_rate, max_replacements=quota.max_replacements,
+                            approach_noise=args.approach_noise)
     index_path = out / INDEX_NAME
-    write_json_atomic(index_path, index.as_dict())
+    write_collection_index(index_path, index)
     config = {'out': str(out), 'nerf_views': args.nerf_views, 'camera_rate': args.camera_rate,
               'settle_time': args.settle_time, 'keyframe_timeout': args.keyframe_timeout,
               'approach_noise': args.approach_noise,
@@ -642,13 +603,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
 
     def on_result(result: dict) -> list[EpisodeJob]:
-        (index.episodes if result['success'] else index.failed).append(result)
-        index.episodes.sort(key=lambda e: e['index'])
-        index.failed.sort(key=lambda e: e['index'])
-        job = EpisodeJob(result['index'], result['task'], result['variation'], result['seed'])
-        more = quota.on_result(job, bool(result['success']))
+        entry = IndexEntry.from_dict(result)
+        index.add(entry)
+        job = EpisodeJob(entry.index, entry.task, entry.variation, entry.seed)
+        more = quota.on_result(job, bool(entry.success))
         index.replaced = quota.replaced
-        write_json_atomic(index_path, index.as_dict())
+        write_collection_index(index_path, index)
         return more
 
     errors = run_pool(_collect_worker, config, jobs, args.workers, domain, on_result, 'collect')
@@ -656,10 +616,10 @@ def main(argv: list[str] | None = None) -> int:
     index.errors = errors
     index.complete = not errors and \
         len(index.episodes) + len(index.failed) == len(jobs) + quota.replaced
-    write_json_atomic(index_path, index.as_dict())
+    write_collection_index(index_path, index)
     if index.complete:  # failed runs keep their logs and unfinished bags for a post-mortem
         shutil.rmtree(out / '.incoming', ignore_errors=True)
-    sim = sum(e['sim_seconds'] for e in index.episodes + index.failed)
+    sim = sum(e.sim_seconds for e in index.episodes + index.failed)
     print(json.dumps({'out': str(out), 'episodes': len(index.episodes),
                       'failed': len(index.failed), 'complete': index.complete,
                       'wall_seconds': round(wall, 1), 'sim_seconds': round(sim, 1),

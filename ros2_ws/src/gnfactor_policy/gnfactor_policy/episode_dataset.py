@@ -34,6 +34,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import gnfactor_episodes.topics as episode_topics
+from gnfactor_episodes.collection_index import (CollectionIndexError, index_file,
+                                                read_collection_index)
 from gnfactor_episodes.events import parse_keyframe_event
 
 from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
@@ -107,14 +109,12 @@ def bag_paths(source: Sources) -> List[Path]:
             raise EpisodeDataError('no episode sources given')
         return [bag for one in source for bag in bag_paths(one)]
     p = Path(source).expanduser()
-    index = p / 'index.json' if p.is_dir() else p
+    index = index_file(p)
     if index.is_file():
         try:
-            doc = json.loads(index.read_text())
-            entries = doc['episodes']
-        except (ValueError, KeyError, TypeError) as exc:
-            raise EpisodeDataError(f'{index}: not a collect index ({exc})') from None
-        return [index.parent / e['path'] for e in entries if e.get('success', True)]
+            return read_collection_index(index).bag_paths(index.parent)
+        except CollectionIndexError as exc:
+            raise EpisodeDataError(str(exc)) from None
     if (p / 'metadata.yaml').is_file():
         return [p]
     bags = sorted(d for d in p.glob('*') if (d / 'metadata.yaml').is_file()) if p.is_dir() else []
