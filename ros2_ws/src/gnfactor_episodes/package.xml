@@ -16,7 +16,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>gnfactor_perception</exec_depend>
+  <exec_depend>gnfactor_common</exec_depend>
   <!-- message packages of the recorded topics (record_node imports them by name) -->
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -19,7 +19,7 @@
   <exec_depend>gnfactor_episodes</exec_depend>
   <!-- optional pip: openvr; only for device:=openvr (a real VIVE), pip install openvr==2.12.1401, see docs/teleop.md -->
   <exec_depend>xarm_motion</exec_depend>
-  <exec_depend>gnfactor_perception</exec_depend>
+  <exec_depend>gnfactor_common</exec_depend>
   <!-- openvr (pip, optional: only for device:=openvr with SteamVR) -->
 
   <test_depend>python3-pytest</test_depend>

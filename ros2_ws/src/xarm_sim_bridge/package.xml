@@ -7,6 +7,7 @@
   <maintainer email="maintainers@gnfactor-ros.dev">GNFactor ROS maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>gnfactor_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -1,10 +1,11 @@
 # Overlay for the real xArm (robot.launch.py, collect_robot.launch.py; gnfactor_bringup.graph):
-# loaded after each package's own parameter file, before the launch arguments. Only what differs
-# from the simulation is here. docs/robot.md explains each choice and the first-run checklist.
+# loaded after each package's own parameter file. Only what differs from the simulation and is
+# not a launch argument is here: a node-specific section takes precedence over every /** value,
+# the launch arguments included (rcl's rule), so a key here would silently beat its argument.
+# speed_scale (0.25), confirm (true) and device (cuda) are the robot graphs' argument defaults.
+# docs/robot.md explains each choice and the first-run checklist.
 trajectory:
   ros__parameters:
-    speed_scale: 0.25        # of the joint velocity/acceleration/jerk limits (launch: speed_scale)
-    confirm: true            # each keyframe waits for /trajectory/confirm or Enter (launch: confirm)
     # The table plane the TCP never crosses along a planned motion, m in link_base. 0 = the
     # plane the arm's base stands on; raise it if the table is higher than the base.
     min_tcp_height: 0.0
@@ -14,7 +15,6 @@ trajectory:
     settle_timeout: 4.0      # the real controller settles slower than the sim at speed_scale 0.25
 servo:
   ros__parameters:
-    speed_scale: 0.25
     workspace_min: [0.15, -0.5, 0.0]
     workspace_max: [0.8, 0.5, 0.7]
 teleop:
@@ -23,8 +23,7 @@ teleop:
     workspace_max: [0.8, 0.5, 0.7]
 act:
   ros__parameters:
-    device: cuda             # launch: device (cpu works, about 10x slower per keyframe)
-    num_threads: 0
+    num_threads: 0           # torch's default on the robot PC (the sim graph uses 1)
 voxelizer:
   ros__parameters:
     # realsense2_camera publishes reliable (SYSTEM_DEFAULT) streams; best_effort takes them too

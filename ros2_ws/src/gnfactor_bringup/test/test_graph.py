@@ -57,6 +57,20 @@ def check_installed(graph) -> None:
             assert Path(path).is_file(), f'{node.executable}: parameter file {path} missing'
         if node.package not in UPSTREAM:
             assert executable_path(node.package, node.executable).is_file()
+        check_overrides_take_effect(node)
+
+
+def check_overrides_take_effect(node) -> None:
+    """rcl applies a file's node-specific section after every /** value, the per-run overrides
+    (-p, launch_ros's dict file) included: a key there would silently beat its override."""
+    name = node.name or node.executable
+    for path in node.params_files:
+        doc = yaml.safe_load(Path(path).read_text()) or {}
+        specific = set((doc.get(name) or {}).get('ros__parameters', {}))
+        beaten = specific & set(node.parameters)
+        assert not beaten, f'{path} [{name}] sets {sorted(beaten)}, which the graph overrides'
+
+
 
 
 @pytest.mark.parametrize('name', ['sim_motion', 'sim_policy'])
@@ -164,26 +178,23 @@ def test_bad_arguments_are_refused_by_name(robot_files, name, change, message):
 
 def test_the_robot_overlay_only_sets_parameters_the_packages_have():
     """rclpy ignores unknown keys silently: a typo in robot.yaml would never take effect."""
-    src = PACKAGE.parent
-    known = {
-        'trajectory': [src / 'xarm_motion/config/trajectory.yaml'],
-        'servo': [src / 'xarm_motion/config/trajectory.yaml', src / 'xarm_motion/config/servo.yaml'],
-        'teleop': [src / 'vive_teleop/config/teleop.yaml'],
-        'act': [src / 'gnfactor_policy/config/act.yaml'],
-        'voxelizer': [src / 'gnfactor_perception/config/voxelizer.yaml'],
+    from gnfactor_perception.voxelizer_node import PARAMETERS as VOXELIZER
+    from gnfactor_policy.act_node import PARAMETERS as ACT
+    from xarm_motion.ros_common import ROBOT_PARAMETERS
+    from xarm_motion.servo_node import SERVO_PARAMETERS
+    from xarm_motion.trajectory_node import TRAJECTORY_PARAMETERS
+    from xarm_sim_bridge.state_publisher_node import STATE_PUBLISHER_PARAMETERS
+
+    teleop_yaml = PACKAGE.parent / 'vive_teleop/config/teleop.yaml'
+    declared = {
+        'trajectory': {**ROBOT_PARAMETERS, **TRAJECTORY_PARAMETERS},
+        'servo': {**ROBOT_PARAMETERS, **SERVO_PARAMETERS},
+        'teleop': yaml.safe_load(teleop_yaml.read_text())['/**']['ros__parameters'],
+        'act': ACT, 'voxelizer': VOXELIZER, 'state_publisher': STATE_PUBLISHER_PARAMETERS,
     }
     overlay = yaml.safe_load((PACKAGE / 'config' / 'robot.yaml').read_text())
     for node, params in overlay.items():
-        keys = set(params['ros__parameters'])
-        if node == 'state_publisher':
-            source = (src / 'xarm_sim_bridge/xarm_sim_bridge/state_publisher_node.py').read_text()
-            missing = {k for k in keys if f"p('{k}'" not in source}
-        else:
-            declared = set()
-            for path in known[node]:
-                doc = yaml.safe_load(path.read_text())
-                declared |= set(next(iter(doc.values()))['ros__parameters'])
-            missing = keys - declared
+        missing = set(params['ros__parameters']) - set(declared[node])
         assert not missing, f'robot.yaml sets {sorted(missing)} on {node}, which has no such parameter'
 
 

@@ -10,21 +10,24 @@ from __future__ import annotations
 import importlib
 import json
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from gnfactor_perception.callback_guard import CallbackGuard
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.contract import (DIAGNOSTICS, RECORDER_DISCARD, RECORDER_METADATA,
+                                     RECORDER_START, RECORDER_STOP)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import Param, declare_parameters
+from gnfactor_common.qos import LATCHED
+from gnfactor_common.throttle import ThrottledLogger
 
 from . import episode_bag as eb
 from .topics import CAMERA_INFO_TOPIC, INSTRUCTION_TOPIC, topic_type_entries
@@ -36,22 +39,48 @@ def _message_class(msgtype: str):
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
+#: `record`'s parameters (config/record.yaml): only output_dir may change at run time.
+RECORD_PARAMETERS = {
+    'output_dir': Param('~/gnfactor_episodes', 'directory that receives one episode_<UTC>_<n> bag '
+                        'per episode (created if missing; may be changed at run time, it applies '
+                        'from the next episode)', read_only=False),
+    'topics': (list(eb.DEFAULT_TOPIC_TYPES), 'topics recorded'),
+    'extra_topics': ([''], 'more topics recorded (types discovered from the graph when not in '
+                           'topic_types)'),
+    'topic_types': (topic_type_entries(eb.DEFAULT_TOPIC_TYPES),
+                    "known types, 'topic=pkg/msg/Type'; others are discovered from the graph"),
+    'transient_local_topics': (list(eb.DEFAULT_TRANSIENT_LOCAL),
+                               'latched topics: subscribed transient local, their last message is '
+                               'written at each episode start'),
+    'best_effort_topics': ([''], 'topics subscribed best effort (also chosen automatically when a '
+                                 'publisher is best effort)'),
+    'queue_depth': (100, 'subscription history depth (reliable keep-last)'),
+    'compression': ('none', "'none' or 'zstd' (MCAP chunk compression)"),
+    'chunk_period': (1.0, 'longest time between MCAP chunk writes, s (data lost by a SIGKILL is at'
+                          ' most this)'),
+    'min_free_bytes': (512 << 20, 'the episode stops (incomplete) when the disk has less free '
+                                  'space, bytes'),
+    'max_queue_bytes': (1 << 30, 'received-but-unwritten bytes allowed before messages are dropped'
+                                 ' (and counted)'),
+    'robot_model': ('', "metadata robot_model default (e.g. 'xarm6')"),
+    'camera_calibration_file': ('', 'camera extrinsics YAML (interfaces.md) stored in the metadata'
+                                    ' camera_calibration'),
+    'recover_on_start': (True, 'recover unclosed bags in output_dir at start'),
+    'discovery_period': (1.0, 'how often missing topic types are looked up, s'),
+}
+
+
 class RecordNode(Node):
     """Subscribes to the recorded topics and runs one EpisodeWriter per episode."""
 
     def __init__(self) -> None:
         super().__init__('record')
-        p = self._declare
-        self.output_dir = Path(p('output_dir', '~/gnfactor_episodes',
-                                 'directory that receives one episode_<UTC>_<n> bag per '
-                                 'episode (created if missing; may be changed at run time, '
-                                 'it applies from the next episode)')).expanduser()
-        topics = list(p('topics', list(eb.DEFAULT_TOPIC_TYPES), 'topics recorded'))
-        topics += [t for t in p('extra_topics', [''], 'more topics recorded (types discovered '
-                                'from the graph when not in topic_types)') if t]
+        p = declare_parameters(self, RECORD_PARAMETERS)
+        self.output_dir = Path(p['output_dir']).expanduser()
+        topics = list(p['topics'])
+        topics += [t for t in p['extra_topics'] if t]
         self.topics = list(dict.fromkeys(topics))
-        types = p('topic_types', topic_type_entries(eb.DEFAULT_TOPIC_TYPES),
-                  "known types, 'topic=pkg/msg/Type'; others are discovered from the graph")
+        types = p['topic_types']
         self.types: dict[str, str] = {}
         for entry in types:
             topic, sep, msgtype = entry.partition('=')
@@ -60,24 +89,17 @@ class RecordNode(Node):
                                         f"'topic=pkg/msg/Type'; ignored")
                 continue
             self.types[topic.strip()] = msgtype.strip()
-        self.transient_local = set(p('transient_local_topics', list(eb.DEFAULT_TRANSIENT_LOCAL),
-                                     'latched topics: subscribed transient local, their last '
-                                     'message is written at each episode start'))
-        self.best_effort = set(p('best_effort_topics', [''], 'topics subscribed best effort '
-                                 '(also chosen automatically when a publisher is best effort)'))
-        self.depth = p('queue_depth', 100, 'subscription history depth (reliable keep-last)')
-        self.compression = p('compression', 'none', "'none' or 'zstd' (MCAP chunk compression)")
-        self.chunk_period = p('chunk_period', 1.0, 'longest time between MCAP chunk writes, s '
-                              '(data lost by a SIGKILL is at most this)')
-        self.min_free_bytes = p('min_free_bytes', 512 << 20, 'the episode stops (incomplete) '
-                                'when the disk has less free space, bytes')
-        self.max_queue_bytes = p('max_queue_bytes', 1 << 30, 'received-but-unwritten bytes '
-                                 'allowed before messages are dropped (and counted)')
-        self.robot_model = p('robot_model', '', "metadata robot_model default (e.g. 'xarm6')")
-        self.calibration_file = p('camera_calibration_file', '', 'camera extrinsics YAML '
-                                  '(interfaces.md) stored in the metadata camera_calibration')
-        recover = p('recover_on_start', True, 'recover unclosed bags in output_dir at start')
-        period = p('discovery_period', 1.0, 'how often missing topic types are looked up, s')
+        self.transient_local = set(p['transient_local_topics'])
+        self.best_effort = set(p['best_effort_topics'])
+        self.depth = p['queue_depth']
+        self.compression = p['compression']
+        self.chunk_period = p['chunk_period']
+        self.min_free_bytes = p['min_free_bytes']
+        self.max_queue_bytes = p['max_queue_bytes']
+        self.robot_model = p['robot_model']
+        self.calibration_file = p['camera_calibration_file']
+        recover = p['recover_on_start']
+        period = p['discovery_period']
 
         self._lock = threading.Lock()
         self._writer: eb.EpisodeWriter | None = None
@@ -87,36 +109,32 @@ class RecordNode(Node):
         self._pending_metadata: dict[str, Any] = {}
         self._subs: dict[str, Any] = {}
         self._qos_of: dict[str, Any] = {}
-        self._last_warn: dict[str, float] = {}
         self._recover = recover
         self._episode_keys: set[str] = set()  # metadata keys of the running episode
         self.metadata_refused = 0
         # Last line of defence: an exception that escaped the specific checks below is logged
         # with the topic or service and the node keeps running (a service still answers).
         self.guard = CallbackGuard(self.get_logger().error)
+        # Refused input and missing types: one line per problem per period, with a count.
+        self.log = ThrottledLogger(self.get_logger(), 5.0)
+        self.slow_log = ThrottledLogger(self.get_logger(), 30.0)
 
         # A bad output_dir does not stop the node: every /recorder/start checks it again and
         # refuses with the reason, so fixing the path (or setting output_dir) needs no restart.
         self.output_dir_error = self._check_output_dir()
         g = self.guard
-        self.create_service(Trigger, '/recorder/start', g.wrap_service('/recorder/start', self._on_start))
-        self.create_service(Trigger, '/recorder/stop', g.wrap_service('/recorder/stop', self._on_stop))
-        self.create_service(Trigger, '/recorder/discard',
-                            g.wrap_service('/recorder/discard', self._on_discard))
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(String, '/recorder/metadata',
-                                 g.wrap('/recorder/metadata', self._on_metadata), latched)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, RECORDER_START, g.wrap_service(RECORDER_START, self._on_start))
+        self.create_service(Trigger, RECORDER_STOP, g.wrap_service(RECORDER_STOP, self._on_stop))
+        self.create_service(Trigger, RECORDER_DISCARD,
+                            g.wrap_service(RECORDER_DISCARD, self._on_discard))
+        self.create_subscription(String, RECORDER_METADATA,
+                                 g.wrap(RECORDER_METADATA, self._on_metadata), LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_timer(1.0, g.wrap('diagnostics timer', self._publish_diagnostics))
         self._discover()
         self.create_timer(period, g.wrap('topic discovery timer', self._discover))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'recording {len(self.topics)} topics into {self.output_dir}')
-
-    def _declare(self, name: str, default, description: str):
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description)).value
 
     def _check_output_dir(self) -> str:
         """'' when output_dir can take bags (created if missing), else why not (logged)."""
@@ -148,12 +166,6 @@ class RecordNode(Node):
             self.output_dir_error = self._check_output_dir()
         return SetParametersResult(successful=True)
 
-    def _warn_throttled(self, key: str, text: str, period: float = 5.0) -> None:
-        now = time.monotonic()
-        if now - self._last_warn.get(key, -1e9) >= period:
-            self._last_warn[key] = now
-            self.get_logger().error(text)
-
     # -- subscriptions ----------------------------------------------------------------------
     def _discover(self) -> None:
         """Subscribe to every topic whose type is known (parameter) or now seen in the graph."""
@@ -166,8 +178,8 @@ class RecordNode(Node):
             if msgtype is None:
                 continue
             if not eb.is_known_type(msgtype):
-                self._warn_throttled(topic, f'topic {topic}: type {msgtype} is not in the Jazzy '
-                                     f'typestore, cannot record it', 30.0)
+                self.slow_log.log(topic, f'topic {topic}: type {msgtype} is not in the Jazzy '
+                                  f'typestore, cannot record it', 'error')
                 continue
             self._subscribe(topic, msgtype)
 
@@ -184,8 +196,8 @@ class RecordNode(Node):
         try:
             cls = _message_class(msgtype)
         except (ImportError, AttributeError, ValueError) as err:
-            self._warn_throttled(topic, f'topic {topic}: no Python message class for {msgtype} '
-                                 f'({err}); not recorded', 30.0)
+            self.slow_log.log(topic, f'topic {topic}: no Python message class for {msgtype} '
+                              f'({err}); not recorded', 'error')
             return
         self.types[topic] = msgtype
         self._qos_of[topic] = eb.qos_profile(latched, best_effort, qos.depth)
@@ -208,24 +220,24 @@ class RecordNode(Node):
         writer = self._writer
         if writer is not None and writer.active and not writer.put(topic, t_ns, data):
             if writer.active:
-                self._warn_throttled('queue', f'recorder queue over max_queue_bytes: dropped a '
-                                     f'message on {topic} (counted in the episode metadata)')
+                self.log.log('queue', f'recorder queue over max_queue_bytes: dropped a message on '
+                             f'{topic} (counted in the episode metadata)')
 
     def _on_metadata(self, msg: String) -> None:
         try:
             values = eb.parse_metadata(msg.data, '/recorder/metadata')
         except ValueError as err:
             self.metadata_refused += 1
-            self._warn_throttled(f'metadata {getattr(err, "kind", "")}', f'{err}; ignored')
+            self.log.log(f'metadata {getattr(err, "kind", "")}', f'{err}; ignored')
             return
         with self._lock:
             if self._writer is not None and self._writer.active:
                 keys = self._episode_keys | set(values)
                 if len(keys) > eb.MAX_METADATA_KEYS:
                     self.metadata_refused += 1
-                    self._warn_throttled('metadata episode keys', f'/recorder/metadata: the episode would have '
-                                         f'{len(keys)} metadata keys, more than '
-                                         f'{eb.MAX_METADATA_KEYS}; ignored')
+                    self.log.log('metadata episode keys', f'/recorder/metadata: the episode would '
+                                 f'have {len(keys)} metadata keys, more than '
+                                 f'{eb.MAX_METADATA_KEYS}; ignored')
                     return
                 self._episode_keys = keys
                 self._writer.update_metadata(values)
@@ -407,15 +419,6 @@ class RecordNode(Node):
         self.diag_pub.publish(msg)
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run gnfactor_episodes record`."""
-    rclpy.init(args=args)
-    node = RecordNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    """Entry point of `ros2 run gnfactor_episodes record`; exits 1 when it cannot start."""
+    return run_node(RecordNode, 'record', args)

@@ -25,14 +25,16 @@ import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from xarm_motion.kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
+from gnfactor_common.contract import (CAMERA_NAMESPACE, JOINT_STATES, KEYFRAME_GRIPPER,
+                                     KEYFRAME_POSE, KEYFRAME_STATUS, XARM6_JOINTS)
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import best_effort, reliable
+from xarm_motion.kinematics import XARM_GRIPPER_TCP_OFFSET, ArmKinematics
 
 from . import hand_eye as he
 from .calibration import save_camera_extrinsics
@@ -54,64 +56,101 @@ def _pose_matrix(values) -> np.ndarray:
     return T
 
 
+#: `calibrate`'s parameters (all read at start-up).
+CALIBRATE_PARAMETERS = {
+    'camera_namespace': (CAMERA_NAMESPACE, 'realsense-ros namespace of the camera'),
+    'joint_state_topic': (JOINT_STATES, 'arm joint states (rad)'),
+    'output_file': ('', "calibration YAML to write (required): the voxelizer's calibration_files "
+                        'entry for this camera'),
+    'manual': (False, 'sample when the user presses Enter instead of moving the arm (same as '
+                       '--manual)'),
+    'board_squares': ([7, 5], 'ChArUco squares along the board x, y'),
+    'board_square_length': (0.035, 'chessboard square side as printed, m'),
+    'board_marker_length': (0.026, 'ArUco marker side as printed, m'),
+    'board_dictionary': ('DICT_4X4_50', 'OpenCV ArUco dictionary'),
+    'board_legacy_pattern': (False, 'board printed by OpenCV < 4.6 (even rows)'),
+    'urdf_path': ('', "robot URDF; '' = the xArm6 with gripper of pybullet"),
+    'arm_joints': (list(XARM6_JOINTS), 'arm joints, base outwards'),
+    'tcp_parent_link': ('xarm_gripper_base_link', 'link the TCP is fixed to'),
+    'tcp_offset': (list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in it, m'),
+    'poses': ([0.0], 'link_tcp targets in link_base, 7 numbers each (x y z m, qx qy qz qw); [0.0]'
+                     ' = the built-in set'),
+    'pose_count': (12, 'poses of the built-in set'),
+    'pose_centre': ([0.55, 0.0, 0.22], 'board centre of the built-in set, m, link_base (in view '
+                                       'of the camera)'),
+    'camera_position_guess': ([1.1, 0.0, 0.55], 'roughly where the camera is, m, link_base: the '
+                                                'built-in poses turn the board towards it'),
+    'pose_tilt_deg': (25.0, 'largest board tilt of the built-in set, deg'),
+    'pose_spread': (0.1, 'largest board offset from pose_centre, m'),
+    'board_mount_guess': ([0.0], 'board frame in link_tcp, 7 numbers (x y z qx qy qz qw) for the '
+                                 'built-in set; [0.0] = held between the fingers, printed face '
+                                 'towards tool -y (hand_eye.paddle_mount)'),
+    'gripper_open': (False, 'keyframe gripper state: false keeps the gripper closed on the board'),
+    'keyframe_timeout': (60.0, 'longest wait for a keyframe, s'),
+    'resend_period': (1.0, 'publish a keyframe again when no status came within this, s'),
+    'wait_timeout': (30.0, 'longest wait for the camera, joint states and the motion node at '
+                           'start-up, s'),
+    'still_velocity': (0.01, 'arm still: every |joint velocity| under this, rad/s'),
+    'still_position_range': (0.001, 'arm still: every joint within this range, rad'),
+    'still_time': (0.5, 'arm still for this long before an image is taken, s'),
+    'still_timeout': (10.0, 'give up on a sample when the arm is not still within this, s'),
+    'min_poses': (8, 'poses with the board needed'),
+    'min_corners': (6, 'ChArUco corners for a usable image'),
+    'min_rotation_spread_deg': (10.0, 'gripper rotations must differ by this, deg'),
+    'min_translation_spread': (0.05, 'TCP positions must span this, m'),
+    'max_residual_mm': (10.0, 'refuse when a pose misses the loop by more, mm'),
+    'max_residual_deg': (3.0, 'refuse when a pose misses the loop by more, deg'),
+    'max_reprojection_px': (2.0, 'refuse when a pose reprojects worse (RMS), px'),
+}
+
+
 class CalibrateNode(Node):
     """Subscriptions, keyframes and sampling; the maths is in hand_eye (no ROS)."""
 
     def __init__(self, manual: bool = False) -> None:
         super().__init__('calibrate')
-        p = self._declare
-        ns = p('camera_namespace', '/camera/camera', 'realsense-ros namespace of the camera')
-        joint_topic = p('joint_state_topic', '/joint_states', 'arm joint states (rad)')
-        self.output_file = p('output_file', '', 'calibration YAML to write (required): the '
-                             "voxelizer's calibration_files entry for this camera")
-        self.manual = p('manual', manual, 'sample when the user presses Enter instead of '
-                        'moving the arm (same as --manual)')
-        squares = p('board_squares', [7, 5], 'ChArUco squares along the board x, y')
-        square = p('board_square_length', 0.035, 'chessboard square side as printed, m')
-        marker = p('board_marker_length', 0.026, 'ArUco marker side as printed, m')
-        dictionary = p('board_dictionary', 'DICT_4X4_50', 'OpenCV ArUco dictionary')
-        legacy = p('board_legacy_pattern', False, 'board printed by OpenCV < 4.6 (even rows)')
+        p = declare_parameters(self, CALIBRATE_PARAMETERS)
+        ns = p['camera_namespace']
+        joint_topic = p['joint_state_topic']
+        self.output_file = p['output_file']
+        self.manual = p['manual'] or manual
+        squares = p['board_squares']
+        square = p['board_square_length']
+        marker = p['board_marker_length']
+        dictionary = p['board_dictionary']
+        legacy = p['board_legacy_pattern']
         self.board = he.CharucoBoardConfig(int(squares[0]), int(squares[1]), square, marker,
                                            dictionary, legacy)
-        urdf = p('urdf_path', '', "robot URDF; '' = the xArm6 with gripper of pybullet")
-        joints = p('arm_joints', list(XARM6_JOINTS), 'arm joints, base outwards')
-        tcp_parent = p('tcp_parent_link', 'xarm_gripper_base_link', 'link the TCP is fixed to')
-        tcp_offset = p('tcp_offset', list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in it, m')
+        urdf = p['urdf_path']
+        joints = p['arm_joints']
+        tcp_parent = p['tcp_parent_link']
+        tcp_offset = p['tcp_offset']
         self.kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
         self.arm_joints = list(joints)
-        poses = p('poses', [0.0], 'link_tcp targets in link_base, 7 numbers each (x y z m, '
-                  'qx qy qz qw); [0.0] = the built-in set')
-        count = p('pose_count', 12, 'poses of the built-in set')
-        centre = p('pose_centre', [0.55, 0.0, 0.22], 'board centre of the built-in set, m, '
-                   'link_base (in view of the camera)')
-        guess = p('camera_position_guess', [1.1, 0.0, 0.55], 'roughly where the camera is, '
-                  'm, link_base: the built-in poses turn the board towards it')
-        tilt = p('pose_tilt_deg', 25.0, 'largest board tilt of the built-in set, deg')
-        spread = p('pose_spread', 0.1, 'largest board offset from pose_centre, m')
-        mount = p('board_mount_guess', [0.0], 'board frame in link_tcp, 7 numbers (x y z qx qy '
-                  'qz qw) for the built-in set; [0.0] = held between the fingers, printed face '
-                  'towards tool -y (hand_eye.paddle_mount)')
-        self.gripper_open = p('gripper_open', False, 'keyframe gripper state: false keeps the '
-                              'gripper closed on the board')
-        self.keyframe_timeout = p('keyframe_timeout', 60.0, 'longest wait for a keyframe, s')
-        self.resend_period = p('resend_period', 1.0, 'publish a keyframe again when no status '
-                               'came within this, s')
-        self.wait_timeout = p('wait_timeout', 30.0, 'longest wait for the camera, joint states '
-                              'and the motion node at start-up, s')
+        poses = p['poses']
+        count = p['pose_count']
+        centre = p['pose_centre']
+        guess = p['camera_position_guess']
+        tilt = p['pose_tilt_deg']
+        spread = p['pose_spread']
+        mount = p['board_mount_guess']
+        self.gripper_open = p['gripper_open']
+        self.keyframe_timeout = p['keyframe_timeout']
+        self.resend_period = p['resend_period']
+        self.wait_timeout = p['wait_timeout']
         self.still = he.StillnessMonitor(
-            p('still_velocity', 0.01, 'arm still: every |joint velocity| under this, rad/s'),
-            p('still_position_range', 0.001, 'arm still: every joint within this range, rad'),
-            p('still_time', 0.5, 'arm still for this long before an image is taken, s'))
-        self.still_timeout = p('still_timeout', 10.0, 'give up on a sample when the arm is not '
-                               'still within this, s')
+            p['still_velocity'],
+            p['still_position_range'],
+            p['still_time'])
+        self.still_timeout = p['still_timeout']
         self.settings = he.HandEyeSettings(
-            p('min_poses', 8, 'poses with the board needed'),
-            p('min_corners', 6, 'ChArUco corners for a usable image'),
-            p('min_rotation_spread_deg', 10.0, 'gripper rotations must differ by this, deg'),
-            p('min_translation_spread', 0.05, 'TCP positions must span this, m'),
-            p('max_residual_mm', 10.0, 'refuse when a pose misses the loop by more, mm'),
-            p('max_residual_deg', 3.0, 'refuse when a pose misses the loop by more, deg'),
-            p('max_reprojection_px', 2.0, 'refuse when a pose reprojects worse (RMS), px'))
+            p['min_poses'],
+            p['min_corners'],
+            p['min_rotation_spread_deg'],
+            p['min_translation_spread'],
+            p['max_residual_mm'],
+            p['max_residual_deg'],
+            p['max_reprojection_px'])
         if not self.output_file:
             raise CalibrationFailed('set output_file (-p output_file:=/path/camera.yaml)')
         if len(poses) > 1:
@@ -129,21 +168,14 @@ class CalibrateNode(Node):
         self._info: CameraInfo | None = None
         self._joints: tuple[float, np.ndarray] | None = None
         self._statuses: dict[tuple[int, int], int] = {}
-        camera_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        camera_qos = best_effort(depth=5)
         self.create_subscription(Image, f'{ns}/color/image_raw', self._on_image, camera_qos)
         self.create_subscription(CameraInfo, f'{ns}/color/camera_info', self._on_info,
                                  camera_qos)
-        self.create_subscription(JointState, joint_topic, self._on_joints, reliable)
-        self.pose_pub = self.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
-        self.gripper_pub = self.create_publisher(JointState, '/gnfactor/keyframe/gripper',
-                                                 reliable)
-        self.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status,
-                                 reliable)
-
-    def _declare(self, name: str, default, description: str):
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description)).value
+        self.create_subscription(JointState, joint_topic, self._on_joints, reliable())
+        self.pose_pub = self.create_publisher(PoseStamped, KEYFRAME_POSE, reliable())
+        self.gripper_pub = self.create_publisher(JointState, KEYFRAME_GRIPPER, reliable())
+        self.create_subscription(GoalStatus, KEYFRAME_STATUS, self._on_status, reliable())
 
     # --- callbacks (executor thread) ---------------------------------------------------------
     def _on_image(self, msg: Image) -> None:

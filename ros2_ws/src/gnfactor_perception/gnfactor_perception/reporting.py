@@ -1,48 +1,11 @@
-"""Log throttling and the voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
+"""The voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
 from __future__ import annotations
 
-import re
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Hashable
 
 # DiagnosticStatus levels (diagnostic_msgs/DiagnosticStatus).
 OK, WARN, ERROR = 0, 1, 2
-
-
-class LogThrottle:
-    """At most one log line per key per `period` seconds; counts what it held back.
-
-    The key is (topic, problem), so a new kind of problem is always reported at once while a
-    stream of the same bad frames prints one line per period. At most `max_keys` keys are
-    remembered (the oldest reported is forgotten first), so keys made from input stay bounded.
-    """
-
-    def __init__(self, period: float, max_keys: int = 256) -> None:
-        self.period = float(period)
-        self.max_keys = int(max_keys)
-        self._last: dict[Hashable, float] = {}
-        self._held: Counter = Counter()
-
-    def check(self, key: Hashable, now: float) -> int | None:
-        """None to stay silent, else how many messages of this key were held back since."""
-        last = self._last.get(key)
-        if last is not None and now - last < self.period:
-            self._held[key] += 1
-            return None
-        self._last.pop(key, None)
-        self._last[key] = now  # insertion order = report order
-        while len(self._last) > self.max_keys:
-            oldest = next(iter(self._last))
-            del self._last[oldest]
-            self._held.pop(oldest, None)
-        return self._held.pop(key, 0)
-
-
-def problem_key(text: str) -> str:
-    """A log-throttle key for a refusal text: the text without its numbers, quoted strings and
-    bracketed lists (which carry the input's values), cut to 60 characters."""
-    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", "#", text)[:60]
 
 
 @dataclass

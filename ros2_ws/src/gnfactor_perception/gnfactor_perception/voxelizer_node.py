@@ -12,27 +12,28 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.contract import BASE_FRAME, CAMERA_NAMESPACE, DIAGNOSTICS, VOXELS
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import reliable
+from gnfactor_common.throttle import LogThrottle
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
-from gnfactor_perception.callback_guard import CallbackGuard
 from gnfactor_perception.image_conversion import (CameraIntrinsics, FrameError, camera_frame,
                                                   camera_intrinsics, check_image_size)
-from gnfactor_perception.reporting import LogThrottle, VoxelizerStats
+from gnfactor_perception.reporting import VoxelizerStats
 from gnfactor_perception.sync import RateLimiter, StampMatcher, stamp_ns
 from gnfactor_perception.voxel_cloud import POINT_STEP, VOXEL_CLOUD_FIELDS, pack_voxel_cloud
 from gnfactor_perception.voxelization import SparseVoxels, Voxelizer, VoxelGridSpec
 
-FRAME_ID = 'link_base'
+FRAME_ID = BASE_FRAME
 COLOR, DEPTH = 0, 1
 
 
@@ -68,7 +69,7 @@ class Camera:
 
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    'cameras': (['/camera/camera'], 'camera namespaces to fuse (realsense2_camera: '
+    'cameras': ([CAMERA_NAMESPACE], 'camera namespaces to fuse (realsense2_camera: '
                 '/camera/camera)'),
     'calibration_files': (Parameter.Type.STRING_ARRAY,
                           'one extrinsics YAML per camera, same order as cameras '
@@ -77,7 +78,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'depth_topic': ('aligned_depth_to_color/image_raw',
                     'depth aligned to colour under each namespace (16UC1 mm or 32FC1 m)'),
     'camera_info_topic': ('color/camera_info', 'CameraInfo of the colour stream'),
-    'output_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 of occupied cells, in link_base'),
+    'output_topic': (VOXELS, 'sensor_msgs/PointCloud2 of occupied cells, in link_base'),
     'scene_bounds': ([0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
                      '[xmin, ymin, zmin, xmax, ymax, zmax] of the grid in link_base (m)'),
     'grid_size': (100, 'cells per axis'),
@@ -107,21 +108,13 @@ class VoxelizerNode(Node):
             self.destroy_node()
             raise
 
-    def _param(self, name: str) -> Any:
-        default, description = PARAMETERS[name]
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        try:
-            value = self.declare_parameter(name, default, descriptor).value
-        except ParameterException as exc:
-            raise StartupError(f'parameter {name}: {exc}') from None
-        if value is None:
-            raise StartupError(f'parameter {name} is required ({description})')
-        return value
-
     def _configure(self) -> None:
-        p = {name: self._param(name) for name in PARAMETERS if name != 'calibration_files'}
+        try:
+            p = declare_parameters(self, PARAMETERS)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
         cameras = list(p['cameras'])
-        files = list(self._param('calibration_files'))
+        files = list(p['calibration_files'])
         if not cameras:
             raise StartupError('parameter cameras is empty: give at least one camera namespace')
         if len(files) != len(cameras):
@@ -184,11 +177,9 @@ class VoxelizerNode(Node):
                                          g(cam.topics['depth'],
                                            lambda m, c=cam: self._on_image(c, DEPTH, m)), qos),
             ]
-        out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+        out_qos = reliable(depth=2)
         self.publisher = self.create_publisher(PointCloud2, p['output_topic'], out_qos)
-        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
         self.get_logger().info(
             f'voxelizing {", ".join(c.namespace for c in self.cameras)} into '
@@ -299,21 +290,7 @@ class VoxelizerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """`ros2 run gnfactor_perception voxelizer`; exits 1 on a bad parameter or calibration file."""
-    rclpy.init(args=args)
-    try:
-        node = VoxelizerNode()
-    except StartupError as exc:
-        rclpy.logging.get_logger('voxelizer').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(VoxelizerNode, 'voxelizer', args, startup_errors=(StartupError,))
 
 
 if __name__ == '__main__':

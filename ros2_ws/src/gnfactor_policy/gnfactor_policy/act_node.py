@@ -12,27 +12,30 @@ import threading
 import time
 from typing import Any
 
-import rclpy
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from gnfactor_perception.callback_guard import CallbackGuard
-from gnfactor_perception.reporting import ERROR, OK, WARN, LogThrottle, problem_key
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.contract import (BASE_FRAME, DIAGNOSTICS, ESTOP, GRIPPER_JOINT, INSTRUCTION,
+                                     JOINT_STATES, KEYFRAME_GRIPPER, KEYFRAME_POSE,
+                                     KEYFRAME_STATUS, POLICY_EPISODE, POLICY_MARKERS, VOXELS)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import LATCHED, reliable
+from gnfactor_common.stamps import stamp_ns
+from gnfactor_common.throttle import ThrottledLogger, problem_key
+from gnfactor_perception.reporting import ERROR, OK, WARN
 
 from .policy_runner import (EpisodeEvent, EpisodeLoop, Job, Phase, PolicyRunner, Prediction, axes_segments,
                             drive_joint_from_joint_state, in_scene, probability_colours, voxelizer_mismatch)
 
-FRAME_ID = 'link_base'
-GRIPPER_JOINT = 'drive_joint'
+FRAME_ID = BASE_FRAME
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     'checkpoint': ('', 'REQUIRED: checkpoint directory (model.safetensors, config.yaml, manifest.json)'),
@@ -58,7 +61,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                                'refused; the tokenizer keeps the first language.tokens (77) tokens)'),
     'instruction': ('', 'start an episode with this instruction once the node is ready, as if it came on '
                     "/gnfactor/instruction ('' = wait for that topic; robot.launch.py's instruction:=)"),
-    'voxel_topic': ('/gnfactor/voxels', 'sensor_msgs/PointCloud2 from the voxelizer'),
+    'voxel_topic': (VOXELS, 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
     'log_throttle': (5.0, 'seconds between repeated log lines of one problem'),
@@ -69,10 +72,6 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 
 class StartupError(Exception):
     """A parameter or checkpoint that makes the node unable to run."""
-
-
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class ActNode(Node):
@@ -86,13 +85,11 @@ class ActNode(Node):
             self.destroy_node()
             raise
 
-    def _param(self, name: str) -> Any:
-        default, description = PARAMETERS[name]
-        return self.declare_parameter(name, default, ParameterDescriptor(description=description,
-                                                                         read_only=True)).value
-
     def _configure(self) -> None:
-        p = {name: self._param(name) for name in PARAMETERS}
+        try:
+            p = declare_parameters(self, PARAMETERS)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
         for name, ok in (('keyframe_budget', p['keyframe_budget'] >= 1), ('top_k', p['top_k'] >= 1),
                          ('translation_refinement', p['translation_refinement'] >= 0),
                          ('max_joint_state_age', p['max_joint_state_age'] > 0),
@@ -121,7 +118,7 @@ class ActNode(Node):
                                 max_instruction_length=int(p['max_instruction_length']))
         self.sent_keyframe: tuple[JointState, PoseStamped] | None = None
         self.lock = threading.Condition()
-        self.throttle = LogThrottle(p['log_throttle'])
+        self.log = ThrottledLogger(self.get_logger(), p['log_throttle'])
         self.voxelizer_error: str | None = None
         self.cloud_wall: dict[int, float] = {}  # cloud stamp (ns) -> its arrival, monotonic s
         self.status_wall: float | None = None  # monotonic s of the last keyframe's final status
@@ -134,23 +131,18 @@ class ActNode(Node):
         g = self.guard.wrap
         self.wait_since: float | None = None
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pose_pub = self.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
-        self.gripper_pub = self.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
-        self.marker_pub = self.create_publisher(MarkerArray, '/gnfactor/policy/markers', reliable)
-        self.episode_pub = self.create_publisher(String, '/gnfactor/policy/episode', reliable)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(String, '/gnfactor/instruction', g('/gnfactor/instruction', self._on_instruction),
-                                 latched)
-        self.create_subscription(Bool, '/gnfactor/estop', g('/gnfactor/estop', self._on_estop), latched)
+        self.pose_pub = self.create_publisher(PoseStamped, KEYFRAME_POSE, reliable())
+        self.gripper_pub = self.create_publisher(JointState, KEYFRAME_GRIPPER, reliable())
+        self.marker_pub = self.create_publisher(MarkerArray, POLICY_MARKERS, reliable())
+        self.episode_pub = self.create_publisher(String, POLICY_EPISODE, reliable())
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self.create_subscription(String, INSTRUCTION, g(INSTRUCTION, self._on_instruction), LATCHED)
+        self.create_subscription(Bool, ESTOP, g(ESTOP, self._on_estop), LATCHED)
         self.create_subscription(PointCloud2, p['voxel_topic'], g(p['voxel_topic'], self._on_cloud),
-                                 QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(JointState, '/joint_states', g('/joint_states', self._on_joints), reliable)
-        self.create_subscription(GoalStatus, '/gnfactor/keyframe/status', g('/gnfactor/keyframe/status',
-                                                                            self._on_status), reliable)
-        self.create_subscription(DiagnosticArray, '/diagnostics', g('/diagnostics', self._on_diagnostics), 10)
+                                 reliable(depth=2))
+        self.create_subscription(JointState, JOINT_STATES, g(JOINT_STATES, self._on_joints), reliable())
+        self.create_subscription(GoalStatus, KEYFRAME_STATUS, g(KEYFRAME_STATUS, self._on_status), reliable())
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, g(DIAGNOSTICS, self._on_diagnostics), 10)
         self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
         self.create_timer(0.1, g('loop timer', self._tick))
 
@@ -171,16 +163,6 @@ class ActNode(Node):
     # -- helpers ----------------------------------------------------------------------------
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
-
-    def _log_throttled(self, key: str, text: str, level: str = 'warn') -> None:
-        held = self.throttle.check(key, time.monotonic())
-        if held is not None:
-            more = f' ({held} more since the last report)' if held else ''
-            # rclpy fixes one severity per call site: one call per level.
-            if level == 'error':
-                self.get_logger().error(text + more)
-            else:
-                self.get_logger().warn(text + more)
 
     def _emit(self, events) -> None:
         for ev in events:
@@ -217,7 +199,7 @@ class ActNode(Node):
             # Refused: the last good value stays, and goes stale after max_joint_state_age.
             self.stats['joint_states_refused'] += 1
             self.stats['last_error'] = f'/joint_states: {exc}'
-            self._log_throttled(f'joints {getattr(exc, "kind", "")}', f'/joint_states refused: {exc}; not used as '
+            self.log.log(f'joints {getattr(exc, "kind", "")}', f'/joint_states refused: {exc}; not used as '
                                 'proprio')
             return
         with self.lock:
@@ -233,9 +215,9 @@ class ActNode(Node):
         topic = self.params['voxel_topic']
         if mismatch:
             self.stats['clouds_refused'] += 1
-            self._log_throttled('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
+            self.log.log('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
             return
-        stamp_ns = _stamp_ns(msg.header.stamp)
+        stamp_ns = stamp_ns(msg.header.stamp)
         try:
             problem = self.loop.cloud_stamp_problem(stamp_ns, self._now_ns())
             if problem:
@@ -244,7 +226,7 @@ class ActNode(Node):
         except ValueError as exc:
             self.stats['clouds_refused'] += 1
             self.stats['last_error'] = f'{topic}: {exc}'
-            self._log_throttled(f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
+            self.log.log(f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
             return
         with self.lock:
             self.loop.on_observation(sparse, stamp_ns)
@@ -294,7 +276,7 @@ class ActNode(Node):
             since = self.wait_since
         self._emit(events)
         if waiting and since is not None and time.monotonic() - since > self.params['wait_warning']:
-            self._log_throttled('waiting', f'keyframe {self.loop.keyframe_index}: waiting for {waiting}')
+            self.log.log('waiting', f'keyframe {self.loop.keyframe_index}: waiting for {waiting}')
 
     # -- inference worker -------------------------------------------------------------------
     def _work(self) -> None:
@@ -340,7 +322,7 @@ class ActNode(Node):
         while error is None and self._running and self.loop.active and not (
                 self.pose_pub.get_subscription_count() > 0 and
                 self.gripper_pub.get_subscription_count() > 0):
-            self._log_throttled('no_motion', 'waiting for the motion node: nothing subscribes to '
+            self.log.log('no_motion', 'waiting for the motion node: nothing subscribes to '
                                 '/gnfactor/keyframe/pose and /gnfactor/keyframe/gripper yet')
             time.sleep(0.05)
         with self.lock:
@@ -352,9 +334,9 @@ class ActNode(Node):
                 stamp = self.get_clock().now().to_msg()
                 # The cancellation check and the publish happen under the lock the estop
                 # callback takes: after an estop has been handled, nothing is published.
-                if self.loop.issued(job, (stamp.sec, stamp.nanosec), _stamp_ns(stamp)):
+                if self.loop.issued(job, (stamp.sec, stamp.nanosec), stamp_ns(stamp)):
                     self._publish_keyframe(pred, stamp)
-                    latency = (_stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
+                    latency = (stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
                     self._record(pred.timings_ms['total'], latency)
                     arrived = self.cloud_wall.get(job.cloud_stamp_ns)
                     wall = {} if arrived is None else {
@@ -472,22 +454,7 @@ def _keyframe_event(job: Job, pred: Prediction, stamp, latency_ms: float) -> dic
 
 def main(args: list[str] | None = None) -> int:
     """`ros2 run gnfactor_policy act --ros-args -p checkpoint:=DIR`; exits 1 when it cannot start."""
-    rclpy.init(args=args)
-    try:
-        node = ActNode()
-    except StartupError as exc:
-        rclpy.logging.get_logger('act').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ActNode, 'act', args, startup_errors=(StartupError,))
 
 
 if __name__ == '__main__':

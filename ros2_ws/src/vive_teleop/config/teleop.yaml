@@ -6,6 +6,8 @@
     workspace_min: [0.05, -0.6, 0.0]
     workspace_max: [0.9, 0.6, 0.8]
     max_jump: 0.05
+    urdf_path: ''             # robot URDF for the TCP anchor ('' = the xArm6); as trajectory's
+    arm_joints: [joint1, joint2, joint3, joint4, joint5, joint6]
     control_recorder: true
     device: openvr
     replay_file: ''

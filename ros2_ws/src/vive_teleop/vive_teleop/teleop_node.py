@@ -5,29 +5,48 @@ episode. Thin ROS layer over vive_teleop.teleop_mapping; docs/interfaces.md, "Te
 """
 from __future__ import annotations
 
-import functools
 import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from xarm_motion.kinematics import ArmKinematics
-from xarm_motion.ros_common import declare, spin_node
 
 from gnfactor_episodes.events import keyframe_event
-from gnfactor_perception.callback_guard import CallbackGuard
-from gnfactor_perception.reporting import LogThrottle, problem_key
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.contract import (EPISODE_EVENT, GRIPPER_CLOSED, GRIPPER_JOINT, GRIPPER_OPEN,
+                                     JOINT_STATES, RECORDER_START, RECORDER_STOP, SERVO_GRIPPER,
+                                     SERVO_TARGET, XARM6_JOINTS)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import reliable
+from gnfactor_common.throttle import ThrottledLogger, problem_key
 
 from .teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
                              arm_joint_positions, check_joy, controller_pose, load_vr_calibration)
 
-GRIPPER_CLOSED = 0.85
 CALL_TIMEOUT = 5.0  # s before an unanswered recorder call is sent again
+
+
+#: `teleop`'s parameters (config/teleop.yaml), all read at start-up.
+TELEOP_PARAMETERS = {
+    'vr_calibration_file': ('', "R_base_vr YAML from `calibrate`; '' = identity (VR axes = robot "
+                                'axes)'),
+    'scale': (1.0, 'robot motion per controller motion'),
+    'workspace_min': ([0.05, -0.6, 0.0], 'TCP target box minimum, m, link_base'),
+    'workspace_max': ([0.9, 0.6, 0.8], 'TCP target box maximum, m, link_base'),
+    'max_jump': (0.05, 'controller step between samples treated as a glitch, m'),
+    'urdf_path': ('', "robot URDF for the TCP anchor; '' = pybullet's xArm6"),
+    'arm_joints': (list(XARM6_JOINTS), 'arm joints, base outwards'),
+    'control_recorder': (True, 'trackpad starts/stops episodes through /recorder/*'),
+    'frame_id': ('vive_standing', 'frame /vive/controller/pose must be in (the vive node publishes'
+                                  ' it)'),
+    'log_throttle': (1.0, 'seconds between repeated log lines of one problem'),
+}
 
 
 class TeleopNode(Node):
@@ -35,22 +54,18 @@ class TeleopNode(Node):
 
     def __init__(self) -> None:
         super().__init__('teleop')
-        p = functools.partial(declare, self)
-        calibration = p('vr_calibration_file', '',
-                        "R_base_vr YAML from `calibrate`; '' = identity (VR axes = robot axes)")
-        scale = p('scale', 1.0, 'robot motion per controller motion')
-        ws_min = p('workspace_min', [0.05, -0.6, 0.0], 'TCP target box minimum, m, link_base')
-        ws_max = p('workspace_max', [0.9, 0.6, 0.8], 'TCP target box maximum, m, link_base')
-        jump = p('max_jump', 0.05, 'controller step between samples treated as a glitch, m')
-        urdf = p('urdf_path', '', "robot URDF for the TCP anchor; '' = pybullet's xArm6")
-        joints = p('arm_joints', ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6'],
-                   'arm joints, base outwards')
-        self.control_recorder = p('control_recorder', True,
-                                  'trackpad starts/stops episodes through /recorder/*')
-        self.frame_id = p('frame_id', 'vive_standing',
-                          'frame /vive/controller/pose must be in (the vive node publishes it)')
-        throttle = p('log_throttle', 1.0, 'seconds between repeated log lines of one problem')
-        self.throttle = LogThrottle(throttle)
+        p = declare_parameters(self, TELEOP_PARAMETERS)
+        calibration = p['vr_calibration_file']
+        scale = p['scale']
+        ws_min = p['workspace_min']
+        ws_max = p['workspace_max']
+        jump = p['max_jump']
+        urdf = p['urdf_path']
+        joints = p['arm_joints']
+        self.control_recorder = p['control_recorder']
+        self.frame_id = p['frame_id']
+        throttle = p['log_throttle']
+        self.log = ThrottledLogger(self.get_logger(), throttle)
         # Last line of defence behind the input checks: an unforeseen exception is logged with
         # the topic and the node keeps running.
         self.guard = CallbackGuard(self.get_logger().error, throttle)
@@ -68,18 +83,18 @@ class TeleopNode(Node):
         self._pending_call = None
         self.keyframes_marked = 0
 
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.target_pub = self.create_publisher(PoseStamped, '/gnfactor/servo/target', qos)
-        self.gripper_pub = self.create_publisher(JointState, '/gnfactor/servo/gripper', qos)
-        self.event_pub = self.create_publisher(String, '/gnfactor/episode/event', qos)
+        qos = reliable()
+        self.target_pub = self.create_publisher(PoseStamped, SERVO_TARGET, qos)
+        self.gripper_pub = self.create_publisher(JointState, SERVO_GRIPPER, qos)
+        self.event_pub = self.create_publisher(String, EPISODE_EVENT, qos)
         self.haptic_pub = self.create_publisher(JoyFeedbackArray, '/vive/haptic', qos)
-        self.start_client = self.create_client(Trigger, '/recorder/start')
-        self.stop_client = self.create_client(Trigger, '/recorder/stop')
-        self.create_subscription(JointState, '/joint_states', g('/joint_states', self._on_joint_state),
+        self.start_client = self.create_client(Trigger, RECORDER_START)
+        self.stop_client = self.create_client(Trigger, RECORDER_STOP)
+        self.create_subscription(JointState, JOINT_STATES, g(JOINT_STATES, self._on_joint_state),
                                  qos)
         # Deep enough for 1 s of 90 Hz button states: presses must not be overwritten.
         self.create_subscription(Joy, '/vive/controller/joy', g('/vive/controller/joy', self._on_joy),
-                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+                                 reliable(depth=100))
         self.create_subscription(PoseStamped, '/vive/controller/pose',
                                  g('/vive/controller/pose', self._on_pose), qos)
         self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
@@ -97,10 +112,7 @@ class TeleopNode(Node):
 
     def _refuse(self, topic: str, kind: str, text: str) -> None:
         """A refused input: a warning, throttled per topic and problem."""
-        held = self.throttle.check((topic, kind), time.monotonic())
-        if held is not None:
-            more = f' ({held} more since the last report)' if held else ''
-            self.get_logger().warn(f'{topic} refused: {text}{more}')
+        self.log.log((topic, kind), f'{topic} refused: {text}')
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
@@ -171,8 +183,8 @@ class TeleopNode(Node):
             r.x, r.y, r.z, r.w = map(float, Rotation.from_matrix(out.target[:3, :3]).as_quat())
             self.target_pub.publish(target)
         if out.gripper_closed is not None:
-            grip = JointState(name=['drive_joint'],
-                              position=[GRIPPER_CLOSED if out.gripper_closed else 0.0])
+            grip = JointState(name=[GRIPPER_JOINT],
+                              position=[GRIPPER_CLOSED if out.gripper_closed else GRIPPER_OPEN])
             grip.header.stamp = msg.header.stamp
             self.gripper_pub.publish(grip)
         if out.at_bound:
@@ -245,6 +257,6 @@ class TeleopNode(Node):
         self._sync_recorder()
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run vive_teleop teleop`."""
-    spin_node(TeleopNode, args)
+def main(args=None) -> int:
+    """Entry point of `ros2 run vive_teleop teleop`; exits 1 when it cannot start."""
+    return run_node(TeleopNode, 'teleop', args)

@@ -7,26 +7,36 @@ frame vive_standing, y up), /vive/controller/joy (sensor_msgs/Joy: axes [trigger
 """
 from __future__ import annotations
 
-import functools
 import math
-import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray
-from xarm_motion.ros_common import declare
 
-from gnfactor_perception.callback_guard import CallbackGuard
-from gnfactor_perception.reporting import LogThrottle
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import reliable
+from gnfactor_common.throttle import ThrottledLogger
 
 from .controller_device import OpenVRDevice, ReplayDevice
 
 MAX_PULSE_S = 0.004
+
+
+#: `vive`'s parameters (config/teleop.yaml), all read at start-up.
+VIVE_PARAMETERS = {
+    'device': ('openvr', "'openvr' (SteamVR) or 'replay' (replay_file)"),
+    'replay_file': ('', 'CSV controller trajectory for device:=replay'),
+    'loop': (False, 'replay: start again at the end'),
+    'rate': (90.0, 'publish rate, Hz (>= 60)'),
+    'frame_id': ('vive_standing', 'frame of the published poses'),
+    'log_throttle': (1.0, 'seconds between repeated log lines of one problem'),
+    'replay_start_delay': (1.0, 'replay: s to wait after teleop subscribed before the replay '
+                                'starts'),
+}
 
 
 class ViveNode(Node):
@@ -34,16 +44,16 @@ class ViveNode(Node):
 
     def __init__(self) -> None:
         super().__init__('vive')
-        p = functools.partial(declare, self)
-        device = p('device', 'openvr', "'openvr' (SteamVR) or 'replay' (replay_file)")
-        replay_file = p('replay_file', '', 'CSV controller trajectory for device:=replay')
-        loop = p('loop', False, 'replay: start again at the end')
-        rate = p('rate', 90.0, 'publish rate, Hz (>= 60)')
-        self.frame_id = p('frame_id', 'vive_standing', 'frame of the published poses')
-        throttle = p('log_throttle', 1.0, 'seconds between repeated log lines of one problem')
+        p = declare_parameters(self, VIVE_PARAMETERS)
+        device = p['device']
+        replay_file = p['replay_file']
+        loop = p['loop']
+        rate = p['rate']
+        self.frame_id = p['frame_id']
+        throttle = p['log_throttle']
         if not 1.0 <= rate <= 1000.0:
             raise ValueError(f'parameter rate = {rate} Hz is out of range [1, 1000]')
-        self.throttle = LogThrottle(throttle)
+        self.log = ThrottledLogger(self.get_logger(), throttle)
         # Last line of defence behind the input checks: an unforeseen exception is logged with
         # the topic and the node keeps running.
         self.guard = CallbackGuard(self.get_logger().error, throttle)
@@ -54,19 +64,18 @@ class ViveNode(Node):
             self.device = OpenVRDevice()
         else:
             raise ValueError(f"device must be 'openvr' or 'replay', got {device!r}")
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        qos = reliable()
         self.pose_pub = self.create_publisher(PoseStamped, '/vive/controller/pose', qos)
         # Deep: a button press must reach teleop even when it falls behind for a moment.
         self.joy_pub = self.create_publisher(
-            Joy, '/vive/controller/joy', QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            Joy, '/vive/controller/joy', reliable(depth=100))
         self.create_subscription(JoyFeedbackArray, '/vive/haptic',
                                  self.guard.wrap('/vive/haptic', self._on_haptic), qos)
         # A replay's early button presses (start the episode at 0.5 s) were lost when teleop
         # had not matched this publisher yet: discovery is not symmetric, so the replay starts
         # `replay_start_delay` s after teleop's subscriptions appear here, holding its first
         # sample until then.
-        self.replay_delay = p('replay_start_delay', 1.0, 'replay: s to wait after teleop '
-                              'subscribed before the replay starts')
+        self.replay_delay = p['replay_start_delay']
         self._replay_matched: float | None = None
         self._replay_started = device != 'replay'
         self.create_timer(1.0 / rate, self.guard.wrap('device timer', self._tick))
@@ -111,6 +120,10 @@ class ViveNode(Node):
         self.joy_pub.publish(joy)
         self.pose_pub.publish(pose)
 
+    def shutdown(self) -> None:
+        """Close the device (run_node calls this after the spin)."""
+        self.device.close()
+
     def _on_haptic(self, msg: JoyFeedbackArray) -> None:
         rumble = [f.intensity for f in msg.array if f.type == JoyFeedback.TYPE_RUMBLE]
         bad = [x for x in rumble if not math.isfinite(x) or not 0.0 <= x <= 1.0]
@@ -118,10 +131,7 @@ class ViveNode(Node):
             kind = 'intensity' if bad else 'type'
             text = (f'intensity {bad[0]} is not in 0..1' if bad else
                     f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE ({JoyFeedback.TYPE_RUMBLE})')
-            held = self.throttle.check(kind, time.monotonic())
-            if held is not None:
-                more = f' ({held} more since the last report)' if held else ''
-                self.get_logger().warn(f'/vive/haptic refused: {text}; no pulse{more}')
+            self.log.log(kind, f'/vive/haptic refused: {text}; no pulse')
             return
         self._pending_pulse = max(self._pending_pulse, max(rumble, default=0.0))
 
@@ -129,20 +139,4 @@ class ViveNode(Node):
 def main(args=None) -> int:
     """Entry point of `ros2 run vive_teleop vive`; exits 1 when it cannot start (bad parameter,
     no replay file, no OpenVR controller)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = ViveNode()
-        except (ValueError, RuntimeError, OSError) as exc:
-            rclpy.logging.get_logger('vive').fatal(f'cannot start: {exc}')
-            return 1
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.device.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ViveNode, 'vive', args)

@@ -1,7 +1,11 @@
 # `trajectory` defaults for the xArm6 with the UFACTORY gripper (the pybullet stand-in too).
 # For an xArm7: urdf_path to its URDF, arm_joints joint1..joint7, controller_name xarm7_traj_controller.
+# Every section is /** on purpose: a node-specific section (`trajectory:`) would take precedence
+# over the per-run `-p` overrides (rcl applies /** values, -p included, before node-specific
+# ones), so no graph or test could change these values.
 /**:
   ros__parameters:
+    # The robot (both motion nodes; ros_common.ROBOT_PARAMETERS): servo reads this file too.
     urdf_path: ''
     arm_joints: [joint1, joint2, joint3, joint4, joint5, joint6]
     tcp_parent_link: xarm_gripper_base_link
@@ -14,6 +18,9 @@
     plausible_velocity: 3.14   # /joint_states implying faster motion are refused
     workspace_min: [0.05, -0.6, -0.02]
     workspace_max: [0.9, 0.6, 0.8]
+    gripper_timeout: 15.0
+    speed_scale: 1.0            # 0.25 for first runs on a real arm
+    # trajectory only (trajectory_node.TRAJECTORY_PARAMETERS); servo ignores these.
     approach_distance: 0.10
     approach_steps: 3
     pair_timeout: 0.5
@@ -23,9 +30,7 @@
     ik_rotation_tolerance: 0.01
     arrival_tolerance: 0.01
     settle_timeout: 2.0
-    gripper_timeout: 15.0
     sample_period: 0.01
-    speed_scale: 1.0            # 0.25 for first runs on a real arm
     min_tcp_height: -0.02       # table plane the TCP never crosses along a motion, m
     dry_run: false              # plan and show every keyframe, never move
     confirm: false              # each keyframe waits for ~/confirm or Enter

@@ -12,11 +12,10 @@ from typing import Generic, Hashable, Sequence, TypeVar
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from gnfactor_common.contract import GRIPPER_CLOSED, GRIPPER_OPEN
+
 from .kinematics import ArmKinematics
 from .trajectory_planning import JointMotionPlanner, SampledTrajectory
-
-GRIPPER_OPEN_POSITION = 0.0     # drive_joint, rad
-GRIPPER_CLOSED_POSITION = 0.85  # drive_joint, rad
 
 
 class KeyframeRejected(ValueError):
@@ -149,7 +148,7 @@ class KeyframePlanner:
             j = int(np.flatnonzero(outside.any(axis=0))[0])
             raise KeyframeRejected(f'planned motion leaves the limits of '
                                    f'{self.kinematics.joint_names[j]}')
-        gripper = GRIPPER_OPEN_POSITION if keyframe.gripper_open else GRIPPER_CLOSED_POSITION
+        gripper = GRIPPER_OPEN if keyframe.gripper_open else GRIPPER_CLOSED
         return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
 
 

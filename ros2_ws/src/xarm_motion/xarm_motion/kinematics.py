@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-XARM6_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
+from gnfactor_common.contract import XARM6_JOINTS
 # link_tcp = xarm_gripper_base_link translated +0.172 m along its z (as in xarm_ros2).
 XARM_GRIPPER_TCP_OFFSET = (0.0, 0.0, 0.172)
 

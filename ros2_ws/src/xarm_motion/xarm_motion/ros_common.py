@@ -1,13 +1,12 @@
-"""ROS plumbing shared by the `trajectory` and `servo` nodes: robot parameters and messages."""
+"""ROS plumbing shared by the `trajectory` and `servo` nodes: the robot parameters, the arm
+and gripper messages (JointTrajectory, xarm_api's GripperCommand action) and the planned-path
+markers. Names, QoS, parameter tables and the node entry point come from gnfactor_common."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from action_msgs.msg import GoalStatus
 from control_msgs.action import GripperCommand
@@ -16,18 +15,12 @@ from geometry_msgs.msg import Point
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .keyframe_execution import GRIPPER_CLOSED_POSITION, Workspace
-from .kinematics import XARM6_JOINTS, XARM_GRIPPER_TCP_OFFSET, ArmKinematics
+from gnfactor_common.contract import BASE_FRAME, GRIPPER_ACTION, GRIPPER_CLOSED, XARM6_JOINTS
+from gnfactor_common.parameters import declare_parameters
+
+from .keyframe_execution import Workspace
+from .kinematics import XARM_GRIPPER_TCP_OFFSET, ArmKinematics
 from .trajectory_planning import JointLimits, SampledTrajectory
-
-GRIPPER_JOINT = 'drive_joint'
-
-
-def declare(node: Node, name: str, default, description: str):
-    """Declare a parameter with a description and return its value."""
-    return node.declare_parameter(name, default,
-                                  ParameterDescriptor(description=description)).value
-
 
 @dataclass
 class RobotSetup:
@@ -42,43 +35,45 @@ class RobotSetup:
     plausible_velocity: float  # rad/s, the hardware's joint speed limit
 
 
+#: The robot parameters of every motion node (`trajectory`, `servo`; config/trajectory.yaml's
+#: `/**` section), radians, metres and seconds in link_base.
+ROBOT_PARAMETERS = {
+    'urdf_path': ('', "robot URDF; '' = the xArm6 with gripper of pybullet"),
+    'arm_joints': (list(XARM6_JOINTS), 'arm joints, base outwards (joint1..joint7 for an xArm7)'),
+    'tcp_parent_link': ('xarm_gripper_base_link', 'link the TCP is fixed to'),
+    'tcp_offset': (list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in that link, m'),
+    'controller_name': ('xarm6_traj_controller',
+                        'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)'),
+    'gripper_action_name': (GRIPPER_ACTION, "xarm_api's control_msgs/GripperCommand action"),
+    'max_velocity': (2.14, 'joint velocity limit, rad/s (xArm MoveIt)'),
+    'plausible_velocity': (3.14, 'fastest a joint can really move (the xArm URDF limit, '
+                                 '180 deg/s), rad/s: /joint_states implying more (x1.5) are '
+                                 'refused'),
+    'max_acceleration': (10.0, 'joint acceleration limit, rad/s^2'),
+    'max_jerk': (50.0, 'joint jerk limit, rad/s^3'),
+    'workspace_min': ([0.05, -0.6, -0.02], 'TCP workspace box minimum, m, link_base'),
+    'workspace_max': ([0.9, 0.6, 0.8], 'TCP workspace box maximum, m, link_base'),
+    'gripper_timeout': (15.0, 'a gripper goal without a result this long aborts, s (xarm_api '
+                              'answers within ~1 s of the gripper stopping, at most ~10 s)'),
+    'speed_scale': (1.0, 'fraction (0..1] of max_velocity, max_acceleration and max_jerk used; '
+                         '0.25 for first runs on a real arm'),
+}
+
+
 def declare_robot(node: Node) -> RobotSetup:
-    """Declare the robot parameters common to the motion nodes and build the arm model."""
-    urdf = declare(node, 'urdf_path', '', "robot URDF; '' = the xArm6 with gripper of pybullet")
-    joints = declare(node, 'arm_joints', list(XARM6_JOINTS),
-                     'arm joints, base outwards (joint1..joint7 for an xArm7)')
-    tcp_parent = declare(node, 'tcp_parent_link', 'xarm_gripper_base_link',
-                         'link the TCP is fixed to')
-    tcp_offset = declare(node, 'tcp_offset', list(XARM_GRIPPER_TCP_OFFSET),
-                         'TCP offset in that link, m')
-    controller = declare(node, 'controller_name', 'xarm6_traj_controller',
-                         'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)')
-    gripper_action = declare(node, 'gripper_action_name', '/xarm_gripper/gripper_action',
-                             "xarm_api's control_msgs/GripperCommand action")
-    vel = declare(node, 'max_velocity', 2.14, 'joint velocity limit, rad/s (xArm MoveIt)')
-    plausible = declare(node, 'plausible_velocity', 3.14,
-                        'fastest a joint can really move (the xArm URDF limit, 180 deg/s), '
-                        'rad/s: /joint_states implying more (x1.5) are refused')
-    acc = declare(node, 'max_acceleration', 10.0, 'joint acceleration limit, rad/s^2')
-    jerk = declare(node, 'max_jerk', 50.0, 'joint jerk limit, rad/s^3')
-    ws_min = declare(node, 'workspace_min', [0.05, -0.6, -0.02],
-                     'TCP workspace box minimum, m, link_base')
-    ws_max = declare(node, 'workspace_max', [0.9, 0.6, 0.8],
-                     'TCP workspace box maximum, m, link_base')
-    gripper_timeout = declare(node, 'gripper_timeout', 15.0,
-                              'a gripper goal without a result this long aborts, s (xarm_api '
-                              'answers within ~1 s of the gripper stopping, at most ~10 s)')
-    scale = declare(node, 'speed_scale', 1.0,
-                    'fraction (0..1] of max_velocity, max_acceleration and max_jerk used; 0.25 '
-                    'for first runs on a real arm')
+    """Declare ROBOT_PARAMETERS on `node` and build the arm model, limits and workspace."""
+    p = declare_parameters(node, ROBOT_PARAMETERS)
+    scale = p['speed_scale']
     if not 0.0 < scale <= 1.0:
         raise ValueError(f'speed_scale must be in (0, 1], got {scale}')
-    kinematics = ArmKinematics(urdf or None, joints, tcp_parent, tcp_offset)
-    return RobotSetup(kinematics, JointLimits.uniform(kinematics.dof, vel * scale, acc * scale,
-                                                      jerk * scale),
-                      Workspace(np.asarray(ws_min, float), np.asarray(ws_max, float)),
-                      f'/{controller}/joint_trajectory', gripper_action, gripper_timeout,
-                      plausible)
+    kinematics = ArmKinematics(p['urdf_path'] or None, p['arm_joints'], p['tcp_parent_link'],
+                               p['tcp_offset'])
+    return RobotSetup(kinematics, JointLimits.uniform(
+        kinematics.dof, p['max_velocity'] * scale, p['max_acceleration'] * scale,
+        p['max_jerk'] * scale),
+        Workspace(np.asarray(p['workspace_min'], float), np.asarray(p['workspace_max'], float)),
+        f'/{p["controller_name"]}/joint_trajectory', p['gripper_action_name'],
+        p['gripper_timeout'], p['plausible_velocity'])
 
 
 def to_duration(seconds: float) -> Duration:
@@ -108,11 +103,6 @@ def hold_message(joint_names, positions) -> JointTrajectory:
         time_from_start=to_duration(0.0))])
 
 
-def stamp_seconds(stamp) -> float | None:
-    """builtin_interfaces/Time as seconds; None for the zero stamp (not set)."""
-    return None if stamp.sec == 0 and stamp.nanosec == 0 else stamp.sec + stamp.nanosec * 1e-9
-
-
 class GripperActionClient:
     """Drives the gripper through xarm_api's control_msgs/GripperCommand action, one goal at a
     time, polled: `send(position)` then `poll()` from a timer until it returns the outcome.
@@ -134,9 +124,9 @@ class GripperActionClient:
         """Send a goal (drive_joint rad, 0 = open, 0.85 = closed), replacing the one polled."""
         self._goal_future = self._result_future = self._goal_handle = None
         self._outcome = None
-        if not (0.0 <= position <= GRIPPER_CLOSED_POSITION):
+        if not (0.0 <= position <= GRIPPER_CLOSED):
             self._outcome = (None, f'gripper target {position} outside 0..'
-                                   f'{GRIPPER_CLOSED_POSITION} rad')
+                                   f'{GRIPPER_CLOSED} rad')
         elif not self.client.server_is_ready():
             self._outcome = (None, f'gripper action server {self.action_name} not available')
         else:
@@ -177,7 +167,7 @@ def planned_path_markers(path: np.ndarray, stamp) -> MarkerArray:
     """RViz markers of a planned motion (no moveit_msgs): ns `planned_path` id 0, a LINE_STRIP
     of the TCP positions `path` ([N, 3] m, link_base), and id 1, a SPHERE at its end."""
     line = Marker(ns='planned_path', id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
-    line.header.frame_id, line.header.stamp = 'link_base', stamp
+    line.header.frame_id, line.header.stamp = BASE_FRAME, stamp
     line.scale.x = 0.005
     line.color.r, line.color.g, line.color.b, line.color.a = 0.1, 0.8, 1.0, 1.0
     line.pose.orientation.w = 1.0
@@ -189,19 +179,3 @@ def planned_path_markers(path: np.ndarray, stamp) -> MarkerArray:
     end.pose.orientation.w = 1.0
     end.pose.position.x, end.pose.position.y, end.pose.position.z = map(float, path[-1])
     return MarkerArray(markers=[line, end])
-
-
-def spin_node(node_class, args=None, threads: int = 1) -> None:
-    """Init rclpy, spin one node of `node_class` until Ctrl-C or shutdown, then clean up.
-
-    threads > 1: a MultiThreadedExecutor, so callbacks in separate callback groups (an estop)
-    run while another callback (IK planning) is busy."""
-    rclpy.init(args=args)
-    node = node_class()
-    try:
-        rclpy.spin(node, MultiThreadedExecutor(threads) if threads > 1 else None)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()

@@ -4,23 +4,36 @@ Thin ROS layer over xarm_motion.servo; topics and rules in docs/interfaces.md ("
 """
 from __future__ import annotations
 
-import functools
 import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
+from gnfactor_common.contract import (ESTOP, GRIPPER_CLOSED, GRIPPER_JOINT, JOINT_STATES,
+                                     SERVO_GRIPPER, SERVO_TARGET)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import LATCHED, reliable
+from gnfactor_common.stamps import stamp_seconds
+
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
-from .keyframe_execution import GRIPPER_CLOSED_POSITION, KeyframeRejected, validate_pose
-from .ros_common import (GRIPPER_JOINT, GripperActionClient, declare, declare_robot,
-                         hold_message, joint_trajectory_message, spin_node, stamp_seconds)
+from .keyframe_execution import KeyframeRejected, validate_pose
+from .ros_common import (GripperActionClient, declare_robot, hold_message,
+                         joint_trajectory_message)
 from .servo import ServoController, ServoRejected
+
+
+#: `servo`'s own parameters (config/servo.yaml), besides ros_common.ROBOT_PARAMETERS.
+SERVO_PARAMETERS = {
+    'stale_timeout': (0.2, 'brake when no target came for this long, s'),
+    'max_joint_state_age': (0.5, 'refuse targets on older state, s'),
+    'max_joint_jump': (0.5, 'refuse a target needing a larger joint step, rad'),
+}
 
 
 class ServoNode(Node):
@@ -29,11 +42,11 @@ class ServoNode(Node):
     def __init__(self) -> None:
         super().__init__('servo')
         robot = declare_robot(self)
-        p = functools.partial(declare, self)
-        self.stale_timeout = p('stale_timeout', 0.2, 'brake when no target came for this long, s')
-        self.max_state_age = p('max_joint_state_age', 0.5, 'refuse targets on older state, s')
-        jump = p('max_joint_jump', 0.5, 'refuse a target needing a larger joint step, rad')
-        self.servo = ServoController(robot.kinematics, robot.limits, max_joint_jump=jump)
+        p = declare_parameters(self, SERVO_PARAMETERS)
+        self.stale_timeout = p['stale_timeout']
+        self.max_state_age = p['max_joint_state_age']
+        self.servo = ServoController(robot.kinematics, robot.limits,
+                                     max_joint_jump=p['max_joint_jump'])
         self.workspace = robot.workspace
         self.arm_joints = list(robot.kinematics.joint_names)
         self.joints = JointStateMonitor(self.arm_joints, robot.plausible_velocity,
@@ -44,17 +57,12 @@ class ServoNode(Node):
         self.gripper_target: float | None = None
         self.latencies: list[float] = []
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
+        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable())
         self.gripper = GripperActionClient(self, robot.gripper_action)
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
-        self.create_subscription(PoseStamped, '/gnfactor/servo/target', self._on_target,
-                                 reliable)
-        self.create_subscription(JointState, '/gnfactor/servo/gripper', self._on_gripper,
-                                 reliable)
-        self.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+        self.create_subscription(JointState, JOINT_STATES, self._on_joint_state, reliable())
+        self.create_subscription(PoseStamped, SERVO_TARGET, self._on_target, reliable())
+        self.create_subscription(JointState, SERVO_GRIPPER, self._on_gripper, reliable())
+        self.create_subscription(Bool, ESTOP, self._on_estop, LATCHED)
         self.create_timer(0.02, self._watchdog)
         self.get_logger().info(f'servo ready: /gnfactor/servo/target -> {robot.arm_topic}')
 
@@ -105,7 +113,7 @@ class ServoNode(Node):
         target = values.get(GRIPPER_JOINT)
         if target is None or not np.isfinite(target) or self.estop:
             return self._refuse(f'/gnfactor/servo/gripper needs a finite {GRIPPER_JOINT}')
-        target = float(np.clip(target, 0.0, GRIPPER_CLOSED_POSITION))
+        target = float(np.clip(target, 0.0, GRIPPER_CLOSED))
         if self.gripper_target is not None and abs(target - self.gripper_target) < 1e-3:
             return
         self.gripper_target = target
@@ -141,6 +149,6 @@ class ServoNode(Node):
             self.get_logger().warn(f'servo stream stale (> {self.stale_timeout} s): braking')
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run xarm_motion servo`."""
-    spin_node(ServoNode, args)
+def main(args=None) -> int:
+    """Entry point of `ros2 run xarm_motion servo`; exits 1 when it cannot start."""
+    return run_node(ServoNode, 'servo', args)

@@ -4,7 +4,6 @@ Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interf
 """
 from __future__ import annotations
 
-import functools
 import sys
 import threading
 import time
@@ -19,21 +18,52 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from gnfactor_common.contract import (ESTOP, GRIPPER_JOINT, JOINT_STATES, KEYFRAME_GRIPPER,
+                                     KEYFRAME_POSE, KEYFRAME_STATUS, PLANNED_PATH)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import LATCHED, reliable
+from gnfactor_common.stamps import stamp_seconds
+
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
                                  StampPairer, StatusMemory, check_tcp_path, gripper_outcome,
                                  make_keyframe, tcp_path)
-from .ros_common import (GRIPPER_JOINT, GripperActionClient, declare, declare_robot, hold_message,
-                         joint_trajectory_message, planned_path_markers, spin_node,
-                         stamp_seconds)
+from .ros_common import (GripperActionClient, declare_robot, hold_message,
+                         joint_trajectory_message, planned_path_markers)
 from .trajectory_planning import JointMotionPlanner
+
+
+#: `trajectory`'s own parameters (config/trajectory.yaml's `trajectory` section), besides
+#: ros_common.ROBOT_PARAMETERS. All read at start-up only.
+TRAJECTORY_PARAMETERS = {
+    'approach_distance': (0.10, 'pre-pose back-off along tool z when ignore_collisions is 0, m'),
+    'approach_steps': (3, 'IK-solved rest-to-rest steps of the straight-in approach (1 step: up '
+                          'to ~5 mm off the line)'),
+    'pair_timeout': (0.5, 'a lone pose or gripper half is dropped, s'),
+    'max_joint_state_age': (0.5, 'refuse keyframes on older state, s'),
+    'state_wait': (1.0, 'a keyframe waits this long for a fresh, consistent /joint_states before '
+                        'it is refused, s'),
+    'ik_position_tolerance': (0.001, 'IK residual accepted, m'),
+    'ik_rotation_tolerance': (0.01, 'IK residual accepted, rad'),
+    'arrival_tolerance': (0.01, 'joint error counted as arrived, rad'),
+    'settle_timeout': (2.0, 'time allowed to arrive after the motion, s'),
+    'sample_period': (0.01, 'trajectory point spacing, s'),
+    'min_tcp_height': (-0.02, 'table plane: the TCP never goes below this z anywhere along a '
+                              'motion, m, link_base'),
+    'dry_run': (False, 'plan every keyframe and publish its path on '
+                       '/gnfactor/motion/planned_path, but never move (status ABORTED "dry run")'),
+    'confirm': (False, 'each keyframe waits, planned and shown, for ~/confirm (std_srvs/Trigger) '
+                       'or Enter in the terminal before it moves'),
+    'confirm_timeout': (120.0, 'a keyframe not confirmed this long is ABORTED, s'),
+    'debug_planning_delay': (0.0, 'TEST ONLY: s added to every plan, to estop during one'),
+}
 
 
 @dataclass
@@ -53,34 +83,23 @@ class TrajectoryNode(Node):
     def __init__(self) -> None:
         super().__init__('trajectory')
         robot = declare_robot(self)
-        p = functools.partial(declare, self)
-        approach = p('approach_distance', 0.10,
-                     'pre-pose back-off along tool z when ignore_collisions is 0, m')
-        approach_steps = p('approach_steps', 3, 'IK-solved rest-to-rest steps of the straight-in '
-                                                 'approach (1 step: up to ~5 mm off the line)')
-        self.pair_timeout = p('pair_timeout', 0.5, 'a lone pose or gripper half is dropped, s')
-        self.max_state_age = p('max_joint_state_age', 0.5, 'refuse keyframes on older state, s')
-        self.state_wait = p('state_wait', 1.0, 'a keyframe waits this long for a fresh, '
-                            'consistent /joint_states before it is refused, s')
-        ik_pos = p('ik_position_tolerance', 0.001, 'IK residual accepted, m')
-        ik_rot = p('ik_rotation_tolerance', 0.01, 'IK residual accepted, rad')
-        self.arrival_tolerance = p('arrival_tolerance', 0.01, 'joint error counted as arrived, rad')
-        self.settle_timeout = p('settle_timeout', 2.0, 'time allowed to arrive after the motion, s')
-        dt = p('sample_period', 0.01, 'trajectory point spacing, s')
-        self.debug_planning_delay = p('debug_planning_delay', 0.0,
-                                      'TEST ONLY: s added to every plan, to estop during one')
-        self.min_tcp_height = p('min_tcp_height', -0.02, 'table plane: the TCP never goes below '
-                                'this z anywhere along a motion, m, link_base')
-        self.dry_run = p('dry_run', False, 'plan every keyframe and publish its path on '
-                         '/gnfactor/motion/planned_path, but never move (status ABORTED "dry run")')
-        self.confirm = p('confirm', False, 'each keyframe waits, planned and shown, for ~/confirm '
-                         '(std_srvs/Trigger) or Enter in the terminal before it moves')
-        self.confirm_timeout = p('confirm_timeout', 120.0, 'a keyframe not confirmed this long '
-                                 'is ABORTED, s')
+        p = declare_parameters(self, TRAJECTORY_PARAMETERS)
+        self.pair_timeout = p['pair_timeout']
+        self.max_state_age = p['max_joint_state_age']
+        self.state_wait = p['state_wait']
+        self.arrival_tolerance = p['arrival_tolerance']
+        self.settle_timeout = p['settle_timeout']
+        self.debug_planning_delay = p['debug_planning_delay']
+        self.min_tcp_height = p['min_tcp_height']
+        self.dry_run = p['dry_run']
+        self.confirm = p['confirm']
+        self.confirm_timeout = p['confirm_timeout']
 
-        self.planner = KeyframePlanner(robot.kinematics, JointMotionPlanner(robot.limits),
-                                       approach_distance=approach, approach_steps=approach_steps,
-                                       position_tolerance=ik_pos, rotation_tolerance=ik_rot, dt=dt)
+        self.planner = KeyframePlanner(
+            robot.kinematics, JointMotionPlanner(robot.limits),
+            approach_distance=p['approach_distance'], approach_steps=p['approach_steps'],
+            position_tolerance=p['ik_position_tolerance'],
+            rotation_tolerance=p['ik_rotation_tolerance'], dt=p['sample_period'])
         self.workspace = robot.workspace
         self.gripper_timeout = robot.gripper_timeout
         # (target, final position) of the last gripper goal that succeeded. A keyframe with the
@@ -100,14 +119,10 @@ class TrajectoryNode(Node):
         self.lock = threading.RLock()
         self._estop_stop = threading.Event()
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable)
+        self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable())
         self.gripper = GripperActionClient(self, robot.gripper_action)
-        self.status_pub = self.create_publisher(GoalStatus, '/gnfactor/keyframe/status', reliable)
-        self.path_pub = self.create_publisher(MarkerArray, '/gnfactor/motion/planned_path',
-                                              reliable)
+        self.status_pub = self.create_publisher(GoalStatus, KEYFRAME_STATUS, reliable())
+        self.path_pub = self.create_publisher(MarkerArray, PLANNED_PATH, reliable())
         self.kinematics = robot.kinematics
         self._confirmed = threading.Event()
         if self.confirm:
@@ -116,21 +131,21 @@ class TrajectoryNode(Node):
             if sys.stdin is not None and sys.stdin.isatty():
                 threading.Thread(target=self._read_terminal, daemon=True).start()
         # The estop thread reads the joint state too: the monitor's updates take the lock.
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, reliable)
+        self.create_subscription(JointState, JOINT_STATES, self._on_joint_state, reliable())
         # Keyframes in their own group too: planning, and waiting for a consistent state, must
         # not block the default group, which carries the control tick and (use_sim_time) /clock.
         keyframes = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, reliable,
+        self.create_subscription(PoseStamped, KEYFRAME_POSE, self._on_pose, reliable(),
                                  callback_group=keyframes)
-        self.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._on_gripper,
-                                 reliable, callback_group=keyframes)
+        self.create_subscription(JointState, KEYFRAME_GRIPPER, self._on_gripper,
+                                 reliable(), callback_group=keyframes)
         # The estop lives on a node of its own with its own single-threaded executor and
         # thread: it is handled at once whatever this node's executor is busy with (planning,
         # a burst of joint states), and its hold goes out on its own publisher.
         self.estop_node = Node('trajectory_estop', context=self.context)
         self.estop_arm_pub = self.estop_node.create_publisher(JointTrajectory, robot.arm_topic,
-                                                              reliable)
-        self.estop_node.create_subscription(Bool, '/gnfactor/estop', self._on_estop, latched)
+                                                              reliable())
+        self.estop_node.create_subscription(Bool, ESTOP, self._on_estop, LATCHED)
         self._estop_executor = SingleThreadedExecutor(context=self.context)
         self._estop_executor.add_node(self.estop_node)
         self._estop_thread = threading.Thread(target=self._spin_estop, name='estop', daemon=True)
@@ -428,6 +443,6 @@ class TrajectoryNode(Node):
             self.status_pub.publish(msg)
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run xarm_motion trajectory`."""
-    spin_node(TrajectoryNode, args, threads=3)
+def main(args=None) -> int:
+    """Entry point of `ros2 run xarm_motion trajectory`; exits 1 when it cannot start."""
+    return run_node(TrajectoryNode, 'trajectory', args, threads=3)

@@ -86,12 +86,3 @@ def test_render_model_has_the_kinematics_of_pybullets_urdf(world):
                                 physicsClientId=world.client)
             np.testing.assert_allclose(a[4], b[4], atol=1e-9)
             np.testing.assert_allclose(a[5], b[5], atol=1e-9)
-
-
-def test_stamps_never_go_back_a_second():
-    from xarm_sim_bridge.sim_node import _to_time
-    t = _to_time(4.9999999999)
-    assert (t.sec, t.nanosec) == (5, 0)
-    stamps = [_to_time(0.01 * k) for k in range(2000)]
-    ns = [s.sec * 10 ** 9 + s.nanosec for s in stamps]
-    assert all(b > a for a, b in zip(ns, ns[1:])) and all(s.nanosec < 10 ** 9 for s in stamps)

@@ -23,21 +23,25 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
 from control_msgs.action import GripperCommand
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
+
+from gnfactor_common.contract import (CAMERA_NAMESPACE, EPISODE_EVENT, GRIPPER_ACTION,
+                                     INSTRUCTION, JOINT_STATES, XARM_GRIPPER_STATE_JOINTS,
+                                     XARM_JOINT_STATES)
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import LATCHED, reliable
+from gnfactor_common.stamps import time_msg
 
 from .camera_model import PinholeCamera, look_at
 from .nerf_views import ring_cameras
@@ -48,21 +52,47 @@ from .xarm_gripper_driver import XArmGripperDriverModel
 from .tasks import EpisodeRequest, TaskEpisode, parse_episode_request, start_episode
 
 
-# The gripper joints xarm_api reports (xarm_params.yaml xarm_gripper.joint_names).
-XARM_GRIPPER_STATE_JOINTS = ('drive_joint', 'left_finger_joint', 'left_inner_knuckle_joint',
-                             'right_outer_knuckle_joint', 'right_finger_joint',
-                             'right_inner_knuckle_joint')
-
-
-def _to_time(seconds: float) -> Time:
-    """builtin_interfaces/Time from seconds. Split after rounding to whole nanoseconds: rounding
-    the fraction alone turned x.9999999999 s into x.0 s, a stamp one second back."""
-    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
-    return Time(sec=sec, nanosec=nanosec)
-
-
 def _seconds(duration) -> float:
     return duration.sec + duration.nanosec * 1e-9
+
+
+#: `sim`'s parameters (config/sim.yaml), all read at start-up. Metres, radians, seconds, link_base.
+SIM_PARAMETERS = {
+    'control_period': (0.01, 'control and /joint_states period, s (100 Hz)'),
+    'physics_timestep': (0.0025, 'physics step, s (4 per control period)'),
+    'realtime': (True, 'pace to the wall clock; false = as fast as possible, publishing /clock '
+                       '(run the other nodes with use_sim_time:=true)'),
+    'controller_name': ('xarm6_traj_controller', 'arm controller name'),
+    'gripper_action_name': (GRIPPER_ACTION, "xarm_api's GripperCommand action server name"),
+    'camera_namespace': (CAMERA_NAMESPACE, 'realsense-ros namespace of the camera'),
+    'camera_rate': (30.0, 'RGB-D frame rate, Hz (0 = no camera)'),
+    'image_width': (640, 'image width, px (640x480 and 128x128 profiles)'),
+    'image_height': (480, 'image height, px'),
+    'focal_length': (615.0, 'fx = fy, px (615 ~ D435 colour at 640x480)'),
+    'camera_position': ([1.1, 0.0, 0.55], 'camera optical centre in link_base, m'),
+    'camera_target': ([0.45, 0.0, 0.05], 'point the camera looks at, m'),
+    'calibration_file': ('/tmp/gnfactor_sim/camera_calibration.yaml',
+                         'where to write the camera extrinsics (voxelizer input)'),
+    'camera_frame_id': ('camera_color_optical_frame', 'optical frame id'),
+    'task': ('', "task episode to build at start-up ('' = empty table)"),
+    'variation': (0, 'variation of that start-up episode'),
+    'seed': (0, 'layout seed of that start-up episode'),
+    'task_state_rate': (5.0, '/sim/task_state rate, Hz'),
+    'nerf_views': (0, 'extra RGB-D views rendered on a ring at each keyframe mark (neural-field '
+                      'targets; 0 = off)'),
+    'nerf_image_size': ([128, 128], 'width, height of the ring views, px'),
+    'nerf_focal_length': (110.0, 'fx = fy of the ring views, px'),
+    'nerf_centre': ([0.45, 0.0, 0.1], 'point the ring views look at, m'),
+    'nerf_radius': (0.7, 'ring radius about nerf_centre (horizontal), m'),
+    'nerf_height': (0.5, 'height of the ring cameras above the table, m'),
+    'calibration_board': (False, 'hold a ChArUco board in the gripper (the hand-eye calibration '
+                                 'target, xarm_sim_bridge.calibration_board)'),
+    'path_tolerance': (1.0, 'constraints.<joint>.trajectory of the xArm JTC: hold when further '
+                            'from the trajectory, rad'),
+    'goal_tolerance': (0.01, 'constraints.<joint>.goal, rad'),
+    'goal_time': (0.5, 'constraints.goal_time: hold when not within the goal tolerance this long '
+                       'after the end, s'),
+}
 
 
 class SimNode(Node):
@@ -70,44 +100,38 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__('sim')
-        p = self._declare
-        self.control_period = p('control_period', 0.01,
-                                'control and /joint_states period, s (100 Hz)')
-        physics_dt = p('physics_timestep', 0.0025, 'physics step, s (4 per control period)')
-        self.realtime = p('realtime', True, 'pace to the wall clock; false = as fast as possible, '
-                          'publishing /clock (run the other nodes with use_sim_time:=true)')
-        controller = p('controller_name', 'xarm6_traj_controller', 'arm controller name')
+        p = declare_parameters(self, SIM_PARAMETERS)
+        self.control_period = p['control_period']
+        physics_dt = p['physics_timestep']
+        self.realtime = p['realtime']
+        controller = p['controller_name']
         self.arm_controller = controller
-        gripper_action = p('gripper_action_name', '/xarm_gripper/gripper_action',
-                           "xarm_api's GripperCommand action server name")
-        ns = p('camera_namespace', '/camera/camera', 'realsense-ros namespace of the camera')
-        self.camera_rate = p('camera_rate', 30.0, 'RGB-D frame rate, Hz (0 = no camera)')
-        width = p('image_width', 640, 'image width, px (640x480 and 128x128 profiles)')
-        height = p('image_height', 480, 'image height, px')
-        focal = p('focal_length', 615.0, 'fx = fy, px (615 ~ D435 colour at 640x480)')
-        eye = p('camera_position', [1.1, 0.0, 0.55], 'camera optical centre in link_base, m')
-        target = p('camera_target', [0.45, 0.0, 0.05], 'point the camera looks at, m')
-        self.calibration_file = p('calibration_file', '/tmp/gnfactor_sim/camera_calibration.yaml',
-                                  'where to write the camera extrinsics (voxelizer input)')
-        self.frame_id = p('camera_frame_id', 'camera_color_optical_frame', 'optical frame id')
-        start_task = p('task', '', "task episode to build at start-up ('' = empty table)")
-        start_variation = p('variation', 0, 'variation of that start-up episode')
-        start_seed = p('seed', 0, 'layout seed of that start-up episode')
-        self.task_state_period = 1.0 / p('task_state_rate', 5.0, '/sim/task_state rate, Hz')
-        nerf_count = p('nerf_views', 0, 'extra RGB-D views rendered on a ring at each keyframe '
-                       'mark (neural-field targets; 0 = off)')
-        nerf_size = p('nerf_image_size', [128, 128], 'width, height of the ring views, px')
-        nerf_focal = p('nerf_focal_length', 110.0, 'fx = fy of the ring views, px')
-        nerf_centre = p('nerf_centre', [0.45, 0.0, 0.1], 'point the ring views look at, m')
-        nerf_radius = p('nerf_radius', 0.7, 'ring radius about nerf_centre (horizontal), m')
-        nerf_height = p('nerf_height', 0.5, 'height of the ring cameras above the table, m')
+        gripper_action = p['gripper_action_name']
+        ns = p['camera_namespace']
+        self.camera_rate = p['camera_rate']
+        width = p['image_width']
+        height = p['image_height']
+        focal = p['focal_length']
+        eye = p['camera_position']
+        target = p['camera_target']
+        self.calibration_file = p['calibration_file']
+        self.frame_id = p['camera_frame_id']
+        start_task = p['task']
+        start_variation = p['variation']
+        start_seed = p['seed']
+        self.task_state_period = 1.0 / p['task_state_rate']
+        nerf_count = p['nerf_views']
+        nerf_size = p['nerf_image_size']
+        nerf_focal = p['nerf_focal_length']
+        nerf_centre = p['nerf_centre']
+        nerf_radius = p['nerf_radius']
+        nerf_height = p['nerf_height']
 
         self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
         self.nerf_cameras = ring_cameras(int(nerf_count), int(nerf_size[0]), int(nerf_size[1]),
                                          nerf_focal, nerf_centre, nerf_radius, nerf_height)
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
-        if p('calibration_board', False, 'hold a ChArUco board in the gripper (the hand-eye '
-             'calibration target, xarm_sim_bridge.calibration_board)'):
+        if p['calibration_board']:
             from .calibration_board import attach_calibration_board
             attach_calibration_board(self.world)
         self.substeps = max(1, int(round(self.control_period / physics_dt)))
@@ -115,29 +139,27 @@ class SimNode(Node):
         # The xArm JTC's constraints (xarm_controller/config/xarm6_controllers.yaml).
         self.arm = JointTrajectoryFollower(
             ARM_JOINTS, q[:6], position_limits=self.world.arm_limits,
-            path_tolerance=p('path_tolerance', 1.0, 'constraints.<joint>.trajectory of the '
-                             'xArm JTC: hold when further from the trajectory, rad'),
-            goal_tolerance=p('goal_tolerance', 0.01, 'constraints.<joint>.goal, rad'),
-            goal_time=p('goal_time', 0.5, 'constraints.goal_time: hold when not within the goal '
-                        'tolerance this long after the end, s'))
+            path_tolerance=p['path_tolerance'],
+            goal_tolerance=p['goal_tolerance'],
+            goal_time=p['goal_time'])
         self.gripper_driver = XArmGripperDriverModel()
         self._gripper_goals_started = 0
         self._write_calibration()
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        camera_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        self.joint_pub = self.create_publisher(JointState, '/joint_states', reliable)
-        self.tcp_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose', reliable)
+        camera_qos = reliable(depth=5)
+        self.joint_pub = self.create_publisher(JointState, JOINT_STATES, reliable())
+        self.tcp_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose', reliable())
         self.color_pub = self.create_publisher(Image, f'{ns}/color/image_raw', camera_qos)
         self.depth_pub = self.create_publisher(Image, f'{ns}/aligned_depth_to_color/image_raw',
                                                camera_qos)
         self.info_pub = self.create_publisher(CameraInfo, f'{ns}/color/camera_info', camera_qos)
         self.clock_pub = None if self.realtime else self.create_publisher(Clock, '/clock', 10)
         self.create_subscription(JointTrajectory, f'/{controller}/joint_trajectory',
-                                 lambda m: self._on_trajectory(m, self.arm, controller), reliable)
+                                 lambda m: self._on_trajectory(m, self.arm, controller),
+                                 reliable())
         # The gripper as xarm_api serves it: an action, its goals run in their own threads
         # (the driver detaches one per goal), and the gripper joints on <hw_ns>/joint_states.
-        self.gripper_states_pub = self.create_publisher(JointState, '/xarm/joint_states', 10)
+        self.gripper_states_pub = self.create_publisher(JointState, XARM_JOINT_STATES, 10)
         self._gripper_requests: list = []
         self.gripper_server = ActionServer(
             self, GripperCommand, gripper_action, execute_callback=self._execute_gripper,
@@ -146,25 +168,22 @@ class SimNode(Node):
         # Until the first goal the driver reports the gripper at 2 Hz (its init loop).
         self.create_timer(0.5, self._gripper_init_report)
         self.create_service(Trigger, '/sim/reset', self._on_reset)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.instruction_pub = self.create_publisher(String, '/gnfactor/instruction', latched)
-        self.expert_pub = self.create_publisher(String, '/sim/expert_keyframes', latched)
-        self.task_state_pub = self.create_publisher(String, '/sim/task_state', reliable)
-        self.create_subscription(String, '/sim/episode', self._on_episode, latched)
+        self.instruction_pub = self.create_publisher(String, INSTRUCTION, LATCHED)
+        self.expert_pub = self.create_publisher(String, '/sim/expert_keyframes', LATCHED)
+        self.task_state_pub = self.create_publisher(String, '/sim/task_state', reliable())
+        self.create_subscription(String, '/sim/episode', self._on_episode, LATCHED)
         self._nerf_requests = 0
         if self.nerf_cameras:
             # A whole ring goes out in one burst: keep every view of it queued for a reliable
             # reader (a shorter history would overwrite views before they are acknowledged).
-            nerf_qos = QoSProfile(depth=max(10, 2 * len(self.nerf_cameras)),
-                                  reliability=ReliabilityPolicy.RELIABLE)
+            nerf_qos = reliable(depth=max(10, 2 * len(self.nerf_cameras)))
             self.nerf_pubs = tuple(self.create_publisher(cls, f'/sim/nerf_views/{name}', nerf_qos)
                                    for cls, name in ((Image, 'color'), (Image, 'depth'),
                                                      (CameraInfo, 'camera_info'),
                                                      (PoseStamped, 'pose')))
-            self.create_subscription(String, '/gnfactor/episode/event', self._on_event, reliable)
+            self.create_subscription(String, EPISODE_EVENT, self._on_event, reliable())
             self.create_subscription(String, '/sim/nerf_views/request',
-                                     lambda m: self._request_nerf_views(), reliable)
+                                     lambda m: self._request_nerf_views(), reliable())
 
         self._lock = threading.Lock()
         self._pending: list = []  # (follower, msg) received since the last control tick
@@ -196,10 +215,6 @@ class SimNode(Node):
     def _next_episode_id(self) -> str:
         self._episode_count += 1
         return str(self._episode_count)
-
-    def _declare(self, name: str, default, description: str):
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description)).value
 
     def _write_calibration(self) -> None:
         from gnfactor_perception.calibration import save_camera_extrinsics
@@ -239,7 +254,7 @@ class SimNode(Node):
         # As the driver: six gripper joints at the drive position, velocity and effort NaN.
         msg = JointState(name=list(XARM_GRIPPER_STATE_JOINTS), position=[position] * 6,
                          velocity=[float('nan')] * 6, effort=[float('nan')] * 6)
-        msg.header.stamp = _to_time(self.now())
+        msg.header.stamp = time_msg(self.now())
         msg.header.frame_id = 'gripper-joint-state data'
         self.gripper_states_pub.publish(msg)
 
@@ -335,7 +350,7 @@ class SimNode(Node):
             started.append(goal)
         if nerf:
             # Rendered here, between physics steps: every view shows the same instant.
-            self._publish_nerf_views(_to_time(self.now()))
+            self._publish_nerf_views(time_msg(self.now()))
         for follower, msg, controller in pending:
             current, current_v = q[:6], v[:6]
             points = [TrajectoryPoint(_seconds(pt.time_from_start), np.asarray(pt.positions),
@@ -408,8 +423,8 @@ class SimNode(Node):
                     next_state = self.sim_time + self.task_state_period
                     self._publish_task_state()
             if self.clock_pub is not None:
-                self.clock_pub.publish(Clock(clock=_to_time(self.sim_time)))
-            stamp = _to_time(self.now())
+                self.clock_pub.publish(Clock(clock=time_msg(self.sim_time)))
+            stamp = time_msg(self.now())
             self._publish_joint_state(stamp)
             if camera_period is not None and self.sim_time >= next_frame:
                 next_frame = max(next_frame + camera_period, self.sim_time - camera_period)
@@ -482,6 +497,11 @@ class SimNode(Node):
             color_pub.publish(color)
         self.stats['nerf_sets'] = self.stats.get('nerf_sets', 0) + 1
 
+    @property
+    def exit_code(self) -> int:
+        """1 once the physics thread has died (run_node's exit code), else 0."""
+        return 0 if self.failure is None else 1
+
     def shutdown(self) -> None:
         """Stop the physics thread and the pybullet client."""
         self._running = False
@@ -489,18 +509,8 @@ class SimNode(Node):
         self.world.close()
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run xarm_sim_bridge sim`."""
-    rclpy.init(args=args)
-    node = SimNode()
-    try:
-        # Gripper goals block their thread until done (as the driver's detached threads do).
-        rclpy.spin(node, MultiThreadedExecutor(num_threads=4))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    if node.failure is not None:
-        sys.exit(1)
+def main(args=None) -> int:
+    """Entry point of `ros2 run xarm_sim_bridge sim`; exits 1 when it cannot start or its
+    physics thread died (supervisors and tests then notice)."""
+    # Gripper goals block their thread until done (as the driver's detached threads do).
+    return run_node(SimNode, 'sim', args, threads=4)

@@ -18,18 +18,18 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
+from gnfactor_common.contract import (GRIPPER_CLOSED, GRIPPER_JOINT, XARM6_JOINTS,
+                                     XARM_GRIPPER_STATE_JOINTS)
+
 from .camera_model import PinholeCamera
 
-ARM_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
-GRIPPER_JOINT = 'drive_joint'
-MIMIC_JOINTS = ('left_finger_joint', 'left_inner_knuckle_joint', 'right_outer_knuckle_joint',
-                'right_finger_joint', 'right_inner_knuckle_joint')
+ARM_JOINTS = XARM6_JOINTS
+MIMIC_JOINTS = tuple(j for j in XARM_GRIPPER_STATE_JOINTS if j != GRIPPER_JOINT)
 FINGER_LINKS = ('left_finger', 'right_finger')
 TCP_PARENT_LINK = 'xarm_gripper_base_link'
 TCP_OFFSET = np.array([0.0, 0.0, 0.172])
 # TCP 0.35 m in front of the base, 0.3 m above the table, tool z pointing down.
 HOME_JOINTS = (0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0)
-GRIPPER_CLOSED = 0.85
 # pybullet's xArm6 + gripper with visual meshes decimated to 10% (tools/make_render_model.py):
 # same kinematics, ~8x cheaper to render.
 RENDER_URDF = Path(__file__).resolve().parent / 'robot' / 'xarm6_with_gripper.urdf'

@@ -18,36 +18,31 @@ Transforms: metres, quaternions x, y, z, w, T_parent_child (header.frame_id = pa
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import yaml
 from geometry_msgs.msg import TransformStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
+from gnfactor_common.callback_guard import CallbackGuard
+from gnfactor_common.contract import BASE_FRAME, JOINT_STATES
+from gnfactor_common.node_main import run_node
+from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.qos import LATCHED, best_effort, reliable
+from gnfactor_common.throttle import ThrottledLogger
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
-from gnfactor_perception.callback_guard import CallbackGuard
-from gnfactor_perception.reporting import LogThrottle
 
 from .robot_model import (JointStateError, RobotModel, RobotModelError, ROS_URDF_RELATIVE,
                           camera_frame_names, camera_transforms, homogeneous, joint_positions,
                           matrix_quaternion, quaternion_matrix)
 
-TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                         history=HistoryPolicy.KEEP_LAST)
-JOINT_STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
-                             history=HistoryPolicy.KEEP_LAST)
+TF_QOS = reliable(depth=100)  # tf2_ros's DynamicBroadcasterQoS
+LATCHED_QOS = LATCHED  # tf2_ros's StaticBroadcasterQoS
+JOINT_STATE_QOS = best_effort(depth=10)  # robot_state_publisher's SensorDataQoS
 
 
 def default_urdf_path() -> Path:
@@ -70,45 +65,60 @@ def transform_msg(parent: str, child: str, T: np.ndarray, stamp) -> TransformSta
     return msg
 
 
+#: `state_publisher`'s parameters, all read at start-up.
+STATE_PUBLISHER_PARAMETERS = {
+    'urdf_path': ('', "robot URDF; '' = share/xarm_sim_bridge/urdf/xarm6_with_gripper.urdf "
+                      '(package:// mesh URIs, link_tcp)'),
+    'publish_frequency': (20.0, 'most /tf messages per joint and second of joint-state stamp time,'
+                                " Hz (robot_state_publisher's rule); 0 = every message"),
+    'ignore_timestamp': (False, 'publish every joint state, whatever its stamp '
+                                "(robot_state_publisher's parameter)"),
+    'joint_state_topic': (JOINT_STATES, 'sensor_msgs/JointState input'),
+    'calibration_file': ('/tmp/gnfactor_sim/camera_calibration.yaml',
+                         'camera extrinsics (link_base <- colour optical frame, docs/interfaces.md'
+                         ' "Camera calibration file")'),
+    'publish_camera': (True, 'publish the camera frames on /tf_static'),
+    'publish_robot': (True, 'publish the robot (/tf from /joint_states, its fixed joints on '
+                            '/tf_static, /robot_description); false on the real arm, where '
+                            "xarm_description's robot_state_publisher does (then only the camera "
+                            'frames come from here)'),
+    'camera_name': ('camera', "realsense2_camera's camera_name: frames <name>_link, "
+                              '<name>_color_frame, <name>_color_optical_frame'),
+    'camera_optical_frames': (True, 'also publish <name>_link -> <name>_color_frame -> '
+                                    '<name>_color_optical_frame (the sim); false on the robot, '
+                                    'where realsense2_camera publishes them (then only link_base '
+                                    '-> <name>_link comes from here)'),
+    'camera_link_to_color': ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+                             '<name>_color_frame in <name>_link: x, y, z (m), qx, qy, qz, qw; '
+                             "identity in the sim; on the robot the driver's factory extrinsics "
+                             '(tf2_echo camera_link camera_color_frame)'),
+    'camera_parent_frame': (BASE_FRAME, 'parent of <name>_link (the calibration is in link_base)'),
+    'calibration_check_period': (1.0, 'how often the calibration file is checked for changes, s'),
+    'log_throttle': (5.0, 'seconds between repeats of one error'),
+}
+
+
 class StatePublisherNode(Node):
     """/joint_states -> /tf; fixed joints and the camera -> /tf_static; the URDF -> /robot_description."""
 
     def __init__(self) -> None:
         super().__init__('state_publisher')
-        p = self._declare
-        urdf_path = p('urdf_path', '', "robot URDF; '' = share/xarm_sim_bridge/urdf/"
-                      'xarm6_with_gripper.urdf (package:// mesh URIs, link_tcp)')
-        self.publish_frequency = p('publish_frequency', 20.0,
-                                   'most /tf messages per joint and second of joint-state stamp '
-                                   'time, Hz (robot_state_publisher\'s rule); 0 = every message')
-        self.ignore_timestamp = p('ignore_timestamp', False, 'publish every joint state, '
-                                  'whatever its stamp (robot_state_publisher\'s parameter)')
-        joint_topic = p('joint_state_topic', '/joint_states', 'sensor_msgs/JointState input')
-        self.calibration_file = p('calibration_file', '/tmp/gnfactor_sim/camera_calibration.yaml',
-                                  'camera extrinsics (link_base <- colour optical frame, '
-                                  'docs/interfaces.md "Camera calibration file")')
-        self.publish_camera = p('publish_camera', True, 'publish the camera frames on /tf_static')
-        self.publish_robot = p(
-            'publish_robot', True, 'publish the robot (/tf from /joint_states, its fixed joints on '
-            '/tf_static, /robot_description); false on the real arm, where xarm_description\'s '
-            'robot_state_publisher does (then only the camera frames come from here)')
-        self.camera_name = p('camera_name', 'camera', "realsense2_camera's camera_name: frames "
-                             '<name>_link, <name>_color_frame, <name>_color_optical_frame')
-        self.camera_optical_frames = p(
-            'camera_optical_frames', True, 'also publish <name>_link -> <name>_color_frame -> '
-            '<name>_color_optical_frame (the sim); false on the robot, where realsense2_camera '
-            'publishes them (then only link_base -> <name>_link comes from here)')
-        link_color = p('camera_link_to_color', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-                       '<name>_color_frame in <name>_link: x, y, z (m), qx, qy, qz, qw; identity '
-                       'in the sim; on the robot the driver\'s factory extrinsics (tf2_echo '
-                       'camera_link camera_color_frame)')
-        self.base_frame = p('camera_parent_frame', 'link_base',
-                            'parent of <name>_link (the calibration is in link_base)')
-        self.calibration_period = p('calibration_check_period', 1.0,
-                                    'how often the calibration file is checked for changes, s')
-        self.log_period = p('log_throttle', 5.0, 'seconds between repeats of one error')
+        p = declare_parameters(self, STATE_PUBLISHER_PARAMETERS)
+        urdf_path = p['urdf_path']
+        self.publish_frequency = p['publish_frequency']
+        self.ignore_timestamp = p['ignore_timestamp']
+        joint_topic = p['joint_state_topic']
+        self.calibration_file = p['calibration_file']
+        self.publish_camera = p['publish_camera']
+        self.publish_robot = p['publish_robot']
+        self.camera_name = p['camera_name']
+        self.camera_optical_frames = p['camera_optical_frames']
+        link_color = p['camera_link_to_color']
+        self.base_frame = p['camera_parent_frame']
+        self.calibration_period = p['calibration_check_period']
+        self.log_period = p['log_throttle']
 
-        self.throttle = LogThrottle(self.log_period)
+        self.log = ThrottledLogger(self.get_logger(), self.log_period)
         self.guard = CallbackGuard(self.get_logger().error, self.log_period)
         path = Path(urdf_path) if urdf_path else default_urdf_path()
         self.urdf_text = path.read_text()
@@ -149,22 +159,13 @@ class StatePublisherNode(Node):
             f'state_publisher ready: robot {robot}, camera '
             f'{"from " + self.calibration_file if self.publish_camera else "off"}')
 
-    def _declare(self, name: str, default, description: str):
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description)).value
-
-    def _error(self, key: str, text: str) -> None:
-        held = self.throttle.check(key, time.monotonic())
-        if held is not None:
-            more = f' ({held} more since the last report)' if held else ''
-            self.get_logger().error(text + more)
-
     # --- /tf ---------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         try:
             positions = joint_positions(msg.name, msg.position, self.model_joints)
         except JointStateError as exc:
-            self._error(f'{self.joint_topic} {exc.problem}', f'{self.joint_topic}: {exc}')
+            self.log.log(f'{self.joint_topic} {exc.problem}', f'{self.joint_topic}: {exc}',
+                         'error')
             return
         if not positions:
             return
@@ -208,8 +209,8 @@ class StatePublisherNode(Node):
             # Read again at every check until it is good; the error is throttled.
             kept = ('; the camera frames published before are kept' if self.camera_static
                     else '; no camera frames are published until it can be read')
-            self._error(f'calibration {type(exc).__name__}', f'calibration_file: {exc}{kept} '
-                        f'(checked every {self.calibration_period:g} s)')
+            self.log.log(f'calibration {type(exc).__name__}', f'calibration_file: {exc}{kept} '
+                         f'(checked every {self.calibration_period:g} s)', 'error')
             return
         self._calibration_seen = seen
         now = self.get_clock().now().to_msg()
@@ -224,19 +225,7 @@ class StatePublisherNode(Node):
                                            for m in self.camera_static))
 
 
-def main(args=None) -> None:
-    """Entry point of `ros2 run xarm_sim_bridge state_publisher`."""
-    rclpy.init(args=args)
-    try:
-        node = StatePublisherNode()
-    except (OSError, RobotModelError, ValueError) as exc:
-        rclpy.logging.get_logger('state_publisher').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        sys.exit(1)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    """Entry point of `ros2 run xarm_sim_bridge state_publisher`; exits 1 when it cannot start."""
+    return run_node(StatePublisherNode, 'state_publisher', args,
+                    startup_errors=(OSError, RobotModelError, ValueError))

@@ -1,7 +1,7 @@
 """CallbackGuard: an exception in a callback is logged with its place, counted, never raised."""
 from types import SimpleNamespace
 
-from gnfactor_perception.callback_guard import CallbackGuard
+from gnfactor_common.callback_guard import CallbackGuard
 
 
 def test_an_exception_is_logged_with_its_place_and_swallowed():

@@ -16,7 +16,7 @@ import traceback
 from collections import Counter
 from typing import Any, Callable
 
-from gnfactor_perception.reporting import LogThrottle
+from .throttle import LogThrottle
 
 
 class CallbackGuard:

@@ -1,0 +1,1 @@
+"""What every GNFactor node shares: the contract of docs/interfaces.md and the node plumbing."""

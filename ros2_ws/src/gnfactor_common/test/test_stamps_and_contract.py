@@ -1,0 +1,28 @@
+"""Stamp conversions, and the contract constants docs/interfaces.md names."""
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+
+from gnfactor_common import contract
+from gnfactor_common.stamps import stamp_ns, stamp_seconds, time_msg
+
+
+def test_stamps_round_trip_without_losing_a_second():
+    assert stamp_ns(Time(sec=3, nanosec=5)) == 3_000_000_005
+    assert stamp_seconds(Time()) is None
+    assert stamp_seconds(Time(sec=1, nanosec=500_000_000)) == 1.5
+    t = time_msg(2.9999999999)  # rounding the fraction alone gave 2.0: a stamp back in time
+    assert (t.sec, t.nanosec) == (3, 0)
+    assert stamp_ns(time_msg(12.345678901)) == 12_345_678_901
+
+
+def test_every_topic_of_the_contract_is_in_docs_interfaces():
+    docs = Path(__file__).resolve().parents[4] / 'docs' / 'interfaces.md'
+    if not docs.is_file():  # an installed package without the repository around it
+        return
+    text = docs.read_text()
+    topics = {k: v for k, v in vars(contract).items()
+              if k.isupper() and isinstance(v, str) and v.startswith('/')}
+    missing = {k: v for k, v in topics.items() if v not in text}
+    assert not missing, f'constants naming topics docs/interfaces.md does not list: {missing}'
+    assert contract.GRIPPER_CLOSED == 0.85 and contract.GRIPPER_JOINT in contract.XARM_GRIPPER_STATE_JOINTS

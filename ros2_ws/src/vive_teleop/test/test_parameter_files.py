@@ -1,0 +1,13 @@
+"""config/teleop.yaml (one /** file for `vive` and `teleop`) sets exactly what the two nodes
+declare: every key belongs to one of them, and each node finds all of its own there."""
+from pathlib import Path
+
+from gnfactor_common.parameters import yaml_keys
+from vive_teleop.teleop_node import TELEOP_PARAMETERS
+from vive_teleop.vive_node import VIVE_PARAMETERS
+
+TELEOP_YAML = Path(__file__).resolve().parents[1] / 'config' / 'teleop.yaml'
+
+
+def test_teleop_yaml_is_the_two_tables():
+    assert yaml_keys(TELEOP_YAML, 'teleop') == set(TELEOP_PARAMETERS) | set(VIVE_PARAMETERS)
