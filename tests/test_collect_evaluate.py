@@ -141,7 +141,8 @@ def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
     assert doc['complete'] and len(doc['episodes']) == 2
     assert sorted(e['seed'] for e in doc['episodes']) == [100000, 101000]
     v = doc['summary']['turn_tap']['variations']['1']
-    assert v['per_seed'] == [100.0, 100.0] and v['mean'] == 100.0 and v['std'] == 0.0
+    assert v['per_seed'] == [100.0, 100.0] and v['mean'] == 100.0 and v['std'] == 0.0, \
+        json.dumps(doc['episodes'], indent=1)[:4000]  # the failed episode's end and statuses
     assert v['instruction'] == 'turn right tap'
     md = (out / 'results.md').read_text()
     assert '| turn_tap | 1 | turn right tap | 100.0 +- 0.0 | 100, 100 | 2 |' in md

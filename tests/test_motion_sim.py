@@ -441,6 +441,10 @@ def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
     assert robot.final_status(low, 10.0) == GoalStatus.STATUS_ABORTED
     wait_for(lambda: 'below the table plane 0.050 m' in read_log(tmp_path, 'trajectory'), 5.0,
              'the table-plane refusal')
+    commanded: list[JointTrajectory] = []
+    probe.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
+                              commanded.append,
+                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     before = robot.last_joints()
     key = robot.send((0.35, 0.15, 0.25))
     wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 10.0,
@@ -453,10 +457,15 @@ def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
     assert future.result().success, future.result().message
     assert robot.final_status(key, 30.0) == GoalStatus.STATUS_SUCCEEDED, \
         read_log(tmp_path, 'trajectory')
+    # speed_scale bounds what is commanded: the trajectory sent to the controller. (The sim's
+    # measured speeds also follow it on a quiet machine, but a starved physics thread catches
+    # up on wall time and overshoots: that is the stand-in, not the planner.)
+    peak = max(abs(v) for msg in commanded for pt in msg.points for v in pt.velocities)
+    assert 0.2 < peak <= 0.25 * 2.14 * 1.001, f'commanded joint speed {peak:.3f} rad/s with ' \
+        'speed_scale 0.25'
     with robot.lock:
-        peak = max(float(np.max(np.abs(v))) for _, _, v in robot.joints[n:])
-    assert peak <= 0.25 * 2.14 * 1.1, f'peak joint speed {peak:.2f} rad/s with speed_scale 0.25'
-    assert peak > 0.2, 'the arm did not move'
+        moved = max(float(np.max(np.abs(v))) for _, _, v in robot.joints[n:])
+    assert moved > 0.2, 'the arm did not move'
     again = confirm.call_async(Trigger.Request())
     wait_for(again.done, 10.0, 'the second confirm answer')
     assert not again.result().success  # nothing waits now

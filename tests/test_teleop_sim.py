@@ -88,9 +88,15 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     graph(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
                       {'device': 'replay', 'replay_file': str(replay)}))
     # The replay ends by pressing the episode button: teleop then stops the recording.
+    def closed_bags():
+        return [b for b in episodes.iterdir() if (b / 'metadata.yaml').exists()]
+
     try:
-        wait_for(lambda: '/recorder/stop:' in read_log(tmp_path, 'teleop'), 60.0,
+        # The recorder's reply (JSON), not teleop's "no answer in 5 s; retrying" line: under
+        # load the stop can take longer than that, and the bag is closed only when it answers.
+        wait_for(lambda: '/recorder/stop: {' in read_log(tmp_path, 'teleop'), 60.0,
                  'the replay to finish and the episode to stop')
+        wait_for(lambda: bool(closed_bags()), 30.0, 'the bag closed')
     except pytest.fail.Exception as exc:  # the logs say where the stop press went missing
         pytest.fail(f'{exc}\nteleop log:\n{read_log(tmp_path, "teleop")[-3000:]}\nrecord log:\n'
                     f'{read_log(tmp_path, "record")[-3000:]}\nvive log:\n{read_log(tmp_path, "vive")[-1500:]}')

@@ -392,6 +392,7 @@ class EpisodeCollector:
         # The recorder stamps messages with its clock: it must have /clock before an episode
         # (its sim-time diagnostics timer fires only then, with a non-zero stamp).
         self._recorder_clock = False
+        self._recorder_received: dict[str, int] = {}  # topic -> messages the episode received
         from diagnostic_msgs.msg import DiagnosticArray
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         session.wait(lambda: self.agent.keyframes.connected() and
@@ -402,9 +403,16 @@ class EpisodeCollector:
         session.sleep_sim(0.5)  # the recorder matches the camera publishers
 
     def _on_diagnostics(self, msg) -> None:
-        if any(st.name == 'recorder: episode' for st in msg.status) and \
-                (msg.header.stamp.sec or msg.header.stamp.nanosec):
-            self._recorder_clock = True
+        for st in msg.status:
+            if st.name != 'recorder: episode':
+                continue
+            if msg.header.stamp.sec or msg.header.stamp.nanosec:
+                self._recorder_clock = True
+            if st.message.startswith('recording'):
+                # 'received N written M dropped D' per topic of the running episode
+                self._recorder_received = {
+                    kv.key: int(kv.value.split()[1]) for kv in st.values
+                    if kv.value.startswith('received ')}
 
     def _on_nerf_image(self, msg) -> None:
         self._nerf_images += 1
@@ -430,6 +438,7 @@ class EpisodeCollector:
         started = session.call_trigger('/recorder/start')
         if not started.success:
             raise RuntimeError(f'/recorder/start refused: {started.message}')
+        self._recorder_received = {}  # counts of this episode only, from its diagnostics on
         # Merged into the open episode too, in case the setup reached the recorder after start.
         self._metadata(setup)
         nerf_before = self._nerf_images
@@ -442,6 +451,12 @@ class EpisodeCollector:
         if self.nerf_views and reached:
             want = nerf_before + reached * self.nerf_views
             session.wait(lambda: self._nerf_images >= want, 30.0, 'the NeRF views')
+            # The recorder is another process and may be behind this one (a loaded machine):
+            # stopping now would leave its last views out of the bag.
+            n = reached * self.nerf_views
+            session.wait(lambda: all(self._recorder_received.get(t, 0) >= n
+                                     for t in NERF_VIEW_TOPIC_TYPES), 30.0,
+                         'the recorder to receive the NeRF views')
         session.sleep_sim(float(cfg['settle_time']))  # the frames at the last keyframe
         self._metadata({'success': bool(result.success), 'statuses': result.statuses,
                         'approach_shifts': result.approach_shifts})

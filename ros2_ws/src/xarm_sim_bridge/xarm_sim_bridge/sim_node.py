@@ -174,9 +174,10 @@ class SimNode(Node):
         self.create_subscription(String, '/sim/episode', self._on_episode, LATCHED)
         self._nerf_requests = 0
         if self.nerf_cameras:
-            # A whole ring goes out in one burst: keep every view of it queued for a reliable
-            # reader (a shorter history would overwrite views before they are acknowledged).
-            nerf_qos = reliable(depth=max(10, 2 * len(self.nerf_cameras)))
+            # Rings go out in bursts, one per keyframe: keep many of them queued for a reliable
+            # reader that falls behind (a loaded recorder), so a view is never overwritten
+            # before it is acknowledged (25 rings of 128x128 views: a few MB).
+            nerf_qos = reliable(depth=max(100, 25 * len(self.nerf_cameras)))
             self.nerf_pubs = tuple(self.create_publisher(cls, f'/sim/nerf_views/{name}', nerf_qos)
                                    for cls, name in ((Image, 'color'), (Image, 'depth'),
                                                      (CameraInfo, 'camera_info'),
