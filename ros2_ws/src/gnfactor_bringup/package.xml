@@ -7,6 +7,7 @@
   <maintainer email="maintainers@gnfactor-ros.dev">GNFactor ROS maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>gnfactor_common</exec_depend>
   <exec_depend>xarm_motion</exec_depend>
   <exec_depend>xarm_sim_bridge</exec_depend>
   <exec_depend>gnfactor_perception</exec_depend>

@@ -26,6 +26,8 @@ from typing import Sequence
 
 import numpy as np
 
+from gnfactor_common.contract import KEYFRAME_BUDGET
+
 from .collect_command import (EpisodeJob, SimSession, UsageError, check_output_dir,
                               default_domain, domain_ids, resolve_variations, run_pool,
                               serve_worker, sim_nodes, write_json_atomic)
@@ -345,7 +347,8 @@ def _parse(argv):
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
     ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='expert, wall s')
     ap.add_argument('--episode-timeout', type=float, default=300.0, help='policy, wall s')
-    ap.add_argument('--keyframe-budget', type=int, default=10, help='policy: keyframes per episode')
+    ap.add_argument('--keyframe-budget', type=int, default=KEYFRAME_BUDGET,
+                    help=f'policy: keyframes per episode (default {KEYFRAME_BUDGET})')
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     return ap.parse_args(argv)
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
 
+from gnfactor_common.contract import KEYFRAME_BUDGET
+
 from .process_graph import NodeProcess, share_path
 
 #: The sim camera profiles: the RealSense-like 640x480 default, and GNFactor's 128x128 input.
@@ -354,7 +356,7 @@ GRAPHS: dict[str, GraphSpec] = {spec.name: spec for spec in (
         Argument('seed', '100000', 'layout seed'),
         Argument('checkpoint', '', "checkpoint directory ('' = the one shipped for the task)"),
         Argument('camera_rate', '10.0', 'sim camera rate, Hz'),
-        Argument('keyframe_budget', '10', 'keyframes per episode'),
+        Argument('keyframe_budget', str(KEYFRAME_BUDGET), 'keyframes per episode'),
         _REALTIME, _SIM_CALIBRATION), _sim_policy),
     GraphSpec('robot', 'the real xArm and RealSense (xarm_ros2, realsense2_camera) with '
               'state_publisher, voxelizer, trajectory and act', _ROBOT + (
@@ -362,7 +364,7 @@ GRAPHS: dict[str, GraphSpec] = {spec.name: spec for spec in (
         Argument('instruction', '', "start an episode with it once act is ready ('' = wait for "
                  '/gnfactor/instruction)'),
         Argument('device', 'cuda', "act's torch device: cpu, cuda, cuda:N"),
-        Argument('keyframe_budget', '10', 'keyframes per episode'),
+        Argument('keyframe_budget', str(KEYFRAME_BUDGET), 'keyframes per episode'),
         Argument('dry_run', 'false', 'plan and show every keyframe, never move'),
         Argument('confirm', 'true', 'each keyframe waits for /trajectory/confirm or Enter'),
     ), _robot),

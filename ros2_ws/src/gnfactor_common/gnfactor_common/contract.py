@@ -22,6 +22,11 @@ XARM_GRIPPER_STATE_JOINTS = ('drive_joint', 'left_finger_joint', 'left_inner_knu
                              'right_outer_knuckle_joint', 'right_finger_joint',
                              'right_inner_knuckle_joint')
 
+# --- the policy episode -------------------------------------------------------------------------
+#: Keyframes per policy episode before it ends (act's keyframe_budget, evaluate's and the graphs'
+#: default): every success rate this project publishes was measured with it.
+KEYFRAME_BUDGET = 8
+
 # --- robot and camera topics (the real drivers' names) --------------------------------------
 JOINT_STATES = '/joint_states'
 XARM_JOINT_STATES = '/xarm/joint_states'

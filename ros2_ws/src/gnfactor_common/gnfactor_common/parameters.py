@@ -78,3 +78,34 @@ def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, 
     for path in paths:
         given |= yaml_keys(path, node_name)
     return given - set(table) - {'use_sim_time'}
+
+
+def yaml_values(path: str | Path, node_name: str) -> dict[str, Any]:
+    """The parameter values a ROS parameter YAML file gives node `node_name` (`/**`, then its
+    own section)."""
+    import yaml
+
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    values: dict[str, Any] = {}
+    for section in ('/**', node_name, f'/{node_name}'):
+        values.update((doc.get(section) or {}).get('ros__parameters', {}))
+    return values
+
+
+def differing_defaults(path: str | Path, node_name: str, table: Mapping[str, Entry]
+                       ) -> dict[str, tuple[Any, Any]]:
+    """{name: (file value, table default)} where the file's value is not the table's default
+    (a package's own parameter file should repeat its defaults, so the node behaves the same
+    without it)."""
+    out = {}
+    for name, value in yaml_values(path, node_name).items():
+        if name not in table:
+            continue
+        default = as_param(table[name]).default
+        if isinstance(default, (list, tuple)) and isinstance(value, (list, tuple)):
+            same = list(default) == list(value)
+        else:
+            same = value == default
+        if not same:
+            out[name] = (value, default)
+    return out

@@ -62,7 +62,7 @@ RECORD_PARAMETERS = {
                                   'space, bytes'),
     'max_queue_bytes': (1 << 30, 'received-but-unwritten bytes allowed before messages are dropped'
                                  ' (and counted)'),
-    'robot_model': ('', "metadata robot_model default (e.g. 'xarm6')"),
+    'robot_model': ('xarm6', "metadata robot_model default ('xarm7' for an xArm7)"),
     'camera_calibration_file': ('', 'camera extrinsics YAML (interfaces.md) stored in the metadata'
                                     ' camera_calibration'),
     'recover_on_start': (True, 'recover unclosed bags in output_dir at start'),

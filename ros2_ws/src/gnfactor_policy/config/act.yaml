@@ -10,7 +10,7 @@
     device: cpu            # cpu, cuda, cuda:N
     precision: bf16        # fp32, bf16 (autocast; fast on AMX CPUs and GPUs), fp16 (CUDA only)
     num_threads: 0         # torch CPU threads (0 = torch default)
-    keyframe_budget: 25    # keyframes per episode (= the checkpoint's data.episode_length)
+    keyframe_budget: 8     # keyframes per episode (gnfactor_common.contract.KEYFRAME_BUDGET)
     top_k: 20              # translation cells drawn on /gnfactor/policy/markers
     translation_refinement: 2   # cells around the argmax averaged for a sub-cell position (0 = cell centre)
     max_joint_state_age: 0.5

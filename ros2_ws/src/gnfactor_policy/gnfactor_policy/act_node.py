@@ -23,7 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from gnfactor_common.callback_guard import CallbackGuard
 from gnfactor_common.contract import (BASE_FRAME, DIAGNOSTICS, ESTOP, GRIPPER_JOINT, INSTRUCTION,
-                                     JOINT_STATES, KEYFRAME_GRIPPER, KEYFRAME_POSE,
+                                     JOINT_STATES, KEYFRAME_BUDGET, KEYFRAME_GRIPPER, KEYFRAME_POSE,
                                      KEYFRAME_STATUS, POLICY_EPISODE, POLICY_MARKERS, VOXELS)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
@@ -44,11 +44,11 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                      "the checkpoint's"),
     'grid_size': (100, "the voxelizer's cells per axis; must be the checkpoint's"),
     'device': ('cpu', "torch device: 'cpu', 'cuda' or 'cuda:N'"),
-    'precision': ('fp32', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
+    'precision': ('bf16', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
     'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
-    'keyframe_budget': (25, 'keyframes per episode before it ends with reason budget'),
+    'keyframe_budget': (KEYFRAME_BUDGET, 'keyframes per episode before it ends with reason budget'),
     'top_k': (20, 'translation cells shown on /gnfactor/policy/markers'),
-    'translation_refinement': (0, 'cells around the translation argmax averaged by probability for a '
+    'translation_refinement': (2, 'cells around the translation argmax averaged by probability for a '
                                'sub-cell position (0 = the argmax cell centre)'),
     'max_joint_state_age': (0.5, 'newest /joint_states must be younger than this to act (s)'),
     'status_timeout': (60.0, 'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)'),
