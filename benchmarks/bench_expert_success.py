@@ -18,7 +18,6 @@ import json
 import os
 import platform
 import sys
-import time
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 

@@ -20,7 +20,6 @@ import tempfile
 import threading
 import time
 
-import numpy as np
 
 PROFILES = [(128, 128, 110.0, 30.0), (640, 480, 615.0, 30.0), (640, 480, 615.0, 15.0),
             (640, 480, 615.0, 10.0), (640, 480, 615.0, 5.0), (0, 0, 0.0, 0.0)]

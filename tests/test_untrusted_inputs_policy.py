@@ -11,7 +11,6 @@ import array
 import copy
 import json
 import threading
-import time
 from types import SimpleNamespace
 
 import numpy as np

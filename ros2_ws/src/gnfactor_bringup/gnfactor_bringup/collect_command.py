@@ -23,83 +23,39 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing as mp
 import os
-import queue
 import shutil
 import sys
-import threading
 import time
-import traceback
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Sequence
 
-from gnfactor_episodes.collection_index import (  # write_json_atomic: evaluate_command's too
-    INDEX_NAME, CollectionIndex, IndexEntry, write_collection_index, write_json_atomic)
+from gnfactor_episodes.collection_index import (INDEX_NAME, CollectionIndex, IndexEntry,
+                                                write_collection_index)
 from gnfactor_episodes.topics import (COLOR_TOPIC, DEFAULT_TOPIC_TYPES, NERF_COLOR_TOPIC,
                                       NERF_VIEW_TOPIC_TYPES, topic_type_entries)
 
 from .expert_agent import ExpertAgent
-from .graph import sim_node, trajectory_node
-from .process_graph import NodeProcess, ProcessGraph, die_with_parent, share_path
+from .process_graph import NodeProcess, share_path
+from .sim_workers import (EpisodeJob, SimSession, SimWorkerConfig, UsageError, check_output_dir,
+                          default_domain, domain_ids, resolve_variations, run_pool, serve_worker,
+                          sim_nodes)
 
 
-class UsageError(ValueError):
-    """A bad command-line value (task, variation, output path); the command exits 2."""
+@dataclass
+class CollectConfig(SimWorkerConfig):
+    """A collect worker's settings: settle_time (sim s before and after the expert's
+    keyframes), keyframe_timeout (wall s per keyframe), approach_noise (m, expert_noise),
+    min_free_bytes (the recorder stops an episode below it)."""
+
+    settle_time: float = 0.5
+    keyframe_timeout: float = 60.0
+    approach_noise: float = 0.0
+    min_free_bytes: int = 512 << 20
 
 
 # ------------------------------------------------------------------------------ validation
-def resolve_variations(task: str, variations: Sequence[int] | None) -> list[int]:
-    """The variations to run of `task` (all of them when None); UsageError on a bad one."""
-    from xarm_sim_bridge.tasks import UnknownTask, get_task
-
-    try:
-        t = get_task(task)
-    except UnknownTask as exc:
-        raise UsageError(str(exc)) from None
-    if not variations:
-        return list(range(t.variation_count()))
-    out = []
-    for v in variations:
-        try:
-            out.append(t.check_variation(v))
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-    return list(dict.fromkeys(out))
-
-
-def check_output_dir(path: str | os.PathLike, what: str = '--out') -> Path:
-    """An output directory that is absent or empty and can be created/written; else UsageError.
-
-    Nothing is created here (the command writes only after every argument is valid).
-    """
-    out = Path(path).expanduser().absolute()
-    if out.exists():
-        if not out.is_dir():
-            raise UsageError(f'{what} {out} exists and is not a directory')
-        if any(out.iterdir()):
-            raise UsageError(f'{what} {out} exists and is not empty (refusing to mix runs)')
-        if not os.access(out, os.W_OK | os.X_OK):
-            raise UsageError(f'{what} {out} is not writable')
-        return out
-    parent = out.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f'{what} {out}: cannot create it ({parent} is not a writable directory)')
-    return out
-
-
-@dataclass(frozen=True)
-class EpisodeJob:
-    """One episode to run: its position in the run, (task, variation, seed) and a label."""
-
-    index: int
-    task: str
-    variation: int
-    seed: int
-    group: int = 0  # evaluate: the evaluation seed this episode belongs to
 
 
 def episode_plan(task: str, variations: Sequence[int], episodes: int, seed: int = 0
@@ -137,180 +93,6 @@ class DemonstrationQuota:
 
 
 # ------------------------------------------------------------------------------ worker pool
-def domain_ids(base: int, workers: int) -> list[int]:
-    """ROS_DOMAIN_IDs base .. base + workers - 1 (0..232 are valid with the default ports)."""
-    ids = list(range(base, base + workers))
-    if base < 0 or ids[-1] > 232:
-        raise UsageError(f'--domain-id {base} with {workers} workers leaves 0..232')
-    return ids
-
-
-def run_pool(worker: Callable, config: dict, jobs: Sequence[EpisodeJob], workers: int,
-             domain_base: int, on_result: Callable[[dict], Sequence[EpisodeJob] | None],
-             desc: str, start_timeout: float = 120.0) -> list[str]:
-    """Run `jobs` on `workers` processes, each `worker(k, domain_id, config, jobs_q, out_q)`.
-
-    Jobs are handed out as workers get free; `on_result` gets each result dict in the calling
-    process (progress bar here) and may return more jobs to run. Returns the errors of workers
-    that died or failed to start.
-    """
-    from tqdm import tqdm
-
-    ctx = mp.get_context('spawn')  # a clean interpreter per worker: no inherited DDS state
-    jobs_q, out_q = ctx.Queue(), ctx.Queue()
-    for job in jobs:
-        jobs_q.put(asdict(job))
-    workers = max(1, min(workers, len(jobs)))
-    outstanding, closed = len(jobs), False
-
-    def close() -> None:  # the end markers go in once no job can be added any more
-        nonlocal closed
-        if not closed:
-            closed = True
-            for _ in range(workers):
-                jobs_q.put(None)
-
-    if outstanding == 0:
-        close()
-    procs = [ctx.Process(target=worker, args=(k, d, config, jobs_q, out_q), daemon=False)
-             for k, d in enumerate(domain_ids(domain_base, workers))]
-    for p in procs:
-        p.start()
-    errors: list[str] = []
-    done = 0
-    finished: set[int] = set()
-    bar = tqdm(total=len(jobs), desc=desc, unit='episode', file=sys.stderr)
-    try:
-        while len(finished) < len(procs):
-            try:
-                msg = out_q.get(timeout=1.0)
-            except queue.Empty:
-                for k, p in enumerate(procs):
-                    if k not in finished and not p.is_alive():
-                        finished.add(k)
-                        errors.append(f'worker {k} exited with code {p.exitcode}')
-                        close()  # its job is lost: the others must not wait for it
-                continue
-            if msg['type'] == 'result':
-                done += 1
-                outstanding -= 1
-                more = list(on_result(msg['result']) or [])  # recorded even after an error
-                if closed:
-                    more = []  # no new work once the end markers are in
-                for job in more:
-                    jobs_q.put(asdict(job))
-                outstanding += len(more)
-                if more:
-                    bar.total += len(more)
-                bar.update(1)
-                bar.set_postfix_str(msg.get('postfix', ''))
-                if outstanding == 0:
-                    close()
-            elif msg['type'] == 'error':
-                errors.append(f'worker {msg["worker"]}: {msg["error"]}')
-                close()
-            elif msg['type'] == 'done':
-                finished.add(msg['worker'])
-                close()
-    except KeyboardInterrupt:
-        errors.append('interrupted')
-    finally:
-        bar.close()
-        for p in procs:
-            p.join(timeout=30.0)
-            if p.is_alive():
-                p.terminate()
-                p.join(timeout=5.0)
-    return errors
-
-
-def worker_jobs(jobs_q) -> Iterable[EpisodeJob]:
-    """The jobs of one worker until its end marker."""
-    while True:
-        item = jobs_q.get()
-        if item is None:
-            return
-        yield EpisodeJob(**item)
-
-
-class SimSession:
-    """A worker's graph (node processes on one domain) and its rclpy node on sim time."""
-
-    def __init__(self, nodes: Sequence[NodeProcess], domain_id: int, log_dir: Path,
-                 use_sim_time: bool = True) -> None:
-        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(
-            share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')))
-        import rclpy
-        from rclpy.executors import MultiThreadedExecutor
-        from rclpy.parameter import Parameter
-
-        self.log_dir = log_dir
-        self.graph = ProcessGraph(nodes, log_dir=log_dir).start()
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(
-            f'gnfactor_worker_{domain_id}', context=self.context,
-            parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-        self._clients: dict = {}
-        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
-        self._spin.start()
-
-    def sim_now(self) -> float:
-        """The node clock (sim time, s)."""
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
-    def wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
-        """Poll until true; RuntimeError naming `what` (and dead nodes) after `timeout` s wall."""
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            dead = self.graph.failed()
-            if dead:
-                raise RuntimeError(f'node(s) exited: {dead} (logs in {self.log_dir})')
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what} '
-                                   f'(logs in {self.log_dir})')
-            time.sleep(0.01)
-
-    def sleep_sim(self, seconds: float, timeout: float = 30.0) -> None:
-        """Wait `seconds` of sim time (the sim runs faster than the wall clock)."""
-        end = self.sim_now() + seconds
-        self.wait(lambda: self.sim_now() >= end, timeout, f'{seconds} s of sim time')
-
-    def call_trigger(self, service: str, timeout: float = 30.0):
-        """Call a std_srvs/Trigger service; its response."""
-        from std_srvs.srv import Trigger
-
-        client = self._clients.get(service)
-        if client is None:
-            client = self._clients[service] = self.node.create_client(Trigger, service)
-        self.wait(client.service_is_ready, timeout, f'service {service}')
-        future = client.call_async(Trigger.Request())
-        self.wait(future.done, timeout, f'{service} response')
-        return future.result()
-
-    def close(self) -> None:
-        """Stop the spinner, the node and every node process."""
-        import rclpy
-
-        self.executor.shutdown()
-        # The spinner must leave its wait before the context goes (else it raises on exit).
-        self._spin.join(timeout=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.graph.stop()
-
-
-def sim_nodes(config: dict, calibration_file: Path) -> list[NodeProcess]:
-    """The `sim` (128x128 camera, realtime off: publishes /clock) and `trajectory` of a
-    collect/evaluate worker (gnfactor_bringup.graph)."""
-    realtime = bool(config.get('realtime', False))
-    return [sim_node(calibration_file, realtime=realtime, camera_rate=float(config['camera_rate']),
-                     nerf_views=int(config.get('nerf_views', 0))),
-            trajectory_node(use_sim_time=not realtime)]
 
 
 # ------------------------------------------------------------------------------ collect worker
@@ -318,49 +100,27 @@ def _topic_types(nerf: bool) -> list[str]:
     return topic_type_entries({**DEFAULT_TOPIC_TYPES, **(NERF_VIEW_TOPIC_TYPES if nerf else {})})
 
 
-def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
-                 make_runner: Callable[[SimSession], Any], postfix: Callable[[Any], str]
-                 ) -> None:
-    """A worker process's body: start() its graph, make_runner(session) (with run(job) ->
-    result dict), then run every job it is handed; results, errors and the end on out_q."""
-    die_with_parent()  # a worker whose parent was killed ends, and its graph with it
-    session = None
-    try:
-        session = start()
-        runner = make_runner(session)
-        for job in worker_jobs(jobs_q):
-            result = runner.run(job)
-            out_q.put({'type': 'result', 'result': result, 'postfix': postfix(runner)})
-    except Exception as exc:  # noqa: BLE001 - reported to the parent, which exits non-zero
-        out_q.put({'type': 'error', 'worker': k,
-                   'error': f'{exc}\n{traceback.format_exc(limit=3)}'})
-    finally:
-        if session is not None:
-            session.close()
-        out_q.put({'type': 'done', 'worker': k})
-
-
-def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
+def _collect_worker(k: int, domain_id: int, config: CollectConfig, jobs_q, out_q) -> None:
     """Worker process: one graph, then the episodes it is handed (results on out_q)."""
-    out = Path(config['out'])
+    out = Path(config.out)
     incoming = out / '.incoming' / f'worker_{k}'
 
     def start() -> SimSession:
         incoming.mkdir(parents=True, exist_ok=True)
         calibration = incoming / 'camera_calibration.yaml'
-        nerf = int(config['nerf_views']) > 0
+        nerf = int(config.nerf_views) > 0
         nodes = [*sim_nodes(config, calibration),
                  NodeProcess('gnfactor_episodes', 'record',
                              [share_path('gnfactor_episodes', 'config', 'record.yaml')],
-                             {'use_sim_time': not config['realtime'],
+                             {'use_sim_time': not config.realtime,
                               'output_dir': str(incoming),
                               'camera_calibration_file': str(calibration),
                               'extra_topics': list(NERF_VIEW_TOPIC_TYPES) if nerf else [''],
                               'topic_types': _topic_types(nerf),
-                              'min_free_bytes': int(config['min_free_bytes']),
+                              'min_free_bytes': int(config.min_free_bytes),
                               'chunk_period': 1.0, 'recover_on_start': False})]
         return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}',
-                          use_sim_time=not config['realtime'])
+                          use_sim_time=not config.realtime)
 
     serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeCollector(session, config),
                  lambda c: f'worker {k}: {c.successes} ok, {c.failures} failed')
@@ -369,7 +129,7 @@ def _collect_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None
 class EpisodeCollector:
     """Runs and records expert episodes on a started SimSession (see the module docstring)."""
 
-    def __init__(self, session: SimSession, config: dict) -> None:
+    def __init__(self, session: SimSession, config: CollectConfig) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
 
@@ -379,7 +139,7 @@ class EpisodeCollector:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.meta_pub = node.create_publisher(String, '/recorder/metadata', latched)
-        self.nerf_views = int(config['nerf_views'])
+        self.nerf_views = int(config.nerf_views)
         self._nerf_images = 0
         if self.nerf_views:
             # Counts the colour images, which the sim publishes last per view (the pose first):
@@ -399,7 +159,7 @@ class EpisodeCollector:
                      self.agent.episode_pub.get_subscription_count() > 0 and
                      self.meta_pub.get_subscription_count() > 0 and session.sim_now() > 0 and
                      self._recorder_clock,
-                     float(config.get('start_timeout', 120.0)), 'sim, trajectory and record')
+                     float(config.start_timeout), 'sim, trajectory and record')
         session.sleep_sim(0.5)  # the recorder matches the camera publishers
 
     def _on_diagnostics(self, msg) -> None:
@@ -425,12 +185,12 @@ class EpisodeCollector:
     def run(self, job: EpisodeJob) -> dict:
         """Record one expert episode; its index entry (kept) or failure entry (discarded)."""
         session, cfg = self.session, self.config
-        out = Path(cfg['out'])
+        out = Path(cfg.out)
         t_wall, t_sim = time.monotonic(), session.sim_now()
         base = {'index': job.index, 'task': job.task, 'variation': job.variation,
                 'seed': job.seed}
         plan = self.agent.prepare(job.task, job.variation, job.seed)
-        noise = float(cfg.get('approach_noise', 0.0))
+        noise = float(cfg.approach_noise)
         setup = {**base, 'instruction': plan['instruction'], 'episode_id': plan['episode_id'],
                  'source': 'expert', 'nerf_views': self.nerf_views,
                  'keyframes_planned': len(plan['keyframes']), 'approach_noise': noise}
@@ -443,9 +203,9 @@ class EpisodeCollector:
         self._metadata(setup)
         nerf_before = self._nerf_images
         # The first camera frames (the observation of keyframe 0) go into the bag first.
-        session.sleep_sim(float(cfg['settle_time']))
+        session.sleep_sim(float(cfg.settle_time))
         result = self.agent.run(job.task, job.variation, job.seed,
-                                keyframe_timeout=float(cfg['keyframe_timeout']),
+                                keyframe_timeout=float(cfg.keyframe_timeout),
                                 approach_noise=noise)
         reached = sum(s == 'SUCCEEDED' for s in result.statuses)
         if self.nerf_views and reached:
@@ -457,7 +217,7 @@ class EpisodeCollector:
             session.wait(lambda: all(self._recorder_received.get(t, 0) >= n
                                      for t in NERF_VIEW_TOPIC_TYPES), 30.0,
                          'the recorder to receive the NeRF views')
-        session.sleep_sim(float(cfg['settle_time']))  # the frames at the last keyframe
+        session.sleep_sim(float(cfg.settle_time))  # the frames at the last keyframe
         self._metadata({'success': bool(result.success), 'statuses': result.statuses,
                         'approach_shifts': result.approach_shifts})
         time.sleep(0.2)  # the metadata message ahead of the stop request
@@ -582,13 +342,6 @@ def validate(args) -> tuple[list[int], Path]:
     return variations, out
 
 
-def default_domain(args) -> int:
-    """--domain-id, else $ROS_DOMAIN_ID, else 40."""
-    if args.domain_id is not None:
-        return args.domain_id
-    return int(os.environ.get('ROS_DOMAIN_ID', '40'))
-
-
 def main(argv: list[str] | None = None) -> int:
     """Collect; 0 when every episode ran (failed expert episodes and their replacements
     included), 1 on a worker error, 2 on bad arguments. Fewer demonstrations than --episodes
@@ -611,10 +364,10 @@ def main(argv: list[str] | None = None) -> int:
                             approach_noise=args.approach_noise)
     index_path = out / INDEX_NAME
     write_collection_index(index_path, index)
-    config = {'out': str(out), 'nerf_views': args.nerf_views, 'camera_rate': args.camera_rate,
-              'settle_time': args.settle_time, 'keyframe_timeout': args.keyframe_timeout,
-              'approach_noise': args.approach_noise,
-              'min_free_bytes': args.min_free_mb << 20, 'realtime': args.realtime}
+    config = CollectConfig(out=str(out), nerf_views=args.nerf_views, camera_rate=args.camera_rate,
+                           settle_time=args.settle_time, keyframe_timeout=args.keyframe_timeout,
+                           approach_noise=args.approach_noise,
+                           min_free_bytes=args.min_free_mb << 20, realtime=args.realtime)
     t0 = time.monotonic()
 
     def on_result(result: dict) -> list[EpisodeJob]:

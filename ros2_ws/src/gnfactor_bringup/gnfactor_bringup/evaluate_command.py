@@ -21,6 +21,7 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -28,13 +29,30 @@ import numpy as np
 
 from gnfactor_common.contract import KEYFRAME_BUDGET
 
-from .collect_command import (EpisodeJob, SimSession, UsageError, check_output_dir,
-                              default_domain, domain_ids, resolve_variations, run_pool,
-                              serve_worker, sim_nodes, write_json_atomic)
+from gnfactor_episodes.collection_index import write_json_atomic
+
 from .graph import GraphError, checkpoint_grid, sim_policy_nodes
 from .process_graph import executable_path
+from .sim_workers import (EpisodeJob, SimSession, SimWorkerConfig, UsageError, check_output_dir,
+                          default_domain, domain_ids, resolve_variations, run_pool, serve_worker,
+                          sim_nodes)
 
 SEED_STRIDE = 1000
+
+
+@dataclass
+class EvaluateConfig(SimWorkerConfig):
+    """An evaluate worker's settings: agent ('expert' or 'policy'), gif (record the camera),
+    checkpoint (policy), keyframe_timeout (expert, wall s), episode_timeout (policy, wall s),
+    keyframe_budget (policy), verbose (print act's keyframes)."""
+
+    agent: str = 'expert'
+    gif: bool = False
+    checkpoint: str = ''
+    keyframe_timeout: float = 60.0
+    episode_timeout: float = 300.0
+    keyframe_budget: int = KEYFRAME_BUDGET
+    verbose: bool = False
 
 
 def evaluation_plan(tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int
@@ -97,7 +115,7 @@ def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
 class EpisodeEvaluator:
     """Runs evaluation episodes on a started SimSession."""
 
-    def __init__(self, session: SimSession, config: dict) -> None:
+    def __init__(self, session: SimSession, config: EvaluateConfig) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Image
         from std_msgs.msg import String
@@ -114,25 +132,25 @@ class EpisodeEvaluator:
         self.successes = 0
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(String, '/sim/task_state', self._on_state, reliable)
-        if config['gif']:
+        if config.gif:
             node.create_subscription(Image, '/camera/camera/color/image_raw', self._on_image,
                                      QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
-        if config['agent'] == 'policy':
+        if config.agent == 'policy':
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction',
                                                          latched)
             node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy,
                                      reliable)
-        policy = config['agent'] == 'policy'
+        policy = config.agent == 'policy'
         # With the policy, also wait until act's event publisher has matched ours: events sent
         # before that (the first keyframe's) would be lost to this volatile subscription.
         session.wait(lambda: self.agent.keyframes.connected() and
                      self.agent.episode_pub.get_subscription_count() > 0 and
                      session.sim_now() > 0 and
                      (not policy or node.count_publishers('/gnfactor/policy/episode') > 0),
-                     float(config.get('start_timeout', 120.0)),
-                     'sim and trajectory' + (' and act' if config['agent'] == 'policy' else ''))
+                     float(config.start_timeout),
+                     'sim and trajectory' + (' and act' if config.agent == 'policy' else ''))
         session.sleep_sim(0.5)
 
     def _on_state(self, msg) -> None:
@@ -151,7 +169,7 @@ class EpisodeEvaluator:
             self.session.node.get_logger().warn('/gnfactor/policy/episode: not JSON; ignored',
                                                 throttle_duration_sec=5.0)
             return
-        if self.config.get('verbose') and isinstance(doc, dict):
+        if self.config.verbose and isinstance(doc, dict):
             print(describe_policy_event(doc), flush=True)
         with self._lock:
             self._policy_events.append(doc if isinstance(doc, dict) else {'value': doc})
@@ -166,12 +184,12 @@ class EpisodeEvaluator:
 
     def run(self, job: EpisodeJob) -> dict:
         """One episode; {task, variation, seed, group, success, instruction, ...}."""
-        out = Path(self.config['out'])
+        out = Path(self.config.out)
         t0, sim0 = time.monotonic(), self.session.sim_now()
-        self._frames = [] if self.config['gif'] else None
-        if self.config['agent'] == 'expert':
+        self._frames = [] if self.config.gif else None
+        if self.config.agent == 'expert':
             r = self.agent.run(job.task, job.variation, job.seed,
-                               keyframe_timeout=float(self.config['keyframe_timeout']))
+                               keyframe_timeout=float(self.config.keyframe_timeout))
             row = {'instruction': r.instruction, 'success': bool(r.success),
                    'keyframes': len(r.statuses), 'statuses': r.statuses}
         else:
@@ -189,7 +207,7 @@ class EpisodeEvaluator:
             images = [PILImage.fromarray(f) for _, f in frames]
             images[0].save(gif, save_all=True, append_images=images[1:],
                            duration=gif_durations_ms([t for t, _ in frames],
-                                                     self.config['camera_rate']), loop=0)
+                                                     self.config.camera_rate), loop=0)
             row['gif'] = str(gif.relative_to(out))
         return row
 
@@ -199,7 +217,7 @@ class EpisodeEvaluator:
             seen = len(self._policy_events)
         plan = self.agent.start(job.task, job.variation, job.seed)  # the sim publishes the
         episode_id = plan['episode_id']                              # instruction: act starts
-        deadline = time.monotonic() + float(self.config['episode_timeout'])
+        deadline = time.monotonic() + float(self.config.episode_timeout)
         reason = 'timeout'
         while time.monotonic() < deadline:
             with self._lock:
@@ -307,18 +325,18 @@ def describe_policy_event(doc: dict) -> str:
     return f"  act: {json.dumps(doc)}"
 
 
-def _evaluate_worker(k: int, domain_id: int, config: dict, jobs_q, out_q) -> None:
+def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out_q) -> None:
     """Worker process: one graph, then its episodes."""
-    out = Path(config['out'])
+    out = Path(config.out)
 
     def start() -> SimSession:
         work = out / '.work' / f'worker_{k}'
         work.mkdir(parents=True, exist_ok=True)
         calibration = work / 'camera_calibration.yaml'
-        if config['agent'] == 'policy':
-            nodes = sim_policy_nodes(config['checkpoint'], calibration, realtime=False,
-                                     camera_rate=float(config['camera_rate']),
-                                     keyframe_budget=int(config['keyframe_budget']))
+        if config.agent == 'policy':
+            nodes = sim_policy_nodes(config.checkpoint, calibration, realtime=False,
+                                     camera_rate=float(config.camera_rate),
+                                     keyframe_budget=int(config.keyframe_budget))
         else:
             nodes = sim_nodes(config, calibration)
         return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}')
@@ -396,12 +414,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f'evaluate: error: {exc}', file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    config = {'out': str(out), 'agent': args.agent, 'gif': args.gif,
-              'checkpoint': str(Path(args.checkpoint).expanduser().absolute())
-              if args.checkpoint else '',
-              'camera_rate': args.camera_rate, 'nerf_views': 0,
-              'keyframe_timeout': args.keyframe_timeout, 'episode_timeout': args.episode_timeout,
-              'keyframe_budget': args.keyframe_budget, 'verbose': args.verbose}
+    config = EvaluateConfig(
+        out=str(out), agent=args.agent, gif=args.gif,
+        checkpoint=str(Path(args.checkpoint).expanduser().absolute()) if args.checkpoint else '',
+        camera_rate=args.camera_rate, keyframe_timeout=args.keyframe_timeout,
+        episode_timeout=args.episode_timeout, keyframe_budget=args.keyframe_budget,
+        verbose=args.verbose)
     results: list[dict] = []
     t0 = time.monotonic()
     errors = run_pool(_evaluate_worker, config, jobs, args.workers, domain, results.append,
@@ -409,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     results.sort(key=lambda r: r['index'])
     complete = not errors and len(results) == len(jobs)
     summary = summarise(results, args.seeds)
-    doc = {'agent': args.agent, 'checkpoint': config['checkpoint'], 'seeds': args.seeds,
+    doc = {'agent': args.agent, 'checkpoint': config.checkpoint, 'seeds': args.seeds,
            'episodes_per_variation_and_seed': args.episodes, 'first_seed': args.seed,
            'complete': complete, 'errors': errors, 'wall_seconds': round(time.monotonic() - t0, 1),
            'summary': summary, 'episodes': results}

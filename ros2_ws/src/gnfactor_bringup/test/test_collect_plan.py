@@ -2,8 +2,8 @@
 (fake workers in plain processes: no ROS graph)."""
 import time
 
-from gnfactor_bringup.collect_command import (DemonstrationQuota, EpisodeJob, episode_plan,
-                                              run_pool, worker_jobs)
+from gnfactor_bringup.collect_command import DemonstrationQuota, episode_plan
+from gnfactor_bringup.sim_workers import EpisodeJob, run_pool, worker_jobs
 
 
 def test_failed_episodes_are_replaced_on_new_layouts_until_the_budget_runs_out():

@@ -4,7 +4,8 @@ import argparse
 import numpy as np
 import pytest
 
-from gnfactor_bringup.collect_command import UsageError, validate
+from gnfactor_bringup.collect_command import validate
+from gnfactor_bringup.sim_workers import UsageError
 from gnfactor_bringup.expert_noise import approach_count, approach_rng, perturb_approach
 
 

@@ -217,9 +217,9 @@ class ActNode(Node):
             self.stats['clouds_refused'] += 1
             self.log.log('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
             return
-        stamp_ns = stamp_ns(msg.header.stamp)
+        cloud_ns = stamp_ns(msg.header.stamp)
         try:
-            problem = self.loop.cloud_stamp_problem(stamp_ns, self._now_ns())
+            problem = self.loop.cloud_stamp_problem(cloud_ns, self._now_ns())
             if problem:
                 raise ValueError(problem)
             sparse = self.runner.decode_cloud(msg)
@@ -229,10 +229,10 @@ class ActNode(Node):
             self.log.log(f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
             return
         with self.lock:
-            self.loop.on_observation(sparse, stamp_ns)
+            self.loop.on_observation(sparse, cloud_ns)
             # Wall-clock arrival of the clouds in use (the ROS clock may be sim time running
             # faster than real time): the latency a user can feel is measured from here.
-            self.cloud_wall[stamp_ns] = time.monotonic()
+            self.cloud_wall[cloud_ns] = time.monotonic()
             while len(self.cloud_wall) > 8:
                 del self.cloud_wall[next(iter(self.cloud_wall))]
             self.lock.notify_all()

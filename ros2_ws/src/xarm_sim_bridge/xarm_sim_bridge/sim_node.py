@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from control_msgs.action import GripperCommand
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -47,7 +47,7 @@ from .camera_model import PinholeCamera, look_at
 from .nerf_views import ring_cameras
 from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
                                         TrajectoryRejected)
-from .sim_world import ARM_JOINTS, GRIPPER_JOINT, SimConfig, SimWorld
+from .sim_world import ARM_JOINTS, SimConfig, SimWorld
 from .xarm_gripper_driver import XArmGripperDriverModel
 from .tasks import EpisodeRequest, TaskEpisode, parse_episode_request, start_episode
 

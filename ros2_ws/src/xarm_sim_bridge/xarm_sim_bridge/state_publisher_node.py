@@ -17,7 +17,6 @@ Transforms: metres, quaternions x, y, z, w, T_parent_child (header.frame_id = pa
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
