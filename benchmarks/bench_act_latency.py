@@ -15,6 +15,7 @@ The naive baseline is the straightforward path in the same run: fp32 contiguous 
 BatchNorm folding, a fresh dense grid per cloud (`sparse_to_dense`) and the instruction encoded
 again for every keyframe (no cache).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,7 +33,7 @@ for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
 
 CASES = {  # name: (config, precision, naive baseline too, repeats cap)
     'tiny': ('tiny', 'fp32', True, None),
-    'sim50_bf16': ('sim50', 'bf16', True, None),   # the shipped config
+    'sim50_bf16': ('sim50', 'bf16', True, None),  # the shipped config
     'sim50_fp32': ('sim50', 'fp32', False, None),
     'small_bf16': ('small', 'bf16', True, None),
     'small_fp32': ('small', 'fp32', False, None),
@@ -43,6 +44,7 @@ CASES = {  # name: (config, precision, naive baseline too, repeats cap)
 def _shipped_refinement() -> int:
     """act.yaml's translation_refinement (the act path decodes as the node does)."""
     import yaml
+
     from gnfactor_bringup.process_graph import share_path
 
     doc = yaml.safe_load(open(share_path('gnfactor_policy', 'config', 'act.yaml')))
@@ -75,8 +77,14 @@ def _case(name: str, naive: bool, repeat: int) -> dict:
             model, cfg, _ = load_model(ck)
             runner = PolicyRunner(model, cfg, 'cpu', 'fp32', fold_bn=False)
         else:
-            runner = PolicyRunner.from_checkpoint(str(ck), cfg.model.scene_bounds, cfg.model.grid_size, 'cpu',
-                                                  precision, refine_radius=_shipped_refinement())
+            runner = PolicyRunner.from_checkpoint(
+                str(ck),
+                cfg.model.scene_bounds,
+                cfg.model.grid_size,
+                'cpu',
+                precision,
+                refine_radius=_shipped_refinement(),
+            )
         load_s = time.perf_counter() - t0
     if naive:  # no instruction cache, a fresh dense grid per cloud
         inner = runner.encoder.inner
@@ -88,12 +96,17 @@ def _case(name: str, naive: bool, repeat: int) -> dict:
 
             def update(self, sparse):
                 return sparse_to_dense(sparse, self.spec)
+
         runner.grid = FreshGrid(runner.spec)
     spec = runner.spec
     rng = np.random.default_rng(0)
     idx = np.unique(rng.integers(0, spec.num_cells, min(15000, spec.num_cells // 2)))
-    sparse = SparseVoxels(idx, np.ones(len(idx), np.int64), rng.uniform(-1, 1, (len(idx), 3)).astype(np.float32),
-                          spec.cell_centres(spec.unravel_index(idx)).astype(np.float32))
+    sparse = SparseVoxels(
+        idx,
+        np.ones(len(idx), np.int64),
+        rng.uniform(-1, 1, (len(idx), 3)).astype(np.float32),
+        spec.cell_centres(spec.unravel_index(idx)).astype(np.float32),
+    )
     rclpy.init()
     node = rclpy.create_node('bench_act')
     clock = node.get_clock()
@@ -115,11 +128,21 @@ def _case(name: str, naive: bool, repeat: int) -> dict:
     node.destroy_node()
     rclpy.shutdown()
     med = {k: round(statistics.median(p[k] for p in parts), 1) for k in parts[0]}
-    return {'case': name, 'config': config, 'precision': 'fp32' if naive else precision,
-            'path': 'naive' if naive else 'act', 'grid': cfg.model.grid_size, 'occupied_cells': int(len(idx)),
-            'repeats': repeat, 'latency_ms_median': round(statistics.median(lat), 1),
-            'latency_ms_min': round(min(lat), 1), 'latency_ms_max': round(max(lat), 1),
-            'breakdown_ms_median': med, 'checkpoint_load_s': round(load_s, 2), 'warmup_s': round(warm_s, 2)}
+    return {
+        'case': name,
+        'config': config,
+        'precision': 'fp32' if naive else precision,
+        'path': 'naive' if naive else 'act',
+        'grid': cfg.model.grid_size,
+        'occupied_cells': int(len(idx)),
+        'repeats': repeat,
+        'latency_ms_median': round(statistics.median(lat), 1),
+        'latency_ms_min': round(min(lat), 1),
+        'latency_ms_max': round(max(lat), 1),
+        'breakdown_ms_median': med,
+        'checkpoint_load_s': round(load_s, 2),
+        'warmup_s': round(warm_s, 2),
+    }
 
 
 def main() -> None:
@@ -141,19 +164,50 @@ def main() -> None:
     for name, (_, _, with_naive, _) in CASES.items():
         if (a.only and name != a.only) or (a.skip_full and name.startswith('full')):
             continue
-        for naive in ([False, True] if with_naive else [False]):
-            cmd = [sys.executable, __file__, '--_case', name, '--cpu', str(a.cpu), '--repeat', str(a.repeat)]
-            out = subprocess.run(cmd + (['--_naive'] if naive else []), capture_output=True, text=True)
+        for naive in [False, True] if with_naive else [False]:
+            cmd = [
+                sys.executable,
+                __file__,
+                '--_case',
+                name,
+                '--cpu',
+                str(a.cpu),
+                '--repeat',
+                str(a.repeat),
+            ]
+            out = subprocess.run(
+                cmd + (['--_naive'] if naive else []), capture_output=True, text=True
+            )
             if out.returncode:
                 results.append({'case': name, 'naive': naive, 'error': out.stderr[-2000:]})
             else:
                 results.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    cpu = next((line.split(':', 1)[1].strip() for line in open('/proc/cpuinfo') if line.startswith('model name')), '')
-    print(json.dumps({'machine': {'cpu': cpu, 'cores_used': 1, 'torch_threads': 1, 'python': platform.python_version(),
-                                  'torch': torch.__version__, 'cuda': torch.cuda.is_available(),
-                                  'load_average': os.getloadavg()},
-                      'goal': 'small (shipped candidate) median <= 150 ms on one CPU core',
-                      'results': results}, indent=1))
+    cpu = next(
+        (
+            line.split(':', 1)[1].strip()
+            for line in open('/proc/cpuinfo')
+            if line.startswith('model name')
+        ),
+        '',
+    )
+    print(
+        json.dumps(
+            {
+                'machine': {
+                    'cpu': cpu,
+                    'cores_used': 1,
+                    'torch_threads': 1,
+                    'python': platform.python_version(),
+                    'torch': torch.__version__,
+                    'cuda': torch.cuda.is_available(),
+                    'load_average': os.getloadavg(),
+                },
+                'goal': 'small (shipped candidate) median <= 150 ms on one CPU core',
+                'results': results,
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == '__main__':

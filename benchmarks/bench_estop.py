@@ -10,6 +10,7 @@ the sim) drop it, so the arm rests only when its trajectory ends.
 
 Usage: python benchmarks/bench_estop.py [--tries 20] [--baseline-tries 3]  (after `. scripts/env.sh`)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,43 +45,61 @@ def main() -> None:
     from gnfactor_bringup.process_graph import NodeProcess, ProcessGraph, share_path
 
     tmp = tempfile.mkdtemp()
-    graph = ProcessGraph([
-        NodeProcess('xarm_sim_bridge', 'sim', [share_path('xarm_sim_bridge', 'config',
-                                                          'sim.yaml')],
-                    {'camera_rate': 0.0, 'calibration_file': f'{tmp}/cam.yaml'}),
-        NodeProcess('xarm_motion', 'trajectory',
-                    [share_path('xarm_motion', 'config', 'trajectory.yaml')])],
-        log_dir=f'{tmp}/logs').start()
+    graph = ProcessGraph(
+        [
+            NodeProcess(
+                'xarm_sim_bridge',
+                'sim',
+                [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
+                {'camera_rate': 0.0, 'calibration_file': f'{tmp}/cam.yaml'},
+            ),
+            NodeProcess(
+                'xarm_motion',
+                'trajectory',
+                [share_path('xarm_motion', 'config', 'trajectory.yaml')],
+            ),
+        ],
+        log_dir=f'{tmp}/logs',
+    ).start()
     rclpy.init()
     node = rclpy.create_node('bench_estop')
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     pose_pub = node.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
     grip_pub = node.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
     estop_pub = node.create_publisher(Bool, '/gnfactor/estop', latched)
-    arm_pub = node.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                                    reliable)
+    arm_pub = node.create_publisher(
+        JointTrajectory, '/xarm6_traj_controller/joint_trajectory', reliable
+    )
     lock = threading.Lock()
     joints: list[tuple[float, float]] = []  # (sim stamp s, max |joint velocity|)
     statuses: dict[int, list[int]] = {}
 
     def on_joints(msg: JointState) -> None:
         with lock:
-            joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
-                           float(np.max(np.abs(msg.velocity[:6])))))
+            joints.append(
+                (
+                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                    float(np.max(np.abs(msg.velocity[:6]))),
+                )
+            )
 
     def on_status(msg: GoalStatus) -> None:
         with lock:
             statuses.setdefault(msg.goal_info.stamp.sec, []).append(msg.status)
+
     node.create_subscription(JointState, '/joint_states', on_joints, reliable)
     holds: list[float] = []  # wall receive times of the motion node's hold messages
 
     def on_arm(msg: JointTrajectory) -> None:
         if len(msg.points) == 1 and not any(msg.points[0].velocities):
             holds.append(time.time())
-    node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory', on_arm,
-                             reliable)
+
+    node.create_subscription(
+        JointTrajectory, '/xarm6_traj_controller/joint_trajectory', on_arm, reliable
+    )
     node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', on_status, reliable)
     executor = MultiThreadedExecutor(2)
     executor.add_node(node)
@@ -92,6 +111,7 @@ def main() -> None:
             if time.monotonic() > deadline:
                 raise TimeoutError(what)
             time.sleep(0.005)
+
     stamp = [100]
 
     def send(position, rotation) -> int:
@@ -136,8 +156,15 @@ def main() -> None:
 
     hold_latency: list[float] = []
     try:
-        wait(lambda: len(joints) > 10 and pose_pub.get_subscription_count() > 0
-             and arm_pub.get_subscription_count() > 0, 30.0, 'the graph')
+        wait(
+            lambda: (
+                len(joints) > 10
+                and pose_pub.get_subscription_count() > 0
+                and arm_pub.get_subscription_count() > 0
+            ),
+            30.0,
+            'the graph',
+        )
         time.sleep(1.0)
         final(send(*home), 20.0)
         ours = [one_try(lambda: estop_pub.publish(Bool(data=True))) for _ in range(args.tries)]
@@ -151,17 +178,30 @@ def main() -> None:
 
     def stats(values) -> dict:
         a = np.asarray(values) * 1e3
-        return {'median_ms': round(float(np.median(a)), 1), 'max_ms': round(float(a.max()), 1),
-                'min_ms': round(float(a.min()), 1), 'n': len(a)}
-    print(json.dumps({
-        'benchmark': 'estop_to_rest', 'machine': platform.processor() or platform.machine(),
-        'cpus': len(__import__('os').sched_getaffinity(0)),
-        'measured_on': "sim /joint_states stamps (wall clock, real-time mode), all joints "
-                       f"< {AT_REST} rad/s, from moving > {MOVING} rad/s",
-        'estop_hold_point': stats(ours),
-        'estop_to_hold_message_here': stats([h for h in hold_latency[:len(ours)] if h == h]),
-        'naive_empty_trajectory_ros1_stop': stats(baseline),
-    }, indent=2))
+        return {
+            'median_ms': round(float(np.median(a)), 1),
+            'max_ms': round(float(a.max()), 1),
+            'min_ms': round(float(a.min()), 1),
+            'n': len(a),
+        }
+
+    print(
+        json.dumps(
+            {
+                'benchmark': 'estop_to_rest',
+                'machine': platform.processor() or platform.machine(),
+                'cpus': len(__import__('os').sched_getaffinity(0)),
+                'measured_on': 'sim /joint_states stamps (wall clock, real-time mode), all joints '
+                f'< {AT_REST} rad/s, from moving > {MOVING} rad/s',
+                'estop_hold_point': stats(ours),
+                'estop_to_hold_message_here': stats(
+                    [h for h in hold_latency[: len(ours)] if h == h]
+                ),
+                'naive_empty_trajectory_ros1_stop': stats(baseline),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == '__main__':

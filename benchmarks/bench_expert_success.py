@@ -11,6 +11,7 @@ Small tasks run every variation; push_buttons and stack_blocks run --sample-larg
 spread evenly over their list (stack_blocks: whole colour groups, so every count is covered).
 Prints JSON.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,8 +22,11 @@ import sys
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
-from xarm_sim_bridge.expert import (InProcessExecutor, load_motion_parameters,  # noqa: E402
-                                    run_expert_episode)
+from xarm_sim_bridge.expert import (
+    InProcessExecutor,
+    load_motion_parameters,  # noqa: E402
+    run_expert_episode,
+)
 from xarm_sim_bridge.sim_world import SimConfig, SimWorld  # noqa: E402
 from xarm_sim_bridge.tasks import TASKS, start_episode  # noqa: E402
 
@@ -45,8 +49,8 @@ def motion_parameters() -> dict | None:
     """The installed xarm_motion trajectory.yaml, if a workspace is sourced."""
     try:
         from ament_index_python.packages import get_package_share_directory
-        path = os.path.join(get_package_share_directory('xarm_motion'), 'config',
-                            'trajectory.yaml')
+
+        path = os.path.join(get_package_share_directory('xarm_motion'), 'config', 'trajectory.yaml')
         return load_motion_parameters(path)
     except Exception:  # noqa: BLE001 - fall back to the built-in defaults
         return None
@@ -61,9 +65,15 @@ def main() -> None:
     args = parser.parse_args()
     world = SimWorld(SimConfig())
     executor = InProcessExecutor(world, motion_parameters())
-    report = {'machine': {'cpu': _cpu_model(), 'python': platform.python_version(),
-                          'affinity': sorted(os.sched_getaffinity(0))},
-              'seeds': args.seeds, 'tasks': {}}
+    report = {
+        'machine': {
+            'cpu': _cpu_model(),
+            'python': platform.python_version(),
+            'affinity': sorted(os.sched_getaffinity(0)),
+        },
+        'seeds': args.seeds,
+        'tasks': {},
+    }
     for name in args.tasks:
         per_variation, failures = {}, []
         wall = sim = 0.0
@@ -80,8 +90,11 @@ def main() -> None:
                 wall += result.wall_time
                 sim += result.sim_time
                 if not result.success:
-                    bad = [f'{i}:{o.status} {o.reason}' for i, o in enumerate(result.outcomes)
-                           if o.status != 'SUCCEEDED']
+                    bad = [
+                        f'{i}:{o.status} {o.reason}'
+                        for i, o in enumerate(result.outcomes)
+                        if o.status != 'SUCCEEDED'
+                    ]
                     failures.append({'variation': v, 'seed': seed, 'aborted': bad})
             per_variation[v] = ok / args.seeds
             episodes += args.seeds
@@ -90,13 +103,16 @@ def main() -> None:
         report['tasks'][name] = {
             'variations_run': len(per_variation),
             'variations_total': TASKS[name].variation_count(),
-            'episodes': episodes, 'success_rate': successes / episodes,
+            'episodes': episodes,
+            'success_rate': successes / episodes,
             'min_variation_rate': min(per_variation.values()),
             'no_action_success_rate': no_action_successes / episodes,
-            'per_variation': per_variation, 'failures': failures,
+            'per_variation': per_variation,
+            'failures': failures,
             'episodes_per_minute_in_process': 60.0 * episodes / wall,
             'episodes_per_minute_real_time_graph': 60.0 * episodes / sim,
-            'mean_sim_seconds': sim / episodes, 'mean_wall_seconds': wall / episodes,
+            'mean_sim_seconds': sim / episodes,
+            'mean_wall_seconds': wall / episodes,
         }
     world.close()
     text = json.dumps(report, indent=1)

@@ -9,6 +9,7 @@ scipy.optimize.least_squares from the zero configuration (finite-difference Jaco
 
 Usage: python benchmarks/bench_motion_planning.py [--keyframes 500]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,28 +37,39 @@ def random_keyframes(n: int, rng: np.random.Generator, kin: ArmKinematics) -> li
         if np.linalg.norm(position - shoulder) > 0.62:
             continue  # beyond the xArm6's comfortable reach with the tool tilted
 
-        tilt = Rotation.from_rotvec(np.append(rng.normal(0, 1, 2), 0) / 3 *
-                                    np.radians(rng.uniform(0, 30)))
-        rot = tilt * Rotation.from_matrix(np.diag([1.0, -1.0, -1.0])) * \
-            Rotation.from_euler('z', rng.uniform(-150, 150), degrees=True)
-        out.append(Keyframe(position, rot.as_quat(), bool(rng.integers(2)),
-                            bool(rng.integers(2))))
+        tilt = Rotation.from_rotvec(
+            np.append(rng.normal(0, 1, 2), 0) / 3 * np.radians(rng.uniform(0, 30))
+        )
+        rot = (
+            tilt
+            * Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))
+            * Rotation.from_euler('z', rng.uniform(-150, 150), degrees=True)
+        )
+        out.append(Keyframe(position, rot.as_quat(), bool(rng.integers(2)), bool(rng.integers(2))))
     return out
 
 
 def naive_ik(kin: ArmKinematics, target: np.ndarray) -> np.ndarray:
     def residual(q):
         T = kin.fk(q)
-        return np.concatenate([T[:3, 3] - target[:3, 3],
-                               0.1 * Rotation.from_matrix(T[:3, :3].T @ target[:3, :3])
-                               .as_rotvec()])
+        return np.concatenate(
+            [
+                T[:3, 3] - target[:3, 3],
+                0.1 * Rotation.from_matrix(T[:3, :3].T @ target[:3, :3]).as_rotvec(),
+            ]
+        )
+
     return least_squares(residual, np.zeros(kin.dof), bounds=(kin.lower, kin.upper)).x
 
 
 def stats(samples: list[float]) -> dict:
     a = np.asarray(samples) * 1e3
-    return {'median_ms': round(float(np.median(a)), 3), 'p99_ms': round(float(np.percentile(a, 99)),
-            3), 'mean_ms': round(float(a.mean()), 3), 'max_ms': round(float(a.max()), 3)}
+    return {
+        'median_ms': round(float(np.median(a)), 3),
+        'p99_ms': round(float(np.percentile(a, 99)), 3),
+        'mean_ms': round(float(a.mean()), 3),
+        'max_ms': round(float(a.max()), 3),
+    }
 
 
 def main() -> None:
@@ -98,21 +110,37 @@ def main() -> None:
         naive_fail += int(err > 1e-3)
         q = goal
 
-    print(json.dumps({
-        'benchmark': 'keyframe planning (IK + Ruckig + 100 Hz sampling), one core',
-        'machine': {'cpu': platform.processor() or platform.machine(), 'cores_used': 1,
-                    'python': platform.python_version()},
-        'keyframes': len(keyframes),
-        'ours': {**stats(ours), 'planned': len(ours),
-                 'mean_motion_s': round(float(np.mean(durations)), 3)},
-        'ours_refused_unreachable': {**(stats(refused) if refused else {}),
-                                     'count': len(refused)},
-        'ours_ik_only': stats(ik_only),
-        'naive_least_squares_from_zero': {**stats(naive), 'keyframes': len(naive),
-                                          'failed_over_1mm': naive_fail},
-        'goal': {'median_ms': 2.0, 'p99_ms': 10.0},
-        'speedup_median': round(float(np.median(naive) / np.median(ours)), 1),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                'benchmark': 'keyframe planning (IK + Ruckig + 100 Hz sampling), one core',
+                'machine': {
+                    'cpu': platform.processor() or platform.machine(),
+                    'cores_used': 1,
+                    'python': platform.python_version(),
+                },
+                'keyframes': len(keyframes),
+                'ours': {
+                    **stats(ours),
+                    'planned': len(ours),
+                    'mean_motion_s': round(float(np.mean(durations)), 3),
+                },
+                'ours_refused_unreachable': {
+                    **(stats(refused) if refused else {}),
+                    'count': len(refused),
+                },
+                'ours_ik_only': stats(ik_only),
+                'naive_least_squares_from_zero': {
+                    **stats(naive),
+                    'keyframes': len(naive),
+                    'failed_over_1mm': naive_fail,
+                },
+                'goal': {'median_ms': 2.0, 'p99_ms': 10.0},
+                'speedup_median': round(float(np.median(naive) / np.median(ours)), 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == '__main__':

@@ -9,6 +9,7 @@ callback) for --baseline-seconds.
 
 Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=43 python benchmarks/bench_recorder.py --seconds 20
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,21 +57,25 @@ def naive_recorder(out: str) -> None:
     ts = get_typestore(Stores.ROS2_JAZZY)
     writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
-    conns = {t: writer.add_connection(t, c.__module__.split('.')[0] + '/msg/' + c.__name__,
-                                      typestore=ts)
-             for t, c in ((RGB, Image), (DEPTH, Image), (JOINTS, JointState))}
+    conns = {
+        t: writer.add_connection(t, c.__module__.split('.')[0] + '/msg/' + c.__name__, typestore=ts)
+        for t, c in ((RGB, Image), (DEPTH, Image), (JOINTS, JointState))
+    }
     counts = dict.fromkeys(conns, 0)
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     for topic, cls in ((RGB, Image), (DEPTH, Image), (JOINTS, JointState)):
+
         def cb(msg, topic=topic):
             writer.write(conns[topic], node.get_clock().now().nanoseconds, serialize_message(msg))
             counts[topic] += 1
+
         node.create_subscription(cls, topic, cb, qos)
 
     def stop(request, response):
         writer.close()
         response.success, response.message = True, json.dumps(counts)
         return response
+
     node.create_service(Trigger, '/naive_record/stop', stop)
     try:
         rclpy.spin(node)
@@ -84,20 +89,29 @@ def main() -> None:
     ap.add_argument('--baseline-seconds', type=float, default=20.0, help='naive baseline, s')
     ap.add_argument('--compression', default='none', choices=['none', 'zstd'])
     ap.add_argument('--out-dir', default='/tmp/bench_recorder')
-    ap.add_argument('--verify', action=argparse.BooleanOptionalAction, default=True,
-                    help='read the whole bag back and check every joint-state sequence number')
+    ap.add_argument(
+        '--verify',
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help='read the whole bag back and check every joint-state sequence number',
+    )
     ap.add_argument('--keep', action='store_true', help='keep the bags')
-    ap.add_argument('--default-transport', action='store_true',
-                    help='do not use config/fastdds_large_data.xml (Fast DDS defaults)')
+    ap.add_argument(
+        '--default-transport',
+        action='store_true',
+        help='do not use config/fastdds_large_data.xml (Fast DDS defaults)',
+    )
     ap.add_argument('--naive-recorder', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.naive_recorder:
         return naive_recorder(args.naive_recorder)
 
     from gnfactor_bringup.process_graph import executable_path, share_path
+
     if not args.default_transport:
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(
-            share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml'))
+            share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')
+        )
     os.environ.setdefault('OMP_NUM_THREADS', '1')
     os.sched_setaffinity(0, {1})  # the publisher; the recorder gets CPU 0
     out = Path(args.out_dir)
@@ -110,6 +124,7 @@ def main() -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image, JointState
     from std_srvs.srv import Trigger
+
     from gnfactor_episodes import episode_bag as eb
 
     rclpy.init()
@@ -118,15 +133,30 @@ def main() -> None:
     executor.add_node(node)
     threading.Thread(target=executor.spin, daemon=True).start()
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # realsense/sim QoS
-    pubs = {RGB: node.create_publisher(Image, RGB, qos),
-            DEPTH: node.create_publisher(Image, DEPTH, qos),
-            JOINTS: node.create_publisher(JointState, JOINTS, qos)}
-    rgb = Image(height=480, width=640, encoding='rgb8', step=1920,
-                data=np.random.default_rng(0).integers(0, 255, 921600, np.uint8).tobytes())
-    depth = Image(height=480, width=640, encoding='16UC1', step=1280,
-                  data=np.random.default_rng(1).integers(0, 3000, 307200, np.uint16).tobytes())
-    joints = JointState(name=[f'joint{i}' for i in range(1, 7)] + ['drive_joint'],
-                        position=[0.0] * 7, velocity=[0.0] * 7)
+    pubs = {
+        RGB: node.create_publisher(Image, RGB, qos),
+        DEPTH: node.create_publisher(Image, DEPTH, qos),
+        JOINTS: node.create_publisher(JointState, JOINTS, qos),
+    }
+    rgb = Image(
+        height=480,
+        width=640,
+        encoding='rgb8',
+        step=1920,
+        data=np.random.default_rng(0).integers(0, 255, 921600, np.uint8).tobytes(),
+    )
+    depth = Image(
+        height=480,
+        width=640,
+        encoding='16UC1',
+        step=1280,
+        data=np.random.default_rng(1).integers(0, 3000, 307200, np.uint16).tobytes(),
+    )
+    joints = JointState(
+        name=[f'joint{i}' for i in range(1, 7)] + ['drive_joint'],
+        position=[0.0] * 7,
+        velocity=[0.0] * 7,
+    )
 
     def call(service: str) -> Trigger.Response:
         client = node.create_client(Trigger, service)
@@ -165,11 +195,16 @@ def main() -> None:
             time.sleep(0.05)
         time.sleep(1.0)
 
-    def run_one(cmd: list[str], start: str | None, stop: str, seconds: float,
-                settle: float = 3.0) -> dict:
+    def run_one(
+        cmd: list[str], start: str | None, stop: str, seconds: float, settle: float = 3.0
+    ) -> dict:
         log = open(out / f'{Path(cmd[2]).name}.log', 'wb')
-        proc = subprocess.Popen(['taskset', '-c', '0', *cmd], stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(
+            ['taskset', '-c', '0', *cmd],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         try:
             wait_matched()
             bag = None
@@ -193,28 +228,49 @@ def main() -> None:
         # CPU per second of episode (the drain after it is counted, the idle wait adds ~0)
         return {'sent': sent, 'response': res.message, 'bag': bag, 'cpu_s': c1 - c0}
 
-    result: dict = {'machine': {'cpu': model_name(), 'cores': os.cpu_count(),
-                                'python': platform.python_version(),
-                                'transport': 'default' if args.default_transport
-                                else 'fastdds_large_data.xml'},
-                    'seconds': args.seconds, 'compression': args.compression}
+    result: dict = {
+        'machine': {
+            'cpu': model_name(),
+            'cores': os.cpu_count(),
+            'python': platform.python_version(),
+            'transport': 'default' if args.default_transport else 'fastdds_large_data.xml',
+        },
+        'seconds': args.seconds,
+        'compression': args.compression,
+    }
 
     record = str(executable_path('gnfactor_episodes', 'record'))
-    r = run_one([record, '--ros-args', '-p', f'output_dir:={out}', '-p',
-                 f'compression:={args.compression}', '-p', 'min_free_bytes:=1073741824'],
-                '/recorder/start', '/recorder/stop', args.seconds)
+    r = run_one(
+        [
+            record,
+            '--ros-args',
+            '-p',
+            f'output_dir:={out}',
+            '-p',
+            f'compression:={args.compression}',
+            '-p',
+            'min_free_bytes:=1073741824',
+        ],
+        '/recorder/start',
+        '/recorder/stop',
+        args.seconds,
+    )
     summary = json.loads(r['response'])
     bag = summary['path']
     mcap = next(Path(bag).glob('*.mcap'))
     from rosbags.rosbag2 import Reader
+
     with Reader(bag) as reader:  # counts from the MCAP summary, not the recorder's counters
         in_bag = {c.topic: c.msgcount for c in reader.connections}
-    rec = {'published': r['sent'], 'recorded': {t: in_bag.get(t, 0) for t in RATES},
-           'lost': {t: r['sent'][t] - in_bag.get(t, 0) for t in RATES},
-           'complete': summary['complete'],
-           'bag_bytes': mcap.stat().st_size,
-           'sustained_write_MBps': round(mcap.stat().st_size / 1e6 / args.seconds, 2),
-           'recorder_cpu_percent': round(100 * r['cpu_s'] / args.seconds, 1)}
+    rec = {
+        'published': r['sent'],
+        'recorded': {t: in_bag.get(t, 0) for t in RATES},
+        'lost': {t: r['sent'][t] - in_bag.get(t, 0) for t in RATES},
+        'complete': summary['complete'],
+        'bag_bytes': mcap.stat().st_size,
+        'sustained_write_MBps': round(mcap.stat().st_size / 1e6 / args.seconds, 2),
+        'recorder_cpu_percent': round(100 * r['cpu_s'] / args.seconds, 1),
+    }
     if args.verify:
         t0 = time.monotonic()
         seqs = {t: [] for t in RATES}
@@ -227,13 +283,20 @@ def main() -> None:
 
     if args.baseline_seconds > 0:
         naive_bag = out / 'naive'
-        n = run_one([sys.executable, __file__, '--naive-recorder', str(naive_bag)], None,
-                    '/naive_record/stop', args.baseline_seconds)
+        n = run_one(
+            [sys.executable, __file__, '--naive-recorder', str(naive_bag)],
+            None,
+            '/naive_record/stop',
+            args.baseline_seconds,
+        )
         got = json.loads(n['response'])
         result['naive_baseline'] = {
-            'seconds': args.baseline_seconds, 'published': n['sent'], 'recorded': got,
+            'seconds': args.baseline_seconds,
+            'published': n['sent'],
+            'recorded': got,
             'lost': {t: n['sent'][t] - got.get(t, 0) for t in RATES},
-            'recorder_cpu_percent': round(100 * n['cpu_s'] / args.baseline_seconds, 1)}
+            'recorder_cpu_percent': round(100 * n['cpu_s'] / args.baseline_seconds, 1),
+        }
     if not args.keep:
         shutil.rmtree(out, ignore_errors=True)
     print(json.dumps(result, indent=1))

@@ -12,6 +12,7 @@
 
 Usage: python benchmarks/bench_teleop.py [--seconds 10]   (needs `. scripts/env.sh`)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,10 +36,12 @@ def circle(t: float) -> np.ndarray:
 
 
 def in_process(n: int = 500) -> dict:
-    from bench_motion_planning import naive_ik
     from xarm_motion.kinematics import ArmKinematics
     from xarm_motion.servo import ServoController
     from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
+
+    from bench_motion_planning import naive_ik
+
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     kin = ArmKinematics()
     limits = JointLimits.uniform(6)
@@ -62,8 +65,11 @@ def in_process(n: int = 500) -> dict:
 
 def _stats(values) -> dict:
     a = np.asarray(values) * 1e3
-    return {'median_ms': round(float(np.median(a)), 3),
-            'p99_ms': round(float(np.percentile(a, 99)), 3), 'n': len(a)}
+    return {
+        'median_ms': round(float(np.median(a)), 3),
+        'p99_ms': round(float(np.percentile(a, 99)), 3),
+        'n': len(a),
+    }
 
 
 def through_dds(seconds: float) -> dict:
@@ -77,14 +83,23 @@ def through_dds(seconds: float) -> dict:
 
     tmp = tempfile.mkdtemp()
     motion = share_path('xarm_motion', 'config', 'trajectory.yaml')
-    nodes = [NodeProcess('xarm_sim_bridge', 'sim', [share_path('xarm_sim_bridge', 'config',
-                                                               'sim.yaml')],
-                         {'camera_rate': 0.0, 'calibration_file': f'{tmp}/cam.yaml'}),
-             NodeProcess('xarm_motion', 'servo', [motion, share_path('xarm_motion', 'config',
-                                                                     'servo.yaml')]),
-             NodeProcess('vive_teleop', 'teleop', [share_path('vive_teleop', 'config',
-                                                              'teleop.yaml')],
-                         {'control_recorder': False})]
+    nodes = [
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
+            {'camera_rate': 0.0, 'calibration_file': f'{tmp}/cam.yaml'},
+        ),
+        NodeProcess(
+            'xarm_motion', 'servo', [motion, share_path('xarm_motion', 'config', 'servo.yaml')]
+        ),
+        NodeProcess(
+            'vive_teleop',
+            'teleop',
+            [share_path('vive_teleop', 'config', 'teleop.yaml')],
+            {'control_recorder': False},
+        ),
+    ]
     rclpy.init()
     node = rclpy.create_node('bench_teleop')
     pose_pub = node.create_publisher(PoseStamped, '/vive/controller/pose', 10)
@@ -105,16 +120,19 @@ def through_dds(seconds: float) -> dict:
     def on_tcp(msg: PoseStamped) -> None:
         p = msg.pose.position
         tcp.append((time.perf_counter(), np.array([p.x, p.y, p.z])))
-    node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                             on_traj, 10)
+
+    node.create_subscription(
+        JointTrajectory, '/xarm6_traj_controller/joint_trajectory', on_traj, 10
+    )
     node.create_subscription(PoseStamped, '/sim/tcp_pose', on_tcp, 10)
     executor = MultiThreadedExecutor(num_threads=2)
     executor.add_node(node)
     threading.Thread(target=executor.spin, daemon=True).start()
     with ProcessGraph(nodes, log_dir=f'{tmp}/logs'):
         deadline = time.monotonic() + 60
-        while (pose_pub.get_subscription_count() == 0 or len(tcp) < 10) and \
-                time.monotonic() < deadline:
+        while (
+            pose_pub.get_subscription_count() == 0 or len(tcp) < 10
+        ) and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(2.0)
         anchor = tcp[-1][1]
@@ -140,10 +158,11 @@ def through_dds(seconds: float) -> dict:
     rclpy.shutdown()
     lag = _lag(hand, tcp)
     err = _tracking_error(hand, tcp, lag)
-    return {'sample_to_joint_trajectory': _stats(latencies),
-            'hand_to_tcp_lag_ms': round(lag * 1e3, 1),
-            'tcp_error_after_lag_mm': {'median': round(err[0] * 1e3, 2),
-                                       'max': round(err[1] * 1e3, 2)}}
+    return {
+        'sample_to_joint_trajectory': _stats(latencies),
+        'hand_to_tcp_lag_ms': round(lag * 1e3, 1),
+        'tcp_error_after_lag_mm': {'median': round(err[0] * 1e3, 2), 'max': round(err[1] * 1e3, 2)},
+    }
 
 
 def _lag(hand, tcp) -> float:
@@ -177,12 +196,22 @@ def main() -> None:
     args = parser.parse_args()
     core = in_process()
     os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
-    print(json.dumps({
-        'benchmark': 'teleop latency', 'machine': {
-            'cpu': platform.processor() or platform.machine(), 'cores': os.cpu_count(),
-            'python': platform.python_version()},
-        'in_process_one_core': core, 'through_dds': through_dds(args.seconds),
-        'goal': {'sample_to_joint_trajectory_median_ms': 5.0}}, indent=2))
+    print(
+        json.dumps(
+            {
+                'benchmark': 'teleop latency',
+                'machine': {
+                    'cpu': platform.processor() or platform.machine(),
+                    'cores': os.cpu_count(),
+                    'python': platform.python_version(),
+                },
+                'in_process_one_core': core,
+                'through_dds': through_dds(args.seconds),
+                'goal': {'sample_to_joint_trajectory_median_ms': 5.0},
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == '__main__':

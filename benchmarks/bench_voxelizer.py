@@ -17,6 +17,7 @@ naive, ours (the figures for ours pool both runs): the node's process never impo
 and a process that has just run the naive path measures ours 20-30 % slower (its 40 MB grids
 leave the allocator and caches in another state).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,16 +38,32 @@ import numpy as np  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
 from gnfactor_perception.image_conversion import CameraIntrinsics, camera_frame  # noqa: E402
-from gnfactor_perception.synthetic import (look_at, pinhole, realsense_like, render,  # noqa: E402
-                                           table_top_scene, to_16uc1)
-from gnfactor_perception.voxelization import (DenseGrid, SparseVoxels, Voxelizer,  # noqa: E402
-                                              VoxelGridSpec, _finish, sparse_to_dense)
+from gnfactor_perception.synthetic import (  # noqa: E402
+    look_at,
+    pinhole,
+    realsense_like,
+    render,
+    table_top_scene,
+    to_16uc1,
+)
+from gnfactor_perception.voxelization import (  # noqa: E402
+    DenseGrid,
+    SparseVoxels,
+    VoxelGridSpec,
+    Voxelizer,
+    _finish,
+    sparse_to_dense,
+)
 from gnfactor_perception.voxelizer_node import cloud_message  # noqa: E402
 
 SPEC = VoxelGridSpec((0.2, -0.5, 0.0, 1.2, 0.5, 1.0), 100)
 MIN_DEPTH, MAX_DEPTH = 0.1, 3.0
-CASES = ('frame_640x480_to_message', '4x128x128_to_message', 'sparse_to_dense_fresh',
-         'sparse_to_dense_DenseGrid_update')
+CASES = (
+    'frame_640x480_to_message',
+    '4x128x128_to_message',
+    'sparse_to_dense_fresh',
+    'sparse_to_dense_DenseGrid_update',
+)
 
 
 def camera_messages(eye, width, height, fx, rng):
@@ -56,10 +73,22 @@ def camera_messages(eye, width, height, fx, rng):
     rgb, depth = render(table_top_scene(), K, T, width, height)
     rgb = np.clip(rgb.astype(np.int16) + rng.integers(-25, 26, rgb.shape), 0, 255).astype(np.uint8)
     mm = to_16uc1(realsense_like(depth, rng))
-    color = SimpleNamespace(data=rgb.tobytes(), encoding='rgb8', height=height, width=width,
-                            step=3 * width, is_bigendian=0)
-    depth_msg = SimpleNamespace(data=mm.tobytes(), encoding='16UC1', height=height, width=width,
-                                step=2 * width, is_bigendian=0)
+    color = SimpleNamespace(
+        data=rgb.tobytes(),
+        encoding='rgb8',
+        height=height,
+        width=width,
+        step=3 * width,
+        is_bigendian=0,
+    )
+    depth_msg = SimpleNamespace(
+        data=mm.tobytes(),
+        encoding='16UC1',
+        height=height,
+        width=width,
+        step=2 * width,
+        is_bigendian=0,
+    )
     return color, depth_msg, CameraIntrinsics(K, width, height), T
 
 
@@ -67,8 +96,10 @@ def scenes():
     """The one 640x480 camera and the four 128x128 cameras (same inputs in every process)."""
     rng = np.random.default_rng(0)
     one = [camera_messages((1.25, 0.35, 0.75), 640, 480, 615.0, rng)]
-    four = [camera_messages(eye, 128, 128, 110.0, rng)
-            for eye in ((1.5, 0.0, 0.6), (0.6, -0.9, 0.6), (0.6, 0.9, 0.6), (0.65, 0.0, 1.4))]
+    four = [
+        camera_messages(eye, 128, 128, 110.0, rng)
+        for eye in ((1.5, 0.0, 0.6), (0.6, -0.9, 0.6), (0.6, 0.9, 0.6), (0.65, 0.0, 1.4))
+    ]
     return one, four
 
 
@@ -77,8 +108,7 @@ def to_frames(cameras):
 
 
 def ours_message(voxelizer, cameras):
-    return cloud_message(voxelizer.voxelize(to_frames(cameras)), SPEC,
-                         Header(frame_id='link_base'))
+    return cloud_message(voxelizer.voxelize(to_frames(cameras)), SPEC, Header(frame_id='link_base'))
 
 
 class NaiveDense:
@@ -86,11 +116,12 @@ class NaiveDense:
 
     def __init__(self, spec):
         import torch
+
         self.torch = torch
         n = spec.grid_size
         self.spec = spec
         i, j, k = torch.meshgrid(*[torch.arange(n, dtype=torch.float32)] * 3, indexing='ij')
-        self.index = (torch.stack([i, j, k], dim=-1) / n).reshape(-1, 3)     # cached, like PerAct
+        self.index = (torch.stack([i, j, k], dim=-1) / n).reshape(-1, 3)  # cached, like PerAct
         self.lower = torch.tensor(spec.lower, dtype=torch.float32)
         self.res = torch.tensor(spec.resolution, dtype=torch.float32)
         self.last_counts = None
@@ -100,8 +131,11 @@ class NaiveDense:
         pts, feats = [], []
         for f in frames:
             h, w = f.depth.shape
-            v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32),
-                                  torch.arange(w, dtype=torch.float32), indexing='ij')
+            v, u = torch.meshgrid(
+                torch.arange(h, dtype=torch.float32),
+                torch.arange(w, dtype=torch.float32),
+                indexing='ij',
+            )
             K = torch.tensor(f.K, dtype=torch.float32)
             T = torch.tensor(f.T_base_optical, dtype=torch.float32)
             d = torch.from_numpy(f.depth)
@@ -118,19 +152,23 @@ class NaiveDense:
         linear = (idx[:, 0] * n + idx[:, 1]) * n + idx[:, 2]
         values = torch.cat([rgb[inside], p[inside], torch.ones(len(idx), 1)], dim=1)
         # The dense grid: features and count of every cell, zeroed and scattered into per frame.
-        summed = torch.zeros(n ** 3, 7).index_add_(0, linear, values)
+        summed = torch.zeros(n**3, 7).index_add_(0, linear, values)
         counts = summed[:, 6:]
         self.last_counts = counts[:, 0].numpy()
-        grid = torch.cat([summed[:, :6] / counts.clamp(min=1), self.index, (counts > 0).float()],
-                         dim=1)
+        grid = torch.cat(
+            [summed[:, :6] / counts.clamp(min=1), self.index, (counts > 0).float()], dim=1
+        )
         return grid.reshape(n, n, n, 10).permute(3, 0, 1, 2).contiguous().numpy()
 
     def message(self, cameras):
         flat = self.dense(to_frames(cameras)).reshape(10, -1)
         occupied = np.flatnonzero(flat[9])
-        sparse = SparseVoxels(occupied, np.ones(len(occupied), np.int64),
-                              np.ascontiguousarray(flat[0:3, occupied].T),
-                              np.ascontiguousarray(flat[3:6, occupied].T))
+        sparse = SparseVoxels(
+            occupied,
+            np.ones(len(occupied), np.int64),
+            np.ascontiguousarray(flat[0:3, occupied].T),
+            np.ascontiguousarray(flat[3:6, occupied].T),
+        )
         return cloud_message(sparse, SPEC, Header(frame_id='link_base'))
 
 
@@ -177,26 +215,29 @@ def run_ours(repeat):
     sparse_one = voxelizer.voxelize(to_frames(one))
     sparse_four = voxelizer.voxelize(to_frames(four))
     grid = DenseGrid(SPEC)
-    flip = [sparse_one, sparse_four]               # DenseGrid updates alternate two scenes
+    flip = [sparse_one, sparse_four]  # DenseGrid updates alternate two scenes
 
     def update():
         flip.reverse()
         return grid.update(flip[0])
 
-    result = {'times': {
-        'frame_640x480_to_message': samples(lambda: ours_message(voxelizer, one), repeat),
-        '4x128x128_to_message': samples(lambda: ours_message(voxelizer, four), repeat),
-        'sparse_to_dense_fresh': samples(lambda: sparse_to_dense(sparse_one, SPEC), repeat),
-        'sparse_to_dense_DenseGrid_update': samples(update, repeat)}}
+    result = {
+        'times': {
+            'frame_640x480_to_message': samples(lambda: ours_message(voxelizer, one), repeat),
+            '4x128x128_to_message': samples(lambda: ours_message(voxelizer, four), repeat),
+            'sparse_to_dense_fresh': samples(lambda: sparse_to_dense(sparse_one, SPEC), repeat),
+            'sparse_to_dense_DenseGrid_update': samples(update, repeat),
+        }
+    }
     single = Voxelizer(SPEC, MIN_DEPTH, MAX_DEPTH)
     single.voxelize(to_frames(one))
     result['memory'] = {
-        'voxelizer_steady_state_bytes (one 640x480 + four 128x128 cameras cached)':
-            voxelizer.nbytes,
+        'voxelizer_steady_state_bytes (one 640x480 + four 128x128 cameras cached)': voxelizer.nbytes,
         'voxelizer_steady_state_bytes_one_640x480_camera': single.nbytes,
         'peak_transient_bytes_per_640x480_frame': peak_bytes(lambda: ours_message(voxelizer, one)),
         'cloud_message_bytes_640x480': 40 * len(sparse_one),
-        'DenseGrid_bytes': grid.array.nbytes}
+        'DenseGrid_bytes': grid.array.nbytes,
+    }
     result['limits'] = limits(voxelizer, one)
     return result
 
@@ -204,21 +245,28 @@ def run_ours(repeat):
 def run_naive(repeat):
     """Timings of the naive path, and how its output agrees with ours."""
     import torch
+
     torch.set_num_threads(1)
     one, four = scenes()
     naive = NaiveDense(SPEC)
     voxelizer = Voxelizer(SPEC, MIN_DEPTH, MAX_DEPTH)
     sparse_one = voxelizer.voxelize(to_frames(one))
-    result = {'times': {
-        'frame_640x480_to_message': samples(lambda: naive.message(one), repeat),
-        '4x128x128_to_message': samples(lambda: naive.message(four), repeat),
-        'sparse_to_dense_fresh': samples(lambda: naive_sparse_to_dense(sparse_one, SPEC), repeat),
-        'sparse_to_dense_DenseGrid_update':
-            samples(lambda: naive_sparse_to_dense(sparse_one, SPEC), repeat)}}
+    result = {
+        'times': {
+            'frame_640x480_to_message': samples(lambda: naive.message(one), repeat),
+            '4x128x128_to_message': samples(lambda: naive.message(four), repeat),
+            'sparse_to_dense_fresh': samples(
+                lambda: naive_sparse_to_dense(sparse_one, SPEC), repeat
+            ),
+            'sparse_to_dense_DenseGrid_update': samples(
+                lambda: naive_sparse_to_dense(sparse_one, SPEC), repeat
+            ),
+        }
+    }
     result['agreement'] = {
         'scene_640x480': agreement(voxelizer.voxelize(to_frames(one)), naive, to_frames(one)),
-        'scene_4x128x128': agreement(voxelizer.voxelize(to_frames(four)), naive,
-                                     to_frames(four))}
+        'scene_4x128x128': agreement(voxelizer.voxelize(to_frames(four)), naive, to_frames(four)),
+    }
     result['agreement']['scene_640x480']['pixels'] = 640 * 480
     result['agreement']['scene_4x128x128']['pixels'] = 4 * 128 * 128
     return result
@@ -235,13 +283,19 @@ def agreement(sparse, naive, frames):
     common = np.intersect1d(naive_cells, sparse.indices)
     at = np.searchsorted(sparse.indices, common)
     same = naive.last_counts[common] == sparse.counts[at]
-    return {'points_in_bounds': int(sparse.counts.sum()), 'cells_ours': int(len(sparse)),
-            'cells_naive': int(len(naive_cells)), 'cells_common': int(len(common)),
-            'cells_with_equal_counts': int(same.sum()),
-            'max_abs_diff_xyz_m_equal_counts':
-                float(np.abs(flat[3:6, common[same]].T - sparse.xyz[at[same]]).max()),
-            'max_abs_diff_rgb_equal_counts':
-                float(np.abs(flat[0:3, common[same]].T - sparse.rgb[at[same]]).max())}
+    return {
+        'points_in_bounds': int(sparse.counts.sum()),
+        'cells_ours': int(len(sparse)),
+        'cells_naive': int(len(naive_cells)),
+        'cells_common': int(len(common)),
+        'cells_with_equal_counts': int(same.sum()),
+        'max_abs_diff_xyz_m_equal_counts': float(
+            np.abs(flat[3:6, common[same]].T - sparse.xyz[at[same]]).max()
+        ),
+        'max_abs_diff_rgb_equal_counts': float(
+            np.abs(flat[0:3, common[same]].T - sparse.rgb[at[same]]).max()
+        ),
+    }
 
 
 def limits(voxelizer, cameras):
@@ -250,7 +304,7 @@ def limits(voxelizer, cameras):
     points = voxelizer._frame_points(frames[0])
     sparse = _finish(*points, SPEC, voxelizer._slot)
     n = len(points[0])
-    big = np.ones(16 * 2 ** 20, np.float32)
+    big = np.ones(16 * 2**20, np.float32)
     dst = np.empty_like(big)
     bandwidth = 2 * big.nbytes / min(timed(lambda: np.copyto(dst, big))[1] for _ in range(10))
     keys = points[0].copy()
@@ -265,25 +319,44 @@ def limits(voxelizer, cameras):
             'select_pixels_and_cell_indices': median_ms(lambda: voxelizer._frame_points(frames[0])),
             'sort_and_per_cell_sums': median_ms(lambda: _finish(*points, SPEC, voxelizer._slot)),
             'pointcloud2_message': median_ms(
-                lambda: cloud_message(sparse, SPEC, Header(frame_id='link_base')))},
+                lambda: cloud_message(sparse, SPEC, Header(frame_id='link_base'))
+            ),
+        },
         'copy_bandwidth_GB_per_s': round(bandwidth / 1e9, 2),
         'bandwidth_floor_ms': round(1e3 * floor_bytes / bandwidth, 3),
         'points': n,
         'np_sort_int32_of_the_points_ms': median_ms(lambda: np.sort(keys)),
-        'np_bincount_float64_of_the_points_ms': median_ms(lambda: np.bincount(ids, points[1][0]))}
+        'np_bincount_float64_of_the_points_ms': median_ms(lambda: np.bincount(ids, points[1][0])),
+    }
 
 
 def summary(seconds):
     ms = sorted(1e3 * s for s in seconds)
-    return {'median_ms': round(statistics.median(ms), 3), 'p10_ms': round(ms[len(ms) // 10], 3),
-            'p90_ms': round(ms[(9 * len(ms)) // 10], 3), 'runs': len(ms)}
+    return {
+        'median_ms': round(statistics.median(ms), 3),
+        'p10_ms': round(ms[len(ms) // 10], 3),
+        'p90_ms': round(ms[(9 * len(ms)) // 10], 3),
+        'runs': len(ms),
+    }
 
 
 def child(impl, cpu, repeat):
     """Run one implementation in a fresh process pinned to `cpu`; its JSON result."""
-    out = subprocess.run([sys.executable, os.path.abspath(__file__), '--child', impl,
-                          '--cpu', str(cpu), '--repeat', str(repeat)],
-                         check=True, capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            os.path.abspath(__file__),
+            '--child',
+            impl,
+            '--cpu',
+            str(cpu),
+            '--repeat',
+            str(repeat),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return json.loads(out.stdout)
 
 
@@ -299,22 +372,32 @@ def main(argv=None):
         json.dump(run(args.repeat), sys.stdout)
         return
     load_before = os.getloadavg()
-    first, naive, second = (child(impl, args.cpu, args.repeat)
-                            for impl in ('ours', 'naive', 'ours'))
-    results = {'machine': {'cpu': _cpu_model(), 'python': platform.python_version(),
-                           'numpy': np.__version__, 'pinned_cpu': args.cpu,
-                           'loadavg_before': [round(v, 2) for v in load_before],
-                           'loadavg_after': [round(v, 2) for v in os.getloadavg()]}}
+    first, naive, second = (
+        child(impl, args.cpu, args.repeat) for impl in ('ours', 'naive', 'ours')
+    )
+    results = {
+        'machine': {
+            'cpu': _cpu_model(),
+            'python': platform.python_version(),
+            'numpy': np.__version__,
+            'pinned_cpu': args.cpu,
+            'loadavg_before': [round(v, 2) for v in load_before],
+            'loadavg_after': [round(v, 2) for v in os.getloadavg()],
+        }
+    }
     for case in CASES:
         ours_times = first['times'][case] + second['times'][case]
         naive_times = naive['times'][case]
-        row = {'ours_wall': summary([w for w, _ in ours_times]),
-               'ours_cpu': summary([c for _, c in ours_times]),
-               'naive_wall': summary([w for w, _ in naive_times]),
-               'naive_cpu': summary([c for _, c in naive_times])}
+        row = {
+            'ours_wall': summary([w for w, _ in ours_times]),
+            'ours_cpu': summary([c for _, c in ours_times]),
+            'naive_wall': summary([w for w, _ in naive_times]),
+            'naive_cpu': summary([c for _, c in naive_times]),
+        }
         row['speedup_cpu'] = round(row['naive_cpu']['median_ms'] / row['ours_cpu']['median_ms'], 2)
-        row['speedup_wall'] = round(row['naive_wall']['median_ms'] /
-                                    row['ours_wall']['median_ms'], 2)
+        row['speedup_wall'] = round(
+            row['naive_wall']['median_ms'] / row['ours_wall']['median_ms'], 2
+        )
         results[case] = row
     results['agreement'] = naive['agreement']
     results['memory'] = second['memory']

@@ -3,6 +3,7 @@
 Every pytest run uses its own ROS_DOMAIN_ID (scripts/test.sh picks a free one; a bare `pytest`
 picks one from its pid) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so runs cannot cross-talk.
 """
+
 from __future__ import annotations
 
 import os
@@ -52,6 +53,7 @@ def probe():
     def spin() -> None:
         while not stop.is_set() and context.ok():
             executor.spin_once(timeout_sec=0.05)
+
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     yield node

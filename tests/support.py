@@ -1,4 +1,5 @@
 """Small helpers shared by the system tests (import as `from support import wait_for`)."""
+
 from __future__ import annotations
 
 import time
@@ -7,7 +8,9 @@ from typing import Callable
 import pytest
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float, what: str, period: float = 0.02) -> None:
+def wait_for(
+    predicate: Callable[[], bool], timeout: float, what: str, period: float = 0.02
+) -> None:
     """Poll `predicate` until true or fail the test after `timeout` seconds naming `what`."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

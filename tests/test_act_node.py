@@ -5,6 +5,7 @@ cases with the probe standing in for perception and the motion node: no / a wron
 clouds made with other bounds, perception stopping mid-episode, estop during inference.
 A random model acts randomly: these tests check the plumbing, not task success.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,17 +20,20 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool, Header, String
-from support import read_log, wait_for
 from visualization_msgs.msg import MarkerArray
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 from gnfactor_perception.voxelization import SparseVoxels, VoxelGridSpec
 from gnfactor_perception.voxelizer_node import cloud_message
 
+from support import read_log, wait_for
+
 BOUNDS = [0.2, -0.5, 0.0, 1.2, 0.5, 1.0]
 GRID = 20  # the tiny config
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 
 
 @pytest.fixture(scope='module')
@@ -47,11 +51,24 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def act(checkpoint, name='act', **parameters) -> NodeProcess:
-    params = {'checkpoint': str(checkpoint), 'grid_size': GRID, 'scene_bounds': BOUNDS, 'precision': 'fp32',
-              'num_threads': 1, 'diagnostics_period': 0.2, 'wait_warning': 1.0, 'log_throttle': 1.0}
+    params = {
+        'checkpoint': str(checkpoint),
+        'grid_size': GRID,
+        'scene_bounds': BOUNDS,
+        'precision': 'fp32',
+        'num_threads': 1,
+        'diagnostics_period': 0.2,
+        'wait_warning': 1.0,
+        'log_throttle': 1.0,
+    }
     params.update(parameters)
-    return NodeProcess('gnfactor_policy', 'act', [share_path('gnfactor_policy', 'config', 'act.yaml')], params,
-                       name=name)
+    return NodeProcess(
+        'gnfactor_policy',
+        'act',
+        [share_path('gnfactor_policy', 'config', 'act.yaml')],
+        params,
+        name=name,
+    )
 
 
 class PolicyProbe:
@@ -69,10 +86,18 @@ class PolicyProbe:
         self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction', LATCHED)
         self.estop_pub = node.create_publisher(Bool, '/gnfactor/estop', LATCHED)
         node.create_subscription(PoseStamped, '/gnfactor/keyframe/pose', self._on_pose, RELIABLE)
-        node.create_subscription(JointState, '/gnfactor/keyframe/gripper', self._append(self.grippers), RELIABLE)
-        node.create_subscription(MarkerArray, '/gnfactor/policy/markers', self._append(self.markers), RELIABLE)
-        node.create_subscription(String, '/gnfactor/policy/episode',
-                                 lambda m: self._append(self.events)(json.loads(m.data)), RELIABLE)
+        node.create_subscription(
+            JointState, '/gnfactor/keyframe/gripper', self._append(self.grippers), RELIABLE
+        )
+        node.create_subscription(
+            MarkerArray, '/gnfactor/policy/markers', self._append(self.markers), RELIABLE
+        )
+        node.create_subscription(
+            String,
+            '/gnfactor/policy/episode',
+            lambda m: self._append(self.events)(json.loads(m.data)),
+            RELIABLE,
+        )
         node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status, RELIABLE)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
@@ -80,6 +105,7 @@ class PolicyProbe:
         def cb(msg):
             with self.lock:
                 target.append(msg)
+
         return cb
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -88,7 +114,9 @@ class PolicyProbe:
 
     def _on_status(self, msg: GoalStatus) -> None:
         with self.lock:
-            self.statuses.setdefault((msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), []).append(msg.status)
+            self.statuses.setdefault(
+                (msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), []
+            ).append(msg.status)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for s in msg.status:
@@ -106,7 +134,8 @@ class PolicyProbe:
 
 class FakeWorld(PolicyProbe):
     """Also stands in for perception (clouds stamped now), the arm (/joint_states) and the motion
-    node (each keyframe SUCCEEDED after `motion_time`)."""
+    node (each keyframe SUCCEEDED after `motion_time`).
+    """
 
     def __init__(self, node, motion_time: float = 0.3) -> None:
         super().__init__(node)
@@ -115,8 +144,11 @@ class FakeWorld(PolicyProbe):
         self.clouds_on = True
         self.motion_time = motion_time
         self.lose_poses = 0  # poses to ignore, as if DDS had lost them
-        self.cloud_pub = node.create_publisher(PointCloud2, '/gnfactor/voxels', QoSProfile(
-            depth=2, reliability=ReliabilityPolicy.RELIABLE))
+        self.cloud_pub = node.create_publisher(
+            PointCloud2,
+            '/gnfactor/voxels',
+            QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.joint_pub = node.create_publisher(JointState, '/joint_states', RELIABLE)
         self.status_pub = node.create_publisher(GoalStatus, '/gnfactor/keyframe/status', RELIABLE)
         self.diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -128,13 +160,16 @@ class FakeWorld(PolicyProbe):
         return self.node.get_clock().now()
 
     def _joints(self) -> None:
-        msg = JointState(name=[f'joint{i}' for i in range(1, 7)] + ['drive_joint'], position=[0.0] * 7)
+        msg = JointState(
+            name=[f'joint{i}' for i in range(1, 7)] + ['drive_joint'], position=[0.0] * 7
+        )
         msg.header.stamp = self._now().to_msg()
         self.joint_pub.publish(msg)
 
     def use_cloud_spec(self, spec: VoxelGridSpec) -> None:
         """Publish clouds under `spec` from now on: a cloud of the old spec being built in the
-        timer thread is published (and stamped) before this returns."""
+        timer thread is published (and stamped) before this returns.
+        """
         with self.lock:
             self.cloud_spec = spec
 
@@ -146,9 +181,13 @@ class FakeWorld(PolicyProbe):
             rng = np.random.default_rng(len(self.cloud_stamps))
             idx = np.unique(rng.integers(0, spec.num_cells, 300))
             xyz = spec.cell_centres(spec.unravel_index(idx)).astype(np.float32)
-            sparse = SparseVoxels(idx, np.ones(len(idx), np.int64), np.zeros((len(idx), 3), np.float32), xyz)
+            sparse = SparseVoxels(
+                idx, np.ones(len(idx), np.int64), np.zeros((len(idx), 3), np.float32), xyz
+            )
             now = self._now()
-            self.cloud_pub.publish(cloud_message(sparse, spec, Header(stamp=now.to_msg(), frame_id='link_base')))
+            self.cloud_pub.publish(
+                cloud_message(sparse, spec, Header(stamp=now.to_msg(), frame_id='link_base'))
+            )
             self.cloud_stamps.append(now.nanoseconds * 1e-9)
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -159,7 +198,9 @@ class FakeWorld(PolicyProbe):
                 return
         stamp = msg.header.stamp
         self._status(stamp, GoalStatus.STATUS_EXECUTING)
-        threading.Timer(self.motion_time, self._status, (stamp, GoalStatus.STATUS_SUCCEEDED)).start()
+        threading.Timer(
+            self.motion_time, self._status, (stamp, GoalStatus.STATUS_SUCCEEDED)
+        ).start()
 
     def _status(self, stamp, code) -> None:
         status = GoalStatus(status=code)
@@ -167,39 +208,75 @@ class FakeWorld(PolicyProbe):
         self.status_pub.publish(status)
 
     def voxelizer_diagnostics(self, bounds, grid) -> None:
-        values = [KeyValue(key='scene_bounds', value=str(list(bounds))), KeyValue(key='grid_size', value=str(grid))]
-        self.diag_pub.publish(DiagnosticArray(status=[DiagnosticStatus(name='voxelizer: /gnfactor/voxels',
-                                                                       values=values)]))
+        values = [
+            KeyValue(key='scene_bounds', value=str(list(bounds))),
+            KeyValue(key='grid_size', value=str(grid)),
+        ]
+        self.diag_pub.publish(
+            DiagnosticArray(
+                status=[DiagnosticStatus(name='voxelizer: /gnfactor/voxels', values=values)]
+            )
+        )
 
 
 def _stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_path, tiny_checkpoint):
+def test_whole_graph_in_sim_runs_an_episode_within_its_budget(
+    graph, probe, tmp_path, tiny_checkpoint
+):
     calibration = tmp_path / 'cam.yaml'
-    graph(NodeProcess('xarm_sim_bridge', 'sim', [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
-                      {'camera_rate': 5.0, 'image_width': 128, 'image_height': 128, 'focal_length': 123.0,
-                       'calibration_file': str(calibration), 'task': ''}))
+    graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
+            {
+                'camera_rate': 5.0,
+                'image_width': 128,
+                'image_height': 128,
+                'focal_length': 123.0,
+                'calibration_file': str(calibration),
+                'task': '',
+            },
+        )
+    )
     wait_for(calibration.exists, 30.0, 'the sim to write its calibration file')
     g = graph(
-        NodeProcess('gnfactor_perception', 'voxelizer', [share_path('gnfactor_perception', 'config', 'voxelizer.yaml')],
-                    {'calibration_files': [str(calibration)], 'scene_bounds': BOUNDS, 'grid_size': GRID}),
-        NodeProcess('xarm_motion', 'trajectory', [share_path('xarm_motion', 'config', 'trajectory.yaml')]),
-        act(tiny_checkpoint, keyframe_budget=3))
+        NodeProcess(
+            'gnfactor_perception',
+            'voxelizer',
+            [share_path('gnfactor_perception', 'config', 'voxelizer.yaml')],
+            {'calibration_files': [str(calibration)], 'scene_bounds': BOUNDS, 'grid_size': GRID},
+        ),
+        NodeProcess(
+            'xarm_motion', 'trajectory', [share_path('xarm_motion', 'config', 'trajectory.yaml')]
+        ),
+        act(tiny_checkpoint, keyframe_budget=3),
+    )
     p = PolicyProbe(probe)
     wait_for(lambda: p.act_state.get('state') == 'idle', 40.0, 'act up and idle (its diagnostics)')
     # The motion node can refuse a keyframe at once: its one status must not go out before this
     # probe has discovered the publisher (seen missing under CI load).
-    wait_for(lambda: probe.count_publishers('/gnfactor/keyframe/status') >= 1 and
-             probe.count_publishers('/gnfactor/keyframe/pose') >= 1, 20.0,
-             "this probe to discover trajectory's status and act's pose publishers")
+    wait_for(
+        lambda: (
+            probe.count_publishers('/gnfactor/keyframe/status') >= 1
+            and probe.count_publishers('/gnfactor/keyframe/pose') >= 1
+        ),
+        20.0,
+        "this probe to discover trajectory's status and act's pose publishers",
+    )
     p.instruction_pub.publish(String(data='push the red button'))
     deadline = time.monotonic() + 60.0
     while p.finished() is None:
         if time.monotonic() > deadline:
-            pytest.fail('no finished episode within 60 s; act log:\n' + read_log(tmp_path, 'act')[-4000:] +
-                        '\ntrajectory log:\n' + read_log(tmp_path, 'trajectory')[-2000:])
+            pytest.fail(
+                'no finished episode within 60 s; act log:\n'
+                + read_log(tmp_path, 'act')[-4000:]
+                + '\ntrajectory log:\n'
+                + read_log(tmp_path, 'trajectory')[-2000:]
+            )
         time.sleep(0.05)
     assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "act")}'
     done = p.finished()
@@ -220,7 +297,9 @@ def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_
     for pose in poses:
         pos = pose.pose.position
         assert pose.header.frame_id == 'link_base'
-        assert np.all(np.array([pos.x, pos.y, pos.z]) >= spec.lower) and np.all(np.array([pos.x, pos.y, pos.z]) < spec.upper)
+        assert np.all(np.array([pos.x, pos.y, pos.z]) >= spec.lower) and np.all(
+            np.array([pos.x, pos.y, pos.z]) < spec.upper
+        )
         # Every keyframe got EXECUTING then a final status from the motion node, stamp-matched.
         key = (pose.header.stamp.sec, pose.header.stamp.nanosec)
         assert p.statuses[key][-1] in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED)
@@ -228,33 +307,43 @@ def test_whole_graph_in_sim_runs_an_episode_within_its_budget(graph, probe, tmp_
     events = p.keyframe_events()
     assert [e['index'] for e in events] == [0, 1, 2]
     markers = p.markers[-1].markers
-    assert [m.type for m in markers] == [0, 0, 0, 6] and len(markers[3].points) == 20  # 3 ARROWs + CUBE_LIST
+    assert [m.type for m in markers] == [0, 0, 0, 6] and len(
+        markers[3].points
+    ) == 20  # 3 ARROWs + CUBE_LIST
     assert all(m.header.frame_id == 'link_base' for m in markers)
 
 
 def test_no_or_wrong_checkpoint_stops_start_up(graph, tmp_path, tiny_checkpoint):
     import shutil
+
     corrupted = shutil.copytree(tiny_checkpoint, tmp_path / 'corrupted')
     data = bytearray((corrupted / 'model.safetensors').read_bytes())
     data[-5] ^= 0xFF
     (corrupted / 'model.safetensors').write_bytes(bytes(data))
-    g = graph(act('', name='act_none'), act(corrupted, name='act_corrupted'),
-              act(tiny_checkpoint, name='act_grid', grid_size=100))
+    g = graph(
+        act('', name='act_none'),
+        act(corrupted, name='act_corrupted'),
+        act(tiny_checkpoint, name='act_grid', grid_size=100),
+    )
     wait_for(lambda: len(g.failed()) == 3, 40.0, 'all three act processes to exit')
     assert set(g.failed().values()) == {1}
     assert 'no checkpoint given' in read_log(tmp_path, 'act_none')
     assert 'corrupted' in read_log(tmp_path, 'act_corrupted')
-    assert "the voxelizer's grid size 100 differs from the checkpoint's 20" in read_log(tmp_path, 'act_grid')
+    assert "the voxelizer's grid size 100 differs from the checkpoint's 20" in read_log(
+        tmp_path, 'act_grid'
+    )
 
 
 @pytest.fixture
 def world(graph, probe, tiny_checkpoint):
     """`world(**act_parameters)`: act with the tiny checkpoint, the probe as everything else."""
+
     def start(**parameters) -> FakeWorld:
         w = FakeWorld(probe)
         graph(act(tiny_checkpoint, **parameters))
         wait_for(lambda: w.act_state.get('state') == 'idle', 40.0, 'act up and idle')
         return w
+
     return start
 
 
@@ -267,13 +356,22 @@ def test_mismatched_clouds_are_refused_until_they_match(world, tmp_path):
     wait_for(lambda: 'cloud refused' in read_log(tmp_path, 'act'), 10.0, 'the cloud refusal')
     assert 'do not lie in their cells' in read_log(tmp_path, 'act')
     w.voxelizer_diagnostics(w.cloud_spec.bounds, GRID)
-    wait_for(lambda: 'the voxelizer runs with scene_bounds [0.0' in read_log(tmp_path, 'act'), 10.0,
-             'the diagnostics mismatch error')
-    w.use_cloud_spec(w.spec)  # good clouds, but the voxelizer still reports other bounds: act on nothing
+    wait_for(
+        lambda: 'the voxelizer runs with scene_bounds [0.0' in read_log(tmp_path, 'act'),
+        10.0,
+        'the diagnostics mismatch error',
+    )
+    w.use_cloud_spec(
+        w.spec
+    )  # good clouds, but the voxelizer still reports other bounds: act on nothing
     time.sleep(1.0)
     assert not w.poses
     # act's diagnostics come once a second: wait for one sent after the refusals.
-    wait_for(lambda: w.act_state.get('clouds_refused', '0') != '0', 3.0, 'clouds_refused in the diagnostics')
+    wait_for(
+        lambda: w.act_state.get('clouds_refused', '0') != '0',
+        3.0,
+        'clouds_refused in the diagnostics',
+    )
     w.voxelizer_diagnostics(BOUNDS, GRID)
     wait_for(lambda: w.finished() is not None, 20.0, 'the episode with matching clouds')
     assert w.finished()['reason'] == 'budget' and len(w.poses) == 2
@@ -284,8 +382,13 @@ def test_perception_stopping_mid_episode_waits_and_resumes(world, tmp_path):
     w.instruction_pub.publish(String(data='stack the blocks'))
     wait_for(lambda: len(w.poses) == 1, 20.0, 'keyframe 0')
     w.clouds_on = False
-    wait_for(lambda: 'waiting for a voxel cloud stamped after the last keyframe' in read_log(tmp_path, 'act'),
-             10.0, 'the waiting message')
+    wait_for(
+        lambda: (
+            'waiting for a voxel cloud stamped after the last keyframe' in read_log(tmp_path, 'act')
+        ),
+        10.0,
+        'the waiting message',
+    )
     assert len(w.poses) == 1, 'no keyframe without a fresh observation'
     status_done = time.time()
     w.clouds_on = True
@@ -325,22 +428,42 @@ def test_a_keyframe_the_motion_node_never_heard_is_published_again(world, tmp_pa
     assert gripper_stamps == stamps
     assert [e['index'] for e in w.keyframe_events()] == [0, 1], 'a repeat is not a new keyframe'
     log = read_log(tmp_path, 'act')
-    assert 'keyframe 0: no status from the motion node 0.5 s after publishing it; published again, ' \
-           'same stamp (repeat 2)' in log, log
+    assert (
+        'keyframe 0: no status from the motion node 0.5 s after publishing it; published again, '
+        'same stamp (repeat 2)' in log
+    ), log
     assert 'repeat 3' not in log
     wait_for(lambda: w.act_state.get('keyframes resent') == '2', 3.0, "diagnostics' resend count")
 
 
-def test_the_instruction_parameter_starts_an_episode_without_the_topic(graph, probe, tmp_path, tiny_checkpoint):
+def test_the_instruction_parameter_starts_an_episode_without_the_topic(
+    graph, probe, tmp_path, tiny_checkpoint
+):
     """robot.launch.py's instruction:= (act's `instruction` parameter): nothing is published on
-    /gnfactor/instruction, and the episode still starts and runs to its budget."""
+    /gnfactor/instruction, and the episode still starts and runs to its budget.
+    """
     w = FakeWorld(probe)
     seen: set[str] = set()  # act's diagnostics name the running episode's instruction
-    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: seen.update(
-        kv.value for s in m.status if s.name == 'policy: act' for kv in s.values
-        if kv.key == 'instruction'), 10)
-    graph(act(tiny_checkpoint, keyframe_budget=2, instruction='push the lime button',
-              debug_inference_delay=0.5))  # keeps the episode running for several diagnostics
+    probe.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: seen.update(
+            kv.value
+            for s in m.status
+            if s.name == 'policy: act'
+            for kv in s.values
+            if kv.key == 'instruction'
+        ),
+        10,
+    )
+    graph(
+        act(
+            tiny_checkpoint,
+            keyframe_budget=2,
+            instruction='push the lime button',
+            debug_inference_delay=0.5,
+        )
+    )  # keeps the episode running for several diagnostics
     wait_for(lambda: w.finished() is not None, 60.0, 'the episode the parameter started')
     assert w.finished()['reason'] == 'budget' and len(w.poses) == 2
     assert 'push the lime button' in seen, seen

@@ -4,6 +4,7 @@ The sim writes its camera's exact extrinsics (calibration_file): the hand-eye ca
 through real node processes must find the same camera pose (5 mm, 0.5 deg), and refuse with
 a reason, writing nothing, when the board is not seen or the poses are degenerate.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -19,6 +20,7 @@ from sensor_msgs.msg import JointState
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 from gnfactor_perception import hand_eye as he
 from gnfactor_perception.calibration import load_camera_extrinsics
+
 from support import read_log, wait_for
 
 # 640x480 (the sim's profile), rendered twice a second: enough for one image per pose. The
@@ -33,20 +35,35 @@ def start_robot(graph, tmp_path, board: bool):
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     truth = tmp_path / 'sim_camera.yaml'
     g = graph(
-        NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
-                    {'camera_rate': CAMERA_RATE, 'calibration_file': str(truth),
-                     'calibration_board': board}),
-        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'settle_timeout': 6.0}))
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [sim_yaml],
+            {
+                'camera_rate': CAMERA_RATE,
+                'calibration_file': str(truth),
+                'calibration_board': board,
+            },
+        ),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'settle_timeout': 6.0}),
+    )
     return g, truth
 
 
-def run_calibrate(tmp_path, parameters: dict, manual_input: str | None = None,
-                  timeout: float = 110.0) -> tuple[int, str]:
-    node = NodeProcess('gnfactor_perception', 'calibrate', (), parameters,
-                       arguments=['--manual'] if manual_input is not None else [])
+def run_calibrate(
+    tmp_path, parameters: dict, manual_input: str | None = None, timeout: float = 110.0
+) -> tuple[int, str]:
+    node = NodeProcess(
+        'gnfactor_perception',
+        'calibrate',
+        (),
+        parameters,
+        arguments=['--manual'] if manual_input is not None else [],
+    )
     t0 = time.monotonic()
-    proc = subprocess.run(node.command(), input=manual_input or '', capture_output=True,
-                          text=True, timeout=timeout)
+    proc = subprocess.run(
+        node.command(), input=manual_input or '', capture_output=True, text=True, timeout=timeout
+    )
     out = proc.stdout + proc.stderr
     (tmp_path / 'calibrate.log').write_text(out)
     print(f'calibrate: exit {proc.returncode} after {time.monotonic() - t0:.1f} s\n{out}')
@@ -55,8 +72,10 @@ def run_calibrate(tmp_path, parameters: dict, manual_input: str | None = None,
 
 def pose_error(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
     d = np.linalg.inv(B) @ A
-    return (float(np.linalg.norm(d[:3, 3]) * 1000),
-            float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())))
+    return (
+        float(np.linalg.norm(d[:3, 3]) * 1000),
+        float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())),
+    )
 
 
 def test_calibration_finds_the_sim_camera(graph, tmp_path):
@@ -68,8 +87,8 @@ def test_calibration_finds_the_sim_camera(graph, tmp_path):
     assert code == 0, out + read_log(tmp_path, 'trajectory')
     assert 'calibration written to' in out and output.is_file()
     t, a = pose_error(load_camera_extrinsics(output), load_camera_extrinsics(truth))
-    print(f'recovered camera pose: {t:.2f} mm, {a:.3f} deg from the sim\'s')
-    assert t < 5.0 and a < 0.5, f'camera {t:.2f} mm {a:.3f} deg from the sim\'s calibration'
+    print(f"recovered camera pose: {t:.2f} mm, {a:.3f} deg from the sim's")
+    assert t < 5.0 and a < 0.5, f"camera {t:.2f} mm {a:.3f} deg from the sim's calibration"
     assert out.count(': board found,') >= 8
     assert 'poses: loop residual mean' in out and 'reprojection' in out
 
@@ -82,16 +101,24 @@ def test_degenerate_manual_samples_are_refused(graph, probe, tmp_path):
     grip_pub = probe.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
     statuses: dict[tuple[int, int], int] = {}
     probe.create_subscription(
-        GoalStatus, '/gnfactor/keyframe/status',
-        lambda m: statuses.__setitem__((m.goal_info.stamp.sec, m.goal_info.stamp.nanosec),
-                                       m.status), reliable)
-    wait_for(lambda: pose_pub.get_subscription_count() > 0 and
-             grip_pub.get_subscription_count() > 0, 30.0, 'trajectory subscriptions')
+        GoalStatus,
+        '/gnfactor/keyframe/status',
+        lambda m: statuses.__setitem__(
+            (m.goal_info.stamp.sec, m.goal_info.stamp.nanosec), m.status
+        ),
+        reliable,
+    )
+    wait_for(
+        lambda: pose_pub.get_subscription_count() > 0 and grip_pub.get_subscription_count() > 0,
+        30.0,
+        'trajectory subscriptions',
+    )
     time.sleep(0.5)
     # The arm shows the board to the camera (the first built-in pose), then stays there.
     config = he.CharucoBoardConfig()
-    target = he.look_at_board_poses((0.55, 0.0, 0.22), (1.1, 0.0, 0.55),
-                                    he.paddle_mount(config), config, count=1)[0]
+    target = he.look_at_board_poses(
+        (0.55, 0.0, 0.22), (1.1, 0.0, 0.55), he.paddle_mount(config), config, count=1
+    )[0]
     pose = PoseStamped()
     pose.header.frame_id = 'link_base'
     p, o = pose.pose.position, pose.pose.orientation
@@ -125,6 +152,8 @@ def test_no_board_in_view_is_refused_and_nothing_written(graph, tmp_path):
     code, out = run_calibrate(tmp_path, {'output_file': str(output)}, '\n\n\nq\n')
     assert code == 2, out
     assert out.count('board not detected: no ChArUco corners found (0 markers)') == 3, out
-    assert ('calibration refused: board detected in 0 of 3 images, need at least 8 (3 without '
-            'the board: poses sample 1, sample 2, sample 3') in out
+    assert (
+        'calibration refused: board detected in 0 of 3 images, need at least 8 (3 without '
+        'the board: poses sample 1, sample 2, sample 3'
+    ) in out
     assert 'nothing was written' in out and not output.exists()

@@ -7,6 +7,7 @@ mean +- std over two seeds. Bad arguments exit 2 and write nothing.
 
 Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=47 python -m pytest tests/test_collect_evaluate.py -q
 """
+
 from __future__ import annotations
 
 import json
@@ -24,15 +25,26 @@ DOMAIN = os.environ.get('ROS_DOMAIN_ID', '47')
 
 def run(command: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     exe = executable_path('gnfactor_bringup', command)
-    return subprocess.run([str(exe), *args, '--domain-id', DOMAIN], capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, 'OMP_NUM_THREADS': '1'})
+    return subprocess.run(
+        [str(exe), *args, '--domain-id', DOMAIN],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, 'OMP_NUM_THREADS': '1'},
+    )
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--task', 'fly'], "unknown task 'fly'"),
-    (['--task', 'turn_tap', '--variations', '0', '7'], "task 'turn_tap': variation 7 is not in 0..1"),
-    (['--task', 'turn_tap', '--episodes', '0'], '--episodes must be >= 1'),
-])
+@pytest.mark.parametrize(
+    'args, message',
+    [
+        (['--task', 'fly'], "unknown task 'fly'"),
+        (
+            ['--task', 'turn_tap', '--variations', '0', '7'],
+            "task 'turn_tap': variation 7 is not in 0..1",
+        ),
+        (['--task', 'turn_tap', '--episodes', '0'], '--episodes must be >= 1'),
+    ],
+)
 def test_bad_arguments_exit_2_and_write_nothing(tmp_path, args, message):
     out = tmp_path / 'out'
     full = args + (['--episodes', '1'] if '--episodes' not in args else [])
@@ -55,17 +67,38 @@ def test_bad_output_paths_and_checkpoint_exit_2(tmp_path):
     locked.chmod(0o500)
     try:
         if not os.access(locked, os.W_OK):  # root writes anywhere: nothing to test then
-            r = run('collect', '--task', 'turn_tap', '--episodes', '1', '--out',
-                    str(locked / 'new'))
+            r = run(
+                'collect', '--task', 'turn_tap', '--episodes', '1', '--out', str(locked / 'new')
+            )
             assert r.returncode == 2 and 'cannot create it' in r.stderr
     finally:
         locked.chmod(0o700)
-    r = run('evaluate', '--task', 'turn_tap', '--episodes', '1', '--agent', 'policy',
-            '--checkpoint', str(tmp_path / 'nope'), '--out', str(tmp_path / 'e'))
+    r = run(
+        'evaluate',
+        '--task',
+        'turn_tap',
+        '--episodes',
+        '1',
+        '--agent',
+        'policy',
+        '--checkpoint',
+        str(tmp_path / 'nope'),
+        '--out',
+        str(tmp_path / 'e'),
+    )
     assert r.returncode == 2 and 'not a checkpoint directory' in r.stderr
     assert not (tmp_path / 'e').exists()
-    r = run('evaluate', '--task', 'turn_tap', '--episodes', '1', '--agent', 'policy',
-            '--out', str(tmp_path / 'e'))
+    r = run(
+        'evaluate',
+        '--task',
+        'turn_tap',
+        '--episodes',
+        '1',
+        '--agent',
+        'policy',
+        '--out',
+        str(tmp_path / 'e'),
+    )
     assert r.returncode == 2 and 'needs --checkpoint' in r.stderr
 
 
@@ -76,8 +109,23 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
     from gnfactor_policy.train import perception_voxelizer
 
     out = tmp_path / 'demos'
-    r = run('collect', '--task', 'slide_block', '--variations', '1', '2', '--episodes', '2',
-            '--nerf-views', '3', '--seed', '5', '--out', str(out), timeout=180)
+    r = run(
+        'collect',
+        '--task',
+        'slide_block',
+        '--variations',
+        '1',
+        '2',
+        '--episodes',
+        '2',
+        '--nerf-views',
+        '3',
+        '--seed',
+        '5',
+        '--out',
+        str(out),
+        timeout=180,
+    )
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary['episodes'] == 2 and summary['complete']
@@ -89,16 +137,22 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         bag = out / e['path']
         meta = eb.read_episode_metadata(bag)
         assert meta['success'] is True and meta['complete'] is True
-        assert (meta['task'], meta['variation'], meta['seed']) == ('slide_block', e['variation'],
-                                                                    e['seed'])
+        assert (meta['task'], meta['variation'], meta['seed']) == (
+            'slide_block',
+            e['variation'],
+            e['seed'],
+        )
         assert meta['camera_calibration']['intrinsics']['width'] == 128
         # Receive times are sim time: ordered, starting at the recorder's start (a message
         # received before it is left out even when its callback runs late), spanning about the
         # episode's sim seconds (the sim ran faster than the wall clock).
         msgs = list(eb.read_episode(bag))
         times = [m.t_ns for m in msgs]
-        back = [(msgs[i - 1].topic, times[i - 1], msgs[i].topic, times[i])
-                for i in range(1, len(times)) if times[i] < times[i - 1]]
+        back = [
+            (msgs[i - 1].topic, times[i - 1], msgs[i].topic, times[i])
+            for i in range(1, len(times))
+            if times[i] < times[i - 1]
+        ]
         assert not back, f'{len(back)} messages out of time order, first {back[0]}'
         assert times[0] >= meta['start_time_ns']
         span = (times[-1] - times[0]) * 1e-9
@@ -121,8 +175,10 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
     samples = SampleCache(cache, cfg, perception_voxelizer(cfg))
     n = cfg.model.grid_size
     assert len(samples) >= 12
-    assert samples.instructions() == ['slide the block to blue target',
-                                      'slide the block to rose target']
+    assert samples.instructions() == [
+        'slide the block to blue target',
+        'slide the block to rose target',
+    ]
     for i in (0, len(samples) - 1):
         s = samples[i]
         assert s.voxels.shape == (10, n, n, n) and s.voxels[9].sum() > 20
@@ -134,36 +190,73 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
 
 def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
     out = tmp_path / 'eval'
-    r = run('evaluate', '--task', 'turn_tap', '--variations', '1', '--episodes', '1',
-            '--seeds', '2', '--agent', 'expert', '--gif', '--out', str(out), timeout=180)
+    r = run(
+        'evaluate',
+        '--task',
+        'turn_tap',
+        '--variations',
+        '1',
+        '--episodes',
+        '1',
+        '--seeds',
+        '2',
+        '--agent',
+        'expert',
+        '--gif',
+        '--out',
+        str(out),
+        timeout=180,
+    )
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     doc = json.loads((out / 'results.json').read_text())
     assert doc['complete'] and len(doc['episodes']) == 2
     assert sorted(e['seed'] for e in doc['episodes']) == [100000, 101000]
     v = doc['summary']['turn_tap']['variations']['1']
-    assert v['per_seed'] == [100.0, 100.0] and v['mean'] == 100.0 and v['std'] == 0.0, \
-        json.dumps(doc['episodes'], indent=1)[:4000]  # the failed episode's end and statuses
+    assert v['per_seed'] == [100.0, 100.0] and v['mean'] == 100.0 and v['std'] == 0.0, json.dumps(
+        doc['episodes'], indent=1
+    )[:4000]  # the failed episode's end and statuses
     assert v['instruction'] == 'turn right tap'
     md = (out / 'results.md').read_text()
     assert '| turn_tap | 1 | turn right tap | 100.0 +- 0.0 | 100, 100 | 2 |' in md
     for e in doc['episodes']:
         from PIL import Image
+
         with Image.open(out / e['gif']) as gif:
             assert gif.n_frames > 10 and gif.size == (128, 128)
 
 
 def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path):
     """The policy path end to end with a tiny random checkpoint: act's keyframes are printed,
-    it stops at its budget, and the episode is scored (a random policy is expected to fail)."""
+    it stops at its budget, and the episode is scored (a random policy is expected to fail).
+    """
     from gnfactor_policy.checkpoint import save_checkpoint
     from gnfactor_policy.config import GNFactorConfig
     from gnfactor_policy.model import GNFactorModel
+
     cfg = GNFactorConfig.from_yaml('tiny')
     checkpoint = save_checkpoint(tmp_path / 'tiny', GNFactorModel(cfg), cfg)
     out = tmp_path / 'eval'
-    r = run('evaluate', '--task', 'turn_tap', '--variations', '0', '--episodes', '1', '--seeds',
-            '1', '--agent', 'policy', '--checkpoint', str(checkpoint), '--keyframe-budget', '2',
-            '--verbose', '--out', str(out), timeout=240)
+    r = run(
+        'evaluate',
+        '--task',
+        'turn_tap',
+        '--variations',
+        '0',
+        '--episodes',
+        '1',
+        '--seeds',
+        '1',
+        '--agent',
+        'policy',
+        '--checkpoint',
+        str(checkpoint),
+        '--keyframe-budget',
+        '2',
+        '--verbose',
+        '--out',
+        str(out),
+        timeout=240,
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'keyframe 0: TCP' in r.stdout and 'keyframe 1: TCP' in r.stdout
     assert 'episode finished (budget)' in r.stdout

@@ -4,6 +4,7 @@ The pip-only starter runs gnfactor_bringup.graph's 'sim_motion' (the same descri
 file expands): its nodes come up and talk over DDS, and Ctrl-C (SIGINT) stops every one of
 them with exit code 0, leaving no process behind.
 """
+
 from __future__ import annotations
 
 import os
@@ -14,6 +15,7 @@ import time
 from sensor_msgs.msg import JointState
 
 from gnfactor_bringup.process_graph import die_with_parent, executable_path
+
 from support import wait_for
 
 
@@ -35,9 +37,18 @@ def test_the_pip_starter_runs_sim_motion_and_stops_it_on_ctrl_c(probe, tmp_path)
     states: list[JointState] = []
     probe.create_subscription(JointState, '/joint_states', states.append, 10)
     starter = subprocess.Popen(
-        [str(executable_path('gnfactor_bringup', 'graph')), 'sim_motion', 'realtime:=false',
-         'camera_profile:=128x128', f'calibration_file:={tmp_path / "cam.yaml"}'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
+        [
+            str(executable_path('gnfactor_bringup', 'graph')),
+            'sim_motion',
+            'realtime:=false',
+            'camera_profile:=128x128',
+            f'calibration_file:={tmp_path / "cam.yaml"}',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=die_with_parent,
+    )
     try:
         wait_for(lambda: len(states) > 20, 60.0, "the sim's /joint_states through the starter")
         nodes = children_of(starter.pid)

@@ -15,6 +15,7 @@ from upstream's cannot talk to the real xArm driver or to tf2, so every type is 
 Hashes do not cover constants or default values, so those are compared separately, and an
 action round trip and a CDR cross-check show the generated type support works.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 
 import pytest
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
 PACKAGES = ('control_msgs', 'tf2_msgs')
@@ -107,50 +108,33 @@ UPSTREAM_DEFAULTS: dict[tuple[str, str], str] = {}
 # Literal hashes from upstream-generated code (rosidl's *__description.c / *__struct.h of
 # control_msgs, public Jazzy type tables for tf2_msgs and geometry_msgs).
 UPSTREAM_LITERAL = {
-    'tf2_msgs/msg/TFMessage':
-        'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087',
-    'geometry_msgs/msg/TransformStamped':
-        'RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206',
-    'std_msgs/msg/Header':
-        'RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01',
-    'control_msgs/msg/GripperCommand':
-        'RIHS01_57eb8f326c9889ca8bb34ead82cc94cc09bf6bc5c3b6c09546dca3a00b589890',
-    'control_msgs/msg/JointTolerance':
-        'RIHS01_c254f9cece0f3b733017b6990fd46d1326e25242d6b8844398c97d9a88e7d648',
-    'control_msgs/msg/JointComponentTolerance':
-        'RIHS01_739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4',
-    'control_msgs/action/GripperCommand':
-        'RIHS01_e17c0e644eccf14bea84a0a93e0977182872c2eb7873ca6694900059b46dbc84',
-    'control_msgs/action/GripperCommand_Goal':
-        'RIHS01_607d9f41eb241e1922e90f02125e87ae6bfb78f7f64a71dc92630263d01f8b6d',
-    'control_msgs/action/GripperCommand_Result':
-        'RIHS01_bf512d5aa6a0e4fe4d8be22b2ec4a1973c3d250fa1f65e47450322c25c45c0a0',
-    'control_msgs/action/GripperCommand_Feedback':
-        'RIHS01_8f7c520077bab528bb9161ee3b83c81eee1f8aecadb8922ce82c79d667a819c4',
-    'control_msgs/action/GripperCommand_SendGoal':
-        'RIHS01_6bf8cc4ce80cd499e7dd3258c03c50c3fa6672b469ff8355339ef1df77fcd212',
-    'control_msgs/action/GripperCommand_GetResult':
-        'RIHS01_7e60a7606063d4a2728d21badac099e68b734a196ac3ab42d1d4c668eb0bb3cd',
-    'control_msgs/action/GripperCommand_FeedbackMessage':
-        'RIHS01_392ff03fcd872f9dc2405cbeb2897fcf011ad9998458b6aa85c603b8a49e431d',
-    'control_msgs/action/FollowJointTrajectory':
-        'RIHS01_738ebcb7a2d7cfa42f9f1001cc99ce3a4383d1cfe508015d9be8485e4b1c66f6',
-    'control_msgs/action/FollowJointTrajectory_Goal':
-        'RIHS01_8a9060704b269608f5a340934cc26e66869dd14bdac29e2e7fd9ec8b9882d205',
-    'control_msgs/action/FollowJointTrajectory_Result':
-        'RIHS01_8002e99ed2c14c6faa522f2a93c26d744c5982f254f9e98ff9c6f19789bdb220',
-    'control_msgs/action/FollowJointTrajectory_Feedback':
-        'RIHS01_3fd0aaecf71725121ae1ff7f01098a5e0da581e672be18a6b2c286cb43d96b49',
-    'control_msgs/action/FollowJointTrajectory_SendGoal':
-        'RIHS01_b13789dddc325a7a962825c45e28c77d37237ec129dd0c34dc5994562938c57f',
-    'control_msgs/action/FollowJointTrajectory_GetResult':
-        'RIHS01_e3ceb38e3e1867c8dc0f46014df26e90eb93422f27e9e97f936e07f94be4bc8b',
+    'tf2_msgs/msg/TFMessage': 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087',
+    'geometry_msgs/msg/TransformStamped': 'RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206',
+    'std_msgs/msg/Header': 'RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01',
+    'control_msgs/msg/GripperCommand': 'RIHS01_57eb8f326c9889ca8bb34ead82cc94cc09bf6bc5c3b6c09546dca3a00b589890',
+    'control_msgs/msg/JointTolerance': 'RIHS01_c254f9cece0f3b733017b6990fd46d1326e25242d6b8844398c97d9a88e7d648',
+    'control_msgs/msg/JointComponentTolerance': 'RIHS01_739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4',
+    'control_msgs/action/GripperCommand': 'RIHS01_e17c0e644eccf14bea84a0a93e0977182872c2eb7873ca6694900059b46dbc84',
+    'control_msgs/action/GripperCommand_Goal': 'RIHS01_607d9f41eb241e1922e90f02125e87ae6bfb78f7f64a71dc92630263d01f8b6d',
+    'control_msgs/action/GripperCommand_Result': 'RIHS01_bf512d5aa6a0e4fe4d8be22b2ec4a1973c3d250fa1f65e47450322c25c45c0a0',
+    'control_msgs/action/GripperCommand_Feedback': 'RIHS01_8f7c520077bab528bb9161ee3b83c81eee1f8aecadb8922ce82c79d667a819c4',
+    'control_msgs/action/GripperCommand_SendGoal': 'RIHS01_6bf8cc4ce80cd499e7dd3258c03c50c3fa6672b469ff8355339ef1df77fcd212',
+    'control_msgs/action/GripperCommand_GetResult': 'RIHS01_7e60a7606063d4a2728d21badac099e68b734a196ac3ab42d1d4c668eb0bb3cd',
+    'control_msgs/action/GripperCommand_FeedbackMessage': 'RIHS01_392ff03fcd872f9dc2405cbeb2897fcf011ad9998458b6aa85c603b8a49e431d',
+    'control_msgs/action/FollowJointTrajectory': 'RIHS01_738ebcb7a2d7cfa42f9f1001cc99ce3a4383d1cfe508015d9be8485e4b1c66f6',
+    'control_msgs/action/FollowJointTrajectory_Goal': 'RIHS01_8a9060704b269608f5a340934cc26e66869dd14bdac29e2e7fd9ec8b9882d205',
+    'control_msgs/action/FollowJointTrajectory_Result': 'RIHS01_8002e99ed2c14c6faa522f2a93c26d744c5982f254f9e98ff9c6f19789bdb220',
+    'control_msgs/action/FollowJointTrajectory_Feedback': 'RIHS01_3fd0aaecf71725121ae1ff7f01098a5e0da581e672be18a6b2c286cb43d96b49',
+    'control_msgs/action/FollowJointTrajectory_SendGoal': 'RIHS01_b13789dddc325a7a962825c45e28c77d37237ec129dd0c34dc5994562938c57f',
+    'control_msgs/action/FollowJointTrajectory_GetResult': 'RIHS01_e3ceb38e3e1867c8dc0f46014df26e90eb93422f27e9e97f936e07f94be4bc8b',
 }
 
 
 def _msg_namespace(typesdict: dict, pkg: str) -> dict:
     """Resolve bare names the way rosidl does in an .action: <pkg>/msg/<Name> (rosbags would
-    take <pkg>/action/<Name>)."""
+    take <pkg>/action/<Name>).
+    """
+
     def fix(node):
         kind, rest = node
         if kind == Nodetype.NAME:
@@ -160,14 +144,18 @@ def _msg_namespace(typesdict: dict, pkg: str) -> dict:
         if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
             return (kind, (fix(rest[0]), rest[1]))
         return node
-    return {name: (consts, [(f, fix(node)) for f, node in fields])
-            for name, (consts, fields) in typesdict.items()}
+
+    return {
+        name: (consts, [(f, fix(node)) for f, node in fields])
+        for name, (consts, fields) in typesdict.items()
+    }
 
 
 def action_types(name: str, text: str) -> dict:
     """The types rosidl derives from one .action (Goal, Result, Feedback, the SendGoal and
     GetResult services with their request, response and event messages, FeedbackMessage and the
-    action itself), as rosbags type definitions."""
+    action itself), as rosbags type definitions.
+    """
     pkg = name.split('/')[0]
     types: dict = {}
     for suffix, part in zip(('_Goal', '_Result', '_Feedback'), text.split('\n---\n')):
@@ -181,13 +169,18 @@ def action_types(name: str, text: str) -> dict:
     }
     for srv in ('_SendGoal', '_GetResult'):
         s = name + srv
-        derived[srv + '_Event'] = (f'service_msgs/ServiceEventInfo info\n{s}_Request[<=1] request\n'
-                                   f'{s}_Response[<=1] response\n')
-        derived[srv] = (f'{s}_Request request_message\n{s}_Response response_message\n'
-                        f'{s}_Event event_message\n')
-    derived[''] = (f'{name}_Goal goal\n{name}_Result result\n{name}_Feedback feedback\n'
-                   f'{name}_SendGoal send_goal_service\n{name}_GetResult get_result_service\n'
-                   f'{name}_FeedbackMessage feedback_message\n')
+        derived[srv + '_Event'] = (
+            f'service_msgs/ServiceEventInfo info\n{s}_Request[<=1] request\n'
+            f'{s}_Response[<=1] response\n'
+        )
+        derived[srv] = (
+            f'{s}_Request request_message\n{s}_Response response_message\n{s}_Event event_message\n'
+        )
+    derived[''] = (
+        f'{name}_Goal goal\n{name}_Result result\n{name}_Feedback feedback\n'
+        f'{name}_SendGoal send_goal_service\n{name}_GetResult get_result_service\n'
+        f'{name}_FeedbackMessage feedback_message\n'
+    )
     for suffix, body in derived.items():
         types.update(get_types_from_msg(body, name + suffix))
     return types
@@ -207,7 +200,9 @@ def store():
     """rosbags' Jazzy store plus the upstream definitions above."""
     types = dict(get_typestore(Stores.ROS2_JAZZY).fielddefs)
     # rosbags keeps .msg `char` as char; rosidl maps it to uint8 (the upstream JSON, too).
-    types.update(get_types_from_msg("""
+    types.update(
+        get_types_from_msg(
+            """
 uint8 REQUEST_SENT = 0
 uint8 REQUEST_RECEIVED = 1
 uint8 RESPONSE_SENT = 2
@@ -216,7 +211,10 @@ uint8 event_type
 builtin_interfaces/Time stamp
 uint8[16] client_gid
 int64 sequence_number
-""", 'service_msgs/msg/ServiceEventInfo'))
+""",
+            'service_msgs/msg/ServiceEventInfo',
+        )
+    )
     types.update(upstream_types())
     ts = get_typestore(Stores.EMPTY)
     ts.register(types)
@@ -231,11 +229,14 @@ def ours():
 
 def _prefix(pkg: str) -> Path:
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
     try:
         return Path(get_package_prefix(pkg))
     except PackageNotFoundError:
-        pytest.fail(f'{pkg} is not installed: run scripts/setup.sh (pip set-up: interfaces_pip/) '
-                    f'or install ros-jazzy-{pkg.replace("_", "-")} (apt ROS), then source it')
+        pytest.fail(
+            f'{pkg} is not installed: run scripts/setup.sh (pip set-up: interfaces_pip/) '
+            f'or install ros-jazzy-{pkg.replace("_", "-")} (apt ROS), then source it'
+        )
 
 
 @pytest.fixture(scope='module')
@@ -257,8 +258,11 @@ def built():
 
 
 def test_independent_hashes_agree_with_upstream_literals(store):
-    wrong = {k: (store.hash_rihs01(k), v) for k, v in UPSTREAM_LITERAL.items()
-             if store.hash_rihs01(k) != v}
+    wrong = {
+        k: (store.hash_rihs01(k), v)
+        for k, v in UPSTREAM_LITERAL.items()
+        if store.hash_rihs01(k) != v
+    }
     assert not wrong, f'upstream definitions here vs published upstream hashes: {wrong}'
 
 
@@ -272,15 +276,21 @@ def test_built_type_descriptions_match_upstream(store, ours, built):
     wrong = {}
     for name, got in sorted(hashes.items()):
         if name.split('/')[0] in PACKAGES and name not in ours:
-            continue                       # apt's full package has more types than we use
+            continue  # apt's full package has more types than we use
         want = store.hash_rihs01(name)
         if got != {want}:
             wrong[name] = (sorted(got), want)
     assert not wrong, 'built hash differs from upstream (built, upstream):\n' + '\n'.join(
-        f'  {k}: {v[0]} != {v[1]}' for k, v in wrong.items())
-    for dep in ('geometry_msgs/msg/TransformStamped', 'trajectory_msgs/msg/JointTrajectory',
-                'std_msgs/msg/Header', 'unique_identifier_msgs/msg/UUID',
-                'service_msgs/msg/ServiceEventInfo', 'builtin_interfaces/msg/Duration'):
+        f'  {k}: {v[0]} != {v[1]}' for k, v in wrong.items()
+    )
+    for dep in (
+        'geometry_msgs/msg/TransformStamped',
+        'trajectory_msgs/msg/JointTrajectory',
+        'std_msgs/msg/Header',
+        'unique_identifier_msgs/msg/UUID',
+        'service_msgs/msg/ServiceEventInfo',
+        'builtin_interfaces/msg/Duration',
+    ):
         assert dep in hashes, f'{dep} missing from the type descriptions'
 
 
@@ -320,6 +330,7 @@ def _installed_definitions(pkg: str) -> dict:
 
 def test_constants_and_defaults_match_upstream(built):
     import importlib
+
     upstream = upstream_types()
     installed: dict = {}
     for pkg in PACKAGES:
@@ -329,15 +340,20 @@ def test_constants_and_defaults_match_upstream(built):
         assert installed[name][0] == consts, f'{name}: constants differ from upstream'
         if not consts:
             continue
-        pkg, kind, type_name = name.split('/')      # e.g. FollowJointTrajectory_Result
+        pkg, kind, type_name = name.split('/')  # e.g. FollowJointTrajectory_Result
         cls = importlib.import_module(f'{pkg}.{kind}')
-        for part in type_name.split('_'):           # -> FollowJointTrajectory.Result
+        for part in type_name.split('_'):  # -> FollowJointTrajectory.Result
             cls = getattr(cls, part)
         for const, _typ, value in consts:
             assert getattr(cls, const) == value, f'{name}.{const} in Python'
     _, defaults = built
-    got = {(t, f): d for t, fields in defaults.items() if t.split('/')[0] in PACKAGES
-           for f, d in fields.items() if d and t in upstream}
+    got = {
+        (t, f): d
+        for t, fields in defaults.items()
+        if t.split('/')[0] in PACKAGES
+        for f, d in fields.items()
+        if d and t in upstream
+    }
     assert got == UPSTREAM_DEFAULTS
 
 
@@ -352,24 +368,29 @@ def test_cdr_from_rclpy_reads_back_with_the_upstream_definitions(store):
     tf = TransformStamped()
     tf.header.frame_id, tf.child_frame_id = 'link_base', 'camera_color_optical_frame'
     tf.transform.translation.x, tf.transform.rotation.w = 0.25, 1.0
-    back = store.deserialize_cdr(serialize_message(TFMessage(transforms=[tf, tf])),
-                                 'tf2_msgs/msg/TFMessage')
+    back = store.deserialize_cdr(
+        serialize_message(TFMessage(transforms=[tf, tf])), 'tf2_msgs/msg/TFMessage'
+    )
     assert [t.child_frame_id for t in back.transforms] == ['camera_color_optical_frame'] * 2
     assert back.transforms[1].transform.translation.x == 0.25
 
     result = GripperCommand.Result(position=0.42, effort=3.5, stalled=False, reached_goal=True)
-    back = store.deserialize_cdr(serialize_message(result),
-                                 'control_msgs/action/GripperCommand_Result')
-    assert (back.position, back.effort, back.stalled, back.reached_goal) == (0.42, 3.5, False,
-                                                                            True)
+    back = store.deserialize_cdr(
+        serialize_message(result), 'control_msgs/action/GripperCommand_Result'
+    )
+    assert (back.position, back.effort, back.stalled, back.reached_goal) == (0.42, 3.5, False, True)
     goal = FollowJointTrajectory.Goal()
     goal.trajectory.joint_names = ['joint1', 'joint2']
     goal.path_tolerance = [JointTolerance(name='joint1', position=0.01)]
-    goal.component_goal_tolerance = [JointComponentTolerance(
-        joint_name='j', component=JointComponentTolerance.ROTATION, velocity=0.5)]
+    goal.component_goal_tolerance = [
+        JointComponentTolerance(
+            joint_name='j', component=JointComponentTolerance.ROTATION, velocity=0.5
+        )
+    ]
     goal.goal_time_tolerance.sec = 2
-    back = store.deserialize_cdr(serialize_message(goal),
-                                 'control_msgs/action/FollowJointTrajectory_Goal')
+    back = store.deserialize_cdr(
+        serialize_message(goal), 'control_msgs/action/FollowJointTrajectory_Goal'
+    )
     assert back.trajectory.joint_names == ['joint1', 'joint2']
     assert back.path_tolerance[0].name == 'joint1' and back.path_tolerance[0].position == 0.01
     assert back.component_goal_tolerance[0].component == 5
@@ -378,7 +399,8 @@ def test_cdr_from_rclpy_reads_back_with_the_upstream_definitions(store):
 
 def test_gripper_action_round_trip(probe):
     """An rclpy GripperCommand server and client (the xArm driver's gripper action) on the
-    test's probe node: goal, feedback and result all arrive."""
+    test's probe node: goal, feedback and result all arrive.
+    """
     from control_msgs.action import GripperCommand
     from control_msgs.msg import GripperCommand as Command
     from rclpy.action import ActionClient, ActionServer
@@ -386,10 +408,11 @@ def test_gripper_action_round_trip(probe):
     def execute(handle):
         cmd = handle.request.command
         handle.publish_feedback(GripperCommand.Feedback(position=cmd.position / 2, effort=1.0))
-        time.sleep(0.2)                  # let the feedback reach the client before the result
+        time.sleep(0.2)  # let the feedback reach the client before the result
         handle.succeed()
-        return GripperCommand.Result(position=cmd.position, effort=cmd.max_effort,
-                                     stalled=False, reached_goal=True)
+        return GripperCommand.Result(
+            position=cmd.position, effort=cmd.max_effort, stalled=False, reached_goal=True
+        )
 
     server = ActionServer(probe, GripperCommand, 'test_gripper/gripper_action', execute)
     client = ActionClient(probe, GripperCommand, 'test_gripper/gripper_action')
@@ -398,7 +421,8 @@ def test_gripper_action_round_trip(probe):
         feedback = []
         sent = client.send_goal_async(
             GripperCommand.Goal(command=Command(position=0.85, max_effort=10.0)),
-            feedback_callback=lambda msg: feedback.append(msg.feedback))
+            feedback_callback=lambda msg: feedback.append(msg.feedback),
+        )
         deadline = time.monotonic() + 10.0
         while not sent.done() and time.monotonic() < deadline:
             time.sleep(0.01)

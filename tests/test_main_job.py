@@ -3,6 +3,7 @@
 - `demo` runs one episode of the shipped checkpoint through sim + voxelizer + act + trajectory.
 - The shipped checkpoint's recipe (collect -> train -> evaluate) reproduced at a tiny scale.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,12 +26,13 @@ def run(package: str, command: str, *args: str, timeout: float) -> subprocess.Co
 def test_shipped_checkpoints_are_installed_and_valid(task):
     from gnfactor_bringup.graph import shipped_checkpoint
     from gnfactor_policy.checkpoint import load_model
+
     ckpt = shipped_checkpoint(task)
     _, cfg, manifest = load_model(ckpt)
     assert manifest['step'] > 0
     assert cfg.model.grid_size == 50 and cfg.name == 'sim50'
     size = sum(p.stat().st_size for p in ckpt.iterdir())
-    assert size < 16 * 2 ** 20, f'shipped checkpoint is {size / 2 ** 20:.1f} MiB'
+    assert size < 16 * 2**20, f'shipped checkpoint is {size / 2**20:.1f} MiB'
 
 
 def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
@@ -44,6 +46,7 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
     gifs = list((out / 'gifs').glob('*.gif'))
     assert len(gifs) == 1
     from PIL import Image
+
     with Image.open(gifs[0]) as gif:  # a loaded machine delivers fewer frames, never none
         assert gif.size == (128, 128) and gif.n_frames >= 5, (gif.size, gif.n_frames)
         total_ms = sum(gif.seek(i) or gif.info['duration'] for i in range(gif.n_frames))
@@ -53,18 +56,64 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
 
 def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
     data, ckpt, evaluation = tmp_path / 'data', tmp_path / 'train', tmp_path / 'eval'
-    r = run('gnfactor_bringup', 'collect', '--task', 'open_drawer', '--variations', '0',
-            '--episodes', '1', '--nerf-views', '2', '--domain-id', DOMAIN, '--out', str(data),
-            timeout=300)
+    r = run(
+        'gnfactor_bringup',
+        'collect',
+        '--task',
+        'open_drawer',
+        '--variations',
+        '0',
+        '--episodes',
+        '1',
+        '--nerf-views',
+        '2',
+        '--domain-id',
+        DOMAIN,
+        '--out',
+        str(data),
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
-    r = run('gnfactor_policy', 'train', '--config', 'tiny', '--data', str(data), '--out',
-            str(ckpt), '--iterations', '3', '--threads', '2', timeout=300)
+    r = run(
+        'gnfactor_policy',
+        'train',
+        '--config',
+        'tiny',
+        '--data',
+        str(data),
+        '--out',
+        str(ckpt),
+        '--iterations',
+        '3',
+        '--threads',
+        '2',
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     checkpoints = sorted((ckpt / 'checkpoints').glob('step_*'))
     assert checkpoints and (checkpoints[-1] / 'manifest.json').is_file(), list(ckpt.rglob('*'))
-    r = run('gnfactor_bringup', 'evaluate', '--task', 'open_drawer', '--variations', '0',
-            '--episodes', '1', '--seeds', '1', '--agent', 'policy', '--checkpoint',
-            str(checkpoints[-1]), '--keyframe-budget', '1', '--domain-id', DOMAIN, '--out',
-            str(evaluation), timeout=300)
+    r = run(
+        'gnfactor_bringup',
+        'evaluate',
+        '--task',
+        'open_drawer',
+        '--variations',
+        '0',
+        '--episodes',
+        '1',
+        '--seeds',
+        '1',
+        '--agent',
+        'policy',
+        '--checkpoint',
+        str(checkpoints[-1]),
+        '--keyframe-budget',
+        '1',
+        '--domain-id',
+        DOMAIN,
+        '--out',
+        str(evaluation),
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     assert json.loads((evaluation / 'results.json').read_text())['complete']

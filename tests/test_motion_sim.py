@@ -3,6 +3,7 @@
 Checks the contract of docs/interfaces.md: reached keyframes (5 mm, 2 deg) with SUCCEEDED,
 refusals with ABORTED and no motion, estop stopping the arm within 100 ms.
 """
+
 from __future__ import annotations
 
 import threading
@@ -19,6 +20,7 @@ from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
+
 from support import read_log, wait_for
 
 DOWN = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))  # tool z pointing at the table
@@ -27,9 +29,12 @@ ROGUE = 'rogue'  # frame_id of the joint states a test publishes against the mot
 
 def is_hold(msg: JointTrajectory) -> bool:
     """The motion nodes' stop: one point, at time_from_start 0, zero velocities."""
-    return (len(msg.points) == 1 and msg.points[0].time_from_start.sec == 0
-            and msg.points[0].time_from_start.nanosec == 0
-            and not any(msg.points[0].velocities))
+    return (
+        len(msg.points) == 1
+        and msg.points[0].time_from_start.sec == 0
+        and msg.points[0].time_from_start.nanosec == 0
+        and not any(msg.points[0].velocities)
+    )
 
 
 class Probe:
@@ -38,8 +43,11 @@ class Probe:
     def __init__(self, node) -> None:
         self.node = node
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         self.pose_pub = node.create_publisher(PoseStamped, '/gnfactor/keyframe/pose', reliable)
         self.grip_pub = node.create_publisher(JointState, '/gnfactor/keyframe/gripper', reliable)
         self.estop_pub = node.create_publisher(Bool, '/gnfactor/estop', latched)
@@ -50,22 +58,30 @@ class Probe:
         self.statuses: dict[tuple[int, int], list[int]] = {}
         node.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
         node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
-        node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status,
-                                 reliable)
+        node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status, reliable)
         # Receive times (wall s) of the motion node's hold trajectories (one point at
         # time_from_start 0): they split an estop's latency into the motion node's part and the
         # sim's.
         self.holds: list[float] = []
-        node.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                                 self._on_arm_trajectory, reliable)
+        node.create_subscription(
+            JointTrajectory,
+            '/xarm6_traj_controller/joint_trajectory',
+            self._on_arm_trajectory,
+            reliable,
+        )
         self._stamp = 1
 
     def _on_joints(self, msg: JointState) -> None:
         if msg.header.frame_id == ROGUE:  # a test's own bad publisher, not the robot
             return
         with self.lock:
-            self.joints.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
-                                np.array(msg.position[:6]), np.array(msg.velocity[:6])))
+            self.joints.append(
+                (
+                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                    np.array(msg.position[:6]),
+                    np.array(msg.velocity[:6]),
+                )
+            )
 
     def _on_arm_trajectory(self, msg: JointTrajectory) -> None:
         if is_hold(msg):
@@ -80,8 +96,15 @@ class Probe:
         with self.lock:
             self.statuses.setdefault(key, []).append(msg.status)
 
-    def send(self, position, rotation: Rotation = DOWN, gripper_open=1.0, ignore_collisions=1.0,
-             frame_id='link_base', quaternion=None) -> tuple[int, int]:
+    def send(
+        self,
+        position,
+        rotation: Rotation = DOWN,
+        gripper_open=1.0,
+        ignore_collisions=1.0,
+        frame_id='link_base',
+        quaternion=None,
+    ) -> tuple[int, int]:
         """Publish one keyframe (pose + gripper, same stamp); return its stamp key."""
         self._stamp += 1
         pose = PoseStamped()
@@ -91,8 +114,10 @@ class Probe:
         q = rotation.as_quat() if quaternion is None else quaternion
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = map(float, q)
-        grip = JointState(name=['gripper_open', 'ignore_collisions'],
-                          position=[float(gripper_open), float(ignore_collisions)])
+        grip = JointState(
+            name=['gripper_open', 'ignore_collisions'],
+            position=[float(gripper_open), float(ignore_collisions)],
+        )
         grip.header.stamp = pose.header.stamp
         self.grip_pub.publish(grip)
         self.pose_pub.publish(pose)
@@ -106,9 +131,14 @@ class Probe:
         self.pose_pub.publish(pose)
 
     def final_status(self, key, timeout: float) -> int:
-        wait_for(lambda: any(s in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED)
-                             for s in self.statuses.get(key, [])), timeout,
-                 f'a final status for keyframe {key}')
+        wait_for(
+            lambda: any(
+                s in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED)
+                for s in self.statuses.get(key, [])
+            ),
+            timeout,
+            f'a final status for keyframe {key}',
+        )
         return self.statuses[key][-1]
 
     def last_joints(self) -> np.ndarray:
@@ -121,14 +151,22 @@ def robot(graph, probe, tmp_path):
     sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     g = graph(
-        NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
-                    {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
-        NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [sim_yaml],
+            {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
+        ),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml]),
+    )
     p = Probe(probe)
     wait_for(lambda: p.tcp is not None and len(p.joints) > 10, 20.0, 'sim joint states')
     # The motion node is up once it has matched our keyframe publishers.
-    wait_for(lambda: p.pose_pub.get_subscription_count() > 0 and
-             p.grip_pub.get_subscription_count() > 0, 20.0, 'trajectory subscriptions')
+    wait_for(
+        lambda: p.pose_pub.get_subscription_count() > 0 and p.grip_pub.get_subscription_count() > 0,
+        20.0,
+        'trajectory subscriptions',
+    )
     time.sleep(0.5)
     yield p
     assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "trajectory")}'
@@ -144,9 +182,11 @@ def _tcp_error(tcp: PoseStamped, position, rotation: Rotation) -> tuple[float, f
 
 def test_keyframes_reached_with_succeeded(robot, tmp_path):
     tilt = Rotation.from_euler('y', 20, degrees=True) * DOWN
-    targets = [((0.40, 0.10, 0.20), DOWN, 1.0, 1.0),
-               ((0.45, -0.15, 0.12), tilt, 0.0, 0.0),   # with the approach pre-pose, closing
-               ((0.30, 0.0, 0.30), DOWN, 1.0, 0.0)]
+    targets = [
+        ((0.40, 0.10, 0.20), DOWN, 1.0, 1.0),
+        ((0.45, -0.15, 0.12), tilt, 0.0, 0.0),  # with the approach pre-pose, closing
+        ((0.30, 0.0, 0.30), DOWN, 1.0, 0.0),
+    ]
     for position, rotation, grip, ignore in targets:
         key = robot.send(position, rotation, gripper_open=grip, ignore_collisions=ignore)
         status = robot.final_status(key, 15.0)
@@ -163,14 +203,19 @@ def test_a_repeated_keyframe_runs_once_and_gets_its_status_again(robot, tmp_path
     key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
     wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
     robot.repeat()  # during the motion: answered EXECUTING, the motion is not restarted
-    wait_for(lambda: robot.statuses[key].count(GoalStatus.STATUS_EXECUTING) == 2, 5.0,
-             'EXECUTING again for the repeat')
+    wait_for(
+        lambda: robot.statuses[key].count(GoalStatus.STATUS_EXECUTING) == 2,
+        5.0,
+        'EXECUTING again for the repeat',
+    )
     assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED
     time.sleep(0.2)
     before = robot.last_joints()
     robot.repeat()  # after it: answered SUCCEEDED, nothing moves
     wait_for(lambda: len(robot.statuses[key]) == 4, 5.0, 'the final status again')
-    assert robot.statuses[key] == [GoalStatus.STATUS_EXECUTING] * 2 + [GoalStatus.STATUS_SUCCEEDED] * 2
+    assert (
+        robot.statuses[key] == [GoalStatus.STATUS_EXECUTING] * 2 + [GoalStatus.STATUS_SUCCEEDED] * 2
+    )
     time.sleep(0.5)
     assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'a repeated keyframe moved the arm'
     log = read_log(tmp_path, 'trajectory')
@@ -178,13 +223,16 @@ def test_a_repeated_keyframe_runs_once_and_gets_its_status_again(robot, tmp_path
     assert log.count(f'keyframe {key[0]}.000000000 received again') == 2, log
 
 
-@pytest.mark.parametrize('kwargs, reason', [
-    (dict(position=(0.88, 0.55, 0.75)), 'unreachable'),
-    (dict(position=(1.5, 0.0, 0.2)), 'outside the workspace'),
-    (dict(position=(0.4, float('nan'), 0.2)), 'non-finite'),
-    (dict(position=(0.4, 0.0, 0.2), quaternion=(0.0, 0.0, 0.0, 0.0)), 'zero quaternion'),
-    (dict(position=(0.4, 0.0, 0.2), frame_id='world'), "frame_id is 'world'"),
-])
+@pytest.mark.parametrize(
+    'kwargs, reason',
+    [
+        (dict(position=(0.88, 0.55, 0.75)), 'unreachable'),
+        (dict(position=(1.5, 0.0, 0.2)), 'outside the workspace'),
+        (dict(position=(0.4, float('nan'), 0.2)), 'non-finite'),
+        (dict(position=(0.4, 0.0, 0.2), quaternion=(0.0, 0.0, 0.0, 0.0)), 'zero quaternion'),
+        (dict(position=(0.4, 0.0, 0.2), frame_id='world'), "frame_id is 'world'"),
+    ],
+)
 def test_refused_keyframes_abort_without_motion(robot, tmp_path, kwargs, reason):
     before = robot.last_joints()
     key = robot.send(**kwargs)
@@ -196,8 +244,7 @@ def test_refused_keyframes_abort_without_motion(robot, tmp_path, kwargs, reason)
 
 def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
     key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
-    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0,
-             'EXECUTING')
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
     wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
     # Measured on the sim's stamps (its wall clock, not sim time, in real-time mode): the
     # bound covers estop delivery, the motion node and the arm's deceleration, not the
@@ -212,14 +259,18 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
                 if t > t_estop and np.max(np.abs(v)) < 0.05:
                     return t
         return None
+
     wait_for(lambda: stopped_at() is not None, 2.0, 'the arm at rest after estop')
     latency = stopped_at() - t_estop
     with robot.lock:
         hold = next((t for t in robot.holds if t > t_estop), None)
     # The hold's receive time here is an upper bound on when the motion node sent it.
-    where = ('no hold trajectory seen here' if hold is None else
-             f'the hold trajectory reached this process {(hold - t_estop) * 1000:.0f} ms after '
-             f'the estop')
+    where = (
+        'no hold trajectory seen here'
+        if hold is None
+        else f'the hold trajectory reached this process {(hold - t_estop) * 1000:.0f} ms after '
+        f'the estop'
+    )
     assert latency < 0.1, f'arm stopped {latency * 1000:.0f} ms after estop ({where})'
     held = robot.last_joints()
     # While estop is on, keyframes are refused and nothing moves.
@@ -238,16 +289,32 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
     # the keyframe being planned is never sent to the controller.
     sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
-    g = graph(NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
-                          {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
-              NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 1.5}))
+    g = graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [sim_yaml],
+            {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
+        ),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 1.5}),
+    )
     robot = Probe(probe)
     arm_msgs: list[tuple[float, bool]] = []  # (receive time, is a hold) of each arm trajectory
-    probe.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                              lambda m: arm_msgs.append((time.time(), is_hold(m))),
-                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    wait_for(lambda: len(robot.joints) > 10 and robot.pose_pub.get_subscription_count() > 0 and
-             robot.grip_pub.get_subscription_count() > 0, 20.0, 'sim joint states and trajectory')
+    probe.create_subscription(
+        JointTrajectory,
+        '/xarm6_traj_controller/joint_trajectory',
+        lambda m: arm_msgs.append((time.time(), is_hold(m))),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
+    wait_for(
+        lambda: (
+            len(robot.joints) > 10
+            and robot.pose_pub.get_subscription_count() > 0
+            and robot.grip_pub.get_subscription_count() > 0
+        ),
+        20.0,
+        'sim joint states and trajectory',
+    )
     time.sleep(0.5)
     before = robot.last_joints()
     key = robot.send((0.35, 0.05, 0.25))
@@ -269,8 +336,11 @@ def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     graph(NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))
     p = Probe(probe)
-    wait_for(lambda: p.pose_pub.get_subscription_count() > 0 and
-             p.grip_pub.get_subscription_count() > 0, 20.0, 'trajectory subscriptions')
+    wait_for(
+        lambda: p.pose_pub.get_subscription_count() > 0 and p.grip_pub.get_subscription_count() > 0,
+        20.0,
+        'trajectory subscriptions',
+    )
     time.sleep(0.3)
     key = p.send((0.3, 0.0, 0.3))
     assert p.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
@@ -280,8 +350,7 @@ def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
 def _long_motion(robot) -> tuple[int, int]:
     """Start a keyframe with a long joint motion (base and wrist turn); return its key."""
     key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
-    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0,
-             'EXECUTING')
+    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
     wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
     return key
 
@@ -289,39 +358,60 @@ def _long_motion(robot) -> tuple[int, int]:
 def test_an_empty_trajectory_does_not_stop_the_arm_as_on_jazzy(robot, probe, tmp_path):
     # ROS 1's JTC stopped on an empty message; Jazzy's drops it ("Empty trajectory received")
     # and the arm goes on: the old estop would have done nothing on the real xArm.
-    arm_pub = probe.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    arm_pub = probe.create_publisher(
+        JointTrajectory,
+        '/xarm6_traj_controller/joint_trajectory',
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
     wait_for(lambda: arm_pub.get_subscription_count() > 0, 10.0, 'the sim subscribing')
     key = _long_motion(robot)
     arm_pub.publish(JointTrajectory(joint_names=[f'joint{i}' for i in range(1, 7)]))
-    wait_for(lambda: 'Empty trajectory received' in read_log(tmp_path, 'sim'), 5.0,
-             'the sim refusing the empty trajectory')
+    wait_for(
+        lambda: 'Empty trajectory received' in read_log(tmp_path, 'sim'),
+        5.0,
+        'the sim refusing the empty trajectory',
+    )
     with robot.lock:
         moving = [t for t, _, v in robot.joints if np.max(np.abs(v)) > 0.3]
     assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED
     with robot.lock:
-        assert any(t > moving[-1] for t, _, v in robot.joints if np.max(np.abs(v)) > 0.3) or \
-            len(moving) > 20, 'the arm stopped on the empty trajectory'
+        assert (
+            any(t > moving[-1] for t, _, v in robot.joints if np.max(np.abs(v)) > 0.3)
+            or len(moving) > 20
+        ), 'the arm stopped on the empty trajectory'
 
 
 def test_the_sim_refuses_what_the_jazzy_controller_refuses(robot, probe, tmp_path):
-    arm_pub = probe.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    arm_pub = probe.create_publisher(
+        JointTrajectory,
+        '/xarm6_traj_controller/joint_trajectory',
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
     wait_for(lambda: arm_pub.get_subscription_count() > 0, 10.0, 'the sim subscribing')
     names = [f'joint{i}' for i in range(1, 7)]
     q0 = robot.last_joints()
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectoryPoint
 
-    def message(positions, velocities=(), accelerations=(), effort=(), t=1.0, stamp=None,
-                joint_names=names) -> JointTrajectory:
-        msg = JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
-            positions=[float(x) for x in positions], velocities=[float(x) for x in velocities],
-            accelerations=[float(x) for x in accelerations], effort=[float(x) for x in effort],
-            time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9)))])
+    def message(
+        positions, velocities=(), accelerations=(), effort=(), t=1.0, stamp=None, joint_names=names
+    ) -> JointTrajectory:
+        msg = JointTrajectory(
+            joint_names=list(joint_names),
+            points=[
+                JointTrajectoryPoint(
+                    positions=[float(x) for x in positions],
+                    velocities=[float(x) for x in velocities],
+                    accelerations=[float(x) for x in accelerations],
+                    effort=[float(x) for x in effort],
+                    time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9)),
+                )
+            ],
+        )
         if stamp is not None:
             msg.header.stamp = stamp
         return msg
+
     target = q0 + 0.3
     nan = [float('nan')] + [0.0] * 5
     past = probe.get_clock().now().to_msg()
@@ -334,8 +424,10 @@ def test_the_sim_refuses_what_the_jazzy_controller_refuses(robot, probe, tmp_pat
         (message(target, stamp=past), 'ends in the past'),
         (message(beyond), 'joint3 = 0.5000 rad is beyond its limits'),
         (message(target, effort=[1.0] * 6), 'effort fields'),
-        (message(target, velocities=[0.2] * 6), 'Velocity of last trajectory point of joint '
-                                                'joint1 is not zero'),
+        (
+            message(target, velocities=[0.2] * 6),
+            'Velocity of last trajectory point of joint joint1 is not zero',
+        ),
         (message(target[:5], joint_names=names[:5]), "don't match the controller joints"),
     ]
     for msg, reason in cases:
@@ -351,22 +443,28 @@ def test_the_sim_refuses_what_the_jazzy_controller_refuses(robot, probe, tmp_pat
 
 
 def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path):
-    rogue = probe.create_publisher(JointState, '/joint_states',
-                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    rogue = probe.create_publisher(
+        JointState, '/joint_states', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     names = [f'joint{i}' for i in range(1, 7)]
     wait_for(lambda: rogue.get_subscription_count() > 0, 10.0, 'the motion node subscribing')
     q0 = robot.last_joints()
+
     # Non-finite states: refused, counted, and the node lives on.
     def state(**fields) -> JointState:
         msg = JointState(name=names, **fields)
         msg.header.frame_id = ROGUE
         return msg
+
     for _ in range(20):
         rogue.publish(state(position=[float('nan')] + q0[1:].tolist()))
         rogue.publish(state(position=q0.tolist(), velocity=[float('inf')] * 6))
         time.sleep(0.01)
-    wait_for(lambda: 'non-finite position of joint1' in read_log(tmp_path, 'trajectory'), 5.0,
-             'the NaN state refused')
+    wait_for(
+        lambda: 'non-finite position of joint1' in read_log(tmp_path, 'trajectory'),
+        5.0,
+        'the NaN state refused',
+    )
     # A plausible but wrong state from a second publisher (joint1 = 1.5 rad, at 50 Hz):
     # refused as a jump, and no keyframe starts while the two disagree.
     stop = threading.Event()
@@ -377,11 +475,15 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
         while not stop.is_set():
             rogue.publish(state(position=wrong.tolist()))
             time.sleep(0.02)
+
     thread = threading.Thread(target=publish_rogue, daemon=True)
     thread.start()
     try:
-        wait_for(lambda: 'joint1 moved' in read_log(tmp_path, 'trajectory'), 5.0,
-                 'the wrong state refused')
+        wait_for(
+            lambda: 'joint1 moved' in read_log(tmp_path, 'trajectory'),
+            5.0,
+            'the wrong state refused',
+        )
         key = robot.send((0.3, 0.1, 0.3))
         assert robot.final_status(key, 10.0) == GoalStatus.STATUS_ABORTED
         assert 'inconsistent' in read_log(tmp_path, 'trajectory')
@@ -393,29 +495,48 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
     # The rogue publisher stopped: after max_joint_state_age, motion works again.
     time.sleep(1.0)
     key = robot.send((0.3, 0.1, 0.3))
-    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED, \
-        read_log(tmp_path, 'trajectory')
+    assert robot.final_status(key, 15.0) == GoalStatus.STATUS_SUCCEEDED, read_log(
+        tmp_path, 'trajectory'
+    )
 
 
 def _graph_with(graph, probe, tmp_path, **params) -> Probe:
     sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
-    graph(NodeProcess('xarm_sim_bridge', 'sim', [sim_yaml],
-                      {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
-          NodeProcess('xarm_motion', 'trajectory', [motion_yaml], params))
+    graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [sim_yaml],
+            {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
+        ),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], params),
+    )
     robot = Probe(probe)
-    wait_for(lambda: len(robot.joints) > 10 and robot.pose_pub.get_subscription_count() > 0 and
-             robot.grip_pub.get_subscription_count() > 0, 20.0, 'sim joint states and trajectory')
+    wait_for(
+        lambda: (
+            len(robot.joints) > 10
+            and robot.pose_pub.get_subscription_count() > 0
+            and robot.grip_pub.get_subscription_count() > 0
+        ),
+        20.0,
+        'sim joint states and trajectory',
+    )
     time.sleep(0.5)
     return robot
 
 
 def test_dry_run_plans_and_shows_but_never_moves(graph, probe, tmp_path):
     from visualization_msgs.msg import MarkerArray
+
     robot = _graph_with(graph, probe, tmp_path, dry_run=True)
     paths: list[MarkerArray] = []
-    probe.create_subscription(MarkerArray, '/gnfactor/motion/planned_path', paths.append,
-                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    probe.create_subscription(
+        MarkerArray,
+        '/gnfactor/motion/planned_path',
+        paths.append,
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
     time.sleep(0.5)
     before = robot.last_joints()
     key = robot.send((0.35, 0.1, 0.2))
@@ -432,37 +553,48 @@ def test_dry_run_plans_and_shows_but_never_moves(graph, probe, tmp_path):
 
 def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
     from std_srvs.srv import Trigger
-    robot = _graph_with(graph, probe, tmp_path, confirm=True, speed_scale=0.25,
-                        min_tcp_height=0.05)
+
+    robot = _graph_with(graph, probe, tmp_path, confirm=True, speed_scale=0.25, min_tcp_height=0.05)
     confirm = probe.create_client(Trigger, '/trajectory/confirm')
     assert confirm.wait_for_service(timeout_sec=10.0)
     # Below the table plane anywhere along the motion: refused before anything moves.
     low = robot.send((0.4, 0.0, 0.03))
     assert robot.final_status(low, 10.0) == GoalStatus.STATUS_ABORTED
-    wait_for(lambda: 'below the table plane 0.050 m' in read_log(tmp_path, 'trajectory'), 5.0,
-             'the table-plane refusal')
+    wait_for(
+        lambda: 'below the table plane 0.050 m' in read_log(tmp_path, 'trajectory'),
+        5.0,
+        'the table-plane refusal',
+    )
     commanded: list[JointTrajectory] = []
-    probe.create_subscription(JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-                              commanded.append,
-                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    probe.create_subscription(
+        JointTrajectory,
+        '/xarm6_traj_controller/joint_trajectory',
+        commanded.append,
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
     before = robot.last_joints()
     key = robot.send((0.35, 0.15, 0.25))
-    wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 10.0,
-             'EXECUTING (planned, waiting)')
+    wait_for(
+        lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []),
+        10.0,
+        'EXECUTING (planned, waiting)',
+    )
     time.sleep(1.0)
     assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'moved before confirmation'
     n = len(robot.joints)
     future = confirm.call_async(Trigger.Request())
     wait_for(future.done, 10.0, 'the confirm service answer')
     assert future.result().success, future.result().message
-    assert robot.final_status(key, 30.0) == GoalStatus.STATUS_SUCCEEDED, \
-        read_log(tmp_path, 'trajectory')
+    assert robot.final_status(key, 30.0) == GoalStatus.STATUS_SUCCEEDED, read_log(
+        tmp_path, 'trajectory'
+    )
     # speed_scale bounds what is commanded: the trajectory sent to the controller. (The sim's
     # measured speeds also follow it on a quiet machine, but a starved physics thread catches
     # up on wall time and overshoots: that is the stand-in, not the planner.)
     peak = max(abs(v) for msg in commanded for pt in msg.points for v in pt.velocities)
-    assert 0.2 < peak <= 0.25 * 2.14 * 1.001, f'commanded joint speed {peak:.3f} rad/s with ' \
-        'speed_scale 0.25'
+    assert 0.2 < peak <= 0.25 * 2.14 * 1.001, (
+        f'commanded joint speed {peak:.3f} rad/s with speed_scale 0.25'
+    )
     with robot.lock:
         moved = max(float(np.max(np.abs(v))) for _, _, v in robot.joints[n:])
     assert moved > 0.2, 'the arm did not move'

@@ -3,6 +3,7 @@ publishing.
 
 Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=43 python -m pytest tests/test_recorder_node.py -q
 """
+
 from __future__ import annotations
 
 import json
@@ -12,16 +13,16 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 from gnfactor_episodes import episode_bag as eb
+
 from support import read_log, wait_for
 
 RGB = '/camera/camera/color/image_raw'
@@ -30,28 +31,39 @@ INFO = '/camera/camera/color/camera_info'
 EVENT = '/gnfactor/episode/event'
 EXTRA = '/test/recorder/extra'
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 
 
 @pytest.fixture(autouse=True)
 def large_data_transport(monkeypatch):
     """The recording graph's Fast DDS profile (big shared-memory segment), for probe and nodes."""
-    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE',
-                       str(share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')))
+    monkeypatch.setenv(
+        'FASTRTPS_DEFAULT_PROFILES_FILE',
+        str(share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')),
+    )
 
 
 def recorder(out_dir, **params) -> NodeProcess:
-    return NodeProcess('gnfactor_episodes', 'record',
-                       params_files=[share_path('gnfactor_episodes', 'config', 'record.yaml')],
-                       parameters={'output_dir': str(out_dir), 'chunk_period': 0.2,
-                                   'min_free_bytes': 1 << 20, 'discovery_period': 0.2,
-                                   **params})
+    return NodeProcess(
+        'gnfactor_episodes',
+        'record',
+        params_files=[share_path('gnfactor_episodes', 'config', 'record.yaml')],
+        parameters={
+            'output_dir': str(out_dir),
+            'chunk_period': 0.2,
+            'min_free_bytes': 1 << 20,
+            'discovery_period': 0.2,
+            **params,
+        },
+    )
 
 
 def wait_matched(*pubs) -> None:
     """Wait until the recorder subscribed to every publisher, plus time for the reverse match
-    (a reliable volatile reader misses what is sent before it has matched the writer)."""
+    (a reliable volatile reader misses what is sent before it has matched the writer).
+    """
     for pub in pubs:
         wait_for(lambda: pub.get_subscription_count() > 0, 20.0, f'recorder on {pub.topic_name}')
     time.sleep(0.5)
@@ -99,9 +111,17 @@ def joint_state(i: int) -> JointState:
 
 def test_episode_records_every_message_and_metadata(graph, probe, tmp_path):
     out = tmp_path / 'episodes'
-    pubs = {t: probe.create_publisher(c, t, RELIABLE) for t, c in
-            [(RGB, Image), (DEPTH, Image), (INFO, CameraInfo), ('/joint_states', JointState),
-             (EVENT, String), (EXTRA, String)]}
+    pubs = {
+        t: probe.create_publisher(c, t, RELIABLE)
+        for t, c in [
+            (RGB, Image),
+            (DEPTH, Image),
+            (INFO, CameraInfo),
+            ('/joint_states', JointState),
+            (EVENT, String),
+            (EXTRA, String),
+        ]
+    }
     instruction = probe.create_publisher(String, '/gnfactor/instruction', LATCHED)
     instruction.publish(String(data='open the top drawer'))
     meta_pub = probe.create_publisher(String, '/recorder/metadata', LATCHED)
@@ -133,19 +153,28 @@ def test_episode_records_every_message_and_metadata(graph, probe, tmp_path):
         time.sleep(1 / 30)
     send(EXTRA, String(data='extra topic'))
     meta_pub.publish(String(data='{not json'))  # logged, ignored
-    wait_for(lambda: '/recorder/metadata: data is not valid JSON' in read_log(tmp_path, 'record'),
-             20.0, 'bad metadata logged')
+    wait_for(
+        lambda: '/recorder/metadata: data is not valid JSON' in read_log(tmp_path, 'record'),
+        20.0,
+        'bad metadata logged',
+    )
     meta_pub.publish(String(data=json.dumps({'success': True, 'operator_note': 'clean run'})))
-    wait_for(lambda: all(diag.received(t) == len(m) for t, m in sent.items()), 20.0,
-             'recorder diagnostics counting every message')
+    wait_for(
+        lambda: all(diag.received(t) == len(m) for t, m in sent.items()),
+        20.0,
+        'recorder diagnostics counting every message',
+    )
     stopped = call(probe, '/recorder/stop')
     assert stopped.success, stopped.message
     summary = json.loads(stopped.message)
     bag = summary['path']
     assert bag == started.message and summary['complete']
     for topic, msgs in sent.items():
-        assert summary['topics'][topic] == {'received': len(msgs), 'written': len(msgs),
-                                            'dropped': 0}
+        assert summary['topics'][topic] == {
+            'received': len(msgs),
+            'written': len(msgs),
+            'dropped': 0,
+        }
 
     recorded: dict[str, list[bytes]] = {}
     times = []
@@ -157,8 +186,9 @@ def test_episode_records_every_message_and_metadata(graph, probe, tmp_path):
         # Same messages, same order. (Raw bytes are compared through rclpy's deserialiser:
         # CDR padding bytes are not deterministic, so re-serialising here differs from the wire.)
         assert [deserialize_message(r, type(msgs[0])) for r in recorded[topic]] == msgs, topic
-    assert [eb.string_from_cdr(d) for d in recorded['/gnfactor/instruction']] == \
-        ['open the top drawer']  # latched before the episode, still in the bag
+    assert [eb.string_from_cdr(d) for d in recorded['/gnfactor/instruction']] == [
+        'open the top drawer'
+    ]  # latched before the episode, still in the bag
     assert [e['index'] for _, e in eb.keyframe_marks(bag)] == [0, 1, 2]
 
     meta = eb.read_episode_metadata(bag)
@@ -193,8 +223,9 @@ def test_discarded_episode_leaves_nothing(graph, probe, tmp_path):
     pub.publish(joint_state(99))
     wait_for(lambda: diag.received('/joint_states') == 1, 20.0, 'message of episode 2')
     stopped = json.loads(call(probe, '/recorder/stop').message)
-    assert [deserialize_message(m.raw, JointState) for m in eb.read_episode(stopped['path'])] \
-        == [joint_state(99)]
+    assert [deserialize_message(m.raw, JointState) for m in eb.read_episode(stopped['path'])] == [
+        joint_state(99)
+    ]
     assert [p.name for p in out.iterdir()] == [os.path.basename(stopped['path'])]
 
 
@@ -215,8 +246,11 @@ def test_sigkill_leaves_a_readable_bag_that_is_never_overwritten(graph, probe, t
         if i % 10 == 0:
             rgb.publish(image(i, 'rgb8'))
         time.sleep(0.01)
-    wait_for(lambda: diag.received('/joint_states') == len(sent), 20.0,
-             f'all {len(sent)} messages received (diagnostics: {diag.values})')
+    wait_for(
+        lambda: diag.received('/joint_states') == len(sent),
+        20.0,
+        f'all {len(sent)} messages received (diagnostics: {diag.values})',
+    )
     time.sleep(0.6)  # > chunk_period: everything received is in a flushed chunk
     for i in range(150, 160):  # these may die with the recorder: still in its pending chunk
         pub.publish(joint_state(i))
@@ -235,9 +269,10 @@ def test_sigkill_leaves_a_readable_bag_that_is_never_overwritten(graph, probe, t
     graph(recorder(out))
     wait_for(lambda: diag.values, 20.0, 'diagnostics of the new recorder')
     wait_for(lambda: os.path.exists(os.path.join(bag, 'metadata.yaml')), 20.0, 'bag recovered')
-    recorded = [deserialize_message(m.raw, JointState)
-                for m in eb.read_episode(bag, ['/joint_states'])]
-    assert recorded[:len(sent)] == sent  # nothing flushed before the kill was lost
+    recorded = [
+        deserialize_message(m.raw, JointState) for m in eb.read_episode(bag, ['/joint_states'])
+    ]
+    assert recorded[: len(sent)] == sent  # nothing flushed before the kill was lost
     meta = eb.read_episode_metadata(bag)
     assert meta['recovered_message_counts'][RGB] == 15
     assert meta['recovered_message_counts']['/joint_states'] == len(recorded)
@@ -249,4 +284,5 @@ def test_sigkill_leaves_a_readable_bag_that_is_never_overwritten(graph, probe, t
     assert stopped.success and json.loads(stopped.message)['complete']
     assert len(list(eb.read_episode(bag, ['/joint_states']))) == len(recorded)  # untouched
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        os.path.basename(p) for p in (bag, second.message))
+        os.path.basename(p) for p in (bag, second.message)
+    )

@@ -3,6 +3,7 @@
 The replay is a scripted hand path (VR standing frame) through a calibrated VR -> base rotation;
 the simulated link_tcp must follow the mapped path and the bag must hold the demonstration.
 """
+
 from __future__ import annotations
 
 import threading
@@ -15,15 +16,16 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
-from support import read_log, wait_for
 from vive_teleop.controller_device import save_replay
 from vive_teleop.teleop_mapping import ControllerSample, save_vr_calibration
+
+from support import read_log, wait_for
 
 # VR -z = robot +x, VR -x = robot +y, VR y (up) = robot z.
 R_BASE_VR = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 HAND0 = np.array([0.1, 1.1, 0.3])
 MOVE_VR = np.array([0.0, 0.05, -0.10])  # = +10 cm x, +5 cm z for the robot
-PATH_TOLERANCE = 0.01   # m: every TCP sample within 1 cm of the mapped hand path
+PATH_TOLERANCE = 0.01  # m: every TCP sample within 1 cm of the mapped hand path
 FINAL_TOLERANCE = 0.005  # m
 
 
@@ -33,9 +35,16 @@ def hand_script(dt: float = 1 / 90) -> list[ControllerSample]:
         s = min(max((t - 1.5) / 2.0, 0.0), 1.0)  # 1.5-3.5 s: move
         pose = np.eye(4)
         pose[:3, 3] = HAND0 + s * MOVE_VR
-        samples.append(ControllerSample(
-            t, pose, grip=1.0 <= t < 4.5, trigger=1.0 if 2.5 <= t < 6 else 0.0,
-            keyframe_button=3.0 <= t < 3.2, episode_button=(0.5 <= t < 0.7) or (5.0 <= t < 5.2)))
+        samples.append(
+            ControllerSample(
+                t,
+                pose,
+                grip=1.0 <= t < 4.5,
+                trigger=1.0 if 2.5 <= t < 6 else 0.0,
+                keyframe_button=3.0 <= t < 3.2,
+                episode_button=(0.5 <= t < 0.7) or (5.0 <= t < 5.2),
+            )
+        )
         t += dt
     return samples
 
@@ -53,18 +62,29 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     teleop_yaml = share_path('vive_teleop', 'config', 'teleop.yaml')
     robot = graph(
-        NodeProcess('xarm_sim_bridge', 'sim',
-                    [share_path('xarm_sim_bridge', 'config', 'sim.yaml'),
-                     share_path('xarm_sim_bridge', 'config', 'sim_128x128.yaml')],
-                    {'camera_rate': 10.0, 'calibration_file': str(tmp_path / 'cam.yaml')}),
-        NodeProcess('xarm_motion', 'servo', [motion_yaml,
-                                             share_path('xarm_motion', 'config', 'servo.yaml')]),
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [
+                share_path('xarm_sim_bridge', 'config', 'sim.yaml'),
+                share_path('xarm_sim_bridge', 'config', 'sim_128x128.yaml'),
+            ],
+            {'camera_rate': 10.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
+        ),
+        NodeProcess(
+            'xarm_motion', 'servo', [motion_yaml, share_path('xarm_motion', 'config', 'servo.yaml')]
+        ),
         NodeProcess('vive_teleop', 'teleop', [teleop_yaml], {'vr_calibration_file': str(calib)}),
-        NodeProcess('gnfactor_episodes', 'record',
-                    [share_path('gnfactor_episodes', 'config', 'record.yaml')],
-                    {'output_dir': str(episodes)}))
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        NodeProcess(
+            'gnfactor_episodes',
+            'record',
+            [share_path('gnfactor_episodes', 'config', 'record.yaml')],
+            {'output_dir': str(episodes)},
+        ),
+    )
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     instruction = probe.create_publisher(String, '/gnfactor/instruction', latched)
     instruction.publish(String(data='move the gripper forward and up'))
     tcp: list[tuple[float, np.ndarray]] = []
@@ -74,19 +94,32 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
         p = msg.pose.position
         with lock:
             tcp.append((time.monotonic(), np.array([p.x, p.y, p.z])))
+
     probe.create_subscription(PoseStamped, '/sim/tcp_pose', on_tcp, 10)
     wait_for(lambda: len(tcp) > 20, 30.0, 'sim TCP poses')
     for service in ('/recorder/start', '/recorder/stop'):
-        wait_for(lambda s=service: any(n == s for n, _ in probe.get_service_names_and_types()),
-                 30.0, service)
-    wait_for(lambda: 'recorder services ready' in read_log(tmp_path, 'teleop') and
-             'servo ready' in read_log(tmp_path, 'servo'), 30.0, 'teleop, its recorder clients '
-             'and servo')
+        wait_for(
+            lambda s=service: any(n == s for n, _ in probe.get_service_names_and_types()),
+            30.0,
+            service,
+        )
+    wait_for(
+        lambda: (
+            'recorder services ready' in read_log(tmp_path, 'teleop')
+            and 'servo ready' in read_log(tmp_path, 'servo')
+        ),
+        30.0,
+        'teleop, its recorder clients and servo',
+    )
     time.sleep(2.0)  # let discovery settle both ways (service replies need the client matched)
     anchor = tcp[-1][1]
     t_start = time.monotonic()
-    graph(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
-                      {'device': 'replay', 'replay_file': str(replay)}))
+    graph(
+        NodeProcess(
+            'vive_teleop', 'vive', [teleop_yaml], {'device': 'replay', 'replay_file': str(replay)}
+        )
+    )
+
     # The replay ends by pressing the episode button: teleop then stops the recording.
     def closed_bags():
         return [b for b in episodes.iterdir() if (b / 'metadata.yaml').exists()]
@@ -94,12 +127,17 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     try:
         # The recorder's reply (JSON), not teleop's "no answer in 5 s; retrying" line: under
         # load the stop can take longer than that, and the bag is closed only when it answers.
-        wait_for(lambda: '/recorder/stop: {' in read_log(tmp_path, 'teleop'), 60.0,
-                 'the replay to finish and the episode to stop')
+        wait_for(
+            lambda: '/recorder/stop: {' in read_log(tmp_path, 'teleop'),
+            60.0,
+            'the replay to finish and the episode to stop',
+        )
         wait_for(lambda: bool(closed_bags()), 30.0, 'the bag closed')
     except pytest.fail.Exception as exc:  # the logs say where the stop press went missing
-        pytest.fail(f'{exc}\nteleop log:\n{read_log(tmp_path, "teleop")[-3000:]}\nrecord log:\n'
-                    f'{read_log(tmp_path, "record")[-3000:]}\nvive log:\n{read_log(tmp_path, "vive")[-1500:]}')
+        pytest.fail(
+            f'{exc}\nteleop log:\n{read_log(tmp_path, "teleop")[-3000:]}\nrecord log:\n'
+            f'{read_log(tmp_path, "record")[-3000:]}\nvive log:\n{read_log(tmp_path, "vive")[-1500:]}'
+        )
     assert not robot.failed(), robot.failed()
 
     with lock:
@@ -111,6 +149,7 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     assert final < FINAL_TOLERANCE, f'TCP ended {final * 1000:.1f} mm from the mapped hand'
 
     from gnfactor_episodes.episode_bag import keyframe_marks, read_episode, read_episode_metadata
+
     bags = [p for p in episodes.iterdir() if p.is_dir() and not p.name.startswith('.')]
     assert len(bags) == 1, f'expected one episode bag, found {bags}'
     meta = read_episode_metadata(bags[0])
@@ -118,9 +157,13 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     counts: dict[str, int] = {}
     for m in read_episode(bags[0]):
         counts[m.topic] = counts.get(m.topic, 0) + 1
-    for topic in ('/camera/camera/color/image_raw',
-                  '/camera/camera/aligned_depth_to_color/image_raw',
-                  '/camera/camera/color/camera_info', '/joint_states', '/gnfactor/instruction'):
+    for topic in (
+        '/camera/camera/color/image_raw',
+        '/camera/camera/aligned_depth_to_color/image_raw',
+        '/camera/camera/color/camera_info',
+        '/joint_states',
+        '/gnfactor/instruction',
+    ):
         assert counts.get(topic, 0) > 0, f'{topic} missing from the bag: {counts}'
     assert counts['/joint_states'] > 300  # 100 Hz over ~4.5 s
     assert len(keyframe_marks(bags[0])) == 1

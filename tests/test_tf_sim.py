@@ -6,6 +6,7 @@ stamp and with the sim's ground truth /sim/tcp_pose (1 mm); link_base -> camera_
 camera_color_frame -> camera_color_optical_frame with the calibration file (1 mm, 0.1 deg).
 Bad input to state_publisher gets one throttled error line each, and the node goes on.
 """
+
 from __future__ import annotations
 
 import threading
@@ -22,14 +23,26 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 from gnfactor_perception.calibration import load_camera_extrinsics, save_camera_extrinsics
+
 from support import read_log, wait_for
 
 ARM = ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6']
 HOME = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])  # the sim's home joints
 TARGET = HOME + np.array([0.4, 0.2, -0.3, 0.5, -0.2, 0.7])
-MOVING_LINKS = {'link1', 'link2', 'link3', 'link4', 'link5', 'link6', 'left_outer_knuckle',
-                'left_finger', 'left_inner_knuckle', 'right_outer_knuckle', 'right_finger',
-                'right_inner_knuckle'}
+MOVING_LINKS = {
+    'link1',
+    'link2',
+    'link3',
+    'link4',
+    'link5',
+    'link6',
+    'left_outer_knuckle',
+    'left_finger',
+    'left_inner_knuckle',
+    'right_outer_knuckle',
+    'right_finger',
+    'right_inner_knuckle',
+}
 CAMERA_CHAIN = ['camera_link', 'camera_color_frame', 'camera_color_optical_frame']
 
 
@@ -70,8 +83,11 @@ class TfProbe:
     def __init__(self, node) -> None:
         from geometry_msgs.msg import PoseStamped
 
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.lock = threading.Lock()
         self.tf: list[TFMessage] = []
@@ -81,15 +97,21 @@ class TfProbe:
         self.tcp: dict[int, np.ndarray] = {}
         node.create_subscription(TFMessage, '/tf', self._on_tf, reliable)
         node.create_subscription(TFMessage, '/tf_static', self._on_static, latched)
-        node.create_subscription(String, '/robot_description',
-                                 lambda m: setattr(self, 'description', m.data), latched)
+        node.create_subscription(
+            String, '/robot_description', lambda m: setattr(self, 'description', m.data), latched
+        )
         node.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
         node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
         self.traj_pub = node.create_publisher(
-            JointTrajectory, '/xarm6_traj_controller/joint_trajectory',
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            JointTrajectory,
+            '/xarm6_traj_controller/joint_trajectory',
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.joint_pub = node.create_publisher(
-            JointState, '/joint_states', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            JointState,
+            '/joint_states',
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        )
 
     def _on_tf(self, msg: TFMessage) -> None:
         with self.lock:
@@ -122,10 +144,16 @@ class TfProbe:
 def tf_graph(graph, probe, tmp_path):
     calibration = tmp_path / 'cam.yaml'
     g = graph(
-        NodeProcess('xarm_sim_bridge', 'sim', [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
-                    {'camera_rate': 0.0, 'calibration_file': str(calibration)}),
-        NodeProcess('xarm_sim_bridge', 'state_publisher', [],
-                    {'calibration_file': str(calibration)}))
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
+            {'camera_rate': 0.0, 'calibration_file': str(calibration)},
+        ),
+        NodeProcess(
+            'xarm_sim_bridge', 'state_publisher', [], {'calibration_file': str(calibration)}
+        ),
+    )
     p = TfProbe(probe)
     yield p, calibration
     assert not g.failed(), f'a node died: {g.failed()}\n{read_log(tmp_path, "state_publisher")}'
@@ -135,19 +163,29 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
     from xarm_motion.kinematics import ArmKinematics
 
     p, calibration = tf_graph
-    wait_for(lambda: 'camera_color_optical_frame' in p.static_edges() and len(p.tf) > 5
-             and p.description is not None, 30.0, '/tf_static with the camera, /tf and '
-             '/robot_description')
-    assert p.description == share_path('xarm_sim_bridge', 'urdf',
-                                       'xarm6_with_gripper.urdf').read_text()
+    wait_for(
+        lambda: (
+            'camera_color_optical_frame' in p.static_edges()
+            and len(p.tf) > 5
+            and p.description is not None
+        ),
+        30.0,
+        '/tf_static with the camera, /tf and /robot_description',
+    )
+    assert (
+        p.description
+        == share_path('xarm_sim_bridge', 'urdf', 'xarm6_with_gripper.urdf').read_text()
+    )
     static = p.static_edges()
     assert set(static) == {'link_base', 'xarm_gripper_base_link', 'link_tcp', *CAMERA_CHAIN}
     assert static['link_base'][0] == 'world' and static['link_tcp'][0] == 'xarm_gripper_base_link'
 
     # The camera: link_base -> camera_link -> camera_color_frame -> camera_color_optical_frame.
     assert [static[f][0] for f in CAMERA_CHAIN] == ['link_base', *CAMERA_CHAIN[:2]]
-    dpos, drot = pose_error(compose(static, 'link_base', 'camera_color_optical_frame'),
-                            load_camera_extrinsics(calibration))
+    dpos, drot = pose_error(
+        compose(static, 'link_base', 'camera_color_optical_frame'),
+        load_camera_extrinsics(calibration),
+    )
     assert dpos < 1e-3 and drot < 0.1, f'camera {dpos * 1000:.2f} mm, {drot:.3f} deg off'
     # realsense2_camera's convention: camera_link x forward = optical z.
     R_link_optical = compose(static, 'camera_link', 'camera_color_optical_frame')[:3, :3]
@@ -163,6 +201,7 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
         with p.lock:
             latest = p.joints[max(p.joints)] if p.joints else {}
         return bool(latest) and np.max(np.abs(np.array([latest[j] for j in ARM]) - TARGET)) < 0.01
+
     wait_for(moved, 10.0, 'the arm at the target joints')
     time.sleep(0.3)
 
@@ -179,8 +218,10 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
         assert {t.child_frame_id for t in msg.transforms} == MOVING_LINKS
         if stamp not in tcp:
             continue
-        edges = {**static, **{t.child_frame_id: (t.header.frame_id, matrix(t.transform))
-                              for t in msg.transforms}}
+        edges = {
+            **static,
+            **{t.child_frame_id: (t.header.frame_id, matrix(t.transform)) for t in msg.transforms},
+        }
         T_tf = compose(edges, 'link_base', 'link_tcp')
         q = [joints[stamp][j] for j in ARM]
         for name, T in (('xarm_motion FK', kin.fk(q)), ('/sim/tcp_pose', tcp[stamp])):
@@ -198,22 +239,37 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
 
 def test_bad_input_gets_a_throttled_error_and_the_node_keeps_running(graph, probe, tmp_path):
     calibration = tmp_path / 'later' / 'cam.yaml'  # does not exist yet
-    g = graph(NodeProcess('xarm_sim_bridge', 'state_publisher', [],
-                          {'calibration_file': str(calibration),
-                           'calibration_check_period': 0.2, 'log_throttle': 60.0,
-                           'ignore_timestamp': True}))
+    g = graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'state_publisher',
+            [],
+            {
+                'calibration_file': str(calibration),
+                'calibration_check_period': 0.2,
+                'log_throttle': 60.0,
+                'ignore_timestamp': True,
+            },
+        )
+    )
     p = TfProbe(probe)
     log = lambda: read_log(tmp_path, 'state_publisher')  # noqa: E731
     wait_for(lambda: 'does not exist' in log(), 20.0, 'the missing calibration reported')
-    wait_for(lambda: p.joint_pub.get_subscription_count() > 0 and p.static, 10.0,
-             'state_publisher subscribing to /joint_states, its /tf_static')
+    wait_for(
+        lambda: p.joint_pub.get_subscription_count() > 0 and p.static,
+        10.0,
+        'state_publisher subscribing to /joint_states, its /tf_static',
+    )
     assert 'camera_link' not in p.static_edges()
     for _ in range(10):
         p.joint_pub.publish(JointState(name=ARM, position=[0.0, float('nan'), 0, 0, 0, 0]))
         p.joint_pub.publish(JointState(name=ARM, position=[0.0] * 5))
         time.sleep(0.02)
-    wait_for(lambda: 'non-finite position' in log() and 'name has 6 entries but position has 5'
-             in log(), 10.0, 'both refusals logged')
+    wait_for(
+        lambda: 'non-finite position' in log() and 'name has 6 entries but position has 5' in log(),
+        10.0,
+        'both refusals logged',
+    )
     time.sleep(0.5)
     assert log().count('non-finite position') == 1, log()  # 10 messages, one line (throttled)
     assert log().count('name has 6 entries') == 1, log()
@@ -229,10 +285,13 @@ def test_bad_input_gets_a_throttled_error_and_the_node_keeps_running(graph, prob
     T[:3, :3] = Rotation.from_euler('xyz', [-120, 5, 80], degrees=True).as_matrix()
     T[:3, 3] = [1.0, 0.2, 0.6]
     save_camera_extrinsics(calibration, T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat())
-    wait_for(lambda: 'camera_color_optical_frame' in p.static_edges(), 10.0,
-             'the camera frames once the file exists')
+    wait_for(
+        lambda: 'camera_color_optical_frame' in p.static_edges(),
+        10.0,
+        'the camera frames once the file exists',
+    )
     static = p.static_edges()
-    assert 'link_tcp' in static, 'the robot\'s static frames went missing from /tf_static'
+    assert 'link_tcp' in static, "the robot's static frames went missing from /tf_static"
     dpos, drot = pose_error(compose(static, 'link_base', 'camera_color_optical_frame'), T)
     assert dpos < 1e-3 and drot < 0.1
     assert not g.failed()
@@ -241,16 +300,27 @@ def test_bad_input_gets_a_throttled_error_and_the_node_keeps_running(graph, prob
 def test_on_the_robot_only_the_camera_edge_comes_from_state_publisher(graph, probe, tmp_path):
     """publish_robot:=false, camera_optical_frames:=false (robot.launch.py): xarm_description's
     robot_state_publisher and realsense2_camera own every other frame, so this node must publish
-    link_base -> camera_link alone: no /tf, no /robot_description."""
+    link_base -> camera_link alone: no /tf, no /robot_description.
+    """
     calibration = tmp_path / 'cam.yaml'
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler('xyz', [-110, 3, 85], degrees=True).as_matrix()
     T[:3, 3] = [0.9, -0.1, 0.5]
     save_camera_extrinsics(calibration, T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat())
     link_color = [0.0, 0.015, 0.0, 0.0, 0.0, 0.0, 1.0]  # a D435's colour frame in camera_link
-    g = graph(NodeProcess('xarm_sim_bridge', 'state_publisher', [],
-                          {'calibration_file': str(calibration), 'publish_robot': False,
-                           'camera_optical_frames': False, 'camera_link_to_color': link_color}))
+    g = graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'state_publisher',
+            [],
+            {
+                'calibration_file': str(calibration),
+                'publish_robot': False,
+                'camera_optical_frames': False,
+                'camera_link_to_color': link_color,
+            },
+        )
+    )
     p = TfProbe(probe)
     wait_for(lambda: bool(p.static), 20.0, '/tf_static')
     edges = p.static_edges()
@@ -264,6 +334,8 @@ def test_on_the_robot_only_the_camera_edge_comes_from_state_publisher(graph, pro
     assert dpos < 1e-3 and drot < 0.1, (dpos, drot)
     p.joint_pub.publish(JointState(name=ARM, position=TARGET.tolist()))
     time.sleep(1.0)
-    assert not p.tf and p.description is None, 'the robot was published beside robot_state_publisher'
+    assert not p.tf and p.description is None, (
+        'the robot was published beside robot_state_publisher'
+    )
     assert probe.count_publishers('/robot_description') == 0
     assert not g.failed()

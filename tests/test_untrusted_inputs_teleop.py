@@ -6,6 +6,7 @@ remapped away from teleop) serve the module. After each bad input the node must 
 refuse it with the reason in its log, publish no target from it, and work again with good input.
 Run: . scripts/env.sh && python -m pytest -q tests/test_untrusted_inputs_teleop.py
 """
+
 from __future__ import annotations
 
 import threading
@@ -18,10 +19,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Joy, JoyFeedback, JoyFeedbackArray
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
-from support import wait_for
-from untrusted_support import ModuleGraph, ModuleProbe
 from vive_teleop.controller_device import save_replay
 from vive_teleop.teleop_mapping import ControllerSample
+
+from support import wait_for
+from untrusted_support import ModuleGraph, ModuleProbe
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ARM = [f'joint{i}' for i in range(1, 7)]
@@ -40,8 +42,11 @@ class Controller:
         self.targets: list[PoseStamped] = []
         self.vive_poses = 0
         self.joint_pub = node.create_publisher(JointState, '/joint_states', RELIABLE)
-        self.joy_pub = node.create_publisher(Joy, '/vive/controller/joy',
-                                             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.joy_pub = node.create_publisher(
+            Joy,
+            '/vive/controller/joy',
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.pose_pub = node.create_publisher(PoseStamped, '/vive/controller/pose', RELIABLE)
         self.haptic_pub = node.create_publisher(JoyFeedbackArray, '/vive/haptic', RELIABLE)
         node.create_subscription(PoseStamped, '/gnfactor/servo/target', self._on_target, RELIABLE)
@@ -62,7 +67,9 @@ class Controller:
     def joy(self, axes=GOOD_JOY[0], buttons=GOOD_JOY[1]) -> None:
         self.joy_pub.publish(Joy(axes=[float(a) for a in axes], buttons=[int(b) for b in buttons]))
 
-    def pose(self, sec: int, position=(0.1, 1.1, 0.3), quat=(0.0, 0.0, 0.0, 1.0), frame='vive_standing') -> None:
+    def pose(
+        self, sec: int, position=(0.1, 1.1, 0.3), quat=(0.0, 0.0, 0.0, 1.0), frame='vive_standing'
+    ) -> None:
         msg = PoseStamped()
         msg.header.stamp.sec, msg.header.frame_id = sec, frame
         p, q = msg.pose.position, msg.pose.orientation
@@ -84,15 +91,39 @@ def env(tmp_path_factory):
     graph = ModuleGraph(base)
     probe = ModuleProbe('untrusted_teleop_probe')
     c = Controller(probe.node)
-    graph.start(NodeProcess('vive_teleop', 'teleop', [teleop_yaml], {'control_recorder': False, 'log_throttle': 0.0}),
-                NodeProcess('vive_teleop', 'vive', [teleop_yaml],
-                            {'device': 'replay', 'replay_file': str(replay), 'loop': True, 'log_throttle': 0.0},
-                            arguments=['--ros-args', '-r', f'/vive/controller/pose:={VIVE_POSE}',
-                                       '-r', '/vive/controller/joy:=/untrusted/vive/joy']))
-    wait_for(lambda: c.pose_pub.get_subscription_count() and c.joy_pub.get_subscription_count() and
-             c.joint_pub.get_subscription_count() and probe.node.count_publishers('/gnfactor/servo/target'),
-             30.0, 'teleop and the probe to discover each other')
-    wait_for(lambda: c.haptic_pub.get_subscription_count() >= 1 and c.vive_poses > 0, 30.0, 'vive running')
+    graph.start(
+        NodeProcess(
+            'vive_teleop', 'teleop', [teleop_yaml], {'control_recorder': False, 'log_throttle': 0.0}
+        ),
+        NodeProcess(
+            'vive_teleop',
+            'vive',
+            [teleop_yaml],
+            {'device': 'replay', 'replay_file': str(replay), 'loop': True, 'log_throttle': 0.0},
+            arguments=[
+                '--ros-args',
+                '-r',
+                f'/vive/controller/pose:={VIVE_POSE}',
+                '-r',
+                '/vive/controller/joy:=/untrusted/vive/joy',
+            ],
+        ),
+    )
+    wait_for(
+        lambda: (
+            c.pose_pub.get_subscription_count()
+            and c.joy_pub.get_subscription_count()
+            and c.joint_pub.get_subscription_count()
+            and probe.node.count_publishers('/gnfactor/servo/target')
+        ),
+        30.0,
+        'teleop and the probe to discover each other',
+    )
+    wait_for(
+        lambda: c.haptic_pub.get_subscription_count() >= 1 and c.vive_poses > 0,
+        30.0,
+        'vive running',
+    )
     yield SimpleNamespace(graph=graph, c=c)
     graph.stop()
     probe.close()
@@ -100,7 +131,8 @@ def env(tmp_path_factory):
 
 def sync(env) -> None:
     """Wait until teleop has handled every pose sent so far: a marker pose in a unique frame
-    is refused with its name in the log (poses are handled in order)."""
+    is refused with its name in the log (poses are handled in order).
+    """
     env.c.markers += 1
     name = f'marker_{env.c.markers}'
     env.c.pose(0, frame=name)
@@ -113,7 +145,11 @@ def assert_targets_sane(env) -> None:
     for t in targets:
         p, q = t.pose.position, t.pose.orientation
         xyz, quat = np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w])
-        assert t.header.frame_id == 'link_base' and np.all(np.isfinite(xyz)) and np.all(np.isfinite(quat))
+        assert (
+            t.header.frame_id == 'link_base'
+            and np.all(np.isfinite(xyz))
+            and np.all(np.isfinite(quat))
+        )
         assert np.all(xyz >= WS_MIN - 1e-9) and np.all(xyz <= WS_MAX + 1e-9), xyz
         assert abs(np.linalg.norm(quat) - 1.0) < 1e-6
     assert env.graph.alive('teleop'), env.graph.log('teleop')[-3000:]
@@ -127,12 +163,16 @@ def tcp_position() -> np.ndarray:
 
 def test_bad_joint_states_never_anchor_the_target(env):
     c = env.c
-    bad = [(ARM, Q0[:5] + [float('nan')], 'joint6 position is nan'),
-           (ARM, Q0[:3], 'name has 6 entries but position has 3'),
-           (ARM + ['joint1'], Q0 + [0.0], 'joint1 is named twice')]
+    bad = [
+        (ARM, Q0[:5] + [float('nan')], 'joint6 position is nan'),
+        (ARM, Q0[:3], 'name has 6 entries but position has 3'),
+        (ARM + ['joint1'], Q0 + [0.0], 'joint1 is named twice'),
+    ]
     for names, positions, reason in bad:
         c.joints(names, positions)
-        env.graph.wait_log('teleop', f'/joint_states refused: {reason}; not used for the TCP anchor')
+        env.graph.wait_log(
+            'teleop', f'/joint_states refused: {reason}; not used for the TCP anchor'
+        )
     for i in range(300):  # unknown joints only: nothing kept, nothing anchored
         c.joints([f'other_{i}'], [0.0])
     c.joy()
@@ -143,20 +183,28 @@ def test_bad_joint_states_never_anchor_the_target(env):
     assert 'no /joint_states yet: holding' in env.graph.log('teleop')
     c.joints()
     c.joy()
-    wait_for(lambda: (c.pose(200) or True) and c.targets_in(200, 300), 20.0, 'a target once /joint_states is good')
+    wait_for(
+        lambda: (c.pose(200) or True) and c.targets_in(200, 300),
+        20.0,
+        'a target once /joint_states is good',
+    )
     first = c.targets_in(200, 300)[0].pose.position
-    np.testing.assert_allclose([first.x, first.y, first.z], tcp_position(), atol=1e-6)  # anchored at the TCP
+    np.testing.assert_allclose(
+        [first.x, first.y, first.z], tcp_position(), atol=1e-6
+    )  # anchored at the TCP
     assert_targets_sane(env)
 
 
 def test_bad_joy_holds_until_a_good_one(env):
     c = env.c
     c.joints()
-    bad = [([float('nan')], GOOD_JOY[1], 'axes hold a NaN or infinite value'),
-           ([1.5], GOOD_JOY[1], 'trigger axis 1.5 is outside 0..1'),
-           ([0.0], [1, 2, 0, 1, 1], 'buttons must be 0 or 1, got [2]'),
-           ([0.0], [1, 0, 0], '3 buttons, expected 5'),
-           ([], GOOD_JOY[1], 'axes is empty')]
+    bad = [
+        ([float('nan')], GOOD_JOY[1], 'axes hold a NaN or infinite value'),
+        ([1.5], GOOD_JOY[1], 'trigger axis 1.5 is outside 0..1'),
+        ([0.0], [1, 2, 0, 1, 1], 'buttons must be 0 or 1, got [2]'),
+        ([0.0], [1, 0, 0], '3 buttons, expected 5'),
+        ([], GOOD_JOY[1], 'axes is empty'),
+    ]
     for axes, buttons, reason in bad:
         c.joy(axes, buttons)
         env.graph.wait_log('teleop', f'/vive/controller/joy refused: {reason}')
@@ -165,8 +213,11 @@ def test_bad_joy_holds_until_a_good_one(env):
     sync(env)
     assert not c.targets_in(1000, 2000), 'a target while the latest joy was refused'
     c.joy()
-    wait_for(lambda: (c.pose(2000, position=(0.15, 1.1, 0.3)) or True) and c.targets_in(2000, 3000), 20.0,
-             'a target after a good joy')
+    wait_for(
+        lambda: (c.pose(2000, position=(0.15, 1.1, 0.3)) or True) and c.targets_in(2000, 3000),
+        20.0,
+        'a target after a good joy',
+    )
     first = c.targets_in(2000, 3000)[0].pose.position  # re-anchored: no jump to the moved hand
     np.testing.assert_allclose([first.x, first.y, first.z], tcp_position(), atol=1e-6)
     assert_targets_sane(env)
@@ -176,20 +227,30 @@ def test_bad_controller_poses_hold_and_re_anchor(env):
     c = env.c
     c.joints()
     c.joy()
-    bad = [(dict(position=(float('nan'), 1.1, 0.3)), 'pose has a NaN or infinite value'),
-           (dict(quat=(0.0, 0.0, 0.0, 5.0)), 'orientation quaternion has norm 5, not within 1 +- 0.1'),
-           (dict(quat=(0.0, 0.0, 0.0, 0.0)), 'orientation quaternion has norm 0'),
-           (dict(frame='camera_link'), "frame_id 'camera_link' is not 'vive_standing'")]
+    bad = [
+        (dict(position=(float('nan'), 1.1, 0.3)), 'pose has a NaN or infinite value'),
+        (dict(quat=(0.0, 0.0, 0.0, 5.0)), 'orientation quaternion has norm 5, not within 1 +- 0.1'),
+        (dict(quat=(0.0, 0.0, 0.0, 0.0)), 'orientation quaternion has norm 0'),
+        (dict(frame='camera_link'), "frame_id 'camera_link' is not 'vive_standing'"),
+    ]
     for k, (kwargs, reason) in enumerate(bad):
         c.pose(3000 + k, **kwargs)
         env.graph.wait_log('teleop', f'/vive/controller/pose refused: {reason}')
-    assert 'value: position [nan, 1.1, 0.3], orientation [0.0, 0.0, 0.0, 1.0]; holding' in env.graph.log('teleop')
+    assert (
+        'value: position [nan, 1.1, 0.3], orientation [0.0, 0.0, 0.0, 1.0]; holding'
+        in env.graph.log('teleop')
+    )
     sync(env)
     assert not c.targets_in(3000, 4000), 'a target from a refused pose'
-    wait_for(lambda: (c.pose(4000, position=(0.4, 1.1, 0.3)) or True) and c.targets_in(4000, 5000), 20.0,
-             'a target from a good pose 30 cm away')
+    wait_for(
+        lambda: (c.pose(4000, position=(0.4, 1.1, 0.3)) or True) and c.targets_in(4000, 5000),
+        20.0,
+        'a target from a good pose 30 cm away',
+    )
     first = c.targets_in(4000, 5000)[0].pose.position
-    np.testing.assert_allclose([first.x, first.y, first.z], tcp_position(), atol=1e-6)  # nothing jumped
+    np.testing.assert_allclose(
+        [first.x, first.y, first.z], tcp_position(), atol=1e-6
+    )  # nothing jumped
     assert_targets_sane(env)
 
 
@@ -197,27 +258,44 @@ def test_vive_refuses_bad_haptic_feedback_and_survives_a_flood(env):
     c = env.c
 
     def feedback(*entries):
-        return JoyFeedbackArray(array=[JoyFeedback(type=t, id=0, intensity=float(i)) for t, i in entries])
+        return JoyFeedbackArray(
+            array=[JoyFeedback(type=t, id=0, intensity=float(i)) for t, i in entries]
+        )
+
     rumble, led = JoyFeedback.TYPE_RUMBLE, JoyFeedback.TYPE_LED
-    for msg, reason in [(feedback((rumble, float('nan'))), 'intensity nan is not in 0..1'),
-                        (feedback((rumble, 5.0)), 'intensity 5.0 is not in 0..1'),
-                        (feedback((rumble, 0.5), (led, 1.0)), '1 entries are not TYPE_RUMBLE (1)')]:
+    for msg, reason in [
+        (feedback((rumble, float('nan'))), 'intensity nan is not in 0..1'),
+        (feedback((rumble, 5.0)), 'intensity 5.0 is not in 0..1'),
+        (feedback((rumble, 0.5), (led, 1.0)), '1 entries are not TYPE_RUMBLE (1)'),
+    ]:
         c.haptic_pub.publish(msg)
         env.graph.wait_log('vive', f'/vive/haptic refused: {reason}; no pulse')
     for _ in range(2000):
         c.haptic_pub.publish(feedback((rumble, 1.0)))
     with c.lock:
         before = c.vive_poses
-    wait_for(lambda: c.vive_poses > before + 90, 20.0, 'vive still publishing at its rate after the flood')
+    wait_for(
+        lambda: c.vive_poses > before + 90,
+        20.0,
+        'vive still publishing at its rate after the flood',
+    )
     assert env.graph.alive('vive') and 'Traceback' not in env.graph.log('vive')
     assert 'Traceback' not in env.graph.log('teleop')
 
 
 def test_vive_refuses_a_bad_rate_at_start_up(env):
     teleop_yaml = share_path('vive_teleop', 'config', 'teleop.yaml')
-    g = env.graph.start(NodeProcess('vive_teleop', 'vive', [teleop_yaml],
-                                    {'device': 'replay', 'replay_file': str(env.graph.base / 'hand.csv'),
-                                     'rate': 0.0}, name='vive_rate_0'))
+    g = env.graph.start(
+        NodeProcess(
+            'vive_teleop',
+            'vive',
+            [teleop_yaml],
+            {'device': 'replay', 'replay_file': str(env.graph.base / 'hand.csv'), 'rate': 0.0},
+            name='vive_rate_0',
+        )
+    )
     wait_for(lambda: g.failed(), 30.0, 'vive with rate 0 to exit')
     assert g.failed() == {'vive_rate_0': 1}
-    assert 'cannot start: parameter rate = 0.0 Hz is out of range [1, 1000]' in env.graph.log('vive_rate_0')
+    assert 'cannot start: parameter rate = 0.0 Hz is out of range [1, 1000]' in env.graph.log(
+        'vive_rate_0'
+    )

@@ -6,6 +6,7 @@ must be alive, log the reason, publish nothing for that frame and still make the
 the next good frame.
 Run: . scripts/env.sh && python -m pytest -q tests/test_untrusted_inputs_voxelizer.py
 """
+
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -13,14 +14,25 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-
-from support import wait_for
-from test_voxelizer_node import (H, SPEC, W, Camera, Listener, bad_frame_is_logged, calibration,
-                                 good_frame_goes_through, image, next_stamp, voxelizer)
-from untrusted_support import ModuleGraph, ModuleProbe
+from test_voxelizer_node import (
+    SPEC,
+    Camera,
+    H,
+    Listener,
+    W,
+    bad_frame_is_logged,
+    calibration,
+    good_frame_goes_through,
+    image,
+    next_stamp,
+    voxelizer,
+)
 
 from gnfactor_perception.voxel_cloud import sparse_from_cloud
 from gnfactor_perception.voxelization import dense_voxels, sparse_to_dense
+
+from support import wait_for
+from untrusted_support import ModuleGraph, ModuleProbe
 
 COLOR = '/camera/camera/color/image_raw'
 DEPTH = '/camera/camera/aligned_depth_to_color/image_raw'
@@ -55,12 +67,19 @@ def exact_cloud_of_a_good_frame(env) -> None:
 def test_images_too_big_to_queue_are_refused_on_arrival(env):
     cam = env.cam
     big_rgb = np.zeros((H * 2, W * 2, 3), np.uint8)
-    cases = [(lambda s: cam.send(s, color=image(big_rgb, 'rgb8', s)),
-              f'{COLOR}: rgb8 image is {2 * W}x{2 * H} = {4 * W * H} pixels, more than max_image_pixels '
-              f'({W * H}); nothing published for this frame'),
-             (lambda s: cam.send(s, depth=image(np.zeros((1, 1), np.uint16), '16UC1', s,
-                                                data=bytes(9 * W * H))),
-              f'{DEPTH}: 16UC1 image data has {9 * W * H} bytes, more than 8 * max_image_pixels ({W * H})')]
+    cases = [
+        (
+            lambda s: cam.send(s, color=image(big_rgb, 'rgb8', s)),
+            f'{COLOR}: rgb8 image is {2 * W}x{2 * H} = {4 * W * H} pixels, more than max_image_pixels '
+            f'({W * H}); nothing published for this frame',
+        ),
+        (
+            lambda s: cam.send(
+                s, depth=image(np.zeros((1, 1), np.uint16), '16UC1', s, data=bytes(9 * W * H))
+            ),
+            f'{DEPTH}: 16UC1 image data has {9 * W * H} bytes, more than 8 * max_image_pixels ({W * H})',
+        ),
+    ]
     for send_bad, expected in cases:
         bad = bad_frame_is_logged(env.base, send_bad, expected)
         exact_cloud_of_a_good_frame(env)
@@ -73,7 +92,10 @@ def test_invalid_stamps_are_refused(env):
     def send_bad(s):
         bad = Time(sec=s.sec, nanosec=1_500_000_000)
         cam.send(bad)
-    bad_frame_is_logged(env.base, send_bad, f'{COLOR}: header.stamp.nanosec 1500000000 is not below 1e9')
+
+    bad_frame_is_logged(
+        env.base, send_bad, f'{COLOR}: header.stamp.nanosec 1500000000 is not below 1e9'
+    )
     assert env.listener.cloud(Time(sec=0, nanosec=0)) is None
     exact_cloud_of_a_good_frame(env)
 
@@ -82,12 +104,20 @@ def test_nan_intrinsics_stop_frames_until_a_good_camera_info(env):
     cam = env.cam
     nan_k = cam.K.copy()
     nan_k[0, 0] = np.nan
-    bad_frame_is_logged(env.base, lambda s: cam.send_info(s, k=nan_k), f'{INFO}: CameraInfo.k: K must be a finite')
+    bad_frame_is_logged(
+        env.base, lambda s: cam.send_info(s, k=nan_k), f'{INFO}: CameraInfo.k: K must be a finite'
+    )
     stamps = [next_stamp() for _ in range(2)]
     for s in stamps:
         cam.send(s, info=False)
-    wait_for(lambda: f'{INFO}: CameraInfo.k: K must be a finite 3x3 matrix; nothing published' in
-             env.graph.log('voxelizer'), 10.0, 'the frames after the NaN CameraInfo dropped')
+    wait_for(
+        lambda: (
+            f'{INFO}: CameraInfo.k: K must be a finite 3x3 matrix; nothing published'
+            in env.graph.log('voxelizer')
+        ),
+        10.0,
+        'the frames after the NaN CameraInfo dropped',
+    )
     exact_cloud_of_a_good_frame(env)
     assert not any(env.listener.cloud(s) for s in stamps)
 
@@ -102,7 +132,9 @@ def test_changing_intrinsics_keep_memory_bounded(env):
         cam.send(s, info=False)
     exact_cloud_of_a_good_frame(env)
     per_camera = 22 * W * H  # bytes of cached rays per camera (Voxelizer docstring)
-    wait_for(lambda: int(env.listener.latest_values().get('frames_out', 0)) >= 8, 10.0, 'diagnostics')
+    wait_for(
+        lambda: int(env.listener.latest_values().get('frames_out', 0)) >= 8, 10.0, 'diagnostics'
+    )
     values = env.listener.latest_values()
     memory = int(values['memory_bytes'])
     assert memory <= 4 * SPEC.num_cells + 8 * per_camera, values  # scratch + at most 8 cameras

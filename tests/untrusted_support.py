@@ -4,6 +4,7 @@ Those tests start their node processes once per module (a node that must survive
 of bad inputs is the point, and it keeps the suite's wall time small), so they bring their own
 module-scoped process graph and probe instead of conftest's per-test `graph` and `probe`.
 """
+
 from __future__ import annotations
 
 import os
@@ -11,6 +12,7 @@ import threading
 from pathlib import Path
 
 from gnfactor_bringup.process_graph import NodeProcess, ProcessGraph
+
 from support import read_log, wait_for
 
 
@@ -35,8 +37,9 @@ class ModuleGraph:
     def wait_log(self, name: str, text: str, timeout: float = 20.0, count: int = 1) -> None:
         """Wait until `text` is in node `name`'s log `count` times; the failure shows the log."""
         try:
-            wait_for(lambda: self.log(name).count(text) >= count, timeout,
-                     f'{text!r} in the {name} log')
+            wait_for(
+                lambda: self.log(name).count(text) >= count, timeout, f'{text!r} in the {name} log'
+            )
         except BaseException:
             print(f'--- {name} log:\n{self.log(name)[-4000:]}')
             raise

@@ -19,7 +19,7 @@ setup(
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
     description='The episode dataset format: rosbag2 (MCAP) demonstration bags, their recorder, '
-                'readers, keyframe events and the collection index.',
+    'readers, keyframe events and the collection index.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

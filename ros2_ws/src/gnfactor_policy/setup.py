@@ -15,9 +15,16 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-    ] + [('share/' + package_name + '/checkpoints/' + name,
-          glob(f'checkpoints/{name}/*.json') + glob(f'checkpoints/{name}/*.yaml') +
-          glob(f'checkpoints/{name}/model.safetensors')) for name in CHECKPOINTS],
+    ]
+    + [
+        (
+            'share/' + package_name + '/checkpoints/' + name,
+            glob(f'checkpoints/{name}/*.json')
+            + glob(f'checkpoints/{name}/*.yaml')
+            + glob(f'checkpoints/{name}/model.safetensors'),
+        )
+        for name in CHECKPOINTS
+    ],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
     zip_safe=True,

@@ -11,8 +11,12 @@ def tree(source: str, target: str) -> list:
     entries = []
     for folder, _, files in sorted(os.walk(source)):
         if files:
-            entries.append((os.path.join(target, os.path.relpath(folder, source)),
-                            sorted(os.path.join(folder, f) for f in files)))
+            entries.append(
+                (
+                    os.path.join(target, os.path.relpath(folder, source)),
+                    sorted(os.path.join(folder, f) for f in files),
+                )
+            )
     return entries
 
 

@@ -18,6 +18,7 @@ metadata and index.json.
 
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,23 +32,43 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from gnfactor_episodes.collection_index import (INDEX_NAME, CollectionIndex, IndexEntry,
-                                                write_collection_index)
-from gnfactor_episodes.topics import (COLOR_TOPIC, DEFAULT_TOPIC_TYPES, NERF_COLOR_TOPIC,
-                                      NERF_VIEW_TOPIC_TYPES, topic_type_entries)
+from gnfactor_episodes.collection_index import (
+    INDEX_NAME,
+    CollectionIndex,
+    IndexEntry,
+    write_collection_index,
+)
+from gnfactor_episodes.topics import (
+    COLOR_TOPIC,
+    DEFAULT_TOPIC_TYPES,
+    NERF_COLOR_TOPIC,
+    NERF_VIEW_TOPIC_TYPES,
+    topic_type_entries,
+)
 
 from .expert_agent import ExpertAgent
 from .process_graph import NodeProcess, share_path
-from .sim_workers import (EpisodeJob, SimSession, SimWorkerConfig, UsageError, check_output_dir,
-                          default_domain, domain_ids, resolve_variations, run_pool, serve_worker,
-                          sim_nodes)
+from .sim_workers import (
+    EpisodeJob,
+    SimSession,
+    SimWorkerConfig,
+    UsageError,
+    check_output_dir,
+    default_domain,
+    domain_ids,
+    resolve_variations,
+    run_pool,
+    serve_worker,
+    sim_nodes,
+)
 
 
 @dataclass
 class CollectConfig(SimWorkerConfig):
     """A collect worker's settings: settle_time (sim s before and after the expert's
     keyframes), keyframe_timeout (wall s per keyframe), approach_noise (m, expert_noise),
-    min_free_bytes (the recorder stops an episode below it)."""
+    min_free_bytes (the recorder stops an episode below it).
+    """
 
     settle_time: float = 0.5
     keyframe_timeout: float = 60.0
@@ -58,11 +79,14 @@ class CollectConfig(SimWorkerConfig):
 # ------------------------------------------------------------------------------ validation
 
 
-def episode_plan(task: str, variations: Sequence[int], episodes: int, seed: int = 0
-                 ) -> list[EpisodeJob]:
+def episode_plan(
+    task: str, variations: Sequence[int], episodes: int, seed: int = 0
+) -> list[EpisodeJob]:
     """Episode i: variation variations[i % len], layout seed `seed + i` (deterministic)."""
-    return [EpisodeJob(i, task, int(variations[i % len(variations)]), int(seed) + i)
-            for i in range(episodes)]
+    return [
+        EpisodeJob(i, task, int(variations[i % len(variations)]), int(seed) + i)
+        for i in range(episodes)
+    ]
 
 
 @dataclass
@@ -81,7 +105,8 @@ class DemonstrationQuota:
 
     def on_result(self, job: EpisodeJob, success: bool) -> list[EpisodeJob]:
         """The jobs to add after `job` finished: one replacement when it failed and the
-        budget allows, else none."""
+        budget allows, else none.
+        """
         if success:
             self.kept += 1
             return []
@@ -109,21 +134,36 @@ def _collect_worker(k: int, domain_id: int, config: CollectConfig, jobs_q, out_q
         incoming.mkdir(parents=True, exist_ok=True)
         calibration = incoming / 'camera_calibration.yaml'
         nerf = int(config.nerf_views) > 0
-        nodes = [*sim_nodes(config, calibration),
-                 NodeProcess('gnfactor_episodes', 'record',
-                             [share_path('gnfactor_episodes', 'config', 'record.yaml')],
-                             {'use_sim_time': not config.realtime,
-                              'output_dir': str(incoming),
-                              'camera_calibration_file': str(calibration),
-                              'extra_topics': list(NERF_VIEW_TOPIC_TYPES) if nerf else [''],
-                              'topic_types': _topic_types(nerf),
-                              'min_free_bytes': int(config.min_free_bytes),
-                              'chunk_period': 1.0, 'recover_on_start': False})]
-        return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}',
-                          use_sim_time=not config.realtime)
+        nodes = [
+            *sim_nodes(config, calibration),
+            NodeProcess(
+                'gnfactor_episodes',
+                'record',
+                [share_path('gnfactor_episodes', 'config', 'record.yaml')],
+                {
+                    'use_sim_time': not config.realtime,
+                    'output_dir': str(incoming),
+                    'camera_calibration_file': str(calibration),
+                    'extra_topics': list(NERF_VIEW_TOPIC_TYPES) if nerf else [''],
+                    'topic_types': _topic_types(nerf),
+                    'min_free_bytes': int(config.min_free_bytes),
+                    'chunk_period': 1.0,
+                    'recover_on_start': False,
+                },
+            ),
+        ]
+        return SimSession(
+            nodes, domain_id, out / '.logs' / f'worker_{k}', use_sim_time=not config.realtime
+        )
 
-    serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeCollector(session, config),
-                 lambda c: f'worker {k}: {c.successes} ok, {c.failures} failed')
+    serve_worker(
+        k,
+        jobs_q,
+        out_q,
+        start,
+        lambda session: EpisodeCollector(session, config),
+        lambda c: f'worker {k}: {c.successes} ok, {c.failures} failed',
+    )
 
 
 class EpisodeCollector:
@@ -136,8 +176,11 @@ class EpisodeCollector:
         self.session, self.config = session, config
         node = session.node
         self.agent = PreparedExpert(node)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         self.meta_pub = node.create_publisher(String, '/recorder/metadata', latched)
         self.nerf_views = int(config.nerf_views)
         self._nerf_images = 0
@@ -145,21 +188,32 @@ class EpisodeCollector:
             # Counts the colour images, which the sim publishes last per view (the pose first):
             # counting poses let a bag close while a view's images were still on their way.
             from sensor_msgs.msg import Image
-            node.create_subscription(Image, NERF_COLOR_TOPIC, self._on_nerf_image,
-                                     QoSProfile(depth=100,
-                                                reliability=ReliabilityPolicy.RELIABLE))
+
+            node.create_subscription(
+                Image,
+                NERF_COLOR_TOPIC,
+                self._on_nerf_image,
+                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+            )
         self.successes = self.failures = 0
         # The recorder stamps messages with its clock: it must have /clock before an episode
         # (its sim-time diagnostics timer fires only then, with a non-zero stamp).
         self._recorder_clock = False
         self._recorder_received: dict[str, int] = {}  # topic -> messages the episode received
         from diagnostic_msgs.msg import DiagnosticArray
+
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
-        session.wait(lambda: self.agent.keyframes.connected() and
-                     self.agent.episode_pub.get_subscription_count() > 0 and
-                     self.meta_pub.get_subscription_count() > 0 and session.sim_now() > 0 and
-                     self._recorder_clock,
-                     float(config.start_timeout), 'sim, trajectory and record')
+        session.wait(
+            lambda: (
+                self.agent.keyframes.connected()
+                and self.agent.episode_pub.get_subscription_count() > 0
+                and self.meta_pub.get_subscription_count() > 0
+                and session.sim_now() > 0
+                and self._recorder_clock
+            ),
+            float(config.start_timeout),
+            'sim, trajectory and record',
+        )
         session.sleep_sim(0.5)  # the recorder matches the camera publishers
 
     def _on_diagnostics(self, msg) -> None:
@@ -171,8 +225,10 @@ class EpisodeCollector:
             if st.message.startswith('recording'):
                 # 'received N written M dropped D' per topic of the running episode
                 self._recorder_received = {
-                    kv.key: int(kv.value.split()[1]) for kv in st.values
-                    if kv.value.startswith('received ')}
+                    kv.key: int(kv.value.split()[1])
+                    for kv in st.values
+                    if kv.value.startswith('received ')
+                }
 
     def _on_nerf_image(self, msg) -> None:
         self._nerf_images += 1
@@ -187,13 +243,18 @@ class EpisodeCollector:
         session, cfg = self.session, self.config
         out = Path(cfg.out)
         t_wall, t_sim = time.monotonic(), session.sim_now()
-        base = {'index': job.index, 'task': job.task, 'variation': job.variation,
-                'seed': job.seed}
+        base = {'index': job.index, 'task': job.task, 'variation': job.variation, 'seed': job.seed}
         plan = self.agent.prepare(job.task, job.variation, job.seed)
         noise = float(cfg.approach_noise)
-        setup = {**base, 'instruction': plan['instruction'], 'episode_id': plan['episode_id'],
-                 'source': 'expert', 'nerf_views': self.nerf_views,
-                 'keyframes_planned': len(plan['keyframes']), 'approach_noise': noise}
+        setup = {
+            **base,
+            'instruction': plan['instruction'],
+            'episode_id': plan['episode_id'],
+            'source': 'expert',
+            'nerf_views': self.nerf_views,
+            'keyframes_planned': len(plan['keyframes']),
+            'approach_noise': noise,
+        }
         self._metadata(setup)
         started = session.call_trigger('/recorder/start')
         if not started.success:
@@ -204,9 +265,13 @@ class EpisodeCollector:
         nerf_before = self._nerf_images
         # The first camera frames (the observation of keyframe 0) go into the bag first.
         session.sleep_sim(float(cfg.settle_time))
-        result = self.agent.run(job.task, job.variation, job.seed,
-                                keyframe_timeout=float(cfg.keyframe_timeout),
-                                approach_noise=noise)
+        result = self.agent.run(
+            job.task,
+            job.variation,
+            job.seed,
+            keyframe_timeout=float(cfg.keyframe_timeout),
+            approach_noise=noise,
+        )
         reached = sum(s == 'SUCCEEDED' for s in result.statuses)
         if self.nerf_views and reached:
             want = nerf_before + reached * self.nerf_views
@@ -214,24 +279,37 @@ class EpisodeCollector:
             # The recorder is another process and may be behind this one (a loaded machine):
             # stopping now would leave its last views out of the bag.
             n = reached * self.nerf_views
-            session.wait(lambda: all(self._recorder_received.get(t, 0) >= n
-                                     for t in NERF_VIEW_TOPIC_TYPES), 30.0,
-                         'the recorder to receive the NeRF views')
+            session.wait(
+                lambda: all(self._recorder_received.get(t, 0) >= n for t in NERF_VIEW_TOPIC_TYPES),
+                30.0,
+                'the recorder to receive the NeRF views',
+            )
         session.sleep_sim(float(cfg.settle_time))  # the frames at the last keyframe
-        self._metadata({'success': bool(result.success), 'statuses': result.statuses,
-                        'approach_shifts': result.approach_shifts})
+        self._metadata(
+            {
+                'success': bool(result.success),
+                'statuses': result.statuses,
+                'approach_shifts': result.approach_shifts,
+            }
+        )
         time.sleep(0.2)  # the metadata message ahead of the stop request
-        entry = IndexEntry(**base, instruction=result.instruction,
-                           keyframes=len(result.statuses), statuses=result.statuses,
-                           approach_shifts=result.approach_shifts,
-                           sim_seconds=round(session.sim_now() - t_sim, 3),
-                           wall_seconds=round(time.monotonic() - t_wall, 3))
+        entry = IndexEntry(
+            **base,
+            instruction=result.instruction,
+            keyframes=len(result.statuses),
+            statuses=result.statuses,
+            approach_shifts=result.approach_shifts,
+            sim_seconds=round(session.sim_now() - t_sim, 3),
+            wall_seconds=round(time.monotonic() - t_wall, 3),
+        )
         if not result.success:
             session.call_trigger('/recorder/discard')
             self.failures += 1
             entry.success = False
-            entry.reason = (f'expert failed: statuses {result.statuses}, last state '
-                            f'{json.dumps(result.last_state)[:300]}')
+            entry.reason = (
+                f'expert failed: statuses {result.statuses}, last state '
+                f'{json.dumps(result.last_state)[:300]}'
+            )
             return entry.to_dict()
         stopped = session.call_trigger('/recorder/stop')
         summary = json.loads(stopped.message) if stopped.message.startswith('{') else {}
@@ -284,8 +362,11 @@ class PreparedExpert(ExpertAgent):
     def start(self, task: str, variation: int, seed: int, timeout: float = 10.0) -> dict:
         """The prepared plan if it is this episode's, else a new build (ExpertAgent.start)."""
         plan, self._prepared = self._prepared, None
-        if plan is not None and (plan['task'], plan['variation'], plan['seed']) == \
-                (task, variation, seed):
+        if plan is not None and (plan['task'], plan['variation'], plan['seed']) == (
+            task,
+            variation,
+            seed,
+        ):
             return plan
         return super().start(task, variation, seed, timeout)
 
@@ -295,27 +376,54 @@ def _parse(argv):
     ap = argparse.ArgumentParser(prog='collect', description=__doc__.splitlines()[0])
     ap.add_argument('--task', required=True, help='task name (`tasks` lists them)')
     ap.add_argument('--variations', type=int, nargs='+', help='variations (default: all)')
-    ap.add_argument('--episodes', type=int, required=True,
-                    help='demonstrations to keep (failed expert episodes are replaced)')
-    ap.add_argument('--max-replacements', type=int, default=None,
-                    help='failed expert episodes replaced at most (default: --episodes; 0 keeps '
-                         'only the planned episodes that succeed)')
+    ap.add_argument(
+        '--episodes',
+        type=int,
+        required=True,
+        help='demonstrations to keep (failed expert episodes are replaced)',
+    )
+    ap.add_argument(
+        '--max-replacements',
+        type=int,
+        default=None,
+        help='failed expert episodes replaced at most (default: --episodes; 0 keeps '
+        'only the planned episodes that succeed)',
+    )
     ap.add_argument('--out', required=True, help='new or empty output directory')
-    ap.add_argument('--approach-noise', type=float, default=0.0,
-                    help="shift the expert's free-space approach keyframes by up to this many "
-                         "metres per axis (seeded; demonstrations that recover; default 0)")
+    ap.add_argument(
+        '--approach-noise',
+        type=float,
+        default=0.0,
+        help="shift the expert's free-space approach keyframes by up to this many "
+        'metres per axis (seeded; demonstrations that recover; default 0)',
+    )
     ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
     ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
-    ap.add_argument('--domain-id', type=int, default=None,
-                    help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)')
-    ap.add_argument('--nerf-views', type=int, default=0,
-                    help='ring views rendered at each keyframe (neural-field targets)')
+    ap.add_argument(
+        '--domain-id',
+        type=int,
+        default=None,
+        help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)',
+    )
+    ap.add_argument(
+        '--nerf-views',
+        type=int,
+        default=0,
+        help='ring views rendered at each keyframe (neural-field targets)',
+    )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='input camera rate, Hz')
-    ap.add_argument('--settle-time', type=float, default=0.3,
-                    help='sim seconds recorded before the first and after the last keyframe')
+    ap.add_argument(
+        '--settle-time',
+        type=float,
+        default=0.3,
+        help='sim seconds recorded before the first and after the last keyframe',
+    )
     ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='per keyframe, wall s')
-    ap.add_argument('--realtime', action='store_true',
-                    help='pace the sim to the wall clock (the slow baseline of bench_collect)')
+    ap.add_argument(
+        '--realtime',
+        action='store_true',
+        help='pace the sim to the wall clock (the slow baseline of bench_collect)',
+    )
     ap.add_argument('--min-free-mb', type=int, default=512, help="recorder's min free space")
     return ap.parse_args(argv)
 
@@ -345,7 +453,8 @@ def validate(args) -> tuple[list[int], Path]:
 def main(argv: list[str] | None = None) -> int:
     """Collect; 0 when every episode ran (failed expert episodes and their replacements
     included), 1 on a worker error, 2 on bad arguments. Fewer demonstrations than --episodes
-    (the replacements ran out) is a warning, not an error."""
+    (the replacements ran out) is a warning, not an error.
+    """
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:
         variations, out = validate(args)
@@ -356,18 +465,33 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     jobs = episode_plan(args.task, variations, args.episodes, args.seed)
     out.mkdir(parents=True, exist_ok=True)
-    quota = DemonstrationQuota(args.episodes, args.seed, args.episodes
-                               if args.max_replacements is None else args.max_replacements)
-    index = CollectionIndex(task=args.task, variations=variations, requested=args.episodes,
-                            seed=args.seed, nerf_views=args.nerf_views,
-                            camera_rate=args.camera_rate, max_replacements=quota.max_replacements,
-                            approach_noise=args.approach_noise)
+    quota = DemonstrationQuota(
+        args.episodes,
+        args.seed,
+        args.episodes if args.max_replacements is None else args.max_replacements,
+    )
+    index = CollectionIndex(
+        task=args.task,
+        variations=variations,
+        requested=args.episodes,
+        seed=args.seed,
+        nerf_views=args.nerf_views,
+        camera_rate=args.camera_rate,
+        max_replacements=quota.max_replacements,
+        approach_noise=args.approach_noise,
+    )
     index_path = out / INDEX_NAME
     write_collection_index(index_path, index)
-    config = CollectConfig(out=str(out), nerf_views=args.nerf_views, camera_rate=args.camera_rate,
-                           settle_time=args.settle_time, keyframe_timeout=args.keyframe_timeout,
-                           approach_noise=args.approach_noise,
-                           min_free_bytes=args.min_free_mb << 20, realtime=args.realtime)
+    config = CollectConfig(
+        out=str(out),
+        nerf_views=args.nerf_views,
+        camera_rate=args.camera_rate,
+        settle_time=args.settle_time,
+        keyframe_timeout=args.keyframe_timeout,
+        approach_noise=args.approach_noise,
+        min_free_bytes=args.min_free_mb << 20,
+        realtime=args.realtime,
+    )
     t0 = time.monotonic()
 
     def on_result(result: dict) -> list[EpisodeJob]:
@@ -382,23 +506,37 @@ def main(argv: list[str] | None = None) -> int:
     errors = run_pool(_collect_worker, config, jobs, args.workers, domain, on_result, 'collect')
     wall = time.monotonic() - t0
     index.errors = errors
-    index.complete = not errors and \
-        len(index.episodes) + len(index.failed) == len(jobs) + quota.replaced
+    index.complete = (
+        not errors and len(index.episodes) + len(index.failed) == len(jobs) + quota.replaced
+    )
     write_collection_index(index_path, index)
     if index.complete:  # failed runs keep their logs and unfinished bags for a post-mortem
         shutil.rmtree(out / '.incoming', ignore_errors=True)
     sim = sum(e.sim_seconds for e in index.episodes + index.failed)
-    print(json.dumps({'out': str(out), 'episodes': len(index.episodes),
-                      'failed': len(index.failed), 'complete': index.complete,
-                      'wall_seconds': round(wall, 1), 'sim_seconds': round(sim, 1),
-                      'episodes_per_minute': round(60 * (len(index.episodes) + len(index.failed))
-                                                   / max(wall, 1e-9), 2)}))
+    print(
+        json.dumps(
+            {
+                'out': str(out),
+                'episodes': len(index.episodes),
+                'failed': len(index.failed),
+                'complete': index.complete,
+                'wall_seconds': round(wall, 1),
+                'sim_seconds': round(sim, 1),
+                'episodes_per_minute': round(
+                    60 * (len(index.episodes) + len(index.failed)) / max(wall, 1e-9), 2
+                ),
+            }
+        )
+    )
     for e in errors:
         print(f'collect: error: {e}', file=sys.stderr)
     if index.complete and len(index.episodes) < args.episodes:
-        print(f'collect: warning: {len(index.episodes)} of {args.episodes} demonstrations kept: '
-              f'{len(index.failed)} expert episodes failed and --max-replacements '
-              f'{quota.max_replacements} ran out', file=sys.stderr)
+        print(
+            f'collect: warning: {len(index.episodes)} of {args.episodes} demonstrations kept: '
+            f'{len(index.failed)} expert episodes failed and --max-replacements '
+            f'{quota.max_replacements} ran out',
+            file=sys.stderr,
+        )
     return 0 if index.complete else 1
 
 

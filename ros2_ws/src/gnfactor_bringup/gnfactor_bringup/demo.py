@@ -7,6 +7,7 @@ Runs the full graph, each node its own process: `sim` (128x128 camera, faster th
 GIF of the camera stream, results.json and results.md under --out. This is `evaluate --agent
 policy` with one episode; use `evaluate` for success rates.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,36 +28,72 @@ SHIPPED_TASK = 'push_buttons'
 def main(argv=None) -> int:
     """One episode of the shipped policy; exit code 0 when it ran (success or not)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--task', default=SHIPPED_TASK,
-                        help=f'task; checkpoints ship for {sorted(SHIPPED)}')
-    parser.add_argument('--variation', type=int, default=None,
-                        help="default: the shipped checkpoint's demo variation (else 0)")
-    parser.add_argument('--seed', type=int, default=None,
-                        help="layout seed of the episode (default: the shipped task's, else 7)")
+    parser.add_argument(
+        '--task', default=SHIPPED_TASK, help=f'task; checkpoints ship for {sorted(SHIPPED)}'
+    )
+    parser.add_argument(
+        '--variation',
+        type=int,
+        default=None,
+        help="default: the shipped checkpoint's demo variation (else 0)",
+    )
+    parser.add_argument(
+        '--seed',
+        type=int,
+        default=None,
+        help="layout seed of the episode (default: the shipped task's, else 7)",
+    )
     parser.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
     parser.add_argument('--out', default=None, help='default: out/demo/<UTC time>')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.checkpoint and args.task not in SHIPPED:
-        parser.error(f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): '
-                     'give --checkpoint')
+        parser.error(
+            f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): give --checkpoint'
+        )
     variation, seed = SHIPPED.get(args.task, (0, 7))
     args.variation = variation if args.variation is None else args.variation
     args.seed = seed if args.seed is None else args.seed
     checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)
-    out = Path(args.out) if args.out else Path('out', 'demo', datetime.datetime.now(
-        datetime.timezone.utc).strftime('%Y%m%dT%H%M%S'))
-    print(f'demo: {args.task} variation {args.variation}, seed {args.seed}, '
-          f'checkpoint {checkpoint}')
-    code = evaluate_main(['--task', args.task, '--variations', str(args.variation),
-                          '--episodes', '1', '--seeds', '1', '--seed', str(args.seed),
-                          '--agent', 'policy', '--checkpoint', str(checkpoint), '--gif',
-                          '--verbose', '--out', str(out)])
+    out = (
+        Path(args.out)
+        if args.out
+        else Path(
+            'out', 'demo', datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%S')
+        )
+    )
+    print(
+        f'demo: {args.task} variation {args.variation}, seed {args.seed}, checkpoint {checkpoint}'
+    )
+    code = evaluate_main(
+        [
+            '--task',
+            args.task,
+            '--variations',
+            str(args.variation),
+            '--episodes',
+            '1',
+            '--seeds',
+            '1',
+            '--seed',
+            str(args.seed),
+            '--agent',
+            'policy',
+            '--checkpoint',
+            str(checkpoint),
+            '--gif',
+            '--verbose',
+            '--out',
+            str(out),
+        ]
+    )
     results = out / 'results.json'
     if results.is_file():
         for e in json.loads(results.read_text())['episodes']:
-            print(f"episode outcome: {'SUCCESS' if e['success'] else 'FAILURE'} "
-                  f"({e['instruction']!r}, ended by {e['end']}, {e['wall_seconds']:.0f} s wall, "
-                  f"{e['sim_seconds']:.0f} s simulated)")
+            print(
+                f'episode outcome: {"SUCCESS" if e["success"] else "FAILURE"} '
+                f'({e["instruction"]!r}, ended by {e["end"]}, {e["wall_seconds"]:.0f} s wall, '
+                f'{e["sim_seconds"]:.0f} s simulated)'
+            )
     gifs = sorted((out / 'gifs').glob('*.gif')) if (out / 'gifs').is_dir() else []
     if gifs:
         print(f'GIF of the episode: {gifs[0]}')

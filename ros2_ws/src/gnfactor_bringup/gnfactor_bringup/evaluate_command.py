@@ -13,6 +13,7 @@ finished on /gnfactor/policy/episode, the task succeeds, or --episode-timeout pa
 
 A bad task, variation, output path or checkpoint prints an error and exits 2, writing nothing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,14 +29,23 @@ from typing import Sequence
 import numpy as np
 
 from gnfactor_common.contract import KEYFRAME_BUDGET
-
 from gnfactor_episodes.collection_index import write_json_atomic
 
 from .graph import GraphError, checkpoint_grid, sim_policy_nodes
 from .process_graph import executable_path
-from .sim_workers import (EpisodeJob, SimSession, SimWorkerConfig, UsageError, check_output_dir,
-                          default_domain, domain_ids, resolve_variations, run_pool, serve_worker,
-                          sim_nodes)
+from .sim_workers import (
+    EpisodeJob,
+    SimSession,
+    SimWorkerConfig,
+    UsageError,
+    check_output_dir,
+    default_domain,
+    domain_ids,
+    resolve_variations,
+    run_pool,
+    serve_worker,
+    sim_nodes,
+)
 
 SEED_STRIDE = 1000
 
@@ -44,7 +54,8 @@ SEED_STRIDE = 1000
 class EvaluateConfig(SimWorkerConfig):
     """An evaluate worker's settings: agent ('expert' or 'policy'), gif (record the camera),
     checkpoint (policy), keyframe_timeout (expert, wall s), episode_timeout (policy, wall s),
-    keyframe_budget (policy), verbose (print act's keyframes)."""
+    keyframe_budget (policy), verbose (print act's keyframes).
+    """
 
     agent: str = 'expert'
     gif: bool = False
@@ -55,8 +66,9 @@ class EvaluateConfig(SimWorkerConfig):
     verbose: bool = False
 
 
-def evaluation_plan(tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int
-                    ) -> list[EpisodeJob]:
+def evaluation_plan(
+    tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int
+) -> list[EpisodeJob]:
     """Every (task, variation) x evaluation seed s x episode i; layout seed seed + 1000 s + i."""
     jobs = []
     for task, variations in tasks.items():
@@ -72,15 +84,19 @@ def summarise(results: Sequence[dict], seeds: int) -> dict:
 
     std is the population standard deviation of the per-seed rates (0 with one seed).
     """
+
     def stats(rows: list[dict]) -> dict:
         per_seed = []
         for s in range(seeds):
             group = [r['success'] for r in rows if r['group'] == s]
             per_seed.append(100.0 * float(np.mean(group)) if group else float('nan'))
         rates = np.array(per_seed)
-        return {'per_seed': [round(r, 2) for r in per_seed],
-                'mean': round(float(np.nanmean(rates)), 2),
-                'std': round(float(np.nanstd(rates)), 2), 'episodes': len(rows)}
+        return {
+            'per_seed': [round(r, 2) for r in per_seed],
+            'mean': round(float(np.nanmean(rates)), 2),
+            'std': round(float(np.nanstd(rates)), 2),
+            'episodes': len(rows),
+        }
 
     out: dict = {}
     for task in dict.fromkeys(r['task'] for r in results):
@@ -95,19 +111,27 @@ def summarise(results: Sequence[dict], seeds: int) -> dict:
 
 def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
     """The success table in Markdown (mean +- std over seeds, %)."""
-    lines = [f'# Evaluation: {agent}', '',
-             f'Success rate (%), mean +- std over {seeds} seed(s), {episodes} episode(s) per '
-             f'variation and seed.', '',
-             '| task | variation | instruction | success % | per seed | episodes |',
-             '|---|---|---|---|---|---|']
+    lines = [
+        f'# Evaluation: {agent}',
+        '',
+        f'Success rate (%), mean +- std over {seeds} seed(s), {episodes} episode(s) per '
+        f'variation and seed.',
+        '',
+        '| task | variation | instruction | success % | per seed | episodes |',
+        '|---|---|---|---|---|---|',
+    ]
     for task, t in summary.items():
         for v, s in t['variations'].items():
-            lines.append(f'| {task} | {v} | {s["instruction"]} | {s["mean"]:.1f} +- '
-                         f'{s["std"]:.1f} | {", ".join(f"{x:.0f}" for x in s["per_seed"])} | '
-                         f'{s["episodes"]} |')
+            lines.append(
+                f'| {task} | {v} | {s["instruction"]} | {s["mean"]:.1f} +- '
+                f'{s["std"]:.1f} | {", ".join(f"{x:.0f}" for x in s["per_seed"])} | '
+                f'{s["episodes"]} |'
+            )
         a = t['all']
-        lines.append(f'| **{task}** | all | | **{a["mean"]:.1f} +- {a["std"]:.1f}** | '
-                     f'{", ".join(f"{x:.0f}" for x in a["per_seed"])} | {a["episodes"]} |')
+        lines.append(
+            f'| **{task}** | all | | **{a["mean"]:.1f} +- {a["std"]:.1f}** | '
+            f'{", ".join(f"{x:.0f}" for x in a["per_seed"])} | {a["episodes"]} |'
+        )
     return '\n'.join(lines) + '\n'
 
 
@@ -133,24 +157,33 @@ class EpisodeEvaluator:
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(String, '/sim/task_state', self._on_state, reliable)
         if config.gif:
-            node.create_subscription(Image, '/camera/camera/color/image_raw', self._on_image,
-                                     QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+            node.create_subscription(
+                Image,
+                '/camera/camera/color/image_raw',
+                self._on_image,
+                QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE),
+            )
         if config.agent == 'policy':
-            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction',
-                                                         latched)
-            node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy,
-                                     reliable)
+            latched = QoSProfile(
+                depth=1,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            )
+            self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction', latched)
+            node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy, reliable)
         policy = config.agent == 'policy'
         # With the policy, also wait until act's event publisher has matched ours: events sent
         # before that (the first keyframe's) would be lost to this volatile subscription.
-        session.wait(lambda: self.agent.keyframes.connected() and
-                     self.agent.episode_pub.get_subscription_count() > 0 and
-                     session.sim_now() > 0 and
-                     (not policy or node.count_publishers('/gnfactor/policy/episode') > 0),
-                     float(config.start_timeout),
-                     'sim and trajectory' + (' and act' if config.agent == 'policy' else ''))
+        session.wait(
+            lambda: (
+                self.agent.keyframes.connected()
+                and self.agent.episode_pub.get_subscription_count() > 0
+                and session.sim_now() > 0
+                and (not policy or node.count_publishers('/gnfactor/policy/episode') > 0)
+            ),
+            float(config.start_timeout),
+            'sim and trajectory' + (' and act' if config.agent == 'policy' else ''),
+        )
         session.sleep_sim(0.5)
 
     def _on_state(self, msg) -> None:
@@ -166,8 +199,9 @@ class EpisodeEvaluator:
         try:
             doc = json.loads(msg.data)
         except ValueError:
-            self.session.node.get_logger().warn('/gnfactor/policy/episode: not JSON; ignored',
-                                                throttle_duration_sec=5.0)
+            self.session.node.get_logger().warn(
+                '/gnfactor/policy/episode: not JSON; ignored', throttle_duration_sec=5.0
+            )
             return
         if self.config.verbose and isinstance(doc, dict):
             print(describe_policy_event(doc), flush=True)
@@ -176,11 +210,17 @@ class EpisodeEvaluator:
 
     def _on_image(self, msg) -> None:
         frames = self._frames
-        if frames is not None and msg.encoding == 'rgb8' and len(msg.data) == \
-                msg.height * msg.width * 3:
-            frames.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
-                           np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height,
-                                                                            msg.width, 3)))
+        if (
+            frames is not None
+            and msg.encoding == 'rgb8'
+            and len(msg.data) == msg.height * msg.width * 3
+        ):
+            frames.append(
+                (
+                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                    np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, 3),
+                )
+            )
 
     def run(self, job: EpisodeJob) -> dict:
         """One episode; {task, variation, seed, group, success, instruction, ...}."""
@@ -188,26 +228,44 @@ class EpisodeEvaluator:
         t0, sim0 = time.monotonic(), self.session.sim_now()
         self._frames = [] if self.config.gif else None
         if self.config.agent == 'expert':
-            r = self.agent.run(job.task, job.variation, job.seed,
-                               keyframe_timeout=float(self.config.keyframe_timeout))
-            row = {'instruction': r.instruction, 'success': bool(r.success),
-                   'keyframes': len(r.statuses), 'statuses': r.statuses}
+            r = self.agent.run(
+                job.task,
+                job.variation,
+                job.seed,
+                keyframe_timeout=float(self.config.keyframe_timeout),
+            )
+            row = {
+                'instruction': r.instruction,
+                'success': bool(r.success),
+                'keyframes': len(r.statuses),
+                'statuses': r.statuses,
+            }
         else:
             row = self._run_policy(job)
         frames, self._frames = self._frames, None
         self.successes += bool(row['success'])
-        row.update(index=job.index, task=job.task, variation=job.variation, seed=job.seed,
-                   group=job.group, sim_seconds=round(self.session.sim_now() - sim0, 3),
-                   wall_seconds=round(time.monotonic() - t0, 3))
+        row.update(
+            index=job.index,
+            task=job.task,
+            variation=job.variation,
+            seed=job.seed,
+            group=job.group,
+            sim_seconds=round(self.session.sim_now() - sim0, 3),
+            wall_seconds=round(time.monotonic() - t0, 3),
+        )
         if frames:
             from PIL import Image as PILImage
 
             gif = out / 'gifs' / f'{job.task}_v{job.variation}_seed{job.seed}.gif'
             gif.parent.mkdir(parents=True, exist_ok=True)
             images = [PILImage.fromarray(f) for _, f in frames]
-            images[0].save(gif, save_all=True, append_images=images[1:],
-                           duration=gif_durations_ms([t for t, _ in frames],
-                                                     self.config.camera_rate), loop=0)
+            images[0].save(
+                gif,
+                save_all=True,
+                append_images=images[1:],
+                duration=gif_durations_ms([t for t, _ in frames], self.config.camera_rate),
+                loop=0,
+            )
             row['gif'] = str(gif.relative_to(out))
         return row
 
@@ -216,7 +274,7 @@ class EpisodeEvaluator:
         with self._lock:
             seen = len(self._policy_events)
         plan = self.agent.start(job.task, job.variation, job.seed)  # the sim publishes the
-        episode_id = plan['episode_id']                              # instruction: act starts
+        episode_id = plan['episode_id']  # instruction: act starts
         deadline = time.monotonic() + float(self.config.episode_timeout)
         reason = 'timeout'
         while time.monotonic() < deadline:
@@ -239,8 +297,12 @@ class EpisodeEvaluator:
         with self._lock:
             success = episode_id in self._success
             events = own_episode(self._policy_events[seen:], plan['instruction'])
-        return {'instruction': plan['instruction'], 'success': success, 'end': reason,
-                **episode_trace(events)}
+        return {
+            'instruction': plan['instruction'],
+            'success': success,
+            'end': reason,
+            **episode_trace(events),
+        }
 
     def _end_act_episode(self, timeout: float = 10.0) -> None:
         """End act's running episode (an empty instruction) and wait until act says so."""
@@ -249,6 +311,7 @@ class EpisodeEvaluator:
         if running is None:
             return
         from std_msgs.msg import String
+
         self.instruction_pub.publish(String(data=''))
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -256,16 +319,24 @@ class EpisodeEvaluator:
                 if active_episode(self._policy_events) != running:
                     return
             time.sleep(0.02)
-        raise RuntimeError(f"act's episode {running} did not end within {timeout:.0f} s of an "
-                           'empty instruction')
+        raise RuntimeError(
+            f"act's episode {running} did not end within {timeout:.0f} s of an empty instruction"
+        )
 
 
 def own_episode(events: Sequence[dict], instruction: str) -> list[dict]:
     """The events of the first act episode started with `instruction` in `events` (act's
     /gnfactor/policy/episode stream since the instruction went out); [] before it starts.
-    Events of other episodes (an earlier one ending with 'new instruction') are left out."""
-    number = next((e.get('episode') for e in events if e.get('event') == 'started' and
-                   e.get('instruction') == instruction), None)
+    Events of other episodes (an earlier one ending with 'new instruction') are left out.
+    """
+    number = next(
+        (
+            e.get('episode')
+            for e in events
+            if e.get('event') == 'started' and e.get('instruction') == instruction
+        ),
+        None,
+    )
     if number is None:
         return []
     return [e for e in events if e.get('episode') == number]
@@ -285,9 +356,19 @@ def active_episode(events: Sequence[dict]) -> int | None:
 def episode_trace(events: Sequence[dict]) -> dict:
     """What `act` did in one episode, from its /gnfactor/policy/episode events: each
     keyframe (index, TCP position in link_base (m), quaternion (x, y, z, w), gripper,
-    ignore_collisions, latency ms) and each keyframe's SUCCEEDED/ABORTED outcome."""
-    keys = ('index', 'position', 'quaternion', 'gripper_open', 'ignore_collisions', 'latency_ms',
-            'inference_ms', 'latency_wall_ms', 'observation_wait_wall_ms')
+    ignore_collisions, latency ms) and each keyframe's SUCCEEDED/ABORTED outcome.
+    """
+    keys = (
+        'index',
+        'position',
+        'quaternion',
+        'gripper_open',
+        'ignore_collisions',
+        'latency_ms',
+        'inference_ms',
+        'latency_wall_ms',
+        'observation_wait_wall_ms',
+    )
     keyframes = [{k: e[k] for k in keys if k in e} for e in events if e.get('event') == 'keyframe']
     finished = [e for e in events if e.get('event') == 'finished']
     outcomes = list(finished[-1].get('outcomes', [])) if finished else []
@@ -299,30 +380,36 @@ def episode_trace(events: Sequence[dict]) -> dict:
 def gif_durations_ms(stamps: Sequence[float], camera_rate: float) -> list[int]:
     """Per-frame GIF durations (ms) from the frames' stamps (s, sim time), so the GIF plays at
     the episode's own pace even when a loaded evaluator received only some of the frames; the
-    last frame (and any with a missing or backward stamp) lasts one camera period."""
+    last frame (and any with a missing or backward stamp) lasts one camera period.
+    """
     period = 1000.0 / camera_rate
     gaps = [1000.0 * (b - a) for a, b in zip(stamps, stamps[1:])]
-    return [int(round(g)) if 0 < g < 60_000 else int(round(period)) for g in gaps] + \
-        [int(round(period))]
+    return [int(round(g)) if 0 < g < 60_000 else int(round(period)) for g in gaps] + [
+        int(round(period))
+    ]
 
 
 def describe_policy_event(doc: dict) -> str:
     """One line for an `act` episode event (started / keyframe / finished / refused)."""
     if doc.get('event') == 'keyframe':
         p = ', '.join(f'{v:+.3f}' for v in doc.get('position', []))
-        timing = f"inference {doc.get('inference_ms', 0):.0f} ms"
+        timing = f'inference {doc.get("inference_ms", 0):.0f} ms'
         if doc.get('latency_wall_ms') is not None:
-            timing += f", published {doc['latency_wall_ms']:.0f} ms (wall) after its cloud arrived"
+            timing += f', published {doc["latency_wall_ms"]:.0f} ms (wall) after its cloud arrived'
         if doc.get('observation_wait_wall_ms') is not None:
-            timing += (f", which came {doc['observation_wait_wall_ms']:.0f} ms (wall) after the "
-                       'previous keyframe ended')
+            timing += (
+                f', which came {doc["observation_wait_wall_ms"]:.0f} ms (wall) after the '
+                'previous keyframe ended'
+            )
         timing += f"; {doc.get('latency_ms', 0):.0f} ms on the ROS clock from the cloud's stamp"
-        return (f"  keyframe {doc.get('index')}: TCP ({p}) m, gripper "
-                f"{'open' if doc.get('gripper_open') else 'closed'}, ignore_collisions "
-                f"{int(bool(doc.get('ignore_collisions')))}: {timing}")
+        return (
+            f'  keyframe {doc.get("index")}: TCP ({p}) m, gripper '
+            f'{"open" if doc.get("gripper_open") else "closed"}, ignore_collisions '
+            f'{int(bool(doc.get("ignore_collisions")))}: {timing}'
+        )
     if doc.get('event') == 'finished':
-        return f"  act: episode finished ({doc.get('reason', '?')})"
-    return f"  act: {json.dumps(doc)}"
+        return f'  act: episode finished ({doc.get("reason", "?")})'
+    return f'  act: {json.dumps(doc)}'
 
 
 def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out_q) -> None:
@@ -334,47 +421,74 @@ def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out
         work.mkdir(parents=True, exist_ok=True)
         calibration = work / 'camera_calibration.yaml'
         if config.agent == 'policy':
-            nodes = sim_policy_nodes(config.checkpoint, calibration, realtime=False,
-                                     camera_rate=float(config.camera_rate),
-                                     keyframe_budget=int(config.keyframe_budget))
+            nodes = sim_policy_nodes(
+                config.checkpoint,
+                calibration,
+                realtime=False,
+                camera_rate=float(config.camera_rate),
+                keyframe_budget=int(config.keyframe_budget),
+            )
         else:
             nodes = sim_nodes(config, calibration)
         return SimSession(nodes, domain_id, out / '.logs' / f'worker_{k}')
 
-    serve_worker(k, jobs_q, out_q, start, lambda session: EpisodeEvaluator(session, config),
-                 lambda e: f'worker {k}: {e.successes} success')
+    serve_worker(
+        k,
+        jobs_q,
+        out_q,
+        start,
+        lambda session: EpisodeEvaluator(session, config),
+        lambda e: f'worker {k}: {e.successes} success',
+    )
 
 
 # ------------------------------------------------------------------------------ command
 def _parse(argv):
     ap = argparse.ArgumentParser(prog='evaluate', description=__doc__.splitlines()[0])
     ap.add_argument('--task', required=True, nargs='+', help='task name(s)')
-    ap.add_argument('--variations', type=int, nargs='+',
-                    help='variations (default: all of each task)')
+    ap.add_argument(
+        '--variations', type=int, nargs='+', help='variations (default: all of each task)'
+    )
     ap.add_argument('--episodes', type=int, required=True, help='per variation and seed')
     ap.add_argument('--agent', choices=('expert', 'policy'), default='expert')
     ap.add_argument('--checkpoint', help='checkpoint directory (--agent policy)')
     ap.add_argument('--seeds', type=int, default=3, help='evaluation seeds (mean +- std)')
-    ap.add_argument('--seed', type=int, default=100000,
-                    help='first layout seed (default away from collect\'s 0..)')
+    ap.add_argument(
+        '--seed',
+        type=int,
+        default=100000,
+        help="first layout seed (default away from collect's 0..)",
+    )
     ap.add_argument('--out', required=True, help='new or empty results directory')
     ap.add_argument('--gif', action='store_true', help='a GIF of each episode (camera)')
     ap.add_argument('--workers', type=int, default=1)
-    ap.add_argument('--domain-id', type=int, default=None,
-                    help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)')
+    ap.add_argument(
+        '--domain-id',
+        type=int,
+        default=None,
+        help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)',
+    )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
     ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='expert, wall s')
     ap.add_argument('--episode-timeout', type=float, default=300.0, help='policy, wall s')
-    ap.add_argument('--keyframe-budget', type=int, default=KEYFRAME_BUDGET,
-                    help=f'policy: keyframes per episode (default {KEYFRAME_BUDGET})')
+    ap.add_argument(
+        '--keyframe-budget',
+        type=int,
+        default=KEYFRAME_BUDGET,
+        help=f'policy: keyframes per episode (default {KEYFRAME_BUDGET})',
+    )
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     return ap.parse_args(argv)
 
 
 def validate(args) -> tuple[dict[str, list[int]], Path]:
     """{task: variations} and the output directory; UsageError on any bad value."""
-    for name, value, low in (('--episodes', args.episodes, 1), ('--seeds', args.seeds, 1),
-                             ('--workers', args.workers, 1), ('--seed', args.seed, 0)):
+    for name, value, low in (
+        ('--episodes', args.episodes, 1),
+        ('--seeds', args.seeds, 1),
+        ('--workers', args.workers, 1),
+        ('--seed', args.seed, 0),
+    ):
         if value < low:
             raise UsageError(f'{name} must be >= {low}, got {value}')
     if args.camera_rate <= 0:
@@ -385,8 +499,10 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
             raise UsageError('--agent policy needs --checkpoint DIR')
         ckpt = Path(args.checkpoint).expanduser()
         if not (ckpt / 'manifest.json').is_file() or not (ckpt / 'model.safetensors').is_file():
-            raise UsageError(f'--checkpoint {ckpt}: not a checkpoint directory (manifest.json '
-                             f'and model.safetensors expected)')
+            raise UsageError(
+                f'--checkpoint {ckpt}: not a checkpoint directory (manifest.json '
+                f'and model.safetensors expected)'
+            )
         try:
             executable_path('gnfactor_policy', 'act')
             executable_path('gnfactor_perception', 'voxelizer')
@@ -415,22 +531,42 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out.mkdir(parents=True, exist_ok=True)
     config = EvaluateConfig(
-        out=str(out), agent=args.agent, gif=args.gif,
+        out=str(out),
+        agent=args.agent,
+        gif=args.gif,
         checkpoint=str(Path(args.checkpoint).expanduser().absolute()) if args.checkpoint else '',
-        camera_rate=args.camera_rate, keyframe_timeout=args.keyframe_timeout,
-        episode_timeout=args.episode_timeout, keyframe_budget=args.keyframe_budget,
-        verbose=args.verbose)
+        camera_rate=args.camera_rate,
+        keyframe_timeout=args.keyframe_timeout,
+        episode_timeout=args.episode_timeout,
+        keyframe_budget=args.keyframe_budget,
+        verbose=args.verbose,
+    )
     results: list[dict] = []
     t0 = time.monotonic()
-    errors = run_pool(_evaluate_worker, config, jobs, args.workers, domain, results.append,
-                      f'evaluate {args.agent}')
+    errors = run_pool(
+        _evaluate_worker,
+        config,
+        jobs,
+        args.workers,
+        domain,
+        results.append,
+        f'evaluate {args.agent}',
+    )
     results.sort(key=lambda r: r['index'])
     complete = not errors and len(results) == len(jobs)
     summary = summarise(results, args.seeds)
-    doc = {'agent': args.agent, 'checkpoint': config.checkpoint, 'seeds': args.seeds,
-           'episodes_per_variation_and_seed': args.episodes, 'first_seed': args.seed,
-           'complete': complete, 'errors': errors, 'wall_seconds': round(time.monotonic() - t0, 1),
-           'summary': summary, 'episodes': results}
+    doc = {
+        'agent': args.agent,
+        'checkpoint': config.checkpoint,
+        'seeds': args.seeds,
+        'episodes_per_variation_and_seed': args.episodes,
+        'first_seed': args.seed,
+        'complete': complete,
+        'errors': errors,
+        'wall_seconds': round(time.monotonic() - t0, 1),
+        'summary': summary,
+        'episodes': results,
+    }
     write_json_atomic(out / 'results.json', doc)
     md = markdown(summary, args.agent, args.seeds, args.episodes)
     if not complete:
@@ -440,6 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     os.replace(tmp, out / 'results.md')
     if complete:
         import shutil
+
         shutil.rmtree(out / '.work', ignore_errors=True)
     print(md)
     for e in errors:

@@ -7,6 +7,7 @@ KeyframeClient (/gnfactor/keyframe/pose + /gripper, one stamp, status on /status
 keyframe mark {"event": "keyframe", "index": i, ...} on /gnfactor/episode/event each time a
 keyframe is reached, which the recorder stores.
 """
+
 from __future__ import annotations
 
 import json
@@ -53,8 +54,11 @@ class ExpertAgent:
         self.node = node
         self.keyframes = KeyframeClient(node)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         self.episode_pub = node.create_publisher(String, '/sim/episode', latched)
         self.event_pub = node.create_publisher(String, EVENT_TOPIC, reliable)
         self._cond = threading.Condition()
@@ -67,8 +71,9 @@ class ExpertAgent:
 
     def _on_joints(self, msg: JointState) -> None:
         with self._cond:
-            self._joint_stamp = max(self._joint_stamp,
-                                    msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            self._joint_stamp = max(
+                self._joint_stamp, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            )
             self._cond.notify_all()
 
     def _on_plan(self, msg: String) -> None:
@@ -82,8 +87,9 @@ class ExpertAgent:
             doc = json.loads(msg.data)
             key = doc.get('episode_id')
         except (json.JSONDecodeError, AttributeError):
-            self.node.get_logger().warn(f'{topic}: not a JSON object; ignored',
-                                        throttle_duration_sec=5.0)
+            self.node.get_logger().warn(
+                f'{topic}: not a JSON object; ignored', throttle_duration_sec=5.0
+            )
             return
         if key is None:
             return  # e.g. an error report for somebody's bad request
@@ -108,13 +114,24 @@ class ExpertAgent:
         reports that on /sim/task_state and in its log).
         """
         episode_id = uuid.uuid4().hex[:12]
-        self.episode_pub.publish(String(data=json.dumps(
-            {'task': task, 'variation': int(variation), 'seed': int(seed),
-             'episode_id': episode_id})))
+        self.episode_pub.publish(
+            String(
+                data=json.dumps(
+                    {
+                        'task': task,
+                        'variation': int(variation),
+                        'seed': int(seed),
+                        'episode_id': episode_id,
+                    }
+                )
+            )
+        )
         plan = self._wait(self._plans, episode_id, lambda _: True, timeout)
         if plan is None:
-            raise TimeoutError(f'no /sim/expert_keyframes for {task} variation {variation} seed '
-                               f'{seed} within {timeout} s')
+            raise TimeoutError(
+                f'no /sim/expert_keyframes for {task} variation {variation} seed '
+                f'{seed} within {timeout} s'
+            )
         # The build teleports the arm home. Wait until the robot state shows it (joint states
         # stamped SETTLE after the build), as an operator would: a keyframe planned from the
         # state before the jump starts from the wrong place, and the controller holds.
@@ -129,8 +146,15 @@ class ExpertAgent:
                     self._cond.wait(left)
         return plan
 
-    def run(self, task: str, variation: int, seed: int, keyframe_timeout: float = 30.0,
-            success_timeout: float = 2.0, approach_noise: float = 0.0) -> ExpertEpisode:
+    def run(
+        self,
+        task: str,
+        variation: int,
+        seed: int,
+        keyframe_timeout: float = 30.0,
+        success_timeout: float = 2.0,
+        approach_noise: float = 0.0,
+    ) -> ExpertEpisode:
         """Start the episode, execute every expert keyframe, return the outcome.
 
         approach_noise > 0 (m) shifts the free-space approach keyframes by a random offset drawn
@@ -139,22 +163,37 @@ class ExpertAgent:
         """
         plan = self.start(task, variation, seed)
         result = ExpertEpisode(task, variation, seed, plan['episode_id'], plan['instruction'])
-        keyframes, result.approach_shifts = perturb_approach(plan['keyframes'], approach_noise,
-                                                             approach_rng(seed))
+        keyframes, result.approach_shifts = perturb_approach(
+            plan['keyframes'], approach_noise, approach_rng(seed)
+        )
         for index, kf in enumerate(keyframes):
-            key = self.keyframes.send(KeyframeGoal(kf['position'], kf['quaternion'],
-                                                   kf['gripper_open'], kf['ignore_collisions']))
+            key = self.keyframes.send(
+                KeyframeGoal(
+                    kf['position'], kf['quaternion'], kf['gripper_open'], kf['ignore_collisions']
+                )
+            )
             status = self.keyframes.wait(key, keyframe_timeout)
             result.statuses.append(status)
             if status != 'SUCCEEDED':
-                self.node.get_logger().warn(f'{task} v{variation} s{seed}: keyframe {index} '
-                                            f'({kf.get("label", "")}) {status}')
+                self.node.get_logger().warn(
+                    f'{task} v{variation} s{seed}: keyframe {index} '
+                    f'({kf.get("label", "")}) {status}'
+                )
                 break
-            self.event_pub.publish(String(data=keyframe_event(
-                index, source='expert', note=kf.get('label', ''), stamp=key,
-                episode_id=result.episode_id)))
-        state = self._wait(self._states, result.episode_id, lambda s: s.get('success'),
-                           success_timeout)
+            self.event_pub.publish(
+                String(
+                    data=keyframe_event(
+                        index,
+                        source='expert',
+                        note=kf.get('label', ''),
+                        stamp=key,
+                        episode_id=result.episode_id,
+                    )
+                )
+            )
+        state = self._wait(
+            self._states, result.episode_id, lambda s: s.get('success'), success_timeout
+        )
         result.success = state is not None
         with self._cond:
             result.last_state = dict(self._states.get(result.episode_id, {}))

@@ -11,6 +11,7 @@ The approach keyframes are the leading ones that ignore collisions (free-space m
 the first that does not (the first contact: a grasp, a press). Those targets themselves stay
 exact. No ROS here; positions are link_tcp targets in link_base, metres.
 """
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -36,8 +37,9 @@ def approach_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), _STREAM])
 
 
-def perturb_approach(keyframes: Sequence[dict], noise: float,
-                     rng: np.random.Generator) -> tuple[list[dict], list[list[float]]]:
+def perturb_approach(
+    keyframes: Sequence[dict], noise: float, rng: np.random.Generator
+) -> tuple[list[dict], list[list[float]]]:
     """Copies of `keyframes` with each approach keyframe's position shifted, and the shifts.
 
     Each shift is uniform in [-noise, noise] m on x, y and z of link_base, drawn independently
@@ -51,7 +53,7 @@ def perturb_approach(keyframes: Sequence[dict], noise: float,
     if noise == 0:
         return out, []
     shifts = []
-    for kf in out[:approach_count(out)]:
+    for kf in out[: approach_count(out)]:
         shift = rng.uniform(-noise, noise, 3)
         kf['position'] = [float(v) for v in np.asarray(kf['position'], float) + shift]
         shifts.append([round(float(v), 5) for v in shift])

@@ -7,6 +7,7 @@ of every node without starting anything. Upstream launch files (xarm_ros2, reals
 need `ros2 launch`: for the robot graphs start them yourself (the commands are printed) and
 pass launch_drivers:=false.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,8 +46,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('name', nargs='?', help=f'one of {sorted(GRAPHS)}')
     ap.add_argument('assignments', nargs='*', metavar='key:=value')
     ap.add_argument('--list', action='store_true', help='the graphs and their arguments')
-    ap.add_argument('--print', action='store_true', dest='print_only',
-                    help='print each node\'s command; start nothing')
+    ap.add_argument(
+        '--print',
+        action='store_true',
+        dest='print_only',
+        help="print each node's command; start nothing",
+    )
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     if args.list or not args.name:
         print(describe())
@@ -57,25 +62,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'graph: error: {exc}', file=sys.stderr)
         return 2
     if graph.includes:
-        print(f'graph: error: {args.name} includes upstream launch files, which need `ros2 '
-              f'launch gnfactor_bringup {args.name}.launch.py`. Or start them yourself:\n'
-              + '\n'.join(f'  {i.command()}' for i in graph.includes)
-              + '\nand run this again with launch_drivers:=false.', file=sys.stderr)
+        print(
+            f'graph: error: {args.name} includes upstream launch files, which need `ros2 '
+            f'launch gnfactor_bringup {args.name}.launch.py`. Or start them yourself:\n'
+            + '\n'.join(f'  {i.command()}' for i in graph.includes)
+            + '\nand run this again with launch_drivers:=false.',
+            file=sys.stderr,
+        )
         return 2
     if args.print_only:
         for node in graph.nodes:
             print(shlex.join(node.command()))
         return 0
     with ProcessGraph(graph.nodes) as running:
-        print(f'graph {args.name}: {len(graph.nodes)} nodes running; Ctrl-C stops them',
-              flush=True)
+        print(f'graph {args.name}: {len(graph.nodes)} nodes running; Ctrl-C stops them', flush=True)
         try:
             while not running.failed():
                 time.sleep(0.5)
         except KeyboardInterrupt:
             return 0
-        print(f'graph {args.name}: node(s) exited: {running.failed()}; stopping the rest',
-              file=sys.stderr)
+        print(
+            f'graph {args.name}: node(s) exited: {running.failed()}; stopping the rest',
+            file=sys.stderr,
+        )
     return 1
 
 

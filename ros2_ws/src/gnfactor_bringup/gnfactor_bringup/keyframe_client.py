@@ -5,6 +5,7 @@ stamp, then the final GoalStatus on /gnfactor/keyframe/status (docs/interfaces.m
 that got no status at all within `resend_period` is published again with its stamp, as `act`
 does: the motion node runs a stamp once and answers repeats with its status.
 """
+
 from __future__ import annotations
 
 import threading
@@ -18,8 +19,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-FINAL = {GoalStatus.STATUS_SUCCEEDED: 'SUCCEEDED', GoalStatus.STATUS_ABORTED: 'ABORTED',
-         GoalStatus.STATUS_CANCELED: 'CANCELED'}
+FINAL = {
+    GoalStatus.STATUS_SUCCEEDED: 'SUCCEEDED',
+    GoalStatus.STATUS_ABORTED: 'ABORTED',
+    GoalStatus.STATUS_CANCELED: 'CANCELED',
+}
 
 
 @dataclass
@@ -54,8 +58,10 @@ class KeyframeClient:
 
     def connected(self) -> bool:
         """True once the motion node subscribes to both keyframe topics."""
-        return self.pose_pub.get_subscription_count() > 0 and \
-            self.gripper_pub.get_subscription_count() > 0
+        return (
+            self.pose_pub.get_subscription_count() > 0
+            and self.gripper_pub.get_subscription_count() > 0
+        )
 
     def send(self, goal: KeyframeGoal) -> tuple[int, int]:
         """Publish one keyframe stamped now; return its stamp (sec, nanosec)."""
@@ -65,8 +71,10 @@ class KeyframeClient:
         p, q = pose.pose.position, pose.pose.orientation
         p.x, p.y, p.z = map(float, goal.position)
         q.x, q.y, q.z, q.w = map(float, goal.quaternion)
-        gripper = JointState(name=['gripper_open', 'ignore_collisions'],
-                             position=[float(goal.gripper_open), float(goal.ignore_collisions)])
+        gripper = JointState(
+            name=['gripper_open', 'ignore_collisions'],
+            position=[float(goal.gripper_open), float(goal.ignore_collisions)],
+        )
         gripper.header.stamp = stamp
         self.gripper_pub.publish(gripper)
         self.pose_pub.publish(pose)
@@ -92,7 +100,8 @@ class KeyframeClient:
                             self.pose_pub.publish(pose)
                             self.node.get_logger().warn(
                                 f'keyframe {key[0]}.{key[1]:09d}: no status after '
-                                f'{self.resend_period:.1f} s; published again, same stamp')
+                                f'{self.resend_period:.1f} s; published again, same stamp'
+                            )
                             resend_at = now + self.resend_period
                         self._cond.wait(min(deadline, resend_at) - now)
                     else:

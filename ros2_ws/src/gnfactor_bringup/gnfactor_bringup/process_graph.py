@@ -3,6 +3,7 @@
 No rclpy here: this module only finds installed executables and manages processes, so the
 same code serves the bringup commands, the tests and machines without the `ros2` CLI.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -22,8 +23,9 @@ AFTER_FILE_TIMEOUT = 120.0
 
 def _load_libc():
     try:
-        return ctypes.CDLL('libc.so.6', use_errno=True) if sys.platform.startswith('linux') \
-            else None
+        return (
+            ctypes.CDLL('libc.so.6', use_errno=True) if sys.platform.startswith('linux') else None
+        )
     except OSError:
         return None
 
@@ -36,7 +38,8 @@ _LIBC = _load_libc()
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
     """Have the kernel send `sig` to this process when its parent dies (Linux prctl
     PR_SET_PDEATHSIG; a no-op elsewhere). Node processes run in their own session, so without
-    this a killed parent (a test's timeout, a crashed evaluate) leaves its graph running."""
+    this a killed parent (a test's timeout, a crashed evaluate) leaves its graph running.
+    """
     if _LIBC is not None:
         _LIBC.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
 
@@ -62,8 +65,12 @@ def share_path(package: str, *parts: str) -> Path:
     return Path(get_package_share_directory(package), *parts)
 
 
-def wait_for_file(path: str | os.PathLike, timeout: float,
-                  give_up: Callable[[], bool] = lambda: False, poll: float = 0.05) -> bool:
+def wait_for_file(
+    path: str | os.PathLike,
+    timeout: float,
+    give_up: Callable[[], bool] = lambda: False,
+    poll: float = 0.05,
+) -> bool:
     """Wait until `path` exists (True), `timeout` seconds pass or `give_up()` is true (False)."""
     deadline = time.monotonic() + timeout
     while not Path(path).exists():
@@ -115,8 +122,12 @@ class ProcessGraph:
     Use as a context manager. SIGINT first (rclpy's clean shutdown), then SIGTERM, then SIGKILL.
     """
 
-    def __init__(self, nodes: Sequence[NodeProcess], env: Mapping[str, str] | None = None,
-                 log_dir: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self,
+        nodes: Sequence[NodeProcess],
+        env: Mapping[str, str] | None = None,
+        log_dir: str | os.PathLike | None = None,
+    ) -> None:
         self.nodes = list(nodes)
         self.env = dict(os.environ if env is None else env)
         self.log_dir = Path(log_dir) if log_dir else None
@@ -135,15 +146,21 @@ class ProcessGraph:
                 out = open(self.log_dir / f'{key}.log', 'wb')
                 self._logs.append(out)
             self.processes[key] = subprocess.Popen(
-                node.command(), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
-                start_new_session=True, preexec_fn=die_with_parent)
+                node.command(),
+                env=self.env,
+                stdout=out,
+                stderr=subprocess.STDOUT if out else None,
+                start_new_session=True,
+                preexec_fn=die_with_parent,
+            )
         return self
 
     def _wait_for_file(self, path: Path, key: str, timeout: float = AFTER_FILE_TIMEOUT) -> None:
         if not wait_for_file(path, timeout, lambda: bool(self.failed())):
             self.stop()
-            raise RuntimeError(f'{key} waits for {path}, which did not appear '
-                               f'(exited nodes: {self.failed()})')
+            raise RuntimeError(
+                f'{key} waits for {path}, which did not appear (exited nodes: {self.failed()})'
+            )
 
     def failed(self) -> dict[str, int]:
         """Nodes that have exited already, with their return codes."""
@@ -176,11 +193,13 @@ class ProcessGraph:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """`python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT]`: exit 0 once PATH exists,
-    1 after TIMEOUT s (the launch files start an `after_file` node when this exits 0)."""
+    1 after TIMEOUT s (the launch files start an `after_file` node when this exits 0).
+    """
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) not in (2, 3) or args[0] != 'wait':
-        print('usage: python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT_S]',
-              file=sys.stderr)
+        print(
+            'usage: python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT_S]', file=sys.stderr
+        )
         return 2
     timeout = float(args[2]) if len(args) == 3 else AFTER_FILE_TIMEOUT
     if wait_for_file(args[1], timeout):

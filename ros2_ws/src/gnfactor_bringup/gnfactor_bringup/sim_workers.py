@@ -5,6 +5,7 @@ real time on /clock, `trajectory`, and what the command adds), started by a `Sim
 `run_pool` hands the workers their `EpisodeJob`s and collects the results. The settings a worker
 needs travel to it as a typed `SimWorkerConfig` (collect and evaluate extend it).
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -102,9 +103,15 @@ def domain_ids(base: int, workers: int) -> list[int]:
     return ids
 
 
-def run_pool(worker: Callable, config: SimWorkerConfig, jobs: Sequence[EpisodeJob],
-             workers: int, domain_base: int,
-             on_result: Callable[[dict], Sequence[EpisodeJob] | None], desc: str) -> list[str]:
+def run_pool(
+    worker: Callable,
+    config: SimWorkerConfig,
+    jobs: Sequence[EpisodeJob],
+    workers: int,
+    domain_base: int,
+    on_result: Callable[[dict], Sequence[EpisodeJob] | None],
+    desc: str,
+) -> list[str]:
     """Run `jobs` on `workers` processes, each `worker(k, domain_id, config, jobs_q, out_q)`.
 
     Jobs are handed out as workers get free; `on_result` gets each result dict in the calling
@@ -129,8 +136,10 @@ def run_pool(worker: Callable, config: SimWorkerConfig, jobs: Sequence[EpisodeJo
 
     if outstanding == 0:
         close()
-    procs = [ctx.Process(target=worker, args=(k, d, config, jobs_q, out_q), daemon=False)
-             for k, d in enumerate(domain_ids(domain_base, workers))]
+    procs = [
+        ctx.Process(target=worker, args=(k, d, config, jobs_q, out_q), daemon=False)
+        for k, d in enumerate(domain_ids(domain_base, workers))
+    ]
     for p in procs:
         p.start()
     errors: list[str] = []
@@ -193,12 +202,15 @@ def worker_jobs(jobs_q) -> Iterable[EpisodeJob]:
 class SimSession:
     """A worker's graph (node processes on one domain) and its rclpy node on sim time."""
 
-    def __init__(self, nodes: Sequence[NodeProcess], domain_id: int, log_dir: Path,
-                 use_sim_time: bool = True) -> None:
+    def __init__(
+        self, nodes: Sequence[NodeProcess], domain_id: int, log_dir: Path, use_sim_time: bool = True
+    ) -> None:
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(
-            share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')))
+        os.environ.setdefault(
+            'FASTRTPS_DEFAULT_PROFILES_FILE',
+            str(share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')),
+        )
         import rclpy
         from rclpy.executors import MultiThreadedExecutor
         from rclpy.parameter import Parameter
@@ -208,8 +220,10 @@ class SimSession:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(
-            f'gnfactor_worker_{domain_id}', context=self.context,
-            parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
+            f'gnfactor_worker_{domain_id}',
+            context=self.context,
+            parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)],
+        )
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
         self._clients: dict = {}
@@ -228,8 +242,9 @@ class SimSession:
             if dead:
                 raise RuntimeError(f'node(s) exited: {dead} (logs in {self.log_dir})')
             if time.monotonic() > deadline:
-                raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what} '
-                                   f'(logs in {self.log_dir})')
+                raise RuntimeError(
+                    f'timed out after {timeout:.0f} s waiting for {what} (logs in {self.log_dir})'
+                )
             time.sleep(0.01)
 
     def sleep_sim(self, seconds: float, timeout: float = 30.0) -> None:
@@ -263,17 +278,30 @@ class SimSession:
 
 def sim_nodes(config: SimWorkerConfig, calibration_file: Path) -> list[NodeProcess]:
     """The `sim` (128x128 camera, realtime off: publishes /clock) and `trajectory` of a
-    collect/evaluate worker (gnfactor_bringup.graph)."""
-    return [sim_node(calibration_file, realtime=config.realtime, camera_rate=config.camera_rate,
-                     nerf_views=config.nerf_views),
-            trajectory_node(use_sim_time=not config.realtime)]
+    collect/evaluate worker (gnfactor_bringup.graph).
+    """
+    return [
+        sim_node(
+            calibration_file,
+            realtime=config.realtime,
+            camera_rate=config.camera_rate,
+            nerf_views=config.nerf_views,
+        ),
+        trajectory_node(use_sim_time=not config.realtime),
+    ]
 
 
-def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
-                 make_runner: Callable[[SimSession], Any], postfix: Callable[[Any], str]
-                 ) -> None:
+def serve_worker(
+    k: int,
+    jobs_q,
+    out_q,
+    start: Callable[[], SimSession],
+    make_runner: Callable[[SimSession], Any],
+    postfix: Callable[[Any], str],
+) -> None:
     """A worker process's body: start() its graph, make_runner(session) (with run(job) ->
-    result dict), then run every job it is handed; results, errors and the end on out_q."""
+    result dict), then run every job it is handed; results, errors and the end on out_q.
+    """
     die_with_parent()  # a worker whose parent was killed ends, and its graph with it
     session = None
     try:
@@ -283,8 +311,9 @@ def serve_worker(k: int, jobs_q, out_q, start: Callable[[], SimSession],
             result = runner.run(job)
             out_q.put({'type': 'result', 'result': result, 'postfix': postfix(runner)})
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which exits non-zero
-        out_q.put({'type': 'error', 'worker': k,
-                   'error': f'{exc}\n{traceback.format_exc(limit=3)}'})
+        out_q.put(
+            {'type': 'error', 'worker': k, 'error': f'{exc}\n{traceback.format_exc(limit=3)}'}
+        )
     finally:
         if session is not None:
             session.close()

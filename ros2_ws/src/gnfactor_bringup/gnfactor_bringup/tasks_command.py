@@ -4,6 +4,7 @@ Lists every task with its variation count and the instruction of each variation;
 VARIATION) narrows the listing. A bad task name or variation prints an error and exits 2.
 No ROS graph needed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,10 +42,14 @@ def listing(task: str | None = None, variation: int | None = None) -> list[dict]
     out = []
     for name in names:
         t = TASKS[name]
-        wanted = range(t.variation_count()) if variation is None else \
-            [t.check_variation(variation)]
-        out.append({'name': name, 'variations': t.variation_count(),
-                    'instructions': {str(v): t.instruction(v) for v in wanted}})
+        wanted = range(t.variation_count()) if variation is None else [t.check_variation(variation)]
+        out.append(
+            {
+                'name': name,
+                'variations': t.variation_count(),
+                'instructions': {str(v): t.instruction(v) for v in wanted},
+            }
+        )
     return out
 
 

@@ -5,6 +5,7 @@ The same arm and camera as robot.launch.py, with vive (the VIVE controller throu
 teleop, servo and record (gnfactor_bringup.graph, 'collect_robot'). docs/robot.md, "Collecting
 demonstrations".
 """
+
 from gnfactor_bringup.launch_adapter import generate
 
 

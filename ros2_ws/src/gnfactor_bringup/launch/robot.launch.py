@@ -8,6 +8,7 @@ arm's JointTrajectoryController, and starts state_publisher (the calibrated came
 /tf_static), voxelizer, trajectory (config/robot.yaml: speed_scale 0.25, confirm) and act.
 Everything comes from gnfactor_bringup.graph ('robot'). Read docs/robot.md before the first run.
 """
+
 from gnfactor_bringup.launch_adapter import generate
 
 

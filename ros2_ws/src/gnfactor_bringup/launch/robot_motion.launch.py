@@ -6,6 +6,7 @@ it sends its poses as keyframes and needs no calibration file yet) and for movin
 keyframes. The drivers, controller and motion node are those of robot.launch.py
 (gnfactor_bringup.graph, 'robot_motion'). docs/robot.md, step 3.
 """
+
 from gnfactor_bringup.launch_adapter import generate
 
 

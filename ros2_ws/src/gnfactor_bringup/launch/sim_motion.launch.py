@@ -4,6 +4,7 @@ Arguments (camera_profile:=640x480|128x128, realtime:=true|false, calibration_fi
 nodes come from gnfactor_bringup.graph ('sim_motion'), as for
 `ros2 run gnfactor_bringup graph sim_motion`. View: `rviz2 -d <share>/config/gnfactor.rviz`.
 """
+
 from gnfactor_bringup.launch_adapter import generate
 
 

@@ -6,6 +6,7 @@ seed:=100000 checkpoint:=DIR ('' = the checkpoint shipped for the task) realtime
 Publish an instruction on /gnfactor/instruction to start an episode; RViz:
 `rviz2 -d <gnfactor_bringup share>/config/gnfactor.rviz`.
 """
+
 from gnfactor_bringup.launch_adapter import generate
 
 

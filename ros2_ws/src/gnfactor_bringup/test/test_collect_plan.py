@@ -1,5 +1,7 @@
 """collect's episode plan, the replacement of failed expert episodes and the worker pool
-(fake workers in plain processes: no ROS graph)."""
+(fake workers in plain processes: no ROS graph).
+"""
+
 import time
 
 from gnfactor_bringup.collect_command import DemonstrationQuota, episode_plan
@@ -30,9 +32,19 @@ def test_no_replacements_keeps_the_old_behaviour():
 def _fake_worker(k, domain_id, config, jobs_q, out_q):
     """Succeeds on odd layout seeds only; reports like serve_worker does."""
     for job in worker_jobs(jobs_q):
-        out_q.put({'type': 'result', 'result': {'index': job.index, 'task': job.task,
-                                                'variation': job.variation, 'seed': job.seed,
-                                                'success': job.seed % 2 == 1, 'worker': k}})
+        out_q.put(
+            {
+                'type': 'result',
+                'result': {
+                    'index': job.index,
+                    'task': job.task,
+                    'variation': job.variation,
+                    'seed': job.seed,
+                    'success': job.seed % 2 == 1,
+                    'worker': k,
+                },
+            }
+        )
     out_q.put({'type': 'done', 'worker': k})
 
 
@@ -42,8 +54,9 @@ def test_pool_runs_the_replacements_that_results_ask_for():
 
     def on_result(r):
         results.append(r)
-        return quota.on_result(EpisodeJob(r['index'], r['task'], r['variation'], r['seed']),
-                               r['success'])
+        return quota.on_result(
+            EpisodeJob(r['index'], r['task'], r['variation'], r['seed']), r['success']
+        )
 
     jobs = episode_plan('open_drawer', [0, 1], 4, seed=0)  # seeds 0..3: two fail
     errors = run_pool(_fake_worker, {}, jobs, 2, 150, on_result, 'test')
@@ -66,9 +79,18 @@ def _failing_worker(k, domain_id, config, jobs_q, out_q):
             out_q.put({'type': 'error', 'worker': k, 'error': 'graph failed'})
             break
         time.sleep(0.2)
-        out_q.put({'type': 'result', 'result': {'index': job.index, 'task': job.task,
-                                                'variation': job.variation, 'seed': job.seed,
-                                                'success': False}})
+        out_q.put(
+            {
+                'type': 'result',
+                'result': {
+                    'index': job.index,
+                    'task': job.task,
+                    'variation': job.variation,
+                    'seed': job.seed,
+                    'success': False,
+                },
+            }
+        )
     out_q.put({'type': 'done', 'worker': k})
 
 

@@ -1,19 +1,43 @@
 """evaluate's per-episode trace of act's events and its success summary (no ROS graph)."""
-from gnfactor_bringup.evaluate_command import (active_episode, episode_trace, evaluation_plan,
-                                              own_episode, summarise)
+
+from gnfactor_bringup.evaluate_command import (
+    active_episode,
+    episode_trace,
+    evaluation_plan,
+    own_episode,
+    summarise,
+)
 
 
 def _keyframe(i, x):
-    return {'event': 'keyframe', 'episode': 3, 'index': i, 'stamp': [1, 0],
-            'position': [x, 0.0, 0.2], 'quaternion': [0.0, 0.0, 0.0, 1.0], 'gripper_open': i != 1,
-            'ignore_collisions': True, 'latency_ms': 80.0, 'inference_ms': 60.0}
+    return {
+        'event': 'keyframe',
+        'episode': 3,
+        'index': i,
+        'stamp': [1, 0],
+        'position': [x, 0.0, 0.2],
+        'quaternion': [0.0, 0.0, 0.0, 1.0],
+        'gripper_open': i != 1,
+        'ignore_collisions': True,
+        'latency_ms': 80.0,
+        'inference_ms': 60.0,
+    }
 
 
 def test_trace_pairs_each_keyframe_with_its_outcome():
-    events = [{'event': 'started', 'episode': 3}, _keyframe(0, 0.4), _keyframe(1, 0.5),
-              _keyframe(2, 0.45),
-              {'event': 'finished', 'episode': 3, 'reason': 'instruction cleared',
-               'keyframes': 2, 'outcomes': ['SUCCEEDED', 'ABORTED']}]
+    events = [
+        {'event': 'started', 'episode': 3},
+        _keyframe(0, 0.4),
+        _keyframe(1, 0.5),
+        _keyframe(2, 0.45),
+        {
+            'event': 'finished',
+            'episode': 3,
+            'reason': 'instruction cleared',
+            'keyframes': 2,
+            'outcomes': ['SUCCEEDED', 'ABORTED'],
+        },
+    ]
     trace = episode_trace(events)
     assert trace['outcomes'] == ['SUCCEEDED', 'ABORTED']
     assert [k['position'][0] for k in trace['keyframes']] == [0.4, 0.5, 0.45]
@@ -28,12 +52,23 @@ def test_trace_of_an_episode_without_events_is_empty():
 
 def test_summary_is_mean_and_population_std_over_seeds():
     jobs = evaluation_plan({'open_drawer': [0, 1]}, episodes=2, seeds=2, seed=100)
-    assert [(j.variation, j.seed, j.group) for j in jobs[:4]] == \
-        [(0, 100, 0), (0, 101, 0), (1, 100, 0), (1, 101, 0)]
+    assert [(j.variation, j.seed, j.group) for j in jobs[:4]] == [
+        (0, 100, 0),
+        (0, 101, 0),
+        (1, 100, 0),
+        (1, 101, 0),
+    ]
     assert jobs[4].seed == 1100 and jobs[4].group == 1
     wins = {0: [True, True, True, False], 1: [False, False, False, False]}  # per job order
-    rows = [{'task': j.task, 'variation': j.variation, 'group': j.group,
-             'success': wins[j.variation][(j.group * 2) + j.seed % 2]} for j in jobs]
+    rows = [
+        {
+            'task': j.task,
+            'variation': j.variation,
+            'group': j.group,
+            'success': wins[j.variation][(j.group * 2) + j.seed % 2],
+        }
+        for j in jobs
+    ]
     s = summarise(rows, seeds=2)['open_drawer']
     assert s['variations']['0']['per_seed'] == [100.0, 50.0]
     assert s['variations']['0']['mean'] == 75.0 and s['variations']['0']['std'] == 25.0
@@ -43,13 +78,18 @@ def test_summary_is_mean_and_population_std_over_seeds():
 def test_an_episode_is_matched_to_its_own_act_episode():
     # act's previous episode was still running when the new instruction came: its
     # 'new instruction' end must not be taken for the new episode's end.
-    events = [{'event': 'finished', 'episode': 4, 'reason': 'new instruction'},
-              {'event': 'started', 'episode': 5, 'instruction': 'push the lime button'},
-              {'event': 'keyframe', 'episode': 5, 'index': 0},
-              {'event': 'finished', 'episode': 5, 'reason': 'budget', 'outcomes': ['SUCCEEDED']}]
+    events = [
+        {'event': 'finished', 'episode': 4, 'reason': 'new instruction'},
+        {'event': 'started', 'episode': 5, 'instruction': 'push the lime button'},
+        {'event': 'keyframe', 'episode': 5, 'index': 0},
+        {'event': 'finished', 'episode': 5, 'reason': 'budget', 'outcomes': ['SUCCEEDED']},
+    ]
     assert own_episode(events[:1], 'push the lime button') == []
-    assert [e['event'] for e in own_episode(events, 'push the lime button')] == \
-        ['started', 'keyframe', 'finished']
+    assert [e['event'] for e in own_episode(events, 'push the lime button')] == [
+        'started',
+        'keyframe',
+        'finished',
+    ]
     assert own_episode(events, 'push the gray button') == []
     assert own_episode(events, 'push the lime button')[-1]['reason'] == 'budget'
 
@@ -59,15 +99,30 @@ def test_the_running_act_episode_is_the_last_started_one_not_finished():
     started = [{'event': 'started', 'episode': 1}]
     assert active_episode(started) == 1
     assert active_episode(started + [{'event': 'finished', 'episode': 1}]) is None
-    assert active_episode(started + [{'event': 'finished', 'episode': 1},
-                                     {'event': 'started', 'episode': 2},
-                                     {'event': 'keyframe', 'episode': 2}]) == 2
+    assert (
+        active_episode(
+            started
+            + [
+                {'event': 'finished', 'episode': 1},
+                {'event': 'started', 'episode': 2},
+                {'event': 'keyframe', 'episode': 2},
+            ]
+        )
+        == 2
+    )
 
 
 def test_keyframe_lines_give_inference_and_wall_latency():
     from gnfactor_bringup.evaluate_command import describe_policy_event
-    line = describe_policy_event({**_keyframe(1, 0.4), 'latency_wall_ms': 95.4,
-                                  'observation_wait_wall_ms': 210.0, 'latency_ms': 1430.0})
+
+    line = describe_policy_event(
+        {
+            **_keyframe(1, 0.4),
+            'latency_wall_ms': 95.4,
+            'observation_wait_wall_ms': 210.0,
+            'latency_ms': 1430.0,
+        }
+    )
     assert 'inference 60 ms' in line and 'published 95 ms (wall) after its cloud arrived' in line
     assert '210 ms (wall) after the previous keyframe ended' in line
     assert "1430 ms on the ROS clock from the cloud's stamp" in line
@@ -76,6 +131,7 @@ def test_keyframe_lines_give_inference_and_wall_latency():
 
 def test_gif_frames_last_as_long_as_the_stamps_say():
     from gnfactor_bringup.evaluate_command import gif_durations_ms
+
     # frames lost under load: 0.1 s, then 0.5 s gaps; a backward stamp gets one period
     assert gif_durations_ms([1.0, 1.1, 1.6, 1.5], 10.0) == [100, 500, 100, 100]
     assert gif_durations_ms([2.0], 10.0) == [100]

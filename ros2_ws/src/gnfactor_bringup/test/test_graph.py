@@ -1,6 +1,8 @@
 """gnfactor_bringup.graph: every graph builds from its arguments into installed executables and
 parameter files, the robot graphs carry the safe first-run values, and bad arguments are refused
-with the argument's name. No ROS processes: the description is data."""
+with the argument's name. No ROS processes: the description is data.
+"""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,20 +25,27 @@ def robot_files(tmp_path):
     calibration.write_text('frame_id: link_base\n')
     vr = tmp_path / 'vr.yaml'
     vr.write_text('{}\n')
-    return {'robot_ip': '192.168.1.201', 'checkpoint': str(shipped_checkpoint('push_buttons')),
-            'calibration_file': str(calibration), 'vr_calibration_file': str(vr),
-            'output_dir': str(tmp_path / 'episodes')}
+    return {
+        'robot_ip': '192.168.1.201',
+        'checkpoint': str(shipped_checkpoint('push_buttons')),
+        'calibration_file': str(calibration),
+        'vr_calibration_file': str(vr),
+        'output_dir': str(tmp_path / 'episodes'),
+    }
 
 
 def for_graph(name: str, values: dict, **change) -> dict:
     """Those of `values` that graph `name` takes, with `change` applied."""
-    return {**{k: v for k, v in values.items() if k in {a.name for a in GRAPHS[name].arguments}},
-            **change}
+    return {
+        **{k: v for k, v in values.items() if k in {a.name for a in GRAPHS[name].arguments}},
+        **change,
+    }
 
 
 def params_of(node) -> dict:
     """The node's parameters as its process gets them: each file's section for the node's name
-    (or /**) in order, then the overrides."""
+    (or /**) in order, then the overrides.
+    """
     values: dict = {}
     name = node.name or node.executable
     for path in node.params_files:
@@ -62,15 +71,14 @@ def check_installed(graph) -> None:
 
 def check_overrides_take_effect(node) -> None:
     """rcl applies a file's node-specific section after every /** value, the per-run overrides
-    (-p, launch_ros's dict file) included: a key there would silently beat its override."""
+    (-p, launch_ros's dict file) included: a key there would silently beat its override.
+    """
     name = node.name or node.executable
     for path in node.params_files:
         doc = yaml.safe_load(Path(path).read_text()) or {}
         specific = set((doc.get(name) or {}).get('ros__parameters', {}))
         beaten = specific & set(node.parameters)
         assert not beaten, f'{path} [{name}] sets {sorted(beaten)}, which the graph overrides'
-
-
 
 
 @pytest.mark.parametrize('name', ['sim_motion', 'sim_policy'])
@@ -101,11 +109,18 @@ def test_the_robot_graph_includes_the_upstream_drivers_and_moves_slowly(robot_fi
     check_installed(graph)
     includes = {(i.package, i.launch_file): dict(i.arguments) for i in graph.includes}
     arm = includes[('xarm_controller', '_robot_ros2_control.launch.py')]
-    assert arm == {'robot_ip': '192.168.1.201', 'dof': '6', 'robot_type': 'xarm',
-                   'add_gripper': 'true', 'hw_ns': 'xarm', 'report_type': 'dev'}
+    assert arm == {
+        'robot_ip': '192.168.1.201',
+        'dof': '6',
+        'robot_type': 'xarm',
+        'add_gripper': 'true',
+        'hw_ns': 'xarm',
+        'report_type': 'dev',
+    }
     camera = includes[('realsense2_camera', 'rs_launch.py')]
-    assert camera['rgb_camera.color_profile'] == camera['depth_module.depth_profile'] == \
-        '640,480,30'
+    assert (
+        camera['rgb_camera.color_profile'] == camera['depth_module.depth_profile'] == '640,480,30'
+    )
     assert camera['align_depth.enable'] == 'true' and camera['camera_name'] == 'camera'
     nodes = by_executable(graph)
     assert nodes['spawner'].arguments[0] == 'xarm6_traj_controller'
@@ -125,9 +140,20 @@ def test_the_robot_graph_includes_the_upstream_drivers_and_moves_slowly(robot_fi
 def test_robot_arguments_reach_the_nodes(robot_files, tmp_path):
     urdf = tmp_path / 'xarm7.urdf'
     urdf.write_text('<robot name="xarm7"/>')
-    graph = build('robot', for_graph('robot', robot_files, dof='7', urdf_path=str(urdf),
-                                     speed_scale='0.1', dry_run='true', confirm='false',
-                                     instruction='push the lime button', device='cpu'))
+    graph = build(
+        'robot',
+        for_graph(
+            'robot',
+            robot_files,
+            dof='7',
+            urdf_path=str(urdf),
+            speed_scale='0.1',
+            dry_run='true',
+            confirm='false',
+            instruction='push the lime button',
+            device='cpu',
+        ),
+    )
     nodes = by_executable(graph)
     motion = params_of(nodes['trajectory'])
     assert motion['arm_joints'] == [f'joint{i}' for i in range(1, 8)]
@@ -151,25 +177,31 @@ def test_collect_robot_has_the_teleop_chain_at_robot_speed(robot_files):
     assert {'vive', 'teleop', 'servo', 'record', 'state_publisher', 'spawner'} == set(nodes)
     assert params_of(nodes['servo'])['speed_scale'] == 0.25
     assert params_of(nodes['record'])['output_dir'] == robot_files['output_dir']
-    assert params_of(nodes['record'])['camera_calibration_file'] == \
-        robot_files['calibration_file']
+    assert params_of(nodes['record'])['camera_calibration_file'] == robot_files['calibration_file']
     assert params_of(nodes['teleop'])['vr_calibration_file'] == robot_files['vr_calibration_file']
 
 
-@pytest.mark.parametrize('name, change, message', [
-    ('robot', {'robot_ip': ''}, 'argument robot_ip is required'),
-    ('robot', {'checkpoint': ''}, 'argument checkpoint is required'),
-    ('robot', {'dof': '5'}, 'dof must be 6 or 7'),
-    ('robot', {'dof': '7'}, 'dof:=7 needs urdf_path'),
-    ('robot', {'speed_scale': '2'}, 'speed_scale must be in (0, 1]'),
-    ('robot', {'confirm': 'yes'}, 'confirm must be true or false'),
-    ('robot', {'calibration_file': '/nonexistent/cam.yaml'}, 'run `ros2 run gnfactor_perception calibrate`'),
-    ('robot', {'checkpoint': '/nonexistent'}, 'cannot read its config.yaml'),
-    ('robot', {'robot': 'x'}, "has no argument(s) ['robot']"),
-    ('collect_robot', {'vr_calibration_file': '/nonexistent.yaml'}, 'vive_teleop calibrate'),
-    ('sim_policy', {'keyframe_budget': 'ten'}, 'keyframe_budget must be a int'),
-    ('sim_motion', {'camera_profile': '64x64'}, 'camera_profile must be one of'),
-])
+@pytest.mark.parametrize(
+    'name, change, message',
+    [
+        ('robot', {'robot_ip': ''}, 'argument robot_ip is required'),
+        ('robot', {'checkpoint': ''}, 'argument checkpoint is required'),
+        ('robot', {'dof': '5'}, 'dof must be 6 or 7'),
+        ('robot', {'dof': '7'}, 'dof:=7 needs urdf_path'),
+        ('robot', {'speed_scale': '2'}, 'speed_scale must be in (0, 1]'),
+        ('robot', {'confirm': 'yes'}, 'confirm must be true or false'),
+        (
+            'robot',
+            {'calibration_file': '/nonexistent/cam.yaml'},
+            'run `ros2 run gnfactor_perception calibrate`',
+        ),
+        ('robot', {'checkpoint': '/nonexistent'}, 'cannot read its config.yaml'),
+        ('robot', {'robot': 'x'}, "has no argument(s) ['robot']"),
+        ('collect_robot', {'vr_calibration_file': '/nonexistent.yaml'}, 'vive_teleop calibrate'),
+        ('sim_policy', {'keyframe_budget': 'ten'}, 'keyframe_budget must be a int'),
+        ('sim_motion', {'camera_profile': '64x64'}, 'camera_profile must be one of'),
+    ],
+)
 def test_bad_arguments_are_refused_by_name(robot_files, name, change, message):
     with pytest.raises(GraphError) as info:
         build(name, for_graph(name, robot_files, **change))
@@ -190,12 +222,16 @@ def test_the_robot_overlay_only_sets_parameters_the_packages_have():
         'trajectory': {**ROBOT_PARAMETERS, **TRAJECTORY_PARAMETERS},
         'servo': {**ROBOT_PARAMETERS, **SERVO_PARAMETERS},
         'teleop': yaml.safe_load(teleop_yaml.read_text())['/**']['ros__parameters'],
-        'act': ACT, 'voxelizer': VOXELIZER, 'state_publisher': STATE_PUBLISHER_PARAMETERS,
+        'act': ACT,
+        'voxelizer': VOXELIZER,
+        'state_publisher': STATE_PUBLISHER_PARAMETERS,
     }
     overlay = yaml.safe_load((PACKAGE / 'config' / 'robot.yaml').read_text())
     for node, params in overlay.items():
         missing = set(params['ros__parameters']) - set(declared[node])
-        assert not missing, f'robot.yaml sets {sorted(missing)} on {node}, which has no such parameter'
+        assert not missing, (
+            f'robot.yaml sets {sorted(missing)} on {node}, which has no such parameter'
+        )
 
 
 def test_the_pip_starter_prints_refuses_and_lists(capsys, robot_files):
@@ -205,9 +241,14 @@ def test_the_pip_starter_prints_refuses_and_lists(capsys, robot_files):
     assert any('task:=open_drawer' in line for line in lines)
     assert graph_main(['sim_policy', 'task=open_drawer']) == 2
     assert 'arguments are key:=value' in capsys.readouterr().err
-    assert graph_main(['robot', *(f'{k}:={v}' for k, v in for_graph('robot', robot_files).items())]) == 2
+    assert (
+        graph_main(['robot', *(f'{k}:={v}' for k, v in for_graph('robot', robot_files).items())])
+        == 2
+    )
     err = capsys.readouterr().err
-    assert 'ros2 launch xarm_controller _robot_ros2_control.launch.py robot_ip:=192.168.1.201' in err
+    assert (
+        'ros2 launch xarm_controller _robot_ros2_control.launch.py robot_ip:=192.168.1.201' in err
+    )
     assert 'launch_drivers:=false' in err
     assert graph_main(['--list']) == 0
     listing = capsys.readouterr().out

@@ -19,6 +19,7 @@ where they are not installed, by a temporary ament prefix holding the same launc
 what they were given) and a `spawner` that is never run. Where they are installed, the real
 files are expanded instead.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,22 +29,33 @@ from pathlib import Path
 import pytest
 import yaml
 
-launch = pytest.importorskip('launch', reason='launch is not installed (pip set-up: no wheels); '
-                             'runs with apt ROS 2 and in the Docker image')
+launch = pytest.importorskip(
+    'launch',
+    reason='launch is not installed (pip set-up: no wheels); '
+    'runs with apt ROS 2 and in the Docker image',
+)
 launch_ros = pytest.importorskip('launch_ros', reason='launch_ros is not installed')
 
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory  # noqa: E402
 from launch import LaunchContext, LaunchDescription  # noqa: E402
-from launch.actions import (DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription,  # noqa: E402
-                            OpaqueFunction, RegisterEventHandler, SetLaunchConfiguration, Shutdown)
+from launch.actions import (  # noqa: E402
+    DeclareLaunchArgument,
+    ExecuteProcess,
+    IncludeLaunchDescription,
+    OpaqueFunction,
+    RegisterEventHandler,
+    SetLaunchConfiguration,
+    Shutdown,
+)
 from launch.events.process import ProcessExited  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
 from launch.utilities import perform_substitutions  # noqa: E402
 from launch_ros.actions import Node  # noqa: E402
 
 SHARE = Path(get_package_share_directory('gnfactor_bringup'))
-CHECKPOINT = Path(get_package_share_directory('gnfactor_policy')) / 'checkpoints' / \
-    'sim50_push_buttons'
+CHECKPOINT = (
+    Path(get_package_share_directory('gnfactor_policy')) / 'checkpoints' / 'sim50_push_buttons'
+)
 
 # The upstream arguments robot.launch.py must set: xarm_controller/launch/
 # _robot_ros2_control.launch.py reads robot_ip with no default; dof, robot_type, add_gripper
@@ -51,13 +63,24 @@ CHECKPOINT = Path(get_package_share_directory('gnfactor_policy')) / 'checkpoints
 # realsense2_camera/launch/rs_launch.py's configurable_parameters give the 640x480x30 aligned
 # streams.
 SUBSTITUTES = {
-    ('xarm_controller', '_robot_ros2_control.launch.py'):
-        ['robot_ip', 'dof', 'robot_type', 'add_gripper', 'hw_ns', 'report_type'],
-    ('realsense2_camera', 'rs_launch.py'):
-        ['camera_name', 'camera_namespace', 'rgb_camera.color_profile',
-         'depth_module.depth_profile', 'align_depth.enable', 'serial_no'],
+    ('xarm_controller', '_robot_ros2_control.launch.py'): [
+        'robot_ip',
+        'dof',
+        'robot_type',
+        'add_gripper',
+        'hw_ns',
+        'report_type',
+    ],
+    ('realsense2_camera', 'rs_launch.py'): [
+        'camera_name',
+        'camera_namespace',
+        'rgb_camera.color_profile',
+        'depth_module.depth_profile',
+        'align_depth.enable',
+        'serial_no',
+    ],
 }
-SUBSTITUTE_LAUNCH = '''
+SUBSTITUTE_LAUNCH = """
 import json
 import os
 from launch import LaunchDescription
@@ -75,7 +98,7 @@ def _record(context):
 
 def generate_launch_description():
     return LaunchDescription([DeclareLaunchArgument(n) for n in NAMES] + [OpaqueFunction(function=_record)])
-'''
+"""
 
 
 def installed(package: str) -> bool:
@@ -97,8 +120,11 @@ def upstream(tmp_path, monkeypatch):
         (prefix / 'share/ament_index/resource_index/packages').mkdir(parents=True, exist_ok=True)
         (prefix / 'share/ament_index/resource_index/packages' / package).touch()
         (prefix / 'share' / package / 'launch').mkdir(parents=True)
-        (prefix / 'share' / package / 'launch' / launch_file).write_text(SUBSTITUTE_LAUNCH.format(
-            names=names, record=str(record), key=f'{package}/{launch_file}'))
+        (prefix / 'share' / package / 'launch' / launch_file).write_text(
+            SUBSTITUTE_LAUNCH.format(
+                names=names, record=str(record), key=f'{package}/{launch_file}'
+            )
+        )
         substituted.append(package)
     if not installed('controller_manager'):
         (prefix / 'share/ament_index/resource_index/packages').mkdir(parents=True, exist_ok=True)
@@ -108,8 +134,9 @@ def upstream(tmp_path, monkeypatch):
         spawner.write_text('#!/bin/sh\nexit 1\n')  # never run: the walk starts no process
         spawner.chmod(0o755)
         substituted.append('controller_manager')
-    monkeypatch.setenv('AMENT_PREFIX_PATH',
-                       f'{prefix}{os.pathsep}{os.environ.get("AMENT_PREFIX_PATH", "")}')
+    monkeypatch.setenv(
+        'AMENT_PREFIX_PATH', f'{prefix}{os.pathsep}{os.environ.get("AMENT_PREFIX_PATH", "")}'
+    )
     return substituted, record
 
 
@@ -140,8 +167,9 @@ def walk(entities, context: LaunchContext, out: Expansion) -> None:
         elif isinstance(entity, IncludeLaunchDescription):
             included = entity.execute(context)  # loads the file: its path is known from here
             location = entity.launch_description_source.location
-            out.includes.append(location if isinstance(location, str)
-                                else perform_substitutions(context, location))
+            out.includes.append(
+                location if isinstance(location, str) else perform_substitutions(context, location)
+            )
             walk(included, context, out)
         elif isinstance(entity, LaunchDescription):
             walk(entity.entities, context, out)
@@ -172,8 +200,12 @@ def parameters(argv: list[str]) -> dict:
             # reads as sequences: FullLoader reads them too.
             doc = yaml.load(Path(value).read_text(), Loader=yaml.FullLoader) or {}
             for section in doc.values():
-                values.update({k: list(v) if isinstance(v, tuple) else v
-                               for k, v in section.get('ros__parameters', {}).items()})
+                values.update(
+                    {
+                        k: list(v) if isinstance(v, tuple) else v
+                        for k, v in section.get('ros__parameters', {}).items()
+                    }
+                )
     return values
 
 
@@ -198,8 +230,14 @@ def test_sim_policy_starts_the_voxelizer_only_after_the_calibration_file():
     assert 'voxelizer' not in {Path(a[0]).name for a in out.nodes}
     waiter = out.waiters[0]
     context = LaunchContext()
-    exited = {'action': waiter, 'name': 'waiter', 'cmd': ['wait'], 'cwd': None, 'env': None,
-              'pid': 1}
+    exited = {
+        'action': waiter,
+        'name': 'waiter',
+        'cmd': ['wait'],
+        'cwd': None,
+        'env': None,
+        'pid': 1,
+    }
     started = out.handlers[0].handle(ProcessExited(returncode=0, **exited), context)
     later = Expansion()
     walk(started, context, later)
@@ -213,13 +251,23 @@ def test_robot_includes_the_drivers_and_starts_our_nodes(upstream, tmp_path):
     substituted, record = upstream
     calibration = tmp_path / 'cam.yaml'
     calibration.write_text('frame_id: link_base\n')
-    out = expand('robot', robot_ip='192.168.1.201', checkpoint=str(CHECKPOINT),
-                 calibration_file=str(calibration), instruction='push the lime button')
+    out = expand(
+        'robot',
+        robot_ip='192.168.1.201',
+        checkpoint=str(CHECKPOINT),
+        calibration_file=str(calibration),
+        instruction='push the lime button',
+    )
     check_nodes(out)
-    assert sorted(Path(p).name for p in out.includes) == ['_robot_ros2_control.launch.py',
-                                                          'rs_launch.py']
-    assert out.node('spawner')[1:4] == ['xarm6_traj_controller', '--controller-manager',
-                                        '/controller_manager']
+    assert sorted(Path(p).name for p in out.includes) == [
+        '_robot_ros2_control.launch.py',
+        'rs_launch.py',
+    ]
+    assert out.node('spawner')[1:4] == [
+        'xarm6_traj_controller',
+        '--controller-manager',
+        '/controller_manager',
+    ]
     motion = parameters(out.node('trajectory'))
     assert motion['speed_scale'] == 0.25 and motion['confirm'] is True
     assert parameters(out.node('act'))['instruction'] == 'push the lime button'
@@ -228,8 +276,14 @@ def test_robot_includes_the_drivers_and_starts_our_nodes(upstream, tmp_path):
         given = dict(json.loads(line) for line in record.read_text().splitlines())
         arm = given.get('xarm_controller/_robot_ros2_control.launch.py')
         if arm is not None:
-            assert arm == {'robot_ip': '192.168.1.201', 'dof': '6', 'robot_type': 'xarm',
-                           'add_gripper': 'true', 'hw_ns': 'xarm', 'report_type': 'dev'}
+            assert arm == {
+                'robot_ip': '192.168.1.201',
+                'dof': '6',
+                'robot_type': 'xarm',
+                'add_gripper': 'true',
+                'hw_ns': 'xarm',
+                'report_type': 'dev',
+            }
         camera = given.get('realsense2_camera/rs_launch.py')
         if camera is not None:
             assert camera['rgb_camera.color_profile'] == '640,480,30'
@@ -245,11 +299,22 @@ def test_collect_robot_expands(upstream, tmp_path):
     calibration, vr = tmp_path / 'cam.yaml', tmp_path / 'vr.yaml'
     calibration.write_text('frame_id: link_base\n')
     vr.write_text('{}\n')
-    out = expand('collect_robot', robot_ip='192.168.1.201', calibration_file=str(calibration),
-                 vr_calibration_file=str(vr), output_dir=str(tmp_path / 'episodes'))
+    out = expand(
+        'collect_robot',
+        robot_ip='192.168.1.201',
+        calibration_file=str(calibration),
+        vr_calibration_file=str(vr),
+        output_dir=str(tmp_path / 'episodes'),
+    )
     check_nodes(out)
-    assert {Path(a[0]).name for a in out.nodes} == {'spawner', 'state_publisher', 'servo',
-                                                    'vive', 'teleop', 'record'}
+    assert {Path(a[0]).name for a in out.nodes} == {
+        'spawner',
+        'state_publisher',
+        'servo',
+        'vive',
+        'teleop',
+        'record',
+    }
     assert parameters(out.node('servo'))['speed_scale'] == 0.25
 
 

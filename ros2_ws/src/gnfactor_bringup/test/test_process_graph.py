@@ -1,4 +1,5 @@
 """The pip-only start-up: ros2-run style command lines, clean shutdown, launch files parse."""
+
 import ast
 import sys
 import time
@@ -22,17 +23,29 @@ def test_command_line_is_ros2_run_style(monkeypatch, tmp_path):
     exe.write_text('')
     monkeypatch.setattr('gnfactor_bringup.process_graph.executable_path', lambda p, e: exe)
     node = NodeProcess('pkg', 'exe', ['a.yaml'], {'rate': 5.0, 'on': False}, name='n1')
-    assert node.command() == [str(exe), '--ros-args', '--params-file', 'a.yaml', '-p',
-                              'rate:=5.0', '-p', 'on:=false', '-r', '__node:=n1']
+    assert node.command() == [
+        str(exe),
+        '--ros-args',
+        '--params-file',
+        'a.yaml',
+        '-p',
+        'rate:=5.0',
+        '-p',
+        'on:=false',
+        '-r',
+        '__node:=n1',
+    ]
 
 
 def test_graph_stops_every_process_even_if_sigint_is_ignored(monkeypatch, tmp_path):
     stubborn = tmp_path / 'stubborn.py'
-    stubborn.write_text('import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n'
-                        'time.sleep(60)\n')
+    stubborn.write_text(
+        'import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\ntime.sleep(60)\n'
+    )
     monkeypatch.setattr(NodeProcess, 'command', lambda self: [sys.executable, str(stubborn)])
-    graph = ProcessGraph([NodeProcess('x', 'a', name='a'), NodeProcess('x', 'b', name='b')],
-                         log_dir=tmp_path)
+    graph = ProcessGraph(
+        [NodeProcess('x', 'a', name='a'), NodeProcess('x', 'b', name='b')], log_dir=tmp_path
+    )
     graph.start()
     time.sleep(0.3)
     assert graph.failed() == {}
@@ -44,16 +57,20 @@ def test_graph_stops_every_process_even_if_sigint_is_ignored(monkeypatch, tmp_pa
 
 def test_missing_executable_is_a_clear_error():
     from gnfactor_bringup.process_graph import executable_path
+
     with pytest.raises(Exception, match='not_a_package|not found|no executable'):
         executable_path('gnfactor_bringup', 'no_such_exe')
 
 
-@pytest.mark.parametrize('launch_file', sorted(
-    (Path(__file__).resolve().parents[1] / 'launch').glob('*.launch.py')))
+@pytest.mark.parametrize(
+    'launch_file', sorted((Path(__file__).resolve().parents[1] / 'launch').glob('*.launch.py'))
+)
 def test_launch_files_are_valid_python(launch_file):
     tree = ast.parse(launch_file.read_text())
-    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
-               for n in tree.body)
+    assert any(
+        isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
+        for n in tree.body
+    )
 
 
 def test_a_child_dies_with_its_killed_parent(tmp_path):
@@ -62,13 +79,21 @@ def test_a_child_dies_with_its_killed_parent(tmp_path):
     import subprocess
     import sys
     import time
+
     pid_file = tmp_path / 'child.pid'
-    parent = subprocess.Popen([sys.executable, '-c', (
-        'import subprocess, sys\n'
-        'from gnfactor_bringup.process_graph import die_with_parent\n'
-        'c = subprocess.Popen(["sleep", "60"], start_new_session=True, preexec_fn=die_with_parent)\n'
-        f'open({str(pid_file)!r}, "w").write(str(c.pid))\n'
-        'c.wait()\n')])
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            '-c',
+            (
+                'import subprocess, sys\n'
+                'from gnfactor_bringup.process_graph import die_with_parent\n'
+                'c = subprocess.Popen(["sleep", "60"], start_new_session=True, preexec_fn=die_with_parent)\n'
+                f'open({str(pid_file)!r}, "w").write(str(c.pid))\n'
+                'c.wait()\n'
+            ),
+        ]
+    )
     deadline = time.monotonic() + 20
     while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
         time.sleep(0.05)

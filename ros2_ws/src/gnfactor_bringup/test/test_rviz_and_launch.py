@@ -4,6 +4,7 @@ No RViz and no `launch` in the pip set-up: the .rviz file is read as the YAML RV
 the launch files are parsed (ast): each is one `generate('<graph>')` call (test_launch_files.py
 expands them with the real launch API where it is installed).
 """
+
 import ast
 from pathlib import Path
 
@@ -26,12 +27,15 @@ def test_rviz_fixed_frame_is_link_base():
     assert config['Visualization Manager']['Global Options']['Fixed Frame'] == 'link_base'
 
 
-@pytest.mark.parametrize('name, plugin, topic', [
-    ('Camera', 'Image', '/camera/camera/color/image_raw'),
-    ('Voxels', 'PointCloud2', '/gnfactor/voxels'),
-    ('Policy markers', 'MarkerArray', '/gnfactor/policy/markers'),
-    ('Planned path', 'MarkerArray', '/gnfactor/motion/planned_path'),
-])
+@pytest.mark.parametrize(
+    'name, plugin, topic',
+    [
+        ('Camera', 'Image', '/camera/camera/color/image_raw'),
+        ('Voxels', 'PointCloud2', '/gnfactor/voxels'),
+        ('Policy markers', 'MarkerArray', '/gnfactor/policy/markers'),
+        ('Planned path', 'MarkerArray', '/gnfactor/motion/planned_path'),
+    ],
+)
 def test_rviz_shows_each_topic(name, plugin, topic):
     display = displays()[name]
     assert display['Class'] == f'rviz_default_plugins/{plugin}'
@@ -56,25 +60,36 @@ def test_rviz_voxels_are_coloured_from_the_rgb_field():
 
 
 def test_the_rviz_file_is_installed():
-    installed = Path(executable_path('gnfactor_bringup', 'demo')).parents[2] / 'share' / \
-        'gnfactor_bringup' / 'config' / 'gnfactor.rviz'
+    installed = (
+        Path(executable_path('gnfactor_bringup', 'demo')).parents[2]
+        / 'share'
+        / 'gnfactor_bringup'
+        / 'config'
+        / 'gnfactor.rviz'
+    )
     assert installed.read_text() == RVIZ.read_text(), 'rebuild: the installed .rviz is stale'
 
 
 def launch_graph(path: Path) -> str | None:
     """The graph name of a launch file's `generate('<name>')` call (None: it has none)."""
     for call in ast.walk(ast.parse(path.read_text())):
-        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'generate' and \
-                call.args and isinstance(call.args[0], ast.Constant):
+        if (
+            isinstance(call, ast.Call)
+            and getattr(call.func, 'id', None) == 'generate'
+            and call.args
+            and isinstance(call.args[0], ast.Constant)
+        ):
             return call.args[0].value
     return None
 
 
-@pytest.mark.parametrize('launch_file', sorted((PACKAGE / 'launch').glob('*.launch.py')),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    'launch_file', sorted((PACKAGE / 'launch').glob('*.launch.py')), ids=lambda p: p.name
+)
 def test_each_launch_file_is_its_graph_from_the_one_description(launch_file):
     """A launch file holds no nodes of its own: it is `generate('<its name>')`, so it cannot
-    drift from the pip starter and evaluate (test_graph.py checks the graphs themselves)."""
+    drift from the pip starter and evaluate (test_graph.py checks the graphs themselves).
+    """
     from gnfactor_bringup.graph import GRAPHS
 
     name = launch_file.name.removesuffix('.launch.py')
@@ -85,5 +100,6 @@ def test_each_launch_file_is_its_graph_from_the_one_description(launch_file):
 def test_every_graph_has_a_launch_file():
     from gnfactor_bringup.graph import GRAPHS
 
-    assert {p.name.removesuffix('.launch.py') for p in (PACKAGE / 'launch').glob('*.launch.py')} \
-        == set(GRAPHS)
+    assert {
+        p.name.removesuffix('.launch.py') for p in (PACKAGE / 'launch').glob('*.launch.py')
+    } == set(GRAPHS)

@@ -8,6 +8,7 @@ checks missed (a bug, an input nobody foresaw): it logs the exception with where
 that one message and lets the node go on. A guarded service callback answers failure with the
 reason instead of leaving its client without a reply.
 """
+
 from __future__ import annotations
 
 import functools
@@ -26,8 +27,12 @@ class CallbackGuard:
     period: seconds between reports of the same (place, exception type).
     """
 
-    def __init__(self, log_error: Callable[[str], None], period: float = 5.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        log_error: Callable[[str], None],
+        period: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.log_error = log_error
         self.throttle = LogThrottle(period)
         self.clock = clock
@@ -46,12 +51,15 @@ class CallbackGuard:
         if held is not None:
             more = f' ({held} more since the last report)' if held else ''
             trace = ''.join(traceback.format_exception(type(exc), exc, exc.__traceback__))
-            self.log_error(f'{where}: unexpected error {reason}; this input was dropped, the node '
-                           f'keeps running{more}\n{trace}')
+            self.log_error(
+                f'{where}: unexpected error {reason}; this input was dropped, the node '
+                f'keeps running{more}\n{trace}'
+            )
         return reason
 
     def wrap(self, where: str, callback: Callable[..., Any]) -> Callable[..., Any]:
         """`callback` that never raises (an exception is reported and the call returns None)."""
+
         @functools.wraps(callback)
         def guarded(*args: Any) -> Any:
             try:
@@ -59,11 +67,16 @@ class CallbackGuard:
             except Exception as exc:  # noqa: BLE001 - the point of this class
                 self.report(where, exc)
                 return None
+
         return guarded
 
-    def wrap_service(self, where: str, callback: Callable[[Any, Any], Any]) -> Callable[[Any, Any], Any]:
+    def wrap_service(
+        self, where: str, callback: Callable[[Any, Any], Any]
+    ) -> Callable[[Any, Any], Any]:
         """A service callback that always answers: on an exception, the response it was given
-        with ``success = False`` and ``message`` saying why (for Trigger-like responses)."""
+        with ``success = False`` and ``message`` saying why (for Trigger-like responses).
+        """
+
         @functools.wraps(callback)
         def guarded(request: Any, response: Any) -> Any:
             try:
@@ -75,4 +88,5 @@ class CallbackGuard:
                 if hasattr(response, 'message'):
                     response.message = f'internal error in {where}: {reason}'
                 return response
+
         return guarded

@@ -3,6 +3,7 @@
 Frames and units: metres, radians, seconds; poses in `BASE_FRAME` (link_base). Topic names are
 absolute, as realsense2_camera, xarm_ros2 and this project's nodes use them.
 """
+
 from __future__ import annotations
 
 # --- frames ---------------------------------------------------------------------------------
@@ -18,9 +19,14 @@ GRIPPER_OPEN = 0.0
 GRIPPER_CLOSED = 0.85
 #: The gripper joints xarm_api publishes on <hw_ns>/joint_states (xarm_params.yaml's
 #: xarm_gripper.joint_names), all at the drive position, velocity and effort NaN.
-XARM_GRIPPER_STATE_JOINTS = ('drive_joint', 'left_finger_joint', 'left_inner_knuckle_joint',
-                             'right_outer_knuckle_joint', 'right_finger_joint',
-                             'right_inner_knuckle_joint')
+XARM_GRIPPER_STATE_JOINTS = (
+    'drive_joint',
+    'left_finger_joint',
+    'left_inner_knuckle_joint',
+    'right_outer_knuckle_joint',
+    'right_finger_joint',
+    'right_inner_knuckle_joint',
+)
 
 # --- the policy episode -------------------------------------------------------------------------
 #: Keyframes per policy episode before it ends (act's keyframe_budget, evaluate's and the graphs'

@@ -1,4 +1,5 @@
 """One entry point for every node's `main`: start-up errors, spinning, shutdown, exit code."""
+
 from __future__ import annotations
 
 from typing import Callable, Sequence
@@ -11,9 +12,14 @@ from rclpy.node import Node
 STARTUP_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, RuntimeError)
 
 
-def run_node(factory: Callable[[], Node], name: str, args: Sequence[str] | None = None, *,
-             threads: int = 1,
-             startup_errors: tuple[type[BaseException], ...] = STARTUP_ERRORS) -> int:
+def run_node(
+    factory: Callable[[], Node],
+    name: str,
+    args: Sequence[str] | None = None,
+    *,
+    threads: int = 1,
+    startup_errors: tuple[type[BaseException], ...] = STARTUP_ERRORS,
+) -> int:
     """Init rclpy, build the node with `factory()`, spin it until Ctrl-C or shutdown, clean up.
 
     A `startup_errors` exception from the constructor is logged as `<name>: cannot start:

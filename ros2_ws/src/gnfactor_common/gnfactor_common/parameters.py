@@ -4,6 +4,7 @@ The table is a module-level constant of the node, so a package test can compare 
 keys of the node's YAML files without starting ROS (rclpy ignores unknown YAML keys silently:
 a misspelt key would never take effect).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 @dataclass(frozen=True)
 class Param:
     """One parameter: its default (its type is the parameter's type), what it means (units),
-    and whether it is fixed once the node runs (read_only: the node reads it at start-up only)."""
+    and whether it is fixed once the node runs (read_only: the node reads it at start-up only).
+    """
 
     default: Any
     description: str
@@ -46,8 +48,7 @@ def declare_parameters(node: Any, table: Mapping[str, Entry]) -> dict[str, Any]:
     values = {}
     for name, entry in table.items():
         param = as_param(entry)
-        descriptor = ParameterDescriptor(description=param.description,
-                                         read_only=param.read_only)
+        descriptor = ParameterDescriptor(description=param.description, read_only=param.read_only)
         try:
             value = node.declare_parameter(name, param.default, descriptor).value
         except ParameterException as exc:
@@ -60,7 +61,8 @@ def declare_parameters(node: Any, table: Mapping[str, Entry]) -> dict[str, Any]:
 
 def yaml_keys(path: str | Path, node_name: str) -> set[str]:
     """The parameter names a ROS parameter YAML file gives node `node_name` (its `/**` and
-    `<node_name>` sections)."""
+    `<node_name>` sections).
+    """
     import yaml
 
     doc = yaml.safe_load(Path(path).read_text()) or {}
@@ -70,10 +72,10 @@ def yaml_keys(path: str | Path, node_name: str) -> set[str]:
     return keys
 
 
-def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, Entry]
-               ) -> set[str]:
+def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, Entry]) -> set[str]:
     """Keys the YAML files give `node_name` that its table does not declare (use_sim_time is
-    rclpy's own)."""
+    rclpy's own).
+    """
     given: set[str] = set()
     for path in paths:
         given |= yaml_keys(path, node_name)
@@ -82,7 +84,8 @@ def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, 
 
 def yaml_values(path: str | Path, node_name: str) -> dict[str, Any]:
     """The parameter values a ROS parameter YAML file gives node `node_name` (`/**`, then its
-    own section)."""
+    own section).
+    """
     import yaml
 
     doc = yaml.safe_load(Path(path).read_text()) or {}
@@ -92,11 +95,13 @@ def yaml_values(path: str | Path, node_name: str) -> dict[str, Any]:
     return values
 
 
-def differing_defaults(path: str | Path, node_name: str, table: Mapping[str, Entry]
-                       ) -> dict[str, tuple[Any, Any]]:
+def differing_defaults(
+    path: str | Path, node_name: str, table: Mapping[str, Entry]
+) -> dict[str, tuple[Any, Any]]:
     """{name: (file value, table default)} where the file's value is not the table's default
     (a package's own parameter file should repeat its defaults, so the node behaves the same
-    without it)."""
+    without it).
+    """
     out = {}
     for name, value in yaml_values(path, node_name).items():
         if name not in table:

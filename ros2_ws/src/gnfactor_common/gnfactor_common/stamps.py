@@ -1,4 +1,5 @@
 """builtin_interfaces/Time <-> numbers (duck-typed: any object with sec and nanosec)."""
+
 from __future__ import annotations
 
 from typing import Any

@@ -3,6 +3,7 @@
 `LogThrottle` decides; `ThrottledLogger` puts it in front of a node's logger, so that a stream
 of the same bad input prints one line per period saying how many were held back.
 """
+
 from __future__ import annotations
 
 import re
@@ -42,17 +43,20 @@ class LogThrottle:
 
 def problem_key(text: str) -> str:
     """A log-throttle key for a refusal text: the text without its numbers, quoted strings and
-    bracketed lists (which carry the input's values), cut to 60 characters."""
-    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", "#", text)[:60]
+    bracketed lists (which carry the input's values), cut to 60 characters.
+    """
+    return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", '#', text)[:60]
 
 
 class ThrottledLogger:
     """`log(key, text, level)` through `logger` (an rclpy logger or anything with
     debug/info/warn/error methods), at most once per key per `period` s; a repeat after a
-    silence says how many lines it held back."""
+    silence says how many lines it held back.
+    """
 
-    def __init__(self, logger: Any, period: float,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, logger: Any, period: float, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.logger = logger
         self.throttle = LogThrottle(period)
         self.clock = clock

@@ -1,4 +1,5 @@
 """CallbackGuard: an exception in a callback is logged with its place, counted, never raised."""
+
 from types import SimpleNamespace
 
 from gnfactor_common.callback_guard import CallbackGuard
@@ -11,13 +12,14 @@ def test_an_exception_is_logged_with_its_place_and_swallowed():
 
     def bad(msg):
         raise KeyError(msg)
+
     cb = guard.wrap('/joint_states', bad)
     assert cb('x') is None
     assert len(lines) == 1 and lines[0].startswith("/joint_states: unexpected error KeyError: 'x'")
     assert 'keeps running' in lines[0] and 'Traceback' in lines[0]
     cb('y')
     cb('z')
-    assert len(lines) == 1                      # throttled per place and type
+    assert len(lines) == 1  # throttled per place and type
     now[0] = 6.0
     cb('w')
     assert len(lines) == 2 and '(2 more since the last report)' in lines[1]
@@ -36,7 +38,13 @@ def test_a_failing_service_still_answers_failure_with_the_reason():
 
     def broken(request, response):
         raise FileNotFoundError('no such directory')
-    response = guard.wrap_service('/recorder/start', broken)(None, SimpleNamespace(success=True, message=''))
+
+    response = guard.wrap_service('/recorder/start', broken)(
+        None, SimpleNamespace(success=True, message='')
+    )
     assert response.success is False
-    assert response.message == 'internal error in /recorder/start: FileNotFoundError: no such directory'
+    assert (
+        response.message
+        == 'internal error in /recorder/start: FileNotFoundError: no such directory'
+    )
     assert lines and lines[0].startswith('/recorder/start: unexpected error FileNotFoundError')

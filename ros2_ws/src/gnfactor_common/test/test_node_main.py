@@ -1,8 +1,9 @@
 """run_node: a start-up error is one fatal line and exit 1; a node's exit_code is the exit code."""
+
 import subprocess
 import sys
 
-SCRIPT = '''
+SCRIPT = """
 import sys
 import rclpy
 from rclpy.node import Node
@@ -28,12 +29,13 @@ class Ends(Node):
 
 kind = sys.argv[1]
 sys.exit(run_node(Bad if kind == 'bad' else Ends, kind))
-'''
+"""
 
 
 def run(kind):
-    return subprocess.run([sys.executable, '-c', SCRIPT, kind], capture_output=True, text=True,
-                          timeout=60)
+    return subprocess.run(
+        [sys.executable, '-c', SCRIPT, kind], capture_output=True, text=True, timeout=60
+    )
 
 
 def test_a_startup_error_is_a_fatal_line_and_exit_1():

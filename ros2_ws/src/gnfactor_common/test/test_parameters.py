@@ -1,19 +1,22 @@
 """The parameter table: declared with descriptions and read_only, compared with YAML files."""
-import rclpy
+
 import pytest
+import rclpy
 
 from gnfactor_common.parameters import Param, declare_parameters, undeclared, yaml_keys
 
-TABLE = {'rate': (10.0, 'how often, Hz'),
-         'topic': Param('/x', 'input topic', read_only=False)}
+TABLE = {'rate': (10.0, 'how often, Hz'), 'topic': Param('/x', 'input topic', read_only=False)}
 
 
 @pytest.fixture
 def node():
     context = rclpy.Context()
     rclpy.init(context=context)
-    n = rclpy.create_node('table_test', context=context,
-                          parameter_overrides=[rclpy.parameter.Parameter('rate', value=25.0)])
+    n = rclpy.create_node(
+        'table_test',
+        context=context,
+        parameter_overrides=[rclpy.parameter.Parameter('rate', value=25.0)],
+    )
     yield n
     n.destroy_node()
     rclpy.shutdown(context=context)
@@ -31,8 +34,10 @@ def test_the_table_is_declared_with_descriptions_and_read_only(node):
 
 def test_yaml_keys_not_in_the_table_are_found(tmp_path):
     f = tmp_path / 'p.yaml'
-    f.write_text('/**:\n  ros__parameters:\n    rate: 5.0\n    use_sim_time: true\n'
-                 'other_node:\n  ros__parameters:\n    x: 1\n'
-                 'table_test:\n  ros__parameters:\n    rat: 3.0\n')
+    f.write_text(
+        '/**:\n  ros__parameters:\n    rate: 5.0\n    use_sim_time: true\n'
+        'other_node:\n  ros__parameters:\n    x: 1\n'
+        'table_test:\n  ros__parameters:\n    rat: 3.0\n'
+    )
     assert yaml_keys(f, 'table_test') == {'rate', 'use_sim_time', 'rat'}
     assert undeclared([f], 'table_test', TABLE) == {'rat'}  # the typo; x is another node's

@@ -1,4 +1,5 @@
 """Stamp conversions, and the contract constants docs/interfaces.md names."""
+
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
@@ -21,8 +22,14 @@ def test_every_topic_of_the_contract_is_in_docs_interfaces():
     if not docs.is_file():  # an installed package without the repository around it
         return
     text = docs.read_text()
-    topics = {k: v for k, v in vars(contract).items()
-              if k.isupper() and isinstance(v, str) and v.startswith('/')}
+    topics = {
+        k: v
+        for k, v in vars(contract).items()
+        if k.isupper() and isinstance(v, str) and v.startswith('/')
+    }
     missing = {k: v for k, v in topics.items() if v not in text}
     assert not missing, f'constants naming topics docs/interfaces.md does not list: {missing}'
-    assert contract.GRIPPER_CLOSED == 0.85 and contract.GRIPPER_JOINT in contract.XARM_GRIPPER_STATE_JOINTS
+    assert (
+        contract.GRIPPER_CLOSED == 0.85
+        and contract.GRIPPER_JOINT in contract.XARM_GRIPPER_STATE_JOINTS
+    )

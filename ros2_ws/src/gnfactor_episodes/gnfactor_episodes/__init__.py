@@ -1,2 +1,3 @@
 """The episode dataset format: rosbag2 (MCAP) demonstration bags, their recorder, readers,
-keyframe events and the collection index (index.json of a `collect` run)."""
+keyframe events and the collection index (index.json of a `collect` run).
+"""

@@ -16,6 +16,7 @@ An entry (`IndexEntry`) is one episode: index, task, variation, seed, instructio
 are kept as they are (`extra`). Readers accept an index without "format" or without the run's
 settings (a hand-made list of bags: `{"episodes": [{"path": ..., "success": true}]}`).
 """
+
 from __future__ import annotations
 
 import json
@@ -43,8 +44,10 @@ def _to_dict(obj, optional: tuple[str, ...]) -> dict[str, Any]:
 def _split(cls, doc: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """(known fields, other keys) of a JSON object read for dataclass `cls`."""
     names = {f.name for f in fields(cls)} - {'extra'}
-    return ({k: v for k, v in doc.items() if k in names},
-            {k: v for k, v in doc.items() if k not in names})
+    return (
+        {k: v for k, v in doc.items() if k in names},
+        {k: v for k, v in doc.items() if k not in names},
+    )
 
 
 @dataclass
@@ -137,9 +140,12 @@ class CollectionIndex:
             raise CollectionIndexError('"failed" is not a list')
         known, extra = _split(cls, doc)
         known['episodes'] = [IndexEntry.from_dict(e) for e in known['episodes']]
-        known['failed'] = [IndexEntry.from_dict({'success': False, **e})
-                           if isinstance(e, Mapping) else IndexEntry.from_dict(e)
-                           for e in known.get('failed', [])]
+        known['failed'] = [
+            IndexEntry.from_dict({'success': False, **e})
+            if isinstance(e, Mapping)
+            else IndexEntry.from_dict(e)
+            for e in known.get('failed', [])
+        ]
         try:
             return cls(**known, extra=extra)
         except TypeError as exc:
@@ -169,7 +175,8 @@ def write_collection_index(path: str | os.PathLike, index: CollectionIndex) -> P
 
 def read_collection_index(path: str | os.PathLike) -> CollectionIndex:
     """The index in `path` (the file or its directory); CollectionIndexError naming the file
-    when it cannot be read or is not a collection index."""
+    when it cannot be read or is not a collection index.
+    """
     p = index_file(path)
     try:
         doc = json.loads(p.read_text())

@@ -14,6 +14,7 @@ hands over (never deserialised). Layout of a bag directory `episode_<UTC>_<n>/`:
 
 No rclpy here: the node (`record_node.py`) only feeds `EpisodeWriter.put`.
 """
+
 from __future__ import annotations
 
 import errno
@@ -35,12 +36,30 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
 from rosbags.interfaces import (
-    Connection, ConnectionExtRosbag2, Qos, QosDurability, QosHistory, QosLiveliness,
-    QosReliability, QosTime)
+    Connection,
+    ConnectionExtRosbag2,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import (
-    Channel, McapWriter, PendingChunk, Schema, decompress, get_msgdef, get_qos, write_record,
-    write_string, write_uint16, write_uint32, write_uint64)
+    Channel,
+    McapWriter,
+    PendingChunk,
+    Schema,
+    decompress,
+    get_msgdef,
+    get_qos,
+    write_record,
+    write_string,
+    write_uint16,
+    write_uint32,
+    write_uint64,
+)
 from rosbags.typesys import Stores, get_typestore
 
 # keyframe_event and the DEFAULT_* topics are re-exported (eb.keyframe_event, ...).
@@ -51,8 +70,16 @@ BAG_VERSION = 9
 SIDECAR = 'episode.json'
 RESERVE = '.reserve'
 SIDECAR_PERIOD = 0.2  # s: the longest episode.json lags the metadata under a flood
-METADATA_KEYS = ('task', 'variation', 'instruction', 'success', 'seed', 'camera_calibration',
-                 'robot_model', 'operator_note')
+METADATA_KEYS = (
+    'task',
+    'variation',
+    'instruction',
+    'success',
+    'seed',
+    'camera_calibration',
+    'robot_model',
+    'operator_note',
+)
 
 
 _TYPESTORE = None
@@ -127,16 +154,30 @@ MAX_METADATA_BYTES = 64 << 10
 MAX_METADATA_KEYS = 256
 MAX_METADATA_STRING = 4096
 # Keys the recorder writes itself: a metadata message may not set them.
-RESERVED_METADATA_KEYS = ('start_time_ns', 'stop_time_ns', 'message_counts', 'complete', 'reason',
-                          'recovered_message_counts')
+RESERVED_METADATA_KEYS = (
+    'start_time_ns',
+    'stop_time_ns',
+    'message_counts',
+    'complete',
+    'reason',
+    'recovered_message_counts',
+)
 _METADATA_TYPES: dict[str, tuple[type, ...]] = {
-    'task': (str,), 'instruction': (str,), 'robot_model': (str,), 'operator_note': (str,),
-    'variation': (int,), 'seed': (int,), 'success': (bool,), 'camera_calibration': (dict,)}
+    'task': (str,),
+    'instruction': (str,),
+    'robot_model': (str,),
+    'operator_note': (str,),
+    'variation': (int,),
+    'seed': (int,),
+    'success': (bool,),
+    'camera_calibration': (dict,),
+}
 
 
 class MetadataError(ValueError):
     """A refused /recorder/metadata message; `kind` is a short key (size, json, keys, reserved,
-    type, value) for throttling its log lines per kind."""
+    type, value) for throttling its log lines per kind.
+    """
 
     def __init__(self, kind: str, message: str) -> None:
         super().__init__(message)
@@ -153,8 +194,9 @@ def _check_metadata_value(value: Any, path: str, depth: int = 0) -> None:
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f'{path} is {value} (values must be finite)')
     if isinstance(value, str) and len(value) > MAX_METADATA_STRING:
-        raise ValueError(f'{path} is a string of {len(value)} characters (at most '
-                         f'{MAX_METADATA_STRING})')
+        raise ValueError(
+            f'{path} is a string of {len(value)} characters (at most {MAX_METADATA_STRING})'
+        )
     if isinstance(value, dict):
         for k, v in value.items():
             _check_metadata_value(v, f'{path}.{k}', depth + 1)
@@ -174,26 +216,39 @@ def parse_metadata(text: str, where: str = '/recorder/metadata') -> dict[str, An
     """
     size = len(text.encode('utf-8', 'replace'))
     if size > MAX_METADATA_BYTES:
-        raise MetadataError('size', f'{where}: data is {size} bytes, more than {MAX_METADATA_BYTES}')
+        raise MetadataError(
+            'size', f'{where}: data is {size} bytes, more than {MAX_METADATA_BYTES}'
+        )
     try:
         value = json.loads(text, parse_constant=_reject_constant)
     except ValueError as err:
         kind = 'value' if 'JSON allows' in str(err) else 'json'
-        raise MetadataError(kind, f'{where}: data is not valid JSON ({err}): {text[:80]!r}') from None
+        raise MetadataError(
+            kind, f'{where}: data is not valid JSON ({err}): {text[:80]!r}'
+        ) from None
     except RecursionError:
         raise MetadataError('json', f'{where}: data is nested too deeply to parse') from None
     if not isinstance(value, dict):
-        raise MetadataError('json', f'{where}: data must be a JSON object, got {type(value).__name__}')
+        raise MetadataError(
+            'json', f'{where}: data must be a JSON object, got {type(value).__name__}'
+        )
     if len(value) > MAX_METADATA_KEYS:
         raise MetadataError('keys', f'{where}: {len(value)} keys, more than {MAX_METADATA_KEYS}')
     reserved = sorted(set(value) & set(RESERVED_METADATA_KEYS))
     if reserved:
-        raise MetadataError('reserved', f'{where}: keys {reserved} are written by the recorder itself')
+        raise MetadataError(
+            'reserved', f'{where}: keys {reserved} are written by the recorder itself'
+        )
     for key, v in value.items():
         types = _METADATA_TYPES.get(key)
-        if types is not None and (not isinstance(v, types) or (bool not in types and isinstance(v, bool))):
-            raise MetadataError('type', f'{where}: {key} must be {" or ".join(t.__name__ for t in types)}, '
-                                f'got {type(v).__name__} {v!r:.80}')
+        if types is not None and (
+            not isinstance(v, types) or (bool not in types and isinstance(v, bool))
+        ):
+            raise MetadataError(
+                'type',
+                f'{where}: {key} must be {" or ".join(t.__name__ for t in types)}, '
+                f'got {type(v).__name__} {v!r:.80}',
+            )
         if key in ('variation', 'seed') and v < 0:
             raise MetadataError('value', f'{where}: {key} must be >= 0, got {v}')
         try:
@@ -220,18 +275,31 @@ def camera_intrinsics_from_cdr(data: bytes) -> dict[str, Any]:
         values = [float(x) for x in getattr(msg, name)]
         if not all(math.isfinite(x) for x in values):
             raise ValueError(f'CameraInfo.{name} holds a NaN or infinite value: {values}')
-    return {'frame_id': msg.header.frame_id, 'width': int(msg.width), 'height': int(msg.height),
-            'distortion_model': msg.distortion_model, 'd': [float(x) for x in msg.d],
-            'k': [float(x) for x in msg.k], 'p': [float(x) for x in msg.p]}
+    return {
+        'frame_id': msg.header.frame_id,
+        'width': int(msg.width),
+        'height': int(msg.height),
+        'distortion_model': msg.distortion_model,
+        'd': [float(x) for x in msg.d],
+        'k': [float(x) for x in msg.k],
+        'p': [float(x) for x in msg.p],
+    }
 
 
 def qos_profile(transient_local: bool, best_effort: bool = False, depth: int = 10) -> Qos:
     """The offered QoS stored for a topic, so `ros2 bag play` re-latches transient-local ones."""
     zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_LAST, depth,
-               QosReliability.BEST_EFFORT if best_effort else QosReliability.RELIABLE,
-               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
-               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.BEST_EFFORT if best_effort else QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+        zero,
+        zero,
+        QosLiveliness.AUTOMATIC,
+        zero,
+        False,
+    )
 
 
 def free_bytes(path: str | os.PathLike) -> int:
@@ -255,8 +323,10 @@ def check_output_dir(output_dir: str | os.PathLike) -> Path:
         raise EpisodeError(f'output_dir {out} exists but is not a directory') from None
     except NotADirectoryError:
         blocker = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
-        raise EpisodeError(f'output_dir {out} cannot be created: '
-                           f'{blocker if blocker else "a parent"} is a file, not a directory') from None
+        raise EpisodeError(
+            f'output_dir {out} cannot be created: '
+            f'{blocker if blocker else "a parent"} is a file, not a directory'
+        ) from None
     except OSError as err:
         raise EpisodeError(f'output_dir {out} cannot be created: {err.strerror or err}') from None
     try:
@@ -307,8 +377,13 @@ class EpisodeResult:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able summary (the stop service returns it)."""
-        return {'path': str(self.path), 'complete': self.complete, 'reason': self.reason,
-                'discarded': self.discarded, 'topics': self.counts}
+        return {
+            'path': str(self.path),
+            'complete': self.complete,
+            'reason': self.reason,
+            'discarded': self.discarded,
+            'topics': self.counts,
+        }
 
 
 _STOP = object()
@@ -328,11 +403,18 @@ class EpisodeWriter:
     thread touches the rosbags Writer and the files. Times are nanoseconds (receive time).
     """
 
-    def __init__(self, path: str | os.PathLike, *, compression: str = 'none',
-                 chunk_period: float = 1.0, min_free_bytes: int = 256 << 20,
-                 reserve_bytes: int = 8 << 20, max_queue_bytes: int = 1 << 30,
-                 metadata: Mapping[str, Any] | None = None,
-                 on_finished: Callable[[EpisodeResult], None] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        compression: str = 'none',
+        chunk_period: float = 1.0,
+        min_free_bytes: int = 256 << 20,
+        reserve_bytes: int = 8 << 20,
+        max_queue_bytes: int = 1 << 30,
+        metadata: Mapping[str, Any] | None = None,
+        on_finished: Callable[[EpisodeResult], None] | None = None,
+    ) -> None:
         """Prepare (not open) the bag at `path`; compression 'none' or 'zstd' (MCAP chunks)."""
         if compression not in ('none', 'zstd'):
             raise ValueError(f"compression must be 'none' or 'zstd', got {compression!r}")
@@ -384,10 +466,14 @@ class EpisodeWriter:
         try:
             free = free_bytes(parent)
         except OSError as err:
-            raise EpisodeError(f'{parent}: cannot read its free space: {err.strerror or err}') from None
+            raise EpisodeError(
+                f'{parent}: cannot read its free space: {err.strerror or err}'
+            ) from None
         if free < self.min_free_bytes + self.reserve_bytes:
-            raise EpisodeError(f'{parent}: only {free >> 20} MiB free, need min_free_bytes '
-                               f'({self.min_free_bytes >> 20} MiB) + reserve')
+            raise EpisodeError(
+                f'{parent}: only {free >> 20} MiB free, need min_free_bytes '
+                f'({self.min_free_bytes >> 20} MiB) + reserve'
+            )
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self._external_clock = start_ns is not None
         self.metadata.setdefault('start_time_ns', self.start_ns)
@@ -443,10 +529,13 @@ class EpisodeWriter:
 
     def update_metadata(self, values: Mapping[str, Any]) -> None:
         """Merge `values` into the episode metadata (saved in episode.json at once, within
-        SIDECAR_PERIOD under a flood; in the bag at close)."""
+        SIDECAR_PERIOD under a flood; in the bag at close).
+        """
         self._queue.put(('meta', dict(values)))
 
-    def stop(self, reason: str = '', timeout: float = 60.0, stop_ns: int | None = None) -> EpisodeResult:
+    def stop(
+        self, reason: str = '', timeout: float = 60.0, stop_ns: int | None = None
+    ) -> EpisodeResult:
         """Write everything received so far, close the bag, return the result.
 
         A non-empty `reason` marks the episode incomplete (e.g. recorder shut down mid-episode).
@@ -476,15 +565,19 @@ class EpisodeWriter:
 
     # -- writer thread ------------------------------------------------------------------------
     def _sidecar(self) -> dict[str, Any]:
-        return {**self.metadata, 'complete': False,
-                'reason': 'the recorder did not close the bag (killed or crashed); recovered up '
-                          'to its last complete chunk'}
+        return {
+            **self.metadata,
+            'complete': False,
+            'reason': 'the recorder did not close the bag (killed or crashed); recovered up '
+            'to its last complete chunk',
+        }
 
     def _add_connection(self, topic: str, msgtype: str, qos: Qos) -> None:
         if topic in self._connections:
             return
         self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=typestore(), offered_qos_profiles=[qos])
+            topic, msgtype, typestore=typestore(), offered_qos_profiles=[qos]
+        )
         self.stats[topic]  # listed in the counts even with no message
 
     def _run(self) -> None:
@@ -534,14 +627,18 @@ class EpisodeWriter:
                     next_disk_check = now + 0.5
                     free = free_bytes(self.path)
                     if free < self.min_free_bytes:
-                        failure = (f'disk nearly full: {free >> 20} MiB free on the file system '
-                                   f'of {self.path} < min_free_bytes '
-                                   f'({self.min_free_bytes >> 20} MiB); episode stopped')
+                        failure = (
+                            f'disk nearly full: {free >> 20} MiB free on the file system '
+                            f'of {self.path} < min_free_bytes '
+                            f'({self.min_free_bytes >> 20} MiB); episode stopped'
+                        )
                         break
         except OSError as err:
-            failure = (f'disk write failed ({errno.errorcode.get(err.errno, err.errno)}: '
-                       f'{err.strerror}) writing {self.path}; episode stopped, messages after '
-                       f'the last complete chunk are lost')
+            failure = (
+                f'disk write failed ({errno.errorcode.get(err.errno, err.errno)}: '
+                f'{err.strerror}) writing {self.path}; episode stopped, messages after '
+                f'the last complete chunk are lost'
+            )
         except Exception as err:  # never die silently: end the episode, say why
             failure = f'recorder error writing {self.path}: {type(err).__name__}: {err}'
         self._accepting = False
@@ -571,23 +668,31 @@ class EpisodeWriter:
                     self._queued_bytes -= len(item[3])
 
     def _counts(self) -> dict[str, dict[str, int]]:
-        return {t: {'received': s.received, 'written': s.written, 'dropped': s.dropped}
-                for t, s in sorted(self.stats.items())}
+        return {
+            t: {'received': s.received, 'written': s.written, 'dropped': s.dropped}
+            for t, s in sorted(self.stats.items())
+        }
 
     def _final_metadata(self, complete: bool, reason: str) -> dict[str, Any]:
         counts = self._counts()
         dropped = sum(c['dropped'] for c in counts.values())
         if complete and dropped:
-            complete, reason = False, f'{dropped} messages dropped (writer queue over ' \
-                                      f'max_queue_bytes)'
+            complete, reason = (
+                False,
+                f'{dropped} messages dropped (writer queue over max_queue_bytes)',
+            )
         if self._stop_ns is not None:
             stop_ns = self._stop_ns
         elif self._external_clock:  # a stop from inside (full disk): the last message time
             stop_ns = max(self.start_ns, self._last_t_ns)
         else:
             stop_ns = time.time_ns()
-        meta = {**self.metadata, 'stop_time_ns': stop_ns, 'message_counts': counts,
-                'complete': complete}
+        meta = {
+            **self.metadata,
+            'stop_time_ns': stop_ns,
+            'message_counts': counts,
+            'complete': complete,
+        }
         if not complete:
             meta['reason'] = reason
         return meta
@@ -599,8 +704,9 @@ class EpisodeWriter:
                 self._writer.set_custom_data(k, v)
             self._writer.close()
         except OSError as err:
-            return self._close_failed(f'disk write failed while closing {self.path} '
-                                      f'({err.strerror})')
+            return self._close_failed(
+                f'disk write failed while closing {self.path} ({err.strerror})'
+            )
         self._teardown_files()
         return EpisodeResult(self.path, meta['complete'], meta.get('reason', ''), self._counts())
 
@@ -618,7 +724,9 @@ class EpisodeWriter:
         try:
             recover_bag(self.path, metadata=meta, _lock_held=True)
         except (OSError, EpisodeError) as err:
-            reason += f'; the bag could not be closed ({err}): run recover_bag() when there is space'
+            reason += (
+                f'; the bag could not be closed ({err}): run recover_bag() when there is space'
+            )
         self._teardown_files(keep_sidecar=not (self.path / 'metadata.yaml').exists())
         return EpisodeResult(self.path, False, reason, self._counts())
 
@@ -656,21 +764,21 @@ class _Chunk:
 def _parse_chunk(start: int, body: bytes, schemas: dict, channels: dict) -> _Chunk:
     t0, t1, usize, crc = struct.unpack_from('<QQQI', body, 0)
     (clen,) = struct.unpack_from('<I', body, 28)
-    compression = body[32:32 + clen].decode()
+    compression = body[32 : 32 + clen].decode()
     (csize,) = struct.unpack_from('<Q', body, 32 + clen)
-    data = decompress(body[40 + clen:40 + clen + csize], compression, usize, crc)
+    data = decompress(body[40 + clen : 40 + clen + csize], compression, usize, crc)
     chunk = _Chunk(start, 9 + len(body), t0, t1, compression, csize, usize)
     pos = 0
     while pos < len(data):
         op = data[pos]
         (size,) = struct.unpack_from('<Q', data, pos + 1)
-        rec = data[pos + 9:pos + 9 + size]
+        rec = data[pos + 9 : pos + 9 + size]
         if op == _OP_SCHEMA:
-            sid, = struct.unpack_from('<H', rec, 0)
+            (sid,) = struct.unpack_from('<H', rec, 0)
             fields, p = [], 2
             for _ in range(3):
                 (n,) = struct.unpack_from('<I', rec, p)
-                fields.append(rec[p + 4:p + 4 + n].decode())
+                fields.append(rec[p + 4 : p + 4 + n].decode())
                 p += 4 + n
             schemas[sid] = Schema(sid, *fields)
         elif op == _OP_CHANNEL:
@@ -678,10 +786,10 @@ def _parse_chunk(start: int, body: bytes, schemas: dict, channels: dict) -> _Chu
             p, strs = 4, []
             for _ in range(2):
                 (n,) = struct.unpack_from('<I', rec, p)
-                strs.append(rec[p + 4:p + 4 + n].decode())
+                strs.append(rec[p + 4 : p + 4 + n].decode())
                 p += 4 + n
             (n,) = struct.unpack_from('<I', rec, p)
-            channels[cid] = (sid, strs[0], strs[1], rec[p + 4:p + 4 + n])
+            channels[cid] = (sid, strs[0], strs[1], rec[p + 4 : p + 4 + n])
         elif op == _OP_MESSAGE:
             cid, _, t_log = struct.unpack_from('<HIQ', rec, 0)
             chunk.index.setdefault(cid, []).append((t_log, pos))
@@ -754,8 +862,9 @@ def _chunk_index_record(c: _Chunk) -> BytesIO:
     return rec
 
 
-def recover_bag(bag_path: str | os.PathLike, metadata: Mapping[str, Any] | None = None,
-                _lock_held: bool = False) -> dict[str, Any]:
+def recover_bag(
+    bag_path: str | os.PathLike, metadata: Mapping[str, Any] | None = None, _lock_held: bool = False
+) -> dict[str, Any]:
     """Make an unclosed episode bag readable again (by rosbags, `ros2 bag info` / `play`).
 
     Keeps every complete chunk, drops the partial tail, rewrites the MCAP summary and footer
@@ -810,8 +919,16 @@ def recover_bag(bag_path: str | os.PathLike, metadata: Mapping[str, Any] | None 
     return meta
 
 
-def _finish_summary(bag: Path, mcap: Path, f, chunks: list[_Chunk], schemas: dict,
-                    channels: dict, counts: dict[int, int], meta: dict[str, Any]) -> None:
+def _finish_summary(
+    bag: Path,
+    mcap: Path,
+    f,
+    chunks: list[_Chunk],
+    schemas: dict,
+    channels: dict,
+    counts: dict[int, int],
+    meta: dict[str, Any],
+) -> None:
     """Write summary, footer and metadata.yaml with rosbags' own closing code (same format)."""
     storage = McapWriter.__new__(McapWriter)
     storage.path, storage.bio = mcap, f
@@ -838,9 +955,18 @@ def _finish_summary(bag: Path, mcap: Path, f, chunks: list[_Chunk], schemas: dic
             digest = ts.hash_rihs01(msgtype)
         except Exception:  # a type the Jazzy store does not know
             digest = ''
-        writer.connections.append(Connection(
-            cid, topic, msgtype, get_msgdef(schemas[sid]), digest, counts[cid],
-            ConnectionExtRosbag2(encoding, get_qos(md)), writer))
+        writer.connections.append(
+            Connection(
+                cid,
+                topic,
+                msgtype,
+                get_msgdef(schemas[sid]),
+                digest,
+                counts[cid],
+                ConnectionExtRosbag2(encoding, get_qos(md)),
+                writer,
+            )
+        )
         writer.counts[cid] = counts[cid]
     writer.custom_data = encode_custom_data(meta)
     writer.added_types = {s.name for s in storage.schemas}
@@ -873,8 +999,10 @@ def unclosed_bags(output_dir: str | os.PathLike) -> list[Path]:
 def _check_closed(bag: Path) -> None:
     if not (bag / 'metadata.yaml').exists():
         if bag.is_dir() and list(bag.glob('*.mcap')):
-            raise BagNotClosedError(f'{bag} was not closed (its recorder was killed?): '
-                                    f'run recover_bag({str(bag)!r}) first')
+            raise BagNotClosedError(
+                f'{bag} was not closed (its recorder was killed?): '
+                f'run recover_bag({str(bag)!r}) first'
+            )
         raise EpisodeError(f'{bag} is not an episode bag (no metadata.yaml)')
 
 
@@ -910,8 +1038,9 @@ class EpisodeMessage:
         return self._msg
 
 
-def read_episode(bag_path: str | os.PathLike,
-                 topics: list[str] | None = None) -> Iterator[EpisodeMessage]:
+def read_episode(
+    bag_path: str | os.PathLike, topics: list[str] | None = None
+) -> Iterator[EpisodeMessage]:
     """Messages of an episode bag in receive-time order, optionally only `topics`."""
     bag = Path(bag_path)
     _check_closed(bag)
@@ -921,8 +1050,9 @@ def read_episode(bag_path: str | os.PathLike,
             yield EpisodeMessage(conn.topic, conn.msgtype, t_ns, bytes(raw))
 
 
-def keyframe_marks(bag_path: str | os.PathLike,
-                   topic: str = EVENT_TOPIC) -> list[tuple[int, dict[str, Any]]]:
+def keyframe_marks(
+    bag_path: str | os.PathLike, topic: str = EVENT_TOPIC
+) -> list[tuple[int, dict[str, Any]]]:
     """The (receive time ns, event dict) of each keyframe mark on the episode-event topic."""
     marks = []
     for m in read_episode(bag_path, [topic]):

@@ -4,14 +4,21 @@ A keyframe mark is `{"event": "keyframe", "index": i, ...}`: the teleop node sen
 menu press, the scripted expert one per reached keyframe; the recorder stores them and the
 dataset readers take the marked frames as keyframes (docs/interfaces.md).
 """
+
 from __future__ import annotations
 
 import json
 from typing import Any, Sequence
 
 
-def keyframe_event(index: int, *, source: str | None = None, note: str | None = None,
-                   stamp: Sequence[int] | None = None, episode_id: str | None = None) -> str:
+def keyframe_event(
+    index: int,
+    *,
+    source: str | None = None,
+    note: str | None = None,
+    stamp: Sequence[int] | None = None,
+    episode_id: str | None = None,
+) -> str:
     """The event payload marking keyframe `index` (0-based) of the episode.
 
     Optional fields go in only when given (not None): `source` ('teleop', 'expert'), `note`
@@ -33,7 +40,8 @@ def keyframe_event(index: int, *, source: str | None = None, note: str | None = 
 
 def parse_keyframe_event(text: str) -> dict[str, Any] | None:
     """The event dict if `text` is a keyframe mark, else None (not JSON, not an object, nested
-    too deeply, or another event): a malformed event is recorded, but marks no keyframe."""
+    too deeply, or another event): a malformed event is recorded, but marks no keyframe.
+    """
     try:
         event = json.loads(text)
     except (ValueError, RecursionError):

@@ -5,6 +5,7 @@ from /recorder/metadata (std_msgs/String JSON, transient local); status on /diag
 Subscriptions are raw (bytes as received, never deserialised); callbacks only queue the bytes,
 a writer thread in `episode_bag.EpisodeWriter` writes them. See docs/interfaces.md, "Recorder".
 """
+
 from __future__ import annotations
 
 import importlib
@@ -22,8 +23,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gnfactor_common.callback_guard import CallbackGuard
-from gnfactor_common.contract import (DIAGNOSTICS, RECORDER_DISCARD, RECORDER_METADATA,
-                                     RECORDER_START, RECORDER_STOP)
+from gnfactor_common.contract import (
+    DIAGNOSTICS,
+    RECORDER_DISCARD,
+    RECORDER_METADATA,
+    RECORDER_START,
+    RECORDER_STOP,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import Param, declare_parameters
 from gnfactor_common.qos import LATCHED
@@ -41,30 +47,50 @@ def _message_class(msgtype: str):
 
 #: `record`'s parameters (config/record.yaml): only output_dir may change at run time.
 RECORD_PARAMETERS = {
-    'output_dir': Param('~/gnfactor_episodes', 'directory that receives one episode_<UTC>_<n> bag '
-                        'per episode (created if missing; may be changed at run time, it applies '
-                        'from the next episode)', read_only=False),
+    'output_dir': Param(
+        '~/gnfactor_episodes',
+        'directory that receives one episode_<UTC>_<n> bag '
+        'per episode (created if missing; may be changed at run time, it applies '
+        'from the next episode)',
+        read_only=False,
+    ),
     'topics': (list(eb.DEFAULT_TOPIC_TYPES), 'topics recorded'),
-    'extra_topics': ([''], 'more topics recorded (types discovered from the graph when not in '
-                           'topic_types)'),
-    'topic_types': (topic_type_entries(eb.DEFAULT_TOPIC_TYPES),
-                    "known types, 'topic=pkg/msg/Type'; others are discovered from the graph"),
-    'transient_local_topics': (list(eb.DEFAULT_TRANSIENT_LOCAL),
-                               'latched topics: subscribed transient local, their last message is '
-                               'written at each episode start'),
-    'best_effort_topics': ([''], 'topics subscribed best effort (also chosen automatically when a '
-                                 'publisher is best effort)'),
+    'extra_topics': (
+        [''],
+        'more topics recorded (types discovered from the graph when not in topic_types)',
+    ),
+    'topic_types': (
+        topic_type_entries(eb.DEFAULT_TOPIC_TYPES),
+        "known types, 'topic=pkg/msg/Type'; others are discovered from the graph",
+    ),
+    'transient_local_topics': (
+        list(eb.DEFAULT_TRANSIENT_LOCAL),
+        'latched topics: subscribed transient local, their last message is '
+        'written at each episode start',
+    ),
+    'best_effort_topics': (
+        [''],
+        'topics subscribed best effort (also chosen automatically when a publisher is best effort)',
+    ),
     'queue_depth': (100, 'subscription history depth (reliable keep-last)'),
     'compression': ('none', "'none' or 'zstd' (MCAP chunk compression)"),
-    'chunk_period': (1.0, 'longest time between MCAP chunk writes, s (data lost by a SIGKILL is at'
-                          ' most this)'),
-    'min_free_bytes': (512 << 20, 'the episode stops (incomplete) when the disk has less free '
-                                  'space, bytes'),
-    'max_queue_bytes': (1 << 30, 'received-but-unwritten bytes allowed before messages are dropped'
-                                 ' (and counted)'),
+    'chunk_period': (
+        1.0,
+        'longest time between MCAP chunk writes, s (data lost by a SIGKILL is at most this)',
+    ),
+    'min_free_bytes': (
+        512 << 20,
+        'the episode stops (incomplete) when the disk has less free space, bytes',
+    ),
+    'max_queue_bytes': (
+        1 << 30,
+        'received-but-unwritten bytes allowed before messages are dropped (and counted)',
+    ),
     'robot_model': ('xarm6', "metadata robot_model default ('xarm7' for an xArm7)"),
-    'camera_calibration_file': ('', 'camera extrinsics YAML (interfaces.md) stored in the metadata'
-                                    ' camera_calibration'),
+    'camera_calibration_file': (
+        '',
+        'camera extrinsics YAML (interfaces.md) stored in the metadata camera_calibration',
+    ),
     'recover_on_start': (True, 'recover unclosed bags in output_dir at start'),
     'discovery_period': (1.0, 'how often missing topic types are looked up, s'),
 }
@@ -85,8 +111,9 @@ class RecordNode(Node):
         for entry in types:
             topic, sep, msgtype = entry.partition('=')
             if not sep or msgtype.count('/') != 2:
-                self.get_logger().error(f"parameter topic_types: {entry!r} is not "
-                                        f"'topic=pkg/msg/Type'; ignored")
+                self.get_logger().error(
+                    f"parameter topic_types: {entry!r} is not 'topic=pkg/msg/Type'; ignored"
+                )
                 continue
             self.types[topic.strip()] = msgtype.strip()
         self.transient_local = set(p['transient_local_topics'])
@@ -125,10 +152,12 @@ class RecordNode(Node):
         g = self.guard
         self.create_service(Trigger, RECORDER_START, g.wrap_service(RECORDER_START, self._on_start))
         self.create_service(Trigger, RECORDER_STOP, g.wrap_service(RECORDER_STOP, self._on_stop))
-        self.create_service(Trigger, RECORDER_DISCARD,
-                            g.wrap_service(RECORDER_DISCARD, self._on_discard))
-        self.create_subscription(String, RECORDER_METADATA,
-                                 g.wrap(RECORDER_METADATA, self._on_metadata), LATCHED)
+        self.create_service(
+            Trigger, RECORDER_DISCARD, g.wrap_service(RECORDER_DISCARD, self._on_discard)
+        )
+        self.create_subscription(
+            String, RECORDER_METADATA, g.wrap(RECORDER_METADATA, self._on_metadata), LATCHED
+        )
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_timer(1.0, g.wrap('diagnostics timer', self._publish_diagnostics))
         self._discover()
@@ -141,8 +170,10 @@ class RecordNode(Node):
         try:
             eb.check_output_dir(self.output_dir)
         except eb.EpisodeError as err:
-            self.get_logger().error(f'parameter output_dir: {err}; /recorder/start refuses until '
-                                    f'it is fixed (checked again at each start, no restart needed)')
+            self.get_logger().error(
+                f'parameter output_dir: {err}; /recorder/start refuses until '
+                f'it is fixed (checked again at each start, no restart needed)'
+            )
             return str(err)
         if self._recover:
             self._recover_unclosed()
@@ -154,11 +185,15 @@ class RecordNode(Node):
             if param.name == 'use_sim_time':
                 continue  # rclpy's own
             if param.name != 'output_dir':
-                return SetParametersResult(successful=False, reason=f'{param.name} is read only '
-                                           f'while the recorder runs (restart to change it)')
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{param.name} is read only '
+                    f'while the recorder runs (restart to change it)',
+                )
             if not isinstance(param.value, str) or not param.value.strip():
-                return SetParametersResult(successful=False,
-                                           reason='output_dir must be a non-empty string')
+                return SetParametersResult(
+                    successful=False, reason='output_dir must be a non-empty string'
+                )
         for param in (p for p in params if p.name == 'output_dir'):
             with self._lock:
                 self.output_dir = Path(param.value).expanduser()
@@ -178,38 +213,54 @@ class RecordNode(Node):
             if msgtype is None:
                 continue
             if not eb.is_known_type(msgtype):
-                self.slow_log.log(topic, f'topic {topic}: type {msgtype} is not in the Jazzy '
-                                  f'typestore, cannot record it', 'error')
+                self.slow_log.log(
+                    topic,
+                    f'topic {topic}: type {msgtype} is not in the Jazzy '
+                    f'typestore, cannot record it',
+                    'error',
+                )
                 continue
             self._subscribe(topic, msgtype)
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
         best_effort = topic in self.best_effort or any(
             i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-            for i in self.get_publishers_info_by_topic(topic))
+            for i in self.get_publishers_info_by_topic(topic)
+        )
         latched = topic in self.transient_local
-        qos = QoSProfile(depth=1 if latched else self.depth,
-                         reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
-                                      else ReliabilityPolicy.RELIABLE),
-                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                     else DurabilityPolicy.VOLATILE))
+        qos = QoSProfile(
+            depth=1 if latched else self.depth,
+            reliability=(
+                ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+            ),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE),
+        )
         try:
             cls = _message_class(msgtype)
         except (ImportError, AttributeError, ValueError) as err:
-            self.slow_log.log(topic, f'topic {topic}: no Python message class for {msgtype} '
-                              f'({err}); not recorded', 'error')
+            self.slow_log.log(
+                topic,
+                f'topic {topic}: no Python message class for {msgtype} ({err}); not recorded',
+                'error',
+            )
             return
         self.types[topic] = msgtype
         self._qos_of[topic] = eb.qos_profile(latched, best_effort, qos.depth)
         self._subs[topic] = self.create_subscription(
-            cls, topic, self.guard.wrap(topic, lambda data, t=topic: self._on_message(t, data)),
-            qos, raw=True)
+            cls,
+            topic,
+            self.guard.wrap(topic, lambda data, t=topic: self._on_message(t, data)),
+            qos,
+            raw=True,
+        )
         with self._lock:
             if self._writer is not None and self._writer.active:
                 self._writer.add_topic(topic, msgtype, self._qos_of[topic])
-        self.get_logger().info(f'subscribed {topic} [{msgtype}]'
-                               f'{" best effort" if best_effort else ""}'
-                               f'{" transient local" if latched else ""}')
+        self.get_logger().info(
+            f'subscribed {topic} [{msgtype}]'
+            f'{" best effort" if best_effort else ""}'
+            f'{" transient local" if latched else ""}'
+        )
 
     def _on_message(self, topic: str, data: bytes) -> None:
         t_ns = self.get_clock().now().nanoseconds  # recording time = receive time
@@ -220,8 +271,11 @@ class RecordNode(Node):
         writer = self._writer
         if writer is not None and writer.active and not writer.put(topic, t_ns, data):
             if writer.active:
-                self.log.log('queue', f'recorder queue over max_queue_bytes: dropped a message on '
-                             f'{topic} (counted in the episode metadata)')
+                self.log.log(
+                    'queue',
+                    f'recorder queue over max_queue_bytes: dropped a message on '
+                    f'{topic} (counted in the episode metadata)',
+                )
 
     def _on_metadata(self, msg: String) -> None:
         try:
@@ -235,9 +289,12 @@ class RecordNode(Node):
                 keys = self._episode_keys | set(values)
                 if len(keys) > eb.MAX_METADATA_KEYS:
                     self.metadata_refused += 1
-                    self.log.log('metadata episode keys', f'/recorder/metadata: the episode would '
-                                 f'have {len(keys)} metadata keys, more than '
-                                 f'{eb.MAX_METADATA_KEYS}; ignored')
+                    self.log.log(
+                        'metadata episode keys',
+                        f'/recorder/metadata: the episode would '
+                        f'have {len(keys)} metadata keys, more than '
+                        f'{eb.MAX_METADATA_KEYS}; ignored',
+                    )
                     return
                 self._episode_keys = keys
                 self._writer.update_metadata(values)
@@ -264,10 +321,12 @@ class RecordNode(Node):
         if self.calibration_file:
             try:
                 meta['camera_calibration'] = {
-                    'extrinsics': yaml.safe_load(Path(self.calibration_file).read_text())}
+                    'extrinsics': yaml.safe_load(Path(self.calibration_file).read_text())
+                }
             except (OSError, yaml.YAMLError) as err:
-                self.get_logger().error(f'parameter camera_calibration_file: cannot read '
-                                        f'{self.calibration_file}: {err}')
+                self.get_logger().error(
+                    f'parameter camera_calibration_file: cannot read {self.calibration_file}: {err}'
+                )
         meta.update(self._pending_metadata)
         return meta
 
@@ -283,26 +342,31 @@ class RecordNode(Node):
             if len(text) > eb.MAX_METADATA_STRING:
                 self.get_logger().error(
                     f'{INSTRUCTION_TOPIC}: the instruction has {len(text)} characters, more than '
-                    f'{eb.MAX_METADATA_STRING}: left out of the metadata (the bag holds it)')
+                    f'{eb.MAX_METADATA_STRING}: left out of the metadata (the bag holds it)'
+                )
             elif text:
                 extra['instruction'] = text
         calib = meta.get('camera_calibration')
-        if self._camera_info is not None and (not isinstance(calib, dict)
-                                              or 'intrinsics' not in calib):
+        if self._camera_info is not None and (
+            not isinstance(calib, dict) or 'intrinsics' not in calib
+        ):
             try:
                 intr = eb.camera_intrinsics_from_cdr(self._camera_info)
-                extra['camera_calibration'] = {**(calib if isinstance(calib, dict) else {}),
-                                               'intrinsics': intr}
+                extra['camera_calibration'] = {
+                    **(calib if isinstance(calib, dict) else {}),
+                    'intrinsics': intr,
+                }
             except Exception as err:  # a bad CameraInfo must not lose the episode
-                self.get_logger().error(f'{CAMERA_INFO_TOPIC}: cannot read intrinsics: {err}; '
-                                        f'left out of the metadata (the bag holds the message)')
+                self.get_logger().error(
+                    f'{CAMERA_INFO_TOPIC}: cannot read intrinsics: {err}; '
+                    f'left out of the metadata (the bag holds the message)'
+                )
         return extra
 
     def _on_start(self, request, response):
         with self._lock:
             if self._writer is not None and self._writer.active:
-                response.success, response.message = False, \
-                    f'already recording {self._writer.path}'
+                response.success, response.message = False, f'already recording {self._writer.path}'
                 return response
             try:
                 # Checked at every start: a path fixed since the last refusal works now.
@@ -311,18 +375,25 @@ class RecordNode(Node):
                     self._recover_unclosed()
                 self.output_dir_error = ''
                 writer = eb.EpisodeWriter(
-                    eb.new_episode_path(self.output_dir), compression=self.compression,
-                    chunk_period=self.chunk_period, min_free_bytes=self.min_free_bytes,
-                    max_queue_bytes=self.max_queue_bytes, metadata=self._base_metadata(),
-                    on_finished=self._on_finished)
+                    eb.new_episode_path(self.output_dir),
+                    compression=self.compression,
+                    chunk_period=self.chunk_period,
+                    min_free_bytes=self.min_free_bytes,
+                    max_queue_bytes=self.max_queue_bytes,
+                    metadata=self._base_metadata(),
+                    on_finished=self._on_finished,
+                )
                 start_ns = self.get_clock().now().nanoseconds
                 topics = {t: (self.types[t], self._qos_of[t]) for t in self._subs}
                 writer.start(topics, start_ns=start_ns)
             except (eb.EpisodeError, OSError, ValueError) as err:
                 if isinstance(err, eb.EpisodeError) and str(err).startswith('output_dir'):
                     self.output_dir_error = str(err)
-                text = str(err) if isinstance(err, eb.EpisodeError) else \
-                    f'cannot start an episode in {self.output_dir}: {err}'
+                text = (
+                    str(err)
+                    if isinstance(err, eb.EpisodeError)
+                    else f'cannot start an episode in {self.output_dir}: {err}'
+                )
                 self.get_logger().error(f'/recorder/start refused: {text}')
                 response.success, response.message = False, text
                 return response
@@ -346,8 +417,11 @@ class RecordNode(Node):
             if extra:
                 writer.update_metadata(extra)
         try:
-            result = writer.discard() if discard else writer.stop(
-                stop_ns=self.get_clock().now().nanoseconds)
+            result = (
+                writer.discard()
+                if discard
+                else writer.stop(stop_ns=self.get_clock().now().nanoseconds)
+            )
         except eb.EpisodeError as err:  # the writer thread did not finish in time
             self.get_logger().error(f'/recorder/{"discard" if discard else "stop"}: {err}')
             response.success, response.message = False, str(err)
@@ -382,34 +456,53 @@ class RecordNode(Node):
         writer = self._writer
         if writer is not None and writer.active:
             writer.update_metadata(self._fill_from_topics(writer.metadata))
-            writer.stop(reason='recorder shut down during the episode',
-                        stop_ns=self.get_clock().now().nanoseconds)
+            writer.stop(
+                reason='recorder shut down during the episode',
+                stop_ns=self.get_clock().now().nanoseconds,
+            )
 
     # -- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         writer = self._writer
         status = DiagnosticStatus(name='recorder: episode', hardware_id='recorder')
-        values = {'output_dir': str(self.output_dir), 'subscribed': str(len(self._subs)),
-                  'output_dir_error': self.output_dir_error or 'none',
-                  'metadata_keys': str(len(self._episode_keys) if writer is not None and writer.active
-                                       else len(self._pending_metadata)),
-                  'metadata_refused': str(self.metadata_refused),
-                  'callback_errors': str(self.guard.total)}
+        values = {
+            'output_dir': str(self.output_dir),
+            'subscribed': str(len(self._subs)),
+            'output_dir_error': self.output_dir_error or 'none',
+            'metadata_keys': str(
+                len(self._episode_keys)
+                if writer is not None and writer.active
+                else len(self._pending_metadata)
+            ),
+            'metadata_refused': str(self.metadata_refused),
+            'callback_errors': str(self.guard.total),
+        }
         if writer is not None and writer.active:
             dropped = sum(s.dropped for s in writer.stats.values())
             status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
             status.message = f'recording {writer.path.name}'
-            values.update(path=str(writer.path), queued_bytes=str(writer.queued_bytes),
-                          bytes_written=str(writer.bytes_written))
+            values.update(
+                path=str(writer.path),
+                queued_bytes=str(writer.queued_bytes),
+                bytes_written=str(writer.bytes_written),
+            )
             for topic, s in sorted(writer.stats.items()):
                 values[topic] = f'received {s.received} written {s.written} dropped {s.dropped}'
         else:
             last = self._last_result
-            status.level = (DiagnosticStatus.ERROR if last and not last.complete
-                            and not last.discarded else DiagnosticStatus.OK)
-            status.message = 'idle' if last is None else (
-                f'idle; last episode {last.path.name}: '
-                f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}')
+            status.level = (
+                DiagnosticStatus.ERROR
+                if last and not last.complete and not last.discarded
+                else DiagnosticStatus.OK
+            )
+            status.message = (
+                'idle'
+                if last is None
+                else (
+                    f'idle; last episode {last.path.name}: '
+                    f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}'
+                )
+            )
             if self.output_dir_error:
                 status.level = DiagnosticStatus.ERROR
                 status.message = f'{status.message}; cannot record: {self.output_dir_error}'

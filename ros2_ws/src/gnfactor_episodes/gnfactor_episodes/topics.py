@@ -4,6 +4,7 @@
 `NERF_VIEW_TOPIC_TYPES`: the sim's neural-field ring views (`collect --nerf-views N`), recorded
 as extra topics.
 """
+
 from __future__ import annotations
 
 from typing import Mapping

@@ -1,4 +1,5 @@
 """Core tests of gnfactor_episodes.episode_bag (no ROS): writing, metadata, recovery, full disk."""
+
 from __future__ import annotations
 
 import json
@@ -18,16 +19,24 @@ from gnfactor_episodes import episode_bag as eb
 
 TS = eb.typestore()
 IMAGE, STRING = 'sensor_msgs/msg/Image', 'std_msgs/msg/String'
-TOPICS = {'/camera/camera/color/image_raw': (IMAGE, eb.qos_profile(False)),
-          '/gnfactor/instruction': (STRING, eb.qos_profile(True)),
-          '/gnfactor/episode/event': (STRING, eb.qos_profile(False))}
+TOPICS = {
+    '/camera/camera/color/image_raw': (IMAGE, eb.qos_profile(False)),
+    '/gnfactor/instruction': (STRING, eb.qos_profile(True)),
+    '/gnfactor/episode/event': (STRING, eb.qos_profile(False)),
+}
 
 
 def image_cdr(i: int, side: int = 640) -> bytes:
     T = TS.types
-    msg = T[IMAGE](T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](i, 0), 'cam'),
-                   side * 3 // 4, side, 'rgb8', 0, side * 3,
-                   np.full(side * 3 // 4 * side * 3, i % 251, np.uint8))
+    msg = T[IMAGE](
+        T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](i, 0), 'cam'),
+        side * 3 // 4,
+        side,
+        'rgb8',
+        0,
+        side * 3,
+        np.full(side * 3 // 4 * side * 3, i % 251, np.uint8),
+    )
     return TS.serialize_cdr(msg, IMAGE)
 
 
@@ -37,15 +46,19 @@ def string_cdr(text: str) -> bytes:
 
 def write_episode(path, n=8, side=640, metadata=None, **kw):
     """An episode of n images, one instruction and a keyframe event every 4 frames."""
-    w = eb.EpisodeWriter(path, metadata=metadata or {}, min_free_bytes=0, reserve_bytes=4096,
-                         **kw)
+    w = eb.EpisodeWriter(path, metadata=metadata or {}, min_free_bytes=0, reserve_bytes=4096, **kw)
     w.start(TOPICS, start_ns=1_000)
     sent = [('/gnfactor/instruction', 1_000, string_cdr('open the drawer'))]
     for i in range(n):
         sent.append(('/camera/camera/color/image_raw', 2_000 + i * 10, image_cdr(i, side)))
         if i % 4 == 0:
-            sent.append(('/gnfactor/episode/event', 2_001 + i * 10,
-                         string_cdr(eb.keyframe_event(i // 4, note=f'k{i}'))))
+            sent.append(
+                (
+                    '/gnfactor/episode/event',
+                    2_001 + i * 10,
+                    string_cdr(eb.keyframe_event(i // 4, note=f'k{i}')),
+                )
+            )
     for topic, t, data in sent:
         assert w.put(topic, t, data)
     return w, sent
@@ -54,8 +67,16 @@ def write_episode(path, n=8, side=640, metadata=None, **kw):
 def test_bag_has_every_message_and_metadata_round_trips(tmp_path):
     path = eb.new_episode_path(tmp_path)
     calib = {'intrinsics': {'k': [615.0, 0, 320, 0, 615, 240, 0, 0, 1]}, 'extrinsics': None}
-    w, sent = write_episode(path, metadata={'task': 'open_drawer', 'variation': 3, 'seed': 11,
-                                            'camera_calibration': calib, 'robot_model': 'xarm6'})
+    w, sent = write_episode(
+        path,
+        metadata={
+            'task': 'open_drawer',
+            'variation': 3,
+            'seed': 11,
+            'camera_calibration': calib,
+            'robot_model': 'xarm6',
+        },
+    )
     w.update_metadata({'success': False, 'operator_note': 'slipped', 'instruction': 'open it'})
     result = w.stop()
     assert result.complete and result.reason == ''
@@ -63,8 +84,11 @@ def test_bag_has_every_message_and_metadata_round_trips(tmp_path):
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
     assert info['message_count'] == len(sent)
-    latched = [t for t in info['topics_with_message_count']
-               if t['topic_metadata']['name'] == '/gnfactor/instruction'][0]
+    latched = [
+        t
+        for t in info['topics_with_message_count']
+        if t['topic_metadata']['name'] == '/gnfactor/instruction'
+    ][0]
     assert latched['topic_metadata']['offered_qos_profiles'][0]['durability'] == 'transient_local'
 
     got = [(m.topic, m.t_ns, m.raw) for m in eb.read_episode(path)]
@@ -76,7 +100,10 @@ def test_bag_has_every_message_and_metadata_round_trips(tmp_path):
     assert meta['success'] is False and meta['operator_note'] == 'slipped'
     assert meta['camera_calibration'] == calib and meta['complete'] is True
     assert meta['message_counts']['/camera/camera/color/image_raw'] == {
-        'received': 8, 'written': 8, 'dropped': 0}
+        'received': 8,
+        'written': 8,
+        'dropped': 0,
+    }
     assert meta['start_time_ns'] == 1_000 and 'reason' not in meta
     # Started on the caller's clock (sim time) and stopped without a time: the last message's.
     assert meta['stop_time_ns'] == max(t for _, t, _ in sent)
@@ -107,8 +134,9 @@ def test_zstd_compression_is_readable_and_smaller(tmp_path):
     packed.stop()
     size = {k: next((tmp_path / k).glob('*.mcap')).stat().st_size for k in ('plain', 'zstd')}
     assert size['zstd'] < size['plain'] / 10  # constant images compress very well
-    assert [m.raw for m in eb.read_episode(tmp_path / 'zstd')] == \
-        [d for _, _, d in sorted(sent, key=lambda s: s[1])]
+    assert [m.raw for m in eb.read_episode(tmp_path / 'zstd')] == [
+        d for _, _, d in sorted(sent, key=lambda s: s[1])
+    ]
     with pytest.raises(ValueError, match='compression'):
         eb.EpisodeWriter(tmp_path / 'x', compression='lz5')
 
@@ -134,7 +162,7 @@ def test_recover_keeps_every_complete_chunk(tmp_path):
         assert eb.unclosed_bags(tmp_path) == [bag]
         meta = eb.recover_bag(bag)
         got = [m.raw for m in eb.read_episode(bag)]
-        assert got == expected[:len(got)]  # a prefix, nothing reordered or corrupted
+        assert got == expected[: len(got)]  # a prefix, nothing reordered or corrupted
         assert len(got) == len(expected) if cut == size - 3000 else len(got) < len(expected)
         seen.add(len(got))
         with Reader(bag) as reader:  # the rewritten MCAP summary agrees with the data
@@ -189,7 +217,7 @@ def test_low_disk_space_stops_episode_incomplete(tmp_path, monkeypatch):
         eb.EpisodeWriter(tmp_path / 'ep2', min_free_bytes=1 << 20).start(TOPICS)
 
 
-FULL_DISK_SCRIPT = r'''
+FULL_DISK_SCRIPT = r"""
 import resource, signal, sys, time
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead
 from gnfactor_episodes import episode_bag as eb
@@ -198,16 +226,25 @@ resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, resource.RLIM_INFINITY))
 w, sent = t.write_episode(sys.argv[1], n=12)
 r = w.stop()
 print(r.complete, r.reason)
-'''
+"""
 
 
 def test_write_error_stops_episode_cleanly(tmp_path):
     """A real failing write: the file size limit (RLIMIT_FSIZE) makes write() fail like ENOSPC."""
     bag = tmp_path / 'ep'
-    env = {**os.environ, 'PYTHONPATH': os.pathsep.join([os.path.dirname(__file__),
-                                                        os.environ.get('PYTHONPATH', '')])}
-    out = subprocess.run([sys.executable, '-c', FULL_DISK_SCRIPT, str(bag)], env=env,
-                         capture_output=True, text=True, timeout=60)
+    env = {
+        **os.environ,
+        'PYTHONPATH': os.pathsep.join(
+            [os.path.dirname(__file__), os.environ.get('PYTHONPATH', '')]
+        ),
+    }
+    out = subprocess.run(
+        [sys.executable, '-c', FULL_DISK_SCRIPT, str(bag)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith('False disk write failed (EFBIG')
     meta = eb.read_episode_metadata(bag)
@@ -218,8 +255,9 @@ def test_write_error_stops_episode_cleanly(tmp_path):
 
 
 def test_queue_limit_drops_are_counted_and_mark_incomplete(tmp_path):
-    w = eb.EpisodeWriter(tmp_path / 'ep', min_free_bytes=0, reserve_bytes=0,
-                         max_queue_bytes=2_000_000)
+    w = eb.EpisodeWriter(
+        tmp_path / 'ep', min_free_bytes=0, reserve_bytes=0, max_queue_bytes=2_000_000
+    )
     w.start(TOPICS, start_ns=0)
     accepted = [w.put('/camera/camera/color/image_raw', i, image_cdr(i)) for i in range(40)]
     result = w.stop()
@@ -233,18 +271,30 @@ def test_json_helpers_reject_bad_input():
         eb.parse_json_object('{"task": ', '/recorder/metadata')
     with pytest.raises(ValueError, match='must be a JSON object'):
         eb.parse_json_object('[1, 2]', '/gnfactor/episode/event')
-    assert eb.decode_custom_data({'a': '{"b": 1}', 'raw': 'not json'}) == \
-        {'a': {'b': 1}, 'raw': 'not json'}
-    assert json.loads(eb.keyframe_event(3, note='grasp')) == {'event': 'keyframe', 'index': 3,
-                                                             'note': 'grasp'}
+    assert eb.decode_custom_data({'a': '{"b": 1}', 'raw': 'not json'}) == {
+        'a': {'b': 1},
+        'raw': 'not json',
+    }
+    assert json.loads(eb.keyframe_event(3, note='grasp')) == {
+        'event': 'keyframe',
+        'index': 3,
+        'note': 'grasp',
+    }
     assert eb.is_known_type(IMAGE) and not eb.is_known_type('xarm_msgs/msg/RobotMsg')
 
 
 def test_metadata_is_checked_before_it_reaches_an_episode():
-    assert eb.parse_metadata('{"task": "open_drawer", "variation": 2, "seed": 7, "success": true, '
-                             '"camera_calibration": {"k": [1.5]}, "extra": [1, "a"]}') == {
-        'task': 'open_drawer', 'variation': 2, 'seed': 7, 'success': True,
-        'camera_calibration': {'k': [1.5]}, 'extra': [1, 'a']}
+    assert eb.parse_metadata(
+        '{"task": "open_drawer", "variation": 2, "seed": 7, "success": true, '
+        '"camera_calibration": {"k": [1.5]}, "extra": [1, "a"]}'
+    ) == {
+        'task': 'open_drawer',
+        'variation': 2,
+        'seed': 7,
+        'success': True,
+        'camera_calibration': {'k': [1.5]},
+        'extra': [1, 'a'],
+    }
     bad = {
         '{"seed": NaN}': 'NaN is not a number JSON allows',
         '{"extra": {"x": 1e999}}': r'extra.x is inf \(values must be finite\)',
@@ -268,7 +318,9 @@ def test_metadata_is_checked_before_it_reaches_an_episode():
 def test_output_dir_that_cannot_hold_bags_is_an_episode_error(tmp_path):
     blocker = tmp_path / 'file'
     blocker.write_text('not a directory')
-    with pytest.raises(eb.EpisodeError, match=f'output_dir {blocker} exists but is not a directory'):
+    with pytest.raises(
+        eb.EpisodeError, match=f'output_dir {blocker} exists but is not a directory'
+    ):
         eb.check_output_dir(blocker)
     with pytest.raises(eb.EpisodeError, match=f'cannot be created: {blocker} is a file'):
         eb.check_output_dir(blocker / 'sub' / 'episodes')
@@ -281,10 +333,18 @@ def test_output_dir_that_cannot_hold_bags_is_an_episode_error(tmp_path):
 def test_camera_intrinsics_with_nan_are_refused():
     T = TS.types
     info = T['sensor_msgs/msg/CameraInfo'](
-        T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](0, 0), 'cam'), 480, 640,
-        'plumb_bob', np.zeros(5), np.array([600.0, 0, 320, 0, float('nan'), 240, 0, 0, 1]),
-        np.eye(3).reshape(-1), np.zeros(12), 0, 0,
-        T['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False))
+        T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](0, 0), 'cam'),
+        480,
+        640,
+        'plumb_bob',
+        np.zeros(5),
+        np.array([600.0, 0, 320, 0, float('nan'), 240, 0, 0, 1]),
+        np.eye(3).reshape(-1),
+        np.zeros(12),
+        0,
+        0,
+        T['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False),
+    )
     with pytest.raises(ValueError, match='CameraInfo.k holds a NaN'):
         eb.camera_intrinsics_from_cdr(TS.serialize_cdr(info, 'sensor_msgs/msg/CameraInfo'))
 
@@ -297,6 +357,7 @@ def test_a_flood_of_metadata_updates_does_not_pile_up(tmp_path, monkeypatch):
         writes.append(path)
         time.sleep(0.002)
         real_write(path, value)
+
     monkeypatch.setattr(eb, '_write_json_atomic', slow_write)
     w, _ = write_episode(tmp_path / 'ep', n=2)
     for i in range(3000):

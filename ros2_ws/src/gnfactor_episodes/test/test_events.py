@@ -1,25 +1,37 @@
 """Core tests of gnfactor_episodes.events and .topics (no ROS)."""
+
 import json
 
 from gnfactor_episodes.events import keyframe_event, parse_keyframe_event
-from gnfactor_episodes.topics import (DEFAULT_TOPIC_TYPES, NERF_VIEW_TOPIC_TYPES,
-                                      topic_type_entries)
+from gnfactor_episodes.topics import DEFAULT_TOPIC_TYPES, NERF_VIEW_TOPIC_TYPES, topic_type_entries
 
 
 def test_keyframe_events_carry_exactly_the_fields_given():
     # What teleop_node and expert_agent sent before the format had its own package.
-    assert json.loads(keyframe_event(2, source='teleop')) == \
-        {'event': 'keyframe', 'index': 2, 'source': 'teleop'}
-    assert json.loads(keyframe_event(0, source='expert', note='', stamp=(12, 500),
-                                     episode_id='e1')) == \
-        {'event': 'keyframe', 'index': 0, 'source': 'expert', 'note': '', 'stamp': [12, 500],
-         'episode_id': 'e1'}
+    assert json.loads(keyframe_event(2, source='teleop')) == {
+        'event': 'keyframe',
+        'index': 2,
+        'source': 'teleop',
+    }
+    assert json.loads(
+        keyframe_event(0, source='expert', note='', stamp=(12, 500), episode_id='e1')
+    ) == {
+        'event': 'keyframe',
+        'index': 0,
+        'source': 'expert',
+        'note': '',
+        'stamp': [12, 500],
+        'episode_id': 'e1',
+    }
     assert json.loads(keyframe_event(3)) == {'event': 'keyframe', 'index': 3}
 
 
 def test_only_keyframe_marks_parse_as_marks():
-    assert parse_keyframe_event(keyframe_event(1, note='grasp')) == \
-        {'event': 'keyframe', 'index': 1, 'note': 'grasp'}
+    assert parse_keyframe_event(keyframe_event(1, note='grasp')) == {
+        'event': 'keyframe',
+        'index': 1,
+        'note': 'grasp',
+    }
     for text in ('not json', '[1]', '{"event": "start"}', '[' * 100_000):
         assert parse_keyframe_event(text) is None
 

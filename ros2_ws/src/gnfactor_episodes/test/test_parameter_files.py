@@ -1,4 +1,5 @@
 """config/record.yaml sets exactly the parameters `record` declares (rclpy ignores unknown keys)."""
+
 from pathlib import Path
 
 from gnfactor_common.parameters import differing_defaults, yaml_keys

@@ -28,6 +28,7 @@ comments that count:
                                                           hardware, deliberately not in requirements.txt
 NAME is the pip distribution name as in requirements.txt (case and -/_ do not matter).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -112,8 +113,12 @@ def read_declarations(package_xml: Path) -> Declarations:
     """The dependencies a package.xml declares, comments of the documented form included."""
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
     root = ET.fromstring(package_xml.read_text(), parser=parser)
-    exec_keys = {e.text.strip() for tag in ('exec_depend', 'depend', 'run_depend')
-                 for e in root.iter(tag) if e.text}
+    exec_keys = {
+        e.text.strip()
+        for tag in ('exec_depend', 'depend', 'run_depend')
+        for e in root.iter(tag)
+        if e.text
+    }
     test_keys = {e.text.strip() for e in root.iter('test_depend') if e.text}
     pips: dict[str, set[str]] = {'': set(), 'test': set(), 'optional': set()}
     for element in root.iter():
@@ -180,8 +185,7 @@ def _is_local(name: str, path: Path) -> bool:
     return (folder / f'{name}.py').is_file() or (folder / name / '__init__.py').is_file()
 
 
-def check_package(package_dir: str | Path, requirements: str | Path | None = None
-                  ) -> list[str]:
+def check_package(package_dir: str | Path, requirements: str | Path | None = None) -> list[str]:
     """Undeclared imports of the package in `package_dir`: one message each ([] = truthful).
 
     requirements: the requirements.txt that `pip:` and `test pip:` names must be in (default:
@@ -197,8 +201,12 @@ def check_package(package_dir: str | Path, requirements: str | Path | None = Non
         rel = path.relative_to(package_dir)
         seen: set[str] = set()  # one message per file and import name (its first line)
         for line, name in imports(path):
-            if name in seen or name in sys.stdlib_module_names or name in own or \
-                    _is_local(name, path):
+            if (
+                name in seen
+                or name in sys.stdlib_module_names
+                or name in own
+                or _is_local(name, path)
+            ):
                 continue
             seen.add(name)
             dep = DEPENDENCIES.get(name, Key(name))
@@ -210,18 +218,25 @@ def check_package(package_dir: str | Path, requirements: str | Path | None = Non
                     problems.append(f'{where} needs <{tag}>{dep.name}</{tag}> in package.xml')
                 continue
             pip = normalise(dep.name)
-            pips = declared.pip_exec | declared.pip_optional | (
-                declared.pip_test if scope == 'test' else set())
+            pips = (
+                declared.pip_exec
+                | declared.pip_optional
+                | (declared.pip_test if scope == 'test' else set())
+            )
             if pip not in pips:
                 form = 'test pip' if scope == 'test' else 'pip'
-                problems.append(f'{where} needs <!-- {form}: {dep.name} --> in package.xml '
-                                f'({dep.name} has no rosdep key)')
+                problems.append(
+                    f'{where} needs <!-- {form}: {dep.name} --> in package.xml '
+                    f'({dep.name} has no rosdep key)'
+                )
     if listed is not None:
         for pip in sorted(declared.pip_exec | declared.pip_test):
             if pip not in listed:
-                problems.append(f'{declared.name}/package.xml: <!-- pip: {pip} --> names a '
-                                f'package that {requirements} does not list (optional '
-                                f'hardware packages: <!-- optional pip: {pip} -->)')
+                problems.append(
+                    f'{declared.name}/package.xml: <!-- pip: {pip} --> names a '
+                    f'package that {requirements} does not list (optional '
+                    f'hardware packages: <!-- optional pip: {pip} -->)'
+                )
     return problems
 
 

@@ -1,4 +1,5 @@
 """gnfactor_lint.package_xml on small made-up packages: it names what is missing, and only that."""
+
 from pathlib import Path
 
 from gnfactor_lint.package_xml import check_package, main, read_declarations
@@ -12,8 +13,12 @@ PACKAGE_XML = """<?xml version="1.0"?>
 """
 
 
-def make_package(root: Path, deps: str, files: dict[str, str],
-                 requirements: str = 'ruckig==0.19.4\nsentence-transformers==5  # x\n') -> Path:
+def make_package(
+    root: Path,
+    deps: str,
+    files: dict[str, str],
+    requirements: str = 'ruckig==0.19.4\nsentence-transformers==5  # x\n',
+) -> Path:
     package = root / 'src' / 'demo_pkg'
     (package / 'demo_pkg').mkdir(parents=True)
     (package / 'demo_pkg' / '__init__.py').write_text('')
@@ -27,7 +32,9 @@ def make_package(root: Path, deps: str, files: dict[str, str],
 
 
 def test_a_truthful_package_passes(tmp_path):
-    package = make_package(tmp_path, """
+    package = make_package(
+        tmp_path,
+        """
   <exec_depend>rclpy</exec_depend>
   <depend>std_msgs</depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -35,31 +42,37 @@ def test_a_truthful_package_passes(tmp_path):
   <!-- pip: ruckig; no rosdep key -->
   <!-- optional pip: openvr; hardware only -->
   <test_depend>python3-pytest</test_depend>
-  <!-- test pip: sentence-transformers -->""", {
-        'demo_pkg/node.py': 'from __future__ import annotations\nimport os, sys\nimport rclpy.node\n'
-                            'from std_msgs.msg import String\nimport numpy as np\n'
-                            'import pinocchio as pin\nfrom . import helper\n'
-                            'from demo_pkg import helper\n'
-                            'def f():\n    import ruckig\n    try:\n        import openvr\n'
-                            '    except ImportError:\n        pass\n',
-        'demo_pkg/helper.py': '',
-        'test/test_node.py': 'import pytest\nimport numpy\nimport sentence_transformers\n'
-                             'import synthetic\nfrom demo_pkg.node import f\n',
-        'test/synthetic.py': '',
-        'setup.py': 'from setuptools import setup\n',
-        'tools/regen.py': 'import fast_simplification\n',
-    })
+  <!-- test pip: sentence-transformers -->""",
+        {
+            'demo_pkg/node.py': 'from __future__ import annotations\nimport os, sys\nimport rclpy.node\n'
+            'from std_msgs.msg import String\nimport numpy as np\n'
+            'import pinocchio as pin\nfrom . import helper\n'
+            'from demo_pkg import helper\n'
+            'def f():\n    import ruckig\n    try:\n        import openvr\n'
+            '    except ImportError:\n        pass\n',
+            'demo_pkg/helper.py': '',
+            'test/test_node.py': 'import pytest\nimport numpy\nimport sentence_transformers\n'
+            'import synthetic\nfrom demo_pkg.node import f\n',
+            'test/synthetic.py': '',
+            'setup.py': 'from setuptools import setup\n',
+            'tools/regen.py': 'import fast_simplification\n',
+        },
+    )
     assert check_package(package) == []
 
 
 def test_each_missing_declaration_is_named_with_file_line_and_key(tmp_path):
     # One line per file and import name (rclpy is imported twice in node.py).
-    package = make_package(tmp_path, '<test_depend>python3-numpy</test_depend>', {
-        'demo_pkg/node.py': 'import rclpy\n\nfrom tf2_msgs.msg import TFMessage\nimport numpy\n'
-                            'import yaml\nimport ruckig\nimport rclpy.node\n',
-        'launch/x.launch.py': 'from launch_ros.actions import Node\n',
-        'test/test_a.py': 'import pytest\nimport numpy\nimport sentence_transformers\n',
-    })
+    package = make_package(
+        tmp_path,
+        '<test_depend>python3-numpy</test_depend>',
+        {
+            'demo_pkg/node.py': 'import rclpy\n\nfrom tf2_msgs.msg import TFMessage\nimport numpy\n'
+            'import yaml\nimport ruckig\nimport rclpy.node\n',
+            'launch/x.launch.py': 'from launch_ros.actions import Node\n',
+            'test/test_a.py': 'import pytest\nimport numpy\nimport sentence_transformers\n',
+        },
+    )
     assert check_package(package) == [
         'demo_pkg/demo_pkg/node.py:1: import rclpy needs <exec_depend>rclpy</exec_depend> in package.xml',
         'demo_pkg/demo_pkg/node.py:3: import tf2_msgs needs <exec_depend>tf2_msgs</exec_depend> in package.xml',
@@ -74,19 +87,28 @@ def test_each_missing_declaration_is_named_with_file_line_and_key(tmp_path):
 
 
 def test_import_names_map_to_rosdep_keys_not_to_themselves(tmp_path):
-    package = make_package(tmp_path, '<exec_depend>cv2</exec_depend>',
-                           {'demo_pkg/a.py': 'import cv2\nimport PIL.Image\nimport pinocchio\n'})
+    package = make_package(
+        tmp_path,
+        '<exec_depend>cv2</exec_depend>',
+        {'demo_pkg/a.py': 'import cv2\nimport PIL.Image\nimport pinocchio\n'},
+    )
     needed = [p.split(' needs ')[1] for p in check_package(package)]
-    assert needed == ['<exec_depend>python3-opencv</exec_depend> in package.xml',
-                      '<exec_depend>python3-pil</exec_depend> in package.xml',
-                      '<exec_depend>pinocchio</exec_depend> in package.xml']
+    assert needed == [
+        '<exec_depend>python3-opencv</exec_depend> in package.xml',
+        '<exec_depend>python3-pil</exec_depend> in package.xml',
+        '<exec_depend>pinocchio</exec_depend> in package.xml',
+    ]
 
 
 def test_only_the_documented_comment_forms_count(tmp_path):
-    package = make_package(tmp_path, """
+    package = make_package(
+        tmp_path,
+        """
   <!-- ruckig: pip only (requirements.txt) -->
   <!-- <exec_depend>python3-numpy</exec_depend> -->
-  <!-- test pip: ruckig -->""", {'demo_pkg/a.py': 'import ruckig\nimport numpy\n'})
+  <!-- test pip: ruckig -->""",
+        {'demo_pkg/a.py': 'import ruckig\nimport numpy\n'},
+    )
     problems = check_package(package)
     assert len(problems) == 2
     assert 'import ruckig needs <!-- pip: ruckig -->' in problems[0]
@@ -94,8 +116,11 @@ def test_only_the_documented_comment_forms_count(tmp_path):
 
 
 def test_pip_comments_must_name_a_requirement(tmp_path):
-    package = make_package(tmp_path, '<!-- pip: Ruckig, diffusers -->',
-                           {'demo_pkg/a.py': 'import ruckig\nimport diffusers\n'})
+    package = make_package(
+        tmp_path,
+        '<!-- pip: Ruckig, diffusers -->',
+        {'demo_pkg/a.py': 'import ruckig\nimport diffusers\n'},
+    )
     problems = check_package(package)
     assert len(problems) == 1
     assert '<!-- pip: diffusers --> names a package that' in problems[0]
@@ -103,12 +128,20 @@ def test_pip_comments_must_name_a_requirement(tmp_path):
 
 
 def test_declarations_are_read_from_elements_and_comments(tmp_path):
-    package = make_package(tmp_path, """
+    package = make_package(
+        tmp_path,
+        """
   <depend>a</depend><exec_depend> b </exec_depend><test_depend>c</test_depend>
-  <!-- pip: Sentence_Transformers , x-y; note with pip: words -->""", {})
+  <!-- pip: Sentence_Transformers , x-y; note with pip: words -->""",
+        {},
+    )
     d = read_declarations(package / 'package.xml')
     assert (d.exec_keys, d.test_keys, d.pip_exec, d.name) == (
-        {'a', 'b'}, {'c'}, {'sentence-transformers', 'x-y'}, 'demo_pkg')
+        {'a', 'b'},
+        {'c'},
+        {'sentence-transformers', 'x-y'},
+        'demo_pkg',
+    )
 
 
 def test_command_line_exit_status(tmp_path, capsys):

@@ -9,6 +9,7 @@ Format (docs/interfaces.md, "Camera calibration file"):
 The sim writes its camera's file with `save_camera_extrinsics`; hand-eye calibration writes the
 real one; the voxelizer reads them with `load_camera_extrinsics` at start-up.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,9 @@ class CalibrationError(ValueError):
     """A calibration file is missing or malformed; the message names the file and the field."""
 
 
-def extrinsics_matrix(translation: Sequence[float], rotation_xyzw: Sequence[float],
-                      where: str = 'extrinsics') -> np.ndarray:
+def extrinsics_matrix(
+    translation: Sequence[float], rotation_xyzw: Sequence[float], where: str = 'extrinsics'
+) -> np.ndarray:
     """T_base_optical (4x4 float64, metres) from a translation and a near-unit xyzw quaternion.
 
     Raises CalibrationError naming `where` and the field when a value is missing, not finite
@@ -41,8 +43,10 @@ def extrinsics_matrix(translation: Sequence[float], rotation_xyzw: Sequence[floa
     q = _vector(rotation_xyzw, 4, where, 'rotation_xyzw', '[qx, qy, qz, qw]')
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise CalibrationError(f'{where}: rotation_xyzw {q.tolist()} has norm {norm:.6f}, '
-                               f'expected a unit quaternion (x, y, z, w)')
+        raise CalibrationError(
+            f'{where}: rotation_xyzw {q.tolist()} has norm {norm:.6f}, '
+            f'expected a unit quaternion (x, y, z, w)'
+        )
     T = np.eye(4)
     T[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
     T[:3, 3] = t
@@ -59,8 +63,9 @@ def _vector(value: Any, n: int, where: str, field: str, form: str) -> np.ndarray
     return v
 
 
-def save_camera_extrinsics(path: str | Path, translation: Sequence[float],
-                           rotation_xyzw: Sequence[float]) -> None:
+def save_camera_extrinsics(
+    path: str | Path, translation: Sequence[float], rotation_xyzw: Sequence[float]
+) -> None:
     """Write the colour optical frame's pose in link_base (metres, unit quaternion xyzw) to `path`.
 
     Validated like `load_camera_extrinsics`; written atomically (temporary file + rename) so a
@@ -68,9 +73,12 @@ def save_camera_extrinsics(path: str | Path, translation: Sequence[float],
     """
     path = Path(path)
     extrinsics_matrix(translation, rotation_xyzw, str(path))
-    data = {'parent_frame': PARENT_FRAME, 'child_frame': CHILD_FRAME,
-            'translation': [float(v) for v in translation],
-            'rotation_xyzw': [float(v) for v in rotation_xyzw]}
+    data = {
+        'parent_frame': PARENT_FRAME,
+        'child_frame': CHILD_FRAME,
+        'translation': [float(v) for v in translation],
+        'rotation_xyzw': [float(v) for v in rotation_xyzw],
+    }
     text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', dir=path.parent or '.')
     try:
@@ -95,14 +103,18 @@ def load_camera_extrinsics(path: str | Path) -> np.ndarray:
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise CalibrationError(f'camera calibration file {path} cannot be read as YAML: '
-                               f'{exc}') from None
+        raise CalibrationError(
+            f'camera calibration file {path} cannot be read as YAML: {exc}'
+        ) from None
     if not isinstance(data, dict):
-        raise CalibrationError(f'camera calibration file {path}: expected a mapping with '
-                               f'parent_frame, child_frame, translation, rotation_xyzw')
+        raise CalibrationError(
+            f'camera calibration file {path}: expected a mapping with '
+            f'parent_frame, child_frame, translation, rotation_xyzw'
+        )
     if data.get('parent_frame', PARENT_FRAME) != PARENT_FRAME:
-        raise CalibrationError(f'{path}: parent_frame must be {PARENT_FRAME}, got '
-                               f'{data["parent_frame"]!r}')
+        raise CalibrationError(
+            f'{path}: parent_frame must be {PARENT_FRAME}, got {data["parent_frame"]!r}'
+        )
     child = data.get('child_frame', CHILD_FRAME)
     if not isinstance(child, str) or not child:
         raise CalibrationError(f'{path}: child_frame must be a frame name, got {child!r}')
@@ -112,8 +124,9 @@ def load_camera_extrinsics(path: str | Path) -> np.ndarray:
     return extrinsics_matrix(data['translation'], data['rotation_xyzw'], str(path))
 
 
-def look_at(eye: Sequence[float], target: Sequence[float],
-            up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at(
+    eye: Sequence[float], target: Sequence[float], up: Sequence[float] = (0.0, 0.0, 1.0)
+) -> np.ndarray:
     """T_base_optical (4x4) of a camera at `eye` looking at `target` (link_base, m).
 
     Optical z points at the target, x is right and y down in the image with `up` up.

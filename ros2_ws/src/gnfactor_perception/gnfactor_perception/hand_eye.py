@@ -37,6 +37,7 @@ Board frame (OpenCV CharucoBoard, 4.7+): origin at the outer top-left corner of 
 Refusals raise CalibrationRefused (or BoardNotDetected for one image) with a message saying
 what is wrong and what to do; nothing is written by the caller then.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -77,19 +78,23 @@ class CharucoBoardConfig:
 
     def __post_init__(self) -> None:
         if self.squares_x < 2 or self.squares_y < 2:
-            raise ValueError(f'a ChArUco board needs at least 2x2 squares, got '
-                             f'{self.squares_x}x{self.squares_y}')
+            raise ValueError(
+                f'a ChArUco board needs at least 2x2 squares, got {self.squares_x}x{self.squares_y}'
+            )
         if not 0.0 < self.marker_length < self.square_length:
-            raise ValueError(f'marker_length must be in (0, square_length = '
-                             f'{self.square_length}), got {self.marker_length}')
+            raise ValueError(
+                f'marker_length must be in (0, square_length = '
+                f'{self.square_length}), got {self.marker_length}'
+            )
         if not hasattr(cv2.aruco, self.dictionary):
             raise ValueError(f'unknown ArUco dictionary {self.dictionary!r} (e.g. DICT_4X4_50)')
 
     def board(self) -> cv2.aruco.CharucoBoard:
         """The OpenCV board object."""
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        b = cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_length,
-                                   self.marker_length, d)
+        b = cv2.aruco.CharucoBoard(
+            (self.squares_x, self.squares_y), self.square_length, self.marker_length, d
+        )
         b.setLegacyPattern(self.legacy_pattern)
         return b
 
@@ -111,8 +116,10 @@ class CharucoBoardConfig:
         """
         w, h = self.size
         margin_px = int(round(margin * pixels_per_metre))
-        size = (int(round(w * pixels_per_metre)) + 2 * margin_px,
-                int(round(h * pixels_per_metre)) + 2 * margin_px)
+        size = (
+            int(round(w * pixels_per_metre)) + 2 * margin_px,
+            int(round(h * pixels_per_metre)) + 2 * margin_px,
+        )
         return self.board().generateImage(size, marginSize=margin_px, borderBits=1)
 
 
@@ -120,12 +127,12 @@ class CharucoBoardConfig:
 class BoardObservation:
     """The board seen in one image: corners (pixels), their board points and the PnP pose."""
 
-    ids: np.ndarray            # (N,) ChArUco corner ids
-    image_points: np.ndarray   # (N, 2) pixels (u right, v down; pixel centres at integers)
+    ids: np.ndarray  # (N,) ChArUco corner ids
+    image_points: np.ndarray  # (N, 2) pixels (u right, v down; pixel centres at integers)
     object_points: np.ndarray  # (N, 3) the same corners in the board frame, m
     T_optical_board: np.ndarray  # 4x4, board in camera_color_optical_frame, m
-    reprojection_rms: float    # px, of the PnP pose itself
-    markers: int = 0           # ArUco markers found
+    reprojection_rms: float  # px, of the PnP pose itself
+    markers: int = 0  # ArUco markers found
 
 
 @dataclass(frozen=True)
@@ -156,16 +163,18 @@ class PoseResidual:
 
     index: int
     label: str
-    translation_mm: float   # board centre, measured (PnP) vs predicted, in the camera frame
-    rotation_deg: float     # board orientation, measured vs predicted
+    translation_mm: float  # board centre, measured (PnP) vs predicted, in the camera frame
+    rotation_deg: float  # board orientation, measured vs predicted
     reprojection_px: float  # RMS over the sample's corners through the calibrated loop
     corners: int
 
     def line(self) -> str:
         """One human-readable line."""
-        return (f'{self.label + ":":<14s} loop {self.translation_mm:6.2f} mm '
-                f'{self.rotation_deg:5.2f} deg  reprojection {self.reprojection_px:5.2f} px '
-                f'({self.corners} corners)')
+        return (
+            f'{self.label + ":":<14s} loop {self.translation_mm:6.2f} mm '
+            f'{self.rotation_deg:5.2f} deg  reprojection {self.reprojection_px:5.2f} px '
+            f'({self.corners} corners)'
+        )
 
 
 @dataclass
@@ -194,15 +203,19 @@ class HandEyeResult:
         t = np.array([r.translation_mm for r in self.residuals])
         a = np.array([r.rotation_deg for r in self.residuals])
         px = np.array([r.reprojection_px for r in self.residuals])
-        lines.append(f'{len(self.residuals)} poses: loop residual mean {t.mean():.2f} mm / '
-                     f'{a.mean():.2f} deg, max {t.max():.2f} mm / {a.max():.2f} deg; '
-                     f'reprojection RMS mean {px.mean():.2f} px, max {px.max():.2f} px')
+        lines.append(
+            f'{len(self.residuals)} poses: loop residual mean {t.mean():.2f} mm / '
+            f'{a.mean():.2f} deg, max {t.max():.2f} mm / {a.max():.2f} deg; '
+            f'reprojection RMS mean {px.mean():.2f} px, max {px.max():.2f} px'
+        )
         if self.images_without_board:
             lines.append(f'{self.images_without_board} image(s) without the board were left out')
         x, y, z = self.translation
         qx, qy, qz, qw = self.rotation_xyzw
-        lines.append(f'T_base_optical: translation [{x:.4f}, {y:.4f}, {z:.4f}] m, rotation_xyzw '
-                     f'[{qx:.5f}, {qy:.5f}, {qz:.5f}, {qw:.5f}]')
+        lines.append(
+            f'T_base_optical: translation [{x:.4f}, {y:.4f}, {z:.4f}] m, rotation_xyzw '
+            f'[{qx:.5f}, {qy:.5f}, {qz:.5f}, {qw:.5f}]'
+        )
         bx, by, bz = self.T_tcp_board[:3, 3]
         lines.append(f'T_tcp_board: translation [{bx:.4f}, {by:.4f}, {bz:.4f}] m')
         return '\n'.join(lines)
@@ -220,9 +233,15 @@ def _inv(T: np.ndarray) -> np.ndarray:
     return _transform(R.T, -R.T @ t)
 
 
-def observe_corners(ids: np.ndarray, image_points: np.ndarray, config: CharucoBoardConfig,
-                    K: np.ndarray, dist: np.ndarray | None = None, markers: int = 0,
-                    min_corners: int = 6) -> BoardObservation:
+def observe_corners(
+    ids: np.ndarray,
+    image_points: np.ndarray,
+    config: CharucoBoardConfig,
+    K: np.ndarray,
+    dist: np.ndarray | None = None,
+    markers: int = 0,
+    min_corners: int = 6,
+) -> BoardObservation:
     """Board pose in the optical frame from ChArUco corners (ids, pixels): solvePnP.
 
     Raises BoardNotDetected with fewer than `min_corners` corners, corners on one line, or a
@@ -231,8 +250,10 @@ def observe_corners(ids: np.ndarray, image_points: np.ndarray, config: CharucoBo
     ids = np.asarray(ids, int).reshape(-1)
     img = np.asarray(image_points, np.float64).reshape(-1, 2)
     if len(ids) < max(4, min_corners):
-        raise BoardNotDetected(f'{len(ids)} ChArUco corners found ({markers} markers), need '
-                               f'at least {max(4, min_corners)}')
+        raise BoardNotDetected(
+            f'{len(ids)} ChArUco corners found ({markers} markers), need '
+            f'at least {max(4, min_corners)}'
+        )
     board = config.board()
     if board.checkCharucoCornersCollinear(ids.reshape(-1, 1).astype(np.int32)):
         raise BoardNotDetected(f'the {len(ids)} ChArUco corners found lie on one line')
@@ -250,8 +271,13 @@ def observe_corners(ids: np.ndarray, image_points: np.ndarray, config: CharucoBo
     return BoardObservation(ids, img, obj, T, rms, markers)
 
 
-def detect_board(image: np.ndarray, config: CharucoBoardConfig, K: np.ndarray,
-                 dist: np.ndarray | None = None, min_corners: int = 6) -> BoardObservation:
+def detect_board(
+    image: np.ndarray,
+    config: CharucoBoardConfig,
+    K: np.ndarray,
+    dist: np.ndarray | None = None,
+    min_corners: int = 6,
+) -> BoardObservation:
     """Detect the ChArUco board in an image (HxWx3 uint8 RGB, rgb8; or HxW grey) and solve
     its pose in the optical frame (K 3x3 pixels, dist plumb_bob k1 k2 p1 p2 k3 or None).
 
@@ -259,8 +285,9 @@ def detect_board(image: np.ndarray, config: CharucoBoardConfig, K: np.ndarray,
     """
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise BoardNotDetected(f'expected an 8-bit RGB or grey image, got {image.dtype} '
-                               f'{image.shape}')
+        raise BoardNotDetected(
+            f'expected an 8-bit RGB or grey image, got {image.dtype} {image.shape}'
+        )
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
     charuco = cv2.aruco.CharucoParameters()
     charuco.cameraMatrix = np.asarray(K, np.float64).reshape(3, 3)
@@ -304,28 +331,35 @@ def check_pose_diversity(T_base_tcp: Sequence[np.ndarray], settings: HandEyeSett
     if largest < need:
         raise CalibrationRefused(
             f'degenerate poses: the gripper rotations are all within {largest:.1f} deg of each '
-            f'other (need {need:.0f} deg); tilt the board more between poses')
+            f'other (need {need:.0f} deg); tilt the board more between poses'
+        )
     if across < need / 2:
         raise CalibrationRefused(
             f'degenerate poses: the gripper rotations turn about one axis only (spread across '
-            f'it {across:.1f} deg, need {need / 2:.0f} deg); tilt about two different axes')
+            f'it {across:.1f} deg, need {need / 2:.0f} deg); tilt about two different axes'
+        )
     p = np.array([T[:3, 3] for T in T_base_tcp])
     extent = max(float(np.linalg.norm(a - b)) for a, b in itertools.combinations(p, 2))
     if extent < settings.min_translation_spread:
         raise CalibrationRefused(
             f'degenerate poses: the TCP positions span {extent * 1000:.0f} mm (need '
-            f'{settings.min_translation_spread * 1000:.0f} mm); move the board around more')
+            f'{settings.min_translation_spread * 1000:.0f} mm); move the board around more'
+        )
 
 
-def _opencv_eye_to_hand(T_base_tcp: Sequence[np.ndarray], observations: Sequence[BoardObservation]
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def _opencv_eye_to_hand(
+    T_base_tcp: Sequence[np.ndarray], observations: Sequence[BoardObservation]
+) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV's robot-world/hand-eye solution mapped to eye-to-hand (see the module docstring)."""
     board_optical = [_inv(o.T_optical_board) for o in observations]  # "world2cam"
-    tcp_base = [_inv(T) for T in T_base_tcp]                           # "base2gripper"
+    tcp_base = [_inv(T) for T in T_base_tcp]  # "base2gripper"
     R_ob, t_ob, R_bt, t_bt = cv2.calibrateRobotWorldHandEye(
-        [T[:3, :3] for T in board_optical], [T[:3, 3].reshape(3, 1) for T in board_optical],
-        [T[:3, :3] for T in tcp_base], [T[:3, 3].reshape(3, 1) for T in tcp_base],
-        method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH)
+        [T[:3, :3] for T in board_optical],
+        [T[:3, 3].reshape(3, 1) for T in board_optical],
+        [T[:3, :3] for T in tcp_base],
+        [T[:3, 3].reshape(3, 1) for T in tcp_base],
+        method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH,
+    )
     T_optical_base = _transform(R_ob, t_ob)
     T_board_tcp = _transform(R_bt, t_bt)
     return _inv(T_optical_base), _inv(T_board_tcp)
@@ -339,19 +373,24 @@ def _unpack(x: np.ndarray) -> np.ndarray:
     return _transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6])
 
 
-def _project(T_optical_board: np.ndarray, obj: np.ndarray, K: np.ndarray,
-             dist: np.ndarray) -> np.ndarray:
+def _project(
+    T_optical_board: np.ndarray, obj: np.ndarray, K: np.ndarray, dist: np.ndarray
+) -> np.ndarray:
     rvec = cv2.Rodrigues(T_optical_board[:3, :3])[0]
     proj, _ = cv2.projectPoints(obj, rvec, T_optical_board[:3, 3], K, dist)
     return proj.reshape(-1, 2)
 
 
-def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
-                      observations: Sequence[BoardObservation], K: np.ndarray,
-                      dist: np.ndarray | None = None,
-                      settings: HandEyeSettings = HandEyeSettings(),
-                      labels: Sequence[str] | None = None, board_centre: np.ndarray | None = None,
-                      images_without_board: int = 0) -> HandEyeResult:
+def solve_eye_to_hand(
+    T_base_tcp: Sequence[np.ndarray],
+    observations: Sequence[BoardObservation],
+    K: np.ndarray,
+    dist: np.ndarray | None = None,
+    settings: HandEyeSettings = HandEyeSettings(),
+    labels: Sequence[str] | None = None,
+    board_centre: np.ndarray | None = None,
+    images_without_board: int = 0,
+) -> HandEyeResult:
     """T_base_optical and T_tcp_board from paired samples (pose i: T_base_tcp[i] from FK,
     observations[i] the board seen at it), refined on the corners' reprojection.
 
@@ -363,8 +402,11 @@ def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
         raise ValueError(f'{len(T_base_tcp)} poses but {len(observations)} observations')
     n = len(observations)
     if n < settings.min_poses:
-        seen = f'board detected in {n} of {n + images_without_board} images' \
-            if images_without_board else f'{n} good poses'
+        seen = (
+            f'board detected in {n} of {n + images_without_board} images'
+            if images_without_board
+            else f'{n} good poses'
+        )
         raise CalibrationRefused(f'{seen}, need at least {settings.min_poses}')
     T_base_tcp = [np.asarray(T, float) for T in T_base_tcp]
     check_pose_diversity(T_base_tcp, settings)
@@ -378,12 +420,18 @@ def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
     def residuals(x: np.ndarray) -> np.ndarray:
         T_optical_base = _inv(_unpack(x[:6]))
         Y = _unpack(x[6:])
-        out = [(_project(T_optical_base @ B @ Y, o.object_points, K, dist) - o.image_points)
-               .ravel() for B, o in zip(T_base_tcp, observations)]
+        out = [
+            (_project(T_optical_base @ B @ Y, o.object_points, K, dist) - o.image_points).ravel()
+            for B, o in zip(T_base_tcp, observations)
+        ]
         return np.concatenate(out)
 
-    fit = least_squares(residuals, np.concatenate([_pack(X0), _pack(Y0)]), method='lm',
-                        x_scale=np.array([0.1] * 3 + [0.1] * 3 + [0.1] * 3 + [0.05] * 3))
+    fit = least_squares(
+        residuals,
+        np.concatenate([_pack(X0), _pack(Y0)]),
+        method='lm',
+        x_scale=np.array([0.1] * 3 + [0.1] * 3 + [0.1] * 3 + [0.05] * 3),
+    )
     X, Y = _unpack(fit.x[:6]), _unpack(fit.x[6:])
 
     per_pose: list[PoseResidual] = []
@@ -394,24 +442,38 @@ def solve_eye_to_hand(T_base_tcp: Sequence[np.ndarray],
         p_meas = o.T_optical_board[:3, :3] @ centre + o.T_optical_board[:3, 3]
         p_pred = predicted[:3, :3] @ centre + predicted[:3, 3]
         err = _project(predicted, o.object_points, K, dist) - o.image_points
-        per_pose.append(PoseResidual(
-            i, labels[i], float(np.linalg.norm(p_meas - p_pred) * 1000.0),
-            float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())),
-            float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))), len(o.ids)))
+        per_pose.append(
+            PoseResidual(
+                i,
+                labels[i],
+                float(np.linalg.norm(p_meas - p_pred) * 1000.0),
+                float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())),
+                float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+                len(o.ids),
+            )
+        )
     result = HandEyeResult(X, Y, per_pose, X0, images_without_board)
-    bad = [r for r in per_pose if r.translation_mm > settings.max_residual_mm
-           or r.rotation_deg > settings.max_residual_deg
-           or r.reprojection_px > settings.max_reprojection_px]
+    bad = [
+        r
+        for r in per_pose
+        if r.translation_mm > settings.max_residual_mm
+        or r.rotation_deg > settings.max_residual_deg
+        or r.reprojection_px > settings.max_reprojection_px
+    ]
     if bad:
         bad.sort(key=lambda r: -r.reprojection_px)
-        listed = '; '.join(f'{r.label}: {r.translation_mm:.1f} mm {r.rotation_deg:.2f} deg '
-                           f'{r.reprojection_px:.1f} px' for r in bad)
+        listed = '; '.join(
+            f'{r.label}: {r.translation_mm:.1f} mm {r.rotation_deg:.2f} deg '
+            f'{r.reprojection_px:.1f} px'
+            for r in bad
+        )
         raise CalibrationRefused(
             f'residuals too large at {len(bad)} of {n} poses (limits '
             f'{settings.max_residual_mm:g} mm, {settings.max_residual_deg:g} deg, '
             f'{settings.max_reprojection_px:g} px), worst first: {listed}. One bad pose spoils '
             f'the others: check the board is rigid in the gripper and the arm was still, then '
-            f'the board geometry and the camera intrinsics\n{result.report()}')
+            f'the board geometry and the camera intrinsics\n{result.report()}'
+        )
     return result
 
 
@@ -428,8 +490,9 @@ class HandEyeCalibrator:
     labels: list[str] = field(default_factory=list)
     missed: list[tuple[str, str]] = field(default_factory=list)  # (label, why)
 
-    def add_image(self, image: np.ndarray, T_base_tcp: np.ndarray,
-                  label: str | None = None) -> BoardObservation:
+    def add_image(
+        self, image: np.ndarray, T_base_tcp: np.ndarray, label: str | None = None
+    ) -> BoardObservation:
         """Detect the board in `image` taken with the TCP at T_base_tcp (4x4, link_base).
 
         Raises BoardNotDetected (the image is counted as missed) when the board is not found.
@@ -443,8 +506,9 @@ class HandEyeCalibrator:
         self.add_observation(T_base_tcp, obs, label)
         return obs
 
-    def add_observation(self, T_base_tcp: np.ndarray, observation: BoardObservation,
-                        label: str | None = None) -> None:
+    def add_observation(
+        self, T_base_tcp: np.ndarray, observation: BoardObservation, label: str | None = None
+    ) -> None:
         """Add a sample whose board observation is already made."""
         self.poses.append(np.asarray(T_base_tcp, float))
         self.observations.append(observation)
@@ -458,10 +522,18 @@ class HandEyeCalibrator:
             raise CalibrationRefused(
                 f'board detected in {len(self.observations)} of {total} images, need at least '
                 f'{self.settings.min_poses} ({len(self.missed)} without the board: poses '
-                f'{which}; first: {self.missed[0][1]})')
-        return solve_eye_to_hand(self.poses, self.observations, self.K, self.dist,
-                                 self.settings, self.labels, self.config.centre,
-                                 len(self.missed))
+                f'{which}; first: {self.missed[0][1]})'
+            )
+        return solve_eye_to_hand(
+            self.poses,
+            self.observations,
+            self.K,
+            self.dist,
+            self.settings,
+            self.labels,
+            self.config.centre,
+            len(self.missed),
+        )
 
 
 def paddle_mount(config: CharucoBoardConfig, gap: float = 0.015) -> np.ndarray:
@@ -479,10 +551,16 @@ def paddle_mount(config: CharucoBoardConfig, gap: float = 0.015) -> np.ndarray:
     return _transform(R, centre_in_tcp - R @ config.centre)
 
 
-def look_at_board_poses(centre: Sequence[float], camera_position: Sequence[float],
-                        T_tcp_board_guess: np.ndarray, config: CharucoBoardConfig,
-                        count: int = 12, tilt_deg: float = 25.0, spread: float = 0.1,
-                        down: Sequence[float] = (0.0, 0.0, -1.0)) -> list[np.ndarray]:
+def look_at_board_poses(
+    centre: Sequence[float],
+    camera_position: Sequence[float],
+    T_tcp_board_guess: np.ndarray,
+    config: CharucoBoardConfig,
+    count: int = 12,
+    tilt_deg: float = 25.0,
+    spread: float = 0.1,
+    down: Sequence[float] = (0.0, 0.0, -1.0),
+) -> list[np.ndarray]:
     """`count` diverse link_tcp targets (4x4 in link_base) that show the board to the camera.
 
     The board centre goes to `centre` plus offsets up to `spread` m (a 3D pattern: across the
@@ -504,13 +582,22 @@ def look_at_board_poses(centre: Sequence[float], camera_position: Sequence[float
     y /= np.linalg.norm(y)
     R0 = np.stack([np.cross(y, z), y, z], axis=1)
     # A fixed pattern of (offset direction, tilt about board x, tilt about board y, turn about z).
-    pattern = [(+1, 0, 0, 1.0, 0.0, 0.0), (-1, 0, 0, -1.0, 0.0, 0.3),
-               (0, +1, 0, 0.0, 1.0, -0.3), (0, -1, 0, 0.0, -1.0, 0.0),
-               (0, 0, +1, 0.7, 0.7, 0.5), (0, 0, -1, -0.7, -0.7, -0.5),
-               (+1, +1, 0, -0.7, 0.7, 0.0), (-1, -1, 0, 0.7, -0.7, 0.4),
-               (+1, 0, -1, 0.0, 1.0, 0.6), (-1, 0, +1, 0.0, -1.0, -0.6),
-               (0, +1, +1, 1.0, 0.0, -0.4), (0, -1, -1, -1.0, 0.0, 0.4),
-               (0, 0, 0, 0.5, -0.5, 0.0), (0, 0, 0, -0.5, 0.5, 0.0)]
+    pattern = [
+        (+1, 0, 0, 1.0, 0.0, 0.0),
+        (-1, 0, 0, -1.0, 0.0, 0.3),
+        (0, +1, 0, 0.0, 1.0, -0.3),
+        (0, -1, 0, 0.0, -1.0, 0.0),
+        (0, 0, +1, 0.7, 0.7, 0.5),
+        (0, 0, -1, -0.7, -0.7, -0.5),
+        (+1, +1, 0, -0.7, 0.7, 0.0),
+        (-1, -1, 0, 0.7, -0.7, 0.4),
+        (+1, 0, -1, 0.0, 1.0, 0.6),
+        (-1, 0, +1, 0.0, -1.0, -0.6),
+        (0, +1, +1, 1.0, 0.0, -0.4),
+        (0, -1, -1, -1.0, 0.0, 0.4),
+        (0, 0, 0, 0.5, -0.5, 0.0),
+        (0, 0, 0, -0.5, 0.5, 0.0),
+    ]
     T_board_tcp = _inv(np.asarray(T_tcp_board_guess, float))
     poses = []
     for k in range(count):
@@ -518,8 +605,12 @@ def look_at_board_poses(centre: Sequence[float], camera_position: Sequence[float
         scale = 1.0 if k < len(pattern) else 0.5
         # Offsets across the view (board x), up/down (board y: the image's short side gets
         # 0.6 of it) and in depth (board z), so the board stays in view wherever the camera is.
-        offset = R0 @ (np.array([ox, 0.6 * oy, oz], float) * spread * scale / max(
-            1.0, math.sqrt(ox * ox + oy * oy + oz * oz)))
+        offset = R0 @ (
+            np.array([ox, 0.6 * oy, oz], float)
+            * spread
+            * scale
+            / max(1.0, math.sqrt(ox * ox + oy * oy + oz * oz))
+        )
         tilt = Rotation.from_rotvec(np.radians(tilt_deg) * scale * np.array([ax, ay, az]))
         R = R0 @ tilt.as_matrix()
         # Board centre at the target; the board frame's origin is a corner.
@@ -536,16 +627,18 @@ class StillnessMonitor:
     missing velocities are not used). Times are the caller's (e.g. receive times, s).
     """
 
-    def __init__(self, velocity: float = 0.01, position_range: float = 0.001,
-                 duration: float = 0.5) -> None:
+    def __init__(
+        self, velocity: float = 0.01, position_range: float = 0.001, duration: float = 0.5
+    ) -> None:
         self.velocity = velocity
         self.position_range = position_range
         self.duration = duration
         self._samples: list[tuple[float, np.ndarray]] = []
         self._moving_at: float | None = None  # last time a velocity over the limit came
 
-    def update(self, t: float, positions: Sequence[float],
-               velocities: Sequence[float] | None = None) -> None:
+    def update(
+        self, t: float, positions: Sequence[float], velocities: Sequence[float] | None = None
+    ) -> None:
         """Add one joint-state sample taken (or received) at time t (s)."""
         q = np.asarray(positions, float)
         if velocities is not None and len(velocities) == len(q):
@@ -564,12 +657,15 @@ class StillnessMonitor:
 
     def moved_since(self, t: float) -> bool:
         """True when a sample from time t on shows motion (a velocity over the limit, or the
-        joints spreading over more than position_range); missing samples are no evidence."""
+        joints spreading over more than position_range); missing samples are no evidence.
+        """
         if self._moving_at is not None and self._moving_at >= t:
             return True
         window = np.array([q for ts, q in self._samples if ts >= t])
-        return bool(len(window) > 1 and
-                    np.any(window.max(axis=0) - window.min(axis=0) >= self.position_range))
+        return bool(
+            len(window) > 1
+            and np.any(window.max(axis=0) - window.min(axis=0) >= self.position_range)
+        )
 
     def latest(self) -> float | None:
         """Time of the newest sample."""

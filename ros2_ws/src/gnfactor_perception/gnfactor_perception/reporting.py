@@ -1,4 +1,5 @@
 """The voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
+
 from __future__ import annotations
 
 from collections import Counter
@@ -12,8 +13,8 @@ OK, WARN, ERROR = 0, 1, 2
 class VoxelizerStats:
     """Frames in, out and dropped (with why), processing time: what /diagnostics reports."""
 
-    frames_in: Counter = field(default_factory=Counter)      # per input topic
-    dropped: Counter = field(default_factory=Counter)        # per reason
+    frames_in: Counter = field(default_factory=Counter)  # per input topic
+    dropped: Counter = field(default_factory=Counter)  # per reason
     frames_out: int = 0
     last_cells: int = 0
     last_error: str = ''
@@ -68,13 +69,17 @@ class VoxelizerStats:
         values = [(f'frames_in {topic}', str(n)) for topic, n in sorted(self.frames_in.items())]
         values += [('frames_out', str(self.frames_out))]
         values += [(f'dropped {reason}', str(n)) for reason, n in sorted(self.dropped.items())]
-        values += [('dropped total', str(sum(self.dropped.values()))),
-                   ('processing_ms last period mean',
-                    f'{1e3 * sum(times) / len(times):.3f}' if times else 'n/a'),
-                   ('processing_ms last period max', f'{1e3 * max(times):.3f}' if times else 'n/a'),
-                   ('processing_ms max', f'{1e3 * self.max_processing:.3f}'),
-                   ('occupied_cells last', str(self.last_cells)),
-                   ('last_error', self.last_error or 'none')]
+        values += [
+            ('dropped total', str(sum(self.dropped.values()))),
+            (
+                'processing_ms last period mean',
+                f'{1e3 * sum(times) / len(times):.3f}' if times else 'n/a',
+            ),
+            ('processing_ms last period max', f'{1e3 * max(times):.3f}' if times else 'n/a'),
+            ('processing_ms max', f'{1e3 * self.max_processing:.3f}'),
+            ('occupied_cells last', str(self.last_cells)),
+            ('last_error', self.last_error or 'none'),
+        ]
         values += list(extra.items())
         self._times = []
         self._period_in = self._period_out = self._period_bad = 0

@@ -4,6 +4,7 @@
 when several cameras are fused. Streams are assumed in stamp order (as a driver or the sim
 publishes them); a stamp that goes back (a replayed bag, a sim reset) starts the matcher afresh.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -58,7 +59,7 @@ class StampMatcher:
             if not all(queues):
                 return None
             if max(q[0][0] for q in queues) != reference:
-                continue        # a newer head took the lead: match against it instead
+                continue  # a newer head took the lead: match against it instead
             stamps, items = [], []
             for s, q in enumerate(queues):
                 best = min(range(len(q)), key=lambda i: abs(q[i][0] - reference))
@@ -90,8 +91,11 @@ class RateLimiter:
 
     def allow(self, stamp_ns: int) -> bool:
         """True if a frame stamped `stamp_ns` should be processed (and remember it)."""
-        if self.period_ns and self._last is not None and \
-                0 <= stamp_ns - self._last < self.period_ns:
+        if (
+            self.period_ns
+            and self._last is not None
+            and 0 <= stamp_ns - self._last < self.period_ns
+        ):
             return False
         self._last = int(stamp_ns)
         return True

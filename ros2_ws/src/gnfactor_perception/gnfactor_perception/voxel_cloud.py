@@ -20,6 +20,7 @@ Scene bounds and grid size are not in the message (PointCloud2 has no metadata):
 voxelizer's parameters, published in its diagnostics; `unpack_voxel_cloud` checks that the
 cells' points lie in their cells, which catches a bounds or grid mismatch.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,8 +32,16 @@ from gnfactor_perception.voxelization import SparseVoxels, VoxelGridSpec
 
 # sensor_msgs/PointField datatype constants and their numpy types.
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
-POINT_FIELD_DTYPES = {INT8: 'i1', UINT8: 'u1', INT16: 'i2', UINT16: 'u2', INT32: 'i4',
-                      UINT32: 'u4', FLOAT32: 'f4', FLOAT64: 'f8'}
+POINT_FIELD_DTYPES = {
+    INT8: 'i1',
+    UINT8: 'u1',
+    INT16: 'i2',
+    UINT16: 'u2',
+    INT32: 'i4',
+    UINT32: 'u4',
+    FLOAT32: 'f4',
+    FLOAT64: 'f8',
+}
 
 
 @dataclass(frozen=True)
@@ -46,12 +55,17 @@ class CloudField:
 
 
 VOXEL_CLOUD_FIELDS = (
-    CloudField('x', 0, FLOAT32), CloudField('y', 4, FLOAT32), CloudField('z', 8, FLOAT32),
+    CloudField('x', 0, FLOAT32),
+    CloudField('y', 4, FLOAT32),
+    CloudField('z', 8, FLOAT32),
     CloudField('rgb', 12, FLOAT32),
-    CloudField('mean_r', 16, FLOAT32), CloudField('mean_g', 20, FLOAT32),
+    CloudField('mean_r', 16, FLOAT32),
+    CloudField('mean_g', 20, FLOAT32),
     CloudField('mean_b', 24, FLOAT32),
     CloudField('count', 28, UINT32),
-    CloudField('i', 32, UINT16), CloudField('j', 34, UINT16), CloudField('k', 36, UINT16),
+    CloudField('i', 32, UINT16),
+    CloudField('j', 34, UINT16),
+    CloudField('k', 36, UINT16),
 )
 POINT_STEP = 40
 # Slack for a mean that float32 rounding put a hair outside its cell (in cell units).
@@ -70,8 +84,9 @@ def _cloud_dtype(fields: Sequence[Any], point_step: int, bigendian: bool = False
         formats.append(order + POINT_FIELD_DTYPES[int(f.datatype)])
         offsets.append(int(f.offset))
     try:
-        return np.dtype({'names': names, 'formats': formats, 'offsets': offsets,
-                         'itemsize': int(point_step)})
+        return np.dtype(
+            {'names': names, 'formats': formats, 'offsets': offsets, 'itemsize': int(point_step)}
+        )
     except ValueError as exc:
         raise ValueError(f'fields do not fit point_step {point_step}: {exc}') from None
 
@@ -104,8 +119,15 @@ def pack_voxel_cloud(sparse: SparseVoxels, spec: VoxelGridSpec) -> np.ndarray:
     return points
 
 
-def unpack_voxel_cloud(data: Any, fields: Sequence[Any], point_step: int, width: int,
-                       height: int, is_bigendian: bool, spec: VoxelGridSpec) -> SparseVoxels:
+def unpack_voxel_cloud(
+    data: Any,
+    fields: Sequence[Any],
+    point_step: int,
+    width: int,
+    height: int,
+    is_bigendian: bool,
+    spec: VoxelGridSpec,
+) -> SparseVoxels:
     """SparseVoxels from a /gnfactor/voxels PointCloud2's fields (any object with .name,
     .offset, .datatype, .count per field, e.g. sensor_msgs/PointField).
 
@@ -120,20 +142,26 @@ def unpack_voxel_cloud(data: Any, fields: Sequence[Any], point_step: int, width:
         if got is None:
             raise ValueError(f'voxel cloud has no field {expected.name!r}')
         if int(got.datatype) != expected.datatype:
-            raise ValueError(f'voxel cloud field {expected.name!r} has datatype {got.datatype}, '
-                             f'expected {expected.datatype}')
+            raise ValueError(
+                f'voxel cloud field {expected.name!r} has datatype {got.datatype}, '
+                f'expected {expected.datatype}'
+            )
     wanted = [by_name[f.name] for f in VOXEL_CLOUD_FIELDS]
     dtype = _cloud_dtype(wanted, point_step, bool(is_bigendian))
     n = int(width) * int(height)
     buffer = np.frombuffer(data, dtype=np.uint8)
     if buffer.size != n * int(point_step):
-        raise ValueError(f'voxel cloud data has {buffer.size} bytes, expected point_step * width * '
-                         f'height = {point_step} * {width} * {height}')
+        raise ValueError(
+            f'voxel cloud data has {buffer.size} bytes, expected point_step * width * '
+            f'height = {point_step} * {width} * {height}'
+        )
     points = np.frombuffer(buffer, dtype=dtype, count=n)
     ijk = np.stack([points['i'], points['j'], points['k']], axis=1).astype(np.int64)
     if n and ijk.max() >= spec.grid_size:
-        raise ValueError(f'voxel cloud has cell index {int(ijk.max())}, outside a grid of '
-                         f'{spec.grid_size} (grid_size mismatch)')
+        raise ValueError(
+            f'voxel cloud has cell index {int(ijk.max())}, outside a grid of '
+            f'{spec.grid_size} (grid_size mismatch)'
+        )
     indices = spec.linear_index(ijk)
     order = np.argsort(indices, kind='stable')
     indices = indices[order]
@@ -141,24 +169,35 @@ def unpack_voxel_cloud(data: Any, fields: Sequence[Any], point_step: int, width:
         raise ValueError('voxel cloud repeats a cell')
     points = points[order]
     xyz = np.stack([points['x'], points['y'], points['z']], axis=1).astype(np.float32)
-    rgb = np.stack([points['mean_r'], points['mean_g'], points['mean_b']], axis=1).astype(np.float32)
+    rgb = np.stack([points['mean_r'], points['mean_g'], points['mean_b']], axis=1).astype(
+        np.float32
+    )
     bad = ~np.all(np.isfinite(xyz), axis=1)
     if np.any(bad):
-        raise ValueError(f'voxel cloud has {int(bad.sum())} points with a NaN or infinite x, y or z')
+        raise ValueError(
+            f'voxel cloud has {int(bad.sum())} points with a NaN or infinite x, y or z'
+        )
     bad = ~np.all(np.isfinite(rgb) & (np.abs(rgb) <= 1.0 + _CELL_TOLERANCE), axis=1)
     if np.any(bad):
-        raise ValueError(f'voxel cloud has {int(bad.sum())} points whose mean_r, mean_g, mean_b are not '
-                         f'finite values in [-1, 1]')
+        raise ValueError(
+            f'voxel cloud has {int(bad.sum())} points whose mean_r, mean_g, mean_b are not '
+            f'finite values in [-1, 1]'
+        )
     if n and int(points['count'].min()) < 1:
-        raise ValueError('voxel cloud has a cell with count 0 (every cell averages at least one point)')
+        raise ValueError(
+            'voxel cloud has a cell with count 0 (every cell averages at least one point)'
+        )
     u = (xyz.astype(np.float64) - spec.lower) / spec.resolution - ijk[order]
     if n and not np.all((u > -_CELL_TOLERANCE) & (u < 1.0 + _CELL_TOLERANCE)):
-        raise ValueError('voxel cloud points do not lie in their cells: it was made with other '
-                         'scene_bounds or grid_size than these')
+        raise ValueError(
+            'voxel cloud points do not lie in their cells: it was made with other '
+            'scene_bounds or grid_size than these'
+        )
     return SparseVoxels(indices, points['count'].astype(np.int64), rgb, xyz)
 
 
 def sparse_from_cloud(msg: Any, spec: VoxelGridSpec) -> SparseVoxels:
     """`unpack_voxel_cloud` of a sensor_msgs/PointCloud2-like message (duck-typed, no ROS)."""
-    return unpack_voxel_cloud(msg.data, msg.fields, msg.point_step, msg.width, msg.height,
-                              msg.is_bigendian, spec)
+    return unpack_voxel_cloud(
+        msg.data, msg.fields, msg.point_step, msg.width, msg.height, msg.is_bigendian, spec
+    )

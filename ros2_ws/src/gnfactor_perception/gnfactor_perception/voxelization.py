@@ -28,6 +28,7 @@ API:
     Voxelizer(spec).voxelize(frames)                    # the node: caches rays and scratch
     DenseGrid(spec).update(sparse)                      # the policy: one reused dense buffer
 """
+
 from __future__ import annotations
 
 import math
@@ -69,15 +70,21 @@ class VoxelGridSpec:
         except (TypeError, ValueError):
             b = ()
         if len(b) != 6 or not all(math.isfinite(v) for v in b):
-            raise ValueError('scene bounds must be 6 finite numbers [xmin, ymin, zmin, xmax, ymax, '
-                             f'zmax] (metres), got {self.bounds!r}')
+            raise ValueError(
+                'scene bounds must be 6 finite numbers [xmin, ymin, zmin, xmax, ymax, '
+                f'zmax] (metres), got {self.bounds!r}'
+            )
         for axis, name in enumerate('xyz'):
             if not b[axis] < b[axis + 3]:
-                raise ValueError(f'scene bounds: {name}min ({b[axis]}) must be below {name}max '
-                                 f'({b[axis + 3]})')
+                raise ValueError(
+                    f'scene bounds: {name}min ({b[axis]}) must be below {name}max ({b[axis + 3]})'
+                )
         n = self.grid_size
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or \
-                not 1 <= n <= MAX_GRID_SIZE:
+        if (
+            isinstance(n, bool)
+            or not isinstance(n, (int, np.integer))
+            or not 1 <= n <= MAX_GRID_SIZE
+        ):
             raise ValueError(f'grid_size must be an integer in [1, {MAX_GRID_SIZE}], got {n!r}')
         object.__setattr__(self, 'bounds', b)
         object.__setattr__(self, 'grid_size', int(n))
@@ -100,7 +107,7 @@ class VoxelGridSpec:
     @property
     def num_cells(self) -> int:
         """grid_size ** 3."""
-        return self.grid_size ** 3
+        return self.grid_size**3
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -158,14 +165,16 @@ class CameraFrame:
         K = np.asarray(self.K, dtype=np.float64)
         T = np.asarray(self.T_base_optical, dtype=np.float64)
         if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise ValueError(f'{self.name}: rgb must be uint8 (H, W, 3), got {rgb.dtype} '
-                             f'{rgb.shape}')
+            raise ValueError(
+                f'{self.name}: rgb must be uint8 (H, W, 3), got {rgb.dtype} {rgb.shape}'
+            )
         if depth.shape != rgb.shape[:2]:
-            raise ValueError(f'{self.name}: depth is {depth.shape[1]}x{depth.shape[0]} but rgb is '
-                             f'{rgb.shape[1]}x{rgb.shape[0]} (they must be registered, same size)')
+            raise ValueError(
+                f'{self.name}: depth is {depth.shape[1]}x{depth.shape[0]} but rgb is '
+                f'{rgb.shape[1]}x{rgb.shape[0]} (they must be registered, same size)'
+            )
         validate_intrinsics(K, self.name)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
-                T[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or T[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
             raise ValueError(f'{self.name}: T_base_optical must be a finite 4x4 rigid transform')
         object.__setattr__(self, 'rgb', rgb)
         object.__setattr__(self, 'depth', depth)
@@ -192,8 +201,12 @@ class SparseVoxels:
     @staticmethod
     def empty() -> 'SparseVoxels':
         """No occupied cell."""
-        return SparseVoxels(np.zeros(0, np.int64), np.zeros(0, np.int64),
-                            np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
+        return SparseVoxels(
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros((0, 3), np.float32),
+            np.zeros((0, 3), np.float32),
+        )
 
 
 def validate_intrinsics(K: np.ndarray, what: str = 'camera') -> None:
@@ -202,11 +215,14 @@ def validate_intrinsics(K: np.ndarray, what: str = 'camera') -> None:
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise ValueError(f'{what}: K must be a finite 3x3 matrix')
     if not (K[0, 0] > 0.0 and K[1, 1] > 0.0):
-        raise ValueError(f'{what}: focal length fx={K[0, 0]}, fy={K[1, 1]} must be positive '
-                         f'(a zero K means an uncalibrated camera)')
+        raise ValueError(
+            f'{what}: focal length fx={K[0, 0]}, fy={K[1, 1]} must be positive '
+            f'(a zero K means an uncalibrated camera)'
+        )
     if K[2].tolist() != [0.0, 0.0, 1.0] or K[1, 0] != 0.0:
-        raise ValueError(f'{what}: K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got '
-                         f'{K.tolist()}')
+        raise ValueError(
+            f'{what}: K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}'
+        )
 
 
 def pixel_rays(K: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -226,8 +242,9 @@ def pixel_rays(K: np.ndarray, height: int, width: int) -> np.ndarray:
     return rays.reshape(3, -1)
 
 
-def backproject_depth(depth: np.ndarray, K: np.ndarray,
-                      T_base_optical: np.ndarray | None = None) -> np.ndarray:
+def backproject_depth(
+    depth: np.ndarray, K: np.ndarray, T_base_optical: np.ndarray | None = None
+) -> np.ndarray:
     """Points (H*W, 3) float64 in metres of a depth image (metres), row-major pixel order.
 
     In the optical frame, or in link_base when T_base_optical is given. Invalid depth
@@ -241,8 +258,9 @@ def backproject_depth(depth: np.ndarray, K: np.ndarray,
     return points @ T[:3, :3].T + T[:3, 3]
 
 
-def _finish(linear: np.ndarray, u: np.ndarray, colours: np.ndarray, spec: VoxelGridSpec,
-            slot: np.ndarray) -> SparseVoxels:
+def _finish(
+    linear: np.ndarray, u: np.ndarray, colours: np.ndarray, spec: VoxelGridSpec, slot: np.ndarray
+) -> SparseVoxels:
     """Average points per cell: linear int32 (P,), cell coordinates u (3, P), colours (P, 3) uint8.
 
     `slot` (int32, N^3) is scratch the caller keeps between calls (any content).
@@ -270,20 +288,22 @@ def _finish(linear: np.ndarray, u: np.ndarray, colours: np.ndarray, spec: VoxelG
     return SparseVoxels(cells.astype(np.int64), counts.astype(np.int64), rgb, xyz)
 
 
-def _colour_sums(cell_of_point: np.ndarray, colours: np.ndarray,
-                 counts: np.ndarray) -> np.ndarray:
+def _colour_sums(cell_of_point: np.ndarray, colours: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Per-cell sums (M, 3) float64 of uint8 colours (P, 3) (exact integers)."""
     m = counts.size
     if counts.max() > _PACK_MAX_COUNT:
-        return np.stack([np.bincount(cell_of_point, weights=colours[:, c], minlength=m)
-                         for c in range(3)], axis=1)
+        return np.stack(
+            [np.bincount(cell_of_point, weights=colours[:, c], minlength=m) for c in range(3)],
+            axis=1,
+        )
     # One bincount instead of three: r * 2^34 + g * 2^17 + b stays an exact float64 integer
     # (exact integers below 2^53, so the matrix product is exact too).
-    packed = colours @ np.array([2.0 ** (2 * _PACK_BITS), 2.0 ** _PACK_BITS, 1.0])
+    packed = colours @ np.array([2.0 ** (2 * _PACK_BITS), 2.0**_PACK_BITS, 1.0])
     total = np.bincount(cell_of_point, weights=packed, minlength=m).astype(np.int64)
     mask = (1 << _PACK_BITS) - 1
-    return np.stack([total >> (2 * _PACK_BITS), (total >> _PACK_BITS) & mask, total & mask],
-                    axis=1).astype(np.float64)
+    return np.stack(
+        [total >> (2 * _PACK_BITS), (total >> _PACK_BITS) & mask, total & mask], axis=1
+    ).astype(np.float64)
 
 
 def _float32_at_least(x: np.ndarray, strict: np.ndarray) -> np.ndarray:
@@ -308,10 +328,18 @@ class _CameraGeometry:
     float32 bounds); scale, offset: cell coordinates u = d * scale + offset (float32).
     """
 
-    def __init__(self, K: np.ndarray, T: np.ndarray, height: int, width: int,
-                 spec: VoxelGridSpec, min_depth: float, max_depth: float) -> None:
+    def __init__(
+        self,
+        K: np.ndarray,
+        T: np.ndarray,
+        height: int,
+        width: int,
+        spec: VoxelGridSpec,
+        min_depth: float,
+        max_depth: float,
+    ) -> None:
         res = spec.resolution
-        rays = T[:3, :3] @ pixel_rays(K, height, width)       # link_base rays, optical z = 1
+        rays = T[:3, :3] @ pixel_rays(K, height, width)  # link_base rays, optical z = 1
         self.scale = (rays / res[:, None]).astype(np.float32)
         self.offset = ((T[:3, 3] - spec.lower) / res).astype(np.float32)
         n = height * width
@@ -344,8 +372,9 @@ class _CameraGeometry:
         return self.scale.nbytes + self.lo.nbytes + self.hi.nbytes + 2 * self.inside.nbytes
 
 
-def _tighten(bound: np.ndarray, strict: np.ndarray, new: np.ndarray, new_strict: np.ndarray,
-             tighter) -> None:
+def _tighten(
+    bound: np.ndarray, strict: np.ndarray, new: np.ndarray, new_strict: np.ndarray, tighter
+) -> None:
     """bound = the tighter of bound and new, in place; a tie is strict if either one is."""
     strict |= (new == bound) & new_strict
     take = tighter(new, bound)
@@ -362,12 +391,19 @@ class Voxelizer:
     never allocated.
     """
 
-    def __init__(self, spec: VoxelGridSpec, min_depth: float = DEFAULT_MIN_DEPTH,
-                 max_depth: float = DEFAULT_MAX_DEPTH) -> None:
-        if not (math.isfinite(min_depth) and math.isfinite(max_depth) and
-                0.0 < min_depth <= max_depth):
-            raise ValueError(f'depth range must satisfy 0 < min_depth <= max_depth (finite m), '
-                             f'got [{min_depth}, {max_depth}]')
+    def __init__(
+        self,
+        spec: VoxelGridSpec,
+        min_depth: float = DEFAULT_MIN_DEPTH,
+        max_depth: float = DEFAULT_MAX_DEPTH,
+    ) -> None:
+        if not (
+            math.isfinite(min_depth) and math.isfinite(max_depth) and 0.0 < min_depth <= max_depth
+        ):
+            raise ValueError(
+                f'depth range must satisfy 0 < min_depth <= max_depth (finite m), '
+                f'got [{min_depth}, {max_depth}]'
+            )
         self.spec = spec
         self.min_depth = float(min_depth)
         self.max_depth = float(max_depth)
@@ -384,10 +420,14 @@ class Voxelizer:
         key = (h, w, frame.K.tobytes(), frame.T_base_optical.tobytes())
         geometry = self._geometry.get(key)
         if geometry is None:
-            geometry = _CameraGeometry(frame.K, frame.T_base_optical, h, w, self.spec,
-                                       self.min_depth, self.max_depth)
-            while self._geometry and (len(self._geometry) >= _RAY_CACHE_SIZE or sum(
-                    g.nbytes for g in self._geometry.values()) + geometry.nbytes > _RAY_CACHE_BYTES):
+            geometry = _CameraGeometry(
+                frame.K, frame.T_base_optical, h, w, self.spec, self.min_depth, self.max_depth
+            )
+            while self._geometry and (
+                len(self._geometry) >= _RAY_CACHE_SIZE
+                or sum(g.nbytes for g in self._geometry.values()) + geometry.nbytes
+                > _RAY_CACHE_BYTES
+            ):
                 self._geometry.pop(next(iter(self._geometry)))
             self._geometry[key] = geometry
         return geometry
@@ -438,8 +478,10 @@ class Voxelizer:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         colours = np.asarray(colours)
         if colours.dtype != np.uint8 or colours.shape != points.shape:
-            raise ValueError(f'colours must be uint8 (P, 3) like points {points.shape}, got '
-                             f'{colours.dtype} {colours.shape}')
+            raise ValueError(
+                f'colours must be uint8 (P, 3) like points {points.shape}, got '
+                f'{colours.dtype} {colours.shape}'
+            )
         ijk, inside = self.spec.cell_indices(points)
         linear = self.spec.linear_index(ijk[inside]).astype(np.int32)
         u = (points[inside] - self.spec.lower) / self.spec.resolution
@@ -462,9 +504,12 @@ def _shared_voxelizer(spec: VoxelGridSpec, min_depth: float, max_depth: float) -
     return voxelizer
 
 
-def voxelize(frames: Sequence[CameraFrame], spec: VoxelGridSpec,
-             min_depth: float = DEFAULT_MIN_DEPTH,
-             max_depth: float = DEFAULT_MAX_DEPTH) -> SparseVoxels:
+def voxelize(
+    frames: Sequence[CameraFrame],
+    spec: VoxelGridSpec,
+    min_depth: float = DEFAULT_MIN_DEPTH,
+    max_depth: float = DEFAULT_MAX_DEPTH,
+) -> SparseVoxels:
     """Occupied cells of the fused frames (see the module docstring for the convention).
 
     Uses a per-thread cached Voxelizer: a camera pose seen before costs no ray set-up (a new
@@ -501,7 +546,7 @@ def _scatter(out: np.ndarray, sparse: SparseVoxels, spec: VoxelGridSpec) -> None
     if sparse.indices.min() < 0 or sparse.indices.max() >= spec.num_cells:
         raise ValueError(f'sparse voxels hold cell indices outside a {spec.grid_size}^3 grid')
     flat = out.reshape(NUM_CHANNELS, -1)
-    for c in range(3):                 # row by row: numpy's fast 1-D scatter path
+    for c in range(3):  # row by row: numpy's fast 1-D scatter path
         flat[c, sparse.indices] = sparse.rgb[:, c]
         flat[3 + c, sparse.indices] = sparse.xyz[:, c]
     flat[9, sparse.indices] = 1.0
@@ -525,14 +570,17 @@ class DenseGrid:
         flat = self.array.reshape(NUM_CHANNELS, -1)
         for c in (0, 1, 2, 3, 4, 5, 9):
             flat[c, self._filled] = 0.0
-        self._filled = np.zeros(0, np.int64)        # consistent even if _scatter raises
+        self._filled = np.zeros(0, np.int64)  # consistent even if _scatter raises
         _scatter(self.array, sparse, self.spec)
         self._filled = sparse.indices.copy()
         return self.array
 
 
-def dense_voxels(frames: Sequence[CameraFrame], spec: VoxelGridSpec,
-                 min_depth: float = DEFAULT_MIN_DEPTH,
-                 max_depth: float = DEFAULT_MAX_DEPTH) -> np.ndarray:
+def dense_voxels(
+    frames: Sequence[CameraFrame],
+    spec: VoxelGridSpec,
+    min_depth: float = DEFAULT_MIN_DEPTH,
+    max_depth: float = DEFAULT_MAX_DEPTH,
+) -> np.ndarray:
     """Training's entry point: frames to the float32 [10, X, Y, Z] observation the policy sees."""
     return sparse_to_dense(voxelize(frames, spec, min_depth, max_depth), spec)

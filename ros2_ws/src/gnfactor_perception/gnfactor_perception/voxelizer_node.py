@@ -3,6 +3,7 @@
 Thin node: parameters, QoS, message conversion; the work is in voxelization.py (shared with
 training), image_conversion.py, voxel_cloud.py, sync.py and reporting.py.
 """
+
 from __future__ import annotations
 
 import array
@@ -26,12 +27,17 @@ from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import reliable
 from gnfactor_common.throttle import LogThrottle
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
-from gnfactor_perception.image_conversion import (CameraIntrinsics, FrameError, camera_frame,
-                                                  camera_intrinsics, check_image_size)
+from gnfactor_perception.image_conversion import (
+    CameraIntrinsics,
+    FrameError,
+    camera_frame,
+    camera_intrinsics,
+    check_image_size,
+)
 from gnfactor_perception.reporting import VoxelizerStats
 from gnfactor_perception.sync import RateLimiter, StampMatcher, stamp_ns
 from gnfactor_perception.voxel_cloud import POINT_STEP, VOXEL_CLOUD_FIELDS, pack_voxel_cloud
-from gnfactor_perception.voxelization import SparseVoxels, Voxelizer, VoxelGridSpec
+from gnfactor_perception.voxelization import SparseVoxels, VoxelGridSpec, Voxelizer
 
 FRAME_ID = BASE_FRAME
 COLOR, DEPTH = 0, 1
@@ -41,13 +47,23 @@ def cloud_message(sparse: SparseVoxels, spec: VoxelGridSpec, header: Header) -> 
     """The /gnfactor/voxels message of occupied cells (layout: voxel_cloud.py, link_base)."""
     data = array.array('B')
     data.frombytes(pack_voxel_cloud(sparse, spec).view(np.uint8))
-    return PointCloud2(header=header, height=1, width=len(sparse), fields=CLOUD_FIELDS,
-                       is_bigendian=False, point_step=POINT_STEP,
-                       row_step=POINT_STEP * len(sparse), data=data, is_dense=True)
+    return PointCloud2(
+        header=header,
+        height=1,
+        width=len(sparse),
+        fields=CLOUD_FIELDS,
+        is_bigendian=False,
+        point_step=POINT_STEP,
+        row_step=POINT_STEP * len(sparse),
+        data=data,
+        is_dense=True,
+    )
 
 
-CLOUD_FIELDS = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
-                for f in VOXEL_CLOUD_FIELDS]
+CLOUD_FIELDS = [
+    PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
+    for f in VOXEL_CLOUD_FIELDS
+]
 
 
 class StartupError(Exception):
@@ -69,29 +85,43 @@ class Camera:
 
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    'cameras': ([CAMERA_NAMESPACE], 'camera namespaces to fuse (realsense2_camera: '
-                '/camera/camera)'),
-    'calibration_files': (Parameter.Type.STRING_ARRAY,
-                          'one extrinsics YAML per camera, same order as cameras '
-                          '(docs/interfaces.md, "Camera calibration file")'),
+    'cameras': (
+        [CAMERA_NAMESPACE],
+        'camera namespaces to fuse (realsense2_camera: /camera/camera)',
+    ),
+    'calibration_files': (
+        Parameter.Type.STRING_ARRAY,
+        'one extrinsics YAML per camera, same order as cameras '
+        '(docs/interfaces.md, "Camera calibration file")',
+    ),
     'color_topic': ('color/image_raw', 'colour image topic under each namespace (rgb8, bgr8, ...)'),
-    'depth_topic': ('aligned_depth_to_color/image_raw',
-                    'depth aligned to colour under each namespace (16UC1 mm or 32FC1 m)'),
+    'depth_topic': (
+        'aligned_depth_to_color/image_raw',
+        'depth aligned to colour under each namespace (16UC1 mm or 32FC1 m)',
+    ),
     'camera_info_topic': ('color/camera_info', 'CameraInfo of the colour stream'),
     'output_topic': (VOXELS, 'sensor_msgs/PointCloud2 of occupied cells, in link_base'),
-    'scene_bounds': ([0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
-                     '[xmin, ymin, zmin, xmax, ymax, zmax] of the grid in link_base (m)'),
+    'scene_bounds': (
+        [0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
+        '[xmin, ymin, zmin, xmax, ymax, zmax] of the grid in link_base (m)',
+    ),
     'grid_size': (100, 'cells per axis'),
     'min_depth': (0.1, 'nearest depth (m, optical z) that makes a point'),
     'max_depth': (3.0, 'farthest depth (m) that makes a point'),
     'pair_tolerance': (0.01, 'colour and depth stamps pair when within this (s)'),
     'sync_tolerance': (0.02, 'with several cameras: their pairs fuse when within this (s)'),
     'max_rate': (0.0, 'most clouds per second of stamp time (0 = every paired frame)'),
-    'input_reliability': ('best_effort', "camera subscriptions: 'best_effort' (matches both "
-                          "reliable and best-effort publishers) or 'reliable'"),
+    'input_reliability': (
+        'best_effort',
+        "camera subscriptions: 'best_effort' (matches both "
+        "reliable and best-effort publishers) or 'reliable'",
+    ),
     'queue_depth': (5, 'camera subscription history depth'),
-    'max_image_pixels': (4_194_304, 'larger colour or depth images are refused when they arrive '
-                         '(memory: 8 queued per stream, 22 B per pixel of cached rays)'),
+    'max_image_pixels': (
+        4_194_304,
+        'larger colour or depth images are refused when they arrive '
+        '(memory: 8 queued per stream, 22 B per pixel of cached rays)',
+    ),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
     'log_throttle': (5.0, 'seconds between repeated log lines of one problem on one topic'),
 }
@@ -118,8 +148,10 @@ class VoxelizerNode(Node):
         if not cameras:
             raise StartupError('parameter cameras is empty: give at least one camera namespace')
         if len(files) != len(cameras):
-            raise StartupError(f'calibration_files has {len(files)} entries for {len(cameras)} '
-                               f'cameras {cameras}: give one extrinsics YAML per camera')
+            raise StartupError(
+                f'calibration_files has {len(files)} entries for {len(cameras)} '
+                f'cameras {cameras}: give one extrinsics YAML per camera'
+            )
         try:
             self.spec = VoxelGridSpec(tuple(p['scene_bounds']), p['grid_size'])
             self.voxelizer = Voxelizer(self.spec, p['min_depth'], p['max_depth'])
@@ -127,17 +159,22 @@ class VoxelizerNode(Node):
             raise StartupError(str(exc)) from None
         if len(set(cameras)) != len(cameras) or not all(cameras):
             raise StartupError(f'cameras must be distinct namespaces, got {cameras}')
-        for name, ok in (('pair_tolerance', p['pair_tolerance'] >= 0),
-                         ('sync_tolerance', p['sync_tolerance'] >= 0),
-                         ('max_rate', p['max_rate'] >= 0), ('queue_depth', p['queue_depth'] >= 1),
-                         ('max_image_pixels', p['max_image_pixels'] >= 1),
-                         ('diagnostics_period', p['diagnostics_period'] > 0),
-                         ('log_throttle', p['log_throttle'] >= 0)):
+        for name, ok in (
+            ('pair_tolerance', p['pair_tolerance'] >= 0),
+            ('sync_tolerance', p['sync_tolerance'] >= 0),
+            ('max_rate', p['max_rate'] >= 0),
+            ('queue_depth', p['queue_depth'] >= 1),
+            ('max_image_pixels', p['max_image_pixels'] >= 1),
+            ('diagnostics_period', p['diagnostics_period'] > 0),
+            ('log_throttle', p['log_throttle'] >= 0),
+        ):
             if not ok:
                 raise StartupError(f'parameter {name} = {p[name]} is out of range')
         if p['input_reliability'] not in ('best_effort', 'reliable'):
-            raise StartupError(f"input_reliability must be 'best_effort' or 'reliable', got "
-                               f"{p['input_reliability']!r}")
+            raise StartupError(
+                f"input_reliability must be 'best_effort' or 'reliable', got "
+                f'{p["input_reliability"]!r}'
+            )
         self.params = p
         self.stats = VoxelizerStats()
         # Last line of defence behind the input checks: an unforeseen exception is logged with
@@ -152,39 +189,63 @@ class VoxelizerNode(Node):
                 T = load_camera_extrinsics(path)
             except CalibrationError as exc:
                 raise StartupError(f'camera {namespace}: {exc}') from None
-            topics = {source: f"{namespace.rstrip('/')}/{p[param].lstrip('/')}"
-                      for source, param in (('color', 'color_topic'), ('depth', 'depth_topic'),
-                                            ('camera_info', 'camera_info_topic'))}
+            topics = {
+                source: f'{namespace.rstrip("/")}/{p[param].lstrip("/")}'
+                for source, param in (
+                    ('color', 'color_topic'),
+                    ('depth', 'depth_topic'),
+                    ('camera_info', 'camera_info_topic'),
+                )
+            }
             matcher = StampMatcher(2, int(p['pair_tolerance'] * 1e9))
             self.cameras.append(Camera(index, namespace, topics, T, matcher))
         self.camera_sync = StampMatcher(len(self.cameras), int(p['sync_tolerance'] * 1e9))
 
-        reliability = (ReliabilityPolicy.BEST_EFFORT if p['input_reliability'] == 'best_effort'
-                       else ReliabilityPolicy.RELIABLE)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['queue_depth'],
-                         reliability=reliability, durability=DurabilityPolicy.VOLATILE)
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT
+            if p['input_reliability'] == 'best_effort'
+            else ReliabilityPolicy.RELIABLE
+        )
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=p['queue_depth'],
+            reliability=reliability,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         for cam in self.cameras:
             # CameraInfo first: the executor serves ready subscriptions in creation order, so
             # an info that arrives with its frame is taken before the images that need it.
             cam.subscriptions = [
-                self.create_subscription(CameraInfo, cam.topics['camera_info'],
-                                         g(cam.topics['camera_info'],
-                                           lambda m, c=cam: self._on_info(c, m)), qos),
-                self.create_subscription(Image, cam.topics['color'],
-                                         g(cam.topics['color'],
-                                           lambda m, c=cam: self._on_image(c, COLOR, m)), qos),
-                self.create_subscription(Image, cam.topics['depth'],
-                                         g(cam.topics['depth'],
-                                           lambda m, c=cam: self._on_image(c, DEPTH, m)), qos),
+                self.create_subscription(
+                    CameraInfo,
+                    cam.topics['camera_info'],
+                    g(cam.topics['camera_info'], lambda m, c=cam: self._on_info(c, m)),
+                    qos,
+                ),
+                self.create_subscription(
+                    Image,
+                    cam.topics['color'],
+                    g(cam.topics['color'], lambda m, c=cam: self._on_image(c, COLOR, m)),
+                    qos,
+                ),
+                self.create_subscription(
+                    Image,
+                    cam.topics['depth'],
+                    g(cam.topics['depth'], lambda m, c=cam: self._on_image(c, DEPTH, m)),
+                    qos,
+                ),
             ]
         out_qos = reliable(depth=2)
         self.publisher = self.create_publisher(PointCloud2, p['output_topic'], out_qos)
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
-        self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
+        self.create_timer(
+            p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics)
+        )
         self.get_logger().info(
             f'voxelizing {", ".join(c.namespace for c in self.cameras)} into '
             f'{self.spec.grid_size}^3 '
-            f'cells in {list(self.spec.bounds)} -> {p["output_topic"]}')
+            f'cells in {list(self.spec.bounds)} -> {p["output_topic"]}'
+        )
 
     # -- inputs ---------------------------------------------------------------------------
     def _on_info(self, cam: Camera, msg: CameraInfo) -> None:
@@ -200,17 +261,30 @@ class VoxelizerNode(Node):
         self.stats.received(cam.topics[source])
         try:
             # Checked before the frame is queued for pairing: nothing too big is held.
-            check_image_size(msg.height, msg.width, len(msg.data), self.params['max_image_pixels'],
-                             source, msg.encoding[:32])
+            check_image_size(
+                msg.height,
+                msg.width,
+                len(msg.data),
+                self.params['max_image_pixels'],
+                source,
+                msg.encoding[:32],
+            )
             if not 0 <= msg.header.stamp.nanosec < 1_000_000_000:
-                raise FrameError(source, 'stamp', f'header.stamp.nanosec {msg.header.stamp.nanosec} '
-                                 f'is not below 1e9')
+                raise FrameError(
+                    source,
+                    'stamp',
+                    f'header.stamp.nanosec {msg.header.stamp.nanosec} is not below 1e9',
+                )
         except FrameError as exc:
             self._report(cam, exc)
             return
-        matched = self._push(cam.matcher, stream, stamp_ns(msg.header.stamp.sec,
-                                                            msg.header.stamp.nanosec), msg,
-                             ('unpaired_color', 'unpaired_depth'))
+        matched = self._push(
+            cam.matcher,
+            stream,
+            stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+            msg,
+            ('unpaired_color', 'unpaired_depth'),
+        )
         if matched is None:
             return
         stamps, (color, depth) = matched
@@ -222,8 +296,9 @@ class VoxelizerNode(Node):
         if fused is not None:
             self._process([(c, *pair) for c, pair in zip(self.cameras, fused[1])])
 
-    def _push(self, matcher: StampMatcher, stream: int, stamp: int, item: Any,
-              reasons: Any) -> tuple | None:
+    def _push(
+        self, matcher: StampMatcher, stream: int, stamp: int, item: Any, reasons: Any
+    ) -> tuple | None:
         before = list(matcher.dropped)
         matched = matcher.push(stream, stamp, item)
         for s, (old, new) in enumerate(zip(before, matcher.dropped)):
@@ -242,10 +317,12 @@ class VoxelizerNode(Node):
             try:
                 if cam.info is None:
                     raise cam.info_error or FrameError(
-                        'camera_info', 'missing', 'no CameraInfo received yet')
+                        'camera_info', 'missing', 'no CameraInfo received yet'
+                    )
                 try:
-                    frames.append(camera_frame(color, depth, cam.info, cam.T_base_optical,
-                                               cam.namespace))
+                    frames.append(
+                        camera_frame(color, depth, cam.info, cam.T_base_optical, cam.namespace)
+                    )
                 except FrameError:
                     raise
                 except ValueError as exc:  # CameraFrame's own checks
@@ -254,8 +331,9 @@ class VoxelizerNode(Node):
                 self._report(cam, exc)
                 return
         sparse = self.voxelizer.voxelize(frames)
-        self.publisher.publish(cloud_message(sparse, self.spec, Header(stamp=stamp,
-                                                                       frame_id=FRAME_ID)))
+        self.publisher.publish(
+            cloud_message(sparse, self.spec, Header(stamp=stamp, frame_id=FRAME_ID))
+        )
         self.stats.published(time.perf_counter() - start, len(sparse))
 
     def _report(self, cam: Camera, exc: FrameError, count: bool = True) -> None:
@@ -267,25 +345,35 @@ class VoxelizerNode(Node):
         held = self.throttle.check((topic, exc.kind), time.monotonic())
         if held is not None:
             more = f' ({held} more since the last report)' if held else ''
-            self.get_logger().error(f'{text}; nothing published for this frame{more}'
-                                    if count else f'{text}{more}')
+            self.get_logger().error(
+                f'{text}; nothing published for this frame{more}' if count else f'{text}{more}'
+            )
 
     def _publish_diagnostics(self) -> None:
         p = self.params
-        extra = {'scene_bounds': str(list(self.spec.bounds)), 'grid_size': str(self.spec.grid_size),
-                 'min_depth': str(p['min_depth']), 'max_depth': str(p['max_depth']),
-                 'frame_id': FRAME_ID, 'cameras': ' '.join(c.namespace for c in self.cameras),
-                 'cloud_fields': ' '.join(f.name for f in VOXEL_CLOUD_FIELDS),
-                 'memory_bytes': str(self.voxelizer.nbytes),
-                 'max_image_pixels': str(p['max_image_pixels']),
-                 'callback_errors': str(self.guard.total)}
+        extra = {
+            'scene_bounds': str(list(self.spec.bounds)),
+            'grid_size': str(self.spec.grid_size),
+            'min_depth': str(p['min_depth']),
+            'max_depth': str(p['max_depth']),
+            'frame_id': FRAME_ID,
+            'cameras': ' '.join(c.namespace for c in self.cameras),
+            'cloud_fields': ' '.join(f.name for f in VOXEL_CLOUD_FIELDS),
+            'memory_bytes': str(self.voxelizer.nbytes),
+            'max_image_pixels': str(p['max_image_pixels']),
+            'callback_errors': str(self.guard.total),
+        }
         level, message, values = self.stats.report(extra)
-        status = DiagnosticStatus(level=bytes([level]), name=f'voxelizer: {p["output_topic"]}',
-                                  message=message,
-                                  hardware_id=','.join(c.namespace for c in self.cameras),
-                                  values=[KeyValue(key=k, value=v) for k, v in values])
-        self.diagnostics.publish(DiagnosticArray(
-            header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+        status = DiagnosticStatus(
+            level=bytes([level]),
+            name=f'voxelizer: {p["output_topic"]}',
+            message=message,
+            hardware_id=','.join(c.namespace for c in self.cameras),
+            values=[KeyValue(key=k, value=v) for k, v in values],
+        )
+        self.diagnostics.publish(
+            DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status])
+        )
 
 
 def main(args: list[str] | None = None) -> int:

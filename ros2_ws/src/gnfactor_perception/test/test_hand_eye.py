@@ -1,4 +1,5 @@
 """Eye-to-hand calibration (gnfactor_perception.hand_eye) on synthetic data with a known answer."""
+
 from __future__ import annotations
 
 import cv2
@@ -19,7 +20,8 @@ CENTRE = (0.55, 0.0, 0.22)
 
 def true_mount() -> np.ndarray:
     """The real board mount: the nominal paddle mount, 4 mm and 2 deg off (as if clamped
-    a little crooked), so the solver cannot lean on the nominal one."""
+    a little crooked), so the solver cannot lean on the nominal one.
+    """
     off = np.eye(4)
     off[:3, :3] = Rotation.from_euler('xyz', [1.0, -2.0, 1.5], degrees=True).as_matrix()
     off[:3, 3] = [0.003, -0.002, 0.002]
@@ -43,10 +45,10 @@ def project_corners(T_optical_board: np.ndarray) -> np.ndarray:
     return uv[:, :2] / uv[:, 2:]
 
 
-def synthetic_samples(poses, mount, pixel_noise=0.0, fk_noise_m=0.0, fk_noise_deg=0.0,
-                      seed=0):
+def synthetic_samples(poses, mount, pixel_noise=0.0, fk_noise_m=0.0, fk_noise_deg=0.0, seed=0):
     """(T_base_tcp as the robot reports it, observations): corners projected through the true
-    loop with Gaussian pixel noise, PnP as in the node; FK perturbed by small motions."""
+    loop with Gaussian pixel noise, PnP as in the node; FK perturbed by small motions.
+    """
     rng = np.random.default_rng(seed)
     reported, observations = [], []
     for B in poses:
@@ -55,15 +57,17 @@ def synthetic_samples(poses, mount, pixel_noise=0.0, fk_noise_m=0.0, fk_noise_de
         observations.append(he.observe_corners(np.arange(len(uv)), uv, CONFIG, K))
         noise = np.eye(4)
         noise[:3, :3] = Rotation.from_rotvec(
-            rng.normal(0.0, np.radians(fk_noise_deg), 3)).as_matrix()
+            rng.normal(0.0, np.radians(fk_noise_deg), 3)
+        ).as_matrix()
         noise[:3, 3] = rng.normal(0.0, fk_noise_m, 3)
         reported.append(B @ noise)
     return reported, observations
 
 
 def builtin_poses(count=12, mount=None):
-    return he.look_at_board_poses(CENTRE, CAMERA, he.paddle_mount(CONFIG) if mount is None
-                                  else mount, CONFIG, count=count)
+    return he.look_at_board_poses(
+        CENTRE, CAMERA, he.paddle_mount(CONFIG) if mount is None else mount, CONFIG, count=count
+    )
 
 
 def test_opencv_convention_gives_the_exact_answer_without_noise():
@@ -84,8 +88,9 @@ def test_opencv_convention_gives_the_exact_answer_without_noise():
 def test_recovers_camera_and_board_mount_from_noisy_poses():
     mount = true_mount()
     # Corner noise 0.2 px (subpixel ChArUco corners), arm repeatability 0.05 mm / 0.01 deg.
-    poses, obs = synthetic_samples(builtin_poses(), mount, pixel_noise=0.2, fk_noise_m=5e-5,
-                                   fk_noise_deg=0.01, seed=3)
+    poses, obs = synthetic_samples(
+        builtin_poses(), mount, pixel_noise=0.2, fk_noise_m=5e-5, fk_noise_deg=0.01, seed=3
+    )
     result = he.solve_eye_to_hand(poses, obs, K, board_centre=CONFIG.centre)
     t, a = pose_error(result.T_base_optical, T_BASE_OPTICAL)
     assert t < 1.0 and a < 0.1, f'camera {t:.2f} mm {a:.3f} deg from the truth'
@@ -125,8 +130,11 @@ def test_similar_rotations_are_refused():
         T[:3, :3] = T[:3, :3] @ Rotation.from_euler('z', 2.0 * (k % 2), degrees=True).as_matrix()
         poses.append(T)
     poses, obs = synthetic_samples(poses, true_mount())
-    with pytest.raises(he.CalibrationRefused, match=r'degenerate poses: the gripper rotations '
-                                                    r'are all within 2\.0 deg'):
+    with pytest.raises(
+        he.CalibrationRefused,
+        match=r'degenerate poses: the gripper rotations '
+        r'are all within 2\.0 deg',
+    ):
         he.solve_eye_to_hand(poses, obs, K)
 
 
@@ -158,9 +166,12 @@ def test_a_pose_that_does_not_fit_is_refused_by_its_residual():
     poses, obs = synthetic_samples(builtin_poses(), true_mount(), pixel_noise=0.2, seed=1)
     poses[4] = poses[4].copy()
     poses[4][:3, 3] += [0.0, 0.03, 0.0]  # the board slipped 3 cm in the gripper at pose 4
-    with pytest.raises(he.CalibrationRefused, match=r'residuals too large at \d+ of 12 poses '
-                                                    r'\(limits 10 mm, 3 deg, 2 px\), worst '
-                                                    r'first: pose 4: '):
+    with pytest.raises(
+        he.CalibrationRefused,
+        match=r'residuals too large at \d+ of 12 poses '
+        r'\(limits 10 mm, 3 deg, 2 px\), worst '
+        r'first: pose 4: ',
+    ):
         he.solve_eye_to_hand(poses, obs, K, board_centre=CONFIG.centre)
 
 
@@ -171,8 +182,11 @@ def warp_board_image(T_optical_board: np.ndarray, size=(640, 480)) -> np.ndarray
     board = CONFIG.image(ppm, margin)
     # Board point (x, y, 0) <- texture pixel (u, v): x = u / ppm - margin (pixel centres).
     S = np.array([[1 / ppm, 0, -margin], [0, 1 / ppm, -margin], [0, 0, 1]])
-    H = K @ np.column_stack([T_optical_board[:3, 0], T_optical_board[:3, 1],
-                             T_optical_board[:3, 3]]) @ S
+    H = (
+        K
+        @ np.column_stack([T_optical_board[:3, 0], T_optical_board[:3, 1], T_optical_board[:3, 3]])
+        @ S
+    )
     grey = cv2.warpPerspective(board, H, size, flags=cv2.INTER_AREA, borderValue=90)
     return np.ascontiguousarray(np.repeat(grey[:, :, None], 3, axis=2))
 
@@ -196,15 +210,18 @@ def test_images_without_the_board_are_counted_and_refused():
         T_ob = np.linalg.inv(T_BASE_OPTICAL) @ B @ true_mount()
         image = warp_board_image(T_ob) if k % 2 == 0 else blank
         if k % 2:
-            with pytest.raises(he.BoardNotDetected,
-                               match=r'no ChArUco corners found \(0 markers\)'):
+            with pytest.raises(
+                he.BoardNotDetected, match=r'no ChArUco corners found \(0 markers\)'
+            ):
                 cal.add_image(image, B, label=f'p{k}')
         else:
             cal.add_image(image, B, label=f'p{k}')
     assert len(cal.observations) == 6 and len(cal.missed) == 6
-    with pytest.raises(he.CalibrationRefused,
-                       match=r'board detected in 6 of 12 images, need at least 8 \(6 without '
-                             r'the board: poses p1, p3, p5, p7, p9, p11'):
+    with pytest.raises(
+        he.CalibrationRefused,
+        match=r'board detected in 6 of 12 images, need at least 8 \(6 without '
+        r'the board: poses p1, p3, p5, p7, p9, p11',
+    ):
         cal.solve()
 
 
@@ -221,11 +238,14 @@ def test_builtin_poses_show_the_whole_board_to_the_sim_camera():
     he.check_pose_diversity(poses, he.HandEyeSettings())
 
 
-@pytest.mark.parametrize('kwargs, message', [
-    (dict(marker_length=0.04), 'marker_length must be in'),
-    (dict(squares_x=1), 'at least 2x2 squares'),
-    (dict(dictionary='DICT_9X9_1'), 'unknown ArUco dictionary'),
-])
+@pytest.mark.parametrize(
+    'kwargs, message',
+    [
+        (dict(marker_length=0.04), 'marker_length must be in'),
+        (dict(squares_x=1), 'at least 2x2 squares'),
+        (dict(dictionary='DICT_9X9_1'), 'unknown ArUco dictionary'),
+    ],
+)
 def test_bad_board_geometry_is_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         he.CharucoBoardConfig(**kwargs)

@@ -1,12 +1,19 @@
 """Image and CameraInfo buffers to numpy: conversions and the errors for bad input."""
+
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from gnfactor_perception.image_conversion import (CameraIntrinsics, FrameError, camera_frame,
-                                                  camera_intrinsics, color_image,
-                                                  depth_image_metres, intrinsics)
+from gnfactor_perception.image_conversion import (
+    CameraIntrinsics,
+    FrameError,
+    camera_frame,
+    camera_intrinsics,
+    color_image,
+    depth_image_metres,
+    intrinsics,
+)
 from gnfactor_perception.synthetic import pinhole
 
 RGB = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
@@ -18,9 +25,15 @@ def image(array, encoding, pad=0, bigendian=False):
     a = array.astype(array.dtype.newbyteorder('>' if bigendian else '<'))
     rows = a.reshape(h, -1).view(np.uint8)
     data = np.zeros((h, rows.shape[1] + pad), np.uint8)
-    data[:, :rows.shape[1]] = rows
-    return SimpleNamespace(data=data.tobytes(), encoding=encoding, height=h, width=w,
-                           step=data.shape[1], is_bigendian=int(bigendian))
+    data[:, : rows.shape[1]] = rows
+    return SimpleNamespace(
+        data=data.tobytes(),
+        encoding=encoding,
+        height=h,
+        width=w,
+        step=data.shape[1],
+        is_bigendian=int(bigendian),
+    )
 
 
 def convert_color(msg):
@@ -28,14 +41,20 @@ def convert_color(msg):
 
 
 def convert_depth(msg):
-    return depth_image_metres(msg.data, msg.encoding, msg.height, msg.width, msg.step,
-                              msg.is_bigendian)
+    return depth_image_metres(
+        msg.data, msg.encoding, msg.height, msg.width, msg.step, msg.is_bigendian
+    )
 
 
-@pytest.mark.parametrize('encoding, source', [
-    ('rgb8', RGB), ('bgr8', RGB[:, :, ::-1]),
-    ('rgba8', np.dstack([RGB, np.full((2, 3), 255, np.uint8)])),
-    ('bgra8', np.dstack([RGB[:, :, ::-1], np.zeros((2, 3), np.uint8)]))])
+@pytest.mark.parametrize(
+    'encoding, source',
+    [
+        ('rgb8', RGB),
+        ('bgr8', RGB[:, :, ::-1]),
+        ('rgba8', np.dstack([RGB, np.full((2, 3), 255, np.uint8)])),
+        ('bgra8', np.dstack([RGB[:, :, ::-1], np.zeros((2, 3), np.uint8)])),
+    ],
+)
 @pytest.mark.parametrize('pad', [0, 5])
 def test_colour_encodings_become_rgb(encoding, source, pad):
     out = convert_color(image(np.ascontiguousarray(source), encoding, pad))
@@ -61,16 +80,40 @@ def test_depth_16uc1_millimetres_and_32fc1_metres():
     np.testing.assert_array_equal(convert_depth(image(m, '32FC1', pad=4)), m)
 
 
-@pytest.mark.parametrize('convert, msg, kind, text', [
-    (convert_color, image(RGB, 'yuv422'), 'encoding', "unsupported colour encoding 'yuv422'"),
-    (convert_depth, image(RGB[:, :, 0], 'mono8'), 'encoding', "unsupported depth encoding 'mono8'"),
-    (convert_color, SimpleNamespace(data=b'\0' * 17, encoding='rgb8', height=2, width=3, step=9,
-                                    is_bigendian=0), 'data_length', 'data has 17 bytes but height'),
-    (convert_depth, SimpleNamespace(data=b'\0' * 12, encoding='16UC1', height=2, width=3, step=4,
-                                    is_bigendian=0), 'step', 'step 4 is shorter than one 16UC1'),
-    (convert_color, SimpleNamespace(data=b'', encoding='rgb8', height=0, width=3, step=9,
-                                    is_bigendian=0), 'empty', 'no pixels'),
-])
+@pytest.mark.parametrize(
+    'convert, msg, kind, text',
+    [
+        (convert_color, image(RGB, 'yuv422'), 'encoding', "unsupported colour encoding 'yuv422'"),
+        (
+            convert_depth,
+            image(RGB[:, :, 0], 'mono8'),
+            'encoding',
+            "unsupported depth encoding 'mono8'",
+        ),
+        (
+            convert_color,
+            SimpleNamespace(
+                data=b'\0' * 17, encoding='rgb8', height=2, width=3, step=9, is_bigendian=0
+            ),
+            'data_length',
+            'data has 17 bytes but height',
+        ),
+        (
+            convert_depth,
+            SimpleNamespace(
+                data=b'\0' * 12, encoding='16UC1', height=2, width=3, step=4, is_bigendian=0
+            ),
+            'step',
+            'step 4 is shorter than one 16UC1',
+        ),
+        (
+            convert_color,
+            SimpleNamespace(data=b'', encoding='rgb8', height=0, width=3, step=9, is_bigendian=0),
+            'empty',
+            'no pixels',
+        ),
+    ],
+)
 def test_bad_images_raise_frame_errors(convert, msg, kind, text):
     with pytest.raises(FrameError, match=text) as info:
         convert(msg)
@@ -83,9 +126,12 @@ def test_intrinsics_checks_camera_info():
     np.testing.assert_array_equal(intrinsics(K.ravel().tolist()), K)
     info = camera_intrinsics(SimpleNamespace(k=K.ravel(), width=640, height=480))
     assert (info.width, info.height) == (640, 480)
-    for k, kind in [(np.zeros(9), 'zero_focal'), (np.ones(8), 'k_size'),
-                    (np.r_[K.ravel()[:8], np.nan], 'k_invalid'),
-                    (np.r_[K.ravel()[:6], 1.0, 0.0, 1.0], 'k_invalid')]:
+    for k, kind in [
+        (np.zeros(9), 'zero_focal'),
+        (np.ones(8), 'k_size'),
+        (np.r_[K.ravel()[:8], np.nan], 'k_invalid'),
+        (np.r_[K.ravel()[:6], 1.0, 0.0, 1.0], 'k_invalid'),
+    ]:
         with pytest.raises(FrameError) as err:
             intrinsics(k)
         assert err.value.kind == kind and err.value.source == 'camera_info'
@@ -114,8 +160,12 @@ def test_images_too_big_to_queue_are_refused():
     from gnfactor_perception.image_conversion import check_image_size
 
     check_image_size(480, 640, 640 * 480 * 3, 640 * 480, 'color', 'rgb8')
-    with pytest.raises(FrameError, match='rgb8 image is 641x480 = 307680 pixels, more than max_image_pixels') as info:
+    with pytest.raises(
+        FrameError, match='rgb8 image is 641x480 = 307680 pixels, more than max_image_pixels'
+    ) as info:
         check_image_size(480, 641, 0, 640 * 480, 'color', 'rgb8')
     assert (info.value.source, info.value.kind) == ('color', 'too_large')
-    with pytest.raises(FrameError, match='data has 2457601 bytes, more than 8 \\* max_image_pixels'):
+    with pytest.raises(
+        FrameError, match='data has 2457601 bytes, more than 8 \\* max_image_pixels'
+    ):
         check_image_size(1, 1, 8 * 640 * 480 + 1, 640 * 480, 'depth', '16UC1')

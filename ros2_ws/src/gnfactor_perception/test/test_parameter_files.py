@@ -1,5 +1,7 @@
 """config/voxelizer.yaml sets exactly the parameters `voxelizer` declares (rclpy ignores
-unknown keys), except calibration_files, which has no default on purpose (per deployment)."""
+unknown keys), except calibration_files, which has no default on purpose (per deployment).
+"""
+
 from pathlib import Path
 
 from gnfactor_common.parameters import differing_defaults, undeclared, yaml_keys

@@ -1,4 +1,5 @@
 """The voxelizer's diagnostics counters."""
+
 from gnfactor_perception.reporting import OK, WARN, VoxelizerStats
 
 
@@ -24,4 +25,4 @@ def test_stats_report_levels_and_values():
     assert level == WARN and 'unsupported colour encoding' in message
     assert dict(values)['processing_ms last period mean'] == 'n/a'
     assert dict(values)['processing_ms max'] == '4.000'
-    assert s.report({})[0] == OK                            # a new period, nothing bad in it
+    assert s.report({})[0] == OK  # a new period, nothing bad in it

@@ -1,15 +1,30 @@
 """The /gnfactor/voxels point layout: exact dense reconstruction and checked unpacking."""
+
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from gnfactor_perception.synthetic import camera_frame_of, look_at, pinhole, table_top_scene
-from gnfactor_perception.voxel_cloud import (FLOAT32, POINT_STEP, UINT16, UINT32,
-                                             VOXEL_CLOUD_DTYPE, VOXEL_CLOUD_FIELDS, CloudField,
-                                             pack_voxel_cloud, packed_rgb, unpack_voxel_cloud)
-from gnfactor_perception.voxelization import (SparseVoxels, VoxelGridSpec, dense_voxels,
-                                              sparse_to_dense, voxelize)
+from gnfactor_perception.voxel_cloud import (
+    FLOAT32,
+    POINT_STEP,
+    UINT16,
+    UINT32,
+    VOXEL_CLOUD_DTYPE,
+    VOXEL_CLOUD_FIELDS,
+    CloudField,
+    pack_voxel_cloud,
+    packed_rgb,
+    unpack_voxel_cloud,
+)
+from gnfactor_perception.voxelization import (
+    SparseVoxels,
+    VoxelGridSpec,
+    dense_voxels,
+    sparse_to_dense,
+    voxelize,
+)
 
 SPEC = VoxelGridSpec((0.2, -0.5, 0.0, 1.2, 0.5, 1.0), 100)
 
@@ -17,10 +32,14 @@ SPEC = VoxelGridSpec((0.2, -0.5, 0.0, 1.2, 0.5, 1.0), 100)
 @pytest.fixture(scope='module')
 def frames():
     K = pinhole(96, 72, fx=80.0)
-    return [camera_frame_of(table_top_scene(), K, look_at((1.4, 0.3, 0.9), (0.6, 0.0, 0.05)),
-                            96, 72, 'a'),
-            camera_frame_of(table_top_scene(), K, look_at((0.3, -0.8, 0.7), (0.6, 0.0, 0.05)),
-                            96, 72, 'b')]
+    return [
+        camera_frame_of(
+            table_top_scene(), K, look_at((1.4, 0.3, 0.9), (0.6, 0.0, 0.05)), 96, 72, 'a'
+        ),
+        camera_frame_of(
+            table_top_scene(), K, look_at((0.3, -0.8, 0.7), (0.6, 0.0, 0.05)), 96, 72, 'b'
+        ),
+    ]
 
 
 def unpack(points, spec=SPEC, fields=VOXEL_CLOUD_FIELDS, point_step=POINT_STEP):
@@ -30,9 +49,18 @@ def unpack(points, spec=SPEC, fields=VOXEL_CLOUD_FIELDS, point_step=POINT_STEP):
 def test_layout_is_the_documented_one():
     assert POINT_STEP == VOXEL_CLOUD_DTYPE.itemsize == 40
     assert [(f.name, f.offset, f.datatype) for f in VOXEL_CLOUD_FIELDS] == [
-        ('x', 0, FLOAT32), ('y', 4, FLOAT32), ('z', 8, FLOAT32), ('rgb', 12, FLOAT32),
-        ('mean_r', 16, FLOAT32), ('mean_g', 20, FLOAT32), ('mean_b', 24, FLOAT32),
-        ('count', 28, UINT32), ('i', 32, UINT16), ('j', 34, UINT16), ('k', 36, UINT16)]
+        ('x', 0, FLOAT32),
+        ('y', 4, FLOAT32),
+        ('z', 8, FLOAT32),
+        ('rgb', 12, FLOAT32),
+        ('mean_r', 16, FLOAT32),
+        ('mean_g', 20, FLOAT32),
+        ('mean_b', 24, FLOAT32),
+        ('count', 28, UINT32),
+        ('i', 32, UINT16),
+        ('j', 34, UINT16),
+        ('k', 36, UINT16),
+    ]
 
 
 def test_dense_grid_rebuilt_from_the_cloud_is_bit_identical(frames):
@@ -49,8 +77,9 @@ def test_dense_grid_rebuilt_from_the_cloud_is_bit_identical(frames):
 
 
 def test_rgb_is_packed_like_pcl():
-    colours = np.array([[1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0],
-                        [0.0, 1.0, -1.0]], np.float32)
+    colours = np.array(
+        [[1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [0.0, 1.0, -1.0]], np.float32
+    )
     bits = packed_rgb(colours).view(np.uint32)
     assert [hex(b) for b in bits] == ['0xff0000', '0xff00', '0xff', '0x80ff00']
 
@@ -62,15 +91,22 @@ def test_unpack_accepts_another_field_order_and_padding(frames):
     for f in order:
         fields.append(CloudField(f.name, offsets, f.datatype))
         offsets += 4 if f.datatype != UINT16 else 2
-    dtype = np.dtype({'names': [f.name for f in fields],
-                      'formats': ['<f4' if f.datatype == FLOAT32 else
-                                  '<u4' if f.datatype == UINT32 else '<u2' for f in fields],
-                      'offsets': [f.offset for f in fields], 'itemsize': 48})
+    dtype = np.dtype(
+        {
+            'names': [f.name for f in fields],
+            'formats': [
+                '<f4' if f.datatype == FLOAT32 else '<u4' if f.datatype == UINT32 else '<u2'
+                for f in fields
+            ],
+            'offsets': [f.offset for f in fields],
+            'itemsize': 48,
+        }
+    )
     points = pack_voxel_cloud(sparse, SPEC)
     other = np.zeros(len(points), dtype)
     for name in dtype.names:
         other[name] = points[name]
-    back = unpack(other[::-1].copy(), fields=fields, point_step=48)     # unsorted on purpose
+    back = unpack(other[::-1].copy(), fields=fields, point_step=48)  # unsorted on purpose
     for name in ('indices', 'counts', 'rgb', 'xyz'):
         np.testing.assert_array_equal(getattr(back, name), getattr(sparse, name))
 
@@ -80,11 +116,16 @@ def test_unpack_refuses_what_does_not_fit(frames):
     with pytest.raises(ValueError, match="no field 'count'"):
         unpack(points, fields=[f for f in VOXEL_CLOUD_FIELDS if f.name != 'count'])
     with pytest.raises(ValueError, match="field 'i' has datatype 7"):
-        unpack(points, fields=[replace(f, datatype=FLOAT32) if f.name == 'i' else f
-                               for f in VOXEL_CLOUD_FIELDS])
+        unpack(
+            points,
+            fields=[
+                replace(f, datatype=FLOAT32) if f.name == 'i' else f for f in VOXEL_CLOUD_FIELDS
+            ],
+        )
     with pytest.raises(ValueError, match='expected point_step'):
-        unpack_voxel_cloud(points.tobytes()[:-1], VOXEL_CLOUD_FIELDS, POINT_STEP, len(points), 1,
-                           False, SPEC)
+        unpack_voxel_cloud(
+            points.tobytes()[:-1], VOXEL_CLOUD_FIELDS, POINT_STEP, len(points), 1, False, SPEC
+        )
     with pytest.raises(ValueError, match='grid_size mismatch'):
         unpack(points, spec=VoxelGridSpec(SPEC.bounds, 50))
     with pytest.raises(ValueError, match='other scene_bounds'):

@@ -4,6 +4,7 @@ Thin node: parameters, QoS, message conversion, one worker thread for inference.
 work is `policy_runner.PolicyRunner`, the keyframe loop `policy_runner.EpisodeLoop`
 (docs/interfaces.md, "Policy node (`act`)").
 """
+
 from __future__ import annotations
 
 import json
@@ -22,9 +23,21 @@ from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from gnfactor_common.callback_guard import CallbackGuard
-from gnfactor_common.contract import (BASE_FRAME, DIAGNOSTICS, ESTOP, GRIPPER_JOINT, INSTRUCTION,
-                                     JOINT_STATES, KEYFRAME_BUDGET, KEYFRAME_GRIPPER, KEYFRAME_POSE,
-                                     KEYFRAME_STATUS, POLICY_EPISODE, POLICY_MARKERS, VOXELS)
+from gnfactor_common.contract import (
+    BASE_FRAME,
+    DIAGNOSTICS,
+    ESTOP,
+    GRIPPER_JOINT,
+    INSTRUCTION,
+    JOINT_STATES,
+    KEYFRAME_BUDGET,
+    KEYFRAME_GRIPPER,
+    KEYFRAME_POSE,
+    KEYFRAME_STATUS,
+    POLICY_EPISODE,
+    POLICY_MARKERS,
+    VOXELS,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
@@ -32,41 +45,77 @@ from gnfactor_common.stamps import stamp_ns
 from gnfactor_common.throttle import ThrottledLogger, problem_key
 from gnfactor_perception.reporting import ERROR, OK, WARN
 
-from .policy_runner import (EpisodeEvent, EpisodeLoop, Job, Phase, PolicyRunner, Prediction, axes_segments,
-                            drive_joint_from_joint_state, in_scene, probability_colours, voxelizer_mismatch)
+from .policy_runner import (
+    EpisodeEvent,
+    EpisodeLoop,
+    Job,
+    Phase,
+    PolicyRunner,
+    Prediction,
+    axes_segments,
+    drive_joint_from_joint_state,
+    in_scene,
+    probability_colours,
+    voxelizer_mismatch,
+)
 
 FRAME_ID = BASE_FRAME
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    'checkpoint': ('', 'REQUIRED: checkpoint directory (model.safetensors, config.yaml, manifest.json)'),
-    'scene_bounds': ([0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
-                     "the voxelizer's [xmin, ymin, zmin, xmax, ymax, zmax] (m, link_base); must be "
-                     "the checkpoint's"),
+    'checkpoint': (
+        '',
+        'REQUIRED: checkpoint directory (model.safetensors, config.yaml, manifest.json)',
+    ),
+    'scene_bounds': (
+        [0.2, -0.5, 0.0, 1.2, 0.5, 1.0],
+        "the voxelizer's [xmin, ymin, zmin, xmax, ymax, zmax] (m, link_base); must be "
+        "the checkpoint's",
+    ),
     'grid_size': (100, "the voxelizer's cells per axis; must be the checkpoint's"),
     'device': ('cpu', "torch device: 'cpu', 'cuda' or 'cuda:N'"),
     'precision': ('bf16', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
     'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
     'keyframe_budget': (KEYFRAME_BUDGET, 'keyframes per episode before it ends with reason budget'),
     'top_k': (20, 'translation cells shown on /gnfactor/policy/markers'),
-    'translation_refinement': (2, 'cells around the translation argmax averaged by probability for a '
-                               'sub-cell position (0 = the argmax cell centre)'),
+    'translation_refinement': (
+        2,
+        'cells around the translation argmax averaged by probability for a '
+        'sub-cell position (0 = the argmax cell centre)',
+    ),
     'max_joint_state_age': (0.5, 'newest /joint_states must be younger than this to act (s)'),
-    'status_timeout': (60.0, 'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)'),
-    'resend_period': (1.0, 'a keyframe that got no status at all within this is published again, same '
-                           'stamp (s; 0 = never)'),
+    'status_timeout': (
+        60.0,
+        'no SUCCEEDED/ABORTED for a keyframe within this ends the episode (s)',
+    ),
+    'resend_period': (
+        1.0,
+        'a keyframe that got no status at all within this is published again, same '
+        'stamp (s; 0 = never)',
+    ),
     'wait_warning': (2.0, 'log that the node is waiting for input after this long (s)'),
-    'instruction_cache_size': (64, 'encoded instructions kept (least recently used dropped first; '
-                               '118 KB each with MiniLM)'),
-    'max_instruction_length': (512, 'longest /gnfactor/instruction accepted, characters (a longer one is '
-                               'refused; the tokenizer keeps the first language.tokens (77) tokens)'),
-    'instruction': ('', 'start an episode with this instruction once the node is ready, as if it came on '
-                    "/gnfactor/instruction ('' = wait for that topic; robot.launch.py's instruction:=)"),
+    'instruction_cache_size': (
+        64,
+        'encoded instructions kept (least recently used dropped first; 118 KB each with MiniLM)',
+    ),
+    'max_instruction_length': (
+        512,
+        'longest /gnfactor/instruction accepted, characters (a longer one is '
+        'refused; the tokenizer keeps the first language.tokens (77) tokens)',
+    ),
+    'instruction': (
+        '',
+        'start an episode with this instruction once the node is ready, as if it came on '
+        "/gnfactor/instruction ('' = wait for that topic; robot.launch.py's instruction:=)",
+    ),
     'voxel_topic': (VOXELS, 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
     'log_throttle': (5.0, 'seconds between repeated log lines of one problem'),
-    'debug_inference_delay': (0.0, 'TEST ONLY: extra seconds added to every inference (to test '
-                              'estop during inference); leave 0'),
+    'debug_inference_delay': (
+        0.0,
+        'TEST ONLY: extra seconds added to every inference (to test '
+        'estop during inference); leave 0',
+    ),
 }
 
 
@@ -90,41 +139,64 @@ class ActNode(Node):
             p = declare_parameters(self, PARAMETERS)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
-        for name, ok in (('keyframe_budget', p['keyframe_budget'] >= 1), ('top_k', p['top_k'] >= 1),
-                         ('translation_refinement', p['translation_refinement'] >= 0),
-                         ('max_joint_state_age', p['max_joint_state_age'] > 0),
-                         ('status_timeout', p['status_timeout'] > 0),
-                         ('resend_period', p['resend_period'] >= 0),
-                         ('instruction_cache_size', p['instruction_cache_size'] >= 1),
-                         ('max_instruction_length', p['max_instruction_length'] >= 1),
-                         ('diagnostics_period', p['diagnostics_period'] > 0),
-                         ('num_threads', p['num_threads'] >= 0),
-                         ('debug_inference_delay', p['debug_inference_delay'] >= 0)):
+        for name, ok in (
+            ('keyframe_budget', p['keyframe_budget'] >= 1),
+            ('top_k', p['top_k'] >= 1),
+            ('translation_refinement', p['translation_refinement'] >= 0),
+            ('max_joint_state_age', p['max_joint_state_age'] > 0),
+            ('status_timeout', p['status_timeout'] > 0),
+            ('resend_period', p['resend_period'] >= 0),
+            ('instruction_cache_size', p['instruction_cache_size'] >= 1),
+            ('max_instruction_length', p['max_instruction_length'] >= 1),
+            ('diagnostics_period', p['diagnostics_period'] > 0),
+            ('num_threads', p['num_threads'] >= 0),
+            ('debug_inference_delay', p['debug_inference_delay'] >= 0),
+        ):
             if not ok:
                 raise StartupError(f'parameter {name} = {p[name]} is out of range')
         if p['num_threads']:
             import torch
+
             torch.set_num_threads(int(p['num_threads']))
         try:
             self.runner = PolicyRunner.from_checkpoint(
-                p['checkpoint'], list(p['scene_bounds']), int(p['grid_size']), p['device'], p['precision'],
-                int(p['top_k']), refine_radius=int(p['translation_refinement']),
-                instruction_cache_size=int(p['instruction_cache_size']))
+                p['checkpoint'],
+                list(p['scene_bounds']),
+                int(p['grid_size']),
+                p['device'],
+                p['precision'],
+                int(p['top_k']),
+                refine_radius=int(p['translation_refinement']),
+                instruction_cache_size=int(p['instruction_cache_size']),
+            )
         except (FileNotFoundError, ValueError, ImportError) as exc:
             raise StartupError(str(exc)) from None
         self.params = p
-        self.loop = EpisodeLoop(int(p['keyframe_budget']), int(p['max_joint_state_age'] * 1e9),
-                                int(p['status_timeout'] * 1e9), int(p['resend_period'] * 1e9),
-                                max_instruction_length=int(p['max_instruction_length']))
+        self.loop = EpisodeLoop(
+            int(p['keyframe_budget']),
+            int(p['max_joint_state_age'] * 1e9),
+            int(p['status_timeout'] * 1e9),
+            int(p['resend_period'] * 1e9),
+            max_instruction_length=int(p['max_instruction_length']),
+        )
         self.sent_keyframe: tuple[JointState, PoseStamped] | None = None
         self.lock = threading.Condition()
         self.log = ThrottledLogger(self.get_logger(), p['log_throttle'])
         self.voxelizer_error: str | None = None
         self.cloud_wall: dict[int, float] = {}  # cloud stamp (ns) -> its arrival, monotonic s
         self.status_wall: float | None = None  # monotonic s of the last keyframe's final status
-        self.stats = {'clouds_in': 0, 'clouds_refused': 0, 'dropped_results': 0, 'resends': 0, 'inference_ms': [],
-                      'latency_ms': [], 'observation_age_ms': None, 'last_error': '', 'joint_states_refused': 0,
-                      'instructions_refused': 0}
+        self.stats = {
+            'clouds_in': 0,
+            'clouds_refused': 0,
+            'dropped_results': 0,
+            'resends': 0,
+            'inference_ms': [],
+            'latency_ms': [],
+            'observation_age_ms': None,
+            'last_error': '',
+            'joint_states_refused': 0,
+            'instructions_refused': 0,
+        }
         # Last line of defence behind the checks in each callback: an unforeseen exception is logged
         # with the topic and the node keeps running.
         self.guard = CallbackGuard(self.get_logger().error, p['log_throttle'])
@@ -138,12 +210,21 @@ class ActNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_subscription(String, INSTRUCTION, g(INSTRUCTION, self._on_instruction), LATCHED)
         self.create_subscription(Bool, ESTOP, g(ESTOP, self._on_estop), LATCHED)
-        self.create_subscription(PointCloud2, p['voxel_topic'], g(p['voxel_topic'], self._on_cloud),
-                                 reliable(depth=2))
-        self.create_subscription(JointState, JOINT_STATES, g(JOINT_STATES, self._on_joints), reliable())
-        self.create_subscription(GoalStatus, KEYFRAME_STATUS, g(KEYFRAME_STATUS, self._on_status), reliable())
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS, g(DIAGNOSTICS, self._on_diagnostics), 10)
-        self.create_timer(p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics))
+        self.create_subscription(
+            PointCloud2, p['voxel_topic'], g(p['voxel_topic'], self._on_cloud), reliable(depth=2)
+        )
+        self.create_subscription(
+            JointState, JOINT_STATES, g(JOINT_STATES, self._on_joints), reliable()
+        )
+        self.create_subscription(
+            GoalStatus, KEYFRAME_STATUS, g(KEYFRAME_STATUS, self._on_status), reliable()
+        )
+        self.create_subscription(
+            DiagnosticArray, DIAGNOSTICS, g(DIAGNOSTICS, self._on_diagnostics), 10
+        )
+        self.create_timer(
+            p['diagnostics_period'], g('diagnostics timer', self._publish_diagnostics)
+        )
         self.create_timer(0.1, g('loop timer', self._tick))
 
         if p['warmup']:
@@ -155,9 +236,12 @@ class ActNode(Node):
         self.get_logger().info(
             f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}), grid '
             f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, budget {p["keyframe_budget"]} '
-            f'keyframes, language {self.runner.encoder.name}')
+            f'keyframes, language {self.runner.encoder.name}'
+        )
         if p['instruction'].strip():
-            self.get_logger().info(f'start-up instruction {p["instruction"]!r} (parameter instruction)')
+            self.get_logger().info(
+                f'start-up instruction {p["instruction"]!r} (parameter instruction)'
+            )
             self._on_instruction(String(data=p['instruction']))
 
     # -- helpers ----------------------------------------------------------------------------
@@ -188,19 +272,25 @@ class ActNode(Node):
             events = self.loop.set_estop(msg.data, self._now_ns())
             self.lock.notify_all()
         if msg.data:
-            self.get_logger().warn('estop: episode ended' + (', the inference in flight will be dropped'
-                                                             if was_inferring else ''))
+            self.get_logger().warn(
+                'estop: episode ended'
+                + (', the inference in flight will be dropped' if was_inferring else '')
+            )
         self._emit(events)
 
     def _on_joints(self, msg: JointState) -> None:
         try:
-            drive_joint = drive_joint_from_joint_state(msg.name, msg.position, self.runner.cfg, GRIPPER_JOINT)
+            drive_joint = drive_joint_from_joint_state(
+                msg.name, msg.position, self.runner.cfg, GRIPPER_JOINT
+            )
         except ValueError as exc:
             # Refused: the last good value stays, and goes stale after max_joint_state_age.
             self.stats['joint_states_refused'] += 1
             self.stats['last_error'] = f'/joint_states: {exc}'
-            self.log.log(f'joints {getattr(exc, "kind", "")}', f'/joint_states refused: {exc}; not used as '
-                                'proprio')
+            self.log.log(
+                f'joints {getattr(exc, "kind", "")}',
+                f'/joint_states refused: {exc}; not used as proprio',
+            )
             return
         with self.lock:
             self.loop.on_joint_state(drive_joint, self._now_ns())
@@ -215,7 +305,9 @@ class ActNode(Node):
         topic = self.params['voxel_topic']
         if mismatch:
             self.stats['clouds_refused'] += 1
-            self.log.log('mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error')
+            self.log.log(
+                'mismatch', f'{topic}: cloud refused: {mismatch}; acting on nothing', 'error'
+            )
             return
         cloud_ns = stamp_ns(msg.header.stamp)
         try:
@@ -226,7 +318,9 @@ class ActNode(Node):
         except ValueError as exc:
             self.stats['clouds_refused'] += 1
             self.stats['last_error'] = f'{topic}: {exc}'
-            self.log.log(f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error')
+            self.log.log(
+                f'cloud {problem_key(str(exc))}', f'{topic}: cloud refused: {exc}', 'error'
+            )
             return
         with self.lock:
             self.loop.on_observation(sparse, cloud_ns)
@@ -239,8 +333,9 @@ class ActNode(Node):
 
     def _on_status(self, msg: GoalStatus) -> None:
         with self.lock:
-            events = self.loop.on_status((msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), msg.status,
-                                         self._now_ns())
+            events = self.loop.on_status(
+                (msg.goal_info.stamp.sec, msg.goal_info.stamp.nanosec), msg.status, self._now_ns()
+            )
             if not events and self.loop.phase is Phase.WAIT_OBSERVATION:
                 self.wait_since = self.status_wall = time.monotonic()
             self.lock.notify_all()
@@ -252,7 +347,9 @@ class ActNode(Node):
                 continue
             error = voxelizer_mismatch({kv.key: kv.value for kv in status.values}, self.runner.spec)
             if error and error != self.voxelizer_error:
-                self.get_logger().error(f'/diagnostics "{status.name}": {error}; refusing its clouds')
+                self.get_logger().error(
+                    f'/diagnostics "{status.name}": {error}; refusing its clouds'
+                )
             elif not error and self.voxelizer_error:
                 self.get_logger().info(f'/diagnostics "{status.name}": bounds and grid match again')
             self.voxelizer_error = error
@@ -271,7 +368,8 @@ class ActNode(Node):
                 self.get_logger().warn(
                     f'keyframe {self.loop.keyframe_index}: no status from the motion node '
                     f'{self.params["resend_period"]:.1f} s after publishing it; published again, same '
-                    f'stamp (repeat {self.loop.resends})')
+                    f'stamp (repeat {self.loop.resends})'
+                )
             waiting = self.loop.waiting_for(now) if self.loop.wants_observation() else None
             since = self.wait_since
         self._emit(events)
@@ -286,8 +384,11 @@ class ActNode(Node):
                 job = self.loop.take_job(self._now_ns())
                 instruction = self.loop.instruction if self.loop.active else ''
                 episode = self.loop.episode
-                if job is None and (not instruction or instruction in self.runner.encoder or
-                                    failed == (episode, instruction)):
+                if job is None and (
+                    not instruction
+                    or instruction in self.runner.encoder
+                    or failed == (episode, instruction)
+                ):
                     self.lock.wait(0.1)
                     continue
             if job is None:  # encode the new instruction before its first observation arrives
@@ -299,8 +400,11 @@ class ActNode(Node):
                     self.get_logger().error(f'episode {episode}: {error}')
                     with self.lock:
                         self.stats['last_error'] = error
-                        events = self.loop.end(f'error: {error}', self._now_ns()) \
-                            if self.loop.episode == episode and self.loop.active else []
+                        events = (
+                            self.loop.end(f'error: {error}', self._now_ns())
+                            if self.loop.episode == episode and self.loop.active
+                            else []
+                        )
                     self._emit(events)
                 continue
             self._infer(job)
@@ -309,9 +413,14 @@ class ActNode(Node):
         start_ns = self._now_ns()
         self.stats['observation_age_ms'] = (start_ns - job.cloud_stamp_ns) * 1e-6
         try:
-            pred = self.runner.predict(job.observation, job.instruction, job.drive_joint, job.keyframe_index)
-            error = None if in_scene(pred.keyframe.position, self.runner.spec) else \
-                f'predicted position {pred.keyframe.position.tolist()} is outside the scene bounds'
+            pred = self.runner.predict(
+                job.observation, job.instruction, job.drive_joint, job.keyframe_index
+            )
+            error = (
+                None
+                if in_scene(pred.keyframe.position, self.runner.spec)
+                else f'predicted position {pred.keyframe.position.tolist()} is outside the scene bounds'
+            )
         except Exception as exc:  # noqa: BLE001 - a failing forward ends the episode, not the node
             pred, error = None, f'inference failed: {exc!r}'
         delay = self.params['debug_inference_delay']
@@ -319,17 +428,28 @@ class ActNode(Node):
             time.sleep(delay)
         # Never publish into the void: a keyframe sent before the motion node has matched our
         # publishers is lost (volatile topics) and the episode would wait for its status.
-        while error is None and self._running and self.loop.active and not (
-                self.pose_pub.get_subscription_count() > 0 and
-                self.gripper_pub.get_subscription_count() > 0):
-            self.log.log('no_motion', 'waiting for the motion node: nothing subscribes to '
-                                '/gnfactor/keyframe/pose and /gnfactor/keyframe/gripper yet')
+        while (
+            error is None
+            and self._running
+            and self.loop.active
+            and not (
+                self.pose_pub.get_subscription_count() > 0
+                and self.gripper_pub.get_subscription_count() > 0
+            )
+        ):
+            self.log.log(
+                'no_motion',
+                'waiting for the motion node: nothing subscribes to '
+                '/gnfactor/keyframe/pose and /gnfactor/keyframe/gripper yet',
+            )
             time.sleep(0.05)
         with self.lock:
             if error is not None:
                 events = self.loop.failed(job, error, self._now_ns())
                 self.stats['last_error'] = error
-                self.get_logger().error(f'keyframe {job.keyframe_index}: {error}; nothing published')
+                self.get_logger().error(
+                    f'keyframe {job.keyframe_index}: {error}; nothing published'
+                )
             else:
                 stamp = self.get_clock().now().to_msg()
                 # The cancellation check and the publish happen under the lock the estop
@@ -339,16 +459,23 @@ class ActNode(Node):
                     latency = (stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
                     self._record(pred.timings_ms['total'], latency)
                     arrived = self.cloud_wall.get(job.cloud_stamp_ns)
-                    wall = {} if arrived is None else {
-                        'latency_wall_ms': round((time.monotonic() - arrived) * 1e3, 2),
-                        'observation_wait_wall_ms': None if self.status_wall is None or
-                        job.keyframe_index == 0 else round((arrived - self.status_wall) * 1e3, 2)}
-                    events = [EpisodeEvent({**_keyframe_event(job, pred, stamp, latency),
-                                            **wall})]
+                    wall = (
+                        {}
+                        if arrived is None
+                        else {
+                            'latency_wall_ms': round((time.monotonic() - arrived) * 1e3, 2),
+                            'observation_wait_wall_ms': None
+                            if self.status_wall is None or job.keyframe_index == 0
+                            else round((arrived - self.status_wall) * 1e3, 2),
+                        }
+                    )
+                    events = [EpisodeEvent({**_keyframe_event(job, pred, stamp, latency), **wall})]
                 else:
                     self.stats['dropped_results'] += 1
-                    self.get_logger().warn(f'keyframe {job.keyframe_index}: episode {job.episode} ended '
-                                           'during inference; result dropped, nothing published')
+                    self.get_logger().warn(
+                        f'keyframe {job.keyframe_index}: episode {job.episode} ended '
+                        'during inference; result dropped, nothing published'
+                    )
                     events = []
             self.wait_since = time.monotonic()
         self._emit(events)
@@ -364,8 +491,10 @@ class ActNode(Node):
         pos, q = pose.pose.position, pose.pose.orientation
         pos.x, pos.y, pos.z = (float(v) for v in kf.position)
         q.x, q.y, q.z, q.w = (float(v) for v in kf.quaternion)
-        gripper = JointState(name=['gripper_open', 'ignore_collisions'],
-                             position=[float(kf.gripper_open), float(kf.ignore_collisions)])
+        gripper = JointState(
+            name=['gripper_open', 'ignore_collisions'],
+            position=[float(kf.gripper_open), float(kf.ignore_collisions)],
+        )
         gripper.header.stamp = stamp
         self.gripper_pub.publish(gripper)
         self.pose_pub.publish(pose)
@@ -376,11 +505,17 @@ class ActNode(Node):
         kf = pred.keyframe
         markers = []
         colours = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-        for axis, (segment, rgb) in enumerate(zip(axes_segments(kf.position, kf.quaternion), colours)):
+        for axis, (segment, rgb) in enumerate(
+            zip(axes_segments(kf.position, kf.quaternion), colours)
+        ):
             m = Marker(ns='policy_keyframe', id=axis, type=Marker.ARROW, action=Marker.ADD)
             m.header.stamp, m.header.frame_id = stamp, FRAME_ID
             m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in segment]
-            m.scale.x, m.scale.y, m.scale.z = 0.008, 0.016, 0.02  # shaft, head diameters, head length
+            m.scale.x, m.scale.y, m.scale.z = (
+                0.008,
+                0.016,
+                0.02,
+            )  # shaft, head diameters, head length
             m.color = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0)
             m.pose.orientation.w = 1.0
             m.lifetime = Duration(sec=0)
@@ -391,46 +526,66 @@ class ActNode(Node):
         cells.scale.x, cells.scale.y, cells.scale.z = (float(v) for v in res)
         cells.pose.orientation.w = 1.0
         cells.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pred.top_positions]
-        cells.colors = [ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
-                        for c in probability_colours(pred.top_probabilities)]
+        cells.colors = [
+            ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
+            for c in probability_colours(pred.top_probabilities)
+        ]
         markers.append(cells)
         return MarkerArray(markers=markers)
 
     def _publish_diagnostics(self) -> None:
         with self.lock:
             loop = self.loop
-            state = {'state': loop.phase.value, 'episode': str(loop.episode),
-                     'keyframe_index': str(loop.keyframe_index), 'keyframes issued': str(loop.issued_total),
-                     'keyframes resent': str(self.stats['resends']),
-                     'estop': str(loop.estop).lower(), 'instruction': loop.instruction if loop.active else ''}
+            state = {
+                'state': loop.phase.value,
+                'episode': str(loop.episode),
+                'keyframe_index': str(loop.keyframe_index),
+                'keyframes issued': str(loop.issued_total),
+                'keyframes resent': str(self.stats['resends']),
+                'estop': str(loop.estop).lower(),
+                'instruction': loop.instruction if loop.active else '',
+            }
         s = self.stats
         inf, lat = s['inference_ms'], s['latency_ms']
         values = dict(state)
-        values.update({
-            'inference_ms last': f'{inf[-1]:.1f}' if inf else '',
-            'inference_ms max': f'{max(inf):.1f}' if inf else '',
-            'latency_ms last': f'{lat[-1]:.1f}' if lat else '',
-            'observation_age_ms': '' if s['observation_age_ms'] is None else f'{s["observation_age_ms"]:.1f}',
-            'clouds_in': str(s['clouds_in']), 'clouds_refused': str(s['clouds_refused']),
-            'dropped_results': str(s['dropped_results']), 'last_error': s['last_error'],
-            'checkpoint': self.params['checkpoint'], 'config': self.runner.cfg.name,
-            'device': self.params['device'], 'precision': self.params['precision'],
-            'scene_bounds': str(list(self.runner.spec.bounds)), 'grid_size': str(self.runner.spec.grid_size),
-            'instructions_cached': str(len(self.runner.encoder)),
-            'instruction_cache_size': str(self.runner.encoder.max_entries),
-            'instruction_cache_bytes': str(self.runner.encoder.nbytes),
-            'instructions_refused': str(s['instructions_refused']),
-            'joint_states_refused': str(s['joint_states_refused']),
-            'callback_errors': str(self.guard.total),
-        })
+        values.update(
+            {
+                'inference_ms last': f'{inf[-1]:.1f}' if inf else '',
+                'inference_ms max': f'{max(inf):.1f}' if inf else '',
+                'latency_ms last': f'{lat[-1]:.1f}' if lat else '',
+                'observation_age_ms': ''
+                if s['observation_age_ms'] is None
+                else f'{s["observation_age_ms"]:.1f}',
+                'clouds_in': str(s['clouds_in']),
+                'clouds_refused': str(s['clouds_refused']),
+                'dropped_results': str(s['dropped_results']),
+                'last_error': s['last_error'],
+                'checkpoint': self.params['checkpoint'],
+                'config': self.runner.cfg.name,
+                'device': self.params['device'],
+                'precision': self.params['precision'],
+                'scene_bounds': str(list(self.runner.spec.bounds)),
+                'grid_size': str(self.runner.spec.grid_size),
+                'instructions_cached': str(len(self.runner.encoder)),
+                'instruction_cache_size': str(self.runner.encoder.max_entries),
+                'instruction_cache_bytes': str(self.runner.encoder.nbytes),
+                'instructions_refused': str(s['instructions_refused']),
+                'joint_states_refused': str(s['joint_states_refused']),
+                'callback_errors': str(self.guard.total),
+            }
+        )
         level, message = OK, state['state']
         if self.voxelizer_error:
             level, message = ERROR, self.voxelizer_error
         elif s['clouds_refused']:
             level, message = WARN, f'{state["state"]}; {s["clouds_refused"]} clouds refused'
-        status = DiagnosticStatus(level=bytes([level]), name='policy: act', message=message,
-                                  hardware_id=self.params['device'],
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        status = DiagnosticStatus(
+            level=bytes([level]),
+            name='policy: act',
+            message=message,
+            hardware_id=self.params['device'],
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -445,11 +600,18 @@ class ActNode(Node):
 
 def _keyframe_event(job: Job, pred: Prediction, stamp, latency_ms: float) -> dict:
     kf = pred.keyframe
-    return {'event': 'keyframe', 'episode': job.episode, 'index': job.keyframe_index,
-            'stamp': [stamp.sec, stamp.nanosec], 'position': [round(float(v), 5) for v in kf.position],
-            'quaternion': [round(float(v), 6) for v in kf.quaternion], 'gripper_open': bool(kf.gripper_open),
-            'ignore_collisions': bool(kf.ignore_collisions), 'latency_ms': round(latency_ms, 2),
-            'inference_ms': round(pred.timings_ms['total'], 2)}
+    return {
+        'event': 'keyframe',
+        'episode': job.episode,
+        'index': job.keyframe_index,
+        'stamp': [stamp.sec, stamp.nanosec],
+        'position': [round(float(v), 5) for v in kf.position],
+        'quaternion': [round(float(v), 6) for v in kf.quaternion],
+        'gripper_open': bool(kf.gripper_open),
+        'ignore_collisions': bool(kf.ignore_collisions),
+        'latency_ms': round(latency_ms, 2),
+        'inference_ms': round(pred.timings_ms['total'], 2),
+    }
 
 
 def main(args: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@ Frames and units: positions in metres in ``link_base``, quaternions x, y, z, w (
 angles in degrees for the Euler bins (scipy extrinsic 'xyz'). The same functions, inverted, make
 the training targets, so decoding the encoded target gives back the cell centre and bin angle.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -46,7 +47,9 @@ def index_to_position(index: np.ndarray, bounds: Sequence[float], grid_size: int
     return lo + res * (np.asarray(index, dtype=np.float64) + 0.5)
 
 
-def refine_position(probs: np.ndarray, index: np.ndarray, radius: int, bounds: Sequence[float]) -> np.ndarray:
+def refine_position(
+    probs: np.ndarray, index: np.ndarray, radius: int, bounds: Sequence[float]
+) -> np.ndarray:
     """Sub-cell translation (metres, link_base): the probability-weighted mean of the cell centres
     within ``radius`` cells (per axis, clipped at the grid's faces) of ``index``.
 
@@ -57,19 +60,26 @@ def refine_position(probs: np.ndarray, index: np.ndarray, radius: int, bounds: S
     window's cells, so inside the scene bounds.
     """
     if radius < 0:
-        raise ValueError(f"refinement radius must be >= 0 cells, got {radius}")
+        raise ValueError(f'refinement radius must be >= 0 cells, got {radius}')
     grid_size = probs.shape[0]
     centre = np.asarray(index, dtype=np.int64)
     if radius == 0:
         return index_to_position(centre, bounds, grid_size)
     lo = np.maximum(centre - radius, 0)
     hi = np.minimum(centre + radius + 1, grid_size)
-    w = np.asarray(probs[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]], dtype=np.float64)
+    w = np.asarray(probs[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]], dtype=np.float64)
     total = w.sum()
     if not np.isfinite(total) or total <= 0:
         return index_to_position(centre, bounds, grid_size)
-    mean = [float((w.sum(axis=tuple(a for a in range(3) if a != axis)) * np.arange(lo[axis], hi[axis])).sum() / total)
-            for axis in range(3)]
+    mean = [
+        float(
+            (
+                w.sum(axis=tuple(a for a in range(3) if a != axis)) * np.arange(lo[axis], hi[axis])
+            ).sum()
+            / total
+        )
+        for axis in range(3)
+    ]
     return index_to_position(np.array(mean), bounds, grid_size)
 
 
@@ -93,7 +103,7 @@ def normalize_quaternion(quaternion: np.ndarray) -> np.ndarray:
     q = np.asarray(quaternion, dtype=np.float64)
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     if not np.all(np.isfinite(q)) or np.any(n < 1e-12):
-        raise ValueError(f"quaternion must be finite and non-zero, got {quaternion}")
+        raise ValueError(f'quaternion must be finite and non-zero, got {quaternion}')
     q = q / n
     return np.where(q[..., 3:4] < 0, -q, q)
 
@@ -104,7 +114,11 @@ def quaternion_to_bins(quaternion: np.ndarray, resolution_deg: float = 5.0) -> n
     bin = round((angle + 180) / resolution) mod bins, so +180 and -180 degrees share bin 0.
     """
     q = normalize_quaternion(quaternion)
-    euler = Rotation.from_quat(q.reshape(-1, 4)).as_euler("xyz", degrees=True).reshape(q.shape[:-1] + (3,))
+    euler = (
+        Rotation.from_quat(q.reshape(-1, 4))
+        .as_euler('xyz', degrees=True)
+        .reshape(q.shape[:-1] + (3,))
+    )
     bins = int(round(360.0 / resolution_deg))
     return np.mod(np.round((euler + 180.0) / resolution_deg).astype(np.int64), bins)
 
@@ -113,7 +127,11 @@ def bins_to_quaternion(bins: np.ndarray, resolution_deg: float = 5.0) -> np.ndar
     """Quaternion (xyzw, w >= 0) of Euler 'xyz' bins (..., 3): angle = bin*res - 180 degrees."""
     b = np.asarray(bins, dtype=np.float64)
     euler = b * resolution_deg - 180.0
-    q = Rotation.from_euler("xyz", euler.reshape(-1, 3), degrees=True).as_quat().reshape(b.shape[:-1] + (4,))
+    q = (
+        Rotation.from_euler('xyz', euler.reshape(-1, 3), degrees=True)
+        .as_quat()
+        .reshape(b.shape[:-1] + (4,))
+    )
     return normalize_quaternion(q)
 
 
@@ -123,16 +141,25 @@ def time_feature(keyframe_index: int, episode_length: int) -> float:
     return (1.0 - k / float(episode_length - 1)) * 2.0 - 1.0
 
 
-def proprio_vector(gripper_open: bool, finger_positions: Sequence[float], keyframe_index: int,
-                   episode_length: int, finger_range: Sequence[float] = (0.0, 0.85)) -> np.ndarray:
+def proprio_vector(
+    gripper_open: bool,
+    finger_positions: Sequence[float],
+    keyframe_index: int,
+    episode_length: int,
+    finger_range: Sequence[float] = (0.0, 0.85),
+) -> np.ndarray:
     """Proprioception [gripper_open, finger_a, finger_b, time] as float32 (4,).
 
     Finger positions are in the data's units (drive_joint radians for the xArm gripper), clipped
     to ``finger_range``.
     """
-    f = np.clip(np.asarray(finger_positions, dtype=np.float64).reshape(2), finger_range[0], finger_range[1])
-    return np.array([float(bool(gripper_open)), f[0], f[1], time_feature(keyframe_index, episode_length)],
-                    dtype=np.float32)
+    f = np.clip(
+        np.asarray(finger_positions, dtype=np.float64).reshape(2), finger_range[0], finger_range[1]
+    )
+    return np.array(
+        [float(bool(gripper_open)), f[0], f[1], time_feature(keyframe_index, episode_length)],
+        dtype=np.float32,
+    )
 
 
 @dataclass(frozen=True)
@@ -145,8 +172,15 @@ class ActionTarget:
     ignore_collisions: int
 
 
-def encode_keyframe(position: np.ndarray, quaternion: np.ndarray, gripper_open: bool, ignore_collisions: bool,
-                    bounds: Sequence[float], grid_size: int, resolution_deg: float = 5.0) -> ActionTarget:
+def encode_keyframe(
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    gripper_open: bool,
+    ignore_collisions: bool,
+    bounds: Sequence[float],
+    grid_size: int,
+    resolution_deg: float = 5.0,
+) -> ActionTarget:
     """Keyframe pose (metres, link_base; quaternion xyzw) -> discretised target."""
     return ActionTarget(
         trans_index=position_to_index(position, bounds, grid_size),
@@ -156,8 +190,9 @@ def encode_keyframe(position: np.ndarray, quaternion: np.ndarray, gripper_open: 
     )
 
 
-def decode_keyframe(target: ActionTarget, bounds: Sequence[float], grid_size: int,
-                    resolution_deg: float = 5.0) -> Keyframe:
+def decode_keyframe(
+    target: ActionTarget, bounds: Sequence[float], grid_size: int, resolution_deg: float = 5.0
+) -> Keyframe:
     """Discretised target (or argmax of the heads) -> keyframe pose in link_base."""
     return Keyframe(
         position=index_to_position(target.trans_index, bounds, grid_size),

@@ -5,6 +5,7 @@ Every size of the model comes from one :class:`GNFactorConfig` loaded from a YAM
 weights, so the scene bounds (metres, ``link_base``), grid size, episode length and language
 encoder a model was trained with travel with it.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -100,8 +101,8 @@ class LanguageConfig:
     """Instruction encoder: token features [tokens, width] fed to the policy."""
 
     # 'minilm' (embedded offline default), 'clip' (local weights directory) or 'hash' (tests).
-    encoder: str = "minilm"
-    path: str = ""
+    encoder: str = 'minilm'
+    path: str = ''
     tokens: int = 77
     width: int = 384
 
@@ -111,10 +112,10 @@ class TeacherConfig:
     """2D teacher features for the field (Stable Diffusion VAE decoder features)."""
 
     # 'none' switches the feature loss off; 'sd_vae' loads a local diffusers model directory.
-    kind: str = "none"
-    path: str = ""
+    kind: str = 'none'
+    path: str = ''
     image_size: int = 512
-    cache_dir: str = ""
+    cache_dir: str = ''
 
 
 @dataclass
@@ -142,7 +143,7 @@ class TrainConfig:
     lr: float = 5e-4
     # constant (the paper) or cosine: linear warm-up over warmup_steps, then cosine decay to
     # lr_min_fraction * lr at `iterations` (lets a short CPU run use a larger lr and still settle).
-    lr_schedule: str = "constant"
+    lr_schedule: str = 'constant'
     warmup_steps: int = 0
     lr_min_fraction: float = 0.0
     weight_decay: float = 1e-6
@@ -165,14 +166,14 @@ class TrainConfig:
     # keyframe number drawn equally often (weight 1 / count of the sample's keyframe number).
     # The first keyframe has one or two observations per demonstration (2 % of sim50's
     # samples) and was the one sim50 never fitted (docs/model.md).
-    sampling: str = "uniform"
+    sampling: str = 'uniform'
 
 
 @dataclass
 class GNFactorConfig:
     """The whole configuration (one YAML file)."""
 
-    name: str = "full"
+    name: str = 'full'
     model: ModelConfig = _dc_field(default_factory=ModelConfig)
     field: FieldConfig = _dc_field(default_factory=FieldConfig)
     language: LanguageConfig = _dc_field(default_factory=LanguageConfig)
@@ -184,32 +185,40 @@ class GNFactorConfig:
         """Raise ValueError naming the first inconsistent setting."""
         m = self.model
         if len(m.scene_bounds) != 6:
-            raise ValueError(f"model.scene_bounds needs 6 values, got {m.scene_bounds}")
+            raise ValueError(f'model.scene_bounds needs 6 values, got {m.scene_bounds}')
         lo, hi = m.scene_bounds[:3], m.scene_bounds[3:]
         if any(b <= a for a, b in zip(lo, hi)):
-            raise ValueError(f"model.scene_bounds max must exceed min: {m.scene_bounds}")
+            raise ValueError(f'model.scene_bounds max must exceed min: {m.scene_bounds}')
         if m.grid_size % m.patch_size:
-            raise ValueError(f"model.grid_size {m.grid_size} is not a multiple of patch_size {m.patch_size}")
+            raise ValueError(
+                f'model.grid_size {m.grid_size} is not a multiple of patch_size {m.patch_size}'
+            )
         if m.token_dim != m.patch_channels + m.proprio_channels:
-            raise ValueError("model.token_dim must equal patch_channels + proprio_channels")
+            raise ValueError('model.token_dim must equal patch_channels + proprio_channels')
         if len(m.unet_channels) != 4:
-            raise ValueError("model.unet_channels needs 4 widths")
+            raise ValueError('model.unet_channels needs 4 widths')
         if abs(360.0 / m.rotation_resolution_deg - m.rotation_bins) > 1e-9:
-            raise ValueError("model.rotation_resolution_deg must divide 360")
+            raise ValueError('model.rotation_resolution_deg must divide 360')
         if m.up_kernel % 2 != 1:
-            raise ValueError("model.up_kernel must be odd")
+            raise ValueError('model.up_kernel must be odd')
         if self.data.episode_length < 2:
-            raise ValueError("data.episode_length must be >= 2")
-        if self.language.encoder not in ("minilm", "clip", "hash"):
-            raise ValueError(f"language.encoder must be minilm, clip or hash, got {self.language.encoder!r}")
-        if self.train.sampling not in ("uniform", "keyframe_balanced"):
-            raise ValueError(f"train.sampling must be uniform or keyframe_balanced, got {self.train.sampling!r}")
-        if self.train.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"train.lr_schedule must be constant or cosine, got {self.train.lr_schedule!r}")
+            raise ValueError('data.episode_length must be >= 2')
+        if self.language.encoder not in ('minilm', 'clip', 'hash'):
+            raise ValueError(
+                f'language.encoder must be minilm, clip or hash, got {self.language.encoder!r}'
+            )
+        if self.train.sampling not in ('uniform', 'keyframe_balanced'):
+            raise ValueError(
+                f'train.sampling must be uniform or keyframe_balanced, got {self.train.sampling!r}'
+            )
+        if self.train.lr_schedule not in ('constant', 'cosine'):
+            raise ValueError(
+                f'train.lr_schedule must be constant or cosine, got {self.train.lr_schedule!r}'
+            )
         if self.train.warmup_steps < 0 or not 0.0 <= self.train.lr_min_fraction <= 1.0:
-            raise ValueError("train.warmup_steps must be >= 0 and train.lr_min_fraction in [0, 1]")
-        if self.teacher.kind not in ("none", "sd_vae"):
-            raise ValueError(f"teacher.kind must be none or sd_vae, got {self.teacher.kind!r}")
+            raise ValueError('train.warmup_steps must be >= 0 and train.lr_min_fraction in [0, 1]')
+        if self.teacher.kind not in ('none', 'sd_vae'):
+            raise ValueError(f'teacher.kind must be none or sd_vae, got {self.teacher.kind!r}')
 
     def to_dict(self) -> dict:
         """Plain nested dict (YAML/JSON serialisable)."""
@@ -223,23 +232,23 @@ class GNFactorConfig:
         return text
 
     @classmethod
-    def from_dict(cls, data: dict) -> "GNFactorConfig":
+    def from_dict(cls, data: dict) -> 'GNFactorConfig':
         """Build from a nested dict; unknown keys or wrong types raise ValueError."""
-        cfg = _from_dict(cls, data, "config")
+        cfg = _from_dict(cls, data, 'config')
         cfg.validate()
         return cfg
 
     @classmethod
-    def from_yaml(cls, path: Union[str, Path]) -> "GNFactorConfig":
+    def from_yaml(cls, path: Union[str, Path]) -> 'GNFactorConfig':
         """Load a YAML file (a path, or a bundled config name like 'tiny')."""
         p = resolve_config_path(path)
         data = yaml.safe_load(p.read_text()) or {}
         if not isinstance(data, dict):
-            raise ValueError(f"{p}: the top level must be a mapping")
+            raise ValueError(f'{p}: the top level must be a mapping')
         try:
             return cls.from_dict(data)
         except ValueError as exc:
-            raise ValueError(f"{p}: {exc}") from None
+            raise ValueError(f'{p}: {exc}') from None
 
 
 def resolve_config_path(path: Union[str, Path]) -> Path:
@@ -248,23 +257,24 @@ def resolve_config_path(path: Union[str, Path]) -> Path:
     if p.is_file():
         return p
     for base in _bundled_config_dirs():
-        cand = base / f"{path}.yaml"
+        cand = base / f'{path}.yaml'
         if cand.is_file():
             return cand
-    raise FileNotFoundError(f"config {path!s}: no such file and no bundled config of that name")
+    raise FileNotFoundError(f'config {path!s}: no such file and no bundled config of that name')
 
 
 def _bundled_config_dirs() -> list:
     here = Path(__file__).resolve().parent
-    dirs = [here.parent / "config"]  # source tree
+    dirs = [here.parent / 'config']  # source tree
     try:
         from ament_index_python.packages import get_package_share_directory
-        dirs.append(Path(get_package_share_directory("gnfactor_policy")) / "config")
+
+        dirs.append(Path(get_package_share_directory('gnfactor_policy')) / 'config')
     except Exception:  # not in a sourced ROS workspace: the share dir by prefix guess
         pass
     # Installed layout: <prefix>/lib/pythonX/site-packages/gnfactor_policy -> <prefix>/share/...
     for parent in here.parents:
-        cand = parent / "share" / "gnfactor_policy" / "config"
+        cand = parent / 'share' / 'gnfactor_policy' / 'config'
         if cand.is_dir():
             dirs.append(cand)
             break
@@ -273,17 +283,17 @@ def _bundled_config_dirs() -> list:
 
 def _from_dict(cls: Any, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
+        raise ValueError(f'{where}: expected a mapping, got {type(data).__name__}')
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     extra = set(data) - names
     if extra:
-        raise ValueError(f"{where}: unknown keys {sorted(extra)}")
+        raise ValueError(f'{where}: unknown keys {sorted(extra)}')
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name not in data:
             continue
-        kwargs[f.name] = _convert(hints[f.name], data[f.name], f"{where}.{f.name}")
+        kwargs[f.name] = _convert(hints[f.name], data[f.name], f'{where}.{f.name}')
     return cls(**kwargs)
 
 
@@ -298,28 +308,34 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         return _convert(args[0], value, where)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ValueError(f"{where}: expected true/false, got {value!r}")
+            raise ValueError(f'{where}: expected true/false, got {value!r}')
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}: expected an integer, got {value!r}")
+            raise ValueError(f'{where}: expected an integer, got {value!r}')
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{where}: expected a number, got {value!r}")
+            raise ValueError(f'{where}: expected a number, got {value!r}')
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ValueError(f"{where}: expected a string, got {value!r}")
+            raise ValueError(f'{where}: expected a string, got {value!r}')
         return value
     if tp is list or origin is list:
         if not isinstance(value, list):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
+            raise ValueError(f'{where}: expected a list, got {value!r}')
         return list(value)
     return value
 
 
 __all__ = [
-    "ModelConfig", "FieldConfig", "LanguageConfig", "TeacherConfig", "DataConfig", "TrainConfig",
-    "GNFactorConfig", "resolve_config_path",
+    'ModelConfig',
+    'FieldConfig',
+    'LanguageConfig',
+    'TeacherConfig',
+    'DataConfig',
+    'TrainConfig',
+    'GNFactorConfig',
+    'resolve_config_path',
 ]

@@ -9,6 +9,7 @@ Frames and units: link_base, metres, radians; quaternions xyzw; cameras as
 :class:`CameraView` (rgb uint8 HxWx3, depth metres float32 HxW with 0 = none, K 3x3 in the
 CameraInfo/OpenCV convention, T_base_optical 4x4 = link_base <- optical frame).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -57,7 +58,9 @@ class Frame:
     tcp_position: np.ndarray  # (3,) link_tcp in link_base, metres
     tcp_quaternion: np.ndarray  # (4,) xyzw
     views: List[CameraView] = field(default_factory=list)  # input cameras
-    target_views: Optional[List[CameraView]] = None  # neural-field targets (default: the input views)
+    target_views: Optional[List[CameraView]] = (
+        None  # neural-field targets (default: the input views)
+    )
     keyframe_mark: bool = False  # explicit mark (teleop button / expert)
     ignore_collisions: bool = False
 
@@ -68,7 +71,7 @@ class Episode:
 
     instruction: str
     frames: List[Frame]
-    name: str = ""
+    name: str = ''
 
 
 @dataclass
@@ -90,13 +93,19 @@ class Sample:
 
 # ----------------------------------------------------------------------------- keyframes
 
+
 def gripper_open_states(gripper_joint: np.ndarray, threshold: float = 0.425) -> np.ndarray:
     """Open (True) where drive_joint < threshold radians."""
     return np.asarray(gripper_joint, dtype=np.float64) < threshold
 
 
-def extract_keyframes(joint_velocities: np.ndarray, gripper_open: np.ndarray, marks: Optional[np.ndarray] = None,
-                      velocity_threshold: float = 0.1, cooldown: int = 4) -> List[int]:
+def extract_keyframes(
+    joint_velocities: np.ndarray,
+    gripper_open: np.ndarray,
+    marks: Optional[np.ndarray] = None,
+    velocity_threshold: float = 0.1,
+    cooldown: int = 4,
+) -> List[int]:
     """Keyframe frame indices of one episode.
 
     With explicit marks (any True in ``marks``): the marked frames plus the last frame. Otherwise
@@ -109,7 +118,7 @@ def extract_keyframes(joint_velocities: np.ndarray, gripper_open: np.ndarray, ma
     grip = np.asarray(gripper_open, dtype=bool)
     n = len(grip)
     if vel.shape[0] != n:
-        raise ValueError(f"joint_velocities has {vel.shape[0]} frames but gripper_open has {n}")
+        raise ValueError(f'joint_velocities has {vel.shape[0]} frames but gripper_open has {n}')
     if n == 0:
         return []
     if marks is not None and np.any(marks):
@@ -159,8 +168,10 @@ def demo_chains(n_frames: int, keyframes: Sequence[int], every: int) -> List[Tup
 
 # ----------------------------------------------------------------------------- SE(3) augmentation
 
-def sample_se3_augmentation(rng: np.random.Generator, position: np.ndarray, bounds: Sequence[float],
-                            cfg: DataConfig) -> np.ndarray:
+
+def sample_se3_augmentation(
+    rng: np.random.Generator, position: np.ndarray, bounds: Sequence[float], cfg: DataConfig
+) -> np.ndarray:
     """4x4 transform of link_base: yaw (multiple of the step within +-max) about the keyframe
     position, then a translation up to +-fraction of the bounds' size per axis. Retries (up to
     cfg.se3_retries) until the moved keyframe stays inside the bounds; identity if none does.
@@ -172,7 +183,7 @@ def sample_se3_augmentation(rng: np.random.Generator, position: np.ndarray, boun
     for _ in range(max(1, cfg.se3_retries)):
         yaw = np.deg2rad(cfg.se3_yaw_step_deg * rng.integers(-steps, steps + 1))
         t = (rng.uniform(-1.0, 1.0, 3)) * cfg.se3_translation_fraction * (hi - lo)
-        rot = Rotation.from_euler("z", yaw).as_matrix()
+        rot = Rotation.from_euler('z', yaw).as_matrix()
         a = np.eye(4)
         a[:3, :3] = rot
         a[:3, 3] = p - rot @ p + t  # rotate about p, then translate
@@ -182,7 +193,9 @@ def sample_se3_augmentation(rng: np.random.Generator, position: np.ndarray, boun
     return np.eye(4)
 
 
-def transform_pose(a: np.ndarray, position: np.ndarray, quaternion: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def transform_pose(
+    a: np.ndarray, position: np.ndarray, quaternion: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
     """Apply a world transform to a pose: p' = A p, R' = R_A R (right for any orientation)."""
     p = a[:3, :3] @ np.asarray(position, dtype=np.float64) + a[:3, 3]
     r = Rotation.from_matrix(a[:3, :3]) * Rotation.from_quat(quaternion)
@@ -191,7 +204,10 @@ def transform_pose(a: np.ndarray, position: np.ndarray, quaternion: np.ndarray) 
 
 def transform_views(a: np.ndarray, views: Sequence[CameraView]) -> List[CameraView]:
     """Move cameras with the world transform (T' = A T): the back-projected points move by A."""
-    return [CameraView(v.rgb, v.depth, v.K, a @ np.asarray(v.T_base_optical, dtype=np.float64)) for v in views]
+    return [
+        CameraView(v.rgb, v.depth, v.K, a @ np.asarray(v.T_base_optical, dtype=np.float64))
+        for v in views
+    ]
 
 
 def downscale_view(view: CameraView, size: Sequence[int]) -> CameraView:
@@ -217,11 +233,20 @@ def downscale_view(view: CameraView, size: Sequence[int]) -> CameraView:
     return CameraView(rgb, depth.astype(np.float32), k, view.T_base_optical)
 
 
-def make_sample(views: Sequence[CameraView], target_views: Sequence[CameraView], instruction: str,
-                proprio: np.ndarray, position: np.ndarray, quaternion: np.ndarray, gripper_open: bool,
-                ignore_collisions: bool, cfg: GNFactorConfig, voxelize: VoxelizeFn,
-                rng: Optional[np.random.Generator] = None,
-                target_feat: Optional[np.ndarray] = None) -> Sample:
+def make_sample(
+    views: Sequence[CameraView],
+    target_views: Sequence[CameraView],
+    instruction: str,
+    proprio: np.ndarray,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    gripper_open: bool,
+    ignore_collisions: bool,
+    cfg: GNFactorConfig,
+    voxelize: VoxelizeFn,
+    rng: Optional[np.random.Generator] = None,
+    target_feat: Optional[np.ndarray] = None,
+) -> Sample:
     """Voxelise (after SE(3) augmentation when ``rng`` is given) and discretise one sample.
 
     Input cameras, field cameras and the target pose move with the same transform.
@@ -235,12 +260,23 @@ def make_sample(views: Sequence[CameraView], target_views: Sequence[CameraView],
     vox = np.asarray(voxelize(views), dtype=np.float32)
     n = m.grid_size
     if vox.shape != (m.in_channels, n, n, n):
-        raise ValueError(f"voxelize returned {vox.shape}, expected {(m.in_channels, n, n, n)}")
-    target = encode_keyframe(position, quaternion, gripper_open, ignore_collisions, m.scene_bounds, n,
-                             m.rotation_resolution_deg)
+        raise ValueError(f'voxelize returned {vox.shape}, expected {(m.in_channels, n, n, n)}')
+    target = encode_keyframe(
+        position,
+        quaternion,
+        gripper_open,
+        ignore_collisions,
+        m.scene_bounds,
+        n,
+        m.rotation_resolution_deg,
+    )
     return Sample(
-        voxels=vox, instruction=instruction, proprio=np.asarray(proprio, dtype=np.float32), target=target,
-        position=np.asarray(position), quaternion=np.asarray(quaternion),
+        voxels=vox,
+        instruction=instruction,
+        proprio=np.asarray(proprio, dtype=np.float32),
+        target=target,
+        position=np.asarray(position),
+        quaternion=np.asarray(quaternion),
         target_rgb=np.stack([v.rgb for v in target_views]),
         target_depth=np.stack([v.depth for v in target_views]).astype(np.float32),
         target_K=np.stack([v.K for v in target_views]).astype(np.float32),
@@ -251,20 +287,25 @@ def make_sample(views: Sequence[CameraView], target_views: Sequence[CameraView],
 
 # ----------------------------------------------------------------------------- cache
 
+
 def _views_arrays(views: Sequence[CameraView]) -> dict:
     return {
-        "rgb": np.stack([v.rgb for v in views]).astype(np.uint8),
+        'rgb': np.stack([v.rgb for v in views]).astype(np.uint8),
         # Millimetres as uint16, the camera's own format (exact for 16UC1, 1 mm for the sim).
-        "depth": np.clip(np.round(np.stack([v.depth for v in views]) * 1000.0), 0, 65535).astype(np.uint16),
-        "K": np.stack([v.K for v in views]).astype(np.float64),
-        "T": np.stack([v.T_base_optical for v in views]).astype(np.float64),
+        'depth': np.clip(np.round(np.stack([v.depth for v in views]) * 1000.0), 0, 65535).astype(
+            np.uint16
+        ),
+        'K': np.stack([v.K for v in views]).astype(np.float64),
+        'T': np.stack([v.T_base_optical for v in views]).astype(np.float64),
     }
 
 
 def episode_key(index: int, episode: Episode) -> str:
     """Shard name of an episode: stable across runs for resuming."""
-    h = hashlib.sha256(f"{episode.name}|{episode.instruction}|{len(episode.frames)}".encode()).hexdigest()[:10]
-    return f"ep_{index:06d}_{h}"
+    h = hashlib.sha256(
+        f'{episode.name}|{episode.instruction}|{len(episode.frames)}'.encode()
+    ).hexdigest()[:10]
+    return f'ep_{index:06d}_{h}'
 
 
 def _write_shard(args) -> Tuple[str, int]:
@@ -273,58 +314,87 @@ def _write_shard(args) -> Tuple[str, int]:
     d = cfg.data
     key = episode_key(index, episode)
     shard = Path(out_dir) / key
-    if (shard / "DONE").is_file():
-        return key, json.loads((shard / "DONE").read_text())["samples"]
+    if (shard / 'DONE').is_file():
+        return key, json.loads((shard / 'DONE').read_text())['samples']
     frames = episode.frames
     if not frames:
-        raise ValueError(f"episode {episode.name or index}: no frames")
+        raise ValueError(f'episode {episode.name or index}: no frames')
     vel = np.stack([f.joint_velocities for f in frames])
-    grip_open = gripper_open_states(np.array([f.gripper_joint for f in frames]), d.gripper_open_threshold)
+    grip_open = gripper_open_states(
+        np.array([f.gripper_joint for f in frames]), d.gripper_open_threshold
+    )
     marks = np.array([f.keyframe_mark for f in frames])
-    kfs = extract_keyframes(vel, grip_open, marks, d.keyframe_velocity_threshold, d.keyframe_cooldown)
+    kfs = extract_keyframes(
+        vel, grip_open, marks, d.keyframe_velocity_threshold, d.keyframe_cooldown
+    )
     chains = demo_chains(len(frames), kfs, d.demo_augmentation_every)
     obs_frames = sorted({c[0] for c in chains})
     obs_pos = {f: i for i, f in enumerate(obs_frames)}
     kf_pos = {k: i for i, k in enumerate(kfs)}
-    tmp = shard.with_name(f".{key}.tmp")
+    tmp = shard.with_name(f'.{key}.tmp')
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     if obs_frames:
         for name, arr in _views_arrays([v for f in obs_frames for v in frames[f].views]).items():
             nv = len(frames[obs_frames[0]].views)
-            np.save(tmp / f"obs_{name}.npy", arr.reshape((len(obs_frames), nv) + arr.shape[1:]))
-        tgt = [downscale_view(v, d.target_size) for k in kfs
-               for v in (frames[k].target_views if frames[k].target_views is not None else frames[k].views)]
+            np.save(tmp / f'obs_{name}.npy', arr.reshape((len(obs_frames), nv) + arr.shape[1:]))
+        tgt = [
+            downscale_view(v, d.target_size)
+            for k in kfs
+            for v in (
+                frames[k].target_views if frames[k].target_views is not None else frames[k].views
+            )
+        ]
         nt = len(tgt) // len(kfs)
         for name, arr in _views_arrays(tgt).items():
-            np.save(tmp / f"tgt_{name}.npy", arr.reshape((len(kfs), nt) + arr.shape[1:]))
+            np.save(tmp / f'tgt_{name}.npy', arr.reshape((len(kfs), nt) + arr.shape[1:]))
         if teacher is not None:
             feats = np.stack([teacher.features(v.rgb) for v in tgt]).astype(np.float16)
-            np.save(tmp / "tgt_feat.npy", feats.reshape((len(kfs), nt) + feats.shape[1:]))
+            np.save(tmp / 'tgt_feat.npy', feats.reshape((len(kfs), nt) + feats.shape[1:]))
     rows = []
     for obs, k, done in chains:
         f_obs, f_k = frames[obs], frames[k]
         prev = frames[max(k - 1, 0)]
-        rows.append({
-            "obs": obs_pos[obs], "kf": kf_pos[k],
-            "proprio": proprio_vector(bool(grip_open[obs]), f_obs.finger_positions, done, d.episode_length,
-                                      d.finger_range).tolist(),
-            "position": np.asarray(f_k.tcp_position, dtype=np.float64).tolist(),
-            "quaternion": np.asarray(f_k.tcp_quaternion, dtype=np.float64).tolist(),
-            "gripper_open": bool(grip_open[k]), "ignore_collisions": bool(prev.ignore_collisions),
-        })
-    meta = {"instruction": episode.instruction, "name": episode.name, "keyframes": kfs, "samples": rows}
-    (tmp / "samples.json").write_text(json.dumps(meta))
-    (tmp / "DONE").write_text(json.dumps({"samples": len(rows)}))
+        rows.append(
+            {
+                'obs': obs_pos[obs],
+                'kf': kf_pos[k],
+                'proprio': proprio_vector(
+                    bool(grip_open[obs]),
+                    f_obs.finger_positions,
+                    done,
+                    d.episode_length,
+                    d.finger_range,
+                ).tolist(),
+                'position': np.asarray(f_k.tcp_position, dtype=np.float64).tolist(),
+                'quaternion': np.asarray(f_k.tcp_quaternion, dtype=np.float64).tolist(),
+                'gripper_open': bool(grip_open[k]),
+                'ignore_collisions': bool(prev.ignore_collisions),
+            }
+        )
+    meta = {
+        'instruction': episode.instruction,
+        'name': episode.name,
+        'keyframes': kfs,
+        'samples': rows,
+    }
+    (tmp / 'samples.json').write_text(json.dumps(meta))
+    (tmp / 'DONE').write_text(json.dumps({'samples': len(rows)}))
     if shard.exists():
         shutil.rmtree(shard)
     os.replace(tmp, shard)
     return key, len(rows)
 
 
-def build_cache(episodes: Iterable[Episode], out_dir: str, cfg: GNFactorConfig, workers: int = 0,
-                teacher=None, progress: bool = True) -> dict:
+def build_cache(
+    episodes: Iterable[Episode],
+    out_dir: str,
+    cfg: GNFactorConfig,
+    workers: int = 0,
+    teacher=None,
+    progress: bool = True,
+) -> dict:
     """Write (or complete) a sample cache from episodes; returns the manifest.
 
     One shard directory per episode (memory-mappable .npy arrays + samples.json), written under a
@@ -338,9 +408,9 @@ def build_cache(episodes: Iterable[Episode], out_dir: str, cfg: GNFactorConfig, 
     cfg_dict = cfg.to_dict()
     jobs = ((i, ep, str(out), cfg_dict, teacher) for i, ep in enumerate(episodes))
     results = []
-    bar = tqdm(desc="cache", unit="episode", disable=not progress)
+    bar = tqdm(desc='cache', unit='episode', disable=not progress)
     if workers > 0:
-        with mp.get_context("fork").Pool(workers) as pool:
+        with mp.get_context('fork').Pool(workers) as pool:
             for res in pool.imap(_write_shard, jobs):
                 results.append(res)
                 bar.update(1)
@@ -350,41 +420,55 @@ def build_cache(episodes: Iterable[Episode], out_dir: str, cfg: GNFactorConfig, 
             bar.update(1)
     bar.close()
     manifest = {
-        "version": CACHE_VERSION,
-        "scene_bounds": list(cfg.model.scene_bounds), "grid_size": cfg.model.grid_size,
-        "data": cfg_dict["data"],
-        "teacher": getattr(teacher, "name", None),
-        "shards": [{"name": k, "samples": n} for k, n in results],
-        "samples": int(sum(n for _, n in results)),
+        'version': CACHE_VERSION,
+        'scene_bounds': list(cfg.model.scene_bounds),
+        'grid_size': cfg.model.grid_size,
+        'data': cfg_dict['data'],
+        'teacher': getattr(teacher, 'name', None),
+        'shards': [{'name': k, 'samples': n} for k, n in results],
+        'samples': int(sum(n for _, n in results)),
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    (out / 'manifest.json').write_text(json.dumps(manifest, indent=1))
     return manifest
 
 
 class SampleCache:
     """Random access to cached samples; voxelises (with optional SE(3) augmentation) on read."""
 
-    def __init__(self, cache_dir: str, cfg: GNFactorConfig, voxelize: VoxelizeFn, augment: bool = False,
-                 seed: int = 0):
+    def __init__(
+        self,
+        cache_dir: str,
+        cfg: GNFactorConfig,
+        voxelize: VoxelizeFn,
+        augment: bool = False,
+        seed: int = 0,
+    ):
         self.dir = Path(cache_dir)
-        mpath = self.dir / "manifest.json"
+        mpath = self.dir / 'manifest.json'
         if not mpath.is_file():
-            raise FileNotFoundError(f"sample cache {self.dir}: manifest.json missing (build it first)")
+            raise FileNotFoundError(
+                f'sample cache {self.dir}: manifest.json missing (build it first)'
+            )
         self.manifest = json.loads(mpath.read_text())
-        if self.manifest.get("version") != CACHE_VERSION:
-            raise ValueError(f"sample cache {self.dir}: version {self.manifest.get('version')}, want {CACHE_VERSION}")
-        if int(self.manifest["grid_size"]) != cfg.model.grid_size or any(
-                abs(a - b) > 1e-9 for a, b in zip(self.manifest["scene_bounds"], cfg.model.scene_bounds)):
-            raise ValueError(f"sample cache {self.dir}: bounds/grid {self.manifest['scene_bounds']} / "
-                             f"{self.manifest['grid_size']} differ from the config's")
+        if self.manifest.get('version') != CACHE_VERSION:
+            raise ValueError(
+                f'sample cache {self.dir}: version {self.manifest.get("version")}, want {CACHE_VERSION}'
+            )
+        if int(self.manifest['grid_size']) != cfg.model.grid_size or any(
+            abs(a - b) > 1e-9 for a, b in zip(self.manifest['scene_bounds'], cfg.model.scene_bounds)
+        ):
+            raise ValueError(
+                f'sample cache {self.dir}: bounds/grid {self.manifest["scene_bounds"]} / '
+                f"{self.manifest['grid_size']} differ from the config's"
+            )
         self.cfg, self.voxelize, self.augment, self.seed = cfg, voxelize, augment, seed
         self._calls = 0
         self.index: List[Tuple[str, int]] = []
         self._meta: dict = {}
-        for sh in self.manifest["shards"]:
-            meta = json.loads((self.dir / sh["name"] / "samples.json").read_text())
-            self._meta[sh["name"]] = meta
-            self.index += [(sh["name"], i) for i in range(len(meta["samples"]))]
+        for sh in self.manifest['shards']:
+            meta = json.loads((self.dir / sh['name'] / 'samples.json').read_text())
+            self._meta[sh['name']] = meta
+            self.index += [(sh['name'], i) for i in range(len(meta['samples']))]
         self._arrays: dict = {}
 
     def __len__(self) -> int:
@@ -392,36 +476,51 @@ class SampleCache:
 
     def instructions(self) -> List[str]:
         """Distinct instructions (to pre-encode)."""
-        return sorted({m["instruction"] for m in self._meta.values()})
+        return sorted({m['instruction'] for m in self._meta.values()})
 
     def keyframe_numbers(self) -> List[int]:
         """For each sample (in index order), the number of the keyframe it targets (0-based)."""
-        return [int(self._meta[shard]["samples"][i]["kf"]) for shard, i in self.index]
+        return [int(self._meta[shard]['samples'][i]['kf']) for shard, i in self.index]
 
     def _arr(self, shard: str, name: str) -> Optional[np.ndarray]:
         key = (shard, name)
         if key not in self._arrays:
-            p = self.dir / shard / f"{name}.npy"
-            self._arrays[key] = np.load(p, mmap_mode="r") if p.is_file() else None
+            p = self.dir / shard / f'{name}.npy'
+            self._arrays[key] = np.load(p, mmap_mode='r') if p.is_file() else None
         return self._arrays[key]
 
     def _views(self, shard: str, prefix: str, i: int) -> List[CameraView]:
-        rgb, depth = self._arr(shard, f"{prefix}_rgb")[i], self._arr(shard, f"{prefix}_depth")[i]
-        ks, ts = self._arr(shard, f"{prefix}_K")[i], self._arr(shard, f"{prefix}_T")[i]
-        return [CameraView(np.asarray(rgb[v]), np.asarray(depth[v], dtype=np.float32) / 1000.0, np.asarray(ks[v]),
-                           np.asarray(ts[v])) for v in range(rgb.shape[0])]
+        rgb, depth = self._arr(shard, f'{prefix}_rgb')[i], self._arr(shard, f'{prefix}_depth')[i]
+        ks, ts = self._arr(shard, f'{prefix}_K')[i], self._arr(shard, f'{prefix}_T')[i]
+        return [
+            CameraView(
+                np.asarray(rgb[v]),
+                np.asarray(depth[v], dtype=np.float32) / 1000.0,
+                np.asarray(ks[v]),
+                np.asarray(ts[v]),
+            )
+            for v in range(rgb.shape[0])
+        ]
 
     def __getitem__(self, idx: int) -> Sample:
         shard, i = self.index[idx]
         meta = self._meta[shard]
-        row = meta["samples"][i]
-        feat = self._arr(shard, "tgt_feat")
+        row = meta['samples'][i]
+        feat = self._arr(shard, 'tgt_feat')
         self._calls += 1
         # Seeded per (seed, sample, call): reproducible runs, a new draw each time a sample is read.
         rng = np.random.default_rng([self.seed, idx, self._calls]) if self.augment else None
         return make_sample(
-            self._views(shard, "obs", row["obs"]), self._views(shard, "tgt", row["kf"]), meta["instruction"],
-            np.asarray(row["proprio"], dtype=np.float32), np.asarray(row["position"]), np.asarray(row["quaternion"]),
-            row["gripper_open"], row["ignore_collisions"], self.cfg, self.voxelize,
+            self._views(shard, 'obs', row['obs']),
+            self._views(shard, 'tgt', row['kf']),
+            meta['instruction'],
+            np.asarray(row['proprio'], dtype=np.float32),
+            np.asarray(row['position']),
+            np.asarray(row['quaternion']),
+            row['gripper_open'],
+            row['ignore_collisions'],
+            self.cfg,
+            self.voxelize,
             rng,
-            None if feat is None else np.asarray(feat[row["kf"]]))
+            None if feat is None else np.asarray(feat[row['kf']]),
+        )

@@ -3,6 +3,7 @@
 Input [B, in_channels, X, Y, Z] (the 10-channel observation, axis i = x), output
 [B, volume_channels, X, Y, Z] at the input resolution.
 """
+
 from __future__ import annotations
 
 import torch
@@ -13,8 +14,11 @@ class ConvBNAct(nn.Sequential):
     """Conv3d (no bias) + BatchNorm3d + LeakyReLU(0.01)."""
 
     def __init__(self, cin: int, cout: int, stride: int = 1):
-        super().__init__(nn.Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False),
-                         nn.BatchNorm3d(cout), nn.LeakyReLU(0.01, inplace=True))
+        super().__init__(
+            nn.Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False),
+            nn.BatchNorm3d(cout),
+            nn.LeakyReLU(0.01, inplace=True),
+        )
 
 
 class DeconvBNAct(nn.Module):
@@ -34,7 +38,9 @@ class DeconvBNAct(nn.Module):
 class VoxelUNet3D(nn.Module):
     """conv0 at full res; three stride-2 stages; three transposed convs with additive skips."""
 
-    def __init__(self, in_channels: int = 10, channels: tuple = (8, 16, 32, 64), out_channels: int = 128):
+    def __init__(
+        self, in_channels: int = 10, channels: tuple = (8, 16, 32, 64), out_channels: int = 128
+    ):
         super().__init__()
         c0, c1, c2, c3 = channels
         self.conv0 = ConvBNAct(in_channels, c0)

@@ -19,6 +19,7 @@ Neural-field targets: the views recorded on /sim/nerf_views/* after a mark (one 
 matched by time) plus the input camera's frame form that keyframe's target views; without ring
 views data.py uses the input views. Units: metres, radians, quaternions xyzw, link_base.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,12 +35,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import gnfactor_episodes.topics as episode_topics
-from gnfactor_episodes.collection_index import (CollectionIndexError, index_file,
-                                                read_collection_index)
+from gnfactor_episodes.collection_index import (
+    CollectionIndexError,
+    index_file,
+    read_collection_index,
+)
 from gnfactor_episodes.events import parse_keyframe_event
 
-from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
 from .config import DataConfig
+from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +56,12 @@ KF_GRIPPER = episode_topics.KEYFRAME_GRIPPER_TOPIC
 EVENT = episode_topics.EVENT_TOPIC
 INSTRUCTION = episode_topics.INSTRUCTION_TOPIC
 NERF = episode_topics.NERF_NS
-NERF_TOPICS = {episode_topics.NERF_COLOR_TOPIC: 'color',
-               episode_topics.NERF_DEPTH_TOPIC: 'depth',
-               episode_topics.NERF_CAMERA_INFO_TOPIC: 'info',
-               episode_topics.NERF_POSE_TOPIC: 'pose'}
+NERF_TOPICS = {
+    episode_topics.NERF_COLOR_TOPIC: 'color',
+    episode_topics.NERF_DEPTH_TOPIC: 'depth',
+    episode_topics.NERF_CAMERA_INFO_TOPIC: 'info',
+    episode_topics.NERF_POSE_TOPIC: 'pose',
+}
 ARM_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
 GRIPPER_JOINT = 'drive_joint'
 GRIPPER_CLOSED = 0.85  # drive_joint radians
@@ -119,8 +125,9 @@ def bag_paths(source: Sources) -> List[Path]:
         return [p]
     bags = sorted(d for d in p.glob('*') if (d / 'metadata.yaml').is_file()) if p.is_dir() else []
     if not bags:
-        raise EpisodeDataError(f'{p}: no episode bags (directories with metadata.yaml) and no '
-                               f'index.json')
+        raise EpisodeDataError(
+            f'{p}: no episode bags (directories with metadata.yaml) and no index.json'
+        )
     return bags
 
 
@@ -130,14 +137,21 @@ def _extrinsics(meta: dict, bag: Path) -> np.ndarray:
     calib = meta.get('camera_calibration')
     ext = calib.get('extrinsics') if isinstance(calib, dict) else None
     if not isinstance(ext, dict):
-        raise EpisodeDataError(f'{bag}: metadata camera_calibration.extrinsics is missing (the '
-                               f'recorder needs camera_calibration_file)')
+        raise EpisodeDataError(
+            f'{bag}: metadata camera_calibration.extrinsics is missing (the '
+            f'recorder needs camera_calibration_file)'
+        )
     if ext.get('parent_frame', 'link_base') != 'link_base':
-        raise EpisodeDataError(f'{bag}: camera_calibration.extrinsics.parent_frame is '
-                               f'{ext.get("parent_frame")!r}, must be link_base')
+        raise EpisodeDataError(
+            f'{bag}: camera_calibration.extrinsics.parent_frame is '
+            f'{ext.get("parent_frame")!r}, must be link_base'
+        )
     try:
-        return extrinsics_matrix(ext.get('translation'), ext.get('rotation_xyzw'),
-                                 f'{bag}: camera_calibration.extrinsics')
+        return extrinsics_matrix(
+            ext.get('translation'),
+            ext.get('rotation_xyzw'),
+            f'{bag}: camera_calibration.extrinsics',
+        )
     except CalibrationError as exc:
         raise EpisodeDataError(str(exc)) from None
 
@@ -164,8 +178,8 @@ class _BagScan:
     """Pass 1 over a bag: everything but the image payloads."""
 
     def __init__(self, bag: Path) -> None:
-        from gnfactor_perception.sync import StampMatcher
         from gnfactor_episodes.episode_bag import read_episode
+        from gnfactor_perception.sync import StampMatcher
 
         self.joints: list[tuple[int, dict, dict]] = []  # (t, position by name, velocity)
         self.frames: list[tuple[int, int, int]] = []  # (t colour, colour stamp, depth stamp)
@@ -176,8 +190,7 @@ class _BagScan:
         self.instruction = ''
         matcher = StampMatcher(2, PAIR_TOLERANCE_NS, max_queue=16)
         color_t: dict[int, int] = {}
-        topics = [COLOR, DEPTH, INFO, JOINTS, KF_POSE, KF_GRIPPER, EVENT, INSTRUCTION,
-                  *NERF_TOPICS]
+        topics = [COLOR, DEPTH, INFO, JOINTS, KF_POSE, KF_GRIPPER, EVENT, INSTRUCTION, *NERF_TOPICS]
         for m in read_episode(bag, topics):
             if m.topic in (COLOR, DEPTH):
                 stamp = _header_stamp(m.raw)
@@ -190,9 +203,15 @@ class _BagScan:
             elif m.topic == JOINTS:
                 msg = m.msg
                 names = list(msg.name)
-                self.joints.append((m.t_ns, dict(zip(names, np.asarray(msg.position, float))),
-                                    dict(zip(names, np.asarray(msg.velocity, float)))
-                                    if len(msg.velocity) == len(names) else {}))
+                self.joints.append(
+                    (
+                        m.t_ns,
+                        dict(zip(names, np.asarray(msg.position, float))),
+                        dict(zip(names, np.asarray(msg.velocity, float)))
+                        if len(msg.velocity) == len(names)
+                        else {},
+                    )
+                )
             elif m.topic == INFO and self.info is None:
                 self.info = m.msg
             elif m.topic == EVENT:
@@ -207,8 +226,10 @@ class _BagScan:
             elif m.topic == KF_GRIPPER:
                 msg = m.msg
                 values = dict(zip(msg.name, msg.position))
-                cmd = self.commands.setdefault(_stamp_ns(msg.header.stamp), _KeyframeCommand(
-                    _stamp_ns(msg.header.stamp), None, None))
+                cmd = self.commands.setdefault(
+                    _stamp_ns(msg.header.stamp),
+                    _KeyframeCommand(_stamp_ns(msg.header.stamp), None, None),
+                )
                 cmd.gripper_open = bool(values.get('gripper_open', 1.0) >= 0.5)
                 cmd.ignore_collisions = bool(values.get('ignore_collisions', 0.0) >= 0.5)
             elif m.topic == INSTRUCTION:
@@ -231,8 +252,9 @@ def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[di
     colors: dict[int, Any] = {}
     depths: dict[int, Any] = {}
     nerf: dict[int, dict[str, list]] = {}
-    topics = [COLOR, DEPTH] + ([episode_topics.NERF_COLOR_TOPIC, episode_topics.NERF_DEPTH_TOPIC]
-                               if nerf_wanted else [])
+    topics = [COLOR, DEPTH] + (
+        [episode_topics.NERF_COLOR_TOPIC, episode_topics.NERF_DEPTH_TOPIC] if nerf_wanted else []
+    )
     for m in read_episode(bag, topics):
         stamp = _header_stamp(m.raw)
         if m.topic == COLOR and stamp in wanted:
@@ -242,12 +264,17 @@ def _load_images(bag: Path, wanted: set[int], nerf_wanted: set[int]) -> tuple[di
         elif m.topic.startswith(NERF) and stamp in nerf_wanted:
             # (The input camera can share a stamp with a ring set: match by topic, not stamp.)
             nerf.setdefault(stamp, {'color': [], 'depth': []})[
-                'color' if m.topic.endswith('color') else 'depth'].append(m.msg)
+                'color' if m.topic.endswith('color') else 'depth'
+            ].append(m.msg)
     return colors, depths, nerf
 
 
-def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = None,
-                 kinematics=None, require_success: bool = True) -> Episode:
+def load_episode(
+    bag_path: str | os.PathLike,
+    data_cfg: Optional[DataConfig] = None,
+    kinematics=None,
+    require_success: bool = True,
+) -> Episode:
     """One recorded bag as an :class:`Episode` (see the module docstring).
 
     With ``data_cfg`` only the frames the cache builder reads (observation frames of the demo
@@ -290,14 +317,18 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
 
     # Marks -> frames (the first frame received at or after the mark).
     mark_frames = [min(int(np.searchsorted(frame_t, t, side='left')), n - 1) for t, _ in scan.marks]
-    commands = [c for c in scan.commands.values() if c.quaternion is not None
-                and c.gripper_open is not None]
+    commands = [
+        c for c in scan.commands.values() if c.quaternion is not None and c.gripper_open is not None
+    ]
     by_stamp = {c.stamp: c for c in commands}
     kf_cmd: list[Optional[_KeyframeCommand]] = []
     for _, event in scan.marks:
         stamp = event.get('stamp')
-        cmd = by_stamp.get(int(stamp[0]) * 1_000_000_000 + int(stamp[1])) \
-            if isinstance(stamp, list) and len(stamp) == 2 else None
+        cmd = (
+            by_stamp.get(int(stamp[0]) * 1_000_000_000 + int(stamp[1]))
+            if isinstance(stamp, list) and len(stamp) == 2
+            else None
+        )
         kf_cmd.append(cmd)
     expert = bool(scan.marks) and all(c is not None for c in kf_cmd)
     if scan.marks:
@@ -305,6 +336,7 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
 
     if kinematics is None:
         from xarm_motion.kinematics import ArmKinematics
+
         kinematics = ArmKinematics()
     poses = [kinematics.fk(q[i]) for i in range(n)]
     tcp_p = [T[:3, 3] for T in poses]
@@ -321,15 +353,20 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
         start = 0
         for f, cmd in zip(mark_frames, kf_cmd):
             tcp_p[f], tcp_q[f] = np.asarray(cmd.position), np.asarray(cmd.quaternion)
-            ignore[start:f + 1] = cmd.ignore_collisions
+            ignore[start : f + 1] = cmd.ignore_collisions
             gripper[f:] = 0.0 if cmd.gripper_open else GRIPPER_CLOSED
             start = f + 1
 
     # Which frames need images: all, or what the cache builder will read.
     if data_cfg is not None:
         open_state = gripper_open_states(gripper, data_cfg.gripper_open_threshold)
-        kfs = extract_keyframes(v[:n], open_state, marked if marked.any() else None,
-                                data_cfg.keyframe_velocity_threshold, data_cfg.keyframe_cooldown)
+        kfs = extract_keyframes(
+            v[:n],
+            open_state,
+            marked if marked.any() else None,
+            data_cfg.keyframe_velocity_threshold,
+            data_cfg.keyframe_cooldown,
+        )
         needed = {c[0] for c in demo_chains(n, kfs, data_cfg.demo_augmentation_every)} | set(kfs)
     else:
         needed = set(range(n))
@@ -337,8 +374,8 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
     nerf_for_frame = _assign_nerf_sets(scan, mark_frames, frame_t, bag) if scan.marks else {}
     nerf_needed = {s for f, s in nerf_for_frame.items() if f in needed}
     colors, depths, nerf_images = _load_images(
-        bag, {scan.frames[i][1] for i in needed} | {scan.frames[i][2] for i in needed},
-        nerf_needed)
+        bag, {scan.frames[i][1] for i in needed} | {scan.frames[i][2] for i in needed}, nerf_needed
+    )
     frames: List[Frame] = []
     for i in range(n):
         views: List[CameraView] = []
@@ -351,21 +388,33 @@ def load_episode(bag_path: str | os.PathLike, data_cfg: Optional[DataConfig] = N
                 ns, imgs = scan.nerf[s], nerf_images[s]
                 target_views = views + [
                     _view(c, d, info, T, f'{bag.name} NeRF view {k} at frame {i}')
-                    for k, (c, d, info, T) in enumerate(zip(imgs['color'], imgs['depth'],
-                                                            ns.infos, ns.poses))]
-        frames.append(Frame(
-            joint_positions=q[i], joint_velocities=v[i], gripper_joint=float(gripper[i]),
-            finger_positions=np.array([drive[i], drive[i]]), tcp_position=np.asarray(tcp_p[i]),
-            tcp_quaternion=np.asarray(tcp_q[i]), views=views, target_views=target_views,
-            keyframe_mark=bool(marked[i]), ignore_collisions=bool(ignore[i])))
+                    for k, (c, d, info, T) in enumerate(
+                        zip(imgs['color'], imgs['depth'], ns.infos, ns.poses)
+                    )
+                ]
+        frames.append(
+            Frame(
+                joint_positions=q[i],
+                joint_velocities=v[i],
+                gripper_joint=float(gripper[i]),
+                finger_positions=np.array([drive[i], drive[i]]),
+                tcp_position=np.asarray(tcp_p[i]),
+                tcp_quaternion=np.asarray(tcp_q[i]),
+                views=views,
+                target_views=target_views,
+                keyframe_mark=bool(marked[i]),
+                ignore_collisions=bool(ignore[i]),
+            )
+        )
     instruction = meta.get('instruction') or scan.instruction
     if not instruction:
         raise EpisodeDataError(f'{bag}: no instruction (metadata or {INSTRUCTION})')
     return Episode(instruction=str(instruction), frames=frames, name=bag.name)
 
 
-def _assign_nerf_sets(scan: _BagScan, mark_frames: Sequence[int], frame_t: np.ndarray,
-                      bag: Path) -> dict[int, int]:
+def _assign_nerf_sets(
+    scan: _BagScan, mark_frames: Sequence[int], frame_t: np.ndarray, bag: Path
+) -> dict[int, int]:
     """{mark frame: NeRF set stamp}.
 
     The sim renders one set per keyframe event, in the order the events come, each set under
@@ -380,8 +429,9 @@ def _assign_nerf_sets(scan: _BagScan, mark_frames: Sequence[int], frame_t: np.nd
     """
     if not scan.nerf:
         return {}
-    complete = sorted((stamp, s) for stamp, s in scan.nerf.items()
-                      if s.poses and len(s.poses) == len(s.infos))
+    complete = sorted(
+        (stamp, s) for stamp, s in scan.nerf.items() if s.poses and len(s.poses) == len(s.infos)
+    )
     out: dict[int, int] = {}
     sizes = {len(s.poses) for _, s in complete}
     if len(complete) == len(scan.marks):
@@ -396,7 +446,12 @@ def _assign_nerf_sets(scan: _BagScan, mark_frames: Sequence[int], frame_t: np.nd
     if len(out) != len(set(mark_frames)) or len(sizes) != 1:
         log.warning(
             '%s: NeRF views for %d of %d keyframes (sizes %s): using the input views as the '
-            'field targets', bag, len(out), len(set(mark_frames)), sorted(sizes))
+            'field targets',
+            bag,
+            len(out),
+            len(set(mark_frames)),
+            sorted(sizes),
+        )
         return {}
     return out
 
@@ -408,8 +463,9 @@ class BagEpisode(Episode):
     process never holds more than one episode's images.
     """
 
-    def __init__(self, bag: str | os.PathLike, data_cfg: Optional[DataConfig] = None,
-                 instruction: str = '') -> None:
+    def __init__(
+        self, bag: str | os.PathLike, data_cfg: Optional[DataConfig] = None, instruction: str = ''
+    ) -> None:
         self.bag, self.data_cfg = Path(bag), data_cfg
         self._episode: Optional[Episode] = None
         self.name = self.bag.name
@@ -437,12 +493,18 @@ class BagEpisode(Episode):
         raise AttributeError('BagEpisode instruction comes from the bag')
 
     def __getstate__(self) -> dict:
-        return {'bag': self.bag, 'data_cfg': self.data_cfg, '_episode': None,
-                'name': self.name, '_instruction': self._instruction}
+        return {
+            'bag': self.bag,
+            'data_cfg': self.data_cfg,
+            '_episode': None,
+            'name': self.name,
+            '_instruction': self._instruction,
+        }
 
 
-def iter_bag_episodes(source: Sources, data_cfg: Optional[DataConfig] = None
-                      ) -> Iterator[BagEpisode]:
+def iter_bag_episodes(
+    source: Sources, data_cfg: Optional[DataConfig] = None
+) -> Iterator[BagEpisode]:
     """Lazy episodes of every bag of `source` (see :func:`bag_paths`), in order."""
     for bag in bag_paths(source):
         yield BagEpisode(bag, data_cfg)
@@ -450,7 +512,8 @@ def iter_bag_episodes(source: Sources, data_cfg: Optional[DataConfig] = None
 
 def is_episode_source(path: Sources) -> bool:
     """True if `path` holds recorded episodes (index.json or bags) rather than a sample cache;
-    for a list, if every one of them does."""
+    for a list, if every one of them does.
+    """
     if isinstance(path, (list, tuple)):
         return bool(path) and all(is_episode_source(p) for p in path)
     p = Path(path).expanduser()
@@ -462,18 +525,36 @@ def is_episode_source(path: Sources) -> bool:
         return False
 
 
-def build_cache_from_bags(source: Sources, out_dir: str | os.PathLike, cfg,
-                          workers: int = 0, teacher=None, progress: bool = True) -> dict:
+def build_cache_from_bags(
+    source: Sources,
+    out_dir: str | os.PathLike,
+    cfg,
+    workers: int = 0,
+    teacher=None,
+    progress: bool = True,
+) -> dict:
     """data.build_cache over the episodes of `source` (bags read in the worker processes)."""
     from .data import build_cache
 
-    return build_cache(iter_bag_episodes(source, cfg.data), str(out_dir), cfg, workers=workers,
-                       teacher=teacher, progress=progress)
+    return build_cache(
+        iter_bag_episodes(source, cfg.data),
+        str(out_dir),
+        cfg,
+        workers=workers,
+        teacher=teacher,
+        progress=progress,
+    )
 
 
-def prepare_training_data(data: Sources, out_dir: str | os.PathLike, cfg,
-                          workers: int = 0, teacher=None, rank: int = 0,
-                          wait_timeout: float = 24 * 3600.0) -> str:
+def prepare_training_data(
+    data: Sources,
+    out_dir: str | os.PathLike,
+    cfg,
+    workers: int = 0,
+    teacher=None,
+    rank: int = 0,
+    wait_timeout: float = 24 * 3600.0,
+) -> str:
     """The sample cache to train from: `data` itself when it is one, else a cache built (or
     resumed) from its recorded episodes in ``out_dir/sample_cache``. `data` may be a list of
     episode sources (their bags in order), or a list of one sample cache; EpisodeDataError for
@@ -487,9 +568,11 @@ def prepare_training_data(data: Sources, out_dir: str | os.PathLike, cfg,
             data = data[0]
         elif not is_episode_source(data):
             caches = [str(d) for d in data if not is_episode_source(d)]
-            raise EpisodeDataError(f'{caches}: a sample cache (or no episodes) among several '
-                                   f'training sources; give one sample cache, or only recorded '
-                                   f'episodes')
+            raise EpisodeDataError(
+                f'{caches}: a sample cache (or no episodes) among several '
+                f'training sources; give one sample cache, or only recorded '
+                f'episodes'
+            )
     if not is_episode_source(data):
         return str(data)
     cache = Path(out_dir) / 'sample_cache'
@@ -501,12 +584,12 @@ def prepare_training_data(data: Sources, out_dir: str | os.PathLike, cfg,
     while True:
         try:
             shards = json.loads((cache / 'manifest.json').read_text())['shards']
-            if len(shards) == want and all((cache / s['name'] / 'DONE').is_file()
-                                           for s in shards):
+            if len(shards) == want and all((cache / s['name'] / 'DONE').is_file() for s in shards):
                 return str(cache)
         except (OSError, ValueError, KeyError):
             pass
         if time.monotonic() > deadline:
-            raise TimeoutError(f'rank {rank}: sample cache {cache} not built within '
-                               f'{wait_timeout:.0f} s')
+            raise TimeoutError(
+                f'rank {rank}: sample cache {cache} not built within {wait_timeout:.0f} s'
+            )
         time.sleep(1.0)

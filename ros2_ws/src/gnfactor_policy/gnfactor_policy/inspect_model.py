@@ -3,6 +3,7 @@
 By default the forward pass runs on PyTorch's meta device (shapes without arithmetic, instant even
 for `full`); `--device cpu` runs it for real and adds the wall time.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,7 +28,7 @@ def _shape(x) -> object:
     return None
 
 
-def inspect(cfg: GNFactorConfig, device: str = "meta", rays: int = 8) -> Dict[str, object]:
+def inspect(cfg: GNFactorConfig, device: str = 'meta', rays: int = 8) -> Dict[str, object]:
     """Parameter counts per module and the shapes of one policy forward and one field render."""
     dev = torch.device(device)
     with torch.device(dev):
@@ -39,12 +40,15 @@ def inspect(cfg: GNFactorConfig, device: str = "meta", rays: int = 8) -> Dict[st
     hooks = []
 
     def record(name: str):
-        def hook(_mod, _inp, out) -> None:  # returns None: a hook's return value would replace the output
+        def hook(
+            _mod, _inp, out
+        ) -> None:  # returns None: a hook's return value would replace the output
             shapes.setdefault(name, _shape(out))
+
         return hook
 
     for name, mod in model.policy.named_children():
-        hooks.append(mod.register_forward_hook(record(f"policy.{name}")))
+        hooks.append(mod.register_forward_hook(record(f'policy.{name}')))
     vox = torch.zeros(1, m.in_channels, n, n, n, device=dev)
     pro = torch.zeros(1, m.proprio_dim, device=dev)
     lang = torch.zeros(1, m.lang_tokens, cfg.language.width, device=dev)
@@ -54,39 +58,52 @@ def inspect(cfg: GNFactorConfig, device: str = "meta", rays: int = 8) -> Dict[st
         if model.field is not None:
             origins = torch.zeros(1, rays, 3, device=dev)
             dirs = torch.ones(1, rays, 3, device=dev)
-            ren = render_rays(lambda p, d: model.field(out["volume"], p, d), origins, dirs, cfg.field,
-                              stratified=False)
+            ren = render_rays(
+                lambda p, d: model.field(out['volume'], p, d),
+                origins,
+                dirs,
+                cfg.field,
+                stratified=False,
+            )
             for k, r in ren.items():
-                shapes[f"field.render.{k}"] = {"rgb": _shape(r.rgb), "depth": _shape(r.depth), "feat": _shape(r.feat),
-                                               "samples_per_ray": int(r.t.shape[-1])}
+                shapes[f'field.render.{k}'] = {
+                    'rgb': _shape(r.rgb),
+                    'depth': _shape(r.depth),
+                    'feat': _shape(r.feat),
+                    'samples_per_ray': int(r.t.shape[-1]),
+                }
     elapsed = time.perf_counter() - t0
     for h in hooks:
         h.remove()
     result = {
-        "config": cfg.name,
-        "parameters": module_parameter_counts(model, 2),
-        "policy_parameters": sum(p.numel() for p in model.policy.parameters()),
-        "field_parameters": sum(p.numel() for p in model.field.parameters()) if model.field is not None else 0,
-        "inputs": {"voxels": list(vox.shape), "proprio": list(pro.shape), "lang": list(lang.shape)},
-        "outputs": {k: list(v.shape) for k, v in out.items()},
-        "module_outputs": shapes,
-        "device": device,
+        'config': cfg.name,
+        'parameters': module_parameter_counts(model, 2),
+        'policy_parameters': sum(p.numel() for p in model.policy.parameters()),
+        'field_parameters': sum(p.numel() for p in model.field.parameters())
+        if model.field is not None
+        else 0,
+        'inputs': {'voxels': list(vox.shape), 'proprio': list(pro.shape), 'lang': list(lang.shape)},
+        'outputs': {k: list(v.shape) for k, v in out.items()},
+        'module_outputs': shapes,
+        'device': device,
     }
-    if dev.type != "meta":
-        result["forward_s"] = round(elapsed, 4)
+    if dev.type != 'meta':
+        result['forward_s'] = round(elapsed, 4)
     return result
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point."""
-    ap = argparse.ArgumentParser(description="Print GNFactor parameter counts and forward shapes as JSON.")
-    ap.add_argument("--config", required=True, help="YAML file or bundled name (tiny, full)")
-    ap.add_argument("--device", default="meta", help="meta (shapes only, default), cpu or cuda")
+    ap = argparse.ArgumentParser(
+        description='Print GNFactor parameter counts and forward shapes as JSON.'
+    )
+    ap.add_argument('--config', required=True, help='YAML file or bundled name (tiny, full)')
+    ap.add_argument('--device', default='meta', help='meta (shapes only, default), cpu or cuda')
     args = ap.parse_args(argv)
     cfg = GNFactorConfig.from_yaml(args.config)
     print(json.dumps(inspect(cfg, args.device), indent=1))
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

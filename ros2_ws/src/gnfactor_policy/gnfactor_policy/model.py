@@ -6,10 +6,10 @@ proprio [B, 4] (gripper open, two finger positions, time feature), language toke
 (Euler xyz), gripper-open and ignore-collisions logits [B, 2], and the encoder volume
 [B, C, X, Y, Z] that the neural feature field samples during training.
 """
+
 from __future__ import annotations
 
 import math
-
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -43,7 +43,9 @@ class SpatialSoftmax3D(nn.Module):
         gz = torch.linspace(-1.0, 1.0, nz, device=dev, dtype=dt)
         outs = []
         for c0 in range(0, c, self.chunk):
-            p = torch.softmax(x[:, c0:c0 + self.chunk].reshape(b, -1, nx * ny * nz) / self.temperature, dim=-1)
+            p = torch.softmax(
+                x[:, c0 : c0 + self.chunk].reshape(b, -1, nx * ny * nz) / self.temperature, dim=-1
+            )
             p = p.view(b, -1, nx, ny, nz)
             ex = (p.sum((3, 4)) * gx).sum(-1)
             ey = (p.sum((2, 4)) * gy).sum(-1)
@@ -66,8 +68,8 @@ class ConcatConv3d(nn.Module):
     def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         w = self.conv.weight
         pad = self.conv.padding
-        out = F.conv3d(a, w[:, :self.ca], self.conv.bias, padding=pad)
-        return out + F.conv3d(b, w[:, self.ca:], None, padding=pad)
+        out = F.conv3d(a, w[:, : self.ca], self.conv.bias, padding=pad)
+        return out + F.conv3d(b, w[:, self.ca :], None, padding=pad)
 
 
 def _lrelu() -> nn.Module:
@@ -88,7 +90,9 @@ def proprio_encoding(proprio: torch.Tensor) -> torch.Tensor:
     Consecutive keyframes differ by only 2/(L-1) = 0.083 in the time feature; at 8 pi that is a
     2 pi/3 phase step, so the heads can tell keyframes apart with small weights.
     """
-    freqs = (2.0 ** torch.arange(PROPRIO_FREQUENCIES, device=proprio.device, dtype=proprio.dtype)) * math.pi
+    freqs = (
+        2.0 ** torch.arange(PROPRIO_FREQUENCIES, device=proprio.device, dtype=proprio.dtype)
+    ) * math.pi
     ang = proprio[..., None] * freqs  # [B, P, F]
     return torch.cat([proprio, torch.sin(ang).flatten(1), torch.cos(ang).flatten(1)], dim=1)
 
@@ -102,17 +106,35 @@ class GNFactorPolicy(nn.Module):
         g = cfg.patch_grid
         self.encoder = VoxelUNet3D(cfg.in_channels, tuple(cfg.unet_channels), cfg.volume_channels)
         self.patchify = nn.Sequential(
-            nn.Conv3d(cfg.volume_channels, cfg.patch_channels, cfg.patch_size, stride=cfg.patch_size), _lrelu())
+            nn.Conv3d(
+                cfg.volume_channels, cfg.patch_channels, cfg.patch_size, stride=cfg.patch_size
+            ),
+            _lrelu(),
+        )
         self.proprio = nn.Sequential(nn.Linear(cfg.proprio_dim, cfg.proprio_channels), _lrelu())
         self.lang_proj = nn.Linear(lang_width, cfg.token_dim)
-        self.pos_embed = nn.Parameter(torch.randn(1, cfg.lang_tokens + g ** 3, cfg.token_dim) * 0.02)
+        self.pos_embed = nn.Parameter(torch.randn(1, cfg.lang_tokens + g**3, cfg.token_dim) * 0.02)
         self.perceiver = PerceiverIO(
-            cfg.token_dim, cfg.num_latents, cfg.latent_dim, cfg.cross_heads, cfg.cross_dim_head, cfg.self_layers,
-            cfg.self_heads, cfg.self_dim_head, cfg.decoder_heads, cfg.decoder_dim_head, cfg.ff_mult,
-            cfg.attn_dropout)
+            cfg.token_dim,
+            cfg.num_latents,
+            cfg.latent_dim,
+            cfg.cross_heads,
+            cfg.cross_dim_head,
+            cfg.self_layers,
+            cfg.self_heads,
+            cfg.self_dim_head,
+            cfg.decoder_heads,
+            cfg.decoder_dim_head,
+            cfg.ff_mult,
+            cfg.attn_dropout,
+        )
         k = cfg.up_kernel
-        self.up_in = nn.Sequential(nn.Conv3d(cfg.token_dim, cfg.up_channels, k, padding=k // 2), _lrelu())
-        self.up_conv = UpsampleConv3d(cfg.up_channels, cfg.up_channels, k, cfg.patch_size, cfg.fast_upsample)
+        self.up_in = nn.Sequential(
+            nn.Conv3d(cfg.token_dim, cfg.up_channels, k, padding=k // 2), _lrelu()
+        )
+        self.up_conv = UpsampleConv3d(
+            cfg.up_channels, cfg.up_channels, k, cfg.patch_size, cfg.fast_upsample
+        )
         self.final = ConcatConv3d(cfg.up_channels, cfg.volume_channels, cfg.final_channels, 3)
         self.trans_out = nn.Conv3d(cfg.final_channels, 1, 3, padding=1)
         self.spatial_softmax = SpatialSoftmax3D(cfg.spatial_softmax_temperature)
@@ -125,21 +147,30 @@ class GNFactorPolicy(nn.Module):
             nn.init.zeros_(self.proprio_skip.bias)
             feat_dim += proprio_encoding_dim(cfg.proprio_dim)
         h0, h1 = cfg.head_hidden
-        self.mlp = nn.Sequential(nn.Linear(feat_dim, h0), _lrelu(), nn.Linear(h0, h1), _lrelu(),
-                                 nn.Linear(h1, 3 * cfg.rotation_bins + 4))
+        self.mlp = nn.Sequential(
+            nn.Linear(feat_dim, h0),
+            _lrelu(),
+            nn.Linear(h0, h1),
+            _lrelu(),
+            nn.Linear(h1, 3 * cfg.rotation_bins + 4),
+        )
 
     def _pool(self, x: torch.Tensor) -> List[torch.Tensor]:
         return [self.spatial_softmax(x), x.amax(dim=(2, 3, 4))]
 
-    def forward(self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor) -> Dict[str, torch.Tensor]:
+    def forward(
+        self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor
+    ) -> Dict[str, torch.Tensor]:
         """See the module docstring for shapes."""
         cfg = self.cfg
         b = voxels.shape[0]
         n = cfg.grid_size
         if tuple(voxels.shape[1:]) != (cfg.in_channels, n, n, n):
-            raise ValueError(f"voxels: expected [B, {cfg.in_channels}, {n}, {n}, {n}], got {list(voxels.shape)}")
+            raise ValueError(
+                f'voxels: expected [B, {cfg.in_channels}, {n}, {n}, {n}], got {list(voxels.shape)}'
+            )
         if tuple(lang.shape[1:2]) != (cfg.lang_tokens,):
-            raise ValueError(f"lang: expected {cfg.lang_tokens} tokens, got {list(lang.shape)}")
+            raise ValueError(f'lang: expected {cfg.lang_tokens} tokens, got {list(lang.shape)}')
         volume = self.encoder(voxels)
         feats = self._pool(volume)
         g = cfg.patch_grid
@@ -147,7 +178,7 @@ class GNFactorPolicy(nn.Module):
         pro = self.proprio(proprio)[:, :, None, None, None].expand(-1, -1, g, g, g)
         vox_tokens = torch.cat([patches, pro], 1).flatten(2).transpose(1, 2)  # [B, g^3, token]
         tokens = torch.cat([self.lang_proj(lang), vox_tokens], 1) + self.pos_embed
-        x = self.perceiver(tokens)[:, cfg.lang_tokens:]
+        x = self.perceiver(tokens)[:, cfg.lang_tokens :]
         x = x.transpose(1, 2).reshape(b, cfg.token_dim, g, g, g)
         pe = proprio_encoding(proprio.float()) if cfg.proprio_skip else None
         if pe is not None:
@@ -164,46 +195,63 @@ class GNFactorPolicy(nn.Module):
         out = self.mlp(torch.cat(feats, 1))
         nb = cfg.rotation_bins
         return {
-            "trans": trans,
-            "rot": out[:, :3 * nb].view(b, 3, nb),
-            "grip": out[:, 3 * nb:3 * nb + 2],
-            "coll": out[:, 3 * nb + 2:3 * nb + 4],
-            "volume": volume,
+            'trans': trans,
+            'rot': out[:, : 3 * nb].view(b, 3, nb),
+            'grip': out[:, 3 * nb : 3 * nb + 2],
+            'coll': out[:, 3 * nb + 2 : 3 * nb + 4],
+            'volume': volume,
         }
 
 
 def decode_outputs(outputs: Dict[str, torch.Tensor]) -> List[ActionTarget]:
     """Argmax of every head -> discretised targets (one per batch element)."""
-    trans = outputs["trans"]
+    trans = outputs['trans']
     n = trans.shape[-1]
     flat = trans.flatten(1).argmax(1).cpu().numpy()
     idx = unflatten_index(flat, n)
-    rot = outputs["rot"].argmax(-1).cpu().numpy()
-    grip = outputs["grip"].argmax(-1).cpu().numpy()
-    coll = outputs["coll"].argmax(-1).cpu().numpy()
-    return [ActionTarget(trans_index=idx[i], rot_bins=rot[i].astype(np.int64), gripper_open=int(grip[i]),
-                         ignore_collisions=int(coll[i])) for i in range(len(flat))]
+    rot = outputs['rot'].argmax(-1).cpu().numpy()
+    grip = outputs['grip'].argmax(-1).cpu().numpy()
+    coll = outputs['coll'].argmax(-1).cpu().numpy()
+    return [
+        ActionTarget(
+            trans_index=idx[i],
+            rot_bins=rot[i].astype(np.int64),
+            gripper_open=int(grip[i]),
+            ignore_collisions=int(coll[i]),
+        )
+        for i in range(len(flat))
+    ]
 
 
-def policy_losses(outputs: Dict[str, torch.Tensor], trans_index: torch.Tensor, rot_bins: torch.Tensor,
-                  gripper_open: torch.Tensor, ignore_collisions: torch.Tensor) -> Dict[str, torch.Tensor]:
+def policy_losses(
+    outputs: Dict[str, torch.Tensor],
+    trans_index: torch.Tensor,
+    rot_bins: torch.Tensor,
+    gripper_open: torch.Tensor,
+    ignore_collisions: torch.Tensor,
+) -> Dict[str, torch.Tensor]:
     """Cross-entropies of the four heads (weights 1, as in the paper); targets are int64 tensors."""
-    trans = outputs["trans"].float()
+    trans = outputs['trans'].float()
     n = trans.shape[-1]
     flat = (trans_index[:, 0] * n + trans_index[:, 1]) * n + trans_index[:, 2]
-    rot = outputs["rot"].float()
+    rot = outputs['rot'].float()
     return {
-        "trans": F.cross_entropy(trans.flatten(1), flat),
-        "rot": F.cross_entropy(rot.reshape(-1, rot.shape[-1]), rot_bins.reshape(-1)) * 3.0,
-        "grip": F.cross_entropy(outputs["grip"].float(), gripper_open),
-        "coll": F.cross_entropy(outputs["coll"].float(), ignore_collisions),
+        'trans': F.cross_entropy(trans.flatten(1), flat),
+        'rot': F.cross_entropy(rot.reshape(-1, rot.shape[-1]), rot_bins.reshape(-1)) * 3.0,
+        'grip': F.cross_entropy(outputs['grip'].float(), gripper_open),
+        'coll': F.cross_entropy(outputs['coll'].float(), ignore_collisions),
     }
 
 
 class GNFactorModel(nn.Module):
     """Policy plus (for training) the neural feature field; checkpoints hold both."""
 
-    def __init__(self, cfg: GNFactorConfig, lang_width: Optional[int] = None, with_field: Optional[bool] = None):
+    def __init__(
+        self,
+        cfg: GNFactorConfig,
+        lang_width: Optional[int] = None,
+        with_field: Optional[bool] = None,
+    ):
         super().__init__()
         from .field import NeuralFeatureField  # the field is training-only
 
@@ -212,9 +260,14 @@ class GNFactorModel(nn.Module):
         self.policy = GNFactorPolicy(cfg.model, width)
         use_field = cfg.field.enabled if with_field is None else with_field
         self.field: Optional[nn.Module] = (
-            NeuralFeatureField(cfg.field, cfg.model.volume_channels, cfg.model.scene_bounds) if use_field else None)
+            NeuralFeatureField(cfg.field, cfg.model.volume_channels, cfg.model.scene_bounds)
+            if use_field
+            else None
+        )
 
-    def forward(self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor) -> Dict[str, torch.Tensor]:
+    def forward(
+        self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor
+    ) -> Dict[str, torch.Tensor]:
         """The policy forward (the field is driven by the trainer with rays)."""
         return self.policy(voxels, proprio, lang)
 
@@ -223,11 +276,18 @@ def module_parameter_counts(model: nn.Module, depth: int = 2) -> Dict[str, int]:
     """Parameter count per module name, down to ``depth`` levels, plus 'total'."""
     counts: Dict[str, int] = {}
     for name, p in model.named_parameters():
-        key = ".".join(name.split(".")[:depth])
+        key = '.'.join(name.split('.')[:depth])
         counts[key] = counts.get(key, 0) + p.numel()
-    counts["total"] = sum(p.numel() for p in model.parameters())
+    counts['total'] = sum(p.numel() for p in model.parameters())
     return counts
 
 
-__all__ = ["GNFactorPolicy", "GNFactorModel", "SpatialSoftmax3D", "ConcatConv3d", "decode_outputs",
-           "policy_losses", "module_parameter_counts"]
+__all__ = [
+    'GNFactorPolicy',
+    'GNFactorModel',
+    'SpatialSoftmax3D',
+    'ConcatConv3d',
+    'decode_outputs',
+    'policy_losses',
+    'module_parameter_counts',
+]

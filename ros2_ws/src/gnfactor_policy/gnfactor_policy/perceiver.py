@@ -1,4 +1,5 @@
 """Perceiver IO blocks as in PerAct/GNFactor, attention through fused scaled-dot-product kernels."""
+
 from __future__ import annotations
 
 from typing import Optional
@@ -24,8 +25,14 @@ class GEGLUFeedForward(nn.Module):
 class Attention(nn.Module):
     """Multi-head attention of queries [B, N, dq] over context [B, M, dc] (pre-normed outside)."""
 
-    def __init__(self, query_dim: int, context_dim: Optional[int] = None, heads: int = 8,
-                 dim_head: int = 64, dropout: float = 0.0):
+    def __init__(
+        self,
+        query_dim: int,
+        context_dim: Optional[int] = None,
+        heads: int = 8,
+        dim_head: int = 64,
+        dropout: float = 0.0,
+    ):
         super().__init__()
         inner = heads * dim_head
         context_dim = context_dim or query_dim
@@ -39,16 +46,22 @@ class Attention(nn.Module):
         context = x if context is None else context
         b, n, _ = x.shape
         q = self.to_q(x).view(b, n, self.heads, -1).transpose(1, 2)
-        k, v = self.to_kv(context).view(b, context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
+        k, v = (
+            self.to_kv(context).view(b, context.shape[1], 2, self.heads, -1).permute(2, 0, 3, 1, 4)
+        )
         # Fused SDPA: never materialises the [N, M] attention matrix on kernels that support it.
-        out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        out = F.scaled_dot_product_attention(
+            q, k, v, dropout_p=self.dropout if self.training else 0.0
+        )
         return self.to_out(out.transpose(1, 2).reshape(b, n, -1))
 
 
 class PreNormAttention(nn.Module):
     """LayerNorm on queries (and context) then attention."""
 
-    def __init__(self, query_dim: int, context_dim: Optional[int], heads: int, dim_head: int, dropout: float):
+    def __init__(
+        self, query_dim: int, context_dim: Optional[int], heads: int, dim_head: int, dropout: float
+    ):
         super().__init__()
         self.norm = nn.LayerNorm(query_dim)
         self.norm_context = nn.LayerNorm(context_dim) if context_dim is not None else None
@@ -78,20 +91,40 @@ class PerceiverIO(nn.Module):
     forward(tokens [B, N, token_dim]) -> [B, N, token_dim] (the decoder has no residual, as in PerAct).
     """
 
-    def __init__(self, token_dim: int, num_latents: int, latent_dim: int, cross_heads: int, cross_dim_head: int,
-                 self_layers: int, self_heads: int, self_dim_head: int, decoder_heads: int, decoder_dim_head: int,
-                 ff_mult: int = 4, dropout: float = 0.1):
+    def __init__(
+        self,
+        token_dim: int,
+        num_latents: int,
+        latent_dim: int,
+        cross_heads: int,
+        cross_dim_head: int,
+        self_layers: int,
+        self_heads: int,
+        self_dim_head: int,
+        decoder_heads: int,
+        decoder_dim_head: int,
+        ff_mult: int = 4,
+        dropout: float = 0.1,
+    ):
         super().__init__()
         self.latents = nn.Parameter(torch.randn(num_latents, latent_dim) * 0.02)
-        self.cross_attn = PreNormAttention(latent_dim, token_dim, cross_heads, cross_dim_head, dropout)
+        self.cross_attn = PreNormAttention(
+            latent_dim, token_dim, cross_heads, cross_dim_head, dropout
+        )
         self.cross_ff = PreNormFF(latent_dim, ff_mult)
         self.layers = nn.ModuleList()
         for _ in range(self_layers):
-            self.layers.append(nn.ModuleList([
-                PreNormAttention(latent_dim, None, self_heads, self_dim_head, 0.0),
-                PreNormFF(latent_dim, ff_mult),
-            ]))
-        self.decoder_attn = PreNormAttention(token_dim, latent_dim, decoder_heads, decoder_dim_head, 0.0)
+            self.layers.append(
+                nn.ModuleList(
+                    [
+                        PreNormAttention(latent_dim, None, self_heads, self_dim_head, 0.0),
+                        PreNormFF(latent_dim, ff_mult),
+                    ]
+                )
+            )
+        self.decoder_attn = PreNormAttention(
+            token_dim, latent_dim, decoder_heads, decoder_dim_head, 0.0
+        )
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         """[B, N, token_dim] -> [B, N, token_dim]."""

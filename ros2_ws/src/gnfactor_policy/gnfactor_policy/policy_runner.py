@@ -14,6 +14,7 @@ are integer nanoseconds of the node's ROS clock (the camera stamps' clock in the
   for SUCCEEDED/ABORTED -> repeat until the budget is spent; estop, an empty instruction or an
   error end the episode and cancel an inference in flight (its result is dropped).
 """
+
 from __future__ import annotations
 
 import ast
@@ -40,13 +41,14 @@ from .data import gripper_open_states
 from .language import CachedEncoder, build_language_encoder
 from .model import decode_outputs
 
-PRECISIONS = ("fp32", "bf16", "fp16")
+PRECISIONS = ('fp32', 'bf16', 'fp16')
 # GoalStatus codes (action_msgs/GoalStatus) the loop reacts to.
 STATUS_SUCCEEDED, STATUS_ABORTED = 4, 6
-FINAL_STATUSES = {STATUS_SUCCEEDED: "SUCCEEDED", STATUS_ABORTED: "ABORTED"}
+FINAL_STATUSES = {STATUS_SUCCEEDED: 'SUCCEEDED', STATUS_ABORTED: 'ABORTED'}
 
 
 # ----------------------------------------------------------------------------- model preparation
+
 
 def _fold_into(conv: nn.Module, bn: nn.BatchNorm3d, out_dim: int) -> None:
     """Fold an eval-mode BatchNorm into the preceding conv's weight and bias (in place)."""
@@ -85,14 +87,15 @@ def fold_batchnorm(module: nn.Module) -> int:
 def check_precision(device: str, precision: str) -> None:
     """Raise ValueError for an unknown precision or one the device cannot run (fp16 on CPU)."""
     if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-    if precision == "fp16" and not str(device).startswith("cuda"):
-        raise ValueError("precision fp16 needs a CUDA device (use bf16 on the CPU)")
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r}: CUDA is not available on this machine")
+        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
+    if precision == 'fp16' and not str(device).startswith('cuda'):
+        raise ValueError('precision fp16 needs a CUDA device (use bf16 on the CPU)')
+    if str(device).startswith('cuda') and not torch.cuda.is_available():
+        raise ValueError(f'device {device!r}: CUDA is not available on this machine')
 
 
 # ----------------------------------------------------------------------------- inference
+
 
 @dataclass(frozen=True)
 class Prediction:
@@ -111,7 +114,9 @@ def in_scene(position: Sequence[float], spec: VoxelGridSpec) -> bool:
     return bool(np.all(np.isfinite(p)) and np.all(p >= spec.lower) and np.all(p < spec.upper))
 
 
-def proprio_from_drive_joint(drive_joint: float, keyframe_index: int, cfg: GNFactorConfig) -> np.ndarray:
+def proprio_from_drive_joint(
+    drive_joint: float, keyframe_index: int, cfg: GNFactorConfig
+) -> np.ndarray:
     """The proprio vector the model was trained with, from /joint_states drive_joint (radians).
 
     gripper_open = drive_joint < data.gripper_open_threshold (``data.gripper_open_states``, as
@@ -121,7 +126,9 @@ def proprio_from_drive_joint(drive_joint: float, keyframe_index: int, cfg: GNFac
     """
     d = cfg.data
     is_open = bool(gripper_open_states(np.array([drive_joint]), d.gripper_open_threshold)[0])
-    return proprio_vector(is_open, [drive_joint, drive_joint], keyframe_index, d.episode_length, d.finger_range)
+    return proprio_vector(
+        is_open, [drive_joint, drive_joint], keyframe_index, d.episode_length, d.finger_range
+    )
 
 
 class InputError(ValueError):
@@ -137,8 +144,12 @@ class InputError(ValueError):
 DRIVE_JOINT_MARGIN = 0.1
 
 
-def drive_joint_from_joint_state(names: Sequence[str], positions: Sequence[float], cfg: GNFactorConfig,
-                                 joint: str = "drive_joint") -> float:
+def drive_joint_from_joint_state(
+    names: Sequence[str],
+    positions: Sequence[float],
+    cfg: GNFactorConfig,
+    joint: str = 'drive_joint',
+) -> float:
     """The gripper's `joint` position (rad) from a /joint_states message's name and position.
 
     Raises InputError (a ValueError) saying what is wrong: name and position of different lengths, the joint
@@ -147,21 +158,24 @@ def drive_joint_from_joint_state(names: Sequence[str], positions: Sequence[float
     """
     names, n_pos = list(names), len(positions)
     if len(names) != n_pos:
-        raise InputError("lengths", f"name has {len(names)} entries but position has {n_pos}")
+        raise InputError('lengths', f'name has {len(names)} entries but position has {n_pos}')
     count = names.count(joint)
     if count == 0:
-        shown = names[:10] + (["..."] if len(names) > 10 else [])
-        raise InputError("missing", f"no {joint} in name {shown}")
+        shown = names[:10] + (['...'] if len(names) > 10 else [])
+        raise InputError('missing', f'no {joint} in name {shown}')
     if count > 1:
-        raise InputError("duplicate", f"{joint} is named {count} times")
+        raise InputError('duplicate', f'{joint} is named {count} times')
     value = float(positions[names.index(joint)])
     if not math.isfinite(value):
-        raise InputError("nan" if math.isnan(value) else "inf", f"{joint} position is {value}")
+        raise InputError('nan' if math.isnan(value) else 'inf', f'{joint} position is {value}')
     lo, hi = (float(v) for v in cfg.data.finger_range)
     if not lo - DRIVE_JOINT_MARGIN <= value <= hi + DRIVE_JOINT_MARGIN:
-        raise InputError("range", f"{joint} position {value:.4g} rad is outside [{lo - DRIVE_JOINT_MARGIN:.2f}, "
-                         f"{hi + DRIVE_JOINT_MARGIN:.2f}] (the gripper's range {lo:g} .. {hi:g} +- "
-                         f"{DRIVE_JOINT_MARGIN:g})")
+        raise InputError(
+            'range',
+            f'{joint} position {value:.4g} rad is outside [{lo - DRIVE_JOINT_MARGIN:.2f}, '
+            f"{hi + DRIVE_JOINT_MARGIN:.2f}] (the gripper's range {lo:g} .. {hi:g} +- "
+            f'{DRIVE_JOINT_MARGIN:g})',
+        )
     return value
 
 
@@ -171,14 +185,25 @@ class PolicyRunner:
     Not thread-safe: one inference at a time (the node runs them on one worker thread).
     """
 
-    def __init__(self, model: nn.Module, cfg: GNFactorConfig, device: str = "cpu", precision: str = "fp32",
-                 encoder: Optional[CachedEncoder] = None, top_k: int = 20, fold_bn: bool = True,
-                 refine_radius: int = 0, instruction_cache_size: Optional[int] = None) -> None:
+    def __init__(
+        self,
+        model: nn.Module,
+        cfg: GNFactorConfig,
+        device: str = 'cpu',
+        precision: str = 'fp32',
+        encoder: Optional[CachedEncoder] = None,
+        top_k: int = 20,
+        fold_bn: bool = True,
+        refine_radius: int = 0,
+        instruction_cache_size: Optional[int] = None,
+    ) -> None:
         check_precision(device, precision)
         if top_k < 1:
-            raise ValueError(f"top_k must be >= 1, got {top_k}")
+            raise ValueError(f'top_k must be >= 1, got {top_k}')
         if refine_radius < 0:
-            raise ValueError(f"translation refinement radius must be >= 0 cells, got {refine_radius}")
+            raise ValueError(
+                f'translation refinement radius must be >= 0 cells, got {refine_radius}'
+            )
         self.refine_radius = int(refine_radius)
         self.cfg = cfg
         self.device = torch.device(device)
@@ -188,8 +213,10 @@ class PolicyRunner:
         if fold_bn:
             fold_batchnorm(model)
         # oneDNN's bf16 (AMX) convolutions are fastest on channels-last volumes; fp32 is not.
-        self.channels_last = precision != "fp32"
-        self._dtype = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
+        self.channels_last = precision != 'fp32'
+        self._dtype = {'fp32': torch.float32, 'bf16': torch.bfloat16, 'fp16': torch.float16}[
+            precision
+        ]
         if self.channels_last:
             model = model.to(memory_format=torch.channels_last_3d)
         self.model = model.to(self.device)
@@ -197,36 +224,64 @@ class PolicyRunner:
         self.spec = VoxelGridSpec(tuple(m.scene_bounds), m.grid_size)
         self.grid = DenseGrid(self.spec)
         # instruction_cache_size: the LRU bound of the encoded instructions (None: unbounded).
-        self.encoder = encoder if encoder is not None else build_language_encoder(cfg.language,
-                                                                                  instruction_cache_size)
+        self.encoder = (
+            encoder
+            if encoder is not None
+            else build_language_encoder(cfg.language, instruction_cache_size)
+        )
         if self.encoder.width != cfg.language.width:
-            raise ValueError(f"language encoder gives {self.encoder.width}-wide tokens, the checkpoint "
-                             f"takes {cfg.language.width}")
+            raise ValueError(
+                f'language encoder gives {self.encoder.width}-wide tokens, the checkpoint '
+                f'takes {cfg.language.width}'
+            )
 
     @classmethod
-    def from_checkpoint(cls, path: str, scene_bounds: Optional[Sequence[float]] = None,
-                        grid_size: Optional[int] = None, device: str = "cpu", precision: str = "fp32",
-                        top_k: int = 20, encoder: Optional[CachedEncoder] = None,
-                        refine_radius: int = 0, instruction_cache_size: Optional[int] = None) -> "PolicyRunner":
+    def from_checkpoint(
+        cls,
+        path: str,
+        scene_bounds: Optional[Sequence[float]] = None,
+        grid_size: Optional[int] = None,
+        device: str = 'cpu',
+        precision: str = 'fp32',
+        top_k: int = 20,
+        encoder: Optional[CachedEncoder] = None,
+        refine_radius: int = 0,
+        instruction_cache_size: Optional[int] = None,
+    ) -> 'PolicyRunner':
         """Load and validate a checkpoint directory; refuse it when bounds/grid differ from the given.
 
         Raises FileNotFoundError (no such directory) or ValueError naming the problem (corrupted
         weights, tensors that do not fit, scene bounds or grid size mismatch, bad device/precision).
         """
         if not path:
-            raise FileNotFoundError("no checkpoint given (parameter checkpoint: a checkpoint directory "
-                                    "with model.safetensors, config.yaml and manifest.json)")
+            raise FileNotFoundError(
+                'no checkpoint given (parameter checkpoint: a checkpoint directory '
+                'with model.safetensors, config.yaml and manifest.json)'
+            )
         check_precision(device, precision)
-        model, cfg, _ = load_model(path, with_field=False, device="cpu")
+        model, cfg, _ = load_model(path, with_field=False, device='cpu')
         if scene_bounds is not None or grid_size is not None:
             try:
-                check_scene(cfg, cfg.model.scene_bounds if scene_bounds is None else scene_bounds,
-                            cfg.model.grid_size if grid_size is None else grid_size)
+                check_scene(
+                    cfg,
+                    cfg.model.scene_bounds if scene_bounds is None else scene_bounds,
+                    cfg.model.grid_size if grid_size is None else grid_size,
+                )
             except ValueError as exc:
-                raise ValueError(f"checkpoint {path}: the voxelizer's {exc} (parameters scene_bounds/"
-                                 "grid_size must be the voxelizer's)") from None
-        return cls(model, cfg, device, precision, encoder, top_k, refine_radius=refine_radius,
-                   instruction_cache_size=instruction_cache_size)
+                raise ValueError(
+                    f"checkpoint {path}: the voxelizer's {exc} (parameters scene_bounds/"
+                    "grid_size must be the voxelizer's)"
+                ) from None
+        return cls(
+            model,
+            cfg,
+            device,
+            precision,
+            encoder,
+            top_k,
+            refine_radius=refine_radius,
+            instruction_cache_size=instruction_cache_size,
+        )
 
     # -- inputs -----------------------------------------------------------------------------
     def decode_cloud(self, msg: Any) -> SparseVoxels:
@@ -235,27 +290,31 @@ class PolicyRunner:
         Raises ValueError (naming the field) for a wrong frame, layout, or cells/points that do
         not fit the checkpoint's bounds and grid (the voxelizer runs with other ones).
         """
-        frame = getattr(msg.header, "frame_id", "link_base")
-        if frame != "link_base":
+        frame = getattr(msg.header, 'frame_id', 'link_base')
+        if frame != 'link_base':
             raise ValueError(f"header.frame_id is {frame!r}, expected 'link_base'")
         try:
             return sparse_from_cloud(msg, self.spec)
         except ValueError as exc:
-            if "lie in their cells" not in str(exc) and "outside a grid" not in str(exc):
+            if 'lie in their cells' not in str(exc) and 'outside a grid' not in str(exc):
                 raise  # a malformed cloud (NaN, layout): its own message says it all
-            raise ValueError(f"{exc}; the voxelizer's scene_bounds/grid_size may differ from the "
-                             f"checkpoint's {list(self.spec.bounds)} / {self.spec.grid_size}") from None
+            raise ValueError(
+                f"{exc}; the voxelizer's scene_bounds/grid_size may differ from the "
+                f"checkpoint's {list(self.spec.bounds)} / {self.spec.grid_size}"
+            ) from None
 
     def instruction_features(self, instruction: str) -> torch.Tensor:
         """Token features [1, tokens, width] on the device; encoded once per instruction."""
         return self.encoder.encode([instruction]).to(self.device)
 
     def _autocast(self):
-        if self.precision == "fp32":
+        if self.precision == 'fp32':
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=self._dtype)
 
-    def predict(self, sparse: SparseVoxels, instruction: str, drive_joint: float, keyframe_index: int) -> Prediction:
+    def predict(
+        self, sparse: SparseVoxels, instruction: str, drive_joint: float, keyframe_index: int
+    ) -> Prediction:
         """Infer one keyframe (link_tcp target, m, link_base) from an observation and the state.
 
         drive_joint: gripper joint in radians (0 open .. 0.85 closed); keyframe_index: keyframes
@@ -268,35 +327,54 @@ class PolicyRunner:
             # Cast while transposing: one pass writing half the bytes (autocast would cast anyway).
             vox = vox.to(dtype=self._dtype, memory_format=torch.channels_last_3d)
         vox = vox.to(self.device, non_blocking=True)
-        pro = torch.from_numpy(proprio_from_drive_joint(drive_joint, keyframe_index, self.cfg))[None].to(self.device)
+        pro = torch.from_numpy(proprio_from_drive_joint(drive_joint, keyframe_index, self.cfg))[
+            None
+        ].to(self.device)
         lang = self.instruction_features(instruction)
         t1 = time.perf_counter()
         with torch.inference_mode(), self._autocast():
             out = self.model(vox, pro, lang)
-        trans = out["trans"][0].float().flatten()
+        trans = out['trans'][0].float().flatten()
         k = min(self.top_k, trans.numel())
         softmax = torch.softmax(trans, 0)
         probs, flat = softmax.topk(k)
-        target = decode_outputs({name: out[name].float() for name in ("trans", "rot", "grip", "coll")})[0]
+        target = decode_outputs(
+            {name: out[name].float() for name in ('trans', 'rot', 'grip', 'coll')}
+        )[0]
         probs, flat = probs.cpu().numpy(), flat.cpu().numpy()  # synchronises a CUDA device
         t2 = time.perf_counter()
         m = self.cfg.model
         kf = decode_keyframe(target, m.scene_bounds, m.grid_size, m.rotation_resolution_deg)
         if self.refine_radius:
             g = m.grid_size
-            kf = dataclasses.replace(kf, position=refine_position(
-                softmax.reshape(g, g, g).cpu().numpy(), target.trans_index, self.refine_radius, m.scene_bounds))
+            kf = dataclasses.replace(
+                kf,
+                position=refine_position(
+                    softmax.reshape(g, g, g).cpu().numpy(),
+                    target.trans_index,
+                    self.refine_radius,
+                    m.scene_bounds,
+                ),
+            )
         top = self.spec.cell_centres(self.spec.unravel_index(flat.astype(np.int64)))
         t3 = time.perf_counter()
-        return Prediction(kf, np.asarray(target.trans_index), np.asarray(top, dtype=np.float64),
-                          probs.astype(np.float64),
-                          {"dense": 1e3 * (t1 - t0), "forward": 1e3 * (t2 - t1), "decode": 1e3 * (t3 - t2),
-                           "total": 1e3 * (t3 - t0)})
+        return Prediction(
+            kf,
+            np.asarray(target.trans_index),
+            np.asarray(top, dtype=np.float64),
+            probs.astype(np.float64),
+            {
+                'dense': 1e3 * (t1 - t0),
+                'forward': 1e3 * (t2 - t1),
+                'decode': 1e3 * (t3 - t2),
+                'total': 1e3 * (t3 - t0),
+            },
+        )
 
     def warm_up(self) -> float:
         """One forward on an empty grid (oneDNN/CUDA set-up off the first keyframe); seconds."""
         t0 = time.perf_counter()
-        self.predict(SparseVoxels.empty(), "", 0.0, 0)
+        self.predict(SparseVoxels.empty(), '', 0.0, 0)
         return time.perf_counter() - t0
 
 
@@ -310,29 +388,32 @@ def voxelizer_mismatch(values: Mapping[str, str], spec: VoxelGridSpec) -> Option
     Returns None when they match (or are absent), else a message saying what differs.
     """
     problems = []
-    for key in ("grid_size", "scene_bounds"):
+    for key in ('grid_size', 'scene_bounds'):
         if key in values and len(str(values[key])) > MAX_DIAGNOSTIC_VALUE:
-            return f"voxelizer {key} is {len(str(values[key]))} characters long (at most {MAX_DIAGNOSTIC_VALUE})"
-    if "grid_size" in values:
+            return f'voxelizer {key} is {len(str(values[key]))} characters long (at most {MAX_DIAGNOSTIC_VALUE})'
+    if 'grid_size' in values:
         try:
-            grid = int(values["grid_size"])
+            grid = int(values['grid_size'])
         except ValueError:
-            return f"voxelizer grid_size {values['grid_size']!r} is not an integer"
+            return f'voxelizer grid_size {values["grid_size"]!r} is not an integer'
         if grid != spec.grid_size:
-            problems.append(f"grid_size {grid} (checkpoint: {spec.grid_size})")
-    if "scene_bounds" in values:
+            problems.append(f'grid_size {grid} (checkpoint: {spec.grid_size})')
+    if 'scene_bounds' in values:
         try:
-            bounds = [float(v) for v in ast.literal_eval(values["scene_bounds"])]
+            bounds = [float(v) for v in ast.literal_eval(values['scene_bounds'])]
         except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
-            return f"voxelizer scene_bounds {values['scene_bounds']!r} is not a list of 6 numbers"
+            return f'voxelizer scene_bounds {values["scene_bounds"]!r} is not a list of 6 numbers'
         if len(bounds) != 6 or not np.allclose(bounds, spec.bounds, rtol=0.0, atol=1e-6):
-            problems.append(f"scene_bounds {bounds} (checkpoint: {list(spec.bounds)})")
-    return None if not problems else "the voxelizer runs with " + " and ".join(problems)
+            problems.append(f'scene_bounds {bounds} (checkpoint: {list(spec.bounds)})')
+    return None if not problems else 'the voxelizer runs with ' + ' and '.join(problems)
 
 
 # ----------------------------------------------------------------------------- RViz geometry
 
-def axes_segments(position: Sequence[float], quaternion: Sequence[float], length: float = 0.1) -> np.ndarray:
+
+def axes_segments(
+    position: Sequence[float], quaternion: Sequence[float], length: float = 0.1
+) -> np.ndarray:
     """Start/end points [3 (x, y, z axis), 2, 3] of a pose's axes (m, link_base; xyzw)."""
     p = np.asarray(position, dtype=np.float64)
     r = Rotation.from_quat(np.asarray(quaternion, dtype=np.float64)).as_matrix()
@@ -348,13 +429,14 @@ def probability_colours(probabilities: Sequence[float]) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- episode loop
 
+
 class Phase(enum.Enum):
     """Where the keyframe loop is."""
 
-    IDLE = "idle"
-    WAIT_OBSERVATION = "waiting for observation"
-    INFERRING = "inferring"
-    WAIT_STATUS = "waiting for status"
+    IDLE = 'idle'
+    WAIT_OBSERVATION = 'waiting for observation'
+    INFERRING = 'inferring'
+    WAIT_STATUS = 'waiting for status'
 
 
 @dataclass(frozen=True)
@@ -399,7 +481,7 @@ class EpisodeLoop:
     phase: Phase = Phase.IDLE
     episode: int = 0
     generation: int = 0
-    instruction: str = ""
+    instruction: str = ''
     keyframe_index: int = 0
     finished_ns: int = 0  # the last keyframe's end (or the episode's start)
     pending: Optional[Tuple[int, int]] = None  # stamp (sec, nanosec) of the keyframe in flight
@@ -417,9 +499,11 @@ class EpisodeLoop:
 
     def __post_init__(self) -> None:
         if self.budget < 1:
-            raise ValueError(f"keyframe budget must be >= 1, got {self.budget}")
+            raise ValueError(f'keyframe budget must be >= 1, got {self.budget}')
         if self.max_instruction_length < 1:
-            raise ValueError(f"max_instruction_length must be >= 1, got {self.max_instruction_length}")
+            raise ValueError(
+                f'max_instruction_length must be >= 1, got {self.max_instruction_length}'
+            )
 
     @property
     def active(self) -> bool:
@@ -434,18 +518,30 @@ class EpisodeLoop:
         with the reason and the start of the text) and changes nothing: a running episode goes on.
         """
         if len(instruction) > self.max_instruction_length:
-            preview = instruction[:80] + "..."
-            return [EpisodeEvent({"event": "refused", "instruction": preview,
-                                  "reason": f"instruction too long: {len(instruction)} characters, at most "
-                                            f"{self.max_instruction_length} (max_instruction_length)"})]
+            preview = instruction[:80] + '...'
+            return [
+                EpisodeEvent(
+                    {
+                        'event': 'refused',
+                        'instruction': preview,
+                        'reason': f'instruction too long: {len(instruction)} characters, at most '
+                        f'{self.max_instruction_length} (max_instruction_length)',
+                    }
+                )
+            ]
         events = []
         if self.active:
-            events += self.end("instruction cleared" if not instruction else "new instruction", now_ns)
+            events += self.end(
+                'instruction cleared' if not instruction else 'new instruction', now_ns
+            )
         if not instruction:
             return events
         if self.estop:
-            return events + [EpisodeEvent({"event": "refused", "instruction": instruction,
-                                           "reason": "estop active"})]
+            return events + [
+                EpisodeEvent(
+                    {'event': 'refused', 'instruction': instruction, 'reason': 'estop active'}
+                )
+            ]
         self.episode += 1
         self.generation += 1
         self.instruction = instruction
@@ -453,8 +549,16 @@ class EpisodeLoop:
         self.finished_ns = now_ns
         self.outcomes = []
         self.phase = Phase.WAIT_OBSERVATION
-        return events + [EpisodeEvent({"event": "started", "episode": self.episode, "instruction": instruction,
-                                       "budget": self.budget})]
+        return events + [
+            EpisodeEvent(
+                {
+                    'event': 'started',
+                    'episode': self.episode,
+                    'instruction': instruction,
+                    'budget': self.budget,
+                }
+            )
+        ]
 
     def end(self, reason: str, now_ns: int) -> List[EpisodeEvent]:
         """End the running episode (cancels an inference in flight); nothing when idle."""
@@ -463,14 +567,23 @@ class EpisodeLoop:
         self.generation += 1  # a result of the old generation is dropped
         self.phase = Phase.IDLE
         self.pending = None
-        return [EpisodeEvent({"event": "finished", "episode": self.episode, "reason": reason,
-                              "keyframes": self.keyframe_index, "outcomes": list(self.outcomes),
-                              "instruction": self.instruction})]
+        return [
+            EpisodeEvent(
+                {
+                    'event': 'finished',
+                    'episode': self.episode,
+                    'reason': reason,
+                    'keyframes': self.keyframe_index,
+                    'outcomes': list(self.outcomes),
+                    'instruction': self.instruction,
+                }
+            )
+        ]
 
     def set_estop(self, active: bool, now_ns: int) -> List[EpisodeEvent]:
         """/gnfactor/estop: true ends the episode and refuses new ones until false."""
         self.estop = bool(active)
-        return self.end("estop", now_ns) if active else []
+        return self.end('estop', now_ns) if active else []
 
     def cloud_stamp_problem(self, stamp_ns: int, now_ns: int) -> Optional[str]:
         """Why a cloud with this header stamp cannot be an observation (None: it can).
@@ -479,8 +592,10 @@ class EpisodeLoop:
         last keyframe" for every keyframe to come: refused.
         """
         if stamp_ns - now_ns > self.max_cloud_future_ns:
-            return (f"header.stamp is {(stamp_ns - now_ns) * 1e-9:.3g} s after this node's clock (at most "
-                    f"{self.max_cloud_future_ns * 1e-9:g} s ahead is accepted)")
+            return (
+                f"header.stamp is {(stamp_ns - now_ns) * 1e-9:.3g} s after this node's clock (at most "
+                f'{self.max_cloud_future_ns * 1e-9:g} s ahead is accepted)'
+            )
         return None
 
     def on_observation(self, observation: Any, stamp_ns: int) -> None:
@@ -503,7 +618,7 @@ class EpisodeLoop:
         self.finished_ns = int(now_ns)
         self.pending = None
         if self.keyframe_index >= self.budget:
-            return self.end("budget", now_ns)
+            return self.end('budget', now_ns)
         self.phase = Phase.WAIT_OBSERVATION
         return []
 
@@ -515,17 +630,22 @@ class EpisodeLoop:
     def waiting_for(self, now_ns: int) -> Optional[str]:
         """Why no inference can start now (None: one can)."""
         if self.phase is not Phase.WAIT_OBSERVATION:
-            return f"not waiting for an observation ({self.phase.value})"
+            return f'not waiting for an observation ({self.phase.value})'
         if self.observation is None or self.cloud_stamp_ns <= self.finished_ns:
-            age = "none received" if self.cloud_stamp_ns < 0 else \
-                f"the newest is {(now_ns - self.cloud_stamp_ns) * 1e-9:.1f} s old"
-            return (f"a voxel cloud stamped after the {'episode start' if self.keyframe_index == 0 else 'last keyframe'}"
-                    f" ({age})")
+            age = (
+                'none received'
+                if self.cloud_stamp_ns < 0
+                else f'the newest is {(now_ns - self.cloud_stamp_ns) * 1e-9:.1f} s old'
+            )
+            return (
+                f'a voxel cloud stamped after the {"episode start" if self.keyframe_index == 0 else "last keyframe"}'
+                f' ({age})'
+            )
         if self.drive_joint is None:
-            return "/joint_states with drive_joint (none received)"
+            return '/joint_states with drive_joint (none received)'
         age = now_ns - self.joint_stamp_ns
         if age > self.max_joint_state_age_ns:
-            return f"recent /joint_states (the newest is {age * 1e-9:.1f} s old)"
+            return f'recent /joint_states (the newest is {age * 1e-9:.1f} s old)'
         return None
 
     def take_job(self, now_ns: int) -> Optional[Job]:
@@ -533,8 +653,15 @@ class EpisodeLoop:
         if self.waiting_for(now_ns) is not None:
             return None
         self.phase = Phase.INFERRING
-        return Job(self.episode, self.generation, self.keyframe_index, self.instruction, self.observation,
-                   self.cloud_stamp_ns, float(self.drive_joint))
+        return Job(
+            self.episode,
+            self.generation,
+            self.keyframe_index,
+            self.instruction,
+            self.observation,
+            self.cloud_stamp_ns,
+            float(self.drive_joint),
+        )
 
     def is_current(self, job: Job) -> bool:
         """False when the episode ended (estop, instruction) since the job started."""
@@ -553,9 +680,14 @@ class EpisodeLoop:
 
     def due_resend(self, now_ns: int) -> bool:
         """True when the keyframe in flight should be published again (same stamp): no status
-        for it at all within resend_period_ns of its last publication. Counts the repeat."""
-        if self.phase is not Phase.WAIT_STATUS or self.acknowledged or self.resend_period_ns <= 0 or \
-                now_ns - self.resent_ns < self.resend_period_ns:
+        for it at all within resend_period_ns of its last publication. Counts the repeat.
+        """
+        if (
+            self.phase is not Phase.WAIT_STATUS
+            or self.acknowledged
+            or self.resend_period_ns <= 0
+            or now_ns - self.resent_ns < self.resend_period_ns
+        ):
             return False
         self.resent_ns = int(now_ns)
         self.resends += 1
@@ -565,17 +697,38 @@ class EpisodeLoop:
         """The job could not give a keyframe: end its episode with an error (if still current)."""
         if not self.is_current(job):
             return []
-        return self.end(f"error: {reason}", now_ns)
+        return self.end(f'error: {reason}', now_ns)
 
     def check_timeouts(self, now_ns: int) -> List[EpisodeEvent]:
         """End the episode when the keyframe in flight got no final status in time."""
         if self.phase is Phase.WAIT_STATUS and now_ns - self.sent_ns > self.status_timeout_ns:
-            return self.end(f"error: no SUCCEEDED/ABORTED for keyframe {self.keyframe_index} within "
-                            f"{self.status_timeout_ns * 1e-9:.0f} s", now_ns)
+            return self.end(
+                f'error: no SUCCEEDED/ABORTED for keyframe {self.keyframe_index} within '
+                f'{self.status_timeout_ns * 1e-9:.0f} s',
+                now_ns,
+            )
         return []
 
 
-__all__ = ["PolicyRunner", "Prediction", "EpisodeLoop", "EpisodeEvent", "Job", "Phase", "fold_batchnorm",
-           "drive_joint_from_joint_state", "DRIVE_JOINT_MARGIN", "InputError", "MAX_DIAGNOSTIC_VALUE",
-           "check_precision", "in_scene", "proprio_from_drive_joint", "voxelizer_mismatch", "axes_segments",
-           "probability_colours", "PRECISIONS", "STATUS_SUCCEEDED", "STATUS_ABORTED"]
+__all__ = [
+    'PolicyRunner',
+    'Prediction',
+    'EpisodeLoop',
+    'EpisodeEvent',
+    'Job',
+    'Phase',
+    'fold_batchnorm',
+    'drive_joint_from_joint_state',
+    'DRIVE_JOINT_MARGIN',
+    'InputError',
+    'MAX_DIAGNOSTIC_VALUE',
+    'check_precision',
+    'in_scene',
+    'proprio_from_drive_joint',
+    'voxelizer_mismatch',
+    'axes_segments',
+    'probability_colours',
+    'PRECISIONS',
+    'STATUS_SUCCEEDED',
+    'STATUS_ABORTED',
+]

@@ -7,6 +7,7 @@ loaded from a *local* diffusers model directory (``<dir>/vae`` or a bare Autoenc
 Features are computed once per image and cached on disk by image hash. Without a teacher the
 feature loss is off (logged once); it is never replaced by random targets.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -37,21 +38,23 @@ class Teacher(Protocol):
 class StableDiffusionVAETeacher:
     """SD VAE decoder features (GNFactor's teacher), from a local directory."""
 
-    def __init__(self, path: str, image_size: int = 512, device: str = "cpu"):
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    def __init__(self, path: str, image_size: int = 512, device: str = 'cpu'):
+        os.environ.setdefault('HF_HUB_OFFLINE', '1')
         p = Path(path).expanduser()
-        vae_dir = p / "vae" if (p / "vae").is_dir() else p
-        if not (vae_dir / "config.json").is_file():
-            raise FileNotFoundError(f"teacher.path: no AutoencoderKL config.json in {vae_dir}")
+        vae_dir = p / 'vae' if (p / 'vae').is_dir() else p
+        if not (vae_dir / 'config.json').is_file():
+            raise FileNotFoundError(f'teacher.path: no AutoencoderKL config.json in {vae_dir}')
         try:
             from diffusers import AutoencoderKL
         except ImportError as exc:
-            raise ImportError("teacher.kind sd_vae needs the pip package diffusers") from exc
-        self.vae = AutoencoderKL.from_pretrained(str(vae_dir), local_files_only=True).to(device).eval()
+            raise ImportError('teacher.kind sd_vae needs the pip package diffusers') from exc
+        self.vae = (
+            AutoencoderKL.from_pretrained(str(vae_dir), local_files_only=True).to(device).eval()
+        )
         self.device = device
         self.image_size = image_size
         self.channels = int(self.vae.config.block_out_channels[-1])
-        self.name = f"sd_vae:{vae_dir.resolve()}:{image_size}"
+        self.name = f'sd_vae:{vae_dir.resolve()}:{image_size}'
         self._captured: Optional[torch.Tensor] = None
         self.vae.decoder.up_blocks[0].register_forward_hook(self._hook)
 
@@ -61,18 +64,29 @@ class StableDiffusionVAETeacher:
     @torch.no_grad()
     def features(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float().to(self.device) / 127.5 - 1.0
-        x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+        x = (
+            torch.from_numpy(np.ascontiguousarray(rgb))
+            .permute(2, 0, 1)[None]
+            .float()
+            .to(self.device)
+            / 127.5
+            - 1.0
+        )
+        x = F.interpolate(
+            x, size=(self.image_size, self.image_size), mode='bilinear', align_corners=False
+        )
         latent = self.vae.encode(x).latent_dist.mean
         self.vae.decode(latent)
-        feat = F.interpolate(self._captured.float(), size=(h, w), mode="bilinear", align_corners=False)
+        feat = F.interpolate(
+            self._captured.float(), size=(h, w), mode='bilinear', align_corners=False
+        )
         return feat[0].cpu().numpy().astype(np.float16)
 
 
 class CachedTeacher:
     """Computes a teacher's features once per image; cached as .npy files named by image hash."""
 
-    def __init__(self, teacher: Teacher, cache_dir: str = ""):
+    def __init__(self, teacher: Teacher, cache_dir: str = ''):
         self.teacher = teacher
         self.name, self.channels = teacher.name, teacher.channels
         self.cache_dir = Path(cache_dir) if cache_dir else None
@@ -90,13 +104,13 @@ class CachedTeacher:
         k = self.key(rgb)
         if k in self._mem:
             return self._mem[k]
-        path = self.cache_dir / f"{k}.npy" if self.cache_dir else None
+        path = self.cache_dir / f'{k}.npy' if self.cache_dir else None
         if path is not None and path.is_file():
             feat = np.load(path)
         else:
             feat = self.teacher.features(rgb)
             if path is not None:
-                tmp = path.with_suffix(".tmp.npy")
+                tmp = path.with_suffix('.tmp.npy')
                 np.save(tmp, feat)
                 os.replace(tmp, path)
         if len(self._mem) < 256:
@@ -104,16 +118,16 @@ class CachedTeacher:
         return feat
 
 
-def build_teacher(cfg: TeacherConfig, device: str = "cpu") -> Optional[CachedTeacher]:
+def build_teacher(cfg: TeacherConfig, device: str = 'cpu') -> Optional[CachedTeacher]:
     """The configured teacher, or None (feature loss off) with a log line saying why."""
-    if cfg.kind == "none":
-        log.warning("no teacher configured (teacher.kind: none): the feature loss is switched off")
+    if cfg.kind == 'none':
+        log.warning('no teacher configured (teacher.kind: none): the feature loss is switched off')
         return None
-    if cfg.kind == "sd_vae":
+    if cfg.kind == 'sd_vae':
         try:
             teacher = StableDiffusionVAETeacher(cfg.path, cfg.image_size, device)
         except (FileNotFoundError, ImportError, OSError) as exc:
-            log.warning("teacher sd_vae not available (%s): the feature loss is switched off", exc)
+            log.warning('teacher sd_vae not available (%s): the feature loss is switched off', exc)
             return None
         return CachedTeacher(teacher, cfg.cache_dir)
-    raise ValueError(f"teacher.kind: unknown teacher {cfg.kind!r}")
+    raise ValueError(f'teacher.kind: unknown teacher {cfg.kind!r}')

@@ -4,6 +4,7 @@ Progress bar, TensorBoard scalars (tensorboardX) in O/tb, rendered RGB / feature
 in O/images (PNG, also in TensorBoard), checkpoints in O/checkpoints/step_NNNNNNN with resume
 from the latest, bf16 autocast on CUDA, multi-GPU DDP under torchrun, seeds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,7 +23,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from .checkpoint import load_optimizer_state, read_checkpoint, check_state_dict, save_checkpoint
+from .checkpoint import check_state_dict, load_optimizer_state, read_checkpoint, save_checkpoint
 from .config import GNFactorConfig, TrainConfig
 from .data import Sample, SampleCache, VoxelizeFn
 from .field import camera_rays, field_losses, render_rays
@@ -30,13 +31,13 @@ from .language import build_language_encoder
 from .model import GNFactorModel, policy_losses
 from .optim import Lamb
 
-log = logging.getLogger("gnfactor_policy.train")
+log = logging.getLogger('gnfactor_policy.train')
 
 
 def seed_everything(seed: int) -> None:
     """Seed Python, numpy and torch (all devices)."""
     random.seed(seed)
-    np.random.seed(seed % (2 ** 32))
+    np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
 
 
@@ -45,11 +46,15 @@ def perception_voxelizer(cfg: GNFactorConfig) -> VoxelizeFn:
     try:
         from gnfactor_perception.voxelization import CameraFrame, VoxelGridSpec, dense_voxels
     except ImportError as exc:
-        raise ImportError("training needs gnfactor_perception.voxelization (build and source the workspace)") from exc
+        raise ImportError(
+            'training needs gnfactor_perception.voxelization (build and source the workspace)'
+        ) from exc
     spec = VoxelGridSpec(tuple(float(v) for v in cfg.model.scene_bounds), cfg.model.grid_size)
 
     def voxelize(views):
-        return dense_voxels([CameraFrame(v.rgb, v.depth, v.K, v.T_base_optical) for v in views], spec)
+        return dense_voxels(
+            [CameraFrame(v.rgb, v.depth, v.K, v.T_base_optical) for v in views], spec
+        )
 
     return voxelize
 
@@ -61,7 +66,7 @@ def lr_at(step: int, tc: TrainConfig, iterations: Optional[int] = None) -> float
     """
     warm = max(0, int(tc.warmup_steps))
     scale = (step + 1) / warm if step < warm else 1.0
-    if tc.lr_schedule == "cosine":
+    if tc.lr_schedule == 'cosine':
         span = max(1, int(tc.iterations if iterations is None else iterations) - warm)
         t = min(1.0, max(0, step - warm) / span)
         lo = tc.lr_min_fraction
@@ -79,44 +84,52 @@ def collate(samples: List[Sample]) -> Dict[str, object]:
     picks = [int(np.random.randint(len(s.target_rgb))) for s in samples]
 
     def one_view(name: str) -> np.ndarray:
-        return np.stack([getattr(s, name)[i:i + 1] for s, i in zip(samples, picks)])
+        return np.stack([getattr(s, name)[i : i + 1] for s, i in zip(samples, picks)])
 
     out: Dict[str, object] = {
-        "voxels": torch.from_numpy(np.stack([s.voxels for s in samples])),
-        "proprio": torch.from_numpy(np.stack([s.proprio for s in samples])),
-        "trans_index": torch.from_numpy(np.stack([s.target.trans_index for s in samples])).long(),
-        "rot_bins": torch.from_numpy(np.stack([s.target.rot_bins for s in samples])).long(),
-        "gripper_open": torch.tensor([s.target.gripper_open for s in samples]).long(),
-        "ignore_collisions": torch.tensor([s.target.ignore_collisions for s in samples]).long(),
-        "instruction": [s.instruction for s in samples],
-        "target_rgb": torch.from_numpy(one_view("target_rgb")),
-        "target_depth": torch.from_numpy(one_view("target_depth")),
-        "target_K": torch.from_numpy(one_view("target_K")).float(),
-        "target_T": torch.from_numpy(one_view("target_T")).float(),
+        'voxels': torch.from_numpy(np.stack([s.voxels for s in samples])),
+        'proprio': torch.from_numpy(np.stack([s.proprio for s in samples])),
+        'trans_index': torch.from_numpy(np.stack([s.target.trans_index for s in samples])).long(),
+        'rot_bins': torch.from_numpy(np.stack([s.target.rot_bins for s in samples])).long(),
+        'gripper_open': torch.tensor([s.target.gripper_open for s in samples]).long(),
+        'ignore_collisions': torch.tensor([s.target.ignore_collisions for s in samples]).long(),
+        'instruction': [s.instruction for s in samples],
+        'target_rgb': torch.from_numpy(one_view('target_rgb')),
+        'target_depth': torch.from_numpy(one_view('target_depth')),
+        'target_K': torch.from_numpy(one_view('target_K')).float(),
+        'target_T': torch.from_numpy(one_view('target_T')).float(),
     }
     if all(s.target_feat is not None for s in samples):
-        out["target_feat"] = torch.from_numpy(one_view("target_feat"))
+        out['target_feat'] = torch.from_numpy(one_view('target_feat'))
     return out
 
 
-def sample_rays(batch: Dict[str, torch.Tensor], n_rays: int, gen: torch.Generator) -> Dict[str, torch.Tensor]:
+def sample_rays(
+    batch: Dict[str, torch.Tensor], n_rays: int, gen: torch.Generator
+) -> Dict[str, torch.Tensor]:
     """One random target view per sample and ``n_rays`` random pixels of it -> rays and targets."""
-    rgb = batch["target_rgb"]  # [B, V, h, w, 3]
+    rgb = batch['target_rgb']  # [B, V, h, w, 3]
     b, v, h, w, _ = rgb.shape
     vi = torch.randint(0, v, (b,), generator=gen)
     pix = torch.randint(0, h * w, (b, n_rays), generator=gen)
     ar = torch.arange(b)
     ys, xs = pix // w, pix % w
     uv = torch.stack([xs, ys], -1).float()
-    origins, dirs = camera_rays(batch["target_K"][ar, vi], batch["target_T"][ar, vi], uv)
+    origins, dirs = camera_rays(batch['target_K'][ar, vi], batch['target_T'][ar, vi], uv)
     out = {
-        "origins": origins, "dirs": dirs,
-        "rgb": rgb[ar, vi].reshape(b, h * w, 3).gather(1, pix[..., None].expand(-1, -1, 3)).float() / 255.0,
-        "depth": batch["target_depth"][ar, vi].reshape(b, h * w).gather(1, pix),
+        'origins': origins,
+        'dirs': dirs,
+        'rgb': rgb[ar, vi].reshape(b, h * w, 3).gather(1, pix[..., None].expand(-1, -1, 3)).float()
+        / 255.0,
+        'depth': batch['target_depth'][ar, vi].reshape(b, h * w).gather(1, pix),
     }
-    if "target_feat" in batch:
-        f = batch["target_feat"][ar, vi]  # [B, C, h, w]
-        out["feat"] = f.reshape(b, f.shape[1], h * w).gather(2, pix[:, None].expand(-1, f.shape[1], -1)).transpose(1, 2)
+    if 'target_feat' in batch:
+        f = batch['target_feat'][ar, vi]  # [B, C, h, w]
+        out['feat'] = (
+            f.reshape(b, f.shape[1], h * w)
+            .gather(2, pix[:, None].expand(-1, f.shape[1], -1))
+            .transpose(1, 2)
+        )
     return out
 
 
@@ -127,38 +140,63 @@ class TrainStep(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, batch: Dict[str, torch.Tensor], rays: Optional[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:
+    def forward(
+        self, batch: Dict[str, torch.Tensor], rays: Optional[Dict[str, torch.Tensor]]
+    ) -> Dict[str, torch.Tensor]:
         cfg = self.model.cfg
-        out = self.model.policy(batch["voxels"], batch["proprio"], batch["lang"])
-        losses = policy_losses(out, batch["trans_index"], batch["rot_bins"], batch["gripper_open"],
-                               batch["ignore_collisions"])
+        out = self.model.policy(batch['voxels'], batch['proprio'], batch['lang'])
+        losses = policy_losses(
+            out,
+            batch['trans_index'],
+            batch['rot_bins'],
+            batch['gripper_open'],
+            batch['ignore_collisions'],
+        )
         total = sum(losses.values())
         if self.model.field is not None and rays is not None:
-            volume = out["volume"]
-            renders = render_rays(lambda p, d: self.model.field(volume, p, d), rays["origins"], rays["dirs"],
-                                  cfg.field, depth_hint=rays["depth"], stratified=True)
-            fl = field_losses(renders, rays["rgb"], rays.get("feat"))
-            losses["rgb"] = fl["rgb"]
-            total = total + cfg.field.lambda_recon * fl["rgb"]
-            if "feat" in fl:
-                losses["feat"] = fl["feat"]
-                total = total + cfg.field.lambda_feat * fl["feat"]
-        losses["total"] = total
+            volume = out['volume']
+            renders = render_rays(
+                lambda p, d: self.model.field(volume, p, d),
+                rays['origins'],
+                rays['dirs'],
+                cfg.field,
+                depth_hint=rays['depth'],
+                stratified=True,
+            )
+            fl = field_losses(renders, rays['rgb'], rays.get('feat'))
+            losses['rgb'] = fl['rgb']
+            total = total + cfg.field.lambda_recon * fl['rgb']
+            if 'feat' in fl:
+                losses['feat'] = fl['feat']
+                total = total + cfg.field.lambda_feat * fl['feat']
+        losses['total'] = total
         return losses
 
 
 @torch.no_grad()
-def render_view(model: GNFactorModel, volume: torch.Tensor, K: torch.Tensor, T: torch.Tensor, h: int, w: int,
-                chunk: int = 4096) -> Dict[str, np.ndarray]:
+def render_view(
+    model: GNFactorModel,
+    volume: torch.Tensor,
+    K: torch.Tensor,
+    T: torch.Tensor,
+    h: int,
+    w: int,
+    chunk: int = 4096,
+) -> Dict[str, np.ndarray]:
     """Render a full h x w view (fine pass, no stratification) for inspection: rgb, depth, feature."""
-    ys, xs = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    ys, xs = torch.meshgrid(torch.arange(h), torch.arange(w), indexing='ij')
     uv = torch.stack([xs, ys], -1).reshape(1, -1, 2).float().to(volume.device)
     origins, dirs = camera_rays(K[None].to(volume.device), T[None].to(volume.device), uv)
     rgb, depth, feat = [], [], []
     for s in range(0, h * w, chunk):
-        r = render_rays(lambda p, d: model.field(volume, p, d), origins[:, s:s + chunk], dirs[:, s:s + chunk],
-                        model.cfg.field, stratified=False)
-        res = r.get("fine", r["coarse"])
+        r = render_rays(
+            lambda p, d: model.field(volume, p, d),
+            origins[:, s : s + chunk],
+            dirs[:, s : s + chunk],
+            model.cfg.field,
+            stratified=False,
+        )
+        res = r.get('fine', r['coarse'])
         rgb.append(res.rgb.float())
         depth.append(res.depth.float())
         feat.append(res.feat.float())
@@ -168,9 +206,11 @@ def render_view(model: GNFactorModel, volume: torch.Tensor, K: torch.Tensor, T: 
     _, _, vt = torch.linalg.svd(fc, full_matrices=False)
     proj = fc @ vt[:3].T
     proj = (proj - proj.min(0).values) / (proj.max(0).values - proj.min(0).values + 1e-8)
-    return {"rgb": torch.cat(rgb, 1)[0].reshape(h, w, 3).clamp(0, 1).cpu().numpy(),
-            "depth": torch.cat(depth, 1)[0].reshape(h, w).cpu().numpy(),
-            "feat": proj.reshape(h, w, -1).cpu().numpy()}
+    return {
+        'rgb': torch.cat(rgb, 1)[0].reshape(h, w, 3).clamp(0, 1).cpu().numpy(),
+        'depth': torch.cat(depth, 1)[0].reshape(h, w).cpu().numpy(),
+        'feat': proj.reshape(h, w, -1).cpu().numpy(),
+    }
 
 
 def _save_png(path: Path, img: np.ndarray) -> None:
@@ -190,41 +230,57 @@ def keyframe_balanced_weights(keyframe_numbers: Sequence[int]) -> np.ndarray:
 
 class EndlessWeightedSampler(torch.utils.data.Sampler):
     """Indices drawn with replacement from fixed weights, without end, 1024 at a time
-    (torch's WeightedRandomSampler draws all of num_samples up front)."""
+    (torch's WeightedRandomSampler draws all of num_samples up front).
+    """
 
-    def __init__(self, weights: Sequence[float], generator: torch.Generator, chunk: int = 1024) -> None:
+    def __init__(
+        self, weights: Sequence[float], generator: torch.Generator, chunk: int = 1024
+    ) -> None:
         self.weights = torch.as_tensor(np.asarray(weights, dtype=np.float64))
         self.generator, self.chunk = generator, int(chunk)
 
     def __iter__(self):
         while True:
-            yield from torch.multinomial(self.weights, self.chunk, True, generator=self.generator).tolist()
+            yield from torch.multinomial(
+                self.weights, self.chunk, True, generator=self.generator
+            ).tolist()
 
     def __len__(self) -> int:
-        return 10 ** 9
+        return 10**9
 
 
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
     """The newest complete step_* checkpoint under out_dir/checkpoints."""
-    ck = out_dir / "checkpoints"
-    cands = sorted(p for p in ck.glob("step_*") if (p / "manifest.json").is_file()) if ck.is_dir() else []
+    ck = out_dir / 'checkpoints'
+    cands = (
+        sorted(p for p in ck.glob('step_*') if (p / 'manifest.json').is_file())
+        if ck.is_dir()
+        else []
+    )
     return cands[-1] if cands else None
 
 
-def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn,
-          iterations: Optional[int] = None, device: Optional[str] = None, resume: bool = True,
-          progress: bool = True) -> Dict[str, float]:
+def train(
+    cfg: GNFactorConfig,
+    data_dir: str,
+    out_dir: str,
+    voxelize: VoxelizeFn,
+    iterations: Optional[int] = None,
+    device: Optional[str] = None,
+    resume: bool = True,
+    progress: bool = True,
+) -> Dict[str, float]:
     """Train from a sample cache; returns the last logged losses (rank 0). See module docstring."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    world = int(os.environ.get('WORLD_SIZE', '1'))
+    rank = int(os.environ.get('RANK', '0'))
+    local_rank = int(os.environ.get('LOCAL_RANK', '0'))
     if device is None:
-        device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+        device = f'cuda:{local_rank}' if torch.cuda.is_available() else 'cpu'
     dev = torch.device(device)
-    if dev.type == "cuda":
+    if dev.type == 'cuda':
         torch.cuda.set_device(dev)
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+        dist.init_process_group('nccl' if dev.type == 'cuda' else 'gloo')
     if iterations is not None and iterations != cfg.train.iterations:
         # The config saved with the run and each checkpoint records the schedule actually run.
         cfg = copy.deepcopy(cfg)
@@ -234,20 +290,26 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     out = Path(out_dir)
     is_main = rank == 0
     if is_main:
-        (out / "images").mkdir(parents=True, exist_ok=True)
-        cfg.to_yaml(out / "config.yaml")
+        (out / 'images').mkdir(parents=True, exist_ok=True)
+        cfg.to_yaml(out / 'config.yaml')
 
     lang_enc = build_language_encoder(cfg.language)
     dataset = SampleCache(data_dir, cfg, voxelize, augment=tc.augment, seed=tc.seed + 1000 * rank)
     if len(dataset) == 0:
-        raise ValueError(f"sample cache {data_dir}: no samples")
+        raise ValueError(f'sample cache {data_dir}: no samples')
     lang_enc.encode(dataset.instructions())  # every instruction encoded once, then cached
 
     model = GNFactorModel(cfg, lang_width=lang_enc.width).to(dev)
     memory_format = torch.channels_last_3d if tc.channels_last else torch.contiguous_format
     model.policy.to(memory_format=memory_format)
-    opt = Lamb(model.parameters(), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay,
-               trust_clip=tc.trust_clip)
+    opt = Lamb(
+        model.parameters(),
+        lr=tc.lr,
+        betas=tuple(tc.betas),
+        eps=tc.eps,
+        weight_decay=tc.weight_decay,
+        trust_clip=tc.trust_clip,
+    )
     step = 0
     ck = latest_checkpoint(out) if resume else None
     if ck is not None:
@@ -256,19 +318,31 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
         model.load_state_dict(state)
         step = load_optimizer_state(ck, opt)
         if is_main:
-            log.info("resumed from %s at step %d", ck, step)
+            log.info('resumed from %s at step %d', ck, step)
     stepper: nn.Module = TrainStep(model)
     if world > 1:
-        stepper = nn.parallel.DistributedDataParallel(stepper, device_ids=[dev.index] if dev.type == "cuda" else None)
+        stepper = nn.parallel.DistributedDataParallel(
+            stepper, device_ids=[dev.index] if dev.type == 'cuda' else None
+        )
 
     total_iters = tc.iterations
     sample_gen = torch.Generator().manual_seed(tc.seed + rank + step)
-    if tc.sampling == "keyframe_balanced":
-        sampler = EndlessWeightedSampler(keyframe_balanced_weights(dataset.keyframe_numbers()), sample_gen)
+    if tc.sampling == 'keyframe_balanced':
+        sampler = EndlessWeightedSampler(
+            keyframe_balanced_weights(dataset.keyframe_numbers()), sample_gen
+        )
     else:
-        sampler = torch.utils.data.RandomSampler(dataset, replacement=True, num_samples=10 ** 9, generator=sample_gen)
-    loader = torch.utils.data.DataLoader(dataset, batch_size=tc.batch_size, sampler=sampler, collate_fn=collate,
-                                         num_workers=tc.num_workers, persistent_workers=tc.num_workers > 0)
+        sampler = torch.utils.data.RandomSampler(
+            dataset, replacement=True, num_samples=10**9, generator=sample_gen
+        )
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=tc.batch_size,
+        sampler=sampler,
+        collate_fn=collate,
+        num_workers=tc.num_workers,
+        persistent_workers=tc.num_workers > 0,
+    )
     it = iter(loader)
     ray_gen = torch.Generator().manual_seed(tc.seed + 7 * rank + step)
     feat_on = None
@@ -276,51 +350,68 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     if is_main:
         from tensorboardX import SummaryWriter
 
-        writer = SummaryWriter(str(out / "tb"))
-    use_bf16 = tc.bf16 and dev.type == "cuda"
+        writer = SummaryWriter(str(out / 'tb'))
+    use_bf16 = tc.bf16 and dev.type == 'cuda'
     from tqdm import tqdm
 
-    bar = tqdm(total=total_iters, initial=step, disable=not (progress and is_main), unit="it")
+    bar = tqdm(total=total_iters, initial=step, disable=not (progress and is_main), unit='it')
     last: Dict[str, float] = {}
     model.train()
     t0, start_step = time.time(), step
     while step < total_iters:
         batch = next(it)
         if feat_on is None:
-            feat_on = "target_feat" in batch
+            feat_on = 'target_feat' in batch
             if is_main and model.field is not None and not feat_on:
-                log.warning("no teacher features in the cache: the feature loss is switched off")
-            if feat_on and batch["target_feat"].shape[2] != cfg.field.feature_dim:
-                raise ValueError(f"teacher features have {batch['target_feat'].shape[2]} channels but "
-                                 f"field.feature_dim is {cfg.field.feature_dim}")
-        batch["lang"] = lang_enc.encode(batch["instruction"])
-        tensors = {k: (v.to(dev, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
-        tensors["voxels"] = tensors["voxels"].contiguous(memory_format=memory_format)
+                log.warning('no teacher features in the cache: the feature loss is switched off')
+            if feat_on and batch['target_feat'].shape[2] != cfg.field.feature_dim:
+                raise ValueError(
+                    f'teacher features have {batch["target_feat"].shape[2]} channels but '
+                    f'field.feature_dim is {cfg.field.feature_dim}'
+                )
+        batch['lang'] = lang_enc.encode(batch['instruction'])
+        tensors = {
+            k: (v.to(dev, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()
+        }
+        tensors['voxels'] = tensors['voxels'].contiguous(memory_format=memory_format)
         rays = None
         if model.field is not None:
-            rays = {k: v.to(dev) for k, v in sample_rays(batch, cfg.field.rays_per_step, ray_gen).items()}
+            rays = {
+                k: v.to(dev)
+                for k, v in sample_rays(batch, cfg.field.rays_per_step, ray_gen).items()
+            }
         with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=use_bf16):
             losses = stepper(tensors, rays)
         lr = lr_at(step, tc, total_iters)
         for group in opt.param_groups:
-            group["lr"] = lr
+            group['lr'] = lr
         opt.zero_grad(set_to_none=True)
-        losses["total"].backward()
+        losses['total'].backward()
         opt.step()
         step += 1
         bar.update(1)
         if is_main and (step % tc.log_every == 0 or step == total_iters):
             last = {k: float(v.detach()) for k, v in losses.items()}
             for k, v in last.items():
-                writer.add_scalar(f"loss/{k}", v, step)
-            writer.add_scalar("time/step_s", (time.time() - t0) / max(1, step - start_step), step)
-            writer.add_scalar("train/lr", lr, step)
-            bar.set_postfix(loss=f"{last['total']:.3f}")
-        if is_main and model.field is not None and (step % tc.image_every == 0 or step == total_iters):
-            _log_images(model, tensors, writer, out / "images", step)
+                writer.add_scalar(f'loss/{k}', v, step)
+            writer.add_scalar('time/step_s', (time.time() - t0) / max(1, step - start_step), step)
+            writer.add_scalar('train/lr', lr, step)
+            bar.set_postfix(loss=f'{last["total"]:.3f}')
+        if (
+            is_main
+            and model.field is not None
+            and (step % tc.image_every == 0 or step == total_iters)
+        ):
+            _log_images(model, tensors, writer, out / 'images', step)
         if is_main and (step % tc.checkpoint_every == 0 or step == total_iters):
-            save_checkpoint(out / "checkpoints" / f"step_{step:07d}", model, cfg, step, opt,
-                            extra={"language_encoder_name": lang_enc.name})
+            save_checkpoint(
+                out / 'checkpoints' / f'step_{step:07d}',
+                model,
+                cfg,
+                step,
+                opt,
+                extra={'language_encoder_name': lang_enc.name},
+            )
         if world > 1 and (step % tc.checkpoint_every == 0):
             dist.barrier()
     bar.close()
@@ -331,53 +422,74 @@ def train(cfg: GNFactorConfig, data_dir: str, out_dir: str, voxelize: VoxelizeFn
     return last
 
 
-def _log_images(model: GNFactorModel, batch: Dict[str, torch.Tensor], writer, img_dir: Path, step: int) -> None:
+def _log_images(
+    model: GNFactorModel, batch: Dict[str, torch.Tensor], writer, img_dir: Path, step: int
+) -> None:
     was_training = model.training
     model.eval()
     with torch.no_grad():
-        vol = model.policy(batch["voxels"][:1], batch["proprio"][:1], batch["lang"][:1])["volume"]
-        rgb = batch["target_rgb"][0, 0]
+        vol = model.policy(batch['voxels'][:1], batch['proprio'][:1], batch['lang'][:1])['volume']
+        rgb = batch['target_rgb'][0, 0]
         h, w = rgb.shape[:2]
-        imgs = render_view(model, vol, batch["target_K"][0, 0], batch["target_T"][0, 0], h, w)
-    imgs["gt"] = rgb.cpu().numpy().astype(np.float32) / 255.0
+        imgs = render_view(model, vol, batch['target_K'][0, 0], batch['target_T'][0, 0], h, w)
+    imgs['gt'] = rgb.cpu().numpy().astype(np.float32) / 255.0
     for name, img in imgs.items():
-        _save_png(img_dir / f"step_{step:07d}_{name}.png", img)
+        _save_png(img_dir / f'step_{step:07d}_{name}.png', img)
         if img.ndim == 3:
-            writer.add_image(f"render/{name}", np.clip(img, 0, 1), step, dataformats="HWC")
+            writer.add_image(f'render/{name}', np.clip(img, 0, 1), step, dataformats='HWC')
     if was_training:
         model.train()
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point."""
-    ap = argparse.ArgumentParser(description="Train GNFactor from a sample cache (see docs/model.md).")
-    ap.add_argument("--config", required=True, help="YAML file or bundled name (tiny, full)")
-    ap.add_argument("--data", required=True, nargs="+",
-                    help="sample cache directory (gnfactor_policy.data.build_cache), or recorded episodes "
-                    "(collect index.json files, their directories or folders of bags; several are joined "
-                    "in order): their cache is built (resumably) in OUT/sample_cache first")
-    ap.add_argument("--cache-workers", type=int, default=2, help="processes building a cache from bags")
-    ap.add_argument("--out", required=True, help="output directory (checkpoints, tb, images)")
-    ap.add_argument("--iterations", type=int, default=None, help="override train.iterations")
-    ap.add_argument("--device", default=None, help="cpu, cuda, cuda:N (default: cuda if available)")
-    ap.add_argument("--no-resume", action="store_true", help="start fresh even if checkpoints exist")
-    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
+    ap = argparse.ArgumentParser(
+        description='Train GNFactor from a sample cache (see docs/model.md).'
+    )
+    ap.add_argument('--config', required=True, help='YAML file or bundled name (tiny, full)')
+    ap.add_argument(
+        '--data',
+        required=True,
+        nargs='+',
+        help='sample cache directory (gnfactor_policy.data.build_cache), or recorded episodes '
+        '(collect index.json files, their directories or folders of bags; several are joined '
+        'in order): their cache is built (resumably) in OUT/sample_cache first',
+    )
+    ap.add_argument(
+        '--cache-workers', type=int, default=2, help='processes building a cache from bags'
+    )
+    ap.add_argument('--out', required=True, help='output directory (checkpoints, tb, images)')
+    ap.add_argument('--iterations', type=int, default=None, help='override train.iterations')
+    ap.add_argument('--device', default=None, help='cpu, cuda, cuda:N (default: cuda if available)')
+    ap.add_argument(
+        '--no-resume', action='store_true', help='start fresh even if checkpoints exist'
+    )
+    ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = torch default)')
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="[%(levelname)s] %(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO, format='[%(levelname)s] %(name)s: %(message)s')
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = GNFactorConfig.from_yaml(args.config)
     from .episode_dataset import prepare_training_data
-    data = prepare_training_data(args.data, args.out, cfg, workers=args.cache_workers,
-                                 rank=int(os.environ.get("RANK", "0")))
-    result = train(cfg, data, args.out, perception_voxelizer(cfg), iterations=args.iterations,
-                   device=args.device, resume=not args.no_resume)
-    if int(os.environ.get("RANK", "0")) == 0:
-        print(json.dumps({"final_losses": result}))
+
+    data = prepare_training_data(
+        args.data, args.out, cfg, workers=args.cache_workers, rank=int(os.environ.get('RANK', '0'))
+    )
+    result = train(
+        cfg,
+        data,
+        args.out,
+        perception_voxelizer(cfg),
+        iterations=args.iterations,
+        device=args.device,
+        resume=not args.no_resume,
+    )
+    if int(os.environ.get('RANK', '0')) == 0:
+        print(json.dumps({'final_losses': result}))
     if dist.is_initialized():
         dist.destroy_process_group()
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

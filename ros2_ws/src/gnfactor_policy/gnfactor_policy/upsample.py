@@ -14,6 +14,7 @@ s = k = 5). e lives only in the k//2-cell band outside the volume, where it is c
 face normal, so the second term is a few 2D convolutions per face (about 5% of the work).
 The result equals the direct computation to rounding (tested against :meth:`forward_reference`).
 """
+
 from __future__ import annotations
 
 import math
@@ -60,31 +61,37 @@ def combined_kernel(weight: torch.Tensor, coeff: torch.Tensor) -> torch.Tensor:
     m = coeff.permute(1, 0, 2).reshape(k, s * t).to(weight.dtype)  # d -> (r, o)
     a = weight.reshape(-1, k) @ m  # O I dx dy (rz oz)
     a = a.view(o_ch, i_ch, k, k, s * t).transpose(3, 4).reshape(-1, k) @ m  # O I dx (rz oz) (ry oy)
-    a = a.view(o_ch, i_ch, k, s * t, s * t).permute(0, 1, 3, 4, 2).reshape(-1, k) @ m  # O I z y (rx ox)
+    a = (
+        a.view(o_ch, i_ch, k, s * t, s * t).permute(0, 1, 3, 4, 2).reshape(-1, k) @ m
+    )  # O I z y (rx ox)
     a = a.view(o_ch, i_ch, s, t, s, t, s, t)  # O I rz oz ry oy rx ox
-    return a.permute(0, 6, 4, 2, 1, 7, 5, 3).reshape(o_ch * s ** 3, i_ch, t, t, t)
+    return a.permute(0, 6, 4, 2, 1, 7, 5, 3).reshape(o_ch * s**3, i_ch, t, t, t)
 
 
 class UpsampleConv3d(nn.Module):
     """y = conv3d(trilinear_upsample(x, scale), W, b, padding=k//2), exact fast form by default."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel: int, scale: int, fast: bool = True):
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel: int, scale: int, fast: bool = True
+    ):
         super().__init__()
         if kernel % 2 != 1:
-            raise ValueError("UpsampleConv3d needs an odd kernel")
+            raise ValueError('UpsampleConv3d needs an odd kernel')
         self.scale, self.kernel, self.fast = scale, kernel, fast
         self.weight = nn.Parameter(torch.empty(out_channels, in_channels, kernel, kernel, kernel))
         self.bias = nn.Parameter(torch.empty(out_channels))
         # Same initialisation as nn.Conv3d.
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
-        bound = 1.0 / math.sqrt(in_channels * kernel ** 3)
+        bound = 1.0 / math.sqrt(in_channels * kernel**3)
         nn.init.uniform_(self.bias, -bound, bound)
         self._kernel_cache: tuple = ()
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """The direct computation (upsample to the full grid, then convolve)."""
-        up = F.interpolate(x, scale_factor=self.scale, mode="trilinear", align_corners=False)
-        return F.conv3d(up, self.weight.to(up.dtype), self.bias.to(up.dtype), padding=self.kernel // 2)
+        up = F.interpolate(x, scale_factor=self.scale, mode='trilinear', align_corners=False)
+        return F.conv3d(
+            up, self.weight.to(up.dtype), self.bias.to(up.dtype), padding=self.kernel // 2
+        )
 
     def _poly_kernel(self, w: torch.Tensor, coeff: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled() and w.requires_grad:
@@ -106,14 +113,19 @@ class UpsampleConv3d(nn.Module):
         coeff, o_min = interior_coefficients(s, k)
         taps = coeff.shape[-1]
         pad = max(-o_min, o_min + taps - 1)
-        x_rep = F.pad(x, (pad,) * 6, mode="replicate")
+        x_rep = F.pad(x, (pad,) * 6, mode='replicate')
         lo = pad + o_min  # first padded index read by low cell 0
-        x_rep_c = x_rep[:, :, lo:lo + n1 + taps - 1, lo:lo + n2 + taps - 1, lo:lo + n3 + taps - 1]
+        x_rep_c = x_rep[
+            :, :, lo : lo + n1 + taps - 1, lo : lo + n2 + taps - 1, lo : lo + n3 + taps - 1
+        ]
         out = F.conv3d(x_rep_c, self._poly_kernel(w, coeff.to(x.device)))
         o_ch = w.shape[0]
         # Pixel shuffle: (o, rx, ry, rz, bx, by, bz) -> (o, s*bx + rx, s*by + ry, s*bz + rz); one copy.
-        y = out.view(bsz, o_ch, s, s, s, n1, n2, n3).permute(0, 1, 5, 2, 6, 3, 7, 4).reshape(
-            bsz, o_ch, n1 * s, n2 * s, n3 * s)
+        y = (
+            out.view(bsz, o_ch, s, s, s, n1, n2, n3)
+            .permute(0, 1, 5, 2, 6, 3, 7, 4)
+            .reshape(bsz, o_ch, n1 * s, n2 * s, n3 * s)
+        )
         del out
         self._subtract_face_corrections(y, x, w)
         return y.add_(self.bias.to(x.dtype).view(1, -1, 1, 1, 1))
@@ -133,8 +145,8 @@ class UpsampleConv3d(nn.Module):
             others = [a for a in range(3) if a != axis]
             for side in (0, 1):
                 face = x.select(2 + axis, 0 if side == 0 else sizes[axis] - 1)  # [B, I, m1, m2]
-                face = F.pad(face, (p_face,) * 4, mode="replicate")
-                up = F.interpolate(face, scale_factor=s, mode="bilinear", align_corners=False)
+                face = F.pad(face, (p_face,) * 4, mode='replicate')
+                up = F.interpolate(face, scale_factor=s, mode='bilinear', align_corners=False)
                 off = s * p_face
                 crops = []
                 for a in others:
@@ -142,13 +154,15 @@ class UpsampleConv3d(nn.Module):
                         crops.append((off, off + big[a], half))
                     else:
                         crops.append((off - half, off + big[a] + half, 0))
-                e = up[:, :, crops[0][0]:crops[0][1], crops[1][0]:crops[1][1]]
+                e = up[:, :, crops[0][0] : crops[0][1], crops[1][0] : crops[1][1]]
                 if crops[0][2] or crops[1][2]:
                     e = F.pad(e, (crops[1][2], crops[1][2], crops[0][2], crops[0][2]))
                 for p in range(half):
                     # Output p cells inside the face sees the band through taps d < half - p.
-                    wn = w.movedim(2 + axis, 2)  # [O, I, k(normal), k, k] with the other axes in order
-                    taps = wn[:, :, :half - p] if side == 0 else wn[:, :, k - (half - p):]
+                    wn = w.movedim(
+                        2 + axis, 2
+                    )  # [O, I, k(normal), k, k] with the other axes in order
+                    taps = wn[:, :, : half - p] if side == 0 else wn[:, :, k - (half - p) :]
                     corr = F.conv2d(e, taps.sum(2))  # [B, O, big_a, big_b]
                     idx = p if side == 0 else big[axis] - 1 - p
                     y.select(2 + axis, idx).sub_(corr)

@@ -3,9 +3,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gnfactor_policy.config import GNFactorConfig
-from gnfactor_policy.data import (SampleCache, build_cache, demo_chains, downscale_view, extract_keyframes,
-                                  make_sample, sample_se3_augmentation, transform_pose, transform_views)
+from gnfactor_policy.data import (
+    SampleCache,
+    build_cache,
+    demo_chains,
+    downscale_view,
+    extract_keyframes,
+    make_sample,
+    sample_se3_augmentation,
+    transform_pose,
+    transform_views,
+)
 from gnfactor_policy.train import perception_voxelizer
+
 from synthetic import plane_view, synthetic_episode
 
 
@@ -26,7 +36,7 @@ def test_keyframe_heuristic_on_synthetic_trajectories():
     g3 = np.ones(10, bool)
     g3[9] = False
     assert extract_keyframes(np.ones((10, 6)), g3) == [9]
-    with pytest.raises(ValueError, match="frames"):
+    with pytest.raises(ValueError, match='frames'):
         extract_keyframes(np.ones((3, 6)), np.ones(4, bool))
 
 
@@ -42,7 +52,7 @@ def _rot_err(q1, q2):
 
 
 def test_se3_augmentation_is_consistent_for_any_orientation():
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     rng = np.random.default_rng(0)
     views = [plane_view()]
     for q in Rotation.random(50, random_state=3).as_quat():
@@ -69,12 +79,14 @@ def _pose(p, q):
 
 
 def test_augmented_sample_moves_points_and_target_together():
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     vox_fn = perception_voxelizer(cfg)
     view = plane_view(depth=0.9)  # plane at z = 0.1 m in link_base
     p = np.array([0.7, 0.0, 0.1])  # the keyframe lies on the plane
-    q = Rotation.from_euler("xyz", [170, 20, 30], degrees=True).as_quat()
-    s = make_sample([view], [view], "x", np.zeros(4), p, q, True, False, cfg, vox_fn, np.random.default_rng(4))
+    q = Rotation.from_euler('xyz', [170, 20, 30], degrees=True).as_quat()
+    s = make_sample(
+        [view], [view], 'x', np.zeros(4), p, q, True, False, cfg, vox_fn, np.random.default_rng(4)
+    )
     # The target cell is occupied in the augmented observation (points moved with the target).
     i, j, k = s.target.trans_index
     assert s.voxels[9, i, j, k] == 1.0
@@ -82,7 +94,7 @@ def test_augmented_sample_moves_points_and_target_together():
     # The orientation moved by the augmentation's yaw only (world z), whatever the grasp orientation.
     yaw_only = Rotation.from_quat(s.quaternion) * Rotation.from_quat(q).inv()
     assert np.allclose(yaw_only.as_rotvec()[:2], 0, atol=1e-9)
-    base = make_sample([view], [view], "x", np.zeros(4), p, q, True, False, cfg, vox_fn, None)
+    base = make_sample([view], [view], 'x', np.zeros(4), p, q, True, False, cfg, vox_fn, None)
     assert np.allclose(base.position, p)
 
 
@@ -98,26 +110,26 @@ def test_downscaled_view_keeps_projection():
 
 
 def test_cache_build_resume_parallel_and_read(tmp_path):
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     eps = [synthetic_episode(seed=s) for s in range(3)]
-    m = build_cache(eps[:2], str(tmp_path / "c"), cfg, workers=0, progress=False)
-    assert m["samples"] == 2 * 9
-    shard = tmp_path / "c" / m["shards"][0]["name"]
-    mtime = (shard / "DONE").stat().st_mtime_ns
-    m2 = build_cache(eps, str(tmp_path / "c"), cfg, workers=2, progress=False)  # resumes, adds one
-    assert m2["samples"] == 3 * 9 and (shard / "DONE").stat().st_mtime_ns == mtime
-    m3 = build_cache(eps, str(tmp_path / "p"), cfg, workers=2, progress=False)
-    assert [s["samples"] for s in m3["shards"]] == [9, 9, 9]
+    m = build_cache(eps[:2], str(tmp_path / 'c'), cfg, workers=0, progress=False)
+    assert m['samples'] == 2 * 9
+    shard = tmp_path / 'c' / m['shards'][0]['name']
+    mtime = (shard / 'DONE').stat().st_mtime_ns
+    m2 = build_cache(eps, str(tmp_path / 'c'), cfg, workers=2, progress=False)  # resumes, adds one
+    assert m2['samples'] == 3 * 9 and (shard / 'DONE').stat().st_mtime_ns == mtime
+    m3 = build_cache(eps, str(tmp_path / 'p'), cfg, workers=2, progress=False)
+    assert [s['samples'] for s in m3['shards']] == [9, 9, 9]
     vox_fn = perception_voxelizer(cfg)
-    ds = SampleCache(str(tmp_path / "c"), cfg, vox_fn)
+    ds = SampleCache(str(tmp_path / 'c'), cfg, vox_fn)
     s = ds[1]
     assert s.voxels.shape == (10, 20, 20, 20) and s.target_rgb.shape == (1, 16, 16, 3)
-    assert s.instruction == "pick up the red block"
+    assert s.instruction == 'pick up the red block'
     assert s.proprio[3] == pytest.approx((1 - 1 / 24) * 2 - 1)  # second sample: one keyframe done
     assert s.target.gripper_open == 0  # keyframe 15: gripper just closed
-    aug = SampleCache(str(tmp_path / "c"), cfg, vox_fn, augment=True)
+    aug = SampleCache(str(tmp_path / 'c'), cfg, vox_fn, augment=True)
     assert any(not np.allclose(aug[1].position, s.position) for _ in range(5))
     bad = cfg.to_dict()
-    bad["model"]["grid_size"] = 25
-    with pytest.raises(ValueError, match="bounds/grid"):
-        SampleCache(str(tmp_path / "c"), GNFactorConfig.from_dict(bad), vox_fn)
+    bad['model']['grid_size'] = 25
+    with pytest.raises(ValueError, match='bounds/grid'):
+        SampleCache(str(tmp_path / 'c'), GNFactorConfig.from_dict(bad), vox_fn)

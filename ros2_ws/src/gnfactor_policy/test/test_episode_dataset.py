@@ -5,6 +5,7 @@ timing of an expert episode: camera frames at 10 Hz, joint states at 100 Hz, key
 /gnfactor/keyframe/{pose,gripper}, a mark on /gnfactor/episode/event when each is reached, and
 a ring of NeRF views after each mark.
 """
+
 from __future__ import annotations
 
 import json
@@ -14,12 +15,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from gnfactor_episodes import episode_bag as eb
 from gnfactor_policy import episode_dataset as ed
 from gnfactor_policy.action import position_to_index
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import SampleCache
 from gnfactor_policy.train import perception_voxelizer
-from gnfactor_episodes import episode_bag as eb
 from xarm_motion.kinematics import ArmKinematics
 
 TS = eb.typestore()
@@ -29,8 +30,14 @@ W, H = 32, 24
 K = [30.0, 0.0, 15.5, 0.0, 30.0, 11.5, 0.0, 0.0, 1.0]
 # Camera 0.8 m above (0.5, 0, 0), looking straight down (optical z = -world z) at z = 0.1.
 CAM_Q = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0])).as_quat().tolist()
-CALIB = {'extrinsics': {'parent_frame': 'link_base', 'child_frame': 'camera_color_optical_frame',
-                        'translation': [0.5, 0.0, 0.8], 'rotation_xyzw': CAM_Q}}
+CALIB = {
+    'extrinsics': {
+        'parent_frame': 'link_base',
+        'child_frame': 'camera_color_optical_frame',
+        'translation': [0.5, 0.0, 0.8],
+        'rotation_xyzw': CAM_Q,
+    }
+}
 HOME = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])
 KEYFRAMES = [  # (sent s, reached s, position, gripper_open, ignore_collisions)
     (0.35, 0.9, [0.45, 0.05, 0.15], False, True),
@@ -50,29 +57,49 @@ def _ser(msg, kind: str) -> bytes:
 
 
 def _images(t_ns: int, shade: int, frame: str = 'cam') -> tuple[bytes, bytes, bytes]:
-    color = T['sensor_msgs/msg/Image'](_header(t_ns, frame), H, W, 'rgb8', 0, W * 3,
-                                       np.full(H * W * 3, shade, np.uint8))
+    color = T['sensor_msgs/msg/Image'](
+        _header(t_ns, frame), H, W, 'rgb8', 0, W * 3, np.full(H * W * 3, shade, np.uint8)
+    )
     depth = np.full((H, W), 700, np.uint16).view(np.uint8).reshape(-1)
     depth_msg = T['sensor_msgs/msg/Image'](_header(t_ns, frame), H, W, '16UC1', 0, W * 2, depth)
     roi = T['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False)
-    info = T['sensor_msgs/msg/CameraInfo'](_header(t_ns, frame), H, W, 'plumb_bob',
-                                           np.zeros(5), np.array(K), np.eye(3).reshape(-1),
-                                           np.zeros(12), 0, 0, roi)
-    return (_ser(color, 'sensor_msgs/msg/Image'), _ser(depth_msg, 'sensor_msgs/msg/Image'),
-            _ser(info, 'sensor_msgs/msg/CameraInfo'))
+    info = T['sensor_msgs/msg/CameraInfo'](
+        _header(t_ns, frame),
+        H,
+        W,
+        'plumb_bob',
+        np.zeros(5),
+        np.array(K),
+        np.eye(3).reshape(-1),
+        np.zeros(12),
+        0,
+        0,
+        roi,
+    )
+    return (
+        _ser(color, 'sensor_msgs/msg/Image'),
+        _ser(depth_msg, 'sensor_msgs/msg/Image'),
+        _ser(info, 'sensor_msgs/msg/CameraInfo'),
+    )
 
 
 def _pose(t_ns: int, position, quat) -> bytes:
     P = T['geometry_msgs/msg/Point'](*map(float, position))
     Q = T['geometry_msgs/msg/Quaternion'](*map(float, quat))
-    msg = T['geometry_msgs/msg/PoseStamped'](_header(t_ns, 'link_base'),
-                                             T['geometry_msgs/msg/Pose'](P, Q))
+    msg = T['geometry_msgs/msg/PoseStamped'](
+        _header(t_ns, 'link_base'), T['geometry_msgs/msg/Pose'](P, Q)
+    )
     return _ser(msg, 'geometry_msgs/msg/PoseStamped')
 
 
 def _joints(t_ns: int, names, position, velocity) -> bytes:
-    msg = T['sensor_msgs/msg/JointState'](_header(t_ns, ''), list(names), np.asarray(position, float),
-                                          np.asarray(velocity, float), np.zeros(0))
+    msg = T['sensor_msgs/msg/JointState'](
+        _header(t_ns, ''),
+        list(names),
+        np.asarray(position, float),
+        np.asarray(velocity, float),
+        np.zeros(0),
+    )
     return _ser(msg, 'sensor_msgs/msg/JointState')
 
 
@@ -95,21 +122,45 @@ def joint_trajectory(t: float) -> tuple[np.ndarray, np.ndarray, float]:
     return q, v, drive
 
 
-def write_bag(out_dir, *, expert: bool = True, marks: bool = True, nerf: bool = True,
-              metadata: dict | None = None) -> str:
+def write_bag(
+    out_dir,
+    *,
+    expert: bool = True,
+    marks: bool = True,
+    nerf: bool = True,
+    metadata: dict | None = None,
+) -> str:
     """One recorded episode (see the module docstring); returns the bag path."""
-    topics = {ed.COLOR: 'sensor_msgs/msg/Image', ed.DEPTH: 'sensor_msgs/msg/Image',
-              ed.INFO: 'sensor_msgs/msg/CameraInfo', ed.JOINTS: 'sensor_msgs/msg/JointState',
-              ed.KF_POSE: 'geometry_msgs/msg/PoseStamped',
-              ed.KF_GRIPPER: 'sensor_msgs/msg/JointState', ed.EVENT: 'std_msgs/msg/String',
-              ed.INSTRUCTION: 'std_msgs/msg/String',
-              **{t: ('geometry_msgs/msg/PoseStamped' if k == 'pose' else
-                     'sensor_msgs/msg/CameraInfo' if k == 'info' else 'sensor_msgs/msg/Image')
-                 for t, k in ed.NERF_TOPICS.items()}}
+    topics = {
+        ed.COLOR: 'sensor_msgs/msg/Image',
+        ed.DEPTH: 'sensor_msgs/msg/Image',
+        ed.INFO: 'sensor_msgs/msg/CameraInfo',
+        ed.JOINTS: 'sensor_msgs/msg/JointState',
+        ed.KF_POSE: 'geometry_msgs/msg/PoseStamped',
+        ed.KF_GRIPPER: 'sensor_msgs/msg/JointState',
+        ed.EVENT: 'std_msgs/msg/String',
+        ed.INSTRUCTION: 'std_msgs/msg/String',
+        **{
+            t: (
+                'geometry_msgs/msg/PoseStamped'
+                if k == 'pose'
+                else 'sensor_msgs/msg/CameraInfo'
+                if k == 'info'
+                else 'sensor_msgs/msg/Image'
+            )
+            for t, k in ed.NERF_TOPICS.items()
+        },
+    }
     path = eb.new_episode_path(out_dir)
-    meta = {'task': 'slide_block', 'variation': 0, 'seed': 3, 'success': True,
-            'instruction': 'slide the block to green target', 'camera_calibration': CALIB,
-            **(metadata or {})}
+    meta = {
+        'task': 'slide_block',
+        'variation': 0,
+        'seed': 3,
+        'success': True,
+        'instruction': 'slide the block to green target',
+        'camera_calibration': CALIB,
+        **(metadata or {}),
+    }
     w = eb.EpisodeWriter(path, metadata=meta, min_free_bytes=0, reserve_bytes=0)
     w.start({t: (m, eb.qos_profile(False)) for t, m in topics.items()}, start_ns=0)
     msgs: list[tuple[str, int, bytes]] = [(ed.INSTRUCTION, 0, _string(meta['instruction']))]
@@ -127,21 +178,44 @@ def write_bag(out_dir, *, expert: bool = True, marks: bool = True, nerf: bool = 
         stamp = int(sent * S)
         if expert:
             msgs.append((ed.KF_POSE, stamp, _pose(stamp, position, DOWN)))
-            msgs.append((ed.KF_GRIPPER, stamp, _joints(stamp, ['gripper_open', 'ignore_collisions'],
-                                                       [float(grip_open), float(ignore)], [])))
+            msgs.append(
+                (
+                    ed.KF_GRIPPER,
+                    stamp,
+                    _joints(
+                        stamp,
+                        ['gripper_open', 'ignore_collisions'],
+                        [float(grip_open), float(ignore)],
+                        [],
+                    ),
+                )
+            )
         if marks:
-            event = {'event': 'keyframe', 'index': k, 'source': 'expert',
-                     'stamp': [stamp // S, stamp % S]}
+            event = {
+                'event': 'keyframe',
+                'index': k,
+                'source': 'expert',
+                'stamp': [stamp // S, stamp % S],
+            }
             msgs.append((ed.EVENT, int(reached * S), _string(json.dumps(event))))
         if nerf:
             t = int(reached * S) + 5_000_000
             for view in range(NERF_VIEWS):
                 c, d, info = _images(t, 200 + 10 * k + view, f'nerf_view_{view}')
-                msgs += [(f'{ed.NERF}/pose', t + 1, _pose(t, [0.5 + view, 0.7, 0.5],
-                                                        Rotation.from_euler('x', 120, degrees=True)
-                                                        .as_quat())),
-                         (f'{ed.NERF}/camera_info', t + 2, info), (f'{ed.NERF}/depth', t + 3, d),
-                         (f'{ed.NERF}/color', t + 4, c)]
+                msgs += [
+                    (
+                        f'{ed.NERF}/pose',
+                        t + 1,
+                        _pose(
+                            t,
+                            [0.5 + view, 0.7, 0.5],
+                            Rotation.from_euler('x', 120, degrees=True).as_quat(),
+                        ),
+                    ),
+                    (f'{ed.NERF}/camera_info', t + 2, info),
+                    (f'{ed.NERF}/depth', t + 3, d),
+                    (f'{ed.NERF}/color', t + 4, c),
+                ]
     for topic, t, data in sorted(msgs, key=lambda m: m[1]):
         assert w.put(topic, t, data)
     assert w.stop().complete
@@ -164,9 +238,9 @@ def test_expert_bag_gives_the_sent_keyframes_as_targets(tmp_path):
         assert ep.frames[f].finger_positions[0] == pytest.approx(0.0 if grip_open else 0.3)
     # ignore_collisions of a frame = that of the keyframe the arm is moving to.
     ic = [f.ignore_collisions for f in ep.frames]
-    assert ic[:marked[0] + 1] == [True] * (marked[0] + 1)
-    assert ic[marked[0] + 1:marked[1] + 1] == [False] * (marked[1] - marked[0])
-    assert ic[marked[1] + 1:] == [True] * (marked[2] - marked[1])
+    assert ic[: marked[0] + 1] == [True] * (marked[0] + 1)
+    assert ic[marked[0] + 1 : marked[1] + 1] == [False] * (marked[1] - marked[0])
+    assert ic[marked[1] + 1 :] == [True] * (marked[2] - marked[1])
     # Other frames: TCP by forward kinematics of the joint state received before them.
     q, _, _ = joint_trajectory(0.5)
     assert np.allclose(ep.frames[5].tcp_position, ArmKinematics().fk(q)[:3, 3], atol=1e-9)
@@ -220,8 +294,10 @@ def test_bags_become_cached_samples(tmp_path):
         assert np.all((s.target.trans_index >= 0) & (s.target.trans_index < n))
         assert s.target_rgb.shape[0] == 1 + NERF_VIEWS
         targets.add(tuple(s.target.trans_index))
-    want = {tuple(position_to_index(np.array(p), cfg.model.scene_bounds, n))
-            for _, _, p, _, _ in KEYFRAMES}
+    want = {
+        tuple(position_to_index(np.array(p), cfg.model.scene_bounds, n))
+        for _, _, p, _, _ in KEYFRAMES
+    }
     assert targets == want
     # A cache is used as it is; resuming the build from the bags is a no-op.
     assert ed.prepare_training_data(cache, tmp_path / 'x', cfg) == cache
@@ -233,8 +309,9 @@ def test_bags_become_cached_samples(tmp_path):
     assert joined == cache
     manifest = json.loads((Path(cache) / 'manifest.json').read_text())
     assert len(manifest['shards']) == 3 and manifest['samples'] == len(samples) * 3 // 2
-    assert [str(p) for p in ed.bag_paths([bags, more])] == \
-        [str(p) for p in ed.bag_paths(bags) + ed.bag_paths(more)]
+    assert [str(p) for p in ed.bag_paths([bags, more])] == [
+        str(p) for p in ed.bag_paths(bags) + ed.bag_paths(more)
+    ]
     assert ed.prepare_training_data([cache], tmp_path / 'y', cfg) == cache
     with pytest.raises(ed.EpisodeDataError, match='a sample cache'):
         ed.prepare_training_data([cache, str(more)], tmp_path / 'z', cfg)
@@ -248,8 +325,9 @@ def test_bad_bags_are_refused_with_the_reason(tmp_path):
     with pytest.raises(ed.EpisodeDataError, match='no episode bags'):
         ed.bag_paths(tmp_path / 'empty')
     good = write_bag(tmp_path / 'c')
-    (tmp_path / 'c' / 'index.json').write_text(json.dumps({'episodes': [
-        {'path': good.rsplit('/', 1)[1], 'success': True}]}))
+    (tmp_path / 'c' / 'index.json').write_text(
+        json.dumps({'episodes': [{'path': good.rsplit('/', 1)[1], 'success': True}]})
+    )
     assert [str(p) for p in ed.bag_paths(tmp_path / 'c')] == [good]
     assert ed.is_episode_source(tmp_path / 'c') and not ed.is_episode_source(tmp_path / 'empty')
 
@@ -257,7 +335,8 @@ def test_bad_bags_are_refused_with_the_reason(tmp_path):
 def test_nerf_sets_pair_with_their_marks_even_when_received_before_them():
     """The recorder received keyframe 1's views before keyframe 1's event (a loaded machine:
     the sim renders on the event and the views overtake it). By receive time both sets would go
-    to mark 0 and mark 1 would have none; the sim renders one set per event, in order."""
+    to mark 0 and mark 1 would have none; the sim renders one set per event, in order.
+    """
     from types import SimpleNamespace
 
     from gnfactor_policy.episode_dataset import _assign_nerf_sets, _NerfSet
@@ -268,12 +347,16 @@ def test_nerf_sets_pair_with_their_marks_even_when_received_before_them():
     marks = [(1_000, {'index': 0}), (2_000, {'index': 1})]
     sets = {5_000_000: nerf_set(1_100), 9_000_000: nerf_set(1_900)}  # stamp -> set; 2nd early
     scan = SimpleNamespace(marks=marks, nerf=sets)
-    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == \
-        {10: 5_000_000, 20: 9_000_000}
+    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == {
+        10: 5_000_000,
+        20: 9_000_000,
+    }
     # An extra set (a /sim/nerf_views/request) breaks the count: receive times decide, and a
     # mark left without a set means none are used.
     sets[12_000_000] = nerf_set(1_950)
     assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == {}
     sets[13_000_000] = nerf_set(2_100)
-    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == \
-        {10: 5_000_000, 20: 13_000_000}
+    assert _assign_nerf_sets(scan, [10, 20], np.zeros(0), Path('bag')) == {
+        10: 5_000_000,
+        20: 13_000_000,
+    }

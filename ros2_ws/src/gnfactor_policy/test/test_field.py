@@ -3,10 +3,16 @@ import math
 import numpy as np
 import torch
 
-from gnfactor_policy.config import FieldConfig, GNFactorConfig
-from gnfactor_policy.field import (NeuralFeatureField, PositionalEncoding, camera_rays, field_losses, render_rays,
-                                   sample_volume)
 from gnfactor_perception.calibration import look_at
+from gnfactor_policy.config import FieldConfig, GNFactorConfig
+from gnfactor_policy.field import (
+    NeuralFeatureField,
+    PositionalEncoding,
+    camera_rays,
+    field_losses,
+    render_rays,
+    sample_volume,
+)
 
 SIGMA, R = 3.0, 0.5
 COLOUR = torch.tensor([0.2, 0.6, 0.9])
@@ -19,6 +25,7 @@ def sphere_field(centre):
         inside = ((points - c).norm(dim=-1) < R).to(points.dtype)
         rgb = COLOUR.to(points.dtype).expand(points.shape[:-1] + (3,))
         return rgb, SIGMA * inside, FEAT.to(points.dtype).expand(points.shape[:-1] + (2,))
+
     return fn
 
 
@@ -38,10 +45,11 @@ def test_rendering_a_sphere_matches_the_closed_form():
     ]
     for d, c, h in cases:
         d_t = torch.tensor([[d]], dtype=torch.float64)
-        res = render_rays(sphere_field(c), torch.zeros(1, 1, 3, dtype=torch.float64), d_t, cfg,
-                          stratified=False)["coarse"]
+        res = render_rays(
+            sphere_field(c), torch.zeros(1, 1, 3, dtype=torch.float64), d_t, cfg, stratified=False
+        )['coarse']
         dn = float(d_t.norm())
-        chord = 2 * math.sqrt(R ** 2 - h ** 2)
+        chord = 2 * math.sqrt(R**2 - h**2)
         t_centre = c[2]  # optical z of the sphere centre along the ray
         opacity, depth = closed_form(chord, t_centre - (chord / 2) / dn, dn)
         assert abs(float(res.acc) - opacity) < 2e-3
@@ -49,16 +57,26 @@ def test_rendering_a_sphere_matches_the_closed_form():
         assert torch.allclose(res.feat[0, 0].float(), FEAT * opacity, atol=5e-3)
         assert abs(float(res.depth) - depth) < 5e-3
     # A ray that misses renders nothing.
-    miss = render_rays(sphere_field((2.0, 0.0, 2.0)), torch.zeros(1, 1, 3), torch.tensor([[[0.0, 0.0, 1.0]]]), cfg,
-                       stratified=False)["coarse"]
+    miss = render_rays(
+        sphere_field((2.0, 0.0, 2.0)),
+        torch.zeros(1, 1, 3),
+        torch.tensor([[[0.0, 0.0, 1.0]]]),
+        cfg,
+        stratified=False,
+    )['coarse']
     assert float(miss.acc) < 1e-6
 
 
 def test_fine_pass_samples_around_the_depth_and_sorted():
     cfg = FieldConfig(n_coarse=64, n_fine_depth=32, n_fine_uniform=32, depth_std=0.01)
-    res = render_rays(sphere_field((0.0, 0.0, 2.0)), torch.zeros(1, 4, 3), torch.tensor([0.0, 0.0, 1.0]).expand(1, 4, 3),
-                      cfg, depth_hint=torch.tensor([[1.5, 1.5, 0.0, 0.0]]))
-    t = res["fine"].t
+    res = render_rays(
+        sphere_field((0.0, 0.0, 2.0)),
+        torch.zeros(1, 4, 3),
+        torch.tensor([0.0, 0.0, 1.0]).expand(1, 4, 3),
+        cfg,
+        depth_hint=torch.tensor([[1.5, 1.5, 0.0, 0.0]]),
+    )
+    t = res['fine'].t
     assert t.shape == (1, 4, 128)
     assert torch.all(t[..., 1:] >= t[..., :-1])
     near_depth = ((t[0, :2] - 1.5).abs() < 0.05).sum(-1)
@@ -67,7 +85,7 @@ def test_fine_pass_samples_around_the_depth_and_sorted():
     near_exp = ((t[0, 2:] - 1.83).abs() < 0.1).sum(-1)
     assert torch.all(near_exp >= 30)
     losses = field_losses(res, torch.zeros(1, 4, 3), torch.zeros(1, 4, 2))
-    assert set(losses) == {"rgb", "feat"} and losses["rgb"] > 0
+    assert set(losses) == {'rgb', 'feat'} and losses['rgb'] > 0
 
 
 def test_trilinear_sampling_axis_order():
@@ -75,7 +93,7 @@ def test_trilinear_sampling_axis_order():
     n = 10
     lo, hi = np.array(bounds[:3]), np.array(bounds[3:])
     centres = [lo[a] + (hi[a] - lo[a]) * (np.arange(n) + 0.5) / n for a in range(3)]
-    cx, cy, cz = np.meshgrid(*centres, indexing="ij")  # volume laid out [X, Y, Z]
+    cx, cy, cz = np.meshgrid(*centres, indexing='ij')  # volume laid out [X, Y, Z]
     vol = torch.tensor(np.stack([cx, cy, cz])[None], dtype=torch.float32)
     rng = np.random.default_rng(0)
     res = (hi - lo) / n
@@ -90,8 +108,8 @@ def test_positional_encoding_and_field_input_width():
     y = pe(x)
     assert y.shape == (5, 39) and torch.equal(y[:, :3], x)
     assert torch.allclose(y[:, 3], torch.sin(x[:, 0] * 1.5))
-    cfg = GNFactorConfig.from_yaml("full")
-    with torch.device("meta"):
+    cfg = GNFactorConfig.from_yaml('full')
+    with torch.device('meta'):
         f = NeuralFeatureField(cfg.field, cfg.model.volume_channels, cfg.model.scene_bounds)
     assert f.in_dim == 170 and f.lin_out.out_features == 516
 

@@ -10,30 +10,35 @@ from gnfactor_policy.upsample import UpsampleConv3d
 
 
 def test_full_parameter_counts_match_the_paper():
-    r = inspect(GNFactorConfig.from_yaml("full"), "meta")
-    p = r["parameters"]
-    assert p["policy.encoder"] == 294192  # the original's MultiLayer3DEncoderShallow
-    assert abs(r["policy_parameters"] - 41.8e6) / 41.8e6 < 0.01
-    assert r["field_parameters"] == 170 * 512 + 512 + 5 * 2 * (512 * 512 + 512) + 512 * 516 + 516
-    mo = r["module_outputs"]
-    assert mo["policy.encoder"] == [1, 128, 100, 100, 100]
-    assert mo["policy.patchify"] == [1, 128, 20, 20, 20]
-    assert mo["policy.perceiver"] == [1, 77 + 8000, 256]
-    assert mo["policy.up_conv"] == [1, 128, 100, 100, 100]
-    assert mo["policy.mlp"] == [1, 3 * 72 + 4]
-    assert r["outputs"]["trans"] == [1, 100, 100, 100]
-    assert mo["field.render.coarse"]["samples_per_ray"] == 64
-    assert mo["field.render.fine"]["samples_per_ray"] == 128
-    assert mo["field.render.fine"]["feat"] == [1, 8, 512]
+    r = inspect(GNFactorConfig.from_yaml('full'), 'meta')
+    p = r['parameters']
+    assert p['policy.encoder'] == 294192  # the original's MultiLayer3DEncoderShallow
+    assert abs(r['policy_parameters'] - 41.8e6) / 41.8e6 < 0.01
+    assert r['field_parameters'] == 170 * 512 + 512 + 5 * 2 * (512 * 512 + 512) + 512 * 516 + 516
+    mo = r['module_outputs']
+    assert mo['policy.encoder'] == [1, 128, 100, 100, 100]
+    assert mo['policy.patchify'] == [1, 128, 20, 20, 20]
+    assert mo['policy.perceiver'] == [1, 77 + 8000, 256]
+    assert mo['policy.up_conv'] == [1, 128, 100, 100, 100]
+    assert mo['policy.mlp'] == [1, 3 * 72 + 4]
+    assert r['outputs']['trans'] == [1, 100, 100, 100]
+    assert mo['field.render.coarse']['samples_per_ray'] == 64
+    assert mo['field.render.fine']['samples_per_ray'] == 128
+    assert mo['field.render.fine']['feat'] == [1, 8, 512]
 
 
 def test_tiny_forward_shapes_on_cpu():
-    cfg = GNFactorConfig.from_yaml("tiny")
-    r = inspect(cfg, "cpu")
-    assert r["outputs"] == {"trans": [1, 20, 20, 20], "rot": [1, 3, 72], "grip": [1, 2], "coll": [1, 2],
-                            "volume": [1, 16, 20, 20, 20]}
-    assert r["module_outputs"]["policy.perceiver"] == [1, 77 + 64, 32]
-    assert r["forward_s"] < 5.0
+    cfg = GNFactorConfig.from_yaml('tiny')
+    r = inspect(cfg, 'cpu')
+    assert r['outputs'] == {
+        'trans': [1, 20, 20, 20],
+        'rot': [1, 3, 72],
+        'grip': [1, 2],
+        'coll': [1, 2],
+        'volume': [1, 16, 20, 20, 20],
+    }
+    assert r['module_outputs']['policy.perceiver'] == [1, 77 + 64, 32]
+    assert r['forward_s'] < 5.0
 
 
 def test_fast_upsample_equals_direct_computation():
@@ -72,39 +77,51 @@ def _batch(cfg, seed=0, b=2):
 
 
 def test_gradients_reach_every_trainable_module():
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     torch.manual_seed(0)
     model = GNFactorModel(cfg)
     vox, pro, lang = _batch(cfg)
     out = model(vox, pro, lang)
-    tgt = dict(trans_index=torch.tensor([[1, 2, 3], [4, 5, 6]]), rot_bins=torch.tensor([[0, 36, 71], [5, 6, 7]]),
-               gripper_open=torch.tensor([0, 1]), ignore_collisions=torch.tensor([1, 0]))
+    tgt = dict(
+        trans_index=torch.tensor([[1, 2, 3], [4, 5, 6]]),
+        rot_bins=torch.tensor([[0, 36, 71], [5, 6, 7]]),
+        gripper_open=torch.tensor([0, 1]),
+        ignore_collisions=torch.tensor([1, 0]),
+    )
     loss = sum(policy_losses(out, **tgt).values())
     origins = torch.tensor([[[0.7, 0.0, 1.2]]]).expand(2, 16, 3)
     dirs = torch.randn(2, 16, 3) * 0.2 + torch.tensor([0.0, 0.0, -1.0])
-    ren = render_rays(lambda p, d: model.field(out["volume"], p, d), origins, dirs, cfg.field)
+    ren = render_rays(lambda p, d: model.field(out['volume'], p, d), origins, dirs, cfg.field)
     loss = loss + sum(r.rgb.sum() + r.feat.square().sum() for r in ren.values())
     loss.backward()
-    dead = [n for n, p in model.named_parameters() if p.requires_grad and (p.grad is None or p.grad.abs().sum() == 0)]
+    dead = [
+        n
+        for n, p in model.named_parameters()
+        if p.requires_grad and (p.grad is None or p.grad.abs().sum() == 0)
+    ]
     assert dead == []
 
 
 def test_bf16_autocast_forward_on_cpu():
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     model = GNFactorModel(cfg, with_field=False).eval()
     vox, pro, lang = _batch(cfg, b=1)
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.no_grad(), torch.autocast('cpu', dtype=torch.bfloat16):
         out = model(vox, pro, lang)
     assert all(torch.isfinite(v.float()).all() for v in out.values())
 
 
 def test_tiny_overfits_one_keyframe():
-    cfg = GNFactorConfig.from_yaml("tiny")
+    cfg = GNFactorConfig.from_yaml('tiny')
     torch.manual_seed(0)
     model = GNFactorModel(cfg, with_field=False)
     vox, pro, lang = _batch(cfg, b=1)
-    tgt = dict(trans_index=torch.tensor([[13, 4, 7]]), rot_bins=torch.tensor([[0, 40, 17]]),
-               gripper_open=torch.tensor([0]), ignore_collisions=torch.tensor([1]))
+    tgt = dict(
+        trans_index=torch.tensor([[13, 4, 7]]),
+        rot_bins=torch.tensor([[0, 40, 17]]),
+        gripper_open=torch.tensor([0]),
+        ignore_collisions=torch.tensor([1]),
+    )
     opt = Lamb(model.parameters(), lr=5e-3)
     solved_at = None
     for step in range(1, 301):
@@ -118,25 +135,35 @@ def test_tiny_overfits_one_keyframe():
             with torch.no_grad():
                 d = decode_outputs(model(vox, pro, lang))[0]
             model.train()
-            if (np.array_equal(d.trans_index, [13, 4, 7]) and np.array_equal(d.rot_bins, [0, 40, 17])
-                    and d.gripper_open == 0 and d.ignore_collisions == 1):
+            if (
+                np.array_equal(d.trans_index, [13, 4, 7])
+                and np.array_equal(d.rot_bins, [0, 40, 17])
+                and d.gripper_open == 0
+                and d.ignore_collisions == 1
+            ):
                 solved_at = step
                 break
-    assert solved_at is not None, f"not overfitted in 300 steps (last loss {float(loss):.3f})"
+    assert solved_at is not None, f'not overfitted in 300 steps (last loss {float(loss):.3f})'
 
 
 def _with_proprio_skip(on: bool) -> GNFactorConfig:
-    d = GNFactorConfig.from_yaml("tiny").to_dict()
-    d["model"]["proprio_skip"] = on
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['model']['proprio_skip'] = on
     return GNFactorConfig.from_dict(d)
 
 
 def test_proprio_skip_is_optional_and_off_by_default():
-    assert GNFactorConfig.from_yaml("full").model.proprio_skip is False
-    names = {n for n, _ in GNFactorModel(_with_proprio_skip(False), with_field=False).named_parameters()}
-    assert not any("proprio_skip" in n for n in names)  # paper layout: older checkpoints load unchanged
-    names = {n for n, _ in GNFactorModel(_with_proprio_skip(True), with_field=False).named_parameters()}
-    assert {"policy.proprio_skip.weight", "policy.proprio_skip.bias"} <= names
+    assert GNFactorConfig.from_yaml('full').model.proprio_skip is False
+    names = {
+        n for n, _ in GNFactorModel(_with_proprio_skip(False), with_field=False).named_parameters()
+    }
+    assert not any(
+        'proprio_skip' in n for n in names
+    )  # paper layout: older checkpoints load unchanged
+    names = {
+        n for n, _ in GNFactorModel(_with_proprio_skip(True), with_field=False).named_parameters()
+    }
+    assert {'policy.proprio_skip.weight', 'policy.proprio_skip.bias'} <= names
 
 
 def test_proprio_skip_lets_the_time_feature_pick_the_keyframe():
@@ -146,9 +173,15 @@ def test_proprio_skip_lets_the_time_feature_pick_the_keyframe():
     model = GNFactorModel(cfg, with_field=False)
     vox, _, lang = _batch(cfg, b=1)
     vox, lang = vox.expand(2, -1, -1, -1, -1), lang.expand(2, -1, -1)
-    pro = torch.tensor([[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 11 / 12]])  # keyframes 0 and 1 of L = 25
-    tgt = dict(trans_index=torch.tensor([[3, 4, 5], [15, 12, 9]]), rot_bins=torch.tensor([[0, 0, 0], [9, 9, 9]]),
-               gripper_open=torch.tensor([1, 0]), ignore_collisions=torch.tensor([0, 0]))
+    pro = torch.tensor(
+        [[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 11 / 12]]
+    )  # keyframes 0 and 1 of L = 25
+    tgt = dict(
+        trans_index=torch.tensor([[3, 4, 5], [15, 12, 9]]),
+        rot_bins=torch.tensor([[0, 0, 0], [9, 9, 9]]),
+        gripper_open=torch.tensor([1, 0]),
+        ignore_collisions=torch.tensor([0, 0]),
+    )
     opt = Lamb(model.parameters(), lr=5e-3)
     for step in range(300):
         loss = sum(policy_losses(model(vox, pro, lang), **tgt).values())

@@ -28,4 +28,4 @@ def test_zero_weights_use_trust_one():
     p = torch.nn.Parameter(torch.zeros(3))
     p.grad = torch.ones(3)
     Lamb([p], lr=0.5).step()
-    assert torch.allclose(p.detach(), -0.5 * torch.ones(3) * (0.1 / (0.001 ** 0.5 + 1e-6)), atol=1e-5)
+    assert torch.allclose(p.detach(), -0.5 * torch.ones(3) * (0.1 / (0.001**0.5 + 1e-6)), atol=1e-5)

@@ -1,4 +1,5 @@
 """config/act.yaml sets exactly the parameters `act` declares (rclpy ignores unknown keys)."""
+
 from pathlib import Path
 
 from gnfactor_common.contract import KEYFRAME_BUDGET

@@ -11,10 +11,15 @@ def _tiny_vae(d):
     from diffusers import AutoencoderKL
 
     torch.manual_seed(0)
-    vae = AutoencoderKL(block_out_channels=(8, 16), down_block_types=("DownEncoderBlock2D",) * 2,
-                        up_block_types=("UpDecoderBlock2D",) * 2, latent_channels=4, norm_num_groups=4,
-                        layers_per_block=1)
-    vae.save_pretrained(str(d / "vae"))
+    vae = AutoencoderKL(
+        block_out_channels=(8, 16),
+        down_block_types=('DownEncoderBlock2D',) * 2,
+        up_block_types=('UpDecoderBlock2D',) * 2,
+        latent_channels=4,
+        norm_num_groups=4,
+        layers_per_block=1,
+    )
+    vae.save_pretrained(str(d / 'vae'))
 
 
 def test_sd_vae_teacher_from_a_local_directory(tmp_path):
@@ -22,23 +27,25 @@ def test_sd_vae_teacher_from_a_local_directory(tmp_path):
     t = StableDiffusionVAETeacher(str(tmp_path), image_size=32)
     rgb = np.random.default_rng(0).integers(0, 255, (12, 20, 3), dtype=np.uint8)
     f = t.features(rgb)
-    assert f.shape == (16, 12, 20) and f.dtype == np.float16  # first decoder block width, pixel-aligned
+    assert (
+        f.shape == (16, 12, 20) and f.dtype == np.float16
+    )  # first decoder block width, pixel-aligned
     assert np.isfinite(f).all() and f.std() > 0
 
 
 def test_features_are_computed_once_per_image(tmp_path):
     class Counting:
-        name, channels, calls = "count", 2, 0
+        name, channels, calls = 'count', 2, 0
 
         def features(self, rgb):
             Counting.calls += 1
             return np.full((2,) + rgb.shape[:2], rgb.mean(), np.float16)
 
     rgb = np.zeros((4, 4, 3), np.uint8)
-    c = CachedTeacher(Counting(), str(tmp_path / "cache"))
+    c = CachedTeacher(Counting(), str(tmp_path / 'cache'))
     c.features(rgb)
     c.features(rgb)
-    CachedTeacher(Counting(), str(tmp_path / "cache")).features(rgb)  # from disk
+    CachedTeacher(Counting(), str(tmp_path / 'cache')).features(rgb)  # from disk
     assert Counting.calls == 1
     c.features(rgb + 1)
     assert Counting.calls == 2
@@ -46,8 +53,8 @@ def test_features_are_computed_once_per_image(tmp_path):
 
 def test_no_teacher_switches_the_feature_loss_off_with_a_log_line(tmp_path, caplog):
     caplog.set_level(logging.WARNING)
-    assert build_teacher(TeacherConfig(kind="none")) is None
-    assert "feature loss is switched off" in caplog.text
+    assert build_teacher(TeacherConfig(kind='none')) is None
+    assert 'feature loss is switched off' in caplog.text
     caplog.clear()
-    assert build_teacher(TeacherConfig(kind="sd_vae", path=str(tmp_path / "missing"))) is None
-    assert "not available" in caplog.text and "switched off" in caplog.text
+    assert build_teacher(TeacherConfig(kind='sd_vae', path=str(tmp_path / 'missing'))) is None
+    assert 'not available' in caplog.text and 'switched off' in caplog.text

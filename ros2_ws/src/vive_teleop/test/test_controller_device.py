@@ -1,12 +1,17 @@
 """Replay device: CSV round trip, real-time replay, malformed files; calibration from strokes."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from vive_teleop.calibrate_command import grip_strokes
 from vive_teleop.controller_device import ReplayDevice, load_replay, save_replay
-from vive_teleop.teleop_mapping import (ControllerSample, calibrate_rotation,
-                                        load_vr_calibration, save_vr_calibration)
+from vive_teleop.teleop_mapping import (
+    ControllerSample,
+    calibrate_rotation,
+    load_vr_calibration,
+    save_vr_calibration,
+)
 
 
 def make(t, xyz, grip=False, valid=True):
@@ -53,8 +58,9 @@ def test_malformed_replay_files_are_clear_errors(tmp_path):
 
 
 def test_two_grip_strokes_calibrate_the_rotation(tmp_path):
-    R_true = Rotation.from_euler('z', 90, degrees=True) * Rotation.from_euler('x', -90,
-                                                                             degrees=True)
+    R_true = Rotation.from_euler('z', 90, degrees=True) * Rotation.from_euler(
+        'x', -90, degrees=True
+    )
     R_vr_base = R_true.as_matrix().T
     samples, t = [], 0.0
     for axis in ([0.25, 0, 0], [0, 0.25, 0]):

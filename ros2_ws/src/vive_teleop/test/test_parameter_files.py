@@ -1,5 +1,7 @@
 """config/teleop.yaml (one /** file for `vive` and `teleop`) sets exactly what the two nodes
-declare: every key belongs to one of them, and each node finds all of its own there."""
+declare: every key belongs to one of them, and each node finds all of its own there.
+"""
+
 from pathlib import Path
 
 from gnfactor_common.parameters import differing_defaults, yaml_keys

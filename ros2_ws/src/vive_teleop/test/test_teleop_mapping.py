@@ -1,10 +1,16 @@
 """Frame mapping, clutch re-anchoring, dead-man behaviour and each bad-input case."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vive_teleop.teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
-                                        calibrate_rotation)
+from vive_teleop.teleop_mapping import (
+    ButtonLatch,
+    ControllerSample,
+    TeleopConfig,
+    TeleopMapper,
+    calibrate_rotation,
+)
 
 # VR standing frame: x right, y up, z towards the operator. With the operator facing the
 # robot's -x... use a concrete calibrated rotation: VR -z = robot +x, VR -x = robot +y, y = z.
@@ -80,12 +86,15 @@ def test_workspace_bound_clips_and_reports(mapper):
     assert out.at_bound and out.target[0, 3] == pytest.approx(0.9)
 
 
-@pytest.mark.parametrize('bad, warning', [
-    (dict(valid=False), 'tracking lost'),
-    (dict(connected=False), 'disconnected'),
-    ('nan', 'not a finite rigid transform'),
-    ('jump', 'jumped'),
-])
+@pytest.mark.parametrize(
+    'bad, warning',
+    [
+        (dict(valid=False), 'tracking lost'),
+        (dict(connected=False), 'disconnected'),
+        ('nan', 'not a finite rigid transform'),
+        ('jump', 'jumped'),
+    ],
+)
 def test_bad_input_holds_and_never_jumps(mapper, bad, warning):
     mapper.update(sample(0.0, [0, 1, 0]), TCP)
     good = mapper.update(sample(0.01, [0, 1, -0.02]), TCP).target
@@ -104,8 +113,10 @@ def test_bad_input_holds_and_never_jumps(mapper, bad, warning):
 
 
 def test_buttons_are_edges_and_trigger_changes_are_reported_once(mapper):
-    outs = [mapper.update(sample(0.01 * i, [0, 1, 0], keyframe_button=b, trigger=tr), TCP)
-            for i, (b, tr) in enumerate([(False, 0.0), (True, 0.9), (True, 0.9), (False, 0.2)])]
+    outs = [
+        mapper.update(sample(0.01 * i, [0, 1, 0], keyframe_button=b, trigger=tr), TCP)
+        for i, (b, tr) in enumerate([(False, 0.0), (True, 0.9), (True, 0.9), (False, 0.2)])
+    ]
     assert [o.mark_keyframe for o in outs] == [False, True, False, False]
     assert [o.gripper_closed for o in outs] == [False, True, None, False]
 
@@ -123,7 +134,11 @@ def test_calibration_recovers_the_rotation():
 
 def test_button_latch_keeps_presses_between_two_poses():
     latch = ButtonLatch(presses=(1, 2))
-    for buttons in ([1, 0, 0, 1, 1], [1, 0, 1, 1, 1], [0, 0, 0, 1, 0]):  # an episode press in between
+    for buttons in (
+        [1, 0, 0, 1, 1],
+        [1, 0, 1, 1, 1],
+        [0, 0, 0, 1, 0],
+    ):  # an episode press in between
         latch.add(buttons)
     # The press counts; grip, pose_valid and connected are the newest message's.
     assert latch.take() == [0, 0, 1, 1, 0]
@@ -140,11 +155,15 @@ def test_controller_poses_are_checked():
     from vive_teleop.teleop_mapping import controller_pose
 
     pose = controller_pose([0.1, 1.0, 0.2], [0.0, 0.0, 0.0, 1.05])  # within 1 +- 0.1: normalised
-    np.testing.assert_allclose(pose, [[1, 0, 0, 0.1], [0, 1, 0, 1.0], [0, 0, 1, 0.2], [0, 0, 0, 1]], atol=1e-12)
-    for position, q, reason in [([np.nan, 0, 0], [0, 0, 0, 1], 'NaN or infinite'),
-                                ([0, 0, 0], [0, 0, np.inf, 1], 'NaN or infinite'),
-                                ([0, 0, 0], [0, 0, 0, 0], 'norm 0, not within 1 \\+- 0.1'),
-                                ([0, 0, 0], [0, 0, 0, 5], 'norm 5, not within')]:
+    np.testing.assert_allclose(
+        pose, [[1, 0, 0, 0.1], [0, 1, 0, 1.0], [0, 0, 1, 0.2], [0, 0, 0, 1]], atol=1e-12
+    )
+    for position, q, reason in [
+        ([np.nan, 0, 0], [0, 0, 0, 1], 'NaN or infinite'),
+        ([0, 0, 0], [0, 0, np.inf, 1], 'NaN or infinite'),
+        ([0, 0, 0], [0, 0, 0, 0], 'norm 0, not within 1 \\+- 0.1'),
+        ([0, 0, 0], [0, 0, 0, 5], 'norm 5, not within'),
+    ]:
         with pytest.raises(ValueError, match=reason):
             controller_pose(position, q)
 
@@ -153,12 +172,14 @@ def test_joy_messages_are_checked():
     from vive_teleop.teleop_mapping import check_joy
 
     check_joy([0.3], [1, 0, 0, 1, 1])
-    for axes, buttons, reason in [([], [1, 0, 0, 1, 1], 'axes is empty'),
-                                  ([0.3], [1, 0, 0], '3 buttons, expected 5'),
-                                  ([np.nan], [1, 0, 0, 1, 1], 'NaN or infinite'),
-                                  ([1.5], [1, 0, 0, 1, 1], 'trigger axis 1.5 is outside 0..1'),
-                                  ([0.3], [1, 2, 0, 1, 1], r'buttons must be 0 or 1, got \[2\]'),
-                                  ([0.0] * 100, [0] * 5, 'more than 64')]:
+    for axes, buttons, reason in [
+        ([], [1, 0, 0, 1, 1], 'axes is empty'),
+        ([0.3], [1, 0, 0], '3 buttons, expected 5'),
+        ([np.nan], [1, 0, 0, 1, 1], 'NaN or infinite'),
+        ([1.5], [1, 0, 0, 1, 1], 'trigger axis 1.5 is outside 0..1'),
+        ([0.3], [1, 2, 0, 1, 1], r'buttons must be 0 or 1, got \[2\]'),
+        ([0.0] * 100, [0] * 5, 'more than 64'),
+    ]:
         with pytest.raises(ValueError, match=reason):
             check_joy(axes, buttons)
 
@@ -167,11 +188,16 @@ def test_only_the_arm_joints_of_a_joint_state_are_kept():
     from vive_teleop.teleop_mapping import arm_joint_positions
 
     arm = ['joint1', 'joint2']
-    assert arm_joint_positions(['joint1', 'x', 'joint2'], [0.1, np.nan, 0.2], arm) == {'joint1': 0.1, 'joint2': 0.2}
+    assert arm_joint_positions(['joint1', 'x', 'joint2'], [0.1, np.nan, 0.2], arm) == {
+        'joint1': 0.1,
+        'joint2': 0.2,
+    }
     assert arm_joint_positions([f'other{i}' for i in range(1000)], [0.0] * 1000, arm) == {}
-    for names, positions, reason in [(['joint1'], [0.1, 0.2], 'name has 1 entries but position has 2'),
-                                     (['joint1', 'joint1'], [0.1, 0.2], 'joint1 is named twice'),
-                                     (['joint2'], [np.inf], 'joint2 position is inf')]:
+    for names, positions, reason in [
+        (['joint1'], [0.1, 0.2], 'name has 1 entries but position has 2'),
+        (['joint1', 'joint1'], [0.1, 0.2], 'joint1 is named twice'),
+        (['joint2'], [np.inf], 'joint2 position is inf'),
+    ]:
         with pytest.raises(ValueError, match=reason):
             arm_joint_positions(names, positions, arm)
 

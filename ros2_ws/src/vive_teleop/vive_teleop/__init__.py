@@ -1,2 +1,3 @@
 """VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and
-keyframe marks, and its calibration (the recorder is gnfactor_episodes)."""
+keyframe marks, and its calibration (the recorder is gnfactor_episodes).
+"""

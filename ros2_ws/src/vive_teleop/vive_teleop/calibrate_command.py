@@ -6,6 +6,7 @@ robot's +y axis (to the robot's left), release. The two displacements give R_bas
 (teleop_mapping.calibrate_rotation), written as a YAML file for `teleop`'s
 vr_calibration_file. Works with `--device replay --replay-file F` too.
 """
+
 from __future__ import annotations
 
 import argparse

@@ -6,6 +6,7 @@ pipeline runs in the kitchen and in tests or the sim. No ROS here.
 Replay files are CSV with a header: t (s from start), x, y, z (m, VR standing frame),
 qx, qy, qz, qw, valid, connected, grip, trigger (0..1), keyframe, episode.
 """
+
 from __future__ import annotations
 
 import csv
@@ -19,8 +20,22 @@ from scipy.spatial.transform import Rotation
 
 from .teleop_mapping import ControllerSample
 
-REPLAY_FIELDS = ('t', 'x', 'y', 'z', 'qx', 'qy', 'qz', 'qw', 'valid', 'connected', 'grip',
-                 'trigger', 'keyframe', 'episode')
+REPLAY_FIELDS = (
+    't',
+    'x',
+    'y',
+    'z',
+    'qx',
+    'qy',
+    'qz',
+    'qw',
+    'valid',
+    'connected',
+    'grip',
+    'trigger',
+    'keyframe',
+    'episode',
+)
 
 
 class ControllerDevice(Protocol):
@@ -69,11 +84,18 @@ class ReplayDevice:
         s = self.samples[i]
         # A button pressed at any sample since the last read counts as pressed now, as a
         # real controller's latched press would: a late read must not skip a short press.
-        since = self.samples[min(self._last_index + 1, i):i + 1] if i > self._last_index else [s]
+        since = self.samples[min(self._last_index + 1, i) : i + 1] if i > self._last_index else [s]
         self._last_index = i
-        return ControllerSample(t, s.pose.copy(), s.valid, s.connected, s.grip, s.trigger,
-                                any(x.keyframe_button for x in since),
-                                any(x.episode_button for x in since))
+        return ControllerSample(
+            t,
+            s.pose.copy(),
+            s.valid,
+            s.connected,
+            s.grip,
+            s.trigger,
+            any(x.keyframe_button for x in since),
+            any(x.episode_button for x in since),
+        )
 
     def restart(self) -> None:
         """Start the replay again from its first sample, now."""
@@ -111,10 +133,18 @@ def load_replay(path: str | Path) -> list[ControllerSample]:
             else:
                 pose[:3, :3] = np.nan  # kept: the mapper must see and refuse it
             pose[:3, 3] = [values['x'], values['y'], values['z']]
-            samples.append(ControllerSample(values['t'], pose, bool(values['valid']),
-                                            bool(values['connected']), bool(values['grip']),
-                                            values['trigger'], bool(values['keyframe']),
-                                            bool(values['episode'])))
+            samples.append(
+                ControllerSample(
+                    values['t'],
+                    pose,
+                    bool(values['valid']),
+                    bool(values['connected']),
+                    bool(values['grip']),
+                    values['trigger'],
+                    bool(values['keyframe']),
+                    bool(values['episode']),
+                )
+            )
     return samples
 
 
@@ -124,11 +154,24 @@ def save_replay(path: str | Path, samples: Iterable[ControllerSample]) -> None:
         writer = csv.writer(f)
         writer.writerow(REPLAY_FIELDS)
         for s in samples:
-            q = Rotation.from_matrix(s.pose[:3, :3]).as_quat() if np.all(
-                np.isfinite(s.pose[:3, :3])) else [np.nan] * 4
-            writer.writerow([s.time, *s.pose[:3, 3], *q, int(s.valid), int(s.connected),
-                             int(s.grip), s.trigger, int(s.keyframe_button),
-                             int(s.episode_button)])
+            q = (
+                Rotation.from_matrix(s.pose[:3, :3]).as_quat()
+                if np.all(np.isfinite(s.pose[:3, :3]))
+                else [np.nan] * 4
+            )
+            writer.writerow(
+                [
+                    s.time,
+                    *s.pose[:3, 3],
+                    *q,
+                    int(s.valid),
+                    int(s.connected),
+                    int(s.grip),
+                    s.trigger,
+                    int(s.keyframe_button),
+                    int(s.episode_button),
+                ]
+            )
 
 
 class OpenVRDevice:
@@ -142,8 +185,10 @@ class OpenVRDevice:
         try:
             import openvr
         except ImportError as exc:
-            raise RuntimeError('the openvr Python package is not installed: '
-                               'pip install openvr==2.12.1401 (and start SteamVR)') from exc
+            raise RuntimeError(
+                'the openvr Python package is not installed: '
+                'pip install openvr==2.12.1401 (and start SteamVR)'
+            ) from exc
         self._vr_module = openvr
         self._vr = openvr.init(openvr.VRApplication_Other)
         self.index = controller_index if controller_index is not None else self._find()
@@ -158,8 +203,9 @@ class OpenVRDevice:
     def read(self) -> ControllerSample:
         """Poll pose and buttons of the controller."""
         vr = self._vr_module
-        poses = self._vr.getDeviceToAbsoluteTrackingPose(vr.TrackingUniverseStanding, 0,
-                                                         vr.k_unMaxTrackedDeviceCount)
+        poses = self._vr.getDeviceToAbsoluteTrackingPose(
+            vr.TrackingUniverseStanding, 0, vr.k_unMaxTrackedDeviceCount
+        )
         p = poses[self.index]
         pose = np.eye(4)
         m = p.mDeviceToAbsoluteTracking
@@ -171,10 +217,17 @@ class OpenVRDevice:
 
         def button(b):
             return bool(pressed & (1 << b))
+
         return ControllerSample(
-            time.monotonic(), pose, bool(p.bPoseIsValid), bool(p.bDeviceIsConnected),
-            button(vr.k_EButton_Grip), float(state.rAxis[1].x) if ok else 0.0,
-            button(vr.k_EButton_ApplicationMenu), button(vr.k_EButton_SteamVR_Touchpad))
+            time.monotonic(),
+            pose,
+            bool(p.bPoseIsValid),
+            bool(p.bDeviceIsConnected),
+            button(vr.k_EButton_Grip),
+            float(state.rAxis[1].x) if ok else 0.0,
+            button(vr.k_EButton_ApplicationMenu),
+            button(vr.k_EButton_SteamVR_Touchpad),
+        )
 
     def pulse(self, seconds: float) -> None:
         """Haptic pulse (OpenVR caps one pulse at ~4 ms; longer ones need repeats)."""

@@ -13,6 +13,7 @@ i.e. the controller's displacement since the grab, expressed in the robot base, 
 robot's pose at the grab. Releasing and re-grabbing re-anchors both. Rotations are composed as
 matrices, never by adding Euler angles. No clutch: no target (a dead-man switch).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -28,14 +29,14 @@ from scipy.spatial.transform import Rotation
 class ControllerSample:
     """One controller reading: VR standing-frame pose (4x4, m), validity and buttons."""
 
-    time: float                 # s
-    pose: np.ndarray            # 4x4, controller in the VR standing frame
-    valid: bool = True          # the tracker's pose-valid flag
+    time: float  # s
+    pose: np.ndarray  # 4x4, controller in the VR standing frame
+    valid: bool = True  # the tracker's pose-valid flag
     connected: bool = True
-    grip: bool = False          # clutch / dead-man
-    trigger: float = 0.0        # 0..1, gripper closing
+    grip: bool = False  # clutch / dead-man
+    trigger: float = 0.0  # 0..1, gripper closing
     keyframe_button: bool = False  # menu button: mark a keyframe
-    episode_button: bool = False   # trackpad press: start / stop an episode
+    episode_button: bool = False  # trackpad press: start / stop an episode
 
 
 @dataclass
@@ -46,7 +47,7 @@ class TeleopConfig:
     scale: float = 1.0
     workspace_min: np.ndarray = field(default_factory=lambda: np.array([0.05, -0.6, 0.0]))
     workspace_max: np.ndarray = field(default_factory=lambda: np.array([0.9, 0.6, 0.8]))
-    max_jump: float = 0.05          # a larger controller step between two samples is a glitch
+    max_jump: float = 0.05  # a larger controller step between two samples is a glitch
     trigger_closed_above: float = 0.5
 
 
@@ -54,11 +55,11 @@ class TeleopConfig:
 class TeleopOutput:
     """What one sample produced: a TCP target (or None: hold) and events to act on."""
 
-    target: Optional[np.ndarray] = None     # 4x4 link_tcp in link_base
+    target: Optional[np.ndarray] = None  # 4x4 link_tcp in link_base
     gripper_closed: Optional[bool] = None
     mark_keyframe: bool = False
     toggle_episode: bool = False
-    at_bound: bool = False                   # target was clipped to the workspace box
+    at_bound: bool = False  # target was clipped to the workspace box
     warning: Optional[str] = None
 
 
@@ -164,12 +165,15 @@ def controller_pose(position: Sequence[float], quaternion_xyzw: Sequence[float])
     p = np.asarray(position, dtype=float)
     q = np.asarray(quaternion_xyzw, dtype=float)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
-        raise ValueError(f'pose has a NaN or infinite value: position {p.tolist()}, orientation '
-                         f'{q.tolist()}')
+        raise ValueError(
+            f'pose has a NaN or infinite value: position {p.tolist()}, orientation {q.tolist()}'
+        )
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise ValueError(f'orientation quaternion has norm {norm:.3g}, not within '
-                         f'1 +- {QUATERNION_NORM_TOLERANCE:g}')
+        raise ValueError(
+            f'orientation quaternion has norm {norm:.3g}, not within '
+            f'1 +- {QUATERNION_NORM_TOLERANCE:g}'
+        )
     pose = np.eye(4)
     pose[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
     pose[:3, 3] = p
@@ -186,11 +190,14 @@ def check_joy(axes: Sequence[float], buttons: Sequence[int], n_buttons: int = 5)
     if not len(axes):
         raise ValueError('axes is empty (expected [trigger])')
     if len(buttons) < n_buttons:
-        raise ValueError(f'{len(buttons)} buttons, expected {n_buttons} '
-                         f'[grip, keyframe, episode, pose_valid, connected]')
+        raise ValueError(
+            f'{len(buttons)} buttons, expected {n_buttons} '
+            f'[grip, keyframe, episode, pose_valid, connected]'
+        )
     if len(axes) > MAX_JOY_ENTRIES or len(buttons) > MAX_JOY_ENTRIES:
-        raise ValueError(f'{len(axes)} axes and {len(buttons)} buttons: more than '
-                         f'{MAX_JOY_ENTRIES}')
+        raise ValueError(
+            f'{len(axes)} axes and {len(buttons)} buttons: more than {MAX_JOY_ENTRIES}'
+        )
     a = np.asarray(axes, dtype=float)
     if not np.all(np.isfinite(a)):
         raise ValueError(f'axes hold a NaN or infinite value: {a.tolist()[:8]}')
@@ -201,8 +208,9 @@ def check_joy(axes: Sequence[float], buttons: Sequence[int], n_buttons: int = 5)
         raise ValueError(f'buttons must be 0 or 1, got {bad[:8]}')
 
 
-def arm_joint_positions(names: Sequence[str], positions: Sequence[float],
-                        wanted: Sequence[str]) -> dict[str, float]:
+def arm_joint_positions(
+    names: Sequence[str], positions: Sequence[float], wanted: Sequence[str]
+) -> dict[str, float]:
     """The `wanted` joints' positions (rad) of a /joint_states message (others are ignored, so
     a flood of unknown names holds no memory).
 
@@ -246,7 +254,8 @@ class ButtonLatch:
 
     def take(self) -> list[int]:
         """Buttons for the next pose sample: the newest message's, with each press button 1
-        if it was down in any message since the last take."""
+        if it was down in any message since the last take.
+        """
         out = list(self._newest)
         for i, down in self._held.items():
             if i < len(out):
@@ -291,6 +300,9 @@ def load_vr_calibration(path: str | Path) -> np.ndarray:
 def save_vr_calibration(path: str | Path, R_base_vr: np.ndarray) -> None:
     """Write R_base_vr as the calibration YAML that `teleop` reads."""
     q = Rotation.from_matrix(R_base_vr).as_quat().tolist()
-    Path(path).write_text(yaml.safe_dump({'parent_frame': 'link_base',
-                                          'child_frame': 'vive_standing',
-                                          'rotation_xyzw': q}, sort_keys=False))
+    Path(path).write_text(
+        yaml.safe_dump(
+            {'parent_frame': 'link_base', 'child_frame': 'vive_standing', 'rotation_xyzw': q},
+            sort_keys=False,
+        )
+    )

@@ -3,6 +3,7 @@
 Grip = clutch (dead-man), trigger = gripper, menu = mark a keyframe, trackpad = start/stop an
 episode. Thin ROS layer over vive_teleop.teleop_mapping; docs/interfaces.md, "Teleoperation".
 """
+
 from __future__ import annotations
 
 import time
@@ -11,31 +12,50 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import Joy, JoyFeedback, JoyFeedbackArray, JointState
+from sensor_msgs.msg import JointState, Joy, JoyFeedback, JoyFeedbackArray
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from xarm_motion.kinematics import ArmKinematics
 
-from gnfactor_episodes.events import keyframe_event
 from gnfactor_common.callback_guard import CallbackGuard
-from gnfactor_common.contract import (EPISODE_EVENT, GRIPPER_CLOSED, GRIPPER_JOINT, GRIPPER_OPEN,
-                                     JOINT_STATES, RECORDER_START, RECORDER_STOP, SERVO_GRIPPER,
-                                     SERVO_TARGET, XARM6_JOINTS)
+from gnfactor_common.contract import (
+    EPISODE_EVENT,
+    GRIPPER_CLOSED,
+    GRIPPER_JOINT,
+    GRIPPER_OPEN,
+    JOINT_STATES,
+    RECORDER_START,
+    RECORDER_STOP,
+    SERVO_GRIPPER,
+    SERVO_TARGET,
+    XARM6_JOINTS,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import reliable
 from gnfactor_common.throttle import ThrottledLogger, problem_key
+from gnfactor_episodes.events import keyframe_event
+from xarm_motion.kinematics import ArmKinematics
 
-from .teleop_mapping import (ButtonLatch, ControllerSample, TeleopConfig, TeleopMapper,
-                             arm_joint_positions, check_joy, controller_pose, load_vr_calibration)
+from .teleop_mapping import (
+    ButtonLatch,
+    ControllerSample,
+    TeleopConfig,
+    TeleopMapper,
+    arm_joint_positions,
+    check_joy,
+    controller_pose,
+    load_vr_calibration,
+)
 
 CALL_TIMEOUT = 5.0  # s before an unanswered recorder call is sent again
 
 
 #: `teleop`'s parameters (config/teleop.yaml), all read at start-up.
 TELEOP_PARAMETERS = {
-    'vr_calibration_file': ('', "R_base_vr YAML from `calibrate`; '' = identity (VR axes = robot "
-                                'axes)'),
+    'vr_calibration_file': (
+        '',
+        "R_base_vr YAML from `calibrate`; '' = identity (VR axes = robot axes)",
+    ),
     'scale': (1.0, 'robot motion per controller motion'),
     'workspace_min': ([0.05, -0.6, 0.0], 'TCP target box minimum, m, link_base'),
     'workspace_max': ([0.9, 0.6, 0.8], 'TCP target box maximum, m, link_base'),
@@ -43,8 +63,10 @@ TELEOP_PARAMETERS = {
     'urdf_path': ('', "robot URDF for the TCP anchor; '' = pybullet's xArm6"),
     'arm_joints': (list(XARM6_JOINTS), 'arm joints, base outwards'),
     'control_recorder': (True, 'trackpad starts/stops episodes through /recorder/*'),
-    'frame_id': ('vive_standing', 'frame /vive/controller/pose must be in (the vive node publishes'
-                                  ' it)'),
+    'frame_id': (
+        'vive_standing',
+        'frame /vive/controller/pose must be in (the vive node publishes it)',
+    ),
     'log_throttle': (1.0, 'seconds between repeated log lines of one problem'),
 }
 
@@ -71,8 +93,9 @@ class TeleopNode(Node):
         self.guard = CallbackGuard(self.get_logger().error, throttle)
         g = self.guard.wrap
         R = load_vr_calibration(calibration) if calibration else np.eye(3)
-        self.mapper = TeleopMapper(TeleopConfig(R, scale, np.asarray(ws_min, float),
-                                                np.asarray(ws_max, float), jump))
+        self.mapper = TeleopMapper(
+            TeleopConfig(R, scale, np.asarray(ws_min, float), np.asarray(ws_max, float), jump)
+        )
         self.kinematics = ArmKinematics(urdf or None, joints)
         self.joint_positions: dict[str, float] = {}
         self.joy: Joy | None = None
@@ -90,18 +113,27 @@ class TeleopNode(Node):
         self.haptic_pub = self.create_publisher(JoyFeedbackArray, '/vive/haptic', qos)
         self.start_client = self.create_client(Trigger, RECORDER_START)
         self.stop_client = self.create_client(Trigger, RECORDER_STOP)
-        self.create_subscription(JointState, JOINT_STATES, g(JOINT_STATES, self._on_joint_state),
-                                 qos)
+        self.create_subscription(
+            JointState, JOINT_STATES, g(JOINT_STATES, self._on_joint_state), qos
+        )
         # Deep enough for 1 s of 90 Hz button states: presses must not be overwritten.
-        self.create_subscription(Joy, '/vive/controller/joy', g('/vive/controller/joy', self._on_joy),
-                                 reliable(depth=100))
-        self.create_subscription(PoseStamped, '/vive/controller/pose',
-                                 g('/vive/controller/pose', self._on_pose), qos)
-        self.get_logger().info('teleop ready: hold grip to move, trigger closes the gripper, '
-                               'menu marks a keyframe, trackpad starts/stops an episode')
+        self.create_subscription(
+            Joy,
+            '/vive/controller/joy',
+            g('/vive/controller/joy', self._on_joy),
+            reliable(depth=100),
+        )
+        self.create_subscription(
+            PoseStamped, '/vive/controller/pose', g('/vive/controller/pose', self._on_pose), qos
+        )
+        self.get_logger().info(
+            'teleop ready: hold grip to move, trigger closes the gripper, '
+            'menu marks a keyframe, trackpad starts/stops an episode'
+        )
         if self.control_recorder:
-            self._recorder_timer = self.create_timer(0.5, g('recorder check timer',
-                                                            self._check_recorder))
+            self._recorder_timer = self.create_timer(
+                0.5, g('recorder check timer', self._check_recorder)
+            )
             self.create_timer(0.5, g('recorder retry timer', self._retry_lost_call))
 
     def _check_recorder(self) -> None:
@@ -119,7 +151,9 @@ class TeleopNode(Node):
             values = arm_joint_positions(msg.name, msg.position, self.kinematics.joint_names)
         except ValueError as exc:
             # The last good positions stay; nothing of this message is used.
-            self._refuse('/joint_states', problem_key(str(exc)), f'{exc}; not used for the TCP anchor')
+            self._refuse(
+                '/joint_states', problem_key(str(exc)), f'{exc}; not used for the TCP anchor'
+            )
             return
         self.joint_positions.update(values)
 
@@ -160,17 +194,25 @@ class TeleopNode(Node):
             return
         joy, tcp = self.joy, self._robot_tcp()
         if joy is None:
-            self.get_logger().warn('no valid controller buttons on /vive/controller/joy: holding',
-                                   throttle_duration_sec=2.0)
+            self.get_logger().warn(
+                'no valid controller buttons on /vive/controller/joy: holding',
+                throttle_duration_sec=2.0,
+            )
             return
         if tcp is None:
             self.get_logger().warn('no /joint_states yet: holding', throttle_duration_sec=2.0)
             return
         b = self.buttons.take()
-        sample = ControllerSample(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose,
-                                  valid=bool(b[3]), connected=bool(b[4]), grip=bool(b[0]),
-                                  trigger=float(joy.axes[0]), keyframe_button=bool(b[1]),
-                                  episode_button=bool(b[2]))
+        sample = ControllerSample(
+            msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+            pose,
+            valid=bool(b[3]),
+            connected=bool(b[4]),
+            grip=bool(b[0]),
+            trigger=float(joy.axes[0]),
+            keyframe_button=bool(b[1]),
+            episode_button=bool(b[2]),
+        )
         out = self.mapper.update(sample, tcp)
         if out.warning:
             self.get_logger().warn(f'teleop holding: {out.warning}', throttle_duration_sec=1.0)
@@ -183,23 +225,29 @@ class TeleopNode(Node):
             r.x, r.y, r.z, r.w = map(float, Rotation.from_matrix(out.target[:3, :3]).as_quat())
             self.target_pub.publish(target)
         if out.gripper_closed is not None:
-            grip = JointState(name=[GRIPPER_JOINT],
-                              position=[GRIPPER_CLOSED if out.gripper_closed else GRIPPER_OPEN])
+            grip = JointState(
+                name=[GRIPPER_JOINT],
+                position=[GRIPPER_CLOSED if out.gripper_closed else GRIPPER_OPEN],
+            )
             grip.header.stamp = msg.header.stamp
             self.gripper_pub.publish(grip)
         if out.at_bound:
             self._pulse(0.5)
         if out.mark_keyframe:
-            self.event_pub.publish(String(data=keyframe_event(self.keyframes_marked,
-                                                              source='teleop')))
+            self.event_pub.publish(
+                String(data=keyframe_event(self.keyframes_marked, source='teleop'))
+            )
             self.keyframes_marked += 1
             self._pulse(1.0)
         if out.toggle_episode and self.control_recorder:
             self._toggle_episode()
 
     def _pulse(self, intensity: float) -> None:
-        self.haptic_pub.publish(JoyFeedbackArray(array=[JoyFeedback(
-            type=JoyFeedback.TYPE_RUMBLE, id=0, intensity=float(intensity))]))
+        self.haptic_pub.publish(
+            JoyFeedbackArray(
+                array=[JoyFeedback(type=JoyFeedback.TYPE_RUMBLE, id=0, intensity=float(intensity))]
+            )
+        )
 
     def _toggle_episode(self) -> None:
         # The button sets the wanted state; calls are issued one at a time until the recorder
@@ -218,8 +266,11 @@ class TeleopNode(Node):
         self.call_in_flight = True
         future = client.call_async(Trigger.Request())
         self._pending_call = (client, future, time.monotonic())
-        future.add_done_callback(self.guard.wrap(f'{client.srv_name} reply',
-                                                 lambda f, c=client: self._on_episode_reply(c, f)))
+        future.add_done_callback(
+            self.guard.wrap(
+                f'{client.srv_name} reply', lambda f, c=client: self._on_episode_reply(c, f)
+            )
+        )
 
     def _retry_lost_call(self) -> None:
         # A request sent while discovery is still settling can be lost (DDS services): give
@@ -241,12 +292,18 @@ class TeleopNode(Node):
         self.call_in_flight = False
         self._pending_call = None
         reply = future.result()
-        if reply is not None and not reply.success and reply.message.startswith(
-                'already recording' if client is self.start_client else 'not recording'):
+        if (
+            reply is not None
+            and not reply.success
+            and reply.message.startswith(
+                'already recording' if client is self.start_client else 'not recording'
+            )
+        ):
             reply.success = True  # a retried call whose first try did arrive
         if reply is None or not reply.success:
-            self.get_logger().error(f'{client.srv_name} failed: '
-                                    f'{reply.message if reply else future.exception()}')
+            self.get_logger().error(
+                f'{client.srv_name} failed: {reply.message if reply else future.exception()}'
+            )
             self.want_recording = self.recording
             return
         self.recording = client is self.start_client

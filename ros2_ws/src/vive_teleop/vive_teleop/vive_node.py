@@ -5,6 +5,7 @@ frame vive_standing, y up), /vive/controller/joy (sensor_msgs/Joy: axes [trigger
 [grip, keyframe, episode, pose_valid, connected]); haptic pulses from /vive/haptic
 (sensor_msgs/JoyFeedbackArray, intensity 0..1 of the longest pulse).
 """
+
 from __future__ import annotations
 
 import math
@@ -34,8 +35,10 @@ VIVE_PARAMETERS = {
     'rate': (90.0, 'publish rate, Hz (>= 60)'),
     'frame_id': ('vive_standing', 'frame of the published poses'),
     'log_throttle': (1.0, 'seconds between repeated log lines of one problem'),
-    'replay_start_delay': (1.0, 'replay: s to wait after teleop subscribed before the replay '
-                                'starts'),
+    'replay_start_delay': (
+        1.0,
+        'replay: s to wait after teleop subscribed before the replay starts',
+    ),
 }
 
 
@@ -67,10 +70,10 @@ class ViveNode(Node):
         qos = reliable()
         self.pose_pub = self.create_publisher(PoseStamped, '/vive/controller/pose', qos)
         # Deep: a button press must reach teleop even when it falls behind for a moment.
-        self.joy_pub = self.create_publisher(
-            Joy, '/vive/controller/joy', reliable(depth=100))
-        self.create_subscription(JoyFeedbackArray, '/vive/haptic',
-                                 self.guard.wrap('/vive/haptic', self._on_haptic), qos)
+        self.joy_pub = self.create_publisher(Joy, '/vive/controller/joy', reliable(depth=100))
+        self.create_subscription(
+            JoyFeedbackArray, '/vive/haptic', self.guard.wrap('/vive/haptic', self._on_haptic), qos
+        )
         # A replay's early button presses (start the episode at 0.5 s) were lost when teleop
         # had not matched this publisher yet: discovery is not symmetric, so the replay starts
         # `replay_start_delay` s after teleop's subscriptions appear here, holding its first
@@ -107,15 +110,21 @@ class ViveNode(Node):
         stamp = self.get_clock().now().to_msg()
         pose = PoseStamped()
         pose.header.stamp, pose.header.frame_id = stamp, self.frame_id
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = \
-            map(float, s.pose[:3, 3])
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, s.pose[:3, 3])
         R = s.pose[:3, :3]
         q = Rotation.from_matrix(R).as_quat() if np.all(np.isfinite(R)) else [np.nan] * 4
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = map(float, q)
-        joy = Joy(axes=[float(s.trigger)],
-                  buttons=[int(s.grip), int(s.keyframe_button), int(s.episode_button),
-                           int(s.valid), int(s.connected)])
+        joy = Joy(
+            axes=[float(s.trigger)],
+            buttons=[
+                int(s.grip),
+                int(s.keyframe_button),
+                int(s.episode_button),
+                int(s.valid),
+                int(s.connected),
+            ],
+        )
         joy.header = pose.header
         self.joy_pub.publish(joy)
         self.pose_pub.publish(pose)
@@ -129,8 +138,11 @@ class ViveNode(Node):
         bad = [x for x in rumble if not math.isfinite(x) or not 0.0 <= x <= 1.0]
         if bad or len(rumble) != len(msg.array):
             kind = 'intensity' if bad else 'type'
-            text = (f'intensity {bad[0]} is not in 0..1' if bad else
-                    f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE ({JoyFeedback.TYPE_RUMBLE})')
+            text = (
+                f'intensity {bad[0]} is not in 0..1'
+                if bad
+                else f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE ({JoyFeedback.TYPE_RUMBLE})'
+            )
             self.log.log(kind, f'/vive/haptic refused: {text}; no pulse')
             return
         self._pending_pulse = max(self._pending_pulse, max(rumble, default=0.0))
@@ -138,5 +150,6 @@ class ViveNode(Node):
 
 def main(args=None) -> int:
     """Entry point of `ros2 run vive_teleop vive`; exits 1 when it cannot start (bad parameter,
-    no replay file, no OpenVR controller)."""
+    no replay file, no OpenVR controller).
+    """
     return run_node(ViveNode, 'vive', args)

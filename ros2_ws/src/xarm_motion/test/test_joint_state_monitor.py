@@ -1,4 +1,5 @@
 """The trusted arm state: non-finite, malformed, implausible and conflicting /joint_states."""
+
 import numpy as np
 import pytest
 
@@ -34,14 +35,17 @@ def test_a_joint_never_received_blocks_the_state():
         m.state(0.0)
 
 
-@pytest.mark.parametrize('names, q, v, match', [
-    (JOINTS, [np.nan, 0.0], (), 'non-finite position of joint1'),
-    (JOINTS, [0.0, np.inf], (), 'non-finite position of joint2'),
-    (JOINTS, [0.0, 0.0], [0.0, np.nan], 'non-finite velocity of joint2'),
-    (JOINTS, [0.0], (), '2 names but 1 positions'),
-    (JOINTS, [0.0, 0.0], [0.0], '2 names but 1 velocities'),
-    (['joint1', 'joint1'], [0.0, 0.0], (), 'named twice'),
-])
+@pytest.mark.parametrize(
+    'names, q, v, match',
+    [
+        (JOINTS, [np.nan, 0.0], (), 'non-finite position of joint1'),
+        (JOINTS, [0.0, np.inf], (), 'non-finite position of joint2'),
+        (JOINTS, [0.0, 0.0], [0.0, np.nan], 'non-finite velocity of joint2'),
+        (JOINTS, [0.0], (), '2 names but 1 positions'),
+        (JOINTS, [0.0, 0.0], [0.0], '2 names but 1 velocities'),
+        (['joint1', 'joint1'], [0.0, 0.0], (), 'named twice'),
+    ],
+)
 def test_bad_samples_are_refused_and_change_nothing(names, q, v, match):
     m = monitor()
     feed(m, 0.0, [0.1, 0.2])
@@ -155,9 +159,16 @@ def test_a_jump_on_a_clock_that_stands_still_is_reanchored():
 def test_the_real_xarms_merged_joint_states_with_nan_gripper_velocities_are_taken():
     """The real robot's /joint_states: joint_state_publisher's merge of xarm_api's
     xarm/joint_states, arm joints with velocities and the six gripper joints with NaN velocity
-    (xarm_driver.cpp publishes them so). Only the joints planned for must be finite."""
-    gripper = ['drive_joint', 'left_finger_joint', 'left_inner_knuckle_joint',
-               'right_outer_knuckle_joint', 'right_finger_joint', 'right_inner_knuckle_joint']
+    (xarm_driver.cpp publishes them so). Only the joints planned for must be finite.
+    """
+    gripper = [
+        'drive_joint',
+        'left_finger_joint',
+        'left_inner_knuckle_joint',
+        'right_outer_knuckle_joint',
+        'right_finger_joint',
+        'right_inner_knuckle_joint',
+    ]
     m = monitor()
     names = JOINTS + gripper
     assert feed(m, 0.0, [0.1, 0.2] + [0.4] * 6, names=names, v=[0.0, 0.1] + [np.nan] * 6) is None
@@ -167,5 +178,6 @@ def test_the_real_xarms_merged_joint_states_with_nan_gripper_velocities_are_take
     assert feed(m, 0.1, [0.1, 0.2] + [np.nan] * 6, names=names, v=[0.0] * 8) is None
     assert m.other['drive_joint'] == 0.4 and m.other_time['drive_joint'] == 0.0
     # An arm joint's NaN velocity is still refused.
-    assert 'non-finite velocity of joint2' in feed(m, 0.2, [0.1, 0.2] + [0.4] * 6, names=names,
-                                                    v=[0.0, np.nan] + [np.nan] * 6)
+    assert 'non-finite velocity of joint2' in feed(
+        m, 0.2, [0.1, 0.2] + [0.4] * 6, names=names, v=[0.0, np.nan] + [np.nan] * 6
+    )

@@ -1,10 +1,17 @@
 """Keyframe validation, pairing by stamp and the approach rule."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from xarm_motion.keyframe_execution import (KeyframePlanner, KeyframeRejected, StampPairer,
-                                            StatusMemory, Workspace, make_keyframe)
+from xarm_motion.keyframe_execution import (
+    KeyframePlanner,
+    KeyframeRejected,
+    StampPairer,
+    StatusMemory,
+    Workspace,
+    make_keyframe,
+)
 from xarm_motion.kinematics import ArmKinematics
 from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
 
@@ -20,14 +27,17 @@ def test_valid_keyframe_is_normalised():
     assert kf.gripper_open and not kf.ignore_collisions
 
 
-@pytest.mark.parametrize('args, match', [
-    (('world', (0.4, 0, 0.2), DOWN, [1.0, 1.0]), "frame_id is 'world'"),
-    (('link_base', (0.4, np.inf, 0.2), DOWN, [1.0, 1.0]), 'non-finite'),
-    (('link_base', (0.4, 0, 0.2), (0, 0, 0, 0), [1.0, 1.0]), 'zero quaternion'),
-    (('link_base', (0.4, 0, 0.2), (0, 0, 0, 3.0), [1.0, 1.0]), 'norm 3.000'),
-    (('link_base', (0.4, 0, 0.95), DOWN, [1.0, 1.0]), 'outside the workspace'),
-    (('link_base', (0.4, 0, 0.2), DOWN, [0.5, 1.0]), 'gripper_open = 0.0 or 1.0'),
-])
+@pytest.mark.parametrize(
+    'args, match',
+    [
+        (('world', (0.4, 0, 0.2), DOWN, [1.0, 1.0]), "frame_id is 'world'"),
+        (('link_base', (0.4, np.inf, 0.2), DOWN, [1.0, 1.0]), 'non-finite'),
+        (('link_base', (0.4, 0, 0.2), (0, 0, 0, 0), [1.0, 1.0]), 'zero quaternion'),
+        (('link_base', (0.4, 0, 0.2), (0, 0, 0, 3.0), [1.0, 1.0]), 'norm 3.000'),
+        (('link_base', (0.4, 0, 0.95), DOWN, [1.0, 1.0]), 'outside the workspace'),
+        (('link_base', (0.4, 0, 0.2), DOWN, [0.5, 1.0]), 'gripper_open = 0.0 or 1.0'),
+    ],
+)
 def test_bad_keyframes_are_rejected_with_the_reason(args, match):
     frame, position, quaternion, values = args
     with pytest.raises(KeyframeRejected, match=match):
@@ -36,8 +46,9 @@ def test_bad_keyframes_are_rejected_with_the_reason(args, match):
 
 def test_approach_goes_through_a_pre_pose_backed_off_along_tool_z():
     kin = ArmKinematics()
-    planner = KeyframePlanner(kin, JointMotionPlanner(JointLimits.uniform(6)),
-                              approach_distance=0.1, approach_steps=3)
+    planner = KeyframePlanner(
+        kin, JointMotionPlanner(JointLimits.uniform(6)), approach_distance=0.1, approach_steps=3
+    )
     tilted = (Rotation.from_euler('y', 30, degrees=True) * Rotation.from_quat(DOWN)).as_quat()
     kf = make_keyframe('link_base', (0.45, 0.1, 0.15), tilted, NAMES, [0.0, 0.0], WS)
     plan = planner.plan(kf, HOME)
@@ -47,8 +58,12 @@ def test_approach_goes_through_a_pre_pose_backed_off_along_tool_z():
     np.testing.assert_allclose(pre[:3, 3], kf.position - 0.1 * goal[:3, 2], atol=1e-3)
     # The straight-in part stays within 2 mm of the line (joint-space interpolation between
     # IK answers 3.3 cm apart; a single 10 cm step strays ~5 mm).
-    seg = plan.trajectory.positions[plan.trajectory.times >= plan.trajectory.times[
-        np.argmin(np.linalg.norm(plan.trajectory.positions - plan.waypoints[1], axis=1))]]
+    seg = plan.trajectory.positions[
+        plan.trajectory.times
+        >= plan.trajectory.times[
+            np.argmin(np.linalg.norm(plan.trajectory.positions - plan.waypoints[1], axis=1))
+        ]
+    ]
     line = goal[:3, 2]
     for q in seg:
         p = kin.fk(q)[:3, 3] - kf.position
@@ -85,11 +100,16 @@ def test_status_memory_keeps_the_latest_status_of_recent_stamps():
     memory.record((2, 0), b'b', 6)
     memory.record((1, 0), b'a', 4)  # touched again: (2, 0) is now the oldest
     memory.record((3, 0), b'c', 2)
-    assert memory.get((2, 0)) is None and memory.get((1, 0)) == (b'a', 4) and memory.get((3, 0)) == (b'c', 2)
+    assert (
+        memory.get((2, 0)) is None
+        and memory.get((1, 0)) == (b'a', 4)
+        and memory.get((3, 0)) == (b'c', 2)
+    )
 
 
 def test_the_tcp_path_is_checked_against_the_table_and_the_box():
     from xarm_motion.keyframe_execution import KeyframeRejected, Workspace, check_tcp_path
+
     ws = Workspace(np.array([0.0, -0.5, -0.02]), np.array([0.9, 0.5, 0.8]))
     path = np.array([[0.3, 0.0, 0.3], [0.35, 0.0, 0.05], [0.4, 0.0, 0.2]])
     check_tcp_path(path, ws, 0.0)
@@ -102,6 +122,7 @@ def test_the_tcp_path_is_checked_against_the_table_and_the_box():
 def test_the_planned_tcp_path_follows_fk():
     from xarm_motion.keyframe_execution import tcp_path
     from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
+
     kin = ArmKinematics()
     q0 = np.array([0.0, -0.453, -0.9601, 0.0, 1.4132, 0.0])
     traj = JointMotionPlanner(JointLimits.uniform(6)).plan([q0, q0 + 0.2])

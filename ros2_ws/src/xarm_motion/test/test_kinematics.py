@@ -1,4 +1,5 @@
 """Pinocchio FK/IK of link_tcp: round trips, limits, the TCP offset and nearest solutions."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -16,6 +17,7 @@ def kin():
 def test_tcp_is_0172_beyond_gripper_base_along_tool_z(kin):
     # At home the tool points down: link_tcp is 0.172 m below xarm_gripper_base_link.
     import pinocchio as pin
+
     T = kin.fk(HOME)
     pin.framesForwardKinematics(kin.model, kin.data, HOME)
     base = kin.data.oMf[kin.model.getFrameId('xarm_gripper_base_link')]
@@ -36,8 +38,9 @@ def test_ik_round_trip_on_1000_random_reachable_poses(kin):
         assert np.all(result.q >= kin.lower - 1e-9) and np.all(result.q <= kin.upper + 1e-9)
         reached = kin.fk(result.q)
         pos_errors.append(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
-        rot_errors.append(np.degrees(Rotation.from_matrix(reached[:3, :3].T @ target[:3, :3])
-                                     .magnitude()))
+        rot_errors.append(
+            np.degrees(Rotation.from_matrix(reached[:3, :3].T @ target[:3, :3]).magnitude())
+        )
     assert solved >= 990, f'only {solved}/1000 solved'
     assert max(pos_errors) < 1e-3 and max(rot_errors) < 0.5
 

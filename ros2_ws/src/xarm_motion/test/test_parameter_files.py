@@ -1,4 +1,5 @@
 """config/*.yaml set exactly the parameters the nodes declare (rclpy ignores unknown keys)."""
+
 from pathlib import Path
 
 import yaml
@@ -11,8 +12,10 @@ from xarm_motion.trajectory_node import TRAJECTORY_PARAMETERS
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 NODES = {  # node name -> (its parameter files in the order the graphs pass them, its table)
     'trajectory': ([CONFIG / 'trajectory.yaml'], {**ROBOT_PARAMETERS, **TRAJECTORY_PARAMETERS}),
-    'servo': ([CONFIG / 'trajectory.yaml', CONFIG / 'servo.yaml'],
-              {**ROBOT_PARAMETERS, **SERVO_PARAMETERS}),
+    'servo': (
+        [CONFIG / 'trajectory.yaml', CONFIG / 'servo.yaml'],
+        {**ROBOT_PARAMETERS, **SERVO_PARAMETERS},
+    ),
 }
 
 
@@ -27,7 +30,8 @@ def test_every_key_is_declared_and_every_parameter_is_in_the_files():
 
 def test_the_files_repeat_the_tables_defaults():
     """The tables' defaults and the shipped files agree, so a node run without the file (or
-    under another name) behaves as documented."""
+    under another name) behaves as documented.
+    """
     for node, (files, table) in NODES.items():
         values = {}
         for f in files:
@@ -38,5 +42,6 @@ def test_the_files_repeat_the_tables_defaults():
             if name not in table:  # servo: trajectory's own keys
                 continue
             default = as_param(table[name]).default
-            assert value == default or (isinstance(default, (list, tuple)) and
-                                        list(value) == list(default)), (node, name, value, default)
+            assert value == default or (
+                isinstance(default, (list, tuple)) and list(value) == list(default)
+            ), (node, name, value, default)

@@ -1,4 +1,5 @@
 """Servo core: continuous, limit-respecting following of a target stream, braking, refusals."""
+
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
 """Ruckig planning: limits are never exceeded, motions end at rest exactly at the goal."""
+
 import numpy as np
 import pytest
 

@@ -26,6 +26,7 @@ sample is younger than `max_age`, and no sample was refused as implausible withi
 two publishers that disagree block motion until one of them stops.
 Units: radians, rad/s, seconds (any one clock, the caller's).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -80,8 +81,9 @@ class JointStateMonitor:
     def __post_init__(self) -> None:
         self.arm_joints = list(self.arm_joints)
         self._index = {j: i for i, j in enumerate(self.arm_joints)}
-        self._vmax = np.broadcast_to(np.asarray(self.max_velocity, float),
-                                     (len(self.arm_joints),)).copy()
+        self._vmax = np.broadcast_to(
+            np.asarray(self.max_velocity, float), (len(self.arm_joints),)
+        ).copy()
         self._q = np.full(len(self.arm_joints), np.nan)
         self._v = np.zeros(len(self.arm_joints))
         self._seen = np.zeros(len(self.arm_joints), bool)
@@ -94,9 +96,14 @@ class JointStateMonitor:
         #: when each of them was received (s, the caller's clock)
         self.other_time: dict[str, float] = {}
 
-    def update(self, names: Sequence[str], positions: Sequence[float],
-               velocities: Sequence[float], receive_time: float,
-               stamp_time: Optional[float] = None) -> Optional[str]:
+    def update(
+        self,
+        names: Sequence[str],
+        positions: Sequence[float],
+        velocities: Sequence[float],
+        receive_time: float,
+        stamp_time: Optional[float] = None,
+    ) -> Optional[str]:
         """Take one /joint_states sample; return None if accepted, else why it was refused.
 
         `receive_time`: when it arrived (s, the node clock); `stamp_time`: its header.stamp (s,
@@ -127,14 +134,17 @@ class JointStateMonitor:
             bad = known & (step > bound)
             if np.any(bad):
                 j = int(np.flatnonzero(bad)[0])
-                reason = (f'{arm[j]} moved {step[j]:.3f} rad in {dt * 1000:.0f} ms (at most '
-                          f'{bound[j]:.3f} rad at {self._vmax[idx][j]:.2f} rad/s): two publishers '
-                          'disagree or the state jumped')
+                reason = (
+                    f'{arm[j]} moved {step[j]:.3f} rad in {dt * 1000:.0f} ms (at most '
+                    f'{bound[j]:.3f} rad at {self._vmax[idx][j]:.2f} rad/s): two publishers '
+                    'disagree or the state jumped'
+                )
                 if self._track_candidate(idx, q, receive_time):
                     reason = None
                     self.counts.reanchored += 1
-                    self.counts.last_refusal = (f'state jumped and stayed ({arm[j]} by '
-                                                f'{step[j]:.3f} rad): re-anchored')
+                    self.counts.last_refusal = (
+                        f'state jumped and stayed ({arm[j]} by {step[j]:.3f} rad): re-anchored'
+                    )
                 else:
                     self.counts.implausible += 1
                     self.counts.last_refusal = reason
@@ -160,8 +170,11 @@ class JointStateMonitor:
             self.counts.malformed += 1
             return 'a joint is named twice'
         for kind, values in (('position', positions), ('velocity', velocities)):
-            bad = [n for n, v in zip(names, np.asarray(values, float))
-                   if n in self._index and not np.isfinite(v)]
+            bad = [
+                n
+                for n, v in zip(names, np.asarray(values, float))
+                if n in self._index and not np.isfinite(v)
+            ]
             if bad:
                 self.counts.non_finite += 1
                 return f'non-finite {kind} of {bad[0]}'
@@ -169,12 +182,14 @@ class JointStateMonitor:
 
     def _track_candidate(self, idx: np.ndarray, q: np.ndarray, now: float) -> bool:
         """True when the refused state has persisted self-consistently (reanchor_samples
-        samples over reanchor_time) with no accepted sample since it began."""
+        samples over reanchor_time) with no accepted sample since it began.
+        """
         c = self._candidate
         if c is not None and c.positions.shape == q.shape:
             dt = max(now - c.last, 0.0)
-            if np.all(np.abs(q - c.positions) <= self.jump_margin * self._vmax[idx] * dt
-                      + self.jump_slack):
+            if np.all(
+                np.abs(q - c.positions) <= self.jump_margin * self._vmax[idx] * dt + self.jump_slack
+            ):
                 c.positions, c.last, c.count = q, now, c.count + 1
                 # (An accepted sample drops the candidate, so all of these came in a row; the
                 # receive times alone cannot tell, as a sim clock can stand still between them.)
@@ -191,13 +206,15 @@ class JointStateMonitor:
             raise JointStateUnavailable(f'/joint_states lacks {missing}')
         age = now - self._last_receive
         if age > self.max_age:
-            raise JointStateUnavailable(f'/joint_states is {age:.2f} s old '
-                                        f'(limit {self.max_age} s)')
+            raise JointStateUnavailable(
+                f'/joint_states is {age:.2f} s old (limit {self.max_age} s)'
+            )
         if self._last_refused is not None and now - self._last_refused <= self.max_age:
             raise JointStateUnavailable(
                 f'/joint_states inconsistent: {self.counts.last_refusal} '
                 f'({now - self._last_refused:.2f} s ago; no motion until {self.max_age} s '
-                'without one)')
+                'without one)'
+            )
         return self._q.copy(), self._v.copy()
 
     def other_position(self, name: str, now: float) -> Optional[float]:

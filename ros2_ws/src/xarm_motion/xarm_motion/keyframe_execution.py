@@ -3,6 +3,7 @@
 A keyframe is a link_tcp target pose in link_base (metres, quaternion xyzw) plus two flags:
 gripper_open and ignore_collisions. See docs/interfaces.md, "Keyframe execution rules".
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -51,8 +52,9 @@ class Workspace:
         return bool(np.all(p >= self.minimum) and np.all(p <= self.maximum))
 
 
-def validate_pose(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
-                  workspace: Workspace) -> tuple[np.ndarray, np.ndarray]:
+def validate_pose(
+    frame_id: str, position: Sequence[float], quaternion: Sequence[float], workspace: Workspace
+) -> tuple[np.ndarray, np.ndarray]:
     """Check a link_tcp target; return (position m, unit quaternion xyzw) or raise saying why.
 
     Quaternions with a norm in [0.9, 1.1] are normalised; a (near-)zero one or one far from
@@ -72,13 +74,19 @@ def validate_pose(frame_id: str, position: Sequence[float], quaternion: Sequence
     if not workspace.contains(p):
         raise KeyframeRejected(
             f'position {np.round(p, 4).tolist()} m is outside the workspace '
-            f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}')
+            f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}'
+        )
     return p, q / norm
 
 
-def make_keyframe(frame_id: str, position: Sequence[float], quaternion: Sequence[float],
-                  gripper_names: Sequence[str], gripper_values: Sequence[float],
-                  workspace: Workspace) -> Keyframe:
+def make_keyframe(
+    frame_id: str,
+    position: Sequence[float],
+    quaternion: Sequence[float],
+    gripper_names: Sequence[str],
+    gripper_values: Sequence[float],
+    workspace: Workspace,
+) -> Keyframe:
     """Validate a keyframe's raw fields (see validate_pose) and return it, or raise saying why."""
     p, q = validate_pose(frame_id, position, quaternion, workspace)
     flags = dict(zip(gripper_names, gripper_values))
@@ -94,18 +102,25 @@ class ArmPlan:
     """The arm part of an executable keyframe, and the gripper position to apply after it."""
 
     trajectory: SampledTrajectory
-    goal: np.ndarray               # rad, final arm joints
-    gripper_position: float        # drive_joint rad after arrival
+    goal: np.ndarray  # rad, final arm joints
+    gripper_position: float  # drive_joint rad after arrival
     waypoints: list = field(default_factory=list)  # joint waypoints the motion rests at
 
 
 class KeyframePlanner:
     """IK + Ruckig: turns a Keyframe and the current joints into a joint trajectory."""
 
-    def __init__(self, kinematics: ArmKinematics, planner: JointMotionPlanner, *,
-                 approach_distance: float = 0.10, approach_steps: int = 3,
-                 position_tolerance: float = 1e-3, rotation_tolerance: float = 0.01,
-                 dt: float = 0.01) -> None:
+    def __init__(
+        self,
+        kinematics: ArmKinematics,
+        planner: JointMotionPlanner,
+        *,
+        approach_distance: float = 0.10,
+        approach_steps: int = 3,
+        position_tolerance: float = 1e-3,
+        rotation_tolerance: float = 0.01,
+        dt: float = 0.01,
+    ) -> None:
         self.kinematics = kinematics
         self.planner = planner
         self.approach_distance = approach_distance
@@ -115,13 +130,17 @@ class KeyframePlanner:
         self.dt = dt
 
     def _ik(self, target: np.ndarray, q_seed: np.ndarray, what: str) -> np.ndarray:
-        result = self.kinematics.solve(target, q_seed,
-                                       position_tolerance=self.position_tolerance,
-                                       rotation_tolerance=self.rotation_tolerance)
+        result = self.kinematics.solve(
+            target,
+            q_seed,
+            position_tolerance=self.position_tolerance,
+            rotation_tolerance=self.rotation_tolerance,
+        )
         if not result.success:
             raise KeyframeRejected(
                 f'{what} is unreachable: IK residual {result.position_error * 1000:.1f} mm, '
-                f'{np.degrees(result.rotation_error):.2f} deg')
+                f'{np.degrees(result.rotation_error):.2f} deg'
+            )
         return result.q
 
     def plan(self, keyframe: Keyframe, q_current: Sequence[float]) -> ArmPlan:
@@ -146,35 +165,46 @@ class KeyframePlanner:
         outside = (trajectory.positions < lower - 1e-9) | (trajectory.positions > upper + 1e-9)
         if np.any(outside):  # the controller would refuse it (the xArm faults on such a command)
             j = int(np.flatnonzero(outside.any(axis=0))[0])
-            raise KeyframeRejected(f'planned motion leaves the limits of '
-                                   f'{self.kinematics.joint_names[j]}')
+            raise KeyframeRejected(
+                f'planned motion leaves the limits of {self.kinematics.joint_names[j]}'
+            )
         gripper = GRIPPER_OPEN if keyframe.gripper_open else GRIPPER_CLOSED
         return ArmPlan(trajectory, waypoints[-1], gripper, waypoints)
 
 
-def tcp_path(kinematics: ArmKinematics, trajectory: SampledTrajectory,
-             stride: int = 1) -> np.ndarray:
+def tcp_path(
+    kinematics: ArmKinematics, trajectory: SampledTrajectory, stride: int = 1
+) -> np.ndarray:
     """link_tcp positions (m, link_base) along a planned joint trajectory, [N, 3]."""
-    return np.array([kinematics.fk(q)[:3, 3] for q in trajectory.positions[::max(1, stride)]]
-                    + [kinematics.fk(trajectory.positions[-1])[:3, 3]])
+    return np.array(
+        [kinematics.fk(q)[:3, 3] for q in trajectory.positions[:: max(1, stride)]]
+        + [kinematics.fk(trajectory.positions[-1])[:3, 3]]
+    )
 
 
 def check_tcp_path(path: np.ndarray, workspace: Workspace, min_height: float) -> None:
     """Raise KeyframeRejected if the TCP would leave the workspace box or go below the table
     plane z = `min_height` (m, link_base) anywhere along `path` ([N, 3] m), not only at the
-    target: a joint-space motion between two good poses can sweep through the table."""
+    target: a joint-space motion between two good poses can sweep through the table.
+    """
     low = np.flatnonzero(path[:, 2] < min_height)
     if low.size:
         z = float(path[low[0], 2])
-        raise KeyframeRejected(f'the motion takes the TCP to z = {z:.3f} m, below the table '
-                               f'plane {min_height:.3f} m ({100 * low[0] / len(path):.0f} % of '
-                               'the way)')
-    outside = np.flatnonzero(np.any(path < workspace.minimum - 1e-9, axis=1) |
-                             np.any(path > workspace.maximum + 1e-9, axis=1))
+        raise KeyframeRejected(
+            f'the motion takes the TCP to z = {z:.3f} m, below the table '
+            f'plane {min_height:.3f} m ({100 * low[0] / len(path):.0f} % of '
+            'the way)'
+        )
+    outside = np.flatnonzero(
+        np.any(path < workspace.minimum - 1e-9, axis=1)
+        | np.any(path > workspace.maximum + 1e-9, axis=1)
+    )
     if outside.size:
         where = np.round(path[outside[0]], 3).tolist()
-        raise KeyframeRejected(f'the motion takes the TCP to {where} m, outside the workspace '
-                               f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}')
+        raise KeyframeRejected(
+            f'the motion takes the TCP to {where} m, outside the workspace '
+            f'{workspace.minimum.tolist()} .. {workspace.maximum.tolist()}'
+        )
 
 
 # How far (rad) a gripper result may end from its target and count as reached: xarm_api's own
@@ -182,18 +212,22 @@ def check_tcp_path(path: np.ndarray, workspace: Workspace, min_height: float) ->
 GRIPPER_REACHED_TOLERANCE = 0.015
 
 
-def gripper_outcome(target: float, final_position: float,
-                    tolerance: float = GRIPPER_REACHED_TOLERANCE) -> tuple[bool, str]:
+def gripper_outcome(
+    target: float, final_position: float, tolerance: float = GRIPPER_REACHED_TOLERANCE
+) -> tuple[bool, str]:
     """Judge a gripper action's result: (succeeded, what happened), drive_joint rad.
 
     xarm_api's GripperCommand result carries only the final position (it never sets stalled or
     reached_goal), so a grasp is a closing move that stopped short of its target: the fingers
-    met an object. An opening move that stopped short did not open: a failure."""
+    met an object. An opening move that stopped short did not open: a failure.
+    """
     if abs(final_position - target) <= tolerance:
         return True, f'gripper reached {final_position:.3f} rad'
     if target > final_position:
-        return True, (f'gripper holding an object: stopped at {final_position:.3f} rad closing '
-                      f'to {target:.3f}')
+        return True, (
+            f'gripper holding an object: stopped at {final_position:.3f} rad closing '
+            f'to {target:.3f}'
+        )
     return False, f'gripper stuck at {final_position:.3f} rad opening to {target:.3f}'
 
 
@@ -236,7 +270,8 @@ class StampPairer(Generic[K]):
 
     def expire(self, now: float) -> list[tuple[str, K]]:
         """Drop halves older than the timeout (or beyond the capacity); return [('pose' |
-        'gripper', stamp), ...]."""
+        'gripper', stamp), ...].
+        """
         dropped, self._evicted = self._evicted, []
         for kind, store in (('pose', self._poses), ('gripper', self._grippers)):
             for stamp in [s for s, (t, _) in store.items() if now - t > self.timeout]:

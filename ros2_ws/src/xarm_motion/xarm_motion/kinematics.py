@@ -3,6 +3,7 @@
 Frames: every pose is link_tcp expressed in link_base, as a 4x4 homogeneous matrix in metres.
 Joint vectors are radians, ordered as `ArmKinematics.joint_names`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from gnfactor_common.contract import XARM6_JOINTS
+
 # link_tcp = xarm_gripper_base_link translated +0.172 m along its z (as in xarm_ros2).
 XARM_GRIPPER_TCP_OFFSET = (0.0, 0.0, 0.172)
 
@@ -38,11 +40,14 @@ class IkResult:
 class ArmKinematics:
     """The arm joints of a URDF (all other joints locked at zero) plus an operational TCP frame."""
 
-    def __init__(self, urdf_path: str | Path | None = None,
-                 arm_joints: Sequence[str] = XARM6_JOINTS,
-                 tcp_parent_link: str = 'xarm_gripper_base_link',
-                 tcp_offset: Sequence[float] = XARM_GRIPPER_TCP_OFFSET,
-                 base_link: str = 'link_base') -> None:
+    def __init__(
+        self,
+        urdf_path: str | Path | None = None,
+        arm_joints: Sequence[str] = XARM6_JOINTS,
+        tcp_parent_link: str = 'xarm_gripper_base_link',
+        tcp_offset: Sequence[float] = XARM_GRIPPER_TCP_OFFSET,
+        base_link: str = 'link_base',
+    ) -> None:
         urdf_path = Path(urdf_path) if urdf_path else default_urdf_path()
         if not urdf_path.is_file():
             raise FileNotFoundError(f'URDF not found: {urdf_path}')
@@ -50,8 +55,11 @@ class ArmKinematics:
         missing = [j for j in arm_joints if not full.existJointName(j)]
         if missing:
             raise ValueError(f'{urdf_path.name} has no joints {missing}')
-        lock = [full.getJointId(full.names[i]) for i in range(1, full.njoints)
-                if full.names[i] not in arm_joints]
+        lock = [
+            full.getJointId(full.names[i])
+            for i in range(1, full.njoints)
+            if full.names[i] not in arm_joints
+        ]
         self.model = pin.buildReducedModel(full, lock, pin.neutral(full))
         # Pinocchio orders joints by tree depth; keep the caller's order for every vector we expose.
         order = [self.model.getJointId(j) for j in arm_joints]
@@ -64,8 +72,14 @@ class ArmKinematics:
         parent = self.model.frames[self.model.getFrameId(tcp_parent_link)]
         placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tcp_offset, float))
         self.tcp_frame = self.model.addFrame(
-            pin.Frame('link_tcp', parent.parentJoint, self.model.getFrameId(tcp_parent_link),
-                      placement, pin.FrameType.OP_FRAME))
+            pin.Frame(
+                'link_tcp',
+                parent.parentJoint,
+                self.model.getFrameId(tcp_parent_link),
+                placement,
+                pin.FrameType.OP_FRAME,
+            )
+        )
         self.base_frame = self.model.getFrameId(base_link)
         self.data = self.model.createData()
         self.lower = self.model.lowerPositionLimit.copy()
@@ -88,9 +102,16 @@ class ArmKinematics:
 
     max_step = 0.5  # rad, largest joint-space step of one CLIK iteration
 
-    def solve(self, target: np.ndarray, q_current: Sequence[float], *, restarts: int = 12,
-              position_tolerance: float = 1e-4, rotation_tolerance: float = 1e-3,
-              max_iterations: int = 60) -> IkResult:
+    def solve(
+        self,
+        target: np.ndarray,
+        q_current: Sequence[float],
+        *,
+        restarts: int = 12,
+        position_tolerance: float = 1e-4,
+        rotation_tolerance: float = 1e-3,
+        max_iterations: int = 60,
+    ) -> IkResult:
         """IK for link_tcp at `target` (4x4 in link_base, metres).
 
         Warm-starts from q_current; if that fails, tries `restarts` random seeds within the limits.
@@ -115,15 +136,18 @@ class ArmKinematics:
                 solutions.append(result)
                 if len(solutions) >= 3:  # enough to choose from; bounds the latency
                     break
-            elif result.position_error + 0.1 * result.rotation_error < \
-                    best.position_error + 0.1 * best.rotation_error:
+            elif (
+                result.position_error + 0.1 * result.rotation_error
+                < best.position_error + 0.1 * best.rotation_error
+            ):
                 best = result
         if solutions:
             return min(solutions, key=lambda r: float(np.sum((r.q - q_current) ** 2)))
         return best
 
-    def _clik(self, q0: np.ndarray, oMdes: pin.SE3, pos_tol: float, rot_tol: float,
-              max_iterations: int) -> IkResult:
+    def _clik(
+        self, q0: np.ndarray, oMdes: pin.SE3, pos_tol: float, rot_tol: float, max_iterations: int
+    ) -> IkResult:
         # Damped least squares on log6 of the error, with the Jlog6 correction (Pinocchio CLIK).
         q = q0.copy()
         history: list[float] = []
@@ -156,8 +180,9 @@ class ArmKinematics:
         err = pin.log6(current.actInv(oMdes)).vector
         pos_err = float(np.linalg.norm(current.translation - oMdes.translation))
         rot_err = float(np.linalg.norm(err[3:]))
-        return IkResult(q, pos_err < pos_tol and rot_err < rot_tol, pos_err, rot_err,
-                        max_iterations)
+        return IkResult(
+            q, pos_err < pos_tol and rot_err < rot_tol, pos_err, rot_err, max_iterations
+        )
 
     def _structured_seeds(self, q: np.ndarray, target_position: np.ndarray) -> list[np.ndarray]:
         # Cheap guesses that fix the usual warm-start failures before random restarts: joints
@@ -171,8 +196,9 @@ class ArmKinematics:
             for base in (centred, facing):
                 flipped = base.copy()
                 flipped[3], flipped[4], flipped[5] = base[3] + np.pi, -base[4], base[5] + np.pi
-                seeds.append(np.where(wide, flipped - 2 * np.pi * np.round(flipped / (2 * np.pi)),
-                                      flipped))
+                seeds.append(
+                    np.where(wide, flipped - 2 * np.pi * np.round(flipped / (2 * np.pi)), flipped)
+                )
         return [np.clip(s, self.lower, self.upper) for s in seeds]
 
     def _nearest_equivalent(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -1,17 +1,19 @@
 """ROS plumbing shared by the `trajectory` and `servo` nodes: the robot parameters, the arm
 and gripper messages (JointTrajectory, xarm_api's GripperCommand action) and the planned-path
-markers. Names, QoS, parameter tables and the node entry point come from gnfactor_common."""
+markers. Names, QoS, parameter tables and the node entry point come from gnfactor_common.
+"""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from builtin_interfaces.msg import Duration
-from rclpy.node import Node
 from action_msgs.msg import GoalStatus
+from builtin_interfaces.msg import Duration
 from control_msgs.action import GripperCommand
-from rclpy.action import ActionClient
 from geometry_msgs.msg import Point
+from rclpy.action import ActionClient
+from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -21,6 +23,7 @@ from gnfactor_common.parameters import declare_parameters
 from .keyframe_execution import Workspace
 from .kinematics import XARM_GRIPPER_TCP_OFFSET, ArmKinematics
 from .trajectory_planning import JointLimits, SampledTrajectory
+
 
 @dataclass
 class RobotSetup:
@@ -42,21 +45,32 @@ ROBOT_PARAMETERS = {
     'arm_joints': (list(XARM6_JOINTS), 'arm joints, base outwards (joint1..joint7 for an xArm7)'),
     'tcp_parent_link': ('xarm_gripper_base_link', 'link the TCP is fixed to'),
     'tcp_offset': (list(XARM_GRIPPER_TCP_OFFSET), 'TCP offset in that link, m'),
-    'controller_name': ('xarm6_traj_controller',
-                        'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)'),
+    'controller_name': (
+        'xarm6_traj_controller',
+        'arm JointTrajectoryController (xarm7_traj_controller for an xArm7)',
+    ),
     'gripper_action_name': (GRIPPER_ACTION, "xarm_api's control_msgs/GripperCommand action"),
     'max_velocity': (2.14, 'joint velocity limit, rad/s (xArm MoveIt)'),
-    'plausible_velocity': (3.14, 'fastest a joint can really move (the xArm URDF limit, '
-                                 '180 deg/s), rad/s: /joint_states implying more (x1.5) are '
-                                 'refused'),
+    'plausible_velocity': (
+        3.14,
+        'fastest a joint can really move (the xArm URDF limit, '
+        '180 deg/s), rad/s: /joint_states implying more (x1.5) are '
+        'refused',
+    ),
     'max_acceleration': (10.0, 'joint acceleration limit, rad/s^2'),
     'max_jerk': (50.0, 'joint jerk limit, rad/s^3'),
     'workspace_min': ([0.05, -0.6, -0.02], 'TCP workspace box minimum, m, link_base'),
     'workspace_max': ([0.9, 0.6, 0.8], 'TCP workspace box maximum, m, link_base'),
-    'gripper_timeout': (15.0, 'a gripper goal without a result this long aborts, s (xarm_api '
-                              'answers within ~1 s of the gripper stopping, at most ~10 s)'),
-    'speed_scale': (1.0, 'fraction (0..1] of max_velocity, max_acceleration and max_jerk used; '
-                         '0.25 for first runs on a real arm'),
+    'gripper_timeout': (
+        15.0,
+        'a gripper goal without a result this long aborts, s (xarm_api '
+        'answers within ~1 s of the gripper stopping, at most ~10 s)',
+    ),
+    'speed_scale': (
+        1.0,
+        'fraction (0..1] of max_velocity, max_acceleration and max_jerk used; '
+        '0.25 for first runs on a real arm',
+    ),
 }
 
 
@@ -66,14 +80,23 @@ def declare_robot(node: Node) -> RobotSetup:
     scale = p['speed_scale']
     if not 0.0 < scale <= 1.0:
         raise ValueError(f'speed_scale must be in (0, 1], got {scale}')
-    kinematics = ArmKinematics(p['urdf_path'] or None, p['arm_joints'], p['tcp_parent_link'],
-                               p['tcp_offset'])
-    return RobotSetup(kinematics, JointLimits.uniform(
-        kinematics.dof, p['max_velocity'] * scale, p['max_acceleration'] * scale,
-        p['max_jerk'] * scale),
+    kinematics = ArmKinematics(
+        p['urdf_path'] or None, p['arm_joints'], p['tcp_parent_link'], p['tcp_offset']
+    )
+    return RobotSetup(
+        kinematics,
+        JointLimits.uniform(
+            kinematics.dof,
+            p['max_velocity'] * scale,
+            p['max_acceleration'] * scale,
+            p['max_jerk'] * scale,
+        ),
         Workspace(np.asarray(p['workspace_min'], float), np.asarray(p['workspace_max'], float)),
-        f'/{p["controller_name"]}/joint_trajectory', p['gripper_action_name'],
-        p['gripper_timeout'], p['plausible_velocity'])
+        f'/{p["controller_name"]}/joint_trajectory',
+        p['gripper_action_name'],
+        p['gripper_timeout'],
+        p['plausible_velocity'],
+    )
 
 
 def to_duration(seconds: float) -> Duration:
@@ -85,11 +108,17 @@ def to_duration(seconds: float) -> Duration:
 def joint_trajectory_message(joint_names, trajectory: SampledTrajectory) -> JointTrajectory:
     """JointTrajectory (stamp 0 = start on receipt) with positions, velocities, accelerations."""
     msg = JointTrajectory(joint_names=list(joint_names))
-    for t, p, v, a in zip(trajectory.times, trajectory.positions, trajectory.velocities,
-                          trajectory.accelerations):
-        msg.points.append(JointTrajectoryPoint(
-            positions=p.tolist(), velocities=v.tolist(), accelerations=a.tolist(),
-            time_from_start=to_duration(float(t))))
+    for t, p, v, a in zip(
+        trajectory.times, trajectory.positions, trajectory.velocities, trajectory.accelerations
+    ):
+        msg.points.append(
+            JointTrajectoryPoint(
+                positions=p.tolist(),
+                velocities=v.tolist(),
+                accelerations=a.tolist(),
+                time_from_start=to_duration(float(t)),
+            )
+        )
     return msg
 
 
@@ -97,10 +126,18 @@ def hold_message(joint_names, positions) -> JointTrajectory:
     """The stop a Jazzy JointTrajectoryController accepts: one point at `positions` (rad), zero
     velocities, time_from_start 0, stamp 0, i.e. the controller's own set_hold_position message
     (joint_trajectory_controller.cpp). An empty JointTrajectory is dropped by it ("Empty
-    trajectory received") and the arm would keep moving."""
-    return JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
-        positions=[float(x) for x in positions], velocities=[0.0] * len(joint_names),
-        time_from_start=to_duration(0.0))])
+    trajectory received") and the arm would keep moving.
+    """
+    return JointTrajectory(
+        joint_names=list(joint_names),
+        points=[
+            JointTrajectoryPoint(
+                positions=[float(x) for x in positions],
+                velocities=[0.0] * len(joint_names),
+                time_from_start=to_duration(0.0),
+            )
+        ],
+    )
 
 
 class GripperActionClient:
@@ -125,8 +162,7 @@ class GripperActionClient:
         self._goal_future = self._result_future = self._goal_handle = None
         self._outcome = None
         if not (0.0 <= position <= GRIPPER_CLOSED):
-            self._outcome = (None, f'gripper target {position} outside 0..'
-                                   f'{GRIPPER_CLOSED} rad')
+            self._outcome = (None, f'gripper target {position} outside 0..{GRIPPER_CLOSED} rad')
         elif not self.client.server_is_ready():
             self._outcome = (None, f'gripper action server {self.action_name} not available')
         else:
@@ -137,22 +173,29 @@ class GripperActionClient:
 
     def poll(self) -> tuple[float | None, str | None] | None:
         """None while the goal runs; then (final position rad, None) or (None, what went
-        wrong: no server, goal rejected, goal ended without SUCCEEDED)."""
-        if self._outcome is None and self._result_future is None and \
-                self._goal_future is not None and self._goal_future.done():
+        wrong: no server, goal rejected, goal ended without SUCCEEDED).
+        """
+        if (
+            self._outcome is None
+            and self._result_future is None
+            and self._goal_future is not None
+            and self._goal_future.done()
+        ):
             handle = self._goal_future.result()
             if handle is None or not handle.accepted:
                 self._outcome = (None, f'gripper goal rejected by {self.action_name}')
             else:
                 self._goal_handle = handle
                 self._result_future = handle.get_result_async()
-        if self._outcome is None and self._result_future is not None and \
-                self._result_future.done():
+        if self._outcome is None and self._result_future is not None and self._result_future.done():
             response = self._result_future.result()
             if response is None or response.status != GoalStatus.STATUS_SUCCEEDED:
                 status = None if response is None else response.status
-                self._outcome = (None, f'gripper goal ended with status {status} (xarm_api '
-                                       'cancels a goal on a gripper error)')
+                self._outcome = (
+                    None,
+                    f'gripper goal ended with status {status} (xarm_api '
+                    'cancels a goal on a gripper error)',
+                )
             else:
                 self._outcome = (float(response.result.position), None)
         return self._outcome
@@ -165,7 +208,8 @@ class GripperActionClient:
 
 def planned_path_markers(path: np.ndarray, stamp) -> MarkerArray:
     """RViz markers of a planned motion (no moveit_msgs): ns `planned_path` id 0, a LINE_STRIP
-    of the TCP positions `path` ([N, 3] m, link_base), and id 1, a SPHERE at its end."""
+    of the TCP positions `path` ([N, 3] m, link_base), and id 1, a SPHERE at its end.
+    """
     line = Marker(ns='planned_path', id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
     line.header.frame_id, line.header.stamp = BASE_FRAME, stamp
     line.scale.x = 0.005

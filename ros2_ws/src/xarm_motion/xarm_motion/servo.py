@@ -8,6 +8,7 @@ trajectory points that replace the previous ones. Each message therefore ends at
 stream stops, the arm settles at the last target instead of stopping abruptly. When the stream goes stale, `brake` plans to rest as fast as
 the limits allow from the commanded state. Units: radians, seconds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,16 +27,24 @@ class ServoRejected(ValueError):
 @dataclass
 class _Commanded:
     trajectory: Trajectory | None
-    start: float                  # time the trajectory began (caller's clock, s)
-    hold: np.ndarray              # where the arm rests when no trajectory is active
+    start: float  # time the trajectory began (caller's clock, s)
+    hold: np.ndarray  # where the arm rests when no trajectory is active
 
 
 class ServoController:
     """Turns a stream of TCP targets into short, limit-respecting joint trajectories."""
 
-    def __init__(self, kinematics: ArmKinematics, limits: JointLimits, *,
-                 horizon: float = 2.0, dt: float = 0.01, max_joint_jump: float = 0.5,
-                 position_tolerance: float = 1e-3, rotation_tolerance: float = 0.01) -> None:
+    def __init__(
+        self,
+        kinematics: ArmKinematics,
+        limits: JointLimits,
+        *,
+        horizon: float = 2.0,
+        dt: float = 0.01,
+        max_joint_jump: float = 0.5,
+        position_tolerance: float = 1e-3,
+        rotation_tolerance: float = 0.01,
+    ) -> None:
         self.kinematics = kinematics
         self.limits = limits
         self.dof = kinematics.dof
@@ -78,16 +87,23 @@ class ServoController:
         from the commanded joints (a target that moved too far for one step).
         """
         p, v, a = self.commanded_state(now)
-        result = self.kinematics.solve(target, p, restarts=0,
-                                       position_tolerance=self.position_tolerance,
-                                       rotation_tolerance=self.rotation_tolerance)
+        result = self.kinematics.solve(
+            target,
+            p,
+            restarts=0,
+            position_tolerance=self.position_tolerance,
+            rotation_tolerance=self.rotation_tolerance,
+        )
         if not result.success:
-            raise ServoRejected(f'target unreachable: IK residual {result.position_error * 1e3:.1f}'
-                                f' mm, {np.degrees(result.rotation_error):.2f} deg')
+            raise ServoRejected(
+                f'target unreachable: IK residual {result.position_error * 1e3:.1f}'
+                f' mm, {np.degrees(result.rotation_error):.2f} deg'
+            )
         jump = float(np.max(np.abs(result.q - p)))
         if jump > self.max_joint_jump:
-            raise ServoRejected(f'target needs a {jump:.2f} rad joint jump '
-                                f'(limit {self.max_joint_jump} rad)')
+            raise ServoRejected(
+                f'target needs a {jump:.2f} rad joint jump (limit {self.max_joint_jump} rad)'
+            )
         return self._plan(p, v, a, result.q, now, ControlInterface.Position)
 
     def brake(self, now: float) -> SampledTrajectory:
@@ -98,8 +114,11 @@ class ServoController:
     def _plan(self, p, v, a, goal, now, interface) -> SampledTrajectory:
         inp = InputParameter(self.dof)
         inp.control_interface = interface
-        inp.current_position, inp.current_velocity, inp.current_acceleration = \
-            p.tolist(), v.tolist(), a.tolist()
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (
+            p.tolist(),
+            v.tolist(),
+            a.tolist(),
+        )
         if goal is not None:
             inp.target_position = np.asarray(goal).tolist()
         inp.target_velocity = [0.0] * self.dof
@@ -120,6 +139,9 @@ class ServoController:
         if trajectory.duration <= self.horizon:
             # Reached within the horizon: remember where it rests.
             self._cmd.hold = np.asarray(states[-1][0], float)
-        return SampledTrajectory(np.asarray(times), np.array([s[0] for s in states]),
-                                 np.array([s[1] for s in states]),
-                                 np.array([s[2] for s in states]))
+        return SampledTrajectory(
+            np.asarray(times),
+            np.array([s[0] for s in states]),
+            np.array([s[1] for s in states]),
+            np.array([s[2] for s in states]),
+        )

@@ -2,6 +2,7 @@
 
 Thin ROS layer over xarm_motion.servo; topics and rules in docs/interfaces.md ("Servo mode").
 """
+
 from __future__ import annotations
 
 import time
@@ -14,8 +15,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
-from gnfactor_common.contract import (ESTOP, GRIPPER_CLOSED, GRIPPER_JOINT, JOINT_STATES,
-                                     SERVO_GRIPPER, SERVO_TARGET)
+from gnfactor_common.contract import (
+    ESTOP,
+    GRIPPER_CLOSED,
+    GRIPPER_JOINT,
+    JOINT_STATES,
+    SERVO_GRIPPER,
+    SERVO_TARGET,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
@@ -23,10 +30,8 @@ from gnfactor_common.stamps import stamp_seconds
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
 from .keyframe_execution import KeyframeRejected, validate_pose
-from .ros_common import (GripperActionClient, declare_robot, hold_message,
-                         joint_trajectory_message)
+from .ros_common import GripperActionClient, declare_robot, hold_message, joint_trajectory_message
 from .servo import ServoController, ServoRejected
-
 
 #: `servo`'s own parameters (config/servo.yaml), besides ros_common.ROBOT_PARAMETERS.
 SERVO_PARAMETERS = {
@@ -45,12 +50,14 @@ class ServoNode(Node):
         p = declare_parameters(self, SERVO_PARAMETERS)
         self.stale_timeout = p['stale_timeout']
         self.max_state_age = p['max_joint_state_age']
-        self.servo = ServoController(robot.kinematics, robot.limits,
-                                     max_joint_jump=p['max_joint_jump'])
+        self.servo = ServoController(
+            robot.kinematics, robot.limits, max_joint_jump=p['max_joint_jump']
+        )
         self.workspace = robot.workspace
         self.arm_joints = list(robot.kinematics.joint_names)
-        self.joints = JointStateMonitor(self.arm_joints, robot.plausible_velocity,
-                                        max_age=self.max_state_age)
+        self.joints = JointStateMonitor(
+            self.arm_joints, robot.plausible_velocity, max_age=self.max_state_age
+        )
         self.last_target_time: float | None = None
         self.active = False
         self.estop = False
@@ -70,11 +77,13 @@ class ServoNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_joint_state(self, msg: JointState) -> None:
-        refused = self.joints.update(msg.name, msg.position, msg.velocity, self._now(),
-                                     stamp_seconds(msg.header.stamp))
+        refused = self.joints.update(
+            msg.name, msg.position, msg.velocity, self._now(), stamp_seconds(msg.header.stamp)
+        )
         if refused:
-            self.get_logger().error(f'/joint_states sample refused: {refused}',
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f'/joint_states sample refused: {refused}', throttle_duration_sec=1.0
+            )
 
     def _refuse(self, what: str) -> None:
         self.get_logger().warn(f'servo target ignored: {what}', throttle_duration_sec=1.0)
@@ -87,8 +96,9 @@ class ServoNode(Node):
         o, q = msg.pose.position, msg.pose.orientation
         try:
             measured = self.joints.state(now)[0]
-            position, quat = validate_pose(msg.header.frame_id, (o.x, o.y, o.z),
-                                           (q.x, q.y, q.z, q.w), self.workspace)
+            position, quat = validate_pose(
+                msg.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w), self.workspace
+            )
             if not self.active:
                 # (Re)start from the measured joints, at rest.
                 self.servo.reset(measured)
@@ -104,8 +114,10 @@ class ServoNode(Node):
         self.latencies.append(time.perf_counter() - received)
         if len(self.latencies) >= 500:
             lat = np.array(self.latencies) * 1e3
-            self.get_logger().info(f'servo: target -> trajectory median {np.median(lat):.2f} ms, '
-                                   f'p99 {np.percentile(lat, 99):.2f} ms (last 500)')
+            self.get_logger().info(
+                f'servo: target -> trajectory median {np.median(lat):.2f} ms, '
+                f'p99 {np.percentile(lat, 99):.2f} ms (last 500)'
+            )
             self.latencies.clear()
 
     def _on_gripper(self, msg: JointState) -> None:
@@ -126,8 +138,11 @@ class ServoNode(Node):
             try:
                 hold = self.joints.state(self._now())[0]
             except JointStateUnavailable:
-                hold = self.servo.commanded_state(self._now())[0] if self.servo.started \
+                hold = (
+                    self.servo.commanded_state(self._now())[0]
+                    if self.servo.started
                     else np.nan_to_num(self.joints.latest())
+                )
             self.arm_pub.publish(hold_message(self.arm_joints, hold))
             self.active = False
             self.get_logger().warn('ESTOP: arm held; servo targets refused')
@@ -143,8 +158,9 @@ class ServoNode(Node):
         if not self.active or self.last_target_time is None:
             return
         if self._now() - self.last_target_time > self.stale_timeout:
-            self.arm_pub.publish(joint_trajectory_message(self.arm_joints,
-                                                          self.servo.brake(self._now())))
+            self.arm_pub.publish(
+                joint_trajectory_message(self.arm_joints, self.servo.brake(self._now()))
+            )
             self.active = False
             self.get_logger().warn(f'servo stream stale (> {self.stale_timeout} s): braking')
 

@@ -2,6 +2,7 @@
 
 Thin ROS layer over xarm_motion.keyframe_execution; the rules are in docs/interfaces.md.
 """
+
 from __future__ import annotations
 
 import sys
@@ -24,43 +25,76 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from gnfactor_common.contract import (ESTOP, GRIPPER_JOINT, JOINT_STATES, KEYFRAME_GRIPPER,
-                                     KEYFRAME_POSE, KEYFRAME_STATUS, PLANNED_PATH)
+from gnfactor_common.contract import (
+    ESTOP,
+    GRIPPER_JOINT,
+    JOINT_STATES,
+    KEYFRAME_GRIPPER,
+    KEYFRAME_POSE,
+    KEYFRAME_STATUS,
+    PLANNED_PATH,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
 from gnfactor_common.stamps import stamp_seconds
 
 from .joint_state_monitor import JointStateMonitor, JointStateUnavailable
-from .keyframe_execution import (ArmPlan, Keyframe, KeyframePlanner, KeyframeRejected,
-                                 StampPairer, StatusMemory, check_tcp_path, gripper_outcome,
-                                 make_keyframe, tcp_path)
-from .ros_common import (GripperActionClient, declare_robot, hold_message,
-                         joint_trajectory_message, planned_path_markers)
+from .keyframe_execution import (
+    ArmPlan,
+    Keyframe,
+    KeyframePlanner,
+    KeyframeRejected,
+    StampPairer,
+    StatusMemory,
+    check_tcp_path,
+    gripper_outcome,
+    make_keyframe,
+    tcp_path,
+)
+from .ros_common import (
+    GripperActionClient,
+    declare_robot,
+    hold_message,
+    joint_trajectory_message,
+    planned_path_markers,
+)
 from .trajectory_planning import JointMotionPlanner
-
 
 #: `trajectory`'s own parameters (config/trajectory.yaml's `trajectory` section), besides
 #: ros_common.ROBOT_PARAMETERS. All read at start-up only.
 TRAJECTORY_PARAMETERS = {
     'approach_distance': (0.10, 'pre-pose back-off along tool z when ignore_collisions is 0, m'),
-    'approach_steps': (3, 'IK-solved rest-to-rest steps of the straight-in approach (1 step: up '
-                          'to ~5 mm off the line)'),
+    'approach_steps': (
+        3,
+        'IK-solved rest-to-rest steps of the straight-in approach (1 step: up '
+        'to ~5 mm off the line)',
+    ),
     'pair_timeout': (0.5, 'a lone pose or gripper half is dropped, s'),
     'max_joint_state_age': (0.5, 'refuse keyframes on older state, s'),
-    'state_wait': (1.0, 'a keyframe waits this long for a fresh, consistent /joint_states before '
-                        'it is refused, s'),
+    'state_wait': (
+        1.0,
+        'a keyframe waits this long for a fresh, consistent /joint_states before it is refused, s',
+    ),
     'ik_position_tolerance': (0.001, 'IK residual accepted, m'),
     'ik_rotation_tolerance': (0.01, 'IK residual accepted, rad'),
     'arrival_tolerance': (0.01, 'joint error counted as arrived, rad'),
     'settle_timeout': (2.0, 'time allowed to arrive after the motion, s'),
     'sample_period': (0.01, 'trajectory point spacing, s'),
-    'min_tcp_height': (-0.02, 'table plane: the TCP never goes below this z anywhere along a '
-                              'motion, m, link_base'),
-    'dry_run': (False, 'plan every keyframe and publish its path on '
-                       '/gnfactor/motion/planned_path, but never move (status ABORTED "dry run")'),
-    'confirm': (False, 'each keyframe waits, planned and shown, for ~/confirm (std_srvs/Trigger) '
-                       'or Enter in the terminal before it moves'),
+    'min_tcp_height': (
+        -0.02,
+        'table plane: the TCP never goes below this z anywhere along a motion, m, link_base',
+    ),
+    'dry_run': (
+        False,
+        'plan every keyframe and publish its path on '
+        '/gnfactor/motion/planned_path, but never move (status ABORTED "dry run")',
+    ),
+    'confirm': (
+        False,
+        'each keyframe waits, planned and shown, for ~/confirm (std_srvs/Trigger) '
+        'or Enter in the terminal before it moves',
+    ),
     'confirm_timeout': (120.0, 'a keyframe not confirmed this long is ABORTED, s'),
     'debug_planning_delay': (0.0, 'TEST ONLY: s added to every plan, to estop during one'),
 }
@@ -71,8 +105,8 @@ class _Execution:
     stamp: Time
     goal_id: bytes
     plan: ArmPlan
-    phase: str           # ('confirm' ->) 'arm' -> 'settle' -> 'gripper'
-    phase_end: float     # node-clock seconds when the phase's motion time is over
+    phase: str  # ('confirm' ->) 'arm' -> 'settle' -> 'gripper'
+    phase_end: float  # node-clock seconds when the phase's motion time is over
     settle_deadline: float = 0.0  # the phase's deadline (s): confirmation, arrival, gripper result
     gripper_sent: bool = False  # False: the gripper is at the target already
 
@@ -96,10 +130,14 @@ class TrajectoryNode(Node):
         self.confirm_timeout = p['confirm_timeout']
 
         self.planner = KeyframePlanner(
-            robot.kinematics, JointMotionPlanner(robot.limits),
-            approach_distance=p['approach_distance'], approach_steps=p['approach_steps'],
+            robot.kinematics,
+            JointMotionPlanner(robot.limits),
+            approach_distance=p['approach_distance'],
+            approach_steps=p['approach_steps'],
             position_tolerance=p['ik_position_tolerance'],
-            rotation_tolerance=p['ik_rotation_tolerance'], dt=p['sample_period'])
+            rotation_tolerance=p['ik_rotation_tolerance'],
+            dt=p['sample_period'],
+        )
         self.workspace = robot.workspace
         self.gripper_timeout = robot.gripper_timeout
         # (target, final position) of the last gripper goal that succeeded. A keyframe with the
@@ -110,8 +148,9 @@ class TrajectoryNode(Node):
         self.arm_joints = list(robot.kinematics.joint_names)
         self.pairer: StampPairer = StampPairer(self.pair_timeout)
         self.seen: StatusMemory = StatusMemory()
-        self.joints = JointStateMonitor(self.arm_joints, robot.plausible_velocity,
-                                        max_age=self.max_state_age)
+        self.joints = JointStateMonitor(
+            self.arm_joints, robot.plausible_velocity, max_age=self.max_state_age
+        )
         self.estop = False
         self.execution: _Execution | None = None
         # The estop runs in its own callback group (a second executor thread), so it is handled
@@ -126,8 +165,12 @@ class TrajectoryNode(Node):
         self.kinematics = robot.kinematics
         self._confirmed = threading.Event()
         if self.confirm:
-            self.create_service(Trigger, '~/confirm', self._on_confirm,
-                                callback_group=MutuallyExclusiveCallbackGroup())
+            self.create_service(
+                Trigger,
+                '~/confirm',
+                self._on_confirm,
+                callback_group=MutuallyExclusiveCallbackGroup(),
+            )
             if sys.stdin is not None and sys.stdin.isatty():
                 threading.Thread(target=self._read_terminal, daemon=True).start()
         # The estop thread reads the joint state too: the monitor's updates take the lock.
@@ -135,16 +178,19 @@ class TrajectoryNode(Node):
         # Keyframes in their own group too: planning, and waiting for a consistent state, must
         # not block the default group, which carries the control tick and (use_sim_time) /clock.
         keyframes = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PoseStamped, KEYFRAME_POSE, self._on_pose, reliable(),
-                                 callback_group=keyframes)
-        self.create_subscription(JointState, KEYFRAME_GRIPPER, self._on_gripper,
-                                 reliable(), callback_group=keyframes)
+        self.create_subscription(
+            PoseStamped, KEYFRAME_POSE, self._on_pose, reliable(), callback_group=keyframes
+        )
+        self.create_subscription(
+            JointState, KEYFRAME_GRIPPER, self._on_gripper, reliable(), callback_group=keyframes
+        )
         # The estop lives on a node of its own with its own single-threaded executor and
         # thread: it is handled at once whatever this node's executor is busy with (planning,
         # a burst of joint states), and its hold goes out on its own publisher.
         self.estop_node = Node('trajectory_estop', context=self.context)
-        self.estop_arm_pub = self.estop_node.create_publisher(JointTrajectory, robot.arm_topic,
-                                                              reliable())
+        self.estop_arm_pub = self.estop_node.create_publisher(
+            JointTrajectory, robot.arm_topic, reliable()
+        )
         self.estop_node.create_subscription(Bool, ESTOP, self._on_estop, LATCHED)
         self._estop_executor = SingleThreadedExecutor(context=self.context)
         self._estop_executor.add_node(self.estop_node)
@@ -155,7 +201,8 @@ class TrajectoryNode(Node):
         self.get_logger().info(
             f'ready: {len(self.arm_joints)} joints -> {robot.arm_topic}, limits '
             f'{lim.max_velocity[0]} rad/s, {lim.max_acceleration[0]} rad/s^2, '
-            f'{lim.max_jerk[0]} rad/s^3')
+            f'{lim.max_jerk[0]} rad/s^3'
+        )
 
     def _spin_estop(self) -> None:
         while self.context.ok() and not self._estop_stop.is_set():
@@ -175,14 +222,16 @@ class TrajectoryNode(Node):
     # --- inputs ---------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         with self.lock:
-            refused = self.joints.update(msg.name, msg.position, msg.velocity, self._now(),
-                                         stamp_seconds(msg.header.stamp))
+            refused = self.joints.update(
+                msg.name, msg.position, msg.velocity, self._now(), stamp_seconds(msg.header.stamp)
+            )
         if refused:
             c = self.joints.counts
             self.get_logger().error(
                 f'/joint_states sample refused: {refused} (refused so far: {c.non_finite} '
                 f'non-finite, {c.malformed} malformed, {c.implausible} implausible)',
-                throttle_duration_sec=1.0)
+                throttle_duration_sec=1.0,
+            )
 
     def _repeated(self, key: tuple[int, int], stamp: Time) -> bool:
         """A half of a keyframe already handled: answer with its status, do not run it again."""
@@ -191,8 +240,10 @@ class TrajectoryNode(Node):
             return False
         goal_id, status = known
         self._publish_status(stamp, goal_id, status)
-        self.get_logger().info(f'keyframe {key[0]}.{key[1]:09d} received again: not executed '
-                               f'again, its status ({status}) sent again')
+        self.get_logger().info(
+            f'keyframe {key[0]}.{key[1]:09d} received again: not executed '
+            f'again, its status ({status}) sent again'
+        )
         return True
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -216,8 +267,7 @@ class TrajectoryNode(Node):
             if msg.data and not self.estop:
                 self.estop = True
                 # A hold point where the arm is (an empty trajectory is dropped by the JTC).
-                self.estop_arm_pub.publish(hold_message(self.arm_joints,
-                                                        self._hold_positions()))
+                self.estop_arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
                 if self.execution and self.execution.phase == 'gripper':
                     self.gripper.cancel()  # accepted and ignored by xarm_api: it finishes
                     self.gripper_done = None
@@ -231,7 +281,8 @@ class TrajectoryNode(Node):
     def _wait_for_state(self) -> np.ndarray:
         """The trusted arm joints (rad), waiting up to `state_wait` for them: a keyframe that
         arrives with the first samples after a jump (a sim episode build teleports the arm)
-        starts once the state is consistent again instead of being refused."""
+        starts once the state is consistent again instead of being refused.
+        """
         deadline = time.monotonic() + self.state_wait
         while True:
             with self.lock:
@@ -246,7 +297,8 @@ class TrajectoryNode(Node):
         """Where to stop (rad): during an arm motion, where the plan has the arm now (what the
         controller commands; the measured joints lag it by one /joint_states period plus
         delivery, and a hold behind the arm would make it spring back), else the measured
-        joints, else the last ones measured."""
+        joints, else the last ones measured.
+        """
         now = self._now()
         ex = self.execution
         if ex is not None and ex.phase == 'arm':
@@ -273,8 +325,13 @@ class TrajectoryNode(Node):
             start_joints = self._wait_for_state()
             o, q = pose.pose.position, pose.pose.orientation
             keyframe: Keyframe = make_keyframe(
-                pose.header.frame_id, (o.x, o.y, o.z), (q.x, q.y, q.z, q.w),
-                gripper.name, gripper.position, self.workspace)
+                pose.header.frame_id,
+                (o.x, o.y, o.z),
+                (q.x, q.y, q.z, q.w),
+                gripper.name,
+                gripper.position,
+                self.workspace,
+            )
             plan = self.planner.plan(keyframe, start_joints)
             path = tcp_path(self.kinematics, plan.trajectory, stride=5)
             check_tcp_path(path, self.workspace, self.min_tcp_height)
@@ -286,22 +343,27 @@ class TrajectoryNode(Node):
             return
         except Exception as exc:  # noqa: BLE001 - a planner bug must not end the node
             self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
-            self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
-                                    f'planning failed: {exc!r}\n{traceback.format_exc()}')
+            self.get_logger().error(
+                f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
+                f'planning failed: {exc!r}\n{traceback.format_exc()}'
+            )
             return
         self.path_pub.publish(planned_path_markers(path, stamp))
         with self.lock:  # an estop handled during the planning wins: nothing is sent
             if self.estop:
                 self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
-                self.get_logger().error(f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
-                                        'estop pressed while it was being planned')
+                self.get_logger().error(
+                    f'keyframe {stamp.sec}.{stamp.nanosec:09d} refused: '
+                    'estop pressed while it was being planned'
+                )
                 return
             if self.dry_run:
                 self._publish_status(stamp, goal_id, GoalStatus.STATUS_ABORTED)
                 self.get_logger().info(
                     f'keyframe {stamp.sec}.{stamp.nanosec:09d}: dry run: planned '
                     f'{plan.trajectory.duration:.2f} s (path on /gnfactor/motion/planned_path), '
-                    'not sent')
+                    'not sent'
+                )
                 return
             self._start(stamp, goal_id, plan)
 
@@ -310,8 +372,9 @@ class TrajectoryNode(Node):
             self._finish(GoalStatus.STATUS_ABORTED, 'replaced by a newer keyframe')
         now = self._now()
         self._publish_status(stamp, goal_id, GoalStatus.STATUS_EXECUTING)
-        self.execution = _Execution(stamp, goal_id, plan, 'confirm', now,
-                                    settle_deadline=now + self.confirm_timeout)
+        self.execution = _Execution(
+            stamp, goal_id, plan, 'confirm', now, settle_deadline=now + self.confirm_timeout
+        )
         if not self.confirm:
             self._send(self.execution, now)
             return
@@ -319,7 +382,8 @@ class TrajectoryNode(Node):
         self.get_logger().warn(
             f'keyframe {stamp.sec}.{stamp.nanosec:09d} planned ({plan.trajectory.duration:.2f} s, '
             f'gripper -> {plan.gripper_position:.2f}): waiting for confirmation: Enter here or '
-            f'`ros2 service call {self.get_fully_qualified_name()}/confirm std_srvs/srv/Trigger`')
+            f'`ros2 service call {self.get_fully_qualified_name()}/confirm std_srvs/srv/Trigger`'
+        )
 
     def _send(self, ex: _Execution, now: float) -> None:
         """Send the keyframe's arm trajectory: its 'arm' phase starts."""
@@ -329,7 +393,8 @@ class TrajectoryNode(Node):
         self.get_logger().info(
             f'keyframe {ex.stamp.sec}.{ex.stamp.nanosec:09d}: {len(plan.waypoints) - 1} '
             f'segment(s), {plan.trajectory.duration:.2f} s, gripper -> '
-            f'{plan.gripper_position:.2f}')
+            f'{plan.gripper_position:.2f}'
+        )
 
     def _on_confirm(self, request, response):
         with self.lock:
@@ -346,8 +411,9 @@ class TrajectoryNode(Node):
 
     def _confirm_phase(self, ex: _Execution, now: float) -> None:
         if now > ex.settle_deadline:
-            self._finish(GoalStatus.STATUS_ABORTED, f'not confirmed within '
-                         f'{self.confirm_timeout} s')
+            self._finish(
+                GoalStatus.STATUS_ABORTED, f'not confirmed within {self.confirm_timeout} s'
+            )
             return
         if not self._confirmed.is_set():
             return
@@ -359,8 +425,11 @@ class TrajectoryNode(Node):
             return
         moved = float(np.max(np.abs(q - ex.plan.waypoints[0])))
         if moved > self.arrival_tolerance:
-            self._finish(GoalStatus.STATUS_ABORTED, f'confirmed, but the arm moved {moved:.3f} '
-                         'rad since the plan; send the keyframe again')
+            self._finish(
+                GoalStatus.STATUS_ABORTED,
+                f'confirmed, but the arm moved {moved:.3f} '
+                'rad since the plan; send the keyframe again',
+            )
             return
         self._send(ex, now)
 
@@ -369,8 +438,10 @@ class TrajectoryNode(Node):
             now = self._now()
             for kind, stamp in self.pairer.expire(now):
                 other = 'gripper' if kind == 'pose' else 'pose'
-                self.get_logger().warn(f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
-                                       f'{other} within {self.pair_timeout} s; dropped')
+                self.get_logger().warn(
+                    f'keyframe {stamp[0]}.{stamp[1]:09d}: {kind} without a '
+                    f'{other} within {self.pair_timeout} s; dropped'
+                )
             ex = self.execution
             if ex is not None and ex.phase == 'confirm':
                 self._confirm_phase(ex, now)
@@ -389,8 +460,10 @@ class TrajectoryNode(Node):
                         self.gripper.send(target)
                         ex.gripper_sent = True
                 elif now > ex.settle_deadline:
-                    self._finish(GoalStatus.STATUS_ABORTED,
-                                 f'arm did not reach the goal: joint error {error:.3f} rad')
+                    self._finish(
+                        GoalStatus.STATUS_ABORTED,
+                        f'arm did not reach the goal: joint error {error:.3f} rad',
+                    )
                 return
             if ex.phase == 'gripper':
                 self._gripper_phase(ex, now)
@@ -409,9 +482,12 @@ class TrajectoryNode(Node):
         outcome = self.gripper.poll()
         if outcome is None:
             if now > ex.settle_deadline:
-                self._finish(GoalStatus.STATUS_ABORTED, f'the gripper action '
-                             f'{self.gripper.action_name} gave no result within '
-                             f'{self.gripper_timeout} s')
+                self._finish(
+                    GoalStatus.STATUS_ABORTED,
+                    f'the gripper action '
+                    f'{self.gripper.action_name} gave no result within '
+                    f'{self.gripper_timeout} s',
+                )
             return
         position, error = outcome
         if error:
@@ -420,8 +496,11 @@ class TrajectoryNode(Node):
         ok, what = gripper_outcome(ex.plan.gripper_position, position)
         if ok:
             self.gripper_done = (ex.plan.gripper_position, position)
-        self._finish(GoalStatus.STATUS_SUCCEEDED if ok else GoalStatus.STATUS_ABORTED,
-                     None if ok else what, detail=what)
+        self._finish(
+            GoalStatus.STATUS_SUCCEEDED if ok else GoalStatus.STATUS_ABORTED,
+            None if ok else what,
+            detail=what,
+        )
 
     def _finish(self, status: int, reason: str | None, detail: str | None = None) -> None:
         ex = self.execution

@@ -4,6 +4,7 @@ Units: radians, rad/s, rad/s^2, rad/s^3, seconds. Ruckig's intermediate waypoint
 (the community build sends them to a cloud service); a path through several joint positions is
 chained locally as rest-to-rest segments.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -17,13 +18,14 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 class JointLimits:
     """Per-joint kinematic limits (one value per joint, or a scalar broadcast to all)."""
 
-    max_velocity: np.ndarray      # rad/s
+    max_velocity: np.ndarray  # rad/s
     max_acceleration: np.ndarray  # rad/s^2
-    max_jerk: np.ndarray          # rad/s^3
+    max_jerk: np.ndarray  # rad/s^3
 
     @classmethod
-    def uniform(cls, dof: int, velocity: float = 2.14, acceleration: float = 10.0,
-                jerk: float = 50.0) -> 'JointLimits':
+    def uniform(
+        cls, dof: int, velocity: float = 2.14, acceleration: float = 10.0, jerk: float = 50.0
+    ) -> 'JointLimits':
         """Equal limits on every joint (defaults: the xArm MoveIt limits, and a jerk limit)."""
         full = np.full(dof, 1.0)
         return cls(full * velocity, full * acceleration, full * jerk)
@@ -40,9 +42,9 @@ class JointLimits:
 class SampledTrajectory:
     """Trajectory points at `times` (s from start) with positions, velocities, accelerations."""
 
-    times: np.ndarray          # [N] seconds, starting at 0 and ending at `duration`
-    positions: np.ndarray      # [N, dof] rad
-    velocities: np.ndarray     # [N, dof] rad/s
+    times: np.ndarray  # [N] seconds, starting at 0 and ending at `duration`
+    positions: np.ndarray  # [N, dof] rad
+    velocities: np.ndarray  # [N, dof] rad/s
     accelerations: np.ndarray  # [N, dof] rad/s^2
 
     @property
@@ -86,8 +88,12 @@ class JointMotionPlanner:
         """
         if len(waypoints) < 2:
             raise ValueError('a motion needs at least a start and a goal')
-        times, pos, vel, acc = [0.0], [np.asarray(waypoints[0], float)], \
-            [np.zeros(self.dof)], [np.zeros(self.dof)]
+        times, pos, vel, acc = (
+            [0.0],
+            [np.asarray(waypoints[0], float)],
+            [np.zeros(self.dof)],
+            [np.zeros(self.dof)],
+        )
         t0 = 0.0
         for start, goal in zip(waypoints[:-1], waypoints[1:]):
             trajectory = self.segment(start, goal)
@@ -108,5 +114,9 @@ class JointMotionPlanner:
             acc[-1] = np.zeros(self.dof)
             pos[-1] = np.asarray(goal, float)
             t0 += duration
-        return SampledTrajectory(np.asarray(times), np.asarray(pos, float),
-                                 np.asarray(vel, float), np.asarray(acc, float))
+        return SampledTrajectory(
+            np.asarray(times),
+            np.asarray(pos, float),
+            np.asarray(vel, float),
+            np.asarray(acc, float),
+        )

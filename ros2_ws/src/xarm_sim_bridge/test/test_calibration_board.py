@@ -1,14 +1,15 @@
 """The sim's ChArUco board: held where it is mounted, seen by the camera where it really is."""
+
 from __future__ import annotations
 
 import numpy as np
 import pybullet as pb
 import pytest
+from scipy.spatial.transform import Rotation
+
 from gnfactor_perception import hand_eye as he
 from gnfactor_perception.calibration import look_at
-from scipy.spatial.transform import Rotation
 from xarm_motion.kinematics import ArmKinematics
-
 from xarm_sim_bridge.calibration_board import attach_calibration_board
 from xarm_sim_bridge.camera_model import PinholeCamera
 from xarm_sim_bridge.sim_world import SimConfig, SimWorld
@@ -26,8 +27,10 @@ def scene(tmp_path_factory):
 
 def _error(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
     d = np.linalg.inv(B) @ A
-    return (float(np.linalg.norm(d[:3, 3]) * 1000),
-            float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())))
+    return (
+        float(np.linalg.norm(d[:3, 3]) * 1000),
+        float(np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())),
+    )
 
 
 def _go(world: SimWorld, q: np.ndarray, steps: int = 200) -> None:
@@ -38,8 +41,9 @@ def _go(world: SimWorld, q: np.ndarray, steps: int = 200) -> None:
 def test_board_follows_the_gripper_rigidly_without_dragging_the_arm(scene):
     world, board = scene
     kin = ArmKinematics()
-    poses = he.look_at_board_poses((0.55, 0.0, 0.22), CAMERA, board.T_tcp_board, board.config,
-                                   count=4)
+    poses = he.look_at_board_poses(
+        (0.55, 0.0, 0.22), CAMERA, board.T_tcp_board, board.config, count=4
+    )
     q = world.joint_state()[1][:6]
     for target in poses:
         ik = kin.solve(target, q)
@@ -58,8 +62,9 @@ def test_the_camera_sees_the_board_at_its_true_pose(scene):
     world, board = scene
     cam = PinholeCamera.centred(640, 480, 615.0, look_at(CAMERA, (0.45, 0.0, 0.05)))
     kin = ArmKinematics()
-    target = he.look_at_board_poses((0.55, 0.0, 0.22), CAMERA, board.T_tcp_board,
-                                    board.config, count=1)[0]
+    target = he.look_at_board_poses(
+        (0.55, 0.0, 0.22), CAMERA, board.T_tcp_board, board.config, count=1
+    )[0]
     _go(world, kin.solve(target, world.joint_state()[1][:6]).q)
     rgb, _ = world.render(cam)
     obs = he.detect_board(rgb, board.config, cam.K)

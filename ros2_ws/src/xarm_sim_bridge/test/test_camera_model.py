@@ -1,4 +1,5 @@
 """The CameraInfo K must match what pybullet renders: project known 3D points and look."""
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -19,8 +20,10 @@ def _marker(world, position, radius):
     return pb.createMultiBody(0, -1, visual, position, physicsClientId=world.client)
 
 
-@pytest.mark.parametrize('width, height, focal, cx_shift', [
-    (640, 480, 615.0, 0.0), (128, 128, 110.0, 0.0), (160, 120, 150.0, 7.0)])
+@pytest.mark.parametrize(
+    'width, height, focal, cx_shift',
+    [(640, 480, 615.0, 0.0), (128, 128, 110.0, 0.0), (160, 120, 150.0, 7.0)],
+)
 def test_projected_point_lands_on_the_rendered_pixel(world, width, height, focal, cx_shift):
     T = look_at([1.1, 0.0, 0.55], [0.45, 0.0, 0.05])
     cam = PinholeCamera.centred(width, height, focal, T)
@@ -30,9 +33,13 @@ def test_projected_point_lands_on_the_rendered_pixel(world, width, height, focal
         try:
             # The segmentation mask gives the marker's exact pixel coverage (no shading bias).
             _, _, _, _, seg = pb.getCameraImage(
-                cam.width, cam.height, viewMatrix=cam.view_matrix(),
-                projectionMatrix=cam.projection_matrix(), renderer=pb.ER_TINY_RENDERER,
-                physicsClientId=world.client)
+                cam.width,
+                cam.height,
+                viewMatrix=cam.view_matrix(),
+                projectionMatrix=cam.projection_matrix(),
+                renderer=pb.ER_TINY_RENDERER,
+                physicsClientId=world.client,
+            )
         finally:
             pb.removeBody(body, physicsClientId=world.client)
         mask = np.asarray(seg).reshape(cam.height, cam.width) == body
@@ -40,8 +47,11 @@ def test_projected_point_lands_on_the_rendered_pixel(world, width, height, focal
         v, u = np.nonzero(mask)
         expected = cam.project(np.array(point))
         # Centroid of a small sphere's disc = projection of its centre, to sub-pixel accuracy.
-        assert abs(u.mean() - expected[0]) < 0.5 and abs(v.mean() - expected[1]) < 0.5, \
-            (u.mean(), v.mean(), expected)
+        assert abs(u.mean() - expected[0]) < 0.5 and abs(v.mean() - expected[1]) < 0.5, (
+            u.mean(),
+            v.mean(),
+            expected,
+        )
 
 
 def test_depth_is_metric_z_depth(world):
@@ -57,6 +67,6 @@ def test_depth_is_metric_z_depth(world):
 
 def test_look_at_builds_an_optical_frame():
     T = look_at([1.0, 0.0, 0.5], [0.0, 0.0, 0.5])
-    np.testing.assert_allclose(T[:3, 2], [-1, 0, 0], atol=1e-12)   # z forward
-    np.testing.assert_allclose(T[:3, 1], [0, 0, -1], atol=1e-12)   # y down
+    np.testing.assert_allclose(T[:3, 2], [-1, 0, 0], atol=1e-12)  # z forward
+    np.testing.assert_allclose(T[:3, 1], [0, 0, -1], atol=1e-12)  # y down
     np.testing.assert_allclose(np.linalg.det(T[:3, :3]), 1.0)

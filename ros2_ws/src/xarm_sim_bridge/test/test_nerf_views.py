@@ -1,4 +1,5 @@
 """Core tests of xarm_sim_bridge.nerf_views: the ring of neural-field target cameras."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,7 +17,8 @@ def test_ring_cameras_sit_on_the_ring_and_look_at_the_centre():
         assert np.hypot(*(eye[:2] - centre[:2])) == pytest.approx(0.7)
         assert eye[2] == pytest.approx(0.5)
         assert np.arctan2(eye[1], eye[0] - centre[0]) == pytest.approx(
-            np.arctan2(np.sin(2 * np.pi * k / 8), np.cos(2 * np.pi * k / 8)))
+            np.arctan2(np.sin(2 * np.pi * k / 8), np.cos(2 * np.pi * k / 8))
+        )
         z = T[:3, 2]  # optical axis
         assert np.allclose(z, (centre - eye) / np.linalg.norm(centre - eye))
         assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3)) and np.linalg.det(T[:3, :3]) > 0

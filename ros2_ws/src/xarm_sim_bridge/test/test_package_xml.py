@@ -1,4 +1,5 @@
 """package.xml declares every import of this package (gnfactor_lint.package_xml)."""
+
 from pathlib import Path
 
 from gnfactor_lint.package_xml import check_package

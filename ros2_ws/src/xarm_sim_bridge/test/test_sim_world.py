@@ -1,4 +1,5 @@
 """The pybullet scene: the arm tracks targets, FK agrees with Pinocchio, a grasp holds."""
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -25,12 +26,15 @@ def test_home_tcp_and_position_tracking(world):
 
 def test_grasped_block_stays_in_the_fingers_while_the_arm_moves(world):
     from xarm_motion.kinematics import ArmKinematics  # same TCP model as the motion node
+
     kin = ArmKinematics()
     half = 0.02
-    shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[half] * 3,
-                                    physicsClientId=world.client)
-    block = world.add_object(pb.createMultiBody(0.05, shape, -1, [0.4, 0.0, half],
-                                                physicsClientId=world.client))
+    shape = pb.createCollisionShape(
+        pb.GEOM_BOX, halfExtents=[half] * 3, physicsClientId=world.client
+    )
+    block = world.add_object(
+        pb.createMultiBody(0.05, shape, -1, [0.4, 0.0, half], physicsClientId=world.client)
+    )
     down = np.diag([1.0, -1.0, -1.0])
 
     def move_to(position, steps=800):
@@ -70,9 +74,13 @@ def test_render_model_has_the_kinematics_of_pybullets_urdf(world):
     from pathlib import Path
 
     import pybullet_data
-    original = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / 'xarm' /
-                               'xarm6_with_gripper.urdf'), [0, 0, 0], useFixedBase=True,
-                           physicsClientId=world.client)
+
+    original = pb.loadURDF(
+        str(Path(pybullet_data.getDataPath()) / 'xarm' / 'xarm6_with_gripper.urdf'),
+        [0, 0, 0],
+        useFixedBase=True,
+        physicsClientId=world.client,
+    )
     rng = np.random.default_rng(0)
     for _ in range(5):
         q = rng.uniform(-2, 2, 6)
@@ -80,9 +88,11 @@ def test_render_model_has_the_kinematics_of_pybullets_urdf(world):
             for idx, value in zip(world.arm, q):
                 pb.resetJointState(body, idx, value, physicsClientId=world.client)
         for link in range(pb.getNumJoints(original, physicsClientId=world.client)):
-            a = pb.getLinkState(world.robot, link, computeForwardKinematics=True,
-                                physicsClientId=world.client)
-            b = pb.getLinkState(original, link, computeForwardKinematics=True,
-                                physicsClientId=world.client)
+            a = pb.getLinkState(
+                world.robot, link, computeForwardKinematics=True, physicsClientId=world.client
+            )
+            b = pb.getLinkState(
+                original, link, computeForwardKinematics=True, physicsClientId=world.client
+            )
             np.testing.assert_allclose(a[4], b[4], atol=1e-9)
             np.testing.assert_allclose(a[5], b[5], atol=1e-9)

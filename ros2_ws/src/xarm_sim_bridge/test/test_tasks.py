@@ -1,4 +1,5 @@
 """The task suite: templates, deterministic resets, success checks, the experts (no ROS)."""
+
 import json
 import re
 
@@ -8,8 +9,14 @@ import pytest
 
 from xarm_sim_bridge.expert import InProcessExecutor, run_expert_episode
 from xarm_sim_bridge.sim_world import SimConfig, SimWorld
-from xarm_sim_bridge.tasks import (COLOUR_NAMES, TASKS, UnknownTask, get_task,
-                                   parse_episode_request, start_episode)
+from xarm_sim_bridge.tasks import (
+    COLOUR_NAMES,
+    TASKS,
+    UnknownTask,
+    get_task,
+    parse_episode_request,
+    start_episode,
+)
 from xarm_sim_bridge.tasks.push_buttons import SEQUENCES
 
 COLOUR = '(' + '|'.join(COLOUR_NAMES) + ')'
@@ -20,11 +27,15 @@ TEMPLATES = {
     'push_buttons': rf'push the {COLOUR} button(, then the {COLOUR} button){{0,2}}',
     'stack_blocks': rf'stack [234] {COLOUR} blocks',
 }
-COUNTS = {'open_drawer': 3, 'turn_tap': 2, 'slide_block': 4, 'push_buttons': 50,
-          'stack_blocks': 60}
+COUNTS = {'open_drawer': 3, 'turn_tap': 2, 'slide_block': 4, 'push_buttons': 50, 'stack_blocks': 60}
 # One (variation, seed) per task for the expert run: the slowest kinds are avoided.
-EXPERT_CASES = {'open_drawer': (2, 11), 'turn_tap': (1, 11), 'slide_block': (3, 11),
-                'push_buttons': (7, 11), 'stack_blocks': (3, 11)}
+EXPERT_CASES = {
+    'open_drawer': (2, 11),
+    'turn_tap': (1, 11),
+    'slide_block': (3, 11),
+    'push_buttons': (7, 11),
+    'stack_blocks': (3, 11),
+}
 
 
 @pytest.fixture(scope='module')
@@ -70,8 +81,9 @@ def test_push_button_sequences_and_stack_variations():
     stack = get_task('stack_blocks')
     assert stack.instruction(0) == 'stack 2 red blocks'
     assert stack.instruction(59) == 'stack 4 white blocks'
-    assert get_task('push_buttons').instruction(0) == \
-        'push the ' + ', then the '.join(f'{c} button' for c in SEQUENCES[0])
+    assert get_task('push_buttons').instruction(0) == 'push the ' + ', then the '.join(
+        f'{c} button' for c in SEQUENCES[0]
+    )
 
 
 @pytest.mark.parametrize('name', list(TASKS))
@@ -81,8 +93,9 @@ def test_reset_is_deterministic_from_the_seed(world, name):
     other = snapshot_after(world, name, variation, 6)
     again = snapshot_after(world, name, variation, 5)
     np.testing.assert_array_equal(first, again)
-    assert first.shape != other.shape or np.max(np.abs(first - other)) > 0.01, \
+    assert first.shape != other.shape or np.max(np.abs(first - other)) > 0.01, (
         'a different seed gave the same layout'
+    )
     fresh = SimWorld(SimConfig())
     try:
         np.testing.assert_allclose(snapshot_after(fresh, name, variation, 5), first, atol=1e-9)
@@ -103,8 +116,9 @@ def test_success_after_the_expert_and_not_after_no_action(world, executor, name)
     executor.run_for(1.0)
     assert not episode.success(world), 'solved without doing anything'
     result = run_expert_episode(world, executor, name, variation, seed)
-    assert [o.status for o in result.outcomes] == ['SUCCEEDED'] * len(result.outcomes), \
+    assert [o.status for o in result.outcomes] == ['SUCCEEDED'] * len(result.outcomes), (
         result.outcomes
+    )
     assert result.success
 
 
@@ -122,11 +136,19 @@ def test_push_buttons_wrong_order_is_a_failure(world):
 def test_moving_the_wrong_articulation_is_a_failure(world, name, joint_of_other):
     # Variation 2 = top drawer, 0 = left tap; move the bottom drawer / right tap instead.
     episode = start_episode(world, name, 2 if name == 'open_drawer' else 0, 3)
-    pb.resetJointState(episode.body, joint_of_other, 1.5 if name == 'turn_tap' else 0.15,
-                       physicsClientId=world.client)
+    pb.resetJointState(
+        episode.body,
+        joint_of_other,
+        1.5 if name == 'turn_tap' else 0.15,
+        physicsClientId=world.client,
+    )
     assert not episode.success(world)
-    pb.resetJointState(episode.body, 2 if name == 'open_drawer' else 0,
-                       1.5 if name == 'turn_tap' else 0.15, physicsClientId=world.client)
+    pb.resetJointState(
+        episode.body,
+        2 if name == 'open_drawer' else 0,
+        1.5 if name == 'turn_tap' else 0.15,
+        physicsClientId=world.client,
+    )
     assert episode.success(world)
 
 
@@ -135,8 +157,9 @@ def test_slide_block_on_another_target_is_a_failure(world):
     wrong = next(c for c in episode.targets if c != episode.colour)
     for colour, expected in ((wrong, False), (episode.colour, True)):
         x, y = episode.targets[colour]
-        pb.resetBasePositionAndOrientation(episode.block, [x, y, 0.0225], [0, 0, 0, 1],
-                                           physicsClientId=world.client)
+        pb.resetBasePositionAndOrientation(
+            episode.block, [x, y, 0.0225], [0, 0, 0, 1], physicsClientId=world.client
+        )
         assert episode.success(world) is expected
 
 
@@ -145,26 +168,37 @@ def test_stack_needs_the_right_colour_and_count(world):
     assert episode.count == 3
     column = episode.distractors[:1] + episode.targets[:2]
     for level, body in enumerate(column):  # a distractor at the bottom: only 2 + 1 wrong
-        pb.resetBasePositionAndOrientation(body, [*episode.zone, 0.0225 + 0.045 * level],
-                                           [0, 0, 0, 1], physicsClientId=world.client)
+        pb.resetBasePositionAndOrientation(
+            body,
+            [*episode.zone, 0.0225 + 0.045 * level],
+            [0, 0, 0, 1],
+            physicsClientId=world.client,
+        )
     assert episode.stacked(world) == 0 and not episode.success(world)
     for level, body in enumerate(episode.targets[:3]):
-        pb.resetBasePositionAndOrientation(body, [*episode.zone, 0.0225 + 0.045 * level],
-                                           [0, 0, 0, 1], physicsClientId=world.client)
-    pb.resetBasePositionAndOrientation(episode.distractors[0], [0.3, 0.3, 0.0225],
-                                       [0, 0, 0, 1], physicsClientId=world.client)
+        pb.resetBasePositionAndOrientation(
+            body,
+            [*episode.zone, 0.0225 + 0.045 * level],
+            [0, 0, 0, 1],
+            physicsClientId=world.client,
+        )
+    pb.resetBasePositionAndOrientation(
+        episode.distractors[0], [0.3, 0.3, 0.0225], [0, 0, 0, 1], physicsClientId=world.client
+    )
     assert episode.stacked(world) == 3 and episode.success(world)
 
 
 def test_episode_requests_are_validated():
-    ok = parse_episode_request(json.dumps({'task': 'turn_tap', 'variation': 1, 'seed': 4}),
-                               'e1')
+    ok = parse_episode_request(json.dumps({'task': 'turn_tap', 'variation': 1, 'seed': 4}), 'e1')
     assert (ok.task, ok.variation, ok.seed, ok.episode_id) == ('turn_tap', 1, 4, 'e1')
-    for text, message in [('{"task": "fly", "variation": 0, "seed": 0}', 'unknown task'),
-                          ('{"task": "turn_tap", "variation": 2, "seed": 0}', 'variation 2'),
-                          ('{"task": "turn_tap", "variation": 0}', 'missing'),
-                          ('{"task": "turn_tap", "variation": 0, "seed": -1}', 'seed'),
-                          ('[1, 2]', 'JSON object'), ('task=turn_tap', 'not JSON')]:
+    for text, message in [
+        ('{"task": "fly", "variation": 0, "seed": 0}', 'unknown task'),
+        ('{"task": "turn_tap", "variation": 2, "seed": 0}', 'variation 2'),
+        ('{"task": "turn_tap", "variation": 0}', 'missing'),
+        ('{"task": "turn_tap", "variation": 0, "seed": -1}', 'seed'),
+        ('[1, 2]', 'JSON object'),
+        ('task=turn_tap', 'not JSON'),
+    ]:
         with pytest.raises((UnknownTask, ValueError), match=message):
             parse_episode_request(text, 'x')
 
@@ -172,11 +206,17 @@ def test_episode_requests_are_validated():
 @pytest.mark.parametrize('name', list(TASKS))
 def test_every_object_is_seen_by_the_128px_camera(world, name):
     from xarm_sim_bridge.camera_model import PinholeCamera, look_at
+
     camera = PinholeCamera.centred(128, 128, 110.0, look_at([1.1, 0.0, 0.55], [0.45, 0.0, 0.05]))
     start_episode(world, name, 0, 9)
-    *_, seg = pb.getCameraImage(128, 128, viewMatrix=camera.view_matrix(),
-                                projectionMatrix=camera.projection_matrix(),
-                                renderer=pb.ER_TINY_RENDERER, physicsClientId=world.client)
+    *_, seg = pb.getCameraImage(
+        128,
+        128,
+        viewMatrix=camera.view_matrix(),
+        projectionMatrix=camera.projection_matrix(),
+        renderer=pb.ER_TINY_RENDERER,
+        physicsClientId=world.client,
+    )
     seg = np.asarray(seg).reshape(128, 128) & ((1 << 24) - 1)  # body id in the low 24 bits
     for body in world.objects:
         assert np.count_nonzero(seg == body) >= 4, f'{name}: body {body} hardly visible'

@@ -1,13 +1,18 @@
 """The sim's model of xarm_api's gripper action (xarm_driver.cpp) and its judgement."""
+
 import pytest
 
 from xarm_motion.keyframe_execution import gripper_outcome
-from xarm_sim_bridge.xarm_gripper_driver import (GripperDriverConfig, XArmGripperDriverModel,
-                                                 to_position, to_pulses)
+from xarm_sim_bridge.xarm_gripper_driver import (
+    GripperDriverConfig,
+    XArmGripperDriverModel,
+    to_position,
+    to_pulses,
+)
 
 
 def test_units_are_the_drivers():
-    assert to_pulses(0.0) == 850 and to_pulses(0.85) == 0   # 850 pulses = open
+    assert to_pulses(0.0) == 850 and to_pulses(0.85) == 0  # 850 pulses = open
     assert to_position(850) == 0.0 and to_position(0) == pytest.approx(0.85)
     assert to_pulses(1.0) == 150  # the driver's fabs(): 1.0 rad would open it to 150 pulses
 

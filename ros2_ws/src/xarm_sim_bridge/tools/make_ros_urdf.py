@@ -9,6 +9,7 @@ Run it after tools/make_render_model.py. Needs no ROS: only numpy and the packag
 
 Usage: python ros2_ws/src/xarm_sim_bridge/tools/make_ros_urdf.py [--check]
 """
+
 from __future__ import annotations
 
 import argparse

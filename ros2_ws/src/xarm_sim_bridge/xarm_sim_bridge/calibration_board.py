@@ -10,6 +10,7 @@ texture coordinates put every board point exactly where the board frame says
 (origin = the chessboard's top-left outer corner, x right, y down in the image, z into the
 plate), so the sim's ground truth (`board_pose`) and OpenCV's board frame agree.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -19,13 +20,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pybullet as pb
+
 from gnfactor_perception.hand_eye import CharucoBoardConfig, paddle_mount
 
 from .sim_world import SimWorld
 
-PLATE_THICKNESS = 0.003   # m
-PLATE_MARGIN = 0.01       # m of white around the squares
-PLATE_MASS = 0.05         # kg
+PLATE_THICKNESS = 0.003  # m
+PLATE_MARGIN = 0.01  # m of white around the squares
+PLATE_MASS = 0.05  # kg
 TEXTURE_PIXELS_PER_METRE = 4000.0
 
 
@@ -91,9 +93,12 @@ def _plate_mesh(config: CharucoBoardConfig) -> tuple[list, list, list, list]:
     return vertices, indices, uvs, normals
 
 
-def attach_calibration_board(world: SimWorld, config: CharucoBoardConfig | None = None,
-                             T_tcp_board: np.ndarray | None = None,
-                             texture_dir: str | Path | None = None) -> CalibrationBoard:
+def attach_calibration_board(
+    world: SimWorld,
+    config: CharucoBoardConfig | None = None,
+    T_tcp_board: np.ndarray | None = None,
+    texture_dir: str | Path | None = None,
+) -> CalibrationBoard:
     """Add the board to `world`, fixed to the gripper at T_tcp_board (4x4 in link_tcp, m).
 
     Call it from the thread that owns the pybullet client, after the world is built. The
@@ -109,34 +114,58 @@ def attach_calibration_board(world: SimWorld, config: CharucoBoardConfig | None 
     if not cv2.imwrite(str(texture_path), cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)):
         raise OSError(f'cannot write the board texture to {texture_path}')
     vertices, indices, uvs, normals = _plate_mesh(config)
-    visual = pb.createVisualShape(pb.GEOM_MESH, vertices=vertices, indices=indices, uvs=uvs,
-                                  normals=normals, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+    visual = pb.createVisualShape(
+        pb.GEOM_MESH,
+        vertices=vertices,
+        indices=indices,
+        uvs=uvs,
+        normals=normals,
+        rgbaColor=[1, 1, 1, 1],
+        physicsClientId=c,
+    )
     T_base_board = world.tcp_pose() @ T_tcp_board
     orn = _quaternion(T_base_board[:3, :3])
-    body = pb.createMultiBody(PLATE_MASS, -1, visual, T_base_board[:3, 3].tolist(), orn,
-                              physicsClientId=c)
+    body = pb.createMultiBody(
+        PLATE_MASS, -1, visual, T_base_board[:3, 3].tolist(), orn, physicsClientId=c
+    )
     # Without a collision shape pybullet gives the body zero inertia, which it treats as
     # infinite: the board would keep its orientation. A plate's inertia (about its centre).
     w, h = (s + 2 * PLATE_MARGIN for s in config.size)
     t = PLATE_THICKNESS
-    pb.changeDynamics(body, -1, localInertiaDiagonal=[PLATE_MASS / 12 * (h * h + t * t),
-                                                      PLATE_MASS / 12 * (w * w + t * t),
-                                                      PLATE_MASS / 12 * (w * w + h * h)],
-                      physicsClientId=c)
+    pb.changeDynamics(
+        body,
+        -1,
+        localInertiaDiagonal=[
+            PLATE_MASS / 12 * (h * h + t * t),
+            PLATE_MASS / 12 * (w * w + t * t),
+            PLATE_MASS / 12 * (w * w + h * h),
+        ],
+        physicsClientId=c,
+    )
     texture = pb.loadTexture(str(texture_path), physicsClientId=c)
-    pb.changeVisualShape(body, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1],
-                         physicsClientId=c)
+    pb.changeVisualShape(
+        body, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=c
+    )
     # Constraint frames are relative to the parent link's centre of mass (as in the grasp).
-    parent = pb.getLinkState(world.robot, world.tcp_parent, computeForwardKinematics=True,
-                             physicsClientId=c)
+    parent = pb.getLinkState(
+        world.robot, world.tcp_parent, computeForwardKinematics=True, physicsClientId=c
+    )
     T_com = np.eye(4)
     T_com[:3, :3] = np.array(pb.getMatrixFromQuaternion(parent[1])).reshape(3, 3)
     T_com[:3, 3] = parent[0]
     T_com_board = np.linalg.inv(T_com) @ T_base_board
     constraint = pb.createConstraint(
-        world.robot, world.tcp_parent, body, -1, pb.JOINT_FIXED, [0, 0, 0],
-        parentFramePosition=T_com_board[:3, 3].tolist(), childFramePosition=[0, 0, 0],
-        parentFrameOrientation=_quaternion(T_com_board[:3, :3]), physicsClientId=c)
+        world.robot,
+        world.tcp_parent,
+        body,
+        -1,
+        pb.JOINT_FIXED,
+        [0, 0, 0],
+        parentFramePosition=T_com_board[:3, 3].tolist(),
+        childFramePosition=[0, 0, 0],
+        parentFrameOrientation=_quaternion(T_com_board[:3, :3]),
+        physicsClientId=c,
+    )
     pb.changeConstraint(constraint, maxForce=20, physicsClientId=c)
     return CalibrationBoard(world, body, constraint, config, T_tcp_board, texture_path)
 
@@ -145,4 +174,3 @@ def _quaternion(R: np.ndarray) -> list[float]:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_quat().tolist()
-

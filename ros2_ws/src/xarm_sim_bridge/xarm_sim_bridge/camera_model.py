@@ -4,11 +4,13 @@ Conventions: K is the ROS/OpenCV intrinsic matrix (pixels; the centre of pixel (
 u = v = 0). The camera pose is the optical frame (x right, y down, z forward) in link_base, which
 is the pybullet world. Depth images are z-depth in the optical frame (as realsense aligned depth).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
 # One look_at for the sim and perception's test scenes (re-exported here for the sim's users).
 from gnfactor_perception.calibration import look_at  # noqa: F401
 
@@ -31,11 +33,20 @@ class PinholeCamera:
     far: float = 4.0
 
     @classmethod
-    def centred(cls, width: int, height: int, focal_length: float, T_base_optical: np.ndarray,
-                **kwargs) -> 'PinholeCamera':
+    def centred(
+        cls, width: int, height: int, focal_length: float, T_base_optical: np.ndarray, **kwargs
+    ) -> 'PinholeCamera':
         """A camera with fx = fy = focal_length and the principal point at the image centre."""
-        return cls(width, height, focal_length, focal_length, (width - 1) / 2.0,
-                   (height - 1) / 2.0, np.asarray(T_base_optical, float), **kwargs)
+        return cls(
+            width,
+            height,
+            focal_length,
+            focal_length,
+            (width - 1) / 2.0,
+            (height - 1) / 2.0,
+            np.asarray(T_base_optical, float),
+            **kwargs,
+        )
 
     @property
     def K(self) -> np.ndarray:
@@ -51,11 +62,14 @@ class PinholeCamera:
         """
         w, h, n, f = self.width, self.height, self.near, self.far
         cx, cy = self.cx, self.cy + 1.0
-        P = np.array([
-            [2 * self.fx / w, 0.0, 1.0 - 2 * cx / w, 0.0],
-            [0.0, 2 * self.fy / h, 2 * cy / h - 1.0, 0.0],
-            [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
-            [0.0, 0.0, -1.0, 0.0]])
+        P = np.array(
+            [
+                [2 * self.fx / w, 0.0, 1.0 - 2 * cx / w, 0.0],
+                [0.0, 2 * self.fy / h, 2 * cy / h - 1.0, 0.0],
+                [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+                [0.0, 0.0, -1.0, 0.0],
+            ]
+        )
         return P.T.reshape(-1).tolist()
 
     def view_matrix(self) -> list[float]:

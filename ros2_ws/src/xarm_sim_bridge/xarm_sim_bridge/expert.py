@@ -8,6 +8,7 @@ after `settle_timeout`), then a gripper goal to the sim's model of xarm_api's gr
 (xarm_gripper_driver) whose result is judged by xarm_motion's gripper_outcome. Frames:
 link_base, metres, radians.
 """
+
 from __future__ import annotations
 
 import time
@@ -24,11 +25,19 @@ from .xarm_gripper_driver import XArmGripperDriverModel
 # The `trajectory` node's defaults (xarm_motion/config/trajectory.yaml); pass that file's
 # parameters to InProcessExecutor to follow a changed configuration.
 MOTION_DEFAULTS: dict = {
-    'max_velocity': 2.14, 'max_acceleration': 10.0, 'max_jerk': 50.0,
-    'workspace_min': [0.05, -0.6, -0.02], 'workspace_max': [0.9, 0.6, 0.8],
-    'approach_distance': 0.10, 'approach_steps': 3, 'ik_position_tolerance': 0.001,
-    'ik_rotation_tolerance': 0.01, 'arrival_tolerance': 0.01, 'settle_timeout': 2.0,
-    'gripper_timeout': 15.0, 'sample_period': 0.01,
+    'max_velocity': 2.14,
+    'max_acceleration': 10.0,
+    'max_jerk': 50.0,
+    'workspace_min': [0.05, -0.6, -0.02],
+    'workspace_max': [0.9, 0.6, 0.8],
+    'approach_distance': 0.10,
+    'approach_steps': 3,
+    'ik_position_tolerance': 0.001,
+    'ik_rotation_tolerance': 0.01,
+    'arrival_tolerance': 0.01,
+    'settle_timeout': 2.0,
+    'gripper_timeout': 15.0,
+    'sample_period': 0.01,
 }
 
 
@@ -69,8 +78,9 @@ class EpisodeResult:
 class InProcessExecutor:
     """Executes keyframes on a SimWorld the way `trajectory` + `sim` do, 100 Hz control ticks."""
 
-    def __init__(self, world: SimWorld, parameters: Mapping | None = None,
-                 control_period: float = 0.01) -> None:
+    def __init__(
+        self, world: SimWorld, parameters: Mapping | None = None, control_period: float = 0.01
+    ) -> None:
         from xarm_motion.keyframe_execution import KeyframePlanner, Workspace
         from xarm_motion.kinematics import ArmKinematics
         from xarm_motion.trajectory_planning import JointLimits, JointMotionPlanner
@@ -79,14 +89,21 @@ class InProcessExecutor:
         self.params = p
         self.world = world
         kinematics = ArmKinematics(p.get('urdf_path') or None)
-        limits = JointLimits.uniform(kinematics.dof, p['max_velocity'], p['max_acceleration'],
-                                     p['max_jerk'])
+        limits = JointLimits.uniform(
+            kinematics.dof, p['max_velocity'], p['max_acceleration'], p['max_jerk']
+        )
         self.planner = KeyframePlanner(
-            kinematics, JointMotionPlanner(limits), approach_distance=p['approach_distance'],
-            approach_steps=p['approach_steps'], position_tolerance=p['ik_position_tolerance'],
-            rotation_tolerance=p['ik_rotation_tolerance'], dt=p['sample_period'])
-        self.workspace = Workspace(np.asarray(p['workspace_min'], float),
-                                   np.asarray(p['workspace_max'], float))
+            kinematics,
+            JointMotionPlanner(limits),
+            approach_distance=p['approach_distance'],
+            approach_steps=p['approach_steps'],
+            position_tolerance=p['ik_position_tolerance'],
+            rotation_tolerance=p['ik_rotation_tolerance'],
+            dt=p['sample_period'],
+        )
+        self.workspace = Workspace(
+            np.asarray(p['workspace_min'], float), np.asarray(p['workspace_max'], float)
+        )
         self.control_period = control_period
         self.substeps = max(1, int(round(control_period / world.config.physics_timestep)))
         _, q, _ = world.joint_state()
@@ -105,7 +122,8 @@ class InProcessExecutor:
 
     def tick(self) -> None:
         """One control period: sample the arm follower, step physics, poll the gripper driver,
-        call on_tick."""
+        call on_tick.
+        """
         arm_q, arm_v = self.arm.sample(self.time)
         self.world.set_arm_targets(arm_q, arm_v)
         self.world.step(self.substeps)
@@ -121,22 +139,29 @@ class InProcessExecutor:
 
     def execute(self, kf: ExpertKeyframe) -> KeyframeOutcome:
         """Plan and run one keyframe to its end (arm, arrival check, gripper)."""
-        from xarm_motion.keyframe_execution import (KeyframeRejected, gripper_outcome,
-                                                    make_keyframe)
+        from xarm_motion.keyframe_execution import KeyframeRejected, gripper_outcome, make_keyframe
 
         start = self.time
         _, q, v = self.world.joint_state()
         try:
-            keyframe = make_keyframe('link_base', kf.position, kf.quaternion,
-                                     ['gripper_open', 'ignore_collisions'],
-                                     [float(kf.gripper_open), float(kf.ignore_collisions)],
-                                     self.workspace)
+            keyframe = make_keyframe(
+                'link_base',
+                kf.position,
+                kf.quaternion,
+                ['gripper_open', 'ignore_collisions'],
+                [float(kf.gripper_open), float(kf.ignore_collisions)],
+                self.workspace,
+            )
             plan = self.planner.plan(keyframe, q[:6])
         except (KeyframeRejected, ValueError) as exc:
             return KeyframeOutcome('ABORTED', f'refused: {exc}')
         traj = plan.trajectory
-        points = [TrajectoryPoint(float(t), p, vel, acc) for t, p, vel, acc in
-                  zip(traj.times, traj.positions, traj.velocities, traj.accelerations)]
+        points = [
+            TrajectoryPoint(float(t), p, vel, acc)
+            for t, p, vel, acc in zip(
+                traj.times, traj.positions, traj.velocities, traj.accelerations
+            )
+        ]
         self.arm.set_trajectory(ARM_JOINTS, points, self.time, self.time, q[:6], v[:6])
         self.run_for(traj.duration)
         deadline = self.time + self.params['settle_timeout']
@@ -145,8 +170,11 @@ class InProcessExecutor:
             if error <= self.params['arrival_tolerance']:
                 break
             if self.time > deadline:
-                return KeyframeOutcome('ABORTED', f'arm did not reach the goal: joint error '
-                                       f'{error:.3f} rad', self.time - start)
+                return KeyframeOutcome(
+                    'ABORTED',
+                    f'arm did not reach the goal: joint error {error:.3f} rad',
+                    self.time - start,
+                )
             self.tick()
         target = plan.gripper_position
         if self.gripper_target == target:
@@ -166,8 +194,14 @@ class InProcessExecutor:
         return KeyframeOutcome('SUCCEEDED' if ok else 'ABORTED', what, self.time - start)
 
 
-def run_expert_episode(world: SimWorld, executor: InProcessExecutor, task: str, variation: int,
-                       seed: int, stop_on_abort: bool = True) -> EpisodeResult:
+def run_expert_episode(
+    world: SimWorld,
+    executor: InProcessExecutor,
+    task: str,
+    variation: int,
+    seed: int,
+    stop_on_abort: bool = True,
+) -> EpisodeResult:
     """Start (task, variation, seed) in `world`, run its expert through `executor`, judge it."""
     wall = time.perf_counter()
     episode: TaskEpisode = start_episode(world, task, variation, seed)

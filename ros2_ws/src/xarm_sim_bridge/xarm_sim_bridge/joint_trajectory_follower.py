@@ -23,6 +23,7 @@ nothing, the running trajectory goes on. The refusal texts are the controller's.
 - After the end it holds the last point.
 Units: radians, rad/s, rad/s^2, seconds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -71,13 +72,20 @@ def _hermite_quintic(p0, v0, a0, p1, v1, a1, T, s):
 
 def _hermite_cubic(p0, v0, p1, v1, T, s):
     t = s / T
-    h00, h10, h01, h11 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, \
-        t**3 - t**2
+    h00, h10, h01, h11 = (
+        2 * t**3 - 3 * t**2 + 1,
+        t**3 - 2 * t**2 + t,
+        -2 * t**3 + 3 * t**2,
+        t**3 - t**2,
+    )
     pos = h00 * p0 + h10 * T * v0 + h01 * p1 + h11 * T * v1
-    vel = ((6 * t**2 - 6 * t) * p0 + (3 * t**2 - 4 * t + 1) * T * v0 +
-           (-6 * t**2 + 6 * t) * p1 + (3 * t**2 - 2 * t) * T * v1) / T
+    vel = (
+        (6 * t**2 - 6 * t) * p0
+        + (3 * t**2 - 4 * t + 1) * T * v0
+        + (-6 * t**2 + 6 * t) * p1
+        + (3 * t**2 - 2 * t) * T * v1
+    ) / T
     return pos, vel
-
 
 
 def _values(field: Optional[Sequence[float]]) -> Optional[np.ndarray]:
@@ -95,17 +103,25 @@ class JointTrajectoryFollower:
     violation" / "Exceeded goal_time_tolerance: holding position...").
     """
 
-    def __init__(self, joint_names: Sequence[str], initial_positions: Sequence[float],
-                 position_limits: Optional[tuple[Sequence[float], Sequence[float]]] = None,
-                 path_tolerance: float = 0.0, goal_tolerance: float = 0.0,
-                 goal_time: float = 0.0) -> None:
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        initial_positions: Sequence[float],
+        position_limits: Optional[tuple[Sequence[float], Sequence[float]]] = None,
+        path_tolerance: float = 0.0,
+        goal_tolerance: float = 0.0,
+        goal_time: float = 0.0,
+    ) -> None:
         self.joint_names = list(joint_names)
         self._hold = np.asarray(initial_positions, float).copy()
         self._points: list[TrajectoryPoint] = []
         self._start = 0.0
         self._mode = 'linear'
-        self._limits = None if position_limits is None else (
-            np.asarray(position_limits[0], float), np.asarray(position_limits[1], float))
+        self._limits = (
+            None
+            if position_limits is None
+            else (np.asarray(position_limits[0], float), np.asarray(position_limits[1], float))
+        )
         self.path_tolerance = path_tolerance
         self.goal_tolerance = goal_tolerance
         self.goal_time = goal_time
@@ -120,53 +136,74 @@ class JointTrajectoryFollower:
         self._points = []
         self._hold = np.asarray(positions, float).copy()
 
-    def validate(self, joint_names: Sequence[str], points: Sequence[TrajectoryPoint],
-                 start_time: float, now: float) -> None:
+    def validate(
+        self,
+        joint_names: Sequence[str],
+        points: Sequence[TrajectoryPoint],
+        start_time: float,
+        now: float,
+    ) -> None:
         """Raise TrajectoryRejected (with the controller's reason) if the message is refused."""
         names = list(joint_names)
         dof = len(self.joint_names)
         if len(names) != dof:
-            raise TrajectoryRejected("Joints on incoming trajectory don't match the controller "
-                                     f'joints ({len(names)} names for {self.joint_names}).')
+            raise TrajectoryRejected(
+                "Joints on incoming trajectory don't match the controller "
+                f'joints ({len(names)} names for {self.joint_names}).'
+            )
         if not names:
             raise TrajectoryRejected('Empty joint names on incoming trajectory.')
         if not points:
             raise TrajectoryRejected('Empty trajectory received.')
         for name in names:
             if name not in self.joint_names:
-                raise TrajectoryRejected(f"Incoming joint {name} doesn't match the controller's "
-                                         f'joints {self.joint_names}.')
+                raise TrajectoryRejected(
+                    f"Incoming joint {name} doesn't match the controller's "
+                    f'joints {self.joint_names}.'
+                )
         if len(set(names)) != dof:  # the controller does not check this; its sort would be wrong
-            raise TrajectoryRejected(f'joint_names {names} name a joint twice (stricter than '
-                                     'the controller)')
+            raise TrajectoryRejected(
+                f'joint_names {names} name a joint twice (stricter than the controller)'
+            )
         last_v = _values(points[-1].velocities)
         if last_v is not None:
             for name, v in zip(names, last_v):
                 if abs(v) > _FLOAT_EPSILON:  # (NaN passes here, as in C++; refused below)
-                    raise TrajectoryRejected(f'Velocity of last trajectory point of joint {name} '
-                                             f'is not zero: {v:.15f}')
+                    raise TrajectoryRejected(
+                        f'Velocity of last trajectory point of joint {name} is not zero: {v:.15f}'
+                    )
         if start_time != 0.0 and start_time + points[-1].time_from_start < now:
             raise TrajectoryRejected(
                 f'Received trajectory with non-zero start time ({start_time:f}) that ends in the '
-                f'past ({start_time + points[-1].time_from_start:f})')
+                f'past ({start_time + points[-1].time_from_start:f})'
+            )
         for i, p in enumerate(points):
             if i > 0 and not p.time_from_start > points[i - 1].time_from_start:
                 raise TrajectoryRejected(
                     f'Time between points {i - 1} and {i} is not strictly increasing, it is '
-                    f'{points[i - 1].time_from_start:f} and {p.time_from_start:f} respectively')
-            for field, values, allow_empty in (('positions', p.positions, False),
-                                               ('velocities', p.velocities, True),
-                                               ('accelerations', p.accelerations, True)):
+                    f'{points[i - 1].time_from_start:f} and {p.time_from_start:f} respectively'
+                )
+            for field, values, allow_empty in (
+                ('positions', p.positions, False),
+                ('velocities', p.velocities, True),
+                ('accelerations', p.accelerations, True),
+            ):
                 n = 0 if values is None else len(values)
                 if not (allow_empty and n == 0) and n != dof:
-                    raise TrajectoryRejected(f'Mismatch between joint_names size ({dof}) and '
-                                             f'{field} ({n}) at point #{i}.')
+                    raise TrajectoryRejected(
+                        f'Mismatch between joint_names size ({dof}) and '
+                        f'{field} ({n}) at point #{i}.'
+                    )
                 if n and not np.all(np.isfinite(np.asarray(values, float))):
-                    raise TrajectoryRejected(f'point #{i}: non-finite {field} (stricter than the '
-                                             'controller: a NaN would reach the hardware)')
+                    raise TrajectoryRejected(
+                        f'point #{i}: non-finite {field} (stricter than the '
+                        'controller: a NaN would reach the hardware)'
+                    )
             if p.effort is not None and len(p.effort):
-                raise TrajectoryRejected("Trajectories with effort fields are only supported for "
-                                         "controllers using the 'effort' command interface.")
+                raise TrajectoryRejected(
+                    'Trajectories with effort fields are only supported for '
+                    "controllers using the 'effort' command interface."
+                )
             if self._limits is not None:
                 q = np.asarray(p.positions, float)
                 order = [self.joint_names.index(j) for j in names]
@@ -176,13 +213,20 @@ class JointTrajectoryFollower:
                     j = int(bad[0])
                     raise TrajectoryRejected(
                         f'point #{i}: {names[j]} = {q[j]:.4f} rad is beyond its limits '
-                        f'[{lower[j]:.4f}, {upper[j]:.4f}] (the xArm faults on such a command)')
+                        f'[{lower[j]:.4f}, {upper[j]:.4f}] (the xArm faults on such a command)'
+                    )
         if not np.isfinite(start_time) or not np.isfinite(points[-1].time_from_start):
             raise TrajectoryRejected('non-finite stamp or time_from_start')
 
-    def set_trajectory(self, joint_names: Sequence[str], points: Sequence[TrajectoryPoint],
-                       start_time: float, now: float, current_positions: Sequence[float],
-                       current_velocities: Optional[Sequence[float]] = None) -> None:
+    def set_trajectory(
+        self,
+        joint_names: Sequence[str],
+        points: Sequence[TrajectoryPoint],
+        start_time: float,
+        now: float,
+        current_positions: Sequence[float],
+        current_velocities: Optional[Sequence[float]] = None,
+    ) -> None:
         """Replace the active trajectory; raise TrajectoryRejected (nothing changes) if refused.
 
         `start_time` 0 = now (controller clock, s). `current_*` is the measured state at `now`,
@@ -194,20 +238,35 @@ class JointTrajectoryFollower:
         has_vel = all(_values(p.velocities) is not None for p in points)
         has_acc = has_vel and all(_values(p.accelerations) is not None for p in points)
         mode = 'quintic' if has_acc else 'cubic' if has_vel else 'linear'
-        reordered = [TrajectoryPoint(
-            p.time_from_start, np.asarray(p.positions, float)[order],
-            np.asarray(p.velocities, float)[order] if has_vel else None,
-            np.asarray(p.accelerations, float)[order] if has_acc else None) for p in points]
+        reordered = [
+            TrajectoryPoint(
+                p.time_from_start,
+                np.asarray(p.positions, float)[order],
+                np.asarray(p.velocities, float)[order] if has_vel else None,
+                np.asarray(p.accelerations, float)[order] if has_acc else None,
+            )
+            for p in points
+        ]
         start = now if start_time == 0.0 else start_time
         current = np.asarray(current_positions, float)
         # The state at receipt is the point before the trajectory, at the time of receipt (also
         # for a future stamp: the controller moves towards the first point from receipt on).
         receipt = now - start
         if reordered[0].time_from_start > receipt:
-            v0 = np.zeros_like(current) if current_velocities is None else \
-                np.asarray(current_velocities, float)
-            reordered.insert(0, TrajectoryPoint(receipt, current, v0 if has_vel else None,
-                                                np.zeros_like(current) if has_acc else None))
+            v0 = (
+                np.zeros_like(current)
+                if current_velocities is None
+                else np.asarray(current_velocities, float)
+            )
+            reordered.insert(
+                0,
+                TrajectoryPoint(
+                    receipt,
+                    current,
+                    v0 if has_vel else None,
+                    np.zeros_like(current) if has_acc else None,
+                ),
+            )
         self._points, self._start, self._mode = reordered, start, mode
 
     @property
@@ -227,11 +286,17 @@ class JointTrajectoryFollower:
             if self.path_tolerance > 0 and np.any(error > self.path_tolerance):
                 j = int(np.argmax(error))
                 self.hold(measured)
-                return (f'Holding position due to state tolerance violation ({self.joint_names[j]}'
-                        f' {error[j]:.3f} rad from the trajectory, tolerance '
-                        f'{self.path_tolerance} rad)')
-        elif (self.goal_tolerance > 0 and self.goal_time > 0 and now > end + self.goal_time
-              and np.any(error > self.goal_tolerance)):
+                return (
+                    f'Holding position due to state tolerance violation ({self.joint_names[j]}'
+                    f' {error[j]:.3f} rad from the trajectory, tolerance '
+                    f'{self.path_tolerance} rad)'
+                )
+        elif (
+            self.goal_tolerance > 0
+            and self.goal_time > 0
+            and now > end + self.goal_time
+            and np.any(error > self.goal_tolerance)
+        ):
             self.hold(measured)
             return 'Exceeded goal_time_tolerance: holding position...'
         return None
@@ -254,8 +319,16 @@ class JointTrajectoryFollower:
         a, b = pts[i], pts[i + 1]
         T, s = b.time_from_start - a.time_from_start, t - a.time_from_start
         if self._mode == 'quintic':
-            return _hermite_quintic(a.positions, a.velocities, a.accelerations,
-                                    b.positions, b.velocities, b.accelerations, T, s)
+            return _hermite_quintic(
+                a.positions,
+                a.velocities,
+                a.accelerations,
+                b.positions,
+                b.velocities,
+                b.accelerations,
+                T,
+                s,
+            )
         if self._mode == 'cubic':
             return _hermite_cubic(a.positions, a.velocities, b.positions, b.velocities, T, s)
         frac = s / T

@@ -4,6 +4,7 @@ The paper supervises its feature field with many views of each keyframe; the sim
 views on a horizontal ring around the workspace, each looking at the workspace centre. The
 robot's input camera is unchanged (the single front RealSense-like camera).
 """
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -13,8 +14,13 @@ import numpy as np
 from .camera_model import PinholeCamera, look_at
 
 
-def ring_poses(count: int, centre: Sequence[float] = (0.45, 0.0, 0.1), radius: float = 0.7,
-               height: float = 0.5, start_angle: float = 0.0) -> list[np.ndarray]:
+def ring_poses(
+    count: int,
+    centre: Sequence[float] = (0.45, 0.0, 0.1),
+    radius: float = 0.7,
+    height: float = 0.5,
+    start_angle: float = 0.0,
+) -> list[np.ndarray]:
     """T_base_optical (4x4, link_base, metres) of `count` cameras evenly spaced on a ring.
 
     Camera k sits at centre + radius * (cos a_k, sin a_k) in x, y with a_k = start_angle +
@@ -36,9 +42,17 @@ def ring_poses(count: int, centre: Sequence[float] = (0.45, 0.0, 0.1), radius: f
     return out
 
 
-def ring_cameras(count: int, width: int, height_px: int, focal_length: float,
-                 centre: Sequence[float] = (0.45, 0.0, 0.1), radius: float = 0.7,
-                 height: float = 0.5) -> list[PinholeCamera]:
+def ring_cameras(
+    count: int,
+    width: int,
+    height_px: int,
+    focal_length: float,
+    centre: Sequence[float] = (0.45, 0.0, 0.1),
+    radius: float = 0.7,
+    height: float = 0.5,
+) -> list[PinholeCamera]:
     """Pinhole cameras (fx = fy = focal_length px, centred principal point) on `ring_poses`."""
-    return [PinholeCamera.centred(width, height_px, focal_length, T)
-            for T in ring_poses(count, centre, radius, height)]
+    return [
+        PinholeCamera.centred(width, height_px, focal_length, T)
+        for T in ring_poses(count, centre, radius, height)
+    ]

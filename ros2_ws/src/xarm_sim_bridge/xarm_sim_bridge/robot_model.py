@@ -22,6 +22,7 @@ package://xarm_sim_bridge/meshes/... URI and link_tcp added (xarm_gripper_base_l
 along z, as xarm_ros2 defines it). tools/make_ros_urdf.py writes it to urdf/; a test checks that
 the committed file is what this function makes.
 """
+
 from __future__ import annotations
 
 import math
@@ -96,11 +97,21 @@ class Joint:
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """URDF rpy (fixed axes x, then y, then z; rad) as a 3x3 rotation: Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -108,17 +119,25 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     x, y, z = axis
     c, s = math.cos(angle), math.sin(angle)
     C = 1.0 - c
-    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
+    return np.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
 
 
 def quaternion_matrix(xyzw: Sequence[float]) -> np.ndarray:
     """3x3 rotation of a unit quaternion (x, y, z, w); normalised first."""
     x, y, z, w = np.asarray(xyzw, float) / np.linalg.norm(xyzw)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_quaternion(R: np.ndarray) -> np.ndarray:
@@ -142,8 +161,9 @@ def matrix_quaternion(R: np.ndarray) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
-def homogeneous(rotation: np.ndarray | None = None,
-                translation: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def homogeneous(
+    rotation: np.ndarray | None = None, translation: Sequence[float] = (0.0, 0.0, 0.0)
+) -> np.ndarray:
     """4x4 from a 3x3 rotation (identity if None) and a translation (m)."""
     T = np.eye(4)
     if rotation is not None:
@@ -181,13 +201,17 @@ class RobotModel:
         for element in root.findall('joint'):
             joint = self._joint(element)
             if joint.child in parents:
-                raise RobotModelError(f'link {joint.child} has two parent joints '
-                                      f'({parents[joint.child]}, {joint.name})')
+                raise RobotModelError(
+                    f'link {joint.child} has two parent joints '
+                    f'({parents[joint.child]}, {joint.name})'
+                )
             parents[joint.child] = joint.name
             self.joints[joint.name] = joint
         for joint in self.joints.values():
             if joint.mimic and joint.mimic.joint not in self.joints:
-                raise RobotModelError(f'joint {joint.name} mimics unknown joint {joint.mimic.joint}')
+                raise RobotModelError(
+                    f'joint {joint.name} mimics unknown joint {joint.mimic.joint}'
+                )
         roots = [link for link in self.links if link not in parents]
         if len(roots) != 1:
             raise RobotModelError(f'the URDF must have one root link, found {roots}')
@@ -199,8 +223,9 @@ class RobotModel:
         kind = element.get('type', '')
         where = f'joint {name}'
         if kind not in (*MOVABLE_TYPES, 'fixed'):
-            raise RobotModelError(f'{where}: type {kind!r} is not supported '
-                                  f'(revolute, continuous, prismatic, fixed)')
+            raise RobotModelError(
+                f'{where}: type {kind!r} is not supported (revolute, continuous, prismatic, fixed)'
+            )
         parent, child = element.find('parent'), element.find('child')
         if parent is None or child is None:
             raise RobotModelError(f'{where}: needs <parent link=> and <child link=>')
@@ -217,10 +242,20 @@ class RobotModel:
         mimic_el = element.find('mimic')
         mimic = None
         if mimic_el is not None:
-            mimic = Mimic(mimic_el.get('joint', ''), float(mimic_el.get('multiplier', 1.0)),
-                          float(mimic_el.get('offset', 0.0)))
-        return Joint(name, kind, parent.get('link', ''), child.get('link', ''),
-                     homogeneous(rpy_matrix(*rpy), xyz), axis, mimic)
+            mimic = Mimic(
+                mimic_el.get('joint', ''),
+                float(mimic_el.get('multiplier', 1.0)),
+                float(mimic_el.get('offset', 0.0)),
+            )
+        return Joint(
+            name,
+            kind,
+            parent.get('link', ''),
+            child.get('link', ''),
+            homogeneous(rpy_matrix(*rpy), xyz),
+            axis,
+            mimic,
+        )
 
     @property
     def movable_joints(self) -> list[str]:
@@ -229,8 +264,9 @@ class RobotModel:
 
     def fixed_transforms(self) -> list[tuple[str, str, np.ndarray]]:
         """(parent link, child link, T_parent_child) of every fixed joint: /tf_static."""
-        return [(j.parent, j.child, j.transform()) for j in self.joints.values()
-                if j.type == 'fixed']
+        return [
+            (j.parent, j.child, j.transform()) for j in self.joints.values() if j.type == 'fixed'
+        ]
 
     def resolve_positions(self, positions: Mapping[str, float]) -> dict[str, float]:
         """Movable joint positions from `positions` plus the mimic joints of the named masters.
@@ -238,25 +274,36 @@ class RobotModel:
         As robot_state_publisher: a mimic joint the input names itself keeps that value; names
         that are not movable joints of this model are left out.
         """
-        out = {name: float(q) for name, q in positions.items()
-               if name in self.joints and self.joints[name].type in MOVABLE_TYPES}
+        out = {
+            name: float(q)
+            for name, q in positions.items()
+            if name in self.joints and self.joints[name].type in MOVABLE_TYPES
+        }
         for joint in self.joints.values():
             if joint.mimic and joint.name not in out and joint.mimic.joint in positions:
-                out[joint.name] = (joint.mimic.multiplier * float(positions[joint.mimic.joint])
-                                   + joint.mimic.offset)
+                out[joint.name] = (
+                    joint.mimic.multiplier * float(positions[joint.mimic.joint])
+                    + joint.mimic.offset
+                )
         return out
 
-    def moving_transforms(self, positions: Mapping[str, float]
-                          ) -> list[tuple[str, str, np.ndarray]]:
+    def moving_transforms(
+        self, positions: Mapping[str, float]
+    ) -> list[tuple[str, str, np.ndarray]]:
         """(parent, child, T_parent_child) of each movable joint named in `positions` (rad or
-        m) or mimicking one named there: /tf. Joints without a position are left out."""
+        m) or mimicking one named there: /tf. Joints without a position are left out.
+        """
         resolved = self.resolve_positions(positions)
-        return [(j.parent, j.child, j.transform(resolved[j.name]))
-                for j in self.joints.values() if j.name in resolved]
+        return [
+            (j.parent, j.child, j.transform(resolved[j.name]))
+            for j in self.joints.values()
+            if j.name in resolved
+        ]
 
     def link_poses(self, positions: Mapping[str, float]) -> dict[str, np.ndarray]:
         """T_root_link (4x4, m) of every link reachable with the given positions (a movable joint
-        without one cuts its subtree off). The chain composition a TF listener does."""
+        without one cuts its subtree off). The chain composition a TF listener does.
+        """
         resolved = self.resolve_positions(positions)
         children: dict[str, list[Joint]] = {}
         for joint in self.joints.values():
@@ -273,8 +320,9 @@ class RobotModel:
         return poses
 
 
-def joint_positions(names: Sequence[str], positions: Sequence[float],
-                    model_joints: Sequence[str]) -> dict[str, float]:
+def joint_positions(
+    names: Sequence[str], positions: Sequence[float], model_joints: Sequence[str]
+) -> dict[str, float]:
     """{name: position} of a sensor_msgs/JointState's name and position arrays (rad or m).
 
     Raises JointStateError when name and position lengths differ, a name is given twice, or a
@@ -283,12 +331,13 @@ def joint_positions(names: Sequence[str], positions: Sequence[float],
     not used.
     """
     if len(names) != len(positions):
-        raise JointStateError('lengths', f'name has {len(names)} entries but position has '
-                                         f'{len(positions)}: message ignored')
+        raise JointStateError(
+            'lengths',
+            f'name has {len(names)} entries but position has {len(positions)}: message ignored',
+        )
     if len(set(names)) != len(names):
         twice = sorted({n for n in names if list(names).count(n) > 1})
-        raise JointStateError('duplicate', f'joints named more than once: {twice}: message '
-                                           f'ignored')
+        raise JointStateError('duplicate', f'joints named more than once: {twice}: message ignored')
     known = set(model_joints)
     out = {n: float(q) for n, q in zip(names, positions) if n in known}
     bad = [n for n, q in out.items() if not math.isfinite(q)]
@@ -307,10 +356,13 @@ def camera_frame_names(camera_name: str = 'camera') -> tuple[str, str, str]:
     return f'{camera_name}_link', f'{camera_name}_color_frame', f'{camera_name}_color_optical_frame'
 
 
-def camera_transforms(T_base_optical: np.ndarray, base_frame: str = 'link_base',
-                      camera_name: str = 'camera',
-                      T_link_color: np.ndarray | None = None,
-                      optical_frames: bool = True) -> list[tuple[str, str, np.ndarray]]:
+def camera_transforms(
+    T_base_optical: np.ndarray,
+    base_frame: str = 'link_base',
+    camera_name: str = 'camera',
+    T_link_color: np.ndarray | None = None,
+    optical_frames: bool = True,
+) -> list[tuple[str, str, np.ndarray]]:
     """The camera's /tf_static edges from the calibration (T_base_optical, 4x4, m).
 
     base_frame -> `<camera>_link` is chosen so that the chain ends at the calibrated colour
@@ -345,17 +397,21 @@ def ros_urdf_text(render_urdf: str, package: str = PACKAGE) -> str:
     if f'name="{TCP_LINK}"' in render_urdf:
         raise RobotModelError(f'the render URDF already has {TCP_LINK}')
     text = _MESH_PATH.sub(lambda m: f'{m[1]}package://{package}/{m[2]}{m[3]}', render_urdf)
-    header = ('<!-- Generated by ros2_ws/src/xarm_sim_bridge/tools/make_ros_urdf.py from '
-              'xarm_sim_bridge/robot/xarm6_with_gripper.urdf (the sim\'s render model): mesh '
-              'paths as package:// URIs for RViz, plus link_tcp. Do not edit; regenerate. -->\n')
-    tcp = (f'  <!-- link_tcp = {TCP_PARENT_LINK} + {TCP_OFFSET[2]} m along z (xarm_ros2\'s '
-           f'xarm_gripper macro) -->\n'
-           f'  <joint name="joint_tcp" type="fixed">\n'
-           f'    <origin rpy="0 0 0" xyz="{TCP_OFFSET[0]:g} {TCP_OFFSET[1]:g} {TCP_OFFSET[2]:g}"/>\n'
-           f'    <parent link="{TCP_PARENT_LINK}"/>\n'
-           f'    <child link="{TCP_LINK}"/>\n'
-           f'  </joint>\n'
-           f'  <link name="{TCP_LINK}"/>\n')
+    header = (
+        '<!-- Generated by ros2_ws/src/xarm_sim_bridge/tools/make_ros_urdf.py from '
+        "xarm_sim_bridge/robot/xarm6_with_gripper.urdf (the sim's render model): mesh "
+        'paths as package:// URIs for RViz, plus link_tcp. Do not edit; regenerate. -->\n'
+    )
+    tcp = (
+        f"  <!-- link_tcp = {TCP_PARENT_LINK} + {TCP_OFFSET[2]} m along z (xarm_ros2's "
+        f'xarm_gripper macro) -->\n'
+        f'  <joint name="joint_tcp" type="fixed">\n'
+        f'    <origin rpy="0 0 0" xyz="{TCP_OFFSET[0]:g} {TCP_OFFSET[1]:g} {TCP_OFFSET[2]:g}"/>\n'
+        f'    <parent link="{TCP_PARENT_LINK}"/>\n'
+        f'    <child link="{TCP_LINK}"/>\n'
+        f'  </joint>\n'
+        f'  <link name="{TCP_LINK}"/>\n'
+    )
     end = text.rindex('</robot>')
     text = text[:end] + tcp + text[end:]
     first_line_end = text.index('?>') + 2 if text.startswith('<?xml') else 0

@@ -12,6 +12,7 @@ around the workspace at each keyframe mark on /gnfactor/episode/event (or a requ
 Physics runs in its own thread (the only thread that touches pybullet); ROS callbacks only hand
 it requests.
 """
+
 from __future__ import annotations
 
 import json
@@ -35,21 +36,26 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from gnfactor_common.contract import (CAMERA_NAMESPACE, EPISODE_EVENT, GRIPPER_ACTION,
-                                     INSTRUCTION, JOINT_STATES, XARM_GRIPPER_STATE_JOINTS,
-                                     XARM_JOINT_STATES)
+from gnfactor_common.contract import (
+    CAMERA_NAMESPACE,
+    EPISODE_EVENT,
+    GRIPPER_ACTION,
+    INSTRUCTION,
+    JOINT_STATES,
+    XARM_GRIPPER_STATE_JOINTS,
+    XARM_JOINT_STATES,
+)
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
 from gnfactor_common.stamps import time_msg
 
 from .camera_model import PinholeCamera, look_at
+from .joint_trajectory_follower import JointTrajectoryFollower, TrajectoryPoint, TrajectoryRejected
 from .nerf_views import ring_cameras
-from .joint_trajectory_follower import (JointTrajectoryFollower, TrajectoryPoint,
-                                        TrajectoryRejected)
 from .sim_world import ARM_JOINTS, SimConfig, SimWorld
-from .xarm_gripper_driver import XArmGripperDriverModel
 from .tasks import EpisodeRequest, TaskEpisode, parse_episode_request, start_episode
+from .xarm_gripper_driver import XArmGripperDriverModel
 
 
 def _seconds(duration) -> float:
@@ -60,8 +66,11 @@ def _seconds(duration) -> float:
 SIM_PARAMETERS = {
     'control_period': (0.01, 'control and /joint_states period, s (100 Hz)'),
     'physics_timestep': (0.0025, 'physics step, s (4 per control period)'),
-    'realtime': (True, 'pace to the wall clock; false = as fast as possible, publishing /clock '
-                       '(run the other nodes with use_sim_time:=true)'),
+    'realtime': (
+        True,
+        'pace to the wall clock; false = as fast as possible, publishing /clock '
+        '(run the other nodes with use_sim_time:=true)',
+    ),
     'controller_name': ('xarm6_traj_controller', 'arm controller name'),
     'gripper_action_name': (GRIPPER_ACTION, "xarm_api's GripperCommand action server name"),
     'camera_namespace': (CAMERA_NAMESPACE, 'realsense-ros namespace of the camera'),
@@ -71,27 +80,40 @@ SIM_PARAMETERS = {
     'focal_length': (615.0, 'fx = fy, px (615 ~ D435 colour at 640x480)'),
     'camera_position': ([1.1, 0.0, 0.55], 'camera optical centre in link_base, m'),
     'camera_target': ([0.45, 0.0, 0.05], 'point the camera looks at, m'),
-    'calibration_file': ('/tmp/gnfactor_sim/camera_calibration.yaml',
-                         'where to write the camera extrinsics (voxelizer input)'),
+    'calibration_file': (
+        '/tmp/gnfactor_sim/camera_calibration.yaml',
+        'where to write the camera extrinsics (voxelizer input)',
+    ),
     'camera_frame_id': ('camera_color_optical_frame', 'optical frame id'),
     'task': ('', "task episode to build at start-up ('' = empty table)"),
     'variation': (0, 'variation of that start-up episode'),
     'seed': (0, 'layout seed of that start-up episode'),
     'task_state_rate': (5.0, '/sim/task_state rate, Hz'),
-    'nerf_views': (0, 'extra RGB-D views rendered on a ring at each keyframe mark (neural-field '
-                      'targets; 0 = off)'),
+    'nerf_views': (
+        0,
+        'extra RGB-D views rendered on a ring at each keyframe mark (neural-field '
+        'targets; 0 = off)',
+    ),
     'nerf_image_size': ([128, 128], 'width, height of the ring views, px'),
     'nerf_focal_length': (110.0, 'fx = fy of the ring views, px'),
     'nerf_centre': ([0.45, 0.0, 0.1], 'point the ring views look at, m'),
     'nerf_radius': (0.7, 'ring radius about nerf_centre (horizontal), m'),
     'nerf_height': (0.5, 'height of the ring cameras above the table, m'),
-    'calibration_board': (False, 'hold a ChArUco board in the gripper (the hand-eye calibration '
-                                 'target, xarm_sim_bridge.calibration_board)'),
-    'path_tolerance': (1.0, 'constraints.<joint>.trajectory of the xArm JTC: hold when further '
-                            'from the trajectory, rad'),
+    'calibration_board': (
+        False,
+        'hold a ChArUco board in the gripper (the hand-eye calibration '
+        'target, xarm_sim_bridge.calibration_board)',
+    ),
+    'path_tolerance': (
+        1.0,
+        'constraints.<joint>.trajectory of the xArm JTC: hold when further '
+        'from the trajectory, rad',
+    ),
     'goal_tolerance': (0.01, 'constraints.<joint>.goal, rad'),
-    'goal_time': (0.5, 'constraints.goal_time: hold when not within the goal tolerance this long '
-                       'after the end, s'),
+    'goal_time': (
+        0.5,
+        'constraints.goal_time: hold when not within the goal tolerance this long after the end, s',
+    ),
 }
 
 
@@ -128,20 +150,31 @@ class SimNode(Node):
         nerf_height = p['nerf_height']
 
         self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
-        self.nerf_cameras = ring_cameras(int(nerf_count), int(nerf_size[0]), int(nerf_size[1]),
-                                         nerf_focal, nerf_centre, nerf_radius, nerf_height)
+        self.nerf_cameras = ring_cameras(
+            int(nerf_count),
+            int(nerf_size[0]),
+            int(nerf_size[1]),
+            nerf_focal,
+            nerf_centre,
+            nerf_radius,
+            nerf_height,
+        )
         self.world = SimWorld(SimConfig(physics_timestep=physics_dt))
         if p['calibration_board']:
             from .calibration_board import attach_calibration_board
+
             attach_calibration_board(self.world)
         self.substeps = max(1, int(round(self.control_period / physics_dt)))
         names, q, _ = self.world.joint_state()
         # The xArm JTC's constraints (xarm_controller/config/xarm6_controllers.yaml).
         self.arm = JointTrajectoryFollower(
-            ARM_JOINTS, q[:6], position_limits=self.world.arm_limits,
+            ARM_JOINTS,
+            q[:6],
+            position_limits=self.world.arm_limits,
             path_tolerance=p['path_tolerance'],
             goal_tolerance=p['goal_tolerance'],
-            goal_time=p['goal_time'])
+            goal_time=p['goal_time'],
+        )
         self.gripper_driver = XArmGripperDriverModel()
         self._gripper_goals_started = 0
         self._write_calibration()
@@ -150,21 +183,30 @@ class SimNode(Node):
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES, reliable())
         self.tcp_pub = self.create_publisher(PoseStamped, '/sim/tcp_pose', reliable())
         self.color_pub = self.create_publisher(Image, f'{ns}/color/image_raw', camera_qos)
-        self.depth_pub = self.create_publisher(Image, f'{ns}/aligned_depth_to_color/image_raw',
-                                               camera_qos)
+        self.depth_pub = self.create_publisher(
+            Image, f'{ns}/aligned_depth_to_color/image_raw', camera_qos
+        )
         self.info_pub = self.create_publisher(CameraInfo, f'{ns}/color/camera_info', camera_qos)
         self.clock_pub = None if self.realtime else self.create_publisher(Clock, '/clock', 10)
-        self.create_subscription(JointTrajectory, f'/{controller}/joint_trajectory',
-                                 lambda m: self._on_trajectory(m, self.arm, controller),
-                                 reliable())
+        self.create_subscription(
+            JointTrajectory,
+            f'/{controller}/joint_trajectory',
+            lambda m: self._on_trajectory(m, self.arm, controller),
+            reliable(),
+        )
         # The gripper as xarm_api serves it: an action, its goals run in their own threads
         # (the driver detaches one per goal), and the gripper joints on <hw_ns>/joint_states.
         self.gripper_states_pub = self.create_publisher(JointState, XARM_JOINT_STATES, 10)
         self._gripper_requests: list = []
         self.gripper_server = ActionServer(
-            self, GripperCommand, gripper_action, execute_callback=self._execute_gripper,
-            goal_callback=self._accept_gripper_goal, cancel_callback=self._cancel_gripper_goal,
-            callback_group=ReentrantCallbackGroup())
+            self,
+            GripperCommand,
+            gripper_action,
+            execute_callback=self._execute_gripper,
+            goal_callback=self._accept_gripper_goal,
+            cancel_callback=self._cancel_gripper_goal,
+            callback_group=ReentrantCallbackGroup(),
+        )
         # Until the first goal the driver reports the gripper at 2 Hz (its init loop).
         self.create_timer(0.5, self._gripper_init_report)
         self.create_service(Trigger, '/sim/reset', self._on_reset)
@@ -178,13 +220,19 @@ class SimNode(Node):
             # reader that falls behind (a loaded recorder), so a view is never overwritten
             # before it is acknowledged (25 rings of 128x128 views: a few MB).
             nerf_qos = reliable(depth=max(100, 25 * len(self.nerf_cameras)))
-            self.nerf_pubs = tuple(self.create_publisher(cls, f'/sim/nerf_views/{name}', nerf_qos)
-                                   for cls, name in ((Image, 'color'), (Image, 'depth'),
-                                                     (CameraInfo, 'camera_info'),
-                                                     (PoseStamped, 'pose')))
+            self.nerf_pubs = tuple(
+                self.create_publisher(cls, f'/sim/nerf_views/{name}', nerf_qos)
+                for cls, name in (
+                    (Image, 'color'),
+                    (Image, 'depth'),
+                    (CameraInfo, 'camera_info'),
+                    (PoseStamped, 'pose'),
+                )
+            )
             self.create_subscription(String, EPISODE_EVENT, self._on_event, reliable())
-            self.create_subscription(String, '/sim/nerf_views/request',
-                                     lambda m: self._request_nerf_views(), reliable())
+            self.create_subscription(
+                String, '/sim/nerf_views/request', lambda m: self._request_nerf_views(), reliable()
+            )
 
         self._lock = threading.Lock()
         self._pending: list = []  # (follower, msg) received since the last control tick
@@ -195,9 +243,12 @@ class SimNode(Node):
         self._episode_count = 0
         if start_task:
             try:
-                self._episode_request = parse_episode_request(json.dumps(
-                    {'task': start_task, 'variation': start_variation, 'seed': start_seed}),
-                    self._next_episode_id())
+                self._episode_request = parse_episode_request(
+                    json.dumps(
+                        {'task': start_task, 'variation': start_variation, 'seed': start_seed}
+                    ),
+                    self._next_episode_id(),
+                )
             except (KeyError, ValueError) as exc:
                 self.get_logger().error(f'parameters task/variation/seed: {exc}; no episode')
         self.sim_time = 0.0
@@ -211,7 +262,8 @@ class SimNode(Node):
         self.get_logger().info(
             f'sim ready: {width}x{height} camera at {self.camera_rate} Hz on {ns}, '
             f'{"real time" if self.realtime else "faster than real time (/clock)"}, '
-            f'calibration written to {self.calibration_file}')
+            f'calibration written to {self.calibration_file}'
+        )
 
     def _next_episode_id(self) -> str:
         self._episode_count += 1
@@ -225,20 +277,24 @@ class SimNode(Node):
         path.parent.mkdir(parents=True, exist_ok=True)
         # Written under a temporary name and renamed, so a reader never sees half a file.
         tmp = path.with_name(f'.{path.name}.{id(self)}.tmp')
-        save_camera_extrinsics(tmp, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat()
-                               .tolist())
+        save_camera_extrinsics(
+            tmp, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+        )
         tmp.replace(path)
 
     # --- ROS callbacks (executor thread): queue work for the physics thread ---------------
-    def _on_trajectory(self, msg: JointTrajectory, follower: JointTrajectoryFollower,
-                       controller: str) -> None:
+    def _on_trajectory(
+        self, msg: JointTrajectory, follower: JointTrajectoryFollower, controller: str
+    ) -> None:
         with self._lock:
             self._pending.append((follower, msg, controller))
 
     def _accept_gripper_goal(self, goal_request) -> GoalResponse:
         c = goal_request.command
-        self.get_logger().info(f'Received gripper move goal request, position={c.position:f}, '
-                               f'max_effort={c.max_effort:f}')
+        self.get_logger().info(
+            f'Received gripper move goal request, position={c.position:f}, '
+            f'max_effort={c.max_effort:f}'
+        )
         return GoalResponse.ACCEPT  # xarm_api accepts every goal
 
     def _cancel_gripper_goal(self, goal_handle) -> CancelResponse:
@@ -253,15 +309,20 @@ class SimNode(Node):
 
     def _publish_gripper_states(self, position: float) -> None:
         # As the driver: six gripper joints at the drive position, velocity and effort NaN.
-        msg = JointState(name=list(XARM_GRIPPER_STATE_JOINTS), position=[position] * 6,
-                         velocity=[float('nan')] * 6, effort=[float('nan')] * 6)
+        msg = JointState(
+            name=list(XARM_GRIPPER_STATE_JOINTS),
+            position=[position] * 6,
+            velocity=[float('nan')] * 6,
+            effort=[float('nan')] * 6,
+        )
         msg.header.stamp = time_msg(self.now())
         msg.header.frame_id = 'gripper-joint-state data'
         self.gripper_states_pub.publish(msg)
 
     def _execute_gripper(self, goal_handle) -> GripperCommand.Result:
         """One goal, in its own executor thread: start it in the physics thread, then relay
-        the driver model's 10 Hz readings as feedback until its result."""
+        the driver model's 10 Hz readings as feedback until its result.
+        """
         self._gripper_goals_started += 1
         result = GripperCommand.Result()
         position = goal_handle.request.command.position
@@ -294,10 +355,15 @@ class SimNode(Node):
         try:
             request = parse_episode_request(msg.data, self._next_episode_id())
         except (KeyError, ValueError) as exc:
-            self.get_logger().error(f'/sim/episode: {exc}; request ignored: {msg.data[:200]!r}',
-                                    throttle_duration_sec=1.0)
-            self.task_state_pub.publish(String(data=json.dumps(
-                {'error': f'/sim/episode: {exc}', 'request': msg.data[:200]})))
+            self.get_logger().error(
+                f'/sim/episode: {exc}; request ignored: {msg.data[:200]!r}',
+                throttle_duration_sec=1.0,
+            )
+            self.task_state_pub.publish(
+                String(
+                    data=json.dumps({'error': f'/sim/episode: {exc}', 'request': msg.data[:200]})
+                )
+            )
             return
         with self._lock:
             self._episode_request = request
@@ -306,8 +372,10 @@ class SimNode(Node):
         try:
             event = json.loads(msg.data)
         except json.JSONDecodeError:
-            self.get_logger().warn('/gnfactor/episode/event: not JSON; no NeRF views rendered',
-                                   throttle_duration_sec=5.0)
+            self.get_logger().warn(
+                '/gnfactor/episode/event: not JSON; no NeRF views rendered',
+                throttle_duration_sec=5.0,
+            )
             return
         if isinstance(event, dict) and event.get('event') == 'keyframe':
             self._request_nerf_views()
@@ -354,13 +422,21 @@ class SimNode(Node):
             self._publish_nerf_views(time_msg(self.now()))
         for follower, msg, controller in pending:
             current, current_v = q[:6], v[:6]
-            points = [TrajectoryPoint(_seconds(pt.time_from_start), np.asarray(pt.positions),
-                                      np.asarray(pt.velocities), np.asarray(pt.accelerations),
-                                      np.asarray(pt.effort)) for pt in msg.points]
+            points = [
+                TrajectoryPoint(
+                    _seconds(pt.time_from_start),
+                    np.asarray(pt.positions),
+                    np.asarray(pt.velocities),
+                    np.asarray(pt.accelerations),
+                    np.asarray(pt.effort),
+                )
+                for pt in msg.points
+            ]
             start = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             try:
-                follower.set_trajectory(msg.joint_names, points, start, self.now(), current,
-                                        current_v)
+                follower.set_trajectory(
+                    msg.joint_names, points, start, self.now(), current, current_v
+                )
             except TrajectoryRejected as exc:
                 self.get_logger().error(f'/{controller}/joint_trajectory refused: {exc}')
 
@@ -368,24 +444,34 @@ class SimNode(Node):
         """Physics thread: arm home, previous objects removed, the requested episode built."""
         t0 = time.perf_counter()
         self.episode = start_episode(self.world, request.task, request.variation, request.seed)
-        self.episode_info = {'task': request.task, 'variation': request.variation,
-                             'seed': request.seed, 'episode_id': request.episode_id,
-                             'instruction': self.episode.instruction}
+        self.episode_info = {
+            'task': request.task,
+            'variation': request.variation,
+            'seed': request.seed,
+            'episode_id': request.episode_id,
+            'instruction': self.episode.instruction,
+        }
         keyframes = [k.as_dict() for k in self.episode.expert_keyframes(self.world)]
         self.instruction_pub.publish(String(data=self.episode.instruction))
-        self.expert_pub.publish(String(data=json.dumps({**self.episode_info,
-                                                        'keyframes': keyframes})))
+        self.expert_pub.publish(
+            String(data=json.dumps({**self.episode_info, 'keyframes': keyframes}))
+        )
         self._publish_task_state()
         self.get_logger().info(
             f'episode {request.episode_id}: {request.task} variation {request.variation} seed '
             f'{request.seed} "{self.episode.instruction}" built in '
-            f'{(time.perf_counter() - t0) * 1000:.0f} ms')
+            f'{(time.perf_counter() - t0) * 1000:.0f} ms'
+        )
 
     def _publish_task_state(self) -> None:
         if self.episode is None:
             return
-        state = {**self.episode_info, 'success': bool(self.episode.success(self.world)),
-                 'sim_time': round(self.sim_time, 3), **self.episode.state(self.world)}
+        state = {
+            **self.episode_info,
+            'success': bool(self.episode.success(self.world)),
+            'sim_time': round(self.sim_time, 3),
+            **self.episode.state(self.world),
+        }
         self.task_state_pub.publish(String(data=json.dumps(state)))
 
     def _loop(self) -> None:
@@ -454,8 +540,9 @@ class SimNode(Node):
         pose.pose.orientation.z, pose.pose.orientation.w = qz, qw
         self.tcp_pub.publish(pose)
 
-    def _render_messages(self, cam: PinholeCamera, stamp: Time, frame_id: str
-                         ) -> tuple[Image, Image, CameraInfo]:
+    def _render_messages(
+        self, cam: PinholeCamera, stamp: Time, frame_id: str
+    ) -> tuple[Image, Image, CameraInfo]:
         """Render `cam`: rgb8 colour, 16UC1 depth (mm, 0 = none) and its CameraInfo."""
         rgb, depth_m = self.world.render(cam)
         depth_mm = np.round(depth_m * 1000.0).clip(0, 65535).astype(np.uint16)
@@ -512,6 +599,7 @@ class SimNode(Node):
 
 def main(args=None) -> int:
     """Entry point of `ros2 run xarm_sim_bridge sim`; exits 1 when it cannot start or its
-    physics thread died (supervisors and tests then notice)."""
+    physics thread died (supervisors and tests then notice).
+    """
     # Gripper goals block their thread until done (as the driver's detached threads do).
     return run_node(SimNode, 'sim', args, threads=4)

@@ -8,6 +8,7 @@ of an articulated body (a drawer or tap handle is then held by a fixed constrain
 so the arm pulls or turns it along its joint), or none (buttons, pushed blocks). The five
 mimic joints of the gripper follow drive_joint by position control every step.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -18,8 +19,12 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from gnfactor_common.contract import (GRIPPER_CLOSED, GRIPPER_JOINT, XARM6_JOINTS,
-                                     XARM_GRIPPER_STATE_JOINTS)
+from gnfactor_common.contract import (
+    GRIPPER_CLOSED,
+    GRIPPER_JOINT,
+    XARM6_JOINTS,
+    XARM_GRIPPER_STATE_JOINTS,
+)
 
 from .camera_model import PinholeCamera
 
@@ -43,10 +48,10 @@ class SimConfig:
     physics_timestep: float = 1.0 / 400.0  # s
     urdf_path: str = ''  # '' = RENDER_URDF
     home_joints: Sequence[float] = HOME_JOINTS
-    arm_max_force: float = 300.0   # N m, position-control effort (a real xArm is stiff)
+    arm_max_force: float = 300.0  # N m, position-control effort (a real xArm is stiff)
     gripper_max_force: float = 40.0
-    table_extent: Sequence[float] = (1.4, 1.6)   # m, x and y size of the table top
-    table_centre_x: float = 0.4                  # m
+    table_extent: Sequence[float] = (1.4, 1.6)  # m, x and y size of the table top
+    table_centre_x: float = 0.4  # m
     cameras: dict = field(default_factory=dict)  # name -> PinholeCamera
 
 
@@ -60,9 +65,13 @@ class SimWorld:
         pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
         pb.setTimeStep(config.physics_timestep, physicsClientId=self.client)
         urdf = config.urdf_path or str(RENDER_URDF)
-        self.robot = pb.loadURDF(urdf, [0, 0, 0], useFixedBase=True,
-                                 flags=pb.URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS,
-                                 physicsClientId=self.client)
+        self.robot = pb.loadURDF(
+            urdf,
+            [0, 0, 0],
+            useFixedBase=True,
+            flags=pb.URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS,
+            physicsClientId=self.client,
+        )
         self.joint_index: dict[str, int] = {}
         self.link_index: dict[str, int] = {}
         for i in range(pb.getNumJoints(self.robot, physicsClientId=self.client)):
@@ -70,8 +79,9 @@ class SimWorld:
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
         self.arm = [self.joint_index[j] for j in ARM_JOINTS]
-        limits = [pb.getJointInfo(self.robot, i, physicsClientId=self.client)[8:10]
-                  for i in self.arm]
+        limits = [
+            pb.getJointInfo(self.robot, i, physicsClientId=self.client)[8:10] for i in self.arm
+        ]
         #: (lower, upper) of joint1..6 from the URDF, rad.
         self.arm_limits = (np.array([lo for lo, _ in limits]), np.array([hi for _, hi in limits]))
         self.drive = self.joint_index[GRIPPER_JOINT]
@@ -92,11 +102,12 @@ class SimWorld:
         c = self.client
         half = [self.config.table_extent[0] / 2, self.config.table_extent[1] / 2, 0.025]
         shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half,
-                                      rgbaColor=[0.62, 0.5, 0.38, 1], physicsClientId=c)
-        self.table = pb.createMultiBody(0, shape, visual,
-                                        [self.config.table_centre_x, 0, -0.025],
-                                        physicsClientId=c)
+        visual = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.5, 0.38, 1], physicsClientId=c
+        )
+        self.table = pb.createMultiBody(
+            0, shape, visual, [self.config.table_centre_x, 0, -0.025], physicsClientId=c
+        )
 
     def add_object(self, body: int, grasp_links: Sequence[int] = (-1,)) -> int:
         """Register a body created by a task (removed by clear_objects).
@@ -127,16 +138,24 @@ class SimWorld:
         self.gripper_target = 0.0
 
     # --- control --------------------------------------------------------------------------
-    def set_arm_targets(self, positions: Sequence[float],
-                        velocities: Sequence[float] | None = None) -> None:
+    def set_arm_targets(
+        self, positions: Sequence[float], velocities: Sequence[float] | None = None
+    ) -> None:
         """Position-control targets for joint1..6 (rad, rad/s feed-forward)."""
         kwargs = {}
         if velocities is not None:
             kwargs['targetVelocities'] = list(velocities)
         pb.setJointMotorControlArray(
-            self.robot, self.arm, pb.POSITION_CONTROL, targetPositions=list(positions),
-            forces=[self.config.arm_max_force] * len(self.arm), positionGains=[0.3] * 6,
-            velocityGains=[1.0] * 6, physicsClientId=self.client, **kwargs)
+            self.robot,
+            self.arm,
+            pb.POSITION_CONTROL,
+            targetPositions=list(positions),
+            forces=[self.config.arm_max_force] * len(self.arm),
+            positionGains=[0.3] * 6,
+            velocityGains=[1.0] * 6,
+            physicsClientId=self.client,
+            **kwargs,
+        )
 
     def set_gripper_target(self, position: float) -> None:
         """drive_joint target (0 = open, 0.85 = closed, rad); the mimic joints follow."""
@@ -147,14 +166,23 @@ class SimWorld:
         c = self.client
         for _ in range(substeps):
             drive = pb.getJointState(self.robot, self.drive, physicsClientId=c)[0]
-            pb.setJointMotorControl2(self.robot, self.drive, pb.POSITION_CONTROL,
-                                     targetPosition=self.gripper_target,
-                                     force=self.config.gripper_max_force, maxVelocity=2.0,
-                                     physicsClientId=c)
-            pb.setJointMotorControlArray(self.robot, self.mimic, pb.POSITION_CONTROL,
-                                         targetPositions=[drive] * len(self.mimic),
-                                         forces=[self.config.gripper_max_force] * len(self.mimic),
-                                         physicsClientId=c)
+            pb.setJointMotorControl2(
+                self.robot,
+                self.drive,
+                pb.POSITION_CONTROL,
+                targetPosition=self.gripper_target,
+                force=self.config.gripper_max_force,
+                maxVelocity=2.0,
+                physicsClientId=c,
+            )
+            pb.setJointMotorControlArray(
+                self.robot,
+                self.mimic,
+                pb.POSITION_CONTROL,
+                targetPositions=[drive] * len(self.mimic),
+                forces=[self.config.gripper_max_force] * len(self.mimic),
+                physicsClientId=c,
+            )
             pb.stepSimulation(physicsClientId=c)
             self._update_grasp()
 
@@ -167,31 +195,43 @@ class SimWorld:
             return
         touching = []
         for link in self.fingers:
-            contacts = pb.getContactPoints(bodyA=self.robot, linkIndexA=link,
-                                           physicsClientId=self.client)
-            touching.append({(c[2], c[4]) for c in contacts
-                             if c[4] in self._grasp_links.get(c[2], ())})
+            contacts = pb.getContactPoints(
+                bodyA=self.robot, linkIndexA=link, physicsClientId=self.client
+            )
+            touching.append(
+                {(c[2], c[4]) for c in contacts if c[4] in self._grasp_links.get(c[2], ())}
+            )
         both = touching[0] & touching[1]
         if both:
             self._attach(*min(both))
 
     def _attach(self, body: int, link: int = -1) -> None:
         c = self.client
-        parent = pb.getLinkState(self.robot, self.tcp_parent, computeForwardKinematics=True,
-                                 physicsClientId=c)
+        parent = pb.getLinkState(
+            self.robot, self.tcp_parent, computeForwardKinematics=True, physicsClientId=c
+        )
         if link == -1:
             obj_pos, obj_orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
         else:  # a link's centre-of-mass frame, like the base's
-            obj_pos, obj_orn = pb.getLinkState(body, link, computeForwardKinematics=True,
-                                               physicsClientId=c)[:2]
+            obj_pos, obj_orn = pb.getLinkState(
+                body, link, computeForwardKinematics=True, physicsClientId=c
+            )[:2]
         # Constraint frames are relative to the links' centres of mass (state[0], state[1]),
         # not their URDF frames: the gripper base's inertial origin is 4.8 cm up its z.
         inv_pos, inv_orn = pb.invertTransform(parent[0], parent[1])
         rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
         self._grasp_constraint = pb.createConstraint(
-            self.robot, self.tcp_parent, body, link, pb.JOINT_FIXED, [0, 0, 0],
-            parentFramePosition=rel_pos, childFramePosition=[0, 0, 0],
-            parentFrameOrientation=rel_orn, physicsClientId=c)
+            self.robot,
+            self.tcp_parent,
+            body,
+            link,
+            pb.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=rel_pos,
+            childFramePosition=[0, 0, 0],
+            parentFrameOrientation=rel_orn,
+            physicsClientId=c,
+        )
         pb.changeConstraint(self._grasp_constraint, maxForce=200, physicsClientId=c)
         self._grasped = (body, link)
 
@@ -216,13 +256,17 @@ class SimWorld:
         """(names, positions rad, velocities rad/s) of joint1..6 and drive_joint."""
         idx = [*self.arm, self.drive]
         states = pb.getJointStates(self.robot, idx, physicsClientId=self.client)
-        return [*ARM_JOINTS, GRIPPER_JOINT], np.array([s[0] for s in states]), \
-            np.array([s[1] for s in states])
+        return (
+            [*ARM_JOINTS, GRIPPER_JOINT],
+            np.array([s[0] for s in states]),
+            np.array([s[1] for s in states]),
+        )
 
     def tcp_pose(self) -> np.ndarray:
         """link_tcp in link_base (4x4, m) as simulated."""
-        state = pb.getLinkState(self.robot, self.tcp_parent, computeForwardKinematics=True,
-                                physicsClientId=self.client)
+        state = pb.getLinkState(
+            self.robot, self.tcp_parent, computeForwardKinematics=True, physicsClientId=self.client
+        )
         T = np.eye(4)
         T[:3, :3] = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         T[:3, 3] = np.array(state[4]) + T[:3, :3] @ TCP_OFFSET
@@ -231,9 +275,14 @@ class SimWorld:
     def render(self, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
         """(rgb uint8 HxWx3, depth float32 HxW metres, 0 = no hit) seen by `camera`."""
         _, _, rgba, depth, _ = pb.getCameraImage(
-            camera.width, camera.height, viewMatrix=camera.view_matrix(),
-            projectionMatrix=camera.projection_matrix(), renderer=pb.ER_TINY_RENDERER,
-            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+            camera.width,
+            camera.height,
+            viewMatrix=camera.view_matrix(),
+            projectionMatrix=camera.projection_matrix(),
+            renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client,
+        )
         rgb = np.asarray(rgba, np.uint8).reshape(camera.height, camera.width, 4)[:, :, :3]
         z = camera.depth_from_buffer(np.asarray(depth).reshape(camera.height, camera.width))
         return np.ascontiguousarray(rgb), z

@@ -15,6 +15,7 @@ messages. Topics and QoS (docs/interfaces.md, "TF and the robot model"):
 - /robot_description out (std_msgs/String, the URDF text; reliable, transient local, depth 1).
 Transforms: metres, quaternions x, y, z, w, T_parent_child (header.frame_id = parent link).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -35,9 +36,18 @@ from gnfactor_common.qos import LATCHED, best_effort, reliable
 from gnfactor_common.throttle import ThrottledLogger
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
 
-from .robot_model import (JointStateError, RobotModel, RobotModelError, ROS_URDF_RELATIVE,
-                          camera_frame_names, camera_transforms, homogeneous, joint_positions,
-                          matrix_quaternion, quaternion_matrix)
+from .robot_model import (
+    ROS_URDF_RELATIVE,
+    JointStateError,
+    RobotModel,
+    RobotModelError,
+    camera_frame_names,
+    camera_transforms,
+    homogeneous,
+    joint_positions,
+    matrix_quaternion,
+    quaternion_matrix,
+)
 
 TF_QOS = reliable(depth=100)  # tf2_ros's DynamicBroadcasterQoS
 LATCHED_QOS = LATCHED  # tf2_ros's StaticBroadcasterQoS
@@ -66,31 +76,52 @@ def transform_msg(parent: str, child: str, T: np.ndarray, stamp) -> TransformSta
 
 #: `state_publisher`'s parameters, all read at start-up.
 STATE_PUBLISHER_PARAMETERS = {
-    'urdf_path': ('', "robot URDF; '' = share/xarm_sim_bridge/urdf/xarm6_with_gripper.urdf "
-                      '(package:// mesh URIs, link_tcp)'),
-    'publish_frequency': (20.0, 'most /tf messages per joint and second of joint-state stamp time,'
-                                " Hz (robot_state_publisher's rule); 0 = every message"),
-    'ignore_timestamp': (False, 'publish every joint state, whatever its stamp '
-                                "(robot_state_publisher's parameter)"),
+    'urdf_path': (
+        '',
+        "robot URDF; '' = share/xarm_sim_bridge/urdf/xarm6_with_gripper.urdf "
+        '(package:// mesh URIs, link_tcp)',
+    ),
+    'publish_frequency': (
+        20.0,
+        'most /tf messages per joint and second of joint-state stamp time,'
+        " Hz (robot_state_publisher's rule); 0 = every message",
+    ),
+    'ignore_timestamp': (
+        False,
+        "publish every joint state, whatever its stamp (robot_state_publisher's parameter)",
+    ),
     'joint_state_topic': (JOINT_STATES, 'sensor_msgs/JointState input'),
-    'calibration_file': ('/tmp/gnfactor_sim/camera_calibration.yaml',
-                         'camera extrinsics (link_base <- colour optical frame, docs/interfaces.md'
-                         ' "Camera calibration file")'),
+    'calibration_file': (
+        '/tmp/gnfactor_sim/camera_calibration.yaml',
+        'camera extrinsics (link_base <- colour optical frame, docs/interfaces.md'
+        ' "Camera calibration file")',
+    ),
     'publish_camera': (True, 'publish the camera frames on /tf_static'),
-    'publish_robot': (True, 'publish the robot (/tf from /joint_states, its fixed joints on '
-                            '/tf_static, /robot_description); false on the real arm, where '
-                            "xarm_description's robot_state_publisher does (then only the camera "
-                            'frames come from here)'),
-    'camera_name': ('camera', "realsense2_camera's camera_name: frames <name>_link, "
-                              '<name>_color_frame, <name>_color_optical_frame'),
-    'camera_optical_frames': (True, 'also publish <name>_link -> <name>_color_frame -> '
-                                    '<name>_color_optical_frame (the sim); false on the robot, '
-                                    'where realsense2_camera publishes them (then only link_base '
-                                    '-> <name>_link comes from here)'),
-    'camera_link_to_color': ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-                             '<name>_color_frame in <name>_link: x, y, z (m), qx, qy, qz, qw; '
-                             "identity in the sim; on the robot the driver's factory extrinsics "
-                             '(tf2_echo camera_link camera_color_frame)'),
+    'publish_robot': (
+        True,
+        'publish the robot (/tf from /joint_states, its fixed joints on '
+        '/tf_static, /robot_description); false on the real arm, where '
+        "xarm_description's robot_state_publisher does (then only the camera "
+        'frames come from here)',
+    ),
+    'camera_name': (
+        'camera',
+        "realsense2_camera's camera_name: frames <name>_link, "
+        '<name>_color_frame, <name>_color_optical_frame',
+    ),
+    'camera_optical_frames': (
+        True,
+        'also publish <name>_link -> <name>_color_frame -> '
+        '<name>_color_optical_frame (the sim); false on the robot, '
+        'where realsense2_camera publishes them (then only link_base '
+        '-> <name>_link comes from here)',
+    ),
+    'camera_link_to_color': (
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        '<name>_color_frame in <name>_link: x, y, z (m), qx, qy, qz, qw; '
+        "identity in the sim; on the robot the driver's factory extrinsics "
+        '(tf2_echo camera_link camera_color_frame)',
+    ),
     'camera_parent_frame': (BASE_FRAME, 'parent of <name>_link (the calibration is in link_base)'),
     'calibration_check_period': (1.0, 'how often the calibration file is checked for changes, s'),
     'log_throttle': (5.0, 'seconds between repeats of one error'),
@@ -124,10 +155,15 @@ class StatePublisherNode(Node):
         self.model = RobotModel(self.urdf_text)
         self.model_joints = self.model.movable_joints
         values = np.asarray(link_color, float)
-        if values.shape != (7,) or not np.all(np.isfinite(values)) or \
-                abs(np.linalg.norm(values[3:]) - 1.0) > 1e-3:
-            raise ValueError(f'camera_link_to_color must be 7 finite numbers x, y, z, qx, qy, qz, '
-                             f'qw with a unit quaternion, got {list(link_color)}')
+        if (
+            values.shape != (7,)
+            or not np.all(np.isfinite(values))
+            or abs(np.linalg.norm(values[3:]) - 1.0) > 1e-3
+        ):
+            raise ValueError(
+                f'camera_link_to_color must be 7 finite numbers x, y, z, qx, qy, qz, '
+                f'qw with a unit quaternion, got {list(link_color)}'
+            )
         self.T_link_color = homogeneous(quaternion_matrix(values[3:]), values[:3])
 
         self.tf_pub = self.create_publisher(TFMessage, '/tf', TF_QOS)
@@ -137,34 +173,44 @@ class StatePublisherNode(Node):
         if self.publish_robot:
             self.description_pub = self.create_publisher(String, '/robot_description', LATCHED_QOS)
             self.description_pub.publish(String(data=self.urdf_text))
-            self.robot_static = [transform_msg(parent, child, T, now)
-                                 for parent, child, T in self.model.fixed_transforms()]
+            self.robot_static = [
+                transform_msg(parent, child, T, now)
+                for parent, child, T in self.model.fixed_transforms()
+            ]
         self.camera_static: list[TransformStamped] = []
         self._calibration_seen = None  # (mtime_ns, size) of the file last read successfully
         self._publish_static()
         self._last_publish: dict[str, int] = {}  # joint -> stamp (ns) of its last /tf
         if self.publish_robot:
-            self.create_subscription(JointState, joint_topic,
-                                     self.guard.wrap(joint_topic, self._on_joint_state),
-                                     JOINT_STATE_QOS)
+            self.create_subscription(
+                JointState,
+                joint_topic,
+                self.guard.wrap(joint_topic, self._on_joint_state),
+                JOINT_STATE_QOS,
+            )
         if self.publish_camera:
             self._check_calibration()
-            self.create_timer(self.calibration_period,
-                              self.guard.wrap('calibration timer', self._check_calibration))
+            self.create_timer(
+                self.calibration_period,
+                self.guard.wrap('calibration timer', self._check_calibration),
+            )
         self.joint_topic = joint_topic
-        robot = (f'{path} ({len(self.model_joints)} movable joints, {len(self.robot_static)} '
-                 f'fixed)' if self.publish_robot else 'off (robot_state_publisher has it)')
+        robot = (
+            f'{path} ({len(self.model_joints)} movable joints, {len(self.robot_static)} fixed)'
+            if self.publish_robot
+            else 'off (robot_state_publisher has it)'
+        )
         self.get_logger().info(
             f'state_publisher ready: robot {robot}, camera '
-            f'{"from " + self.calibration_file if self.publish_camera else "off"}')
+            f'{"from " + self.calibration_file if self.publish_camera else "off"}'
+        )
 
     # --- /tf ---------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         try:
             positions = joint_positions(msg.name, msg.position, self.model_joints)
         except JointStateError as exc:
-            self.log.log(f'{self.joint_topic} {exc.problem}', f'{self.joint_topic}: {exc}',
-                         'error')
+            self.log.log(f'{self.joint_topic} {exc.problem}', f'{self.joint_topic}: {exc}', 'error')
             return
         if not positions:
             return
@@ -178,8 +224,10 @@ class StatePublisherNode(Node):
         interval_ns = int(1e9 / self.publish_frequency) if self.publish_frequency > 0 else 0
         if least_recent >= 0 and stamp_ns < least_recent + interval_ns:
             return
-        transforms = [transform_msg(parent, child, T, msg.header.stamp)
-                      for parent, child, T in self.model.moving_transforms(positions)]
+        transforms = [
+            transform_msg(parent, child, T, msg.header.stamp)
+            for parent, child, T in self.model.moving_transforms(positions)
+        ]
         self.tf_pub.publish(TFMessage(transforms=transforms))
         for name in positions:
             self._last_publish[name] = stamp_ns
@@ -202,29 +250,47 @@ class StatePublisherNode(Node):
             child = (yaml.safe_load(path.read_text()) or {}).get('child_frame')
             expected = camera_frame_names(self.camera_name)[2]
             if child is not None and child != expected:
-                raise CalibrationError(f'{path}: child_frame is {child!r}, but camera_name '
-                                       f'{self.camera_name!r} makes the optical frame {expected}')
+                raise CalibrationError(
+                    f'{path}: child_frame is {child!r}, but camera_name '
+                    f'{self.camera_name!r} makes the optical frame {expected}'
+                )
         except (CalibrationError, OSError, yaml.YAMLError) as exc:
             # Read again at every check until it is good; the error is throttled.
-            kept = ('; the camera frames published before are kept' if self.camera_static
-                    else '; no camera frames are published until it can be read')
-            self.log.log(f'calibration {type(exc).__name__}', f'calibration_file: {exc}{kept} '
-                         f'(checked every {self.calibration_period:g} s)', 'error')
+            kept = (
+                '; the camera frames published before are kept'
+                if self.camera_static
+                else '; no camera frames are published until it can be read'
+            )
+            self.log.log(
+                f'calibration {type(exc).__name__}',
+                f'calibration_file: {exc}{kept} (checked every {self.calibration_period:g} s)',
+                'error',
+            )
             return
         self._calibration_seen = seen
         now = self.get_clock().now().to_msg()
         self.camera_static = [
             transform_msg(parent, child_frame, T, now)
             for parent, child_frame, T in camera_transforms(
-                T_base_optical, self.base_frame, self.camera_name, self.T_link_color,
-                self.camera_optical_frames)]
+                T_base_optical,
+                self.base_frame,
+                self.camera_name,
+                self.T_link_color,
+                self.camera_optical_frames,
+            )
+        ]
         self._publish_static()
-        self.get_logger().info(f'camera frames from {path}: '
-                               + ', '.join(f'{m.header.frame_id} -> {m.child_frame_id}'
-                                           for m in self.camera_static))
+        self.get_logger().info(
+            f'camera frames from {path}: '
+            + ', '.join(f'{m.header.frame_id} -> {m.child_frame_id}' for m in self.camera_static)
+        )
 
 
 def main(args=None) -> int:
     """Entry point of `ros2 run xarm_sim_bridge state_publisher`; exits 1 when it cannot start."""
-    return run_node(StatePublisherNode, 'state_publisher', args,
-                    startup_errors=(OSError, RobotModelError, ValueError))
+    return run_node(
+        StatePublisherNode,
+        'state_publisher',
+        args,
+        startup_errors=(OSError, RobotModelError, ValueError),
+    )

@@ -16,6 +16,7 @@ threshold_times 10):
   `stalled`, `reached_goal` or `effort`. A grasp shows as a final position short of the target.
 Units: drive_joint radians (0..0.85), pulses (0..850), seconds of the caller's clock.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -66,7 +67,8 @@ class GripperGoal:
 
 class XArmGripperDriverModel:
     """Clocked model of the driver's goal handling: start goals, poll them with the gripper's
-    measured drive_joint position, read feedback and results."""
+    measured drive_joint position, read feedback and results.
+    """
 
     def __init__(self, config: GripperDriverConfig = GripperDriverConfig()) -> None:
         self.config = config
@@ -74,10 +76,12 @@ class XArmGripperDriverModel:
 
     def start(self, position: float, now: float) -> tuple[GripperGoal, float]:
         """Accept a goal (drive_joint rad); return it and the drive target the gripper now
-        moves to (rad, the pulses clipped to the gripper's range)."""
+        moves to (rad, the pulses clipped to the gripper's range).
+        """
         pulses = to_pulses(position, self.config)
-        goal = GripperGoal(pulses, now, now + 1.0 / self.config.frequency,
-                           last_pulses=-self.config.max_pos)
+        goal = GripperGoal(
+            pulses, now, now + 1.0 / self.config.frequency, last_pulses=-self.config.max_pos
+        )
         self.goals.append(goal)
         drive = to_position(min(max(pulses, 0.0), self.config.max_pos), self.config)
         return goal, drive
@@ -102,8 +106,9 @@ class XArmGripperDriverModel:
                     goal.last_pulses = pulses
                 # The SDK's blocking move returns when the gripper stopped (or on its timeout):
                 # the loop ends and the goal succeeds with the last reading.
-                if not goal.done and (goal.sdk_still >= c.sdk_still_polls
-                                      or now - goal.started >= SDK_TIMEOUT):
+                if not goal.done and (
+                    goal.sdk_still >= c.sdk_still_polls or now - goal.started >= SDK_TIMEOUT
+                ):
                     goal.result = to_position(pulses, c)
 
     def take_feedback(self, goal: GripperGoal) -> list[float]:

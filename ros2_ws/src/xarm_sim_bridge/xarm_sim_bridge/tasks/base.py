@@ -8,6 +8,7 @@ episode to a SimWorld and returns a TaskEpisode, which holds that episode's bodi
 (e.g. the order buttons were pressed in), answers `success(world)` from the simulator state and
 plans the scripted expert's keyframes from it.
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
@@ -20,13 +21,26 @@ from scipy.spatial.transform import Rotation
 
 # The paper's 20-colour palette (RLBench colors), RGB in [0, 1].
 COLOURS: dict[str, tuple[float, float, float]] = {
-    'red': (1.0, 0.0, 0.0), 'maroon': (0.5, 0.0, 0.0), 'lime': (0.0, 1.0, 0.0),
-    'green': (0.0, 0.5, 0.0), 'blue': (0.0, 0.0, 1.0), 'navy': (0.0, 0.0, 0.5),
-    'yellow': (1.0, 1.0, 0.0), 'cyan': (0.0, 1.0, 1.0), 'magenta': (1.0, 0.0, 1.0),
-    'silver': (0.75, 0.75, 0.75), 'gray': (0.5, 0.5, 0.5), 'orange': (1.0, 0.5, 0.0),
-    'olive': (0.5, 0.5, 0.0), 'purple': (0.5, 0.0, 0.5), 'teal': (0.0, 0.5, 0.5),
-    'azure': (0.0, 0.5, 1.0), 'violet': (0.5, 0.0, 1.0), 'rose': (1.0, 0.0, 0.5),
-    'black': (0.0, 0.0, 0.0), 'white': (1.0, 1.0, 1.0),
+    'red': (1.0, 0.0, 0.0),
+    'maroon': (0.5, 0.0, 0.0),
+    'lime': (0.0, 1.0, 0.0),
+    'green': (0.0, 0.5, 0.0),
+    'blue': (0.0, 0.0, 1.0),
+    'navy': (0.0, 0.0, 0.5),
+    'yellow': (1.0, 1.0, 0.0),
+    'cyan': (0.0, 1.0, 1.0),
+    'magenta': (1.0, 0.0, 1.0),
+    'silver': (0.75, 0.75, 0.75),
+    'gray': (0.5, 0.5, 0.5),
+    'orange': (1.0, 0.5, 0.0),
+    'olive': (0.5, 0.5, 0.0),
+    'purple': (0.5, 0.0, 0.5),
+    'teal': (0.0, 0.5, 0.5),
+    'azure': (0.0, 0.5, 1.0),
+    'violet': (0.5, 0.0, 1.0),
+    'rose': (1.0, 0.0, 0.5),
+    'black': (0.0, 0.0, 0.0),
+    'white': (1.0, 1.0, 1.0),
 }
 COLOUR_NAMES: tuple[str, ...] = tuple(COLOURS)
 
@@ -57,17 +71,30 @@ class ExpertKeyframe:
 
     def as_dict(self) -> dict:
         """JSON-friendly form (lists of floats, bools)."""
-        return {'position': [float(v) for v in self.position],
-                'quaternion': [float(v) for v in self.quaternion],
-                'gripper_open': bool(self.gripper_open),
-                'ignore_collisions': bool(self.ignore_collisions), 'label': self.label}
+        return {
+            'position': [float(v) for v in self.position],
+            'quaternion': [float(v) for v in self.quaternion],
+            'gripper_open': bool(self.gripper_open),
+            'ignore_collisions': bool(self.ignore_collisions),
+            'label': self.label,
+        }
 
 
-def keyframe(position: Sequence[float], rotation: Rotation, gripper_open: bool,
-             ignore_collisions: bool, label: str) -> ExpertKeyframe:
+def keyframe(
+    position: Sequence[float],
+    rotation: Rotation,
+    gripper_open: bool,
+    ignore_collisions: bool,
+    label: str,
+) -> ExpertKeyframe:
     """An ExpertKeyframe from a position (m, link_base) and a scipy Rotation of link_tcp."""
-    return ExpertKeyframe(np.asarray(position, float), rotation.as_quat(), bool(gripper_open),
-                          bool(ignore_collisions), label)
+    return ExpertKeyframe(
+        np.asarray(position, float),
+        rotation.as_quat(),
+        bool(gripper_open),
+        bool(ignore_collisions),
+        label,
+    )
 
 
 def tool_down(yaw: float) -> Rotation:
@@ -102,24 +129,40 @@ def quat_yaw(yaw: float) -> list[float]:
     return Rotation.from_euler('z', yaw).as_quat().tolist()
 
 
-def add_box(world, half_extents: Sequence[float], position: Sequence[float], yaw: float,
-            colour: Sequence[float], mass: float = 0.0, collision: bool = True,
-            grasp_links: Sequence[int] = ()) -> int:
+def add_box(
+    world,
+    half_extents: Sequence[float],
+    position: Sequence[float],
+    yaw: float,
+    colour: Sequence[float],
+    mass: float = 0.0,
+    collision: bool = True,
+    grasp_links: Sequence[int] = (),
+) -> int:
     """A box body (m, kg) at `position` (link_base) registered with the world; returns its id.
 
     mass 0 = static. collision False = visual only (target markers). grasp_links (-1,) lets
     the gripper pick it up.
     """
     c = world.client
-    shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=list(half_extents),
-                                    physicsClientId=c) if collision else -1
-    visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=list(half_extents),
-                                  rgbaColor=list(colour), physicsClientId=c)
-    body = pb.createMultiBody(mass, shape, visual, list(position), quat_yaw(yaw),
-                              physicsClientId=c)
+    shape = (
+        pb.createCollisionShape(pb.GEOM_BOX, halfExtents=list(half_extents), physicsClientId=c)
+        if collision
+        else -1
+    )
+    visual = pb.createVisualShape(
+        pb.GEOM_BOX, halfExtents=list(half_extents), rgbaColor=list(colour), physicsClientId=c
+    )
+    body = pb.createMultiBody(mass, shape, visual, list(position), quat_yaw(yaw), physicsClientId=c)
     if mass > 0:
-        pb.changeDynamics(body, -1, lateralFriction=0.8, spinningFriction=0.001,
-                          rollingFriction=0.0, physicsClientId=c)
+        pb.changeDynamics(
+            body,
+            -1,
+            lateralFriction=0.8,
+            spinningFriction=0.001,
+            rollingFriction=0.0,
+            physicsClientId=c,
+        )
     return world.add_object(body, grasp_links=grasp_links)
 
 
@@ -136,19 +179,33 @@ def compound_shapes(client: int, parts: Sequence[Part]) -> tuple[int, int]:
     """(collision, visual) shape ids of boxes `parts` rigidly joined in one link."""
     halves = [list(p.half) for p in parts]
     centres = [list(p.centre) for p in parts]
-    col = pb.createCollisionShapeArray([pb.GEOM_BOX] * len(parts), halfExtents=halves,
-                                       collisionFramePositions=centres, physicsClientId=client)
-    vis = pb.createVisualShapeArray([pb.GEOM_BOX] * len(parts), halfExtents=halves,
-                                    visualFramePositions=centres,
-                                    rgbaColors=[list(p.colour) for p in parts],
-                                    physicsClientId=client)
+    col = pb.createCollisionShapeArray(
+        [pb.GEOM_BOX] * len(parts),
+        halfExtents=halves,
+        collisionFramePositions=centres,
+        physicsClientId=client,
+    )
+    vis = pb.createVisualShapeArray(
+        [pb.GEOM_BOX] * len(parts),
+        halfExtents=halves,
+        visualFramePositions=centres,
+        rgbaColors=[list(p.colour) for p in parts],
+        physicsClientId=client,
+    )
     return col, vis
 
 
-def fixed_base_multibody(world, base: tuple[int, int], links: Sequence[tuple[int, int]],
-                         link_positions: Sequence[Sequence[float]], joint_type: int,
-                         joint_axis: Sequence[float], link_mass: float,
-                         position: Sequence[float], yaw: float) -> int:
+def fixed_base_multibody(
+    world,
+    base: tuple[int, int],
+    links: Sequence[tuple[int, int]],
+    link_positions: Sequence[Sequence[float]],
+    joint_type: int,
+    joint_axis: Sequence[float],
+    link_mass: float,
+    position: Sequence[float],
+    yaw: float,
+) -> int:
     """A static base (collision, visual shapes) with `links` each jointed straight to it.
 
     Links sit at `link_positions` (m, base frame) with their centre of mass at the link frame
@@ -157,19 +214,33 @@ def fixed_base_multibody(world, base: tuple[int, int], links: Sequence[tuple[int
     """
     n = len(links)
     return pb.createMultiBody(
-        0, base[0], base[1], list(position), quat_yaw(yaw),
-        linkMasses=[link_mass] * n, linkCollisionShapeIndices=[s[0] for s in links],
+        0,
+        base[0],
+        base[1],
+        list(position),
+        quat_yaw(yaw),
+        linkMasses=[link_mass] * n,
+        linkCollisionShapeIndices=[s[0] for s in links],
         linkVisualShapeIndices=[s[1] for s in links],
-        linkPositions=[list(p) for p in link_positions], linkOrientations=[[0, 0, 0, 1]] * n,
+        linkPositions=[list(p) for p in link_positions],
+        linkOrientations=[[0, 0, 0, 1]] * n,
         linkInertialFramePositions=[[0, 0, 0]] * n,
-        linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
-        linkJointTypes=[joint_type] * n, linkJointAxis=[list(joint_axis)] * n,
-        physicsClientId=world.client)
+        linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+        linkParentIndices=[0] * n,
+        linkJointTypes=[joint_type] * n,
+        linkJointAxis=[list(joint_axis)] * n,
+        physicsClientId=world.client,
+    )
 
 
-def sample_layout(rng: np.random.Generator, count: int, x_range: Sequence[float],
-                  y_range: Sequence[float], min_distance: float | Sequence[float],
-                  attempts: int = 2000) -> np.ndarray:
+def sample_layout(
+    rng: np.random.Generator,
+    count: int,
+    x_range: Sequence[float],
+    y_range: Sequence[float],
+    min_distance: float | Sequence[float],
+    attempts: int = 2000,
+) -> np.ndarray:
     """`count` xy points (m, link_base) uniformly in the box, pairwise >= min_distance apart.
 
     min_distance is one value or one per point (a pair needs the larger of its two values).
@@ -181,16 +252,18 @@ def sample_layout(rng: np.random.Generator, count: int, x_range: Sequence[float]
         for i in range(count):
             for _ in range(attempts):
                 p = np.array([rng.uniform(*x_range), rng.uniform(*y_range)])
-                if all(np.linalg.norm(p - q) >= max(need[i], need[j])
-                       for j, q in enumerate(points)):
+                if all(
+                    np.linalg.norm(p - q) >= max(need[i], need[j]) for j, q in enumerate(points)
+                ):
                     points.append(p)
                     break
             else:
                 break
         if len(points) == count:
             return np.array(points)
-    raise RuntimeError(f'cannot place {count} objects {min_distance} m apart in '
-                       f'x {x_range}, y {y_range}')
+    raise RuntimeError(
+        f'cannot place {count} objects {min_distance} m apart in x {x_range}, y {y_range}'
+    )
 
 
 def joint_position(world, body: int, joint: int) -> float:
@@ -212,16 +285,22 @@ def body_yaw(world, body: int) -> float:
 def set_joint_friction(world, body: int, joints: Sequence[int], force: float) -> None:
     """Velocity motors with target 0 and a force limit: Coulomb-like joint friction (N or N m)."""
     for j in joints:
-        pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, targetVelocity=0.0, force=force,
-                                 physicsClientId=world.client)
+        pb.setJointMotorControl2(
+            body,
+            j,
+            pb.VELOCITY_CONTROL,
+            targetVelocity=0.0,
+            force=force,
+            physicsClientId=world.client,
+        )
 
 
-def set_joint_limits(world, body: int, joints: Sequence[int], lower: float,
-                     upper: float) -> None:
+def set_joint_limits(world, body: int, joints: Sequence[int], lower: float, upper: float) -> None:
     """Joint limits (m or rad) of multibody joints made with createMultiBody."""
     for j in joints:
-        pb.changeDynamics(body, j, jointLowerLimit=lower, jointUpperLimit=upper,
-                          physicsClientId=world.client)
+        pb.changeDynamics(
+            body, j, jointLowerLimit=lower, jointUpperLimit=upper, physicsClientId=world.client
+        )
 
 
 class TaskEpisode(ABC):
@@ -267,10 +346,15 @@ class Task(ABC):
 
     def check_variation(self, variation: int) -> int:
         """`variation` as an int, or ValueError saying the valid range."""
-        if isinstance(variation, bool) or not isinstance(variation, (int, np.integer)) or \
-                not 0 <= int(variation) < self.variation_count():
-            raise ValueError(f'task {self.name!r}: variation {variation!r} is not in '
-                             f'0..{self.variation_count() - 1}')
+        if (
+            isinstance(variation, bool)
+            or not isinstance(variation, (int, np.integer))
+            or not 0 <= int(variation) < self.variation_count()
+        ):
+            raise ValueError(
+                f'task {self.name!r}: variation {variation!r} is not in '
+                f'0..{self.variation_count() - 1}'
+            )
         return int(variation)
 
 

@@ -6,26 +6,37 @@ handle. The gripper holds a handle through a fixed constraint to the drawer link
 (SimWorld.add_object grasp_links) and pulls it straight out along the joint axis.
 Success: the instructed drawer is open by >= OPENED m.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation, Slerp
 
-from .base import (ChoiceTask, Part, TaskEpisode, compound_shapes, fixed_base_multibody,
-                   joint_position, keyframe, set_joint_friction, set_joint_limits, tool_down,
-                   tool_horizontal)
+from .base import (
+    ChoiceTask,
+    Part,
+    TaskEpisode,
+    compound_shapes,
+    fixed_base_multibody,
+    joint_position,
+    keyframe,
+    set_joint_friction,
+    set_joint_limits,
+    tool_down,
+    tool_horizontal,
+)
 
-PLACES = ('bottom', 'middle', 'top')   # drawer link / joint index 0, 1, 2
-DEPTH, WIDTH = 0.20, 0.26              # m, cabinet body
-PLINTH = 0.03                          # m, gap under the bottom drawer
-DRAWER_H = 0.08                        # m, height of one drawer slot
-WALL = 0.01                            # m
-STANDOFF = 0.035                       # m, handle bar centre in front of the drawer front
-TRAVEL = 0.19                          # m, joint limit
-PULL = 0.13                            # m, how far the expert pulls
-OPENED = 0.10                          # m, success threshold
-FRICTION = 3.0                         # N, drawer slide friction
+PLACES = ('bottom', 'middle', 'top')  # drawer link / joint index 0, 1, 2
+DEPTH, WIDTH = 0.20, 0.26  # m, cabinet body
+PLINTH = 0.03  # m, gap under the bottom drawer
+DRAWER_H = 0.08  # m, height of one drawer slot
+WALL = 0.01  # m
+STANDOFF = 0.035  # m, handle bar centre in front of the drawer front
+TRAVEL = 0.19  # m, joint limit
+PULL = 0.13  # m, how far the expert pulls
+OPENED = 0.10  # m, success threshold
+FRICTION = 3.0  # N, drawer slide friction
 GREY = (0.55, 0.55, 0.58, 1.0)
 
 
@@ -52,8 +63,9 @@ class OpenDrawerEpisode(TaskEpisode):
         pos, orn = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
         yaw = float(pb.getEulerFromQuaternion(orn)[2])
         inward = np.array([np.cos(yaw), np.sin(yaw), 0.0])  # the cabinet's +x, into it
-        link = pb.getLinkState(self.body, self.drawer, computeForwardKinematics=True,
-                               physicsClientId=c)
+        link = pb.getLinkState(
+            self.body, self.drawer, computeForwardKinematics=True, physicsClientId=c
+        )
         handle = np.array(link[4]) - inward * (DEPTH / 2 + STANDOFF)
         rot = tool_horizontal(yaw)  # tool z into the cabinet, fingers closing across the bar
         out = handle - inward * PULL
@@ -89,25 +101,36 @@ class OpenDrawer(ChoiceTask):
         yaw = float(np.arctan2(xy[1], xy[0]) + rng.uniform(-0.15, 0.15))
         height = PLINTH + len(PLACES) * DRAWER_H + WALL
         d, w = DEPTH / 2, WIDTH / 2
-        shell = [Part((d, w, PLINTH / 2), (0, 0, PLINTH / 2), GREY),
-                 Part((d, w, WALL / 2), (0, 0, height - WALL / 2), GREY),
-                 Part((d, WALL / 2, height / 2), (0, w - WALL / 2, height / 2), GREY),
-                 Part((d, WALL / 2, height / 2), (0, -w + WALL / 2, height / 2), GREY),
-                 Part((WALL / 2, w, height / 2), (d - WALL / 2, 0, height / 2), GREY)]
+        shell = [
+            Part((d, w, PLINTH / 2), (0, 0, PLINTH / 2), GREY),
+            Part((d, w, WALL / 2), (0, 0, height - WALL / 2), GREY),
+            Part((d, WALL / 2, height / 2), (0, w - WALL / 2, height / 2), GREY),
+            Part((d, WALL / 2, height / 2), (0, -w + WALL / 2, height / 2), GREY),
+            Part((WALL / 2, w, height / 2), (d - WALL / 2, 0, height / 2), GREY),
+        ]
         col, vis = compound_shapes(c, shell)
         front = (0.9, 0.9, 0.92, 1.0)
         metal = (0.2, 0.2, 0.2, 1.0)
         drawer_parts = [
             Part((0.008, w - WALL - 0.003, DRAWER_H / 2 - 0.004), (-d + 0.008, 0, 0), front),
-            Part((0.0075, 0.0075, 0.035), (-d - STANDOFF, 0, 0), metal),      # the bar
+            Part((0.0075, 0.0075, 0.035), (-d - STANDOFF, 0, 0), metal),  # the bar
             Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, 0.031), metal),
             Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, -0.031), metal),
-            Part((d - 0.02, w - WALL - 0.005, 0.004), (0, 0, -DRAWER_H / 2 + 0.008), front)]
+            Part((d - 0.02, w - WALL - 0.005, 0.004), (0, 0, -DRAWER_H / 2 + 0.008), front),
+        ]
         shapes = [compound_shapes(c, drawer_parts) for _ in PLACES]
         n = len(PLACES)
         body = fixed_base_multibody(
-            world, (col, vis), shapes, [[0, 0, PLINTH + (k + 0.5) * DRAWER_H] for k in range(n)],
-            pb.JOINT_PRISMATIC, [-1, 0, 0], 0.3, [*xy, 0.0], yaw)
+            world,
+            (col, vis),
+            shapes,
+            [[0, 0, PLINTH + (k + 0.5) * DRAWER_H] for k in range(n)],
+            pb.JOINT_PRISMATIC,
+            [-1, 0, 0],
+            0.3,
+            [*xy, 0.0],
+            yaw,
+        )
         set_joint_limits(world, body, range(n), 0.0, TRAVEL)
         set_joint_friction(world, body, range(n), FRICTION)
         world.add_object(body, grasp_links=tuple(range(n)))

@@ -5,25 +5,38 @@ variation's sequence plus distractor colours, at random non-overlapping places. 
 down past PRESS_DEPTH counts as a press; the episode latches the order of first presses.
 Success: the pressed buttons, in order, are exactly the instructed sequence.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pybullet as pb
 
-from .base import (COLOUR_NAMES, FINGERTIP_BELOW_TCP, Part, Task, TaskEpisode,
-                   compound_shapes, fixed_base_multibody, joint_position, keyframe, rgba,
-                   sample_layout, set_joint_limits, tool_down)
+from .base import (
+    COLOUR_NAMES,
+    FINGERTIP_BELOW_TCP,
+    Part,
+    Task,
+    TaskEpisode,
+    compound_shapes,
+    fixed_base_multibody,
+    joint_position,
+    keyframe,
+    rgba,
+    sample_layout,
+    set_joint_limits,
+    tool_down,
+)
 
 VARIATION_SEED = 2023  # the 50 sequences are drawn once from this seed
 VARIATIONS = 50
 BUTTONS = 3
-HOUSING_HALF = (0.03, 0.03, 0.01)        # m
-CAP_HALF = (0.02, 0.02, 0.006)           # m
+HOUSING_HALF = (0.03, 0.03, 0.01)  # m
+CAP_HALF = (0.02, 0.02, 0.006)  # m
 CAP_REST_Z = 2 * HOUSING_HALF[2] + CAP_HALF[2]  # cap centre at rest, m above the table
-TRAVEL = 0.012                           # m, cap stroke
-PRESS_DEPTH = 0.005                      # m, counted as pressed beyond this
-EXPERT_PRESS = 0.009                     # m, how deep the expert presses
-SPRING_FORCE = 4.0                       # N, the cap's return drive
+TRAVEL = 0.012  # m, cap stroke
+PRESS_DEPTH = 0.005  # m, counted as pressed beyond this
+EXPERT_PRESS = 0.009  # m, how deep the expert presses
+SPRING_FORCE = 4.0  # N, the cap's return drive
 
 
 def _draw_sequences() -> list[tuple[str, ...]]:
@@ -31,8 +44,7 @@ def _draw_sequences() -> list[tuple[str, ...]]:
     sequences: list[tuple[str, ...]] = []
     while len(sequences) < VARIATIONS:
         length = int(rng.integers(1, BUTTONS + 1))
-        seq = tuple(COLOUR_NAMES[i] for i in rng.choice(len(COLOUR_NAMES), length,
-                                                        replace=False))
+        seq = tuple(COLOUR_NAMES[i] for i in rng.choice(len(COLOUR_NAMES), length, replace=False))
         if seq not in sequences:
             sequences.append(seq)
     return sequences
@@ -44,10 +56,11 @@ SEQUENCES: list[tuple[str, ...]] = _draw_sequences()
 class PushButtonsEpisode(TaskEpisode):
     """Three buttons; `targets` are the bodies to press, in order."""
 
-    def __init__(self, task, variation, instruction, buttons: dict[int, str],
-                 targets: list[int]) -> None:
+    def __init__(
+        self, task, variation, instruction, buttons: dict[int, str], targets: list[int]
+    ) -> None:
         super().__init__(task, variation, instruction)
-        self.buttons = buttons      # body id -> colour
+        self.buttons = buttons  # body id -> colour
         self.targets = targets
         self.pressed: list[int] = []
 
@@ -73,8 +86,15 @@ class PushButtonsEpisode(TaskEpisode):
             press = [pos[0], pos[1], top + FINGERTIP_BELOW_TCP - EXPERT_PRESS]
             above = [pos[0], pos[1], top + 0.06]
             if i == 0:  # close the fingers on the way, so the fingertips press as one pad
-                kfs.append(keyframe([pos[0], pos[1], top + 0.12], down, False, True,
-                                    'close the gripper above the first button'))
+                kfs.append(
+                    keyframe(
+                        [pos[0], pos[1], top + 0.12],
+                        down,
+                        False,
+                        True,
+                        'close the gripper above the first button',
+                    )
+                )
             colour = self.buttons[body]
             kfs.append(keyframe(press, down, False, False, f'press the {colour} button'))
             kfs.append(keyframe(above, down, False, True, f'lift off the {colour} button'))
@@ -96,8 +116,9 @@ class PushButtons(Task):
     def build(self, world, variation, rng) -> PushButtonsEpisode:
         seq = SEQUENCES[self.check_variation(variation)]
         others = [c for c in COLOUR_NAMES if c not in seq]
-        distractors = [others[i] for i in rng.choice(len(others), BUTTONS - len(seq),
-                                                     replace=False)]
+        distractors = [
+            others[i] for i in rng.choice(len(others), BUTTONS - len(seq), replace=False)
+        ]
         colours = list(seq) + distractors
         order = rng.permutation(BUTTONS)
         xy = sample_layout(rng, BUTTONS, (0.32, 0.56), (-0.25, 0.25), 0.11)
@@ -108,21 +129,40 @@ class PushButtons(Task):
             body = _make_button(world, xy[slot], float(yaws[slot]), colours[k])
             buttons[body] = colours[k]
             by_colour[colours[k]] = body
-        return PushButtonsEpisode(self.name, variation, self.instruction(variation), buttons,
-                                  [by_colour[c] for c in seq])
+        return PushButtonsEpisode(
+            self.name, variation, self.instruction(variation), buttons, [by_colour[c] for c in seq]
+        )
 
 
 def _make_button(world, xy, yaw: float, colour: str) -> int:
     c = world.client
-    col, vis = compound_shapes(c, [Part(HOUSING_HALF, (0, 0, HOUSING_HALF[2]),
-                                        (0.25, 0.25, 0.25, 1))])
+    col, vis = compound_shapes(
+        c, [Part(HOUSING_HALF, (0, 0, HOUSING_HALF[2]), (0.25, 0.25, 0.25, 1))]
+    )
     cap_col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=CAP_HALF, physicsClientId=c)
-    cap_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=CAP_HALF, rgbaColor=rgba(colour),
-                                   physicsClientId=c)
-    body = fixed_base_multibody(world, (col, vis), [(cap_col, cap_vis)], [[0, 0, CAP_REST_Z]],
-                                pb.JOINT_PRISMATIC, [0, 0, 1], 0.02, [xy[0], xy[1], 0.0], yaw)
+    cap_vis = pb.createVisualShape(
+        pb.GEOM_BOX, halfExtents=CAP_HALF, rgbaColor=rgba(colour), physicsClientId=c
+    )
+    body = fixed_base_multibody(
+        world,
+        (col, vis),
+        [(cap_col, cap_vis)],
+        [[0, 0, CAP_REST_Z]],
+        pb.JOINT_PRISMATIC,
+        [0, 0, 1],
+        0.02,
+        [xy[0], xy[1], 0.0],
+        yaw,
+    )
     set_joint_limits(world, body, (0,), -TRAVEL, 0.0)
     # The cap's spring: a position motor back to the rest height with a small force.
-    pb.setJointMotorControl2(body, 0, pb.POSITION_CONTROL, targetPosition=0.0,
-                             force=SPRING_FORCE, positionGain=0.2, physicsClientId=c)
+    pb.setJointMotorControl2(
+        body,
+        0,
+        pb.POSITION_CONTROL,
+        targetPosition=0.0,
+        force=SPRING_FORCE,
+        positionGain=0.2,
+        physicsClientId=c,
+    )
     return world.add_object(body, grasp_links=())

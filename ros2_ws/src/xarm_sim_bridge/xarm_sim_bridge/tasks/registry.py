@@ -1,4 +1,5 @@
 """The task registry and episode start: (task, variation, seed) -> a reproducible scene (no ROS)."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,9 @@ from .slide_block import SlideBlock
 from .stack_blocks import StackBlocks
 from .turn_tap import TurnTap
 
-TASKS: dict[str, Task] = {t.name: t for t in (OpenDrawer(), TurnTap(), SlideBlock(),
-                                              PushButtons(), StackBlocks())}
+TASKS: dict[str, Task] = {
+    t.name: t for t in (OpenDrawer(), TurnTap(), SlideBlock(), PushButtons(), StackBlocks())
+}
 # Physics steps run after building, so objects placed at rest heights settle identically.
 SETTLE_STEPS = 40
 

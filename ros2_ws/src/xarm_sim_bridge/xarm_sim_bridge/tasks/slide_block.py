@@ -4,28 +4,40 @@ Scene: a 4.5 cm block and four flat coloured target squares (visual only) around
 each side of it, colours shuffled per seed; the whole layout is shifted and turned a little.
 Success: the block's centre lies within TARGET_TOLERANCE of the instructed target's centre.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from .base import (FINGER_HALF_THICKNESS, FINGERTIP_BELOW_TCP, ChoiceTask, TaskEpisode,
-                   add_box, body_position, keyframe, rgba, tool_down, yaw_rotation)
+from .base import (
+    FINGER_HALF_THICKNESS,
+    FINGERTIP_BELOW_TCP,
+    ChoiceTask,
+    TaskEpisode,
+    add_box,
+    body_position,
+    keyframe,
+    rgba,
+    tool_down,
+    yaw_rotation,
+)
 
 TARGET_COLOURS = ('green', 'blue', 'rose', 'yellow')
-BLOCK_HALF = 0.0225          # m
-TARGET_HALF = 0.04           # m, half side of a target square
-TARGET_DISTANCE = 0.12       # m, block centre to target centre
-TARGET_TOLERANCE = 0.03      # m, block centre to target centre for success
-PUSH_HEIGHT = 0.016          # m, fingertip height above the table while pushing
+BLOCK_HALF = 0.0225  # m
+TARGET_HALF = 0.04  # m, half side of a target square
+TARGET_DISTANCE = 0.12  # m, block centre to target centre
+TARGET_TOLERANCE = 0.03  # m, block centre to target centre for success
+PUSH_HEIGHT = 0.016  # m, fingertip height above the table while pushing
 BLOCK_RGBA = (0.35, 0.22, 0.12, 1.0)  # dark wood: not one of the target colours
-PUSH_STEPS = 3               # the push is split so each joint-space segment stays straight
+PUSH_STEPS = 3  # the push is split so each joint-space segment stays straight
 
 
 class SlideBlockEpisode(TaskEpisode):
     """The block body and the target centres (link_base xy, m) by colour."""
 
-    def __init__(self, task, variation, instruction, block: int, targets: dict[str, np.ndarray],
-                 colour: str) -> None:
+    def __init__(
+        self, task, variation, instruction, block: int, targets: dict[str, np.ndarray], colour: str
+    ) -> None:
         super().__init__(task, variation, instruction)
         self.block = block
         self.targets = targets
@@ -33,8 +45,9 @@ class SlideBlockEpisode(TaskEpisode):
 
     def distance(self, world) -> float:
         """xy distance of the block's centre from the instructed target's centre, m."""
-        return float(np.linalg.norm(body_position(world, self.block)[:2] -
-                                    self.targets[self.colour]))
+        return float(
+            np.linalg.norm(body_position(world, self.block)[:2] - self.targets[self.colour])
+        )
 
     def success(self, world) -> bool:
         return self.distance(world) < TARGET_TOLERANCE
@@ -51,12 +64,21 @@ class SlideBlockEpisode(TaskEpisode):
         contact = BLOCK_HALF + FINGER_HALF_THICKNESS
         behind = start - d * (contact + 0.03)
         end = goal - d * contact
-        kfs = [keyframe([*behind, z + 0.12], rot, False, True, 'close the gripper behind it'),
-               keyframe([*behind, z], rot, False, False, 'lower behind the block')]
+        kfs = [
+            keyframe([*behind, z + 0.12], rot, False, True, 'close the gripper behind it'),
+            keyframe([*behind, z], rot, False, False, 'lower behind the block'),
+        ]
         for k in range(1, PUSH_STEPS + 1):
             p = behind + (end - behind) * k / PUSH_STEPS
-            kfs.append(keyframe([*p, z], rot, False, True,
-                                f'push towards the {self.colour} target ({k}/{PUSH_STEPS})'))
+            kfs.append(
+                keyframe(
+                    [*p, z],
+                    rot,
+                    False,
+                    True,
+                    f'push towards the {self.colour} target ({k}/{PUSH_STEPS})',
+                )
+            )
         back = end - d * 0.03
         kfs.append(keyframe([*back, z + 0.1], rot, False, True, 'lift away'))
         return kfs
@@ -80,10 +102,24 @@ class SlideBlock(ChoiceTask):
         for side, k in zip(sides, order):
             xy = centre + R @ side * TARGET_DISTANCE
             targets[TARGET_COLOURS[k]] = xy
-            add_box(world, (TARGET_HALF, TARGET_HALF, 0.0005), (*xy, 0.0006), layout_yaw,
-                    rgba(TARGET_COLOURS[k]), collision=False)
+            add_box(
+                world,
+                (TARGET_HALF, TARGET_HALF, 0.0005),
+                (*xy, 0.0006),
+                layout_yaw,
+                rgba(TARGET_COLOURS[k]),
+                collision=False,
+            )
         block_yaw = layout_yaw + rng.uniform(-0.2, 0.2)
-        block = add_box(world, (BLOCK_HALF,) * 3, (*centre, BLOCK_HALF), block_yaw,
-                        BLOCK_RGBA, mass=0.1, grasp_links=())
-        return SlideBlockEpisode(self.name, variation, self.instruction(variation), block,
-                                 targets, colour)
+        block = add_box(
+            world,
+            (BLOCK_HALF,) * 3,
+            (*centre, BLOCK_HALF),
+            block_yaw,
+            BLOCK_RGBA,
+            mass=0.1,
+            grasp_links=(),
+        )
+        return SlideBlockEpisode(
+            self.name, variation, self.instruction(variation), block, targets, colour
+        )
