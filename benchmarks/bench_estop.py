@@ -8,7 +8,8 @@ released and the arm is sent home. The naive baseline in the same run is the ROS
 motion node used to send, an empty JointTrajectory published by this script: Jazzy's JTC (and
 the sim) drop it, so the arm rests only when its trajectory ends.
 
-Usage: python benchmarks/bench_estop.py [--tries 20] [--baseline-tries 3]  (after `. scripts/env.sh`)
+Usage (after `. scripts/env.sh`):
+    python benchmarks/bench_estop.py [--tries 20] [--baseline-tries 3]
 """
 
 from __future__ import annotations

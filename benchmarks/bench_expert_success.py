@@ -46,7 +46,7 @@ def chosen_variations(name: str, sample: int) -> list[int]:
 
 
 def motion_parameters() -> dict | None:
-    """The installed xarm_motion trajectory.yaml, if a workspace is sourced."""
+    """Return the installed xarm_motion trajectory.yaml, if a workspace is sourced."""
     try:
         from ament_index_python.packages import get_package_share_directory
 

@@ -1,4 +1,4 @@
-"""Benchmark the GNFactor policy: forward latency and peak memory (tiny, full), training step (tiny).
+"""Benchmark the GNFactor policy: forward latency, peak memory (tiny, full), training step (tiny).
 
 Each measurement runs in its own subprocess (clean peak RSS) with a fixed torch thread count.
 The naive baseline is the same model with `fast_upsample: false` (upsample to 100^3, then the

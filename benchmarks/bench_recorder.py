@@ -7,7 +7,7 @@ and, with --verify, every joint-state sequence number read back), sustained writ
 CPU. Baseline in the same run: a naive recorder (deserialise, re-serialise, write in the
 callback) for --baseline-seconds.
 
-Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=43 python benchmarks/bench_recorder.py --seconds 20
+Run: . scripts/env.sh && ROS_DOMAIN_ID=43 python benchmarks/bench_recorder.py --seconds 20
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def model_name() -> str:
 
 
 def naive_recorder(out: str) -> None:
-    """The baseline: typed subscriptions, serialize_message again, write in the callback."""
+    """Record the naive way: typed subscriptions, serialize_message again, write in the callback."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message

@@ -1,5 +1,7 @@
-"""Training-step time of a config on the CPU: channels-last policy volumes (the training default)
-against the contiguous layout (the naive baseline), in the same run. Prints JSON.
+"""Training-step time of a config on the CPU: channels-last against contiguous volumes.
+
+The channels-last policy volumes (the training default) run against the contiguous layout (the
+naive baseline), in the same run. Prints JSON.
 
     python benchmarks/bench_train_step.py --config sim50 --threads 2
 
@@ -26,7 +28,7 @@ from gnfactor_policy.train import TrainStep
 
 
 def synthetic_batch(cfg: GNFactorConfig, batch: int, gen: torch.Generator) -> tuple:
-    """Inputs of one step: voxels with ~3 % occupied cells, targets, rays with RGB/depth targets."""
+    """Make the inputs of one step: voxels with ~3 % occupied cells, targets, RGB/depth rays."""
     m, n = cfg.model, cfg.model.grid_size
     occ = (torch.rand(batch, 1, n, n, n, generator=gen) < 0.03).float()
     vox = torch.cat([torch.rand(batch, m.in_channels - 1, n, n, n, generator=gen) * occ, occ], 1)

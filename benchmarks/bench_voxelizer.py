@@ -93,7 +93,7 @@ def camera_messages(eye, width, height, fx, rng):
 
 
 def scenes():
-    """The one 640x480 camera and the four 128x128 cameras (same inputs in every process)."""
+    """Return the one 640x480 camera and the four 128x128 cameras (same inputs in every process)."""
     rng = np.random.default_rng(0)
     one = [camera_messages((1.25, 0.35, 0.75), 640, 480, 615.0, rng)]
     four = [
@@ -209,7 +209,7 @@ def peak_bytes(fn):
 
 
 def run_ours(repeat):
-    """Timings and memory of our path (this process never imports torch, like the node)."""
+    """Time our path and measure its memory (this process never imports torch, like the node)."""
     one, four = scenes()
     voxelizer = Voxelizer(SPEC, MIN_DEPTH, MAX_DEPTH)
     sparse_one = voxelizer.voxelize(to_frames(one))
@@ -232,7 +232,9 @@ def run_ours(repeat):
     single = Voxelizer(SPEC, MIN_DEPTH, MAX_DEPTH)
     single.voxelize(to_frames(one))
     result['memory'] = {
-        'voxelizer_steady_state_bytes (one 640x480 + four 128x128 cameras cached)': voxelizer.nbytes,
+        'voxelizer_steady_state_bytes (one 640x480 + four 128x128 cameras cached)': (
+            voxelizer.nbytes
+        ),
         'voxelizer_steady_state_bytes_one_640x480_camera': single.nbytes,
         'peak_transient_bytes_per_640x480_frame': peak_bytes(lambda: ours_message(voxelizer, one)),
         'cloud_message_bytes_640x480': 40 * len(sparse_one),
@@ -243,7 +245,7 @@ def run_ours(repeat):
 
 
 def run_naive(repeat):
-    """Timings of the naive path, and how its output agrees with ours."""
+    """Time the naive path and check how its output agrees with ours."""
     import torch
 
     torch.set_num_threads(1)
@@ -299,7 +301,7 @@ def agreement(sparse, naive, frames):
 
 
 def limits(voxelizer, cameras):
-    """What bounds the 640x480 figure: its stages, memory bandwidth, numpy's sort and bincount."""
+    """Measure what bounds the 640x480 figure: stages, memory bandwidth, numpy's sort, bincount."""
     frames = to_frames(cameras)
     points = voxelizer._frame_points(frames[0])
     sparse = _finish(*points, SPEC, voxelizer._slot)

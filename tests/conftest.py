@@ -39,7 +39,7 @@ def graph(tmp_path):
 
 @pytest.fixture
 def probe():
-    """An rclpy node in the test process, spun by a background executor thread."""
+    """Yield an rclpy node in the test process, spun by a background executor thread."""
     import rclpy
     from rclpy.executors import MultiThreadedExecutor
 

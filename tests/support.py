@@ -21,6 +21,6 @@ def wait_for(
 
 
 def read_log(tmp_path, name: str) -> str:
-    """The output of node process `name` in this test so far."""
+    """Return the output of node process `name` in this test so far."""
     path = tmp_path / 'logs' / f'{name}.log'
     return path.read_text(errors='replace') if path.exists() else ''

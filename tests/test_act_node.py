@@ -38,7 +38,7 @@ LATCHED = QoSProfile(
 
 @pytest.fixture(scope='module')
 def tiny_checkpoint(tmp_path_factory):
-    """A random `tiny` model saved with gnfactor_policy's own checkpoint writer."""
+    """Save a random `tiny` model with gnfactor_policy's own checkpoint writer."""
     import torch
 
     from gnfactor_policy.checkpoint import save_checkpoint
@@ -133,8 +133,10 @@ class PolicyProbe:
 
 
 class FakeWorld(PolicyProbe):
-    """Also stands in for perception (clouds stamped now), the arm (/joint_states) and the motion
-    node (each keyframe SUCCEEDED after `motion_time`).
+    """Also stands in for perception, the arm and the motion node.
+
+    Perception: clouds stamped now; the arm: /joint_states; the motion node: each keyframe
+    SUCCEEDED after `motion_time`.
     """
 
     def __init__(self, node, motion_time: float = 0.3) -> None:
@@ -167,8 +169,10 @@ class FakeWorld(PolicyProbe):
         self.joint_pub.publish(msg)
 
     def use_cloud_spec(self, spec: VoxelGridSpec) -> None:
-        """Publish clouds under `spec` from now on: a cloud of the old spec being built in the
-        timer thread is published (and stamped) before this returns.
+        """Publish clouds under `spec` from now on.
+
+        A cloud of the old spec being built in the timer thread is published (and stamped) before
+        this returns.
         """
         with self.lock:
             self.cloud_spec = spec
@@ -439,8 +443,10 @@ def test_a_keyframe_the_motion_node_never_heard_is_published_again(world, tmp_pa
 def test_the_instruction_parameter_starts_an_episode_without_the_topic(
     graph, probe, tmp_path, tiny_checkpoint
 ):
-    """robot.launch.py's instruction:= (act's `instruction` parameter): nothing is published on
-    /gnfactor/instruction, and the episode still starts and runs to its budget.
+    """robot.launch.py's instruction:= (act's `instruction` parameter) starts an episode.
+
+    Nothing is published on /gnfactor/instruction, and the episode still starts and runs to its
+    budget.
     """
     w = FakeWorld(probe)
     seen: set[str] = set()  # act's diagnostics name the running episode's instruction

@@ -1,11 +1,12 @@
-"""System tests of `collect` and `evaluate` (gnfactor_bringup): real graphs, sim faster than
-real time.
+"""System tests of `collect` and `evaluate` (gnfactor_bringup).
+
+Real graphs, sim faster than real time.
 
 `collect` records two short slide_block episodes with NeRF ring views; the bags are read back
 with gnfactor_policy.episode_dataset into training samples. `evaluate --agent expert` reports
 mean +- std over two seeds. Bad arguments exit 2 and write nothing.
 
-Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=47 python -m pytest tests/test_collect_evaluate.py -q
+Run: . scripts/env.sh && ROS_DOMAIN_ID=47 python -m pytest tests/test_collect_evaluate.py -q
 """
 
 from __future__ import annotations
@@ -226,8 +227,10 @@ def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
 
 
 def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path):
-    """The policy path end to end with a tiny random checkpoint: act's keyframes are printed,
-    it stops at its budget, and the episode is scored (a random policy is expected to fail).
+    """The policy path end to end with a tiny random checkpoint.
+
+    act's keyframes are printed, it stops at its budget, and the episode is scored (a random
+    policy is expected to fail).
     """
     from gnfactor_policy.checkpoint import save_checkpoint
     from gnfactor_policy.config import GNFactorConfig

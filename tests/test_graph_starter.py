@@ -20,7 +20,7 @@ from support import wait_for
 
 
 def children_of(pid: int) -> list[int]:
-    """Processes whose parent is `pid` (Linux /proc)."""
+    """Return the processes whose parent is `pid` (Linux /proc)."""
     out = []
     for entry in os.listdir('/proc'):
         if entry.isdigit():

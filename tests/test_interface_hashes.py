@@ -108,31 +108,70 @@ UPSTREAM_DEFAULTS: dict[tuple[str, str], str] = {}
 # Literal hashes from upstream-generated code (rosidl's *__description.c / *__struct.h of
 # control_msgs, public Jazzy type tables for tf2_msgs and geometry_msgs).
 UPSTREAM_LITERAL = {
-    'tf2_msgs/msg/TFMessage': 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087',
-    'geometry_msgs/msg/TransformStamped': 'RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206',
-    'std_msgs/msg/Header': 'RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01',
-    'control_msgs/msg/GripperCommand': 'RIHS01_57eb8f326c9889ca8bb34ead82cc94cc09bf6bc5c3b6c09546dca3a00b589890',
-    'control_msgs/msg/JointTolerance': 'RIHS01_c254f9cece0f3b733017b6990fd46d1326e25242d6b8844398c97d9a88e7d648',
-    'control_msgs/msg/JointComponentTolerance': 'RIHS01_739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4',
-    'control_msgs/action/GripperCommand': 'RIHS01_e17c0e644eccf14bea84a0a93e0977182872c2eb7873ca6694900059b46dbc84',
-    'control_msgs/action/GripperCommand_Goal': 'RIHS01_607d9f41eb241e1922e90f02125e87ae6bfb78f7f64a71dc92630263d01f8b6d',
-    'control_msgs/action/GripperCommand_Result': 'RIHS01_bf512d5aa6a0e4fe4d8be22b2ec4a1973c3d250fa1f65e47450322c25c45c0a0',
-    'control_msgs/action/GripperCommand_Feedback': 'RIHS01_8f7c520077bab528bb9161ee3b83c81eee1f8aecadb8922ce82c79d667a819c4',
-    'control_msgs/action/GripperCommand_SendGoal': 'RIHS01_6bf8cc4ce80cd499e7dd3258c03c50c3fa6672b469ff8355339ef1df77fcd212',
-    'control_msgs/action/GripperCommand_GetResult': 'RIHS01_7e60a7606063d4a2728d21badac099e68b734a196ac3ab42d1d4c668eb0bb3cd',
-    'control_msgs/action/GripperCommand_FeedbackMessage': 'RIHS01_392ff03fcd872f9dc2405cbeb2897fcf011ad9998458b6aa85c603b8a49e431d',
-    'control_msgs/action/FollowJointTrajectory': 'RIHS01_738ebcb7a2d7cfa42f9f1001cc99ce3a4383d1cfe508015d9be8485e4b1c66f6',
-    'control_msgs/action/FollowJointTrajectory_Goal': 'RIHS01_8a9060704b269608f5a340934cc26e66869dd14bdac29e2e7fd9ec8b9882d205',
-    'control_msgs/action/FollowJointTrajectory_Result': 'RIHS01_8002e99ed2c14c6faa522f2a93c26d744c5982f254f9e98ff9c6f19789bdb220',
-    'control_msgs/action/FollowJointTrajectory_Feedback': 'RIHS01_3fd0aaecf71725121ae1ff7f01098a5e0da581e672be18a6b2c286cb43d96b49',
-    'control_msgs/action/FollowJointTrajectory_SendGoal': 'RIHS01_b13789dddc325a7a962825c45e28c77d37237ec129dd0c34dc5994562938c57f',
-    'control_msgs/action/FollowJointTrajectory_GetResult': 'RIHS01_e3ceb38e3e1867c8dc0f46014df26e90eb93422f27e9e97f936e07f94be4bc8b',
+    'tf2_msgs/msg/TFMessage': (
+        'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087'
+    ),
+    'geometry_msgs/msg/TransformStamped': (
+        'RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206'
+    ),
+    'std_msgs/msg/Header': (
+        'RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01'
+    ),
+    'control_msgs/msg/GripperCommand': (
+        'RIHS01_57eb8f326c9889ca8bb34ead82cc94cc09bf6bc5c3b6c09546dca3a00b589890'
+    ),
+    'control_msgs/msg/JointTolerance': (
+        'RIHS01_c254f9cece0f3b733017b6990fd46d1326e25242d6b8844398c97d9a88e7d648'
+    ),
+    'control_msgs/msg/JointComponentTolerance': (
+        'RIHS01_739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4'
+    ),
+    'control_msgs/action/GripperCommand': (
+        'RIHS01_e17c0e644eccf14bea84a0a93e0977182872c2eb7873ca6694900059b46dbc84'
+    ),
+    'control_msgs/action/GripperCommand_Goal': (
+        'RIHS01_607d9f41eb241e1922e90f02125e87ae6bfb78f7f64a71dc92630263d01f8b6d'
+    ),
+    'control_msgs/action/GripperCommand_Result': (
+        'RIHS01_bf512d5aa6a0e4fe4d8be22b2ec4a1973c3d250fa1f65e47450322c25c45c0a0'
+    ),
+    'control_msgs/action/GripperCommand_Feedback': (
+        'RIHS01_8f7c520077bab528bb9161ee3b83c81eee1f8aecadb8922ce82c79d667a819c4'
+    ),
+    'control_msgs/action/GripperCommand_SendGoal': (
+        'RIHS01_6bf8cc4ce80cd499e7dd3258c03c50c3fa6672b469ff8355339ef1df77fcd212'
+    ),
+    'control_msgs/action/GripperCommand_GetResult': (
+        'RIHS01_7e60a7606063d4a2728d21badac099e68b734a196ac3ab42d1d4c668eb0bb3cd'
+    ),
+    'control_msgs/action/GripperCommand_FeedbackMessage': (
+        'RIHS01_392ff03fcd872f9dc2405cbeb2897fcf011ad9998458b6aa85c603b8a49e431d'
+    ),
+    'control_msgs/action/FollowJointTrajectory': (
+        'RIHS01_738ebcb7a2d7cfa42f9f1001cc99ce3a4383d1cfe508015d9be8485e4b1c66f6'
+    ),
+    'control_msgs/action/FollowJointTrajectory_Goal': (
+        'RIHS01_8a9060704b269608f5a340934cc26e66869dd14bdac29e2e7fd9ec8b9882d205'
+    ),
+    'control_msgs/action/FollowJointTrajectory_Result': (
+        'RIHS01_8002e99ed2c14c6faa522f2a93c26d744c5982f254f9e98ff9c6f19789bdb220'
+    ),
+    'control_msgs/action/FollowJointTrajectory_Feedback': (
+        'RIHS01_3fd0aaecf71725121ae1ff7f01098a5e0da581e672be18a6b2c286cb43d96b49'
+    ),
+    'control_msgs/action/FollowJointTrajectory_SendGoal': (
+        'RIHS01_b13789dddc325a7a962825c45e28c77d37237ec129dd0c34dc5994562938c57f'
+    ),
+    'control_msgs/action/FollowJointTrajectory_GetResult': (
+        'RIHS01_e3ceb38e3e1867c8dc0f46014df26e90eb93422f27e9e97f936e07f94be4bc8b'
+    ),
 }
 
 
 def _msg_namespace(typesdict: dict, pkg: str) -> dict:
-    """Resolve bare names the way rosidl does in an .action: <pkg>/msg/<Name> (rosbags would
-    take <pkg>/action/<Name>).
+    """Resolve bare names the way rosidl does in an .action: <pkg>/msg/<Name>.
+
+    rosbags would take <pkg>/action/<Name>.
     """
 
     def fix(node):
@@ -152,9 +191,10 @@ def _msg_namespace(typesdict: dict, pkg: str) -> dict:
 
 
 def action_types(name: str, text: str) -> dict:
-    """The types rosidl derives from one .action (Goal, Result, Feedback, the SendGoal and
-    GetResult services with their request, response and event messages, FeedbackMessage and the
-    action itself), as rosbags type definitions.
+    """Return the types rosidl derives from one .action, as rosbags type definitions.
+
+    Goal, Result, Feedback, the SendGoal and GetResult services with their request, response and
+    event messages, FeedbackMessage and the action itself.
     """
     pkg = name.split('/')[0]
     types: dict = {}
@@ -197,7 +237,7 @@ def upstream_types() -> dict:
 
 @pytest.fixture(scope='module')
 def store():
-    """rosbags' Jazzy store plus the upstream definitions above."""
+    """Return rosbags' Jazzy store plus the upstream definitions above."""
     types = dict(get_typestore(Stores.ROS2_JAZZY).fielddefs)
     # rosbags keeps .msg `char` as char; rosidl maps it to uint8 (the upstream JSON, too).
     types.update(
@@ -314,7 +354,7 @@ def test_type_support_hands_the_middleware_upstream_hashes(store, ours):
 
 
 def _installed_definitions(pkg: str) -> dict:
-    """The installed .msg / .action sources of `pkg`, parsed like the upstream ones."""
+    """Return the installed .msg / .action sources of `pkg`, parsed like the upstream ones."""
     types: dict = {}
     share = _prefix(pkg) / 'share' / pkg
     for path in sorted(share.glob('msg/*.msg')):
@@ -398,8 +438,9 @@ def test_cdr_from_rclpy_reads_back_with_the_upstream_definitions(store):
 
 
 def test_gripper_action_round_trip(probe):
-    """An rclpy GripperCommand server and client (the xArm driver's gripper action) on the
-    test's probe node: goal, feedback and result all arrive.
+    """An rclpy GripperCommand server and client (the xArm driver's gripper action) work.
+
+    On the test's probe node: goal, feedback and result all arrive.
     """
     from control_msgs.action import GripperCommand
     from control_msgs.msg import GripperCommand as Command

@@ -28,7 +28,7 @@ ROGUE = 'rogue'  # frame_id of the joint states a test publishes against the mot
 
 
 def is_hold(msg: JointTrajectory) -> bool:
-    """The motion nodes' stop: one point, at time_from_start 0, zero velocities."""
+    """Return True for the motion nodes' stop: one point, at time_from_start 0, zero velocities."""
     return (
         len(msg.points) == 1
         and msg.points[0].time_from_start.sec == 0

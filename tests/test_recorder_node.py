@@ -1,7 +1,8 @@
-"""System tests of `ros2 run gnfactor_episodes record`: real recorder process, rclpy probe
-publishing.
+"""System tests of `ros2 run gnfactor_episodes record`.
 
-Run: cd /work/main && . scripts/env.sh && ROS_DOMAIN_ID=43 python -m pytest tests/test_recorder_node.py -q
+A real recorder process, an rclpy probe publishing.
+
+Run: . scripts/env.sh && ROS_DOMAIN_ID=43 python -m pytest tests/test_recorder_node.py -q
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ LATCHED = QoSProfile(
 
 @pytest.fixture(autouse=True)
 def large_data_transport(monkeypatch):
-    """The recording graph's Fast DDS profile (big shared-memory segment), for probe and nodes."""
+    """Use the recording graph's Fast DDS profile (big shared-memory segment) in probe and nodes."""
     monkeypatch.setenv(
         'FASTRTPS_DEFAULT_PROFILES_FILE',
         str(share_path('gnfactor_bringup', 'config', 'fastdds_large_data.xml')),
@@ -61,8 +62,9 @@ def recorder(out_dir, **params) -> NodeProcess:
 
 
 def wait_matched(*pubs) -> None:
-    """Wait until the recorder subscribed to every publisher, plus time for the reverse match
-    (a reliable volatile reader misses what is sent before it has matched the writer).
+    """Wait until the recorder subscribed to every publisher, plus time for the reverse match.
+
+    A reliable volatile reader misses what is sent before it has matched the writer.
     """
     for pub in pubs:
         wait_for(lambda: pub.get_subscription_count() > 0, 20.0, f'recorder on {pub.topic_name}')

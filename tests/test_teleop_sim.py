@@ -136,7 +136,8 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     except pytest.fail.Exception as exc:  # the logs say where the stop press went missing
         pytest.fail(
             f'{exc}\nteleop log:\n{read_log(tmp_path, "teleop")[-3000:]}\nrecord log:\n'
-            f'{read_log(tmp_path, "record")[-3000:]}\nvive log:\n{read_log(tmp_path, "vive")[-1500:]}'
+            f'{read_log(tmp_path, "record")[-3000:]}\n'
+            f'vive log:\n{read_log(tmp_path, "vive")[-1500:]}'
         )
     assert not robot.failed(), robot.failed()
 

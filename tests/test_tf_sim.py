@@ -298,7 +298,9 @@ def test_bad_input_gets_a_throttled_error_and_the_node_keeps_running(graph, prob
 
 
 def test_on_the_robot_only_the_camera_edge_comes_from_state_publisher(graph, probe, tmp_path):
-    """publish_robot:=false, camera_optical_frames:=false (robot.launch.py): xarm_description's
+    """On the robot only the camera edge comes from state_publisher.
+
+    publish_robot:=false, camera_optical_frames:=false (robot.launch.py): xarm_description's
     robot_state_publisher and realsense2_camera own every other frame, so this node must publish
     link_base -> camera_link alone: no /tf, no /robot_description.
     """

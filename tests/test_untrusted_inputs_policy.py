@@ -41,8 +41,10 @@ JOINTS = [f'joint{i}' for i in range(1, 7)] + ['drive_joint']
 
 
 class World:
-    """The probe as perception (clouds stamped now, 10 Hz), the arm (/joint_states, 20 Hz) and the
-    motion node (EXECUTING at once, SUCCEEDED 0.1 s later); both streams can be switched off.
+    """The probe as perception, the arm and the motion node; both streams can be switched off.
+
+    Perception: clouds stamped now, 10 Hz; the arm: /joint_states, 20 Hz; the motion node:
+    EXECUTING at once, SUCCEEDED 0.1 s later.
     """
 
     def __init__(self, node) -> None:
@@ -78,8 +80,10 @@ class World:
         return msg
 
     def streams(self, joints: bool | None = None, clouds: bool | None = None) -> None:
-        """Switch the streams; a message being built in a timer thread is published before this
-        returns (so none is stamped after a switch-off).
+        """Switch the streams.
+
+        A message being built in a timer thread is published before this returns (so none is stamped
+        after a switch-off).
         """
         with self.stream_lock:
             self.joints_on = self.joints_on if joints is None else joints
@@ -281,7 +285,8 @@ def test_bad_joint_states_never_become_proprio(env):
         (
             JOINTS,
             [0.0] * 6 + [5.0],
-            "drive_joint position 5 rad is outside [-0.10, 0.95] (the gripper's range 0 .. 0.85 +- 0.1)",
+            'drive_joint position 5 rad is outside [-0.10, 0.95] '
+            "(the gripper's range 0 .. 0.85 +- 0.1)",
         ),
         (JOINTS, [0.0] * 3, 'name has 7 entries but position has 3'),
         (JOINTS[:6], [0.0] * 6, "no drive_joint in name ['joint1'"),
@@ -342,7 +347,9 @@ def test_bad_clouds_are_refused_and_never_acted_on(env):
     poses, refused = w.n_poses(), int(w.act.get('clouds_refused', 0))
     reasons = {
         'nan_xyz': 'voxel cloud has 1 points with a NaN or infinite x, y or z',
-        'nan_rgb': 'voxel cloud has 1 points whose mean_r, mean_g, mean_b are not finite values in [-1, 1]',
+        'nan_rgb': (
+            'voxel cloud has 1 points whose mean_r, mean_g, mean_b are not finite values in [-1, 1]'
+        ),
         'future': "header.stamp is 100 s after this node's clock",
         'frame': "header.frame_id is 'camera_color_optical_frame', expected 'link_base'",
         'truncated': 'bytes, expected point_step * width * height = 40 * ',

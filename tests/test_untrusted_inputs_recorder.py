@@ -1,5 +1,6 @@
-"""Untrusted input to `record` (gnfactor_episodes): a bad output_dir, bad metadata, bad recorded
-payloads.
+"""Untrusted input to `record` (gnfactor_episodes).
+
+A bad output_dir, bad metadata, bad recorded payloads.
 
 One recorder process serves the whole module; after every bad input it must still be alive,
 answer its services and record a correct episode. Refusals are checked in its log.
@@ -58,8 +59,10 @@ class Diagnostics:
 
 @pytest.fixture(scope='module')
 def rec(tmp_path_factory):
-    """One recorder whose output_dir lies under a regular file (as root, chmod cannot make a
-    directory unwritable), the probe, and the recorder's diagnostics.
+    """Run one recorder whose output_dir lies under a regular file; give it, the probe, diagnostics.
+
+    A regular file because, as root, chmod cannot make a directory unwritable. The fixture gives
+    the recorder, the probe, and the recorder's diagnostics.
     """
     base = tmp_path_factory.mktemp('untrusted_recorder')
     blocker = base / 'blocker'

@@ -1,5 +1,6 @@
-"""Untrusted input to `teleop` and `vive` (vive_teleop): /joint_states, controller joy and pose,
-haptic feedback.
+"""Untrusted input to `teleop` and `vive` (vive_teleop).
+
+/joint_states, controller joy and pose, haptic feedback.
 
 One teleop (the probe is the controller and the arm) and one vive (replay device, its outputs
 remapped away from teleop) serve the module. After each bad input the node must be alive,
@@ -130,8 +131,10 @@ def env(tmp_path_factory):
 
 
 def sync(env) -> None:
-    """Wait until teleop has handled every pose sent so far: a marker pose in a unique frame
-    is refused with its name in the log (poses are handled in order).
+    """Wait until teleop has handled every pose sent so far.
+
+    A marker pose in a unique frame is refused with its name in the log (poses are handled in
+    order).
     """
     env.c.markers += 1
     name = f'marker_{env.c.markers}'

@@ -1,5 +1,6 @@
-"""Untrusted input to `voxelizer` (gnfactor_perception) beyond tests/test_voxelizer_node.py's cases:
-images too big to queue, invalid stamps, NaN intrinsics, a stream of changing intrinsics.
+"""Untrusted input to `voxelizer` (gnfactor_perception) beyond tests/test_voxelizer_node.py's.
+
+Images too big to queue, invalid stamps, NaN intrinsics, a stream of changing intrinsics.
 
 One voxelizer (max_image_pixels = one 64x48 frame) serves the module; after each bad input it
 must be alive, log the reason, publish nothing for that frame and still make the exact cloud of
@@ -56,7 +57,7 @@ def env(tmp_path_factory):
 
 
 def exact_cloud_of_a_good_frame(env) -> None:
-    """The next good frame still gives the cloud that rebuilds dense_voxels bit for bit."""
+    """Check the next good frame still gives the cloud that rebuilds dense_voxels bit for bit."""
     _, cloud = good_frame_goes_through(env.cam, env.listener)
     rebuilt = sparse_to_dense(sparse_from_cloud(cloud, SPEC), SPEC)
     expected = dense_voxels([env.cam.frame()], SPEC)
@@ -70,14 +71,16 @@ def test_images_too_big_to_queue_are_refused_on_arrival(env):
     cases = [
         (
             lambda s: cam.send(s, color=image(big_rgb, 'rgb8', s)),
-            f'{COLOR}: rgb8 image is {2 * W}x{2 * H} = {4 * W * H} pixels, more than max_image_pixels '
+            f'{COLOR}: rgb8 image is {2 * W}x{2 * H} = {4 * W * H} pixels, '
+            'more than max_image_pixels '
             f'({W * H}); nothing published for this frame',
         ),
         (
             lambda s: cam.send(
                 s, depth=image(np.zeros((1, 1), np.uint16), '16UC1', s, data=bytes(9 * W * H))
             ),
-            f'{DEPTH}: 16UC1 image data has {9 * W * H} bytes, more than 8 * max_image_pixels ({W * H})',
+            f'{DEPTH}: 16UC1 image data has {9 * W * H} bytes, '
+            f'more than 8 * max_image_pixels ({W * H})',
         ),
     ]
     for send_bad, expected in cases:

@@ -72,7 +72,7 @@ class Camera:
         return all(p.get_subscription_count() > 0 for p in (self.color, self.depth, self.info))
 
     def frame(self) -> CameraFrame:
-        """What the node should make of this camera's images (same conversions)."""
+        """Return what the node should make of this camera's images (same conversions)."""
         h, w = self.depth_mm.shape
         metres = depth_image_metres(self.depth_mm.tobytes(), '16UC1', h, w, 2 * w)
         return CameraFrame(self.rgb, metres, self.K, self.T)
@@ -148,7 +148,7 @@ class Listener:
 
 
 def voxelizer(files, **parameters):
-    """The installed node with its parameter file, `files` as calibration_files (None: unset)."""
+    """Return the installed node: its parameter file, `files` as calibration_files (None: unset)."""
     if files is not None:
         parameters['calibration_files'] = [str(f) for f in files]
     return NodeProcess(

@@ -22,7 +22,9 @@ setup(
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description='Configs, graph start-up, collection and evaluation commands for GNFactor on the xArm.',
+    description=(
+        'Configs, graph start-up, collection and evaluation commands for GNFactor on the xArm.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

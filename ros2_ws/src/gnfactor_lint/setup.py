@@ -15,7 +15,9 @@ setup(
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description="Checks shared by the workspace's package tests: package.xml declares every import.",
+    description=(
+        "Checks shared by the workspace's package tests: package.xml declares every import."
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -19,7 +19,10 @@ setup(
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description='VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and keyframe marks, and its calibration.',
+    description=(
+        'VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets '
+        'and keyframe marks, and its calibration.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -19,7 +19,10 @@ setup(
     zip_safe=True,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description='Keyframe pose to Pinocchio IK to Ruckig time-optimal joint trajectory for the UFACTORY xArm.',
+    description=(
+        'Keyframe pose to Pinocchio IK to Ruckig time-optimal joint trajectory for the UFACTORY '
+        'xArm.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

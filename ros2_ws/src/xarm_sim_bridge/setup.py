@@ -40,7 +40,10 @@ setup(
     zip_safe=False,
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
-    description='A pybullet xArm6 that looks to the ROS graph like the xArm driver and a RealSense camera, plus the simulated task suite.',
+    description=(
+        'A pybullet xArm6 that looks to the ROS graph like the xArm driver and a RealSense '
+        'camera, plus the simulated task suite.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -65,9 +65,11 @@ from .sim_workers import (
 
 @dataclass
 class CollectConfig(SimWorkerConfig):
-    """A collect worker's settings: settle_time (sim s before and after the expert's
-    keyframes), keyframe_timeout (wall s per keyframe), approach_noise (m, expert_noise),
-    min_free_bytes (the recorder stops an episode below it).
+    """A collect worker's settings.
+
+    settle_time (sim s before and after the expert's keyframes), keyframe_timeout (wall s per
+    keyframe), approach_noise (m, expert_noise), min_free_bytes (the recorder stops an episode
+    below it).
     """
 
     settle_time: float = 0.5
@@ -104,8 +106,9 @@ class DemonstrationQuota:
     replaced: int = 0
 
     def on_result(self, job: EpisodeJob, success: bool) -> list[EpisodeJob]:
-        """The jobs to add after `job` finished: one replacement when it failed and the
-        budget allows, else none.
+        """Return the jobs to add after `job` finished.
+
+        One replacement when it failed and the budget allows, else none.
         """
         if success:
             self.kept += 1
@@ -360,7 +363,7 @@ class PreparedExpert(ExpertAgent):
         return self._prepared
 
     def start(self, task: str, variation: int, seed: int, timeout: float = 10.0) -> dict:
-        """The prepared plan if it is this episode's, else a new build (ExpertAgent.start)."""
+        """Return the prepared plan if it is this episode's, else build one (ExpertAgent.start)."""
         plan, self._prepared = self._prepared, None
         if plan is not None and (plan['task'], plan['variation'], plan['seed']) == (
             task,
@@ -451,9 +454,10 @@ def validate(args) -> tuple[list[int], Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Collect; 0 when every episode ran (failed expert episodes and their replacements
-    included), 1 on a worker error, 2 on bad arguments. Fewer demonstrations than --episodes
-    (the replacements ran out) is a warning, not an error.
+    """Collect; 0 when every episode ran, 1 on a worker error, 2 on bad arguments.
+
+    "Every episode" includes failed expert episodes and their replacements. Fewer demonstrations
+    than --episodes (the replacements ran out) is a warning, not an error.
     """
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:

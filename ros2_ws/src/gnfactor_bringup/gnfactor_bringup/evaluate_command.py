@@ -52,9 +52,11 @@ SEED_STRIDE = 1000
 
 @dataclass
 class EvaluateConfig(SimWorkerConfig):
-    """An evaluate worker's settings: agent ('expert' or 'policy'), gif (record the camera),
-    checkpoint (policy), keyframe_timeout (expert, wall s), episode_timeout (policy, wall s),
-    keyframe_budget (policy), verbose (print act's keyframes).
+    """An evaluate worker's settings.
+
+    agent ('expert' or 'policy'), gif (record the camera), checkpoint (policy), keyframe_timeout
+    (expert, wall s), episode_timeout (policy, wall s), keyframe_budget (policy), verbose (print
+    act's keyframes).
     """
 
     agent: str = 'expert'
@@ -110,7 +112,7 @@ def summarise(results: Sequence[dict], seeds: int) -> dict:
 
 
 def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
-    """The success table in Markdown (mean +- std over seeds, %)."""
+    """Return the success table in Markdown (mean +- std over seeds, %)."""
     lines = [
         f'# Evaluation: {agent}',
         '',
@@ -325,9 +327,11 @@ class EpisodeEvaluator:
 
 
 def own_episode(events: Sequence[dict], instruction: str) -> list[dict]:
-    """The events of the first act episode started with `instruction` in `events` (act's
-    /gnfactor/policy/episode stream since the instruction went out); [] before it starts.
-    Events of other episodes (an earlier one ending with 'new instruction') are left out.
+    """Return the events of the first act episode started with `instruction` in `events`.
+
+    `events` is act's /gnfactor/policy/episode stream since the instruction went out; [] before the
+    episode starts. Events of other episodes (an earlier one ending with 'new instruction') are
+    left out.
     """
     number = next(
         (
@@ -343,7 +347,7 @@ def own_episode(events: Sequence[dict], instruction: str) -> list[dict]:
 
 
 def active_episode(events: Sequence[dict]) -> int | None:
-    """The number of act's episode that started and has not finished yet, or None."""
+    """Return the number of act's episode that started and has not finished yet, or None."""
     running = None
     for e in events:
         if e.get('event') == 'started':
@@ -354,8 +358,9 @@ def active_episode(events: Sequence[dict]) -> int | None:
 
 
 def episode_trace(events: Sequence[dict]) -> dict:
-    """What `act` did in one episode, from its /gnfactor/policy/episode events: each
-    keyframe (index, TCP position in link_base (m), quaternion (x, y, z, w), gripper,
+    """Return what `act` did in one episode, from its /gnfactor/policy/episode events.
+
+    Each keyframe (index, TCP position in link_base (m), quaternion (x, y, z, w), gripper,
     ignore_collisions, latency ms) and each keyframe's SUCCEEDED/ABORTED outcome.
     """
     keys = (
@@ -378,9 +383,10 @@ def episode_trace(events: Sequence[dict]) -> dict:
 
 
 def gif_durations_ms(stamps: Sequence[float], camera_rate: float) -> list[int]:
-    """Per-frame GIF durations (ms) from the frames' stamps (s, sim time), so the GIF plays at
-    the episode's own pace even when a loaded evaluator received only some of the frames; the
-    last frame (and any with a missing or backward stamp) lasts one camera period.
+    """Return per-frame GIF durations (ms) from the frames' stamps (s, sim time).
+
+    The GIF then plays at the episode's own pace even when a loaded evaluator received only some of
+    the frames; the last frame (and any with a missing or backward stamp) lasts one camera period.
     """
     period = 1000.0 / camera_rate
     gaps = [1000.0 * (b - a) for a, b in zip(stamps, stamps[1:])]

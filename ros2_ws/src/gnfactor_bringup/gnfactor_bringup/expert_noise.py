@@ -23,7 +23,7 @@ _STREAM = 0x0A99
 
 
 def approach_count(keyframes: Sequence[dict]) -> int:
-    """Number of leading keyframes with ignore_collisions true (before the first contact)."""
+    """Count the leading keyframes with ignore_collisions true (before the first contact)."""
     n = 0
     for kf in keyframes:
         if not kf['ignore_collisions']:
@@ -33,14 +33,14 @@ def approach_count(keyframes: Sequence[dict]) -> int:
 
 
 def approach_rng(seed: int) -> np.random.Generator:
-    """The offsets' generator of the episode with layout seed `seed` (deterministic)."""
+    """Return the offsets' generator of the episode with layout seed `seed` (deterministic)."""
     return np.random.default_rng([int(seed), _STREAM])
 
 
 def perturb_approach(
     keyframes: Sequence[dict], noise: float, rng: np.random.Generator
 ) -> tuple[list[dict], list[list[float]]]:
-    """Copies of `keyframes` with each approach keyframe's position shifted, and the shifts.
+    """Return copies of `keyframes` with each approach keyframe's position shifted, and the shifts.
 
     Each shift is uniform in [-noise, noise] m on x, y and z of link_base, drawn independently
     per approach keyframe; orientation, gripper and collision flags are unchanged, and so is

@@ -50,7 +50,7 @@ class LaunchInclude:
     arguments: Mapping[str, str] = field(default_factory=dict)
 
     def command(self) -> str:
-        """The `ros2 launch` line that starts it by hand."""
+        """Return the `ros2 launch` line that starts it by hand."""
         args = ' '.join(f'{k}:={v}' for k, v in self.arguments.items())
         return f'ros2 launch {self.package} {self.launch_file} {args}'.rstrip()
 
@@ -113,8 +113,9 @@ def _required(args: Mapping[str, str], name: str) -> str:
 
 
 def checkpoint_grid(checkpoint: str | Path) -> dict:
-    """scene_bounds (m, link_base) and grid_size from a checkpoint's config.yaml: the voxelizer
-    and act must use the checkpoint's grid. GraphError when it cannot be read.
+    """Read scene_bounds (m, link_base) and grid_size from a checkpoint's config.yaml.
+
+    The voxelizer and act must use the checkpoint's grid. GraphError when it cannot be read.
     """
     import yaml
 
@@ -139,8 +140,10 @@ def sim_node(
     nerf_views: int = 0,
     episode: Mapping[str, object] | None = None,
 ) -> NodeProcess:
-    """The pybullet stand-in for the xArm driver and the RealSense. realtime false: faster than
-    real time, publishing /clock. It writes its camera calibration to `calibration_file`.
+    """Return the pybullet stand-in for the xArm driver and the RealSense.
+
+    realtime false: faster than real time, publishing /clock. It writes its camera calibration to
+    `calibration_file`.
     """
     if camera_profile not in CAMERA_PROFILES:
         raise GraphError(f'camera_profile must be one of {CAMERA_PROFILES}, got {camera_profile!r}')
@@ -164,8 +167,10 @@ def sim_node(
 def state_publisher_node(
     calibration_file: str | Path, *, use_sim_time: bool, robot: bool = False
 ) -> NodeProcess:
-    """/tf, /tf_static and /robot_description for RViz. robot: only link_base -> camera_link
-    (xarm_description's robot_state_publisher and realsense2_camera publish the rest).
+    """Return the node publishing /tf, /tf_static and /robot_description for RViz.
+
+    robot: only link_base -> camera_link (xarm_description's robot_state_publisher and
+    realsense2_camera publish the rest).
     """
     parameters: dict[str, object] = {
         'use_sim_time': use_sim_time,
@@ -184,8 +189,9 @@ def state_publisher_node(
 def trajectory_node(
     *, use_sim_time: bool, robot: Mapping[str, object] | None = None
 ) -> NodeProcess:
-    """Keyframe -> IK -> Ruckig -> the arm's JointTrajectoryController. robot: the overlay
-    config/robot.yaml (speed_scale 0.25, confirm) plus these per-run values.
+    """Return the motion node: keyframe -> IK -> Ruckig -> the arm's JointTrajectoryController.
+
+    robot: the overlay config/robot.yaml (speed_scale 0.25, confirm) plus these per-run values.
     """
     files = [config('xarm_motion', 'trajectory.yaml')]
     if robot is not None:
@@ -203,8 +209,9 @@ def voxelizer_node(
     wait_for_calibration: bool = False,
     robot: bool = False,
 ) -> NodeProcess:
-    """RGB-D -> the voxel cloud, in the checkpoint's grid. wait_for_calibration: start only
-    once the file exists (the sim writes it at start-up).
+    """Return the node turning RGB-D into the voxel cloud, in the checkpoint's grid.
+
+    wait_for_calibration: start only once the file exists (the sim writes it at start-up).
     """
     files = [config('gnfactor_perception', 'voxelizer.yaml')]
     if robot:
@@ -227,7 +234,7 @@ def act_node(
     overlay: str = 'sim_policy.yaml',
     extra: Mapping[str, object] | None = None,
 ) -> NodeProcess:
-    """The policy, with the checkpoint's grid and the graph's overlay (sim_policy or robot)."""
+    """Return the policy node, with the checkpoint's grid and the overlay (sim_policy or robot)."""
     return NodeProcess(
         'gnfactor_policy',
         'act',
@@ -244,7 +251,7 @@ def act_node(
 
 # ------------------------------------------------------------------------------ sim graphs
 def shipped_checkpoint(task: str) -> Path:
-    """The checkpoint gnfactor_policy installs for `task`: share/.../checkpoints/sim50_<task>."""
+    """Return the checkpoint gnfactor_policy installs for `task`: .../checkpoints/sim50_<task>."""
     return share_path('gnfactor_policy', 'checkpoints', f'sim50_{task}')
 
 
@@ -257,7 +264,7 @@ def sim_policy_nodes(
     keyframe_budget: int,
     episode: Mapping[str, object] | None = None,
 ) -> list[NodeProcess]:
-    """sim + trajectory + voxelizer + act: the policy graph of evaluate, demo and the launch."""
+    """Return sim + trajectory + voxelizer + act: the policy graph of evaluate, demo, the launch."""
     grid = checkpoint_grid(checkpoint)
     return [
         sim_node(calibration_file, realtime=realtime, camera_rate=camera_rate, episode=episode),
@@ -306,8 +313,10 @@ def _sim_motion(args: dict[str, str]) -> Graph:
 
 # ------------------------------------------------------------------------------ robot graphs
 def _robot_common(args: dict[str, str]) -> tuple[list[LaunchInclude], dict[str, object], int]:
-    """The upstream drivers (xarm_ros2's ros2_control bringup with the arm's
-    JointTrajectoryController, realsense2_camera) and the robot values of the motion nodes.
+    """Return the upstream drivers and the robot values of the motion nodes.
+
+    The drivers: xarm_ros2's ros2_control bringup with the arm's JointTrajectoryController, and
+    realsense2_camera.
     """
     dof = _number(args, 'dof', int)
     if dof not in (6, 7):
@@ -562,7 +571,7 @@ GRAPHS: dict[str, GraphSpec] = {
 
 
 def build(name: str, given: Mapping[str, str]) -> Graph:
-    """The graph `name` for these arguments; GraphError says what was wrong."""
+    """Build the graph `name` for these arguments; GraphError says what was wrong."""
     if name not in GRAPHS:
         raise GraphError(f'no graph {name!r}; there are {sorted(GRAPHS)}')
     spec = GRAPHS[name]

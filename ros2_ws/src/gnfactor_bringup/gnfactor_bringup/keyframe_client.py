@@ -57,7 +57,7 @@ class KeyframeClient:
             self._cond.notify_all()
 
     def connected(self) -> bool:
-        """True once the motion node subscribes to both keyframe topics."""
+        """Return True once the motion node subscribes to both keyframe topics."""
         return (
             self.pose_pub.get_subscription_count() > 0
             and self.gripper_pub.get_subscription_count() > 0

@@ -16,7 +16,7 @@ from .process_graph import AFTER_FILE_TIMEOUT, NodeProcess
 
 
 def generate(name: str):
-    """The LaunchDescription of graph `name`: its arguments, then the graph built from them."""
+    """Return graph `name`'s LaunchDescription: its arguments, then the graph built from them."""
     from launch import LaunchDescription
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
 
@@ -57,8 +57,10 @@ def include_action(include: LaunchInclude):
 
 
 def node_actions(node: NodeProcess) -> list:
-    """launch_ros Node with the same parameter files (in order) and overrides; a node with
-    `after_file` starts when a waiter process has seen the file (else the launch shuts down).
+    """Return the launch_ros Node with the same parameter files (in order) and overrides.
+
+    A node with `after_file` starts when a waiter process has seen the file (else the launch shuts
+    down).
     """
     from launch.actions import ExecuteProcess, RegisterEventHandler, Shutdown
     from launch.event_handlers import OnProcessExit

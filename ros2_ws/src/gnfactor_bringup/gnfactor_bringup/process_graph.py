@@ -36,9 +36,10 @@ _LIBC = _load_libc()
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """Have the kernel send `sig` to this process when its parent dies (Linux prctl
-    PR_SET_PDEATHSIG; a no-op elsewhere). Node processes run in their own session, so without
-    this a killed parent (a test's timeout, a crashed evaluate) leaves its graph running.
+    """Have the kernel send `sig` to this process when its parent dies.
+
+    Linux prctl PR_SET_PDEATHSIG; a no-op elsewhere. Node processes run in their own session, so
+    without this a killed parent (a test's timeout, a crashed evaluate) leaves its graph running.
     """
     if _LIBC is not None:
         _LIBC.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
@@ -94,7 +95,7 @@ class NodeProcess:
     after_file: str | os.PathLike | None = None
 
     def command(self) -> list[str]:
-        """The argv that runs this node, `ros2 run` style."""
+        """Return the argv that runs this node, `ros2 run` style."""
         cmd = [str(executable_path(self.package, self.executable)), *self.arguments]
         ros_args: list[str] = []
         for f in self.params_files:
@@ -192,8 +193,10 @@ class ProcessGraph:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT]`: exit 0 once PATH exists,
-    1 after TIMEOUT s (the launch files start an `after_file` node when this exits 0).
+    """Wait for a file: `python -m gnfactor_bringup.process_graph wait PATH [TIMEOUT]`.
+
+    Exit 0 once PATH exists, 1 after TIMEOUT s (the launch files start an `after_file` node when
+    this exits 0).
     """
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) not in (2, 3) or args[0] != 'wait':
@@ -209,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def which_ros2() -> str | None:
-    """The `ros2` CLI if this machine has one (apt installs), else None (pip wheels)."""
+    """Return the `ros2` CLI if this machine has one (apt installs), else None (pip wheels)."""
     return shutil.which('ros2')
 
 

@@ -44,7 +44,7 @@ class UsageError(ValueError):
 
 
 def resolve_variations(task: str, variations: Sequence[int] | None) -> list[int]:
-    """The variations to run of `task` (all of them when None); UsageError on a bad one."""
+    """Return the variations to run of `task` (all of them when None); UsageError on a bad one."""
     from xarm_sim_bridge.tasks import UnknownTask, get_task
 
     try:
@@ -63,7 +63,7 @@ def resolve_variations(task: str, variations: Sequence[int] | None) -> list[int]
 
 
 def check_output_dir(path: str | os.PathLike, what: str = '--out') -> Path:
-    """An output directory that is absent or empty and can be created/written; else UsageError.
+    """Return the output directory, checked absent or empty and creatable/writable; else UsageError.
 
     Nothing is created here (the command writes only after every argument is valid).
     """
@@ -191,7 +191,7 @@ def run_pool(
 
 
 def worker_jobs(jobs_q) -> Iterable[EpisodeJob]:
-    """The jobs of one worker until its end marker."""
+    """Yield the jobs of one worker until its end marker."""
     while True:
         item = jobs_q.get()
         if item is None:
@@ -231,7 +231,7 @@ class SimSession:
         self._spin.start()
 
     def sim_now(self) -> float:
-        """The node clock (sim time, s)."""
+        """Return the node clock (sim time, s)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
@@ -277,8 +277,10 @@ class SimSession:
 
 
 def sim_nodes(config: SimWorkerConfig, calibration_file: Path) -> list[NodeProcess]:
-    """The `sim` (128x128 camera, realtime off: publishes /clock) and `trajectory` of a
-    collect/evaluate worker (gnfactor_bringup.graph).
+    """Return the `sim` and `trajectory` nodes of a collect/evaluate worker.
+
+    `sim` with the 128x128 camera and realtime off (it publishes /clock); see
+    gnfactor_bringup.graph.
     """
     return [
         sim_node(
@@ -299,8 +301,10 @@ def serve_worker(
     make_runner: Callable[[SimSession], Any],
     postfix: Callable[[Any], str],
 ) -> None:
-    """A worker process's body: start() its graph, make_runner(session) (with run(job) ->
-    result dict), then run every job it is handed; results, errors and the end on out_q.
+    """Run a worker process's body.
+
+    start() its graph, make_runner(session) (with run(job) -> result dict), then run every job it is
+    handed; results, errors and the end on out_q.
     """
     die_with_parent()  # a worker whose parent was killed ends, and its graph with it
     session = None

@@ -1,5 +1,7 @@
-"""The real xArm and RealSense with `trajectory` only: `ros2 launch gnfactor_bringup
-robot_motion.launch.py robot_ip:=192.168.1.xxx [dof:=6] [speed_scale:=0.25] [confirm:=true]`.
+"""The real xArm and RealSense with `trajectory` only.
+
+    ros2 launch gnfactor_bringup robot_motion.launch.py robot_ip:=192.168.1.xxx [dof:=6]
+        [speed_scale:=0.25] [confirm:=true]
 
 For the hand-eye calibration (`ros2 run gnfactor_perception calibrate` in a second terminal:
 it sends its poses as keyframes and needs no calibration file yet) and for moving the arm with

@@ -1,4 +1,6 @@
-"""Sim + state_publisher + trajectory, for RViz: `ros2 launch gnfactor_bringup sim_motion.launch.py`.
+"""Sim + state_publisher + trajectory, for RViz.
+
+    ros2 launch gnfactor_bringup sim_motion.launch.py
 
 Arguments (camera_profile:=640x480|128x128, realtime:=true|false, calibration_file:=...) and
 nodes come from gnfactor_bringup.graph ('sim_motion'), as for

@@ -1,5 +1,6 @@
-"""collect's episode plan, the replacement of failed expert episodes and the worker pool
-(fake workers in plain processes: no ROS graph).
+"""Collect's episode plan, the replacement of failed expert episodes and the worker pool.
+
+Fake workers in plain processes: no ROS graph.
 """
 
 import time

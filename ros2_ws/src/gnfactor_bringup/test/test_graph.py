@@ -1,6 +1,8 @@
-"""gnfactor_bringup.graph: every graph builds from its arguments into installed executables and
-parameter files, the robot graphs carry the safe first-run values, and bad arguments are refused
-with the argument's name. No ROS processes: the description is data.
+"""The graphs of gnfactor_bringup.graph, built from their arguments; no ROS processes.
+
+Every graph builds from its arguments into installed executables and parameter files, the robot
+graphs carry the safe first-run values, and bad arguments are refused with the argument's name.
+No ROS processes: the description is data.
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ def for_graph(name: str, values: dict, **change) -> dict:
 
 
 def params_of(node) -> dict:
-    """The node's parameters as its process gets them: each file's section for the node's name
-    (or /**) in order, then the overrides.
+    """Return the node's parameters as its process gets them.
+
+    Each file's section for the node's name (or /**) in order, then the overrides.
     """
     values: dict = {}
     name = node.name or node.executable
@@ -70,8 +73,10 @@ def check_installed(graph) -> None:
 
 
 def check_overrides_take_effect(node) -> None:
-    """rcl applies a file's node-specific section after every /** value, the per-run overrides
-    (-p, launch_ros's dict file) included: a key there would silently beat its override.
+    """Check that no node-specific section of the node's files sets a key the graph overrides.
+
+    rcl applies a file's node-specific section after every /** value, the per-run overrides (-p,
+    launch_ros's dict file) included: a key there would silently beat its override.
     """
     name = node.name or node.executable
     for path in node.params_files:
@@ -209,7 +214,7 @@ def test_bad_arguments_are_refused_by_name(robot_files, name, change, message):
 
 
 def test_the_robot_overlay_only_sets_parameters_the_packages_have():
-    """rclpy ignores unknown keys silently: a typo in robot.yaml would never take effect."""
+    """Unknown keys are silently ignored by rclpy: a typo in robot.yaml would never take effect."""
     from gnfactor_perception.voxelizer_node import PARAMETERS as VOXELIZER
     from gnfactor_policy.act_node import PARAMETERS as ACT
     from xarm_motion.ros_common import ROBOT_PARAMETERS

@@ -92,12 +92,14 @@ NAMES = {names!r}
 
 def _record(context):
     with open({record!r}, 'a') as f:
-        f.write(json.dumps([{key!r}, {{n: LaunchConfiguration(n).perform(context) for n in NAMES}}]) + '\\n')
+        f.write(json.dumps([{key!r}, {{n: LaunchConfiguration(n).perform(context)
+                                      for n in NAMES}}]) + '\\n')
     return []
 
 
 def generate_launch_description():
-    return LaunchDescription([DeclareLaunchArgument(n) for n in NAMES] + [OpaqueFunction(function=_record)])
+    return LaunchDescription([DeclareLaunchArgument(n) for n in NAMES]
+                             + [OpaqueFunction(function=_record)])
 """
 
 
@@ -111,7 +113,7 @@ def installed(package: str) -> bool:
 
 @pytest.fixture
 def upstream(tmp_path, monkeypatch):
-    """A prefix with substitutes for the upstream packages not installed; their record file."""
+    """Make a prefix with substitutes for the upstream packages not installed; their record file."""
     prefix, record = tmp_path / 'substitutes', tmp_path / 'includes.jsonl'
     substituted = []
     for (package, launch_file), names in SUBSTITUTES.items():
@@ -191,7 +193,7 @@ def expand(name: str, **arguments: str) -> Expansion:
 
 
 def parameters(argv: list[str]) -> dict:
-    """The parameters a node's argv gives it: --params-file files in order, then -p."""
+    """Return the parameters a node's argv gives it: --params-file files in order, then -p."""
     values: dict = {}
     for flag, value in zip(argv, argv[1:]):
         if flag == '--params-file':

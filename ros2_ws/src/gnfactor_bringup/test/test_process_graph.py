@@ -88,7 +88,8 @@ def test_a_child_dies_with_its_killed_parent(tmp_path):
             (
                 'import subprocess, sys\n'
                 'from gnfactor_bringup.process_graph import die_with_parent\n'
-                'c = subprocess.Popen(["sleep", "60"], start_new_session=True, preexec_fn=die_with_parent)\n'
+                'c = subprocess.Popen(["sleep", "60"], start_new_session=True, '
+                'preexec_fn=die_with_parent)\n'
                 f'open({str(pid_file)!r}, "w").write(str(c.pid))\n'
                 'c.wait()\n'
             ),

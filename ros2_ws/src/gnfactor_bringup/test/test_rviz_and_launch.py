@@ -71,7 +71,7 @@ def test_the_rviz_file_is_installed():
 
 
 def launch_graph(path: Path) -> str | None:
-    """The graph name of a launch file's `generate('<name>')` call (None: it has none)."""
+    """Return the graph name of a launch file's `generate('<name>')` call (None: it has none)."""
     for call in ast.walk(ast.parse(path.read_text())):
         if (
             isinstance(call, ast.Call)
@@ -87,8 +87,10 @@ def launch_graph(path: Path) -> str | None:
     'launch_file', sorted((PACKAGE / 'launch').glob('*.launch.py')), ids=lambda p: p.name
 )
 def test_each_launch_file_is_its_graph_from_the_one_description(launch_file):
-    """A launch file holds no nodes of its own: it is `generate('<its name>')`, so it cannot
-    drift from the pip starter and evaluate (test_graph.py checks the graphs themselves).
+    """A launch file holds no nodes of its own: it is `generate('<its name>')`.
+
+    So it cannot drift from the pip starter and evaluate (test_graph.py checks the graphs
+    themselves).
     """
     from gnfactor_bringup.graph import GRAPHS
 

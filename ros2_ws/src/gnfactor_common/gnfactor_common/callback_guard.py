@@ -58,7 +58,7 @@ class CallbackGuard:
         return reason
 
     def wrap(self, where: str, callback: Callable[..., Any]) -> Callable[..., Any]:
-        """`callback` that never raises (an exception is reported and the call returns None)."""
+        """Return `callback` made never to raise (an exception is reported, the call gives None)."""
 
         @functools.wraps(callback)
         def guarded(*args: Any) -> Any:
@@ -73,8 +73,10 @@ class CallbackGuard:
     def wrap_service(
         self, where: str, callback: Callable[[Any, Any], Any]
     ) -> Callable[[Any, Any], Any]:
-        """A service callback that always answers: on an exception, the response it was given
-        with ``success = False`` and ``message`` saying why (for Trigger-like responses).
+        """Return a service callback that always answers.
+
+        On an exception, it answers with the response it was given, with ``success = False`` and
+        ``message`` saying why (for Trigger-like responses).
         """
 
         @functools.wraps(callback)

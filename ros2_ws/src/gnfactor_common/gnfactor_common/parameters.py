@@ -16,8 +16,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 @dataclass(frozen=True)
 class Param:
-    """One parameter: its default (its type is the parameter's type), what it means (units),
-    and whether it is fixed once the node runs (read_only: the node reads it at start-up only).
+    """One parameter: its default, what it means (units), and whether it is fixed once running.
+
+    The default's type is the parameter's type; read_only: the node reads it at start-up only.
     """
 
     default: Any
@@ -30,13 +31,15 @@ Entry = Union[Param, tuple]
 
 
 def as_param(entry: Entry) -> Param:
-    """The Param of a table entry."""
+    """Return the Param of a table entry."""
     return entry if isinstance(entry, Param) else Param(*entry)
 
 
 def declare_parameters(node: Any, table: Mapping[str, Entry]) -> dict[str, Any]:
-    """Declare every parameter of `table` on `node` (with its description and read_only) and
-    return {name: value}, the values the node was started with.
+    """Declare every parameter of `table` on `node` and return {name: value}.
+
+    Each is declared with its description and read_only; the values returned are those the node
+    was started with.
 
     A default that is an rclpy `Parameter.Type` makes the parameter required (no default
     value). ValueError names the parameter: one given with the wrong type, or a required one
@@ -60,8 +63,9 @@ def declare_parameters(node: Any, table: Mapping[str, Entry]) -> dict[str, Any]:
 
 
 def yaml_keys(path: str | Path, node_name: str) -> set[str]:
-    """The parameter names a ROS parameter YAML file gives node `node_name` (its `/**` and
-    `<node_name>` sections).
+    """Return the parameter names a ROS parameter YAML file gives node `node_name`.
+
+    Those of its `/**` and `<node_name>` sections.
     """
     import yaml
 
@@ -73,8 +77,9 @@ def yaml_keys(path: str | Path, node_name: str) -> set[str]:
 
 
 def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, Entry]) -> set[str]:
-    """Keys the YAML files give `node_name` that its table does not declare (use_sim_time is
-    rclpy's own).
+    """Return the keys the YAML files give `node_name` that its table does not declare.
+
+    use_sim_time is rclpy's own, so it is not counted.
     """
     given: set[str] = set()
     for path in paths:
@@ -83,8 +88,9 @@ def undeclared(paths: Iterable[str | Path], node_name: str, table: Mapping[str, 
 
 
 def yaml_values(path: str | Path, node_name: str) -> dict[str, Any]:
-    """The parameter values a ROS parameter YAML file gives node `node_name` (`/**`, then its
-    own section).
+    """Return the parameter values a ROS parameter YAML file gives node `node_name`.
+
+    Those of `/**`, then of its own section.
     """
     import yaml
 
@@ -98,9 +104,10 @@ def yaml_values(path: str | Path, node_name: str) -> dict[str, Any]:
 def differing_defaults(
     path: str | Path, node_name: str, table: Mapping[str, Entry]
 ) -> dict[str, tuple[Any, Any]]:
-    """{name: (file value, table default)} where the file's value is not the table's default
-    (a package's own parameter file should repeat its defaults, so the node behaves the same
-    without it).
+    """Return {name: (file value, table default)} where the file's value is not the table's default.
+
+    A package's own parameter file should repeat its defaults, so the node behaves the same without
+    it.
     """
     out = {}
     for name, value in yaml_values(path, node_name).items():

@@ -8,12 +8,12 @@ from builtin_interfaces.msg import Time
 
 
 def stamp_ns(stamp: Any) -> int:
-    """A stamp as integer nanoseconds."""
+    """Return a stamp as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def stamp_seconds(stamp: Any) -> float | None:
-    """A stamp as seconds; None for the zero stamp (not set)."""
+    """Return a stamp as seconds; None for the zero stamp (not set)."""
     return None if stamp.sec == 0 and stamp.nanosec == 0 else stamp.sec + stamp.nanosec * 1e-9
 
 

@@ -42,15 +42,18 @@ class LogThrottle:
 
 
 def problem_key(text: str) -> str:
-    """A log-throttle key for a refusal text: the text without its numbers, quoted strings and
-    bracketed lists (which carry the input's values), cut to 60 characters.
+    """Return a log-throttle key for a refusal text, cut to 60 characters.
+
+    The text without its numbers, quoted strings and bracketed lists (which carry the input's
+    values).
     """
     return re.sub(r"[-+]?\d[\d.eE+-]*|'[^']*'|\[[^\]]*\]", '#', text)[:60]
 
 
 class ThrottledLogger:
-    """`log(key, text, level)` through `logger` (an rclpy logger or anything with
-    debug/info/warn/error methods), at most once per key per `period` s; a repeat after a
+    """`log(key, text, level)` through `logger`, at most once per key per `period` s.
+
+    `logger` is an rclpy logger or anything with debug/info/warn/error methods; a repeat after a
     silence says how many lines it held back.
     """
 

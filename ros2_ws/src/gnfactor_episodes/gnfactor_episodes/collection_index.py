@@ -74,12 +74,12 @@ class IndexEntry:
     _OPTIONAL = ('path', 'nerf_views', 'messages', 'reason')
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object (the optional fields only when set)."""
+        """Return the JSON object (the optional fields only when set)."""
         return _to_dict(self, self._OPTIONAL)
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> 'IndexEntry':
-        """An entry from its JSON object; CollectionIndexError when it is not one."""
+        """Read an entry from its JSON object; CollectionIndexError when it is not one."""
         if not isinstance(doc, Mapping):
             raise CollectionIndexError(f'an entry must be a JSON object, got {type(doc).__name__}')
         known, extra = _split(cls, doc)
@@ -115,11 +115,11 @@ class CollectionIndex:
         entries.sort(key=lambda e: e.index)
 
     def bag_paths(self, root: str | os.PathLike) -> list[Path]:
-        """The bag directories of the kept episodes, `root` being the index's directory."""
+        """Return the bag directories of the kept episodes, `root` being the index's directory."""
         return [Path(root) / e.path for e in self.episodes if e.success]
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object (format tag first)."""
+        """Return the JSON object (format tag first)."""
         doc = _to_dict(self, ())
         doc['episodes'] = [e.to_dict() for e in self.episodes]
         doc['failed'] = [e.to_dict() for e in self.failed]
@@ -127,7 +127,7 @@ class CollectionIndex:
 
     @classmethod
     def from_dict(cls, doc: Any) -> 'CollectionIndex':
-        """An index from its JSON object; CollectionIndexError when it is not one."""
+        """Read an index from its JSON object; CollectionIndexError when it is not one."""
         if not isinstance(doc, Mapping):
             raise CollectionIndexError(f'a JSON object expected, got {type(doc).__name__}')
         doc = dict(doc)
@@ -153,7 +153,7 @@ class CollectionIndex:
 
 
 def index_file(path: str | os.PathLike) -> Path:
-    """The index file of `path`: `path/index.json` for a directory, else `path` itself."""
+    """Return the index file of `path`: `path/index.json` for a directory, else `path` itself."""
     p = Path(path)
     return p / INDEX_NAME if p.is_dir() else p
 
@@ -174,8 +174,9 @@ def write_collection_index(path: str | os.PathLike, index: CollectionIndex) -> P
 
 
 def read_collection_index(path: str | os.PathLike) -> CollectionIndex:
-    """The index in `path` (the file or its directory); CollectionIndexError naming the file
-    when it cannot be read or is not a collection index.
+    """Read the index in `path` (the file or its directory).
+
+    CollectionIndexError naming the file when it cannot be read or is not a collection index.
     """
     p = index_file(path)
     try:

@@ -86,7 +86,7 @@ _TYPESTORE = None
 
 
 def typestore():
-    """The rosbags ROS 2 Jazzy typestore (built once; building it takes ~0.1 s)."""
+    """Return the rosbags ROS 2 Jazzy typestore (built once; building it takes ~0.1 s)."""
     global _TYPESTORE
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -106,7 +106,7 @@ class BagNotClosedError(EpisodeError):
 
 
 def new_episode_path(output_dir: str | os.PathLike, now: datetime | None = None) -> Path:
-    """A fresh bag directory path `output_dir/episode_<UTC YYYYmmddTHHMMSS>_<n>` (not created).
+    """Return a fresh bag path `output_dir/episode_<UTC YYYYmmddTHHMMSS>_<n>` (not created).
 
     `n` counts up from 0 past any existing name, so an old bag (even an unclosed one left by a
     killed recorder) is never reused or overwritten.
@@ -175,8 +175,9 @@ _METADATA_TYPES: dict[str, tuple[type, ...]] = {
 
 
 class MetadataError(ValueError):
-    """A refused /recorder/metadata message; `kind` is a short key (size, json, keys, reserved,
-    type, value) for throttling its log lines per kind.
+    """A refused /recorder/metadata message; `kind` is a short key for throttling its log lines.
+
+    The kinds: size, json, keys, reserved, type, value (log lines are throttled per kind).
     """
 
     def __init__(self, kind: str, message: str) -> None:
@@ -261,7 +262,7 @@ def parse_metadata(text: str, where: str = '/recorder/metadata') -> dict[str, An
 
 
 def string_from_cdr(data: bytes) -> str:
-    """The `data` field of a CDR-serialised std_msgs/msg/String."""
+    """Return the `data` field of a CDR-serialised std_msgs/msg/String."""
     return typestore().deserialize_cdr(data, 'std_msgs/msg/String').data
 
 
@@ -287,7 +288,7 @@ def camera_intrinsics_from_cdr(data: bytes) -> dict[str, Any]:
 
 
 def qos_profile(transient_local: bool, best_effort: bool = False, depth: int = 10) -> Qos:
-    """The offered QoS stored for a topic, so `ros2 bag play` re-latches transient-local ones."""
+    """Return the offered QoS to store for a topic (`ros2 bag play` re-latches transient-local)."""
     zero = QosTime(0, 0)
     return Qos(
         QosHistory.KEEP_LAST,
@@ -351,7 +352,7 @@ def _mcap_path(bag: Path) -> Path:
 
 
 def _try_lock(path: Path):
-    """An exclusive flock on `path` (released by the kernel when the process dies), or None."""
+    """Lock `path` exclusively (flock, released by the kernel when the process dies); fd or None."""
     fd = os.open(path, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -528,8 +529,9 @@ class EpisodeWriter:
         return True
 
     def update_metadata(self, values: Mapping[str, Any]) -> None:
-        """Merge `values` into the episode metadata (saved in episode.json at once, within
-        SIDECAR_PERIOD under a flood; in the bag at close).
+        """Merge `values` into the episode metadata.
+
+        Saved in episode.json at once (within SIDECAR_PERIOD under a flood), in the bag at close.
         """
         self._queue.put(('meta', dict(values)))
 
@@ -845,7 +847,7 @@ def _scan_mcap(f) -> tuple[list[_Chunk], dict, dict, int]:
 
 
 def _chunk_index_record(c: _Chunk) -> BytesIO:
-    """The Chunk Index record body (as rosbags' McapWriter.close_chunk builds it)."""
+    """Return the Chunk Index record body (as rosbags' McapWriter.close_chunk builds it)."""
     rec = BytesIO()
     write_uint64(rec, c.t0)
     write_uint64(rec, c.t1)
@@ -1007,8 +1009,10 @@ def _check_closed(bag: Path) -> None:
 
 
 def read_episode_metadata(bag_path: str | os.PathLike) -> dict[str, Any]:
-    """Episode metadata (task, variation, instruction, success, seed, camera_calibration,
-    robot_model, operator_note, start/stop_time_ns, message_counts, complete, reason) of a bag.
+    """Read the episode metadata of a bag.
+
+    The metadata: task, variation, instruction, success, seed, camera_calibration, robot_model,
+    operator_note, start/stop_time_ns, message_counts, complete, reason.
 
     Reads metadata.yaml only (plain YAML, no ROS). Raises BagNotClosedError for an unclosed bag.
     """
@@ -1053,7 +1057,7 @@ def read_episode(
 def keyframe_marks(
     bag_path: str | os.PathLike, topic: str = EVENT_TOPIC
 ) -> list[tuple[int, dict[str, Any]]]:
-    """The (receive time ns, event dict) of each keyframe mark on the episode-event topic."""
+    """Return the (receive time ns, event dict) of each keyframe mark on the episode-event topic."""
     marks = []
     for m in read_episode(bag_path, [topic]):
         event = parse_keyframe_event(m.msg.data)  # None: malformed or another event
@@ -1063,5 +1067,5 @@ def keyframe_marks(
 
 
 def is_known_type(msgtype: str) -> bool:
-    """True if the Jazzy typestore knows `msgtype` (needed to write its schema into the bag)."""
+    """Return True if the Jazzy typestore knows `msgtype` (to write its schema into the bag)."""
     return msgtype in typestore().fielddefs

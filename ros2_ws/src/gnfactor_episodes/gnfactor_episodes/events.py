@@ -19,7 +19,7 @@ def keyframe_event(
     stamp: Sequence[int] | None = None,
     episode_id: str | None = None,
 ) -> str:
-    """The event payload marking keyframe `index` (0-based) of the episode.
+    """Return the event payload marking keyframe `index` (0-based) of the episode.
 
     Optional fields go in only when given (not None): `source` ('teleop', 'expert'), `note`
     (a label; '' is written as ''), `stamp` (the keyframe's header stamp as [sec, nanosec]),
@@ -39,8 +39,10 @@ def keyframe_event(
 
 
 def parse_keyframe_event(text: str) -> dict[str, Any] | None:
-    """The event dict if `text` is a keyframe mark, else None (not JSON, not an object, nested
-    too deeply, or another event): a malformed event is recorded, but marks no keyframe.
+    """Return the event dict if `text` is a keyframe mark, else None.
+
+    None when it is not JSON, not an object, nested too deeply, or another event: a malformed
+    event is recorded, but marks no keyframe.
     """
     try:
         event = json.loads(text)

@@ -40,7 +40,7 @@ from .topics import CAMERA_INFO_TOPIC, INSTRUCTION_TOPIC, topic_type_entries
 
 
 def _message_class(msgtype: str):
-    """The rclpy message class of 'pkg/msg/Type'."""
+    """Return the rclpy message class of 'pkg/msg/Type'."""
     pkg, _, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
@@ -142,7 +142,10 @@ class RecordNode(Node):
         # Last line of defence: an exception that escaped the specific checks below is logged
         # with the topic or service and the node keeps running (a service still answers).
         self.guard = CallbackGuard(self.get_logger().error)
-        # Refused input and missing types: one line per problem per period, with a count.
+        # One line per problem per period, with a count of the lines held back: refused input
+        # (metadata) and queue drops are warnings every 5 s at most (`log`, level 'warn'); topics
+        # that cannot be recorded (unknown type, no message class) are errors every 30 s
+        # (`slow_log`, level 'error' at each call).
         self.log = ThrottledLogger(self.get_logger(), 5.0)
         self.slow_log = ThrottledLogger(self.get_logger(), 30.0)
 
@@ -500,7 +503,7 @@ class RecordNode(Node):
                 if last is None
                 else (
                     f'idle; last episode {last.path.name}: '
-                    f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}'
+                    f'{"discarded" if last.discarded else "complete" if last.complete else "INCOMPLETE: " + last.reason}'  # noqa: E501
                 )
             )
             if self.output_dir_error:

@@ -49,5 +49,5 @@ NERF_VIEW_TOPIC_TYPES: dict[str, str] = {
 
 
 def topic_type_entries(types: Mapping[str, str]) -> list[str]:
-    """The recorder's `topic_types` parameter ('topic=pkg/msg/Type' each) for `types`."""
+    """Return the recorder's `topic_types` parameter ('topic=pkg/msg/Type' each) for `types`."""
     return [f'{topic}={msgtype}' for topic, msgtype in types.items()]

@@ -45,7 +45,7 @@ def string_cdr(text: str) -> bytes:
 
 
 def write_episode(path, n=8, side=640, metadata=None, **kw):
-    """An episode of n images, one instruction and a keyframe event every 4 frames."""
+    """Write an episode of n images, one instruction and a keyframe event every 4 frames."""
     w = eb.EpisodeWriter(path, metadata=metadata or {}, min_free_bytes=0, reserve_bytes=4096, **kw)
     w.start(TOPICS, start_ns=1_000)
     sent = [('/gnfactor/instruction', 1_000, string_cdr('open the drawer'))]

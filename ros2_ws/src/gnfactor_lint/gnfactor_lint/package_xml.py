@@ -24,8 +24,9 @@ Python libraries with no rosdep key are declared by an XML comment in package.xm
 comments that count:
     <!-- pip: NAME[, NAME ...][; free note] -->           runtime; NAME must be in requirements.txt
     <!-- test pip: NAME[, NAME ...][; free note] -->      test only; in requirements.txt
-    <!-- optional pip: NAME[, NAME ...][; free note] -->  runtime, installed by hand for optional
-                                                          hardware, deliberately not in requirements.txt
+    <!-- optional pip: NAME[, NAME ...][; free note] -->  runtime, installed by hand for
+                                                          optional hardware, deliberately
+                                                          not in requirements.txt
 NAME is the pip distribution name as in requirements.txt (case and -/_ do not matter).
 """
 
@@ -93,7 +94,7 @@ _COMMENT = re.compile(r'^\s*(?:(test|optional)\s+)?pip:\s*([^;]*)(?:;.*)?$', re.
 
 
 def normalise(name: str) -> str:
-    """pip's name comparison: case-insensitive, runs of -_. equal."""
+    """Normalise `name` as pip compares names: case-insensitive, runs of -_. equal."""
     return re.sub(r'[-_.]+', '-', name).lower()
 
 
@@ -110,7 +111,7 @@ class Declarations:
 
 
 def read_declarations(package_xml: Path) -> Declarations:
-    """The dependencies a package.xml declares, comments of the documented form included."""
+    """Read the dependencies a package.xml declares, comments of the documented form included."""
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
     root = ET.fromstring(package_xml.read_text(), parser=parser)
     exec_keys = {

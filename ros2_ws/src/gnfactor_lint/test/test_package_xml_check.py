@@ -44,7 +44,8 @@ def test_a_truthful_package_passes(tmp_path):
   <test_depend>python3-pytest</test_depend>
   <!-- test pip: sentence-transformers -->""",
         {
-            'demo_pkg/node.py': 'from __future__ import annotations\nimport os, sys\nimport rclpy.node\n'
+            'demo_pkg/node.py': 'from __future__ import annotations\nimport os, sys\n'
+            'import rclpy.node\n'
             'from std_msgs.msg import String\nimport numpy as np\n'
             'import pinocchio as pin\nfrom . import helper\n'
             'from demo_pkg import helper\n'
@@ -74,15 +75,24 @@ def test_each_missing_declaration_is_named_with_file_line_and_key(tmp_path):
         },
     )
     assert check_package(package) == [
-        'demo_pkg/demo_pkg/node.py:1: import rclpy needs <exec_depend>rclpy</exec_depend> in package.xml',
-        'demo_pkg/demo_pkg/node.py:3: import tf2_msgs needs <exec_depend>tf2_msgs</exec_depend> in package.xml',
+        'demo_pkg/demo_pkg/node.py:1: import rclpy needs <exec_depend>rclpy</exec_depend> '
+        'in package.xml',
+        'demo_pkg/demo_pkg/node.py:3: import tf2_msgs needs <exec_depend>tf2_msgs</exec_depend> '
+        'in package.xml',
         # a test_depend does not cover runtime code
-        'demo_pkg/demo_pkg/node.py:4: import numpy needs <exec_depend>python3-numpy</exec_depend> in package.xml',
-        'demo_pkg/demo_pkg/node.py:5: import yaml needs <exec_depend>python3-yaml</exec_depend> in package.xml',
-        'demo_pkg/demo_pkg/node.py:6: import ruckig needs <!-- pip: ruckig --> in package.xml (ruckig has no rosdep key)',
-        'demo_pkg/launch/x.launch.py:1: import launch_ros needs <exec_depend>launch_ros</exec_depend> in package.xml',
-        'demo_pkg/test/test_a.py:1: import pytest needs <test_depend>python3-pytest</test_depend> in package.xml',
-        'demo_pkg/test/test_a.py:3: import sentence_transformers needs <!-- test pip: sentence-transformers --> in package.xml (sentence-transformers has no rosdep key)',
+        'demo_pkg/demo_pkg/node.py:4: import numpy needs <exec_depend>python3-numpy</exec_depend> '
+        'in package.xml',
+        'demo_pkg/demo_pkg/node.py:5: import yaml needs <exec_depend>python3-yaml</exec_depend> '
+        'in package.xml',
+        'demo_pkg/demo_pkg/node.py:6: import ruckig needs <!-- pip: ruckig --> in package.xml '
+        '(ruckig has no rosdep key)',
+        'demo_pkg/launch/x.launch.py:1: import launch_ros needs '
+        '<exec_depend>launch_ros</exec_depend> in package.xml',
+        'demo_pkg/test/test_a.py:1: import pytest needs <test_depend>python3-pytest</test_depend> '
+        'in package.xml',
+        'demo_pkg/test/test_a.py:3: import sentence_transformers needs '
+        '<!-- test pip: sentence-transformers --> in package.xml '
+        '(sentence-transformers has no rosdep key)',
     ]
 
 

@@ -90,7 +90,7 @@ class CharucoBoardConfig:
             raise ValueError(f'unknown ArUco dictionary {self.dictionary!r} (e.g. DICT_4X4_50)')
 
     def board(self) -> cv2.aruco.CharucoBoard:
-        """The OpenCV board object."""
+        """Return the OpenCV board object."""
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         b = cv2.aruco.CharucoBoard(
             (self.squares_x, self.squares_y), self.square_length, self.marker_length, d
@@ -110,7 +110,7 @@ class CharucoBoardConfig:
         return np.array([w / 2, h / 2, 0.0])
 
     def image(self, pixels_per_metre: float, margin: float = 0.0) -> np.ndarray:
-        """The board to print or texture: uint8 grey, `margin` m of white around the squares.
+        """Draw the board to print or texture: uint8 grey, `margin` m of white around the squares.
 
         The squares span exactly squares_x * square_length * pixels_per_metre pixels (rounded).
         """
@@ -278,8 +278,10 @@ def detect_board(
     dist: np.ndarray | None = None,
     min_corners: int = 6,
 ) -> BoardObservation:
-    """Detect the ChArUco board in an image (HxWx3 uint8 RGB, rgb8; or HxW grey) and solve
-    its pose in the optical frame (K 3x3 pixels, dist plumb_bob k1 k2 p1 p2 k3 or None).
+    """Detect the ChArUco board in an image and solve its pose in the optical frame.
+
+    The image: HxWx3 uint8 RGB (rgb8) or HxW grey; K 3x3 pixels, dist plumb_bob k1 k2 p1 p2 k3 or
+    None.
 
     Raises BoardNotDetected saying how many markers / corners were found.
     """
@@ -391,8 +393,9 @@ def solve_eye_to_hand(
     board_centre: np.ndarray | None = None,
     images_without_board: int = 0,
 ) -> HandEyeResult:
-    """T_base_optical and T_tcp_board from paired samples (pose i: T_base_tcp[i] from FK,
-    observations[i] the board seen at it), refined on the corners' reprojection.
+    """Solve T_base_optical and T_tcp_board from paired samples, refined on corner reprojection.
+
+    Pose i: T_base_tcp[i] from FK, observations[i] the board seen at it.
 
     Raises CalibrationRefused: fewer than settings.min_poses samples (saying how many images had
     no board), degenerate poses (check_pose_diversity), or a pose whose residual is over the
@@ -656,8 +659,9 @@ class StillnessMonitor:
         self._moving_at = None
 
     def moved_since(self, t: float) -> bool:
-        """True when a sample from time t on shows motion (a velocity over the limit, or the
-        joints spreading over more than position_range); missing samples are no evidence.
+        """Return True when a sample from time t on shows motion; missing samples are no evidence.
+
+        Motion: a velocity over the limit, or the joints spreading over more than position_range.
         """
         if self._moving_at is not None and self._moving_at >= t:
             return True
@@ -672,7 +676,7 @@ class StillnessMonitor:
         return self._samples[-1][0] if self._samples else None
 
     def is_still(self, now: float) -> bool:
-        """True when the samples of the last `duration` s show the arm at rest."""
+        """Return True when the samples of the last `duration` s show the arm at rest."""
         if not self._samples or self._samples[0][0] > now - self.duration:
             return False  # not watched long enough
         if self._moving_at is not None and self._moving_at > now - self.duration:

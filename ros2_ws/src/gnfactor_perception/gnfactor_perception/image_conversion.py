@@ -46,8 +46,10 @@ MAX_BYTES_PER_PIXEL = 8
 def check_image_size(
     height: int, width: int, data_bytes: int, max_pixels: int, source: str, encoding: str = 'image'
 ) -> None:
-    """Refuse an image too big to queue: more than `max_pixels` pixels, or a buffer larger than
-    MAX_BYTES_PER_PIXEL * max_pixels (FrameError kind 'too_large').
+    """Refuse an image too big to queue (FrameError kind 'too_large').
+
+    Too big: more than `max_pixels` pixels, or a buffer larger than MAX_BYTES_PER_PIXEL *
+    max_pixels.
     """
     pixels = int(height) * int(width)
     if pixels > max_pixels:
@@ -77,7 +79,7 @@ def image_array(
     channels: int,
     source: str,
 ) -> np.ndarray:
-    """A (height, width, channels) view of an image buffer after checking its layout.
+    """Return a (height, width, channels) view of an image buffer after checking its layout.
 
     Raises FrameError when the size fields are zero, the step is shorter than a row, or the
     buffer length is not height * step.
@@ -179,7 +181,7 @@ class CameraIntrinsics:
 
 
 def camera_intrinsics(info: Any) -> CameraIntrinsics:
-    """Checked intrinsics of a sensor_msgs/CameraInfo-like object (fields k, width, height).
+    """Return the checked intrinsics of a sensor_msgs/CameraInfo-like object (k, width, height).
 
     Distortion is ignored: realsense colour streams and the sim report none worth modelling
     at 1 cm cells.
@@ -191,7 +193,7 @@ def camera_intrinsics(info: Any) -> CameraIntrinsics:
 def camera_frame(
     color: Any, depth: Any, info: CameraIntrinsics, T_base_optical: np.ndarray, name: str = 'camera'
 ) -> CameraFrame:
-    """A CameraFrame from sensor_msgs/Image-like colour and aligned depth messages.
+    """Return a CameraFrame from sensor_msgs/Image-like colour and aligned depth messages.
 
     The depth image must have the colour image's size (aligned_depth_to_color has it by
     construction): no resize is applied, a mismatch is a FrameError.

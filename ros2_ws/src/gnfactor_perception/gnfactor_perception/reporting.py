@@ -1,4 +1,9 @@
-"""The voxelizer's counters for /diagnostics (no ROS; times in seconds)."""
+"""The voxelizer's diagnostics counters and the DiagnosticStatus levels (no ROS).
+
+VoxelizerStats counts the frames in, out and dropped (with why) and the processing time (in
+seconds), and turns each period into one /diagnostics status (level, message, key-values).
+OK, WARN and ERROR are diagnostic_msgs/DiagnosticStatus's levels (act reports with them too).
+"""
 
 from __future__ import annotations
 
@@ -40,7 +45,7 @@ class VoxelizerStats:
             self.last_error = error
 
     def published(self, seconds: float, cells: int) -> None:
-        """A cloud of `cells` occupied cells went out after `seconds` of processing."""
+        """Count a cloud of `cells` occupied cells that went out after `seconds` of processing."""
         self.frames_out += 1
         self._period_out += 1
         self.last_cells = cells

@@ -90,7 +90,7 @@ class RateLimiter:
         self._last: int | None = None
 
     def allow(self, stamp_ns: int) -> bool:
-        """True if a frame stamped `stamp_ns` should be processed (and remember it)."""
+        """Return True if a frame stamped `stamp_ns` should be processed (and remember it)."""
         if (
             self.period_ns
             and self._last is not None

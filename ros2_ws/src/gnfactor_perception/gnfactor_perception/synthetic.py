@@ -92,7 +92,7 @@ def camera_frame_of(
     height: int,
     name: str = 'camera',
 ) -> CameraFrame:
-    """A rendered CameraFrame of the shapes."""
+    """Render a CameraFrame of the shapes."""
     rgb, depth = render(shapes, K, T_base_optical, width, height)
     return CameraFrame(rgb, depth, K, T_base_optical, name)
 
@@ -118,7 +118,7 @@ def to_16uc1(depth: np.ndarray) -> np.ndarray:
 
 
 def table_top_scene() -> list[Box | Plane]:
-    """A table (z = 0) with a few boxes in front of the robot, inside the default bounds."""
+    """Return a table (z = 0) with a few boxes in front of the robot, inside the default bounds."""
     return [
         Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (150, 120, 90)),
         Box((0.45, -0.15, 0.0), (0.55, -0.05, 0.12), (200, 30, 30)),

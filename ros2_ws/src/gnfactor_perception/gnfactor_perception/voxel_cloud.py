@@ -102,7 +102,7 @@ def packed_rgb(rgb: np.ndarray) -> np.ndarray:
 
 
 def pack_voxel_cloud(sparse: SparseVoxels, spec: VoxelGridSpec) -> np.ndarray:
-    """The cloud's points as a structured array (M,) of VOXEL_CLOUD_DTYPE (bytes: .tobytes())."""
+    """Pack the cloud's points: a structured array (M,) of VOXEL_CLOUD_DTYPE (bytes: .tobytes())."""
     points = np.zeros(len(sparse), VOXEL_CLOUD_DTYPE)
     points['x'] = sparse.xyz[:, 0]
     points['y'] = sparse.xyz[:, 1]
@@ -128,8 +128,9 @@ def unpack_voxel_cloud(
     is_bigendian: bool,
     spec: VoxelGridSpec,
 ) -> SparseVoxels:
-    """SparseVoxels from a /gnfactor/voxels PointCloud2's fields (any object with .name,
-    .offset, .datatype, .count per field, e.g. sensor_msgs/PointField).
+    """Unpack SparseVoxels from a /gnfactor/voxels PointCloud2's fields.
+
+    The fields: any objects with .name, .offset, .datatype, .count, e.g. sensor_msgs/PointField.
 
     Raises ValueError when a field is missing or of another type, the data length is not
     point_step * width * height, a cell index is outside the grid, a cell repeats, a position

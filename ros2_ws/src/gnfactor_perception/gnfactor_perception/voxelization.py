@@ -307,14 +307,14 @@ def _colour_sums(cell_of_point: np.ndarray, colours: np.ndarray, counts: np.ndar
 
 
 def _float32_at_least(x: np.ndarray, strict: np.ndarray) -> np.ndarray:
-    """The smallest float32 >= x (> x where strict), elementwise, from float64 x."""
+    """Return the smallest float32 >= x (> x where strict), elementwise, from float64 x."""
     f = x.astype(np.float32)
     below = np.where(strict, f <= x, f < x)
     return np.where(below, np.nextafter(f, np.float32(np.inf)), f)
 
 
 def _float32_at_most(x: np.ndarray, strict: np.ndarray) -> np.ndarray:
-    """The largest float32 <= x (< x where strict), elementwise, from float64 x."""
+    """Return the largest float32 <= x (< x where strict), elementwise, from float64 x."""
     f = x.astype(np.float32)
     above = np.where(strict, f >= x, f > x)
     return np.where(above, np.nextafter(f, np.float32(-np.inf)), f)
@@ -375,7 +375,7 @@ class _CameraGeometry:
 def _tighten(
     bound: np.ndarray, strict: np.ndarray, new: np.ndarray, new_strict: np.ndarray, tighter
 ) -> None:
-    """bound = the tighter of bound and new, in place; a tie is strict if either one is."""
+    """Set bound to the tighter of bound and new, in place; a tie is strict if either one is."""
     strict |= (new == bound) & new_strict
     take = tighter(new, bound)
     bound[take] = new[take]
@@ -493,7 +493,7 @@ _SHARED_VOXELIZERS = 4
 
 
 def _shared_voxelizer(spec: VoxelGridSpec, min_depth: float, max_depth: float) -> Voxelizer:
-    """This thread's Voxelizer for (spec, depth range), so repeated calls reuse camera rays."""
+    """Return this thread's Voxelizer for (spec, depth range): repeated calls reuse camera rays."""
     cache = _local.__dict__.setdefault('voxelizers', {})
     key = (spec, float(min_depth), float(max_depth))
     voxelizer = cache.get(key)
@@ -524,7 +524,7 @@ def _index_channel_values(spec: VoxelGridSpec) -> np.ndarray:
 
 
 def sparse_to_dense(sparse: SparseVoxels, spec: VoxelGridSpec) -> np.ndarray:
-    """The dense observation float32 [10, X, Y, Z] (GNFactor channel order) of occupied cells.
+    """Return the dense observation float32 [10, X, Y, Z] (GNFactor channel order) of the cells.
 
     A fresh 40 MB array per call (for 100^3); a node converting every frame should keep a
     `DenseGrid`, which rewrites only the cells that changed.
@@ -566,7 +566,7 @@ class DenseGrid:
         self._filled = np.zeros(0, np.int64)
 
     def update(self, sparse: SparseVoxels) -> np.ndarray:
-        """The dense observation of `sparse` (float32 [10, X, Y, Z], shared buffer)."""
+        """Return the dense observation of `sparse` (float32 [10, X, Y, Z], shared buffer)."""
         flat = self.array.reshape(NUM_CHANNELS, -1)
         for c in (0, 1, 2, 3, 4, 5, 9):
             flat[c, self._filled] = 0.0

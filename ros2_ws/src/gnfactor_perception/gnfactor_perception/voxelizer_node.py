@@ -44,7 +44,7 @@ COLOR, DEPTH = 0, 1
 
 
 def cloud_message(sparse: SparseVoxels, spec: VoxelGridSpec, header: Header) -> PointCloud2:
-    """The /gnfactor/voxels message of occupied cells (layout: voxel_cloud.py, link_base)."""
+    """Return the /gnfactor/voxels message of occupied cells (layout: voxel_cloud.py, link_base)."""
     data = array.array('B')
     data.frombytes(pack_voxel_cloud(sparse, spec).view(np.uint8))
     return PointCloud2(

@@ -19,8 +19,9 @@ CENTRE = (0.55, 0.0, 0.22)
 
 
 def true_mount() -> np.ndarray:
-    """The real board mount: the nominal paddle mount, 4 mm and 2 deg off (as if clamped
-    a little crooked), so the solver cannot lean on the nominal one.
+    """Return the real board mount: the nominal paddle mount, 4 mm and 2 deg off.
+
+    As if clamped a little crooked, so the solver cannot lean on the nominal one.
     """
     off = np.eye(4)
     off[:3, :3] = Rotation.from_euler('xyz', [1.0, -2.0, 1.5], degrees=True).as_matrix()
@@ -46,8 +47,10 @@ def project_corners(T_optical_board: np.ndarray) -> np.ndarray:
 
 
 def synthetic_samples(poses, mount, pixel_noise=0.0, fk_noise_m=0.0, fk_noise_deg=0.0, seed=0):
-    """(T_base_tcp as the robot reports it, observations): corners projected through the true
-    loop with Gaussian pixel noise, PnP as in the node; FK perturbed by small motions.
+    """Return (T_base_tcp as the robot reports it, observations) for the poses.
+
+    Corners projected through the true loop with Gaussian pixel noise, PnP as in the node; FK
+    perturbed by small motions.
     """
     rng = np.random.default_rng(seed)
     reported, observations = [], []
@@ -176,7 +179,7 @@ def test_a_pose_that_does_not_fit_is_refused_by_its_residual():
 
 
 def warp_board_image(T_optical_board: np.ndarray, size=(640, 480)) -> np.ndarray:
-    """An RGB image of the board at a pose: the printed image warped by the plane's homography."""
+    """Render an RGB image of the board at a pose: the printed image warped by its homography."""
     ppm = 3000.0
     margin = 0.01
     board = CONFIG.image(ppm, margin)

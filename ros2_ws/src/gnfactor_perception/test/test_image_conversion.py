@@ -20,7 +20,7 @@ RGB = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
 
 
 def image(array, encoding, pad=0, bigendian=False):
-    """A sensor_msgs/Image-like object holding `array` (H, W[, C]) with `pad` bytes per row."""
+    """Make a sensor_msgs/Image-like object holding `array` (H, W[, C]) with `pad` bytes per row."""
     h, w = array.shape[:2]
     a = array.astype(array.dtype.newbyteorder('>' if bigendian else '<'))
     rows = a.reshape(h, -1).view(np.uint8)

@@ -1,5 +1,7 @@
-"""config/voxelizer.yaml sets exactly the parameters `voxelizer` declares (rclpy ignores
-unknown keys), except calibration_files, which has no default on purpose (per deployment).
+"""config/voxelizer.yaml sets exactly the parameters `voxelizer` declares, but one.
+
+rclpy ignores unknown keys. The one left out is calibration_files, which has no default on
+purpose (per deployment).
 """
 
 from pathlib import Path

@@ -235,7 +235,8 @@ class ActNode(Node):
         cfg = self.runner.cfg
         self.get_logger().info(
             f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}), grid '
-            f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, budget {p["keyframe_budget"]} '
+            f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, '
+            f'budget {p["keyframe_budget"]} '
             f'keyframes, language {self.runner.encoder.name}'
         )
         if p['instruction'].strip():
@@ -367,7 +368,8 @@ class ActNode(Node):
                 self.pose_pub.publish(pose)
                 self.get_logger().warn(
                     f'keyframe {self.loop.keyframe_index}: no status from the motion node '
-                    f'{self.params["resend_period"]:.1f} s after publishing it; published again, same '
+                    f'{self.params["resend_period"]:.1f} s after publishing it; published again, '
+                    f'same '
                     f'stamp (repeat {self.loop.resends})'
                 )
             waiting = self.loop.waiting_for(now) if self.loop.wants_observation() else None
@@ -419,7 +421,8 @@ class ActNode(Node):
             error = (
                 None
                 if in_scene(pred.keyframe.position, self.runner.spec)
-                else f'predicted position {pred.keyframe.position.tolist()} is outside the scene bounds'
+                else f'predicted position {pred.keyframe.position.tolist()} '
+                'is outside the scene bounds'
             )
         except Exception as exc:  # noqa: BLE001 - a failing forward ends the episode, not the node
             pred, error = None, f'inference failed: {exc!r}'
@@ -615,7 +618,10 @@ def _keyframe_event(job: Job, pred: Prediction, stamp, latency_ms: float) -> dic
 
 
 def main(args: list[str] | None = None) -> int:
-    """`ros2 run gnfactor_policy act --ros-args -p checkpoint:=DIR`; exits 1 when it cannot start."""
+    """Entry point of `ros2 run gnfactor_policy act --ros-args -p checkpoint:=DIR`.
+
+    Exits 1 when it cannot start.
+    """
     return run_node(ActNode, 'act', args, startup_errors=(StartupError,))
 
 

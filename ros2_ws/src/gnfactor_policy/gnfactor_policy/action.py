@@ -50,8 +50,10 @@ def index_to_position(index: np.ndarray, bounds: Sequence[float], grid_size: int
 def refine_position(
     probs: np.ndarray, index: np.ndarray, radius: int, bounds: Sequence[float]
 ) -> np.ndarray:
-    """Sub-cell translation (metres, link_base): the probability-weighted mean of the cell centres
-    within ``radius`` cells (per axis, clipped at the grid's faces) of ``index``.
+    """Return the sub-cell translation (metres, link_base) around the argmax cell ``index``.
+
+    It is the probability-weighted mean of the cell centres within ``radius`` cells (per axis,
+    clipped at the grid's faces) of ``index``.
 
     ``probs`` is the (G, G, G) softmax of the translation logits and ``index`` its argmax cell.
     The model is trained on one-hot cells of continuous positions (under continuous SE(3)
@@ -96,7 +98,7 @@ def unflatten_index(flat: np.ndarray, grid_size: int) -> np.ndarray:
 
 
 def normalize_quaternion(quaternion: np.ndarray) -> np.ndarray:
-    """Unit quaternion (xyzw) with w >= 0 (q and -q are the same rotation).
+    """Return the unit quaternion (xyzw) with w >= 0 (q and -q are the same rotation).
 
     Raises ValueError for a zero or non-finite quaternion.
     """

@@ -252,7 +252,7 @@ class GNFactorConfig:
 
 
 def resolve_config_path(path: Union[str, Path]) -> Path:
-    """A file path, or the name of a config shipped with the package (tiny, full)."""
+    """Resolve a file path, or the name of a config shipped with the package (tiny, full)."""
     p = Path(path)
     if p.is_file():
         return p

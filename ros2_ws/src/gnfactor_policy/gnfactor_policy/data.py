@@ -172,9 +172,11 @@ def demo_chains(n_frames: int, keyframes: Sequence[int], every: int) -> List[Tup
 def sample_se3_augmentation(
     rng: np.random.Generator, position: np.ndarray, bounds: Sequence[float], cfg: DataConfig
 ) -> np.ndarray:
-    """4x4 transform of link_base: yaw (multiple of the step within +-max) about the keyframe
-    position, then a translation up to +-fraction of the bounds' size per axis. Retries (up to
-    cfg.se3_retries) until the moved keyframe stays inside the bounds; identity if none does.
+    """Sample a 4x4 transform of link_base: a yaw about the keyframe position, then a translation.
+
+    The yaw is a multiple of the step within +-max; the translation is up to +-fraction of the
+    bounds' size per axis. Retries (up to cfg.se3_retries) until the moved keyframe stays inside
+    the bounds; identity if none does.
     """
     b = np.asarray(bounds, dtype=np.float64)
     lo, hi = b[:3], b[3:]
@@ -452,7 +454,8 @@ class SampleCache:
         self.manifest = json.loads(mpath.read_text())
         if self.manifest.get('version') != CACHE_VERSION:
             raise ValueError(
-                f'sample cache {self.dir}: version {self.manifest.get("version")}, want {CACHE_VERSION}'
+                f'sample cache {self.dir}: version {self.manifest.get("version")}, '
+                f'want {CACHE_VERSION}'
             )
         if int(self.manifest['grid_size']) != cfg.model.grid_size or any(
             abs(a - b) > 1e-9 for a, b in zip(self.manifest['scene_bounds'], cfg.model.scene_bounds)

@@ -31,7 +31,8 @@ class DeconvBNAct(nn.Module):
         self.act = nn.LeakyReLU(0.01, inplace=True)
 
     def forward(self, x: torch.Tensor, size: torch.Size) -> torch.Tensor:
-        # output_size picks the output padding, so any grid size (100 -> 13 -> 100, 20 -> 3 -> 20) works.
+        # output_size picks the output padding, so any grid size works (100 -> 13 -> 100,
+        # 20 -> 3 -> 20).
         return self.act(self.bn(self.conv(x, output_size=list(size))))
 
 

@@ -104,7 +104,9 @@ Sources = Union[str, os.PathLike, Sequence[Union[str, os.PathLike]]]
 
 
 def bag_paths(source: Sources) -> List[Path]:
-    """Episode bags of a collect index file, a directory with `index.json`, a directory of bag
+    """Return the episode bags of a collect index, a directory of bags, or one bag directory.
+
+    The sources: a collect index file, a directory with `index.json`, a directory of bag
     directories, or one bag directory; sorted, kept episodes only for an index. A list of such
     sources gives their bags one source after the other (e.g. clean and noisy demonstrations).
 
@@ -275,7 +277,7 @@ def load_episode(
     kinematics=None,
     require_success: bool = True,
 ) -> Episode:
-    """One recorded bag as an :class:`Episode` (see the module docstring).
+    """Read one recorded bag as an :class:`Episode` (see the module docstring).
 
     With ``data_cfg`` only the frames the cache builder reads (observation frames of the demo
     chains and keyframes) get their images decoded (memory: a 640x480 teleop bag is GBs raw).
@@ -511,8 +513,9 @@ def iter_bag_episodes(
 
 
 def is_episode_source(path: Sources) -> bool:
-    """True if `path` holds recorded episodes (index.json or bags) rather than a sample cache;
-    for a list, if every one of them does.
+    """Return True if `path` holds recorded episodes (index.json or bags), not a sample cache.
+
+    For a list, True if every one of them does.
     """
     if isinstance(path, (list, tuple)):
         return bool(path) and all(is_episode_source(p) for p in path)
@@ -555,10 +558,12 @@ def prepare_training_data(
     rank: int = 0,
     wait_timeout: float = 24 * 3600.0,
 ) -> str:
-    """The sample cache to train from: `data` itself when it is one, else a cache built (or
-    resumed) from its recorded episodes in ``out_dir/sample_cache``. `data` may be a list of
-    episode sources (their bags in order), or a list of one sample cache; EpisodeDataError for
-    a list that mixes a sample cache with other sources.
+    """Return the sample cache to train from.
+
+    `data` itself when it is one, else a cache built (or resumed) from its recorded episodes in
+    ``out_dir/sample_cache``. `data` may be a list of episode sources (their bags in order), or a
+    list of one sample cache; EpisodeDataError for a list that mixes a sample cache with other
+    sources.
 
     Under DDP only rank 0 builds; the other ranks wait until the cache's manifest lists a shard
     per bag of `data` (shard names are deterministic, so a resumed cache counts too).

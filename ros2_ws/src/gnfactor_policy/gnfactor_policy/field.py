@@ -23,7 +23,7 @@ FieldFn = Callable[[torch.Tensor, torch.Tensor], Tuple[torch.Tensor, torch.Tenso
 
 
 def normalize_points(points: torch.Tensor, bounds: Sequence[float]) -> torch.Tensor:
-    """Points (..., 3) in metres -> [-1, 1] per axis over the scene bounds (min -> -1, max -> +1)."""
+    """Points (..., 3) in metres -> [-1, 1] per axis over the scene bounds (min -> -1, max -> 1)."""
     b = torch.as_tensor(bounds, dtype=points.dtype, device=points.device)
     return (points - b[:3]) / (b[3:] - b[:3]) * 2.0 - 1.0
 
@@ -91,7 +91,10 @@ class NeuralFeatureField(nn.Module):
     def forward(
         self, volume: torch.Tensor, points: torch.Tensor, dirs: torch.Tensor
     ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """volume [B, C, X, Y, Z], points and unit dirs [B, N, 3] -> rgb [B,N,3], sigma [B,N], feat [B,N,F]."""
+        """Map volume [B, C, X, Y, Z], points and unit dirs [B, N, 3] to rgb, sigma and features.
+
+        Returns rgb [B, N, 3], sigma [B, N], feat [B, N, F].
+        """
         outs = []
         chunk = max(1, self.cfg.chunk_points // max(1, points.shape[0]))
         for s in range(0, points.shape[1], chunk):
@@ -112,8 +115,9 @@ class NeuralFeatureField(nn.Module):
 def camera_rays(
     K: torch.Tensor, T_base_optical: torch.Tensor, pixels: torch.Tensor
 ) -> Tuple[torch.Tensor, torch.Tensor]:
-    """Rays through pixel coordinates (u, v) [..., N, 2], OpenCV/CameraInfo convention (the centre
-    of pixel column u is at u, as in depth back-projection).
+    """Return rays through pixel coordinates (u, v) [..., N, 2], OpenCV/CameraInfo convention.
+
+    The centre of pixel column u is at u, as in depth back-projection.
 
     K [..., 3, 3], T [..., 4, 4] (link_base <- optical). Returns origins [..., N, 3] and directions
     [..., N, 3] in link_base scaled so that moving t along them advances t metres of optical z.
@@ -132,7 +136,10 @@ def camera_rays(
 
 @dataclass
 class RenderResult:
-    """Composited values per ray: rgb [B,R,3], depth [B,R] (optical z, m), acc [B,R], feat [B,R,F]."""
+    """Composite the values per ray.
+
+    Returns rgb [B,R,3], depth [B,R] (optical z, m), acc [B,R], feat [B,R,F].
+    """
 
     rgb: torch.Tensor
     depth: torch.Tensor

@@ -190,8 +190,9 @@ class CachedEncoder:
 
 
 def build_language_encoder(cfg: LanguageConfig, max_entries: Optional[int] = None) -> CachedEncoder:
-    """The configured encoder, wrapped in a per-instruction cache (LRU of `max_entries`, None =
-    unbounded); checks its width matches cfg.
+    """Build the configured encoder in a per-instruction cache; check that its width matches cfg.
+
+    The cache is an LRU of `max_entries` (None = unbounded).
     """
     if cfg.encoder == 'clip':
         enc: LanguageEncoder = load_clip_text_encoder(cfg.path, cfg.tokens)
@@ -203,7 +204,8 @@ def build_language_encoder(cfg: LanguageConfig, max_entries: Optional[int] = Non
         raise ValueError(f'language.encoder: unknown encoder {cfg.encoder!r}')
     if enc.width != cfg.width:
         raise ValueError(
-            f'language.width is {cfg.width} but the {enc.name} encoder gives {enc.width}-wide tokens'
+            f'language.width is {cfg.width} but the {enc.name} encoder gives '
+            f'{enc.width}-wide tokens'
         )
     log.info('language encoder %s: %d x %d token features', enc.name, enc.tokens, enc.width)
     return CachedEncoder(enc, max_entries)

@@ -55,7 +55,7 @@ class SpatialSoftmax3D(nn.Module):
 
 
 class ConcatConv3d(nn.Module):
-    """Conv3d over cat([a, b], 1) computed as conv(a) + conv(b): no concatenated copy of two volumes.
+    """Conv3d over cat([a, b], 1) computed as conv(a) + conv(b): no concatenated copy of volumes.
 
     Holds one weight [O, Ca + Cb, k, k, k], so it is the same function and state as nn.Conv3d.
     """
@@ -268,7 +268,7 @@ class GNFactorModel(nn.Module):
     def forward(
         self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor
     ) -> Dict[str, torch.Tensor]:
-        """The policy forward (the field is driven by the trainer with rays)."""
+        """Run the policy forward (the field is driven by the trainer with rays)."""
         return self.policy(voxels, proprio, lang)
 
 

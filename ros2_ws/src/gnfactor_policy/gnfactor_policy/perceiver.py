@@ -88,7 +88,8 @@ class PreNormFF(nn.Module):
 class PerceiverIO(nn.Module):
     """Latents cross-attend the tokens, self-attend L times, tokens cross-attend the latents back.
 
-    forward(tokens [B, N, token_dim]) -> [B, N, token_dim] (the decoder has no residual, as in PerAct).
+        forward(tokens [B, N, token_dim]) -> [B, N, token_dim] (the decoder has no residual, as in
+    PerAct).
     """
 
     def __init__(

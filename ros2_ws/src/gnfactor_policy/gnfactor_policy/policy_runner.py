@@ -109,7 +109,7 @@ class Prediction:
 
 
 def in_scene(position: Sequence[float], spec: VoxelGridSpec) -> bool:
-    """True when a position (m, link_base) is finite and inside [min, max) of the scene box."""
+    """Return True when a position (m, link_base) is finite and in [min, max) of the scene box."""
     p = np.asarray(position, dtype=np.float64)
     return bool(np.all(np.isfinite(p)) and np.all(p >= spec.lower) and np.all(p < spec.upper))
 
@@ -117,7 +117,7 @@ def in_scene(position: Sequence[float], spec: VoxelGridSpec) -> bool:
 def proprio_from_drive_joint(
     drive_joint: float, keyframe_index: int, cfg: GNFactorConfig
 ) -> np.ndarray:
-    """The proprio vector the model was trained with, from /joint_states drive_joint (radians).
+    """Return the proprio vector the model was trained with, from /joint_states drive_joint (rad).
 
     gripper_open = drive_joint < data.gripper_open_threshold (``data.gripper_open_states``, as
     the sample cache labels frames), both finger values = drive_joint (the xArm gripper's finger
@@ -150,11 +150,12 @@ def drive_joint_from_joint_state(
     cfg: GNFactorConfig,
     joint: str = 'drive_joint',
 ) -> float:
-    """The gripper's `joint` position (rad) from a /joint_states message's name and position.
+    """Return the gripper's `joint` position (rad) from a /joint_states message's name and position.
 
-    Raises InputError (a ValueError) saying what is wrong: name and position of different lengths, the joint
-    missing or named twice, a NaN or infinite value, or one more than DRIVE_JOINT_MARGIN outside
-    the checkpoint's data.finger_range (0 .. 0.85: no xArm gripper reading).
+    Raises InputError (a ValueError) saying what is wrong: name and position of different
+    lengths, the joint missing or named twice, a NaN or infinite value, or one more than
+    DRIVE_JOINT_MARGIN outside the checkpoint's data.finger_range (0 .. 0.85: no xArm gripper
+    reading).
     """
     names, n_pos = list(names), len(positions)
     if len(names) != n_pos:
@@ -248,7 +249,7 @@ class PolicyRunner:
         refine_radius: int = 0,
         instruction_cache_size: Optional[int] = None,
     ) -> 'PolicyRunner':
-        """Load and validate a checkpoint directory; refuse it when bounds/grid differ from the given.
+        """Load and validate a checkpoint directory; refuse one whose bounds/grid are not the given.
 
         Raises FileNotFoundError (no such directory) or ValueError naming the problem (corrupted
         weights, tensors that do not fit, scene bounds or grid size mismatch, bad device/precision).
@@ -390,7 +391,10 @@ def voxelizer_mismatch(values: Mapping[str, str], spec: VoxelGridSpec) -> Option
     problems = []
     for key in ('grid_size', 'scene_bounds'):
         if key in values and len(str(values[key])) > MAX_DIAGNOSTIC_VALUE:
-            return f'voxelizer {key} is {len(str(values[key]))} characters long (at most {MAX_DIAGNOSTIC_VALUE})'
+            return (
+                f'voxelizer {key} is {len(str(values[key]))} characters long '
+                f'(at most {MAX_DIAGNOSTIC_VALUE})'
+            )
     if 'grid_size' in values:
         try:
             grid = int(values['grid_size'])
@@ -512,7 +516,7 @@ class EpisodeLoop:
 
     # -- inputs -----------------------------------------------------------------------------
     def start(self, instruction: str, now_ns: int) -> List[EpisodeEvent]:
-        """A new instruction: end a running episode, start one at keyframe 0 ('' only ends).
+        """Take a new instruction: end a running episode, start one at keyframe 0 ('' only ends).
 
         An instruction over max_instruction_length characters is refused (a `refused` event
         with the reason and the start of the text) and changes nothing: a running episode goes on.
@@ -593,21 +597,22 @@ class EpisodeLoop:
         """
         if stamp_ns - now_ns > self.max_cloud_future_ns:
             return (
-                f"header.stamp is {(stamp_ns - now_ns) * 1e-9:.3g} s after this node's clock (at most "
+                f"header.stamp is {(stamp_ns - now_ns) * 1e-9:.3g} s after this node's clock "
+                f'(at most '
                 f'{self.max_cloud_future_ns * 1e-9:g} s ahead is accepted)'
             )
         return None
 
     def on_observation(self, observation: Any, stamp_ns: int) -> None:
-        """A decoded voxel cloud and its header stamp."""
+        """Take a decoded voxel cloud and its header stamp."""
         self.observation, self.cloud_stamp_ns = observation, int(stamp_ns)
 
     def on_joint_state(self, drive_joint: float, now_ns: int) -> None:
-        """The gripper's drive_joint (radians) from /joint_states, received at now_ns."""
+        """Take the gripper's drive_joint (radians) from /joint_states, received at now_ns."""
         self.drive_joint, self.joint_stamp_ns = float(drive_joint), int(now_ns)
 
     def on_status(self, stamp: Tuple[int, int], status: int, now_ns: int) -> List[EpisodeEvent]:
-        """A GoalStatus: the keyframe in flight finished when it is SUCCEEDED or ABORTED."""
+        """Take a GoalStatus: the keyframe in flight finished when it is SUCCEEDED or ABORTED."""
         if self.phase is not Phase.WAIT_STATUS or stamp != self.pending:
             return []
         self.acknowledged = True
@@ -624,7 +629,7 @@ class EpisodeLoop:
 
     # -- the worker's side --------------------------------------------------------------------
     def wants_observation(self) -> bool:
-        """Decoding clouds is only worth it while waiting for one."""
+        """Return True while waiting for an observation: decoding clouds is only worth it then."""
         return self.phase is Phase.WAIT_OBSERVATION
 
     def waiting_for(self, now_ns: int) -> Optional[str]:
@@ -638,7 +643,8 @@ class EpisodeLoop:
                 else f'the newest is {(now_ns - self.cloud_stamp_ns) * 1e-9:.1f} s old'
             )
             return (
-                f'a voxel cloud stamped after the {"episode start" if self.keyframe_index == 0 else "last keyframe"}'
+                f'a voxel cloud stamped after the '
+                f'{"episode start" if self.keyframe_index == 0 else "last keyframe"}'
                 f' ({age})'
             )
         if self.drive_joint is None:
@@ -664,11 +670,11 @@ class EpisodeLoop:
         )
 
     def is_current(self, job: Job) -> bool:
-        """False when the episode ended (estop, instruction) since the job started."""
+        """Return False when the episode ended (estop, instruction) since the job started."""
         return self.phase is Phase.INFERRING and job.generation == self.generation
 
     def issued(self, job: Job, stamp: Tuple[int, int], now_ns: int) -> bool:
-        """The job's keyframe is being published with `stamp`; False (publish nothing) if cancelled."""
+        """Mark the job's keyframe published with `stamp`; False (publish nothing) if cancelled."""
         if not self.is_current(job):
             return False
         self.phase = Phase.WAIT_STATUS
@@ -679,8 +685,10 @@ class EpisodeLoop:
         return True
 
     def due_resend(self, now_ns: int) -> bool:
-        """True when the keyframe in flight should be published again (same stamp): no status
-        for it at all within resend_period_ns of its last publication. Counts the repeat.
+        """Return True when the keyframe in flight should be published again (same stamp).
+
+        That is when there was no status for it at all within resend_period_ns of its last
+        publication. Counts the repeat.
         """
         if (
             self.phase is not Phase.WAIT_STATUS
@@ -694,7 +702,7 @@ class EpisodeLoop:
         return True
 
     def failed(self, job: Job, reason: str, now_ns: int) -> List[EpisodeEvent]:
-        """The job could not give a keyframe: end its episode with an error (if still current)."""
+        """Fail a job that could not give a keyframe: end its episode with an error (if current)."""
         if not self.is_current(job):
             return []
         return self.end(f'error: {reason}', now_ns)

@@ -32,7 +32,7 @@ class Teacher(Protocol):
     channels: int
 
     def features(self, rgb: np.ndarray) -> np.ndarray:
-        """rgb uint8 [H, W, 3] -> float16 [channels, H, W] (pixel-aligned with the input)."""
+        """Map rgb uint8 [H, W, 3] to float16 [channels, H, W] (pixel-aligned with the input)."""
 
 
 class StableDiffusionVAETeacher:
@@ -119,7 +119,7 @@ class CachedTeacher:
 
 
 def build_teacher(cfg: TeacherConfig, device: str = 'cpu') -> Optional[CachedTeacher]:
-    """The configured teacher, or None (feature loss off) with a log line saying why."""
+    """Build the configured teacher, or None (feature loss off) with a log line saying why."""
     if cfg.kind == 'none':
         log.warning('no teacher configured (teacher.kind: none): the feature loss is switched off')
         return None

@@ -42,7 +42,7 @@ def seed_everything(seed: int) -> None:
 
 
 def perception_voxelizer(cfg: GNFactorConfig) -> VoxelizeFn:
-    """The shared dense voxelizer of gnfactor_perception for this config's bounds and grid."""
+    """Return gnfactor_perception's shared dense voxelizer for this config's bounds and grid."""
     try:
         from gnfactor_perception.voxelization import CameraFrame, VoxelGridSpec, dense_voxels
     except ImportError as exc:
@@ -183,7 +183,7 @@ def render_view(
     w: int,
     chunk: int = 4096,
 ) -> Dict[str, np.ndarray]:
-    """Render a full h x w view (fine pass, no stratification) for inspection: rgb, depth, feature."""
+    """Render a full h x w view (fine pass, no stratification) to inspect: rgb, depth, feature."""
     ys, xs = torch.meshgrid(torch.arange(h), torch.arange(w), indexing='ij')
     uv = torch.stack([xs, ys], -1).reshape(1, -1, 2).float().to(volume.device)
     origins, dirs = camera_rays(K[None].to(volume.device), T[None].to(volume.device), uv)
@@ -222,15 +222,16 @@ def _save_png(path: Path, img: np.ndarray) -> None:
 
 
 def keyframe_balanced_weights(keyframe_numbers: Sequence[int]) -> np.ndarray:
-    """Sampling weights that draw every keyframe number equally often: 1 / its count."""
+    """Return sampling weights that draw every keyframe number equally often: 1 / its count."""
     kf = np.asarray(keyframe_numbers, dtype=np.int64)
     counts = np.bincount(kf)
     return 1.0 / counts[kf]
 
 
 class EndlessWeightedSampler(torch.utils.data.Sampler):
-    """Indices drawn with replacement from fixed weights, without end, 1024 at a time
-    (torch's WeightedRandomSampler draws all of num_samples up front).
+    """Indices drawn with replacement from fixed weights, without end, 1024 at a time.
+
+    torch's WeightedRandomSampler draws all of num_samples up front.
     """
 
     def __init__(
@@ -250,7 +251,7 @@ class EndlessWeightedSampler(torch.utils.data.Sampler):
 
 
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
-    """The newest complete step_* checkpoint under out_dir/checkpoints."""
+    """Return the newest complete step_* checkpoint under out_dir/checkpoints."""
     ck = out_dir / 'checkpoints'
     cands = (
         sorted(p for p in ck.glob('step_*') if (p / 'manifest.json').is_file())

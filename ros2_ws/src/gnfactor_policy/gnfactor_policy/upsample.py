@@ -51,7 +51,7 @@ def interior_coefficients(scale: int, kernel: int) -> Tuple[torch.Tensor, int]:
 
 
 def combined_kernel(weight: torch.Tensor, coeff: torch.Tensor) -> torch.Tensor:
-    """Conv weight [O, I, k, k, k] and coefficients [s, k, t] -> polyphase kernel [O*s^3, I, t, t, t].
+    """Conv weight [O, I, k, k, k], coefficients [s, k, t] -> polyphase kernel [O*s^3, I, t, t, t].
 
     Output channel (o, rx, ry, rz) computes phase (rx, ry, rz) of output channel o. Three small
     matrix products, one per axis (the kernel is separable in the interpolation, not in W).
@@ -87,7 +87,7 @@ class UpsampleConv3d(nn.Module):
         self._kernel_cache: tuple = ()
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """The direct computation (upsample to the full grid, then convolve)."""
+        """Compute the output the direct way (upsample to the full grid, then convolve)."""
         up = F.interpolate(x, scale_factor=self.scale, mode='trilinear', align_corners=False)
         return F.conv3d(
             up, self.weight.to(up.dtype), self.bias.to(up.dtype), padding=self.kernel // 2
@@ -120,7 +120,8 @@ class UpsampleConv3d(nn.Module):
         ]
         out = F.conv3d(x_rep_c, self._poly_kernel(w, coeff.to(x.device)))
         o_ch = w.shape[0]
-        # Pixel shuffle: (o, rx, ry, rz, bx, by, bz) -> (o, s*bx + rx, s*by + ry, s*bz + rz); one copy.
+        # Pixel shuffle: (o, rx, ry, rz, bx, by, bz) -> (o, s*bx + rx, s*by + ry, s*bz + rz);
+        # one copy.
         y = (
             out.view(bsz, o_ch, s, s, s, n1, n2, n3)
             .permute(0, 1, 5, 2, 6, 3, 7, 4)
@@ -131,7 +132,7 @@ class UpsampleConv3d(nn.Module):
         return y.add_(self.bias.to(x.dtype).view(1, -1, 1, 1, 1))
 
     def _subtract_face_corrections(self, y: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> None:
-        """y -= conv(e): e is the extended interpolation in the band outside each face.
+        """Subtract conv(e) from y; e is the extended interpolation in the band outside each face.
 
         The band is partitioned between faces (x faces take every y, z; y faces take x inside the
         volume; z faces take x and y inside), so edges and corners are counted once.

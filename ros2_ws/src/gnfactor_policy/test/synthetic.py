@@ -12,7 +12,7 @@ from gnfactor_policy.data import CameraView, Episode, Frame
 def plane_view(
     width=32, height=24, depth=0.9, eye=(0.7, 0.0, 1.0), target=(0.7, 0.0, 0.0), seed=0
 ) -> CameraView:
-    """A camera looking at a fronto-parallel plane at a fixed optical depth, random colours."""
+    """Make a camera view of a fronto-parallel plane at a fixed optical depth, random colours."""
     rng = np.random.default_rng(seed)
     f = width * 0.9
     K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])

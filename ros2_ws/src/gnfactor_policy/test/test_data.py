@@ -91,7 +91,8 @@ def test_augmented_sample_moves_points_and_target_together():
     i, j, k = s.target.trans_index
     assert s.voxels[9, i, j, k] == 1.0
     assert abs(s.voxels[5, i, j, k] - s.position[2]) < 0.06
-    # The orientation moved by the augmentation's yaw only (world z), whatever the grasp orientation.
+    # The orientation moved by the augmentation's yaw only (world z), whatever the grasp
+    # orientation.
     yaw_only = Rotation.from_quat(s.quaternion) * Rotation.from_quat(q).inv()
     assert np.allclose(yaw_only.as_rotvec()[:2], 0, atol=1e-9)
     base = make_sample([view], [view], 'x', np.zeros(4), p, q, True, False, cfg, vox_fn, None)

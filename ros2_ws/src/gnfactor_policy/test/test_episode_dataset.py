@@ -333,9 +333,11 @@ def test_bad_bags_are_refused_with_the_reason(tmp_path):
 
 
 def test_nerf_sets_pair_with_their_marks_even_when_received_before_them():
-    """The recorder received keyframe 1's views before keyframe 1's event (a loaded machine:
-    the sim renders on the event and the views overtake it). By receive time both sets would go
-    to mark 0 and mark 1 would have none; the sim renders one set per event, in order.
+    """Keyframe 1's views, received before keyframe 1's event, still pair with keyframe 1.
+
+    The recorder received keyframe 1's views before keyframe 1's event (a loaded machine: the sim
+    renders on the event and the views overtake it). By receive time both sets would go to mark 0
+    and mark 1 would have none; the sim renders one set per event, in order.
     """
     from types import SimpleNamespace
 

@@ -63,7 +63,7 @@ def random_sparse(spec: VoxelGridSpec, n: int, seed: int = 0) -> SparseVoxels:
 
 
 def cloud_msg(sparse: SparseVoxels, spec: VoxelGridSpec, frame_id: str = 'link_base'):
-    """A PointCloud2-like object in the /gnfactor/voxels layout."""
+    """Return a PointCloud2-like object in the /gnfactor/voxels layout."""
     points = pack_voxel_cloud(sparse, spec)
     return SimpleNamespace(
         header=SimpleNamespace(frame_id=frame_id),

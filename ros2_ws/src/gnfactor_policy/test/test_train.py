@@ -110,7 +110,7 @@ def test_bad_schedule_is_refused_with_the_key():
 
 
 def test_channels_last_training_step_matches_contiguous(tmp_path):
-    """The channels-last policy layout (the training default) computes the same losses and gradients."""
+    """The channels-last policy layout (training default) gives the same losses and gradients."""
     from gnfactor_policy.data import SampleCache
     from gnfactor_policy.language import build_language_encoder
     from gnfactor_policy.model import GNFactorModel

@@ -1,5 +1,6 @@
-"""config/teleop.yaml (one /** file for `vive` and `teleop`) sets exactly what the two nodes
-declare: every key belongs to one of them, and each node finds all of its own there.
+"""config/teleop.yaml (one /** file for `vive` and `teleop`) sets exactly what the two declare.
+
+Every key belongs to one of them, and each node finds all of its own there.
 """
 
 from pathlib import Path

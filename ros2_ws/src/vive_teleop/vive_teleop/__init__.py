@@ -1,3 +1,5 @@
-"""VIVE-controller teleoperation of the xArm: the controller, its mapping to servo targets and
-keyframe marks, and its calibration (the recorder is gnfactor_episodes).
+"""VIVE-controller teleoperation of the xArm.
+
+The controller, its mapping to servo targets and keyframe marks, and its calibration (the
+recorder is gnfactor_episodes).
 """

@@ -42,10 +42,10 @@ class ControllerDevice(Protocol):
     """A 6-DoF controller with buttons and a haptic actuator."""
 
     def read(self) -> ControllerSample:
-        """The latest sample (pose in the VR standing frame, y up, metres)."""
+        """Return the latest sample (pose in the VR standing frame, y up, metres)."""
 
     def pulse(self, seconds: float) -> None:
-        """A haptic pulse of about `seconds` (ignored where there is no actuator)."""
+        """Give a haptic pulse of about `seconds` (ignored where there is no actuator)."""
 
     def close(self) -> None:
         """Release the device."""
@@ -76,7 +76,7 @@ class ReplayDevice:
         return not self.loop and self._clock() - self._start > self.duration
 
     def read(self) -> ControllerSample:
-        """The sample recorded at the current replay time (the last one after the end)."""
+        """Return the sample recorded at the current replay time (the last one after the end)."""
         t = self._clock() - self._start + self._times[0]
         if self.loop and self.duration > 0:
             t = self._times[0] + (t - self._times[0]) % self.duration

@@ -156,7 +156,7 @@ QUATERNION_NORM_TOLERANCE = 0.1
 
 
 def controller_pose(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> np.ndarray:
-    """The 4x4 controller pose of a /vive/controller/pose message's position and orientation.
+    """Return the 4x4 controller pose of a /vive/controller/pose message's position and orientation.
 
     Raises ValueError saying what is wrong: a NaN or infinite value, or a quaternion whose norm
     is not within 1 +- QUATERNION_NORM_TOLERANCE (a zero quaternion included; one within the
@@ -211,8 +211,9 @@ def check_joy(axes: Sequence[float], buttons: Sequence[int], n_buttons: int = 5)
 def arm_joint_positions(
     names: Sequence[str], positions: Sequence[float], wanted: Sequence[str]
 ) -> dict[str, float]:
-    """The `wanted` joints' positions (rad) of a /joint_states message (others are ignored, so
-    a flood of unknown names holds no memory).
+    """Return the `wanted` joints' positions (rad) of a /joint_states message.
+
+    Others are ignored, so a flood of unknown names holds no memory.
 
     Raises ValueError saying what is wrong: name and position of different lengths, a wanted
     joint named twice, or a NaN or infinite position of a wanted joint.
@@ -253,8 +254,10 @@ class ButtonLatch:
                 self._held[i] = self._held.get(i, False) or bool(self._newest[i])
 
     def take(self) -> list[int]:
-        """Buttons for the next pose sample: the newest message's, with each press button 1
-        if it was down in any message since the last take.
+        """Return the buttons for the next pose sample.
+
+        The newest message's, with each press button 1 if it was down in any message since the last
+        take.
         """
         out = list(self._newest)
         for i, down in self._held.items():

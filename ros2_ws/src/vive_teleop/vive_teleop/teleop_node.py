@@ -143,7 +143,7 @@ class TeleopNode(Node):
             self._recorder_timer.cancel()
 
     def _refuse(self, topic: str, kind: str, text: str) -> None:
-        """A refused input: a warning, throttled per topic and problem."""
+        """Warn about a refused input, throttled per topic and problem."""
         self.log.log((topic, kind), f'{topic} refused: {text}')
 
     def _on_joint_state(self, msg: JointState) -> None:

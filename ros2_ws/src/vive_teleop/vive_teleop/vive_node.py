@@ -141,7 +141,8 @@ class ViveNode(Node):
             text = (
                 f'intensity {bad[0]} is not in 0..1'
                 if bad
-                else f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE ({JoyFeedback.TYPE_RUMBLE})'
+                else f'{len(msg.array) - len(rumble)} entries are not TYPE_RUMBLE '
+                f'({JoyFeedback.TYPE_RUMBLE})'
             )
             self.log.log(kind, f'/vive/haptic refused: {text}; no pulse')
             return
@@ -149,7 +150,8 @@ class ViveNode(Node):
 
 
 def main(args=None) -> int:
-    """Entry point of `ros2 run vive_teleop vive`; exits 1 when it cannot start (bad parameter,
-    no replay file, no OpenVR controller).
+    """Entry point of `ros2 run vive_teleop vive`; exits 1 when it cannot start.
+
+    It cannot start with a bad parameter, no replay file or no OpenVR controller.
     """
     return run_node(ViveNode, 'vive', args)

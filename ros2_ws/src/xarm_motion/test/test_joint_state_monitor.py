@@ -157,9 +157,10 @@ def test_a_jump_on_a_clock_that_stands_still_is_reanchored():
 
 
 def test_the_real_xarms_merged_joint_states_with_nan_gripper_velocities_are_taken():
-    """The real robot's /joint_states: joint_state_publisher's merge of xarm_api's
-    xarm/joint_states, arm joints with velocities and the six gripper joints with NaN velocity
-    (xarm_driver.cpp publishes them so). Only the joints planned for must be finite.
+    """The real robot's /joint_states are taken: only the joints planned for must be finite.
+
+    They are joint_state_publisher's merge of xarm_api's xarm/joint_states: arm joints with
+    velocities and the six gripper joints with NaN velocity (xarm_driver.cpp publishes them so).
     """
     gripper = [
         'drive_joint',

@@ -29,8 +29,9 @@ def test_every_key_is_declared_and_every_parameter_is_in_the_files():
 
 
 def test_the_files_repeat_the_tables_defaults():
-    """The tables' defaults and the shipped files agree, so a node run without the file (or
-    under another name) behaves as documented.
+    """The tables' defaults and the shipped files agree.
+
+    So a node run without the file (or under another name) behaves as documented.
     """
     for node, (files, table) in NODES.items():
         values = {}

@@ -1,4 +1,4 @@
-"""The robot's measured arm state from /joint_states, trusted only when consistent and fresh (no ROS).
+"""The robot's measured arm state from /joint_states, trusted when consistent and fresh (no ROS).
 
 /joint_states is an open topic: any process may publish on it. A motion planned from a wrong
 start state makes the controller snap the arm to it, so every sample is checked before it is
@@ -181,8 +181,9 @@ class JointStateMonitor:
         return None
 
     def _track_candidate(self, idx: np.ndarray, q: np.ndarray, now: float) -> bool:
-        """True when the refused state has persisted self-consistently (reanchor_samples
-        samples over reanchor_time) with no accepted sample since it began.
+        """Return True when the refused state has persisted self-consistently.
+
+        That is reanchor_samples samples over reanchor_time, with no accepted sample since it began.
         """
         c = self._candidate
         if c is not None and c.positions.shape == q.shape:
@@ -218,10 +219,10 @@ class JointStateMonitor:
         return self._q.copy(), self._v.copy()
 
     def other_position(self, name: str, now: float) -> Optional[float]:
-        """A non-arm joint's last position (rad), None unless received within max_age."""
+        """Return a non-arm joint's last position (rad), None unless received within max_age."""
         t = self.other_time.get(name)
         return None if t is None or now - t > self.max_age else self.other[name]
 
     def latest(self) -> np.ndarray:
-        """The last accepted positions (rad; NaN for joints never received), unchecked."""
+        """Return the last accepted positions (rad; NaN for joints never received), unchecked."""
         return self._q.copy()

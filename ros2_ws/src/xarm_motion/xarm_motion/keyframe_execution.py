@@ -33,7 +33,7 @@ class Keyframe:
     ignore_collisions: bool
 
     def matrix(self) -> np.ndarray:
-        """The target as a 4x4 homogeneous transform link_base <- link_tcp."""
+        """Return the target as a 4x4 homogeneous transform link_base <- link_tcp."""
         T = np.eye(4)
         T[:3, :3] = Rotation.from_quat(self.quaternion).as_matrix()
         T[:3, 3] = self.position
@@ -48,7 +48,7 @@ class Workspace:
     maximum: np.ndarray
 
     def contains(self, p: np.ndarray) -> bool:
-        """True if point p (m, link_base) lies inside the box, bounds included."""
+        """Return True if point p (m, link_base) lies inside the box, bounds included."""
         return bool(np.all(p >= self.minimum) and np.all(p <= self.maximum))
 
 
@@ -183,9 +183,11 @@ def tcp_path(
 
 
 def check_tcp_path(path: np.ndarray, workspace: Workspace, min_height: float) -> None:
-    """Raise KeyframeRejected if the TCP would leave the workspace box or go below the table
-    plane z = `min_height` (m, link_base) anywhere along `path` ([N, 3] m), not only at the
-    target: a joint-space motion between two good poses can sweep through the table.
+    """Raise KeyframeRejected if the TCP would leave the workspace box or go below the table.
+
+    The table plane is z = `min_height` (m, link_base); checked anywhere along `path` ([N, 3] m),
+    not only at the target: a joint-space motion between two good poses can sweep through the
+    table.
     """
     low = np.flatnonzero(path[:, 2] < min_height)
     if low.size:
@@ -269,8 +271,9 @@ class StampPairer(Generic[K]):
         return None
 
     def expire(self, now: float) -> list[tuple[str, K]]:
-        """Drop halves older than the timeout (or beyond the capacity); return [('pose' |
-        'gripper', stamp), ...].
+        """Drop halves older than the timeout (or beyond the capacity).
+
+        Return [('pose' | 'gripper', stamp), ...].
         """
         dropped, self._evicted = self._evicted, []
         for kind, store in (('pose', self._poses), ('gripper', self._grippers)):

@@ -20,7 +20,7 @@ XARM_GRIPPER_TCP_OFFSET = (0.0, 0.0, 0.172)
 
 
 def default_urdf_path() -> Path:
-    """The xArm6 with gripper URDF that pybullet ships (the sim's robot)."""
+    """Return the xArm6 with gripper URDF that pybullet ships (the sim's robot)."""
     import pybullet_data
 
     return Path(pybullet_data.getDataPath()) / 'xarm' / 'xarm6_with_gripper.urdf'
@@ -208,5 +208,5 @@ class ArmKinematics:
         return np.where(ok, shifted, q)
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
-        """A uniformly random joint vector within the limits (rad)."""
+        """Return a uniformly random joint vector within the limits (rad)."""
         return rng.uniform(self.lower, self.upper)

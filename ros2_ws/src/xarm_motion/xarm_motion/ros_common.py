@@ -1,6 +1,15 @@
-"""ROS plumbing shared by the `trajectory` and `servo` nodes: the robot parameters, the arm
-and gripper messages (JointTrajectory, xarm_api's GripperCommand action) and the planned-path
-markers. Names, QoS, parameter tables and the node entry point come from gnfactor_common.
+"""ROS plumbing shared by the `trajectory` and `servo` nodes (no node of its own).
+
+- the robot parameters: ROBOT_PARAMETERS (config/trajectory.yaml's `/**` section) and
+  declare_robot, which declares them and builds the RobotSetup (arm model, joint limits,
+  workspace, controller topic, gripper action and timeout, plausible joint velocity);
+- the arm's messages: joint_trajectory_message (a sampled trajectory) and hold_message (the
+  controller's stop), with to_duration;
+- GripperActionClient: the polled client of xarm_api's control_msgs/GripperCommand action;
+- planned_path_markers: the RViz markers of a planned TCP path.
+
+The nodes take topic and action names, QoS, parameter declaration and their entry point
+(run_node) from gnfactor_common.
 """
 
 from __future__ import annotations
@@ -123,10 +132,11 @@ def joint_trajectory_message(joint_names, trajectory: SampledTrajectory) -> Join
 
 
 def hold_message(joint_names, positions) -> JointTrajectory:
-    """The stop a Jazzy JointTrajectoryController accepts: one point at `positions` (rad), zero
-    velocities, time_from_start 0, stamp 0, i.e. the controller's own set_hold_position message
-    (joint_trajectory_controller.cpp). An empty JointTrajectory is dropped by it ("Empty
-    trajectory received") and the arm would keep moving.
+    """Return the stop a Jazzy JointTrajectoryController accepts.
+
+    One point at `positions` (rad), zero velocities, time_from_start 0, stamp 0, i.e. the
+    controller's own set_hold_position message (joint_trajectory_controller.cpp). An empty
+    JointTrajectory is dropped by it ("Empty trajectory received") and the arm would keep moving.
     """
     return JointTrajectory(
         joint_names=list(joint_names),
@@ -141,8 +151,9 @@ def hold_message(joint_names, positions) -> JointTrajectory:
 
 
 class GripperActionClient:
-    """Drives the gripper through xarm_api's control_msgs/GripperCommand action, one goal at a
-    time, polled: `send(position)` then `poll()` from a timer until it returns the outcome.
+    """Drives the gripper through xarm_api's control_msgs/GripperCommand action, polled.
+
+    One goal at a time: `send(position)` then `poll()` from a timer until it returns the outcome.
 
     Polled rather than chained future callbacks: under rclpy's executors a done-callback can
     run seconds after the result arrived, and a keyframe's end must not wait for that.
@@ -172,8 +183,9 @@ class GripperActionClient:
             self._goal_future = self.client.send_goal_async(goal)
 
     def poll(self) -> tuple[float | None, str | None] | None:
-        """None while the goal runs; then (final position rad, None) or (None, what went
-        wrong: no server, goal rejected, goal ended without SUCCEEDED).
+        """Return None while the goal runs, then (final position rad, None) or (None, what failed).
+
+        What failed: no server, goal rejected, goal ended without SUCCEEDED.
         """
         if (
             self._outcome is None
@@ -207,8 +219,10 @@ class GripperActionClient:
 
 
 def planned_path_markers(path: np.ndarray, stamp) -> MarkerArray:
-    """RViz markers of a planned motion (no moveit_msgs): ns `planned_path` id 0, a LINE_STRIP
-    of the TCP positions `path` ([N, 3] m, link_base), and id 1, a SPHERE at its end.
+    """Return the RViz markers of a planned motion (no moveit_msgs).
+
+    ns `planned_path` id 0, a LINE_STRIP of the TCP positions `path` ([N, 3] m, link_base), and
+    id 1, a SPHERE at its end.
     """
     line = Marker(ns='planned_path', id=0, type=Marker.LINE_STRIP, action=Marker.ADD)
     line.header.frame_id, line.header.stamp = BASE_FRAME, stamp

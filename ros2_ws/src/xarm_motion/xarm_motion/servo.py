@@ -5,8 +5,9 @@ commanded joints; Ruckig then plans from the commanded state (position, velocity
 at this instant, so motion stays continuous) to rest at the new joints under the velocity,
 acceleration and jerk limits, and the whole plan (at most `horizon` seconds) is sampled into
 trajectory points that replace the previous ones. Each message therefore ends at rest: if the
-stream stops, the arm settles at the last target instead of stopping abruptly. When the stream goes stale, `brake` plans to rest as fast as
-the limits allow from the commanded state. Units: radians, seconds.
+stream stops, the arm settles at the last target instead of stopping abruptly. When the stream
+goes stale, `brake` plans to rest as fast as the limits allow from the commanded state. Units:
+radians, seconds.
 """
 
 from __future__ import annotations

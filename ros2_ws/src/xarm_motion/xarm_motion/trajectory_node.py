@@ -234,7 +234,7 @@ class TrajectoryNode(Node):
             )
 
     def _repeated(self, key: tuple[int, int], stamp: Time) -> bool:
-        """A half of a keyframe already handled: answer with its status, do not run it again."""
+        """Answer a keyframe half already handled with its status; True if so (not run again)."""
         known = self.seen.get(key)
         if known is None:
             return False
@@ -279,9 +279,10 @@ class TrajectoryNode(Node):
                 self.get_logger().info('estop released')
 
     def _wait_for_state(self) -> np.ndarray:
-        """The trusted arm joints (rad), waiting up to `state_wait` for them: a keyframe that
-        arrives with the first samples after a jump (a sim episode build teleports the arm)
-        starts once the state is consistent again instead of being refused.
+        """Return the trusted arm joints (rad), waiting up to `state_wait` for them.
+
+        A keyframe that arrives with the first samples after a jump (a sim episode build teleports
+        the arm) starts once the state is consistent again instead of being refused.
         """
         deadline = time.monotonic() + self.state_wait
         while True:
@@ -294,10 +295,11 @@ class TrajectoryNode(Node):
             time.sleep(0.01)
 
     def _hold_positions(self) -> np.ndarray:
-        """Where to stop (rad): during an arm motion, where the plan has the arm now (what the
-        controller commands; the measured joints lag it by one /joint_states period plus
-        delivery, and a hold behind the arm would make it spring back), else the measured
-        joints, else the last ones measured.
+        """Return where to stop (rad).
+
+        During an arm motion, where the plan has the arm now (what the controller commands; the
+        measured joints lag it by one /joint_states period plus delivery, and a hold behind the arm
+        would make it spring back), else the measured joints, else the last ones measured.
         """
         now = self._now()
         ex = self.execution
@@ -475,7 +477,7 @@ class TrajectoryNode(Node):
         return reading is not None and abs(reading - self.gripper_done[1]) <= 0.02
 
     def _gripper_phase(self, ex: _Execution, now: float) -> None:
-        """The keyframe ends on the gripper action's result, never on a timer."""
+        """Run the gripper phase: the keyframe ends on the gripper action's result, not a timer."""
         if not ex.gripper_sent:  # the gripper is at the target already
             self._finish(GoalStatus.STATUS_SUCCEEDED, None)
             return

@@ -66,7 +66,7 @@ class JointMotionPlanner:
         self._inp.max_jerk = limits.max_jerk
 
     def segment(self, start: Sequence[float], goal: Sequence[float]) -> Trajectory:
-        """The time-optimal rest-to-rest Ruckig trajectory from `start` to `goal` (rad)."""
+        """Plan the time-optimal rest-to-rest Ruckig trajectory from `start` to `goal` (rad)."""
         inp = self._inp
         inp.current_position = list(map(float, start))
         inp.current_velocity = [0.0] * self.dof

@@ -1,4 +1,5 @@
-"""config/*.yaml set exactly the parameters the nodes declare (rclpy ignores unknown keys):
+"""config/*.yaml set exactly the parameters the nodes declare (rclpy ignores unknown keys).
+
 sim.yaml all of `sim`'s, sim_128x128.yaml (an overlay) only declared ones.
 """
 

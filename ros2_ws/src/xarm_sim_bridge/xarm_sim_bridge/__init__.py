@@ -1,1 +1,4 @@
-"""A pybullet xArm6 that looks to the ROS graph like the xArm driver and a RealSense camera, plus the simulated task suite."""
+"""A pybullet xArm6 that looks to the ROS graph like the xArm driver and a RealSense camera.
+
+Plus the simulated task suite.
+"""

@@ -43,7 +43,7 @@ class CalibrationBoard:
     texture_path: Path
 
     def board_pose(self) -> np.ndarray:
-        """The board frame in link_base (4x4, m) as simulated."""
+        """Return the board frame in link_base (4x4, m) as simulated."""
         pos, orn = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.world.client)
         T = np.eye(4)
         T[:3, :3] = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)

@@ -36,7 +36,7 @@ class PinholeCamera:
     def centred(
         cls, width: int, height: int, focal_length: float, T_base_optical: np.ndarray, **kwargs
     ) -> 'PinholeCamera':
-        """A camera with fx = fy = focal_length and the principal point at the image centre."""
+        """Make a camera with fx = fy = focal_length and the principal point at the image centre."""
         return cls(
             width,
             height,
@@ -54,7 +54,7 @@ class PinholeCamera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def projection_matrix(self) -> list[float]:
-        """pybullet's projectionMatrix (OpenGL, column-major) that renders exactly K.
+        """Return pybullet's projectionMatrix (OpenGL, column-major) that renders exactly K.
 
         pybullet's TinyRenderer (3.2.7) samples pixel column i at window x = i and returns row
         j = h - 1 - window y, so in its window coordinates OpenCV's (cx, cy) is (cx, cy + 1).
@@ -73,7 +73,7 @@ class PinholeCamera:
         return P.T.reshape(-1).tolist()
 
     def view_matrix(self) -> list[float]:
-        """pybullet's viewMatrix (OpenGL, column-major): world -> GL camera."""
+        """Return pybullet's viewMatrix (OpenGL, column-major): world -> GL camera."""
         T_base_gl = np.asarray(self.T_base_optical, float) @ _OPTICAL_TO_GL
         return np.linalg.inv(T_base_gl).T.reshape(-1).tolist()
 

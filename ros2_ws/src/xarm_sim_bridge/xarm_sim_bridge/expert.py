@@ -42,7 +42,7 @@ MOTION_DEFAULTS: dict = {
 
 
 def load_motion_parameters(path) -> dict:
-    """The `/**: ros__parameters` of a trajectory.yaml merged over MOTION_DEFAULTS."""
+    """Return the `/**: ros__parameters` of a trajectory.yaml merged over MOTION_DEFAULTS."""
     import yaml
 
     with open(path) as f:
@@ -121,8 +121,9 @@ class InProcessExecutor:
         self.gripper_target = None
 
     def tick(self) -> None:
-        """One control period: sample the arm follower, step physics, poll the gripper driver,
-        call on_tick.
+        """Run one control period.
+
+        Sample the arm follower, step physics, poll the gripper driver, call on_tick.
         """
         arm_q, arm_v = self.arm.sample(self.time)
         self.world.set_arm_targets(arm_q, arm_v)

@@ -51,7 +51,8 @@ class TrajectoryRejected(ValueError):
 
 
 def _hermite_quintic(p0, v0, a0, p1, v1, a1, T, s):
-    # Quintic with position, velocity and acceleration boundary conditions, evaluated at s in [0, T].
+    # Quintic with position, velocity and acceleration boundary conditions, evaluated at s in
+    # [0, T].
     t = s / T
     h0 = 1 - 10 * t**3 + 15 * t**4 - 6 * t**5
     h1 = t - 6 * t**3 + 8 * t**4 - 3 * t**5
@@ -275,7 +276,7 @@ class JointTrajectoryFollower:
         return self._start + self._points[-1].time_from_start if self._points else None
 
     def check_tolerances(self, now: float, measured: Sequence[float]) -> Optional[str]:
-        """The controller's path/goal checks at `now`; on a violation hold `measured`, say why."""
+        """Check path and goal tolerances at `now`; on a violation hold `measured` and say why."""
         if not self._points:
             return None
         measured = np.asarray(measured, float)

@@ -96,7 +96,7 @@ class Joint:
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """URDF rpy (fixed axes x, then y, then z; rad) as a 3x3 rotation: Rz(yaw) Ry(pitch) Rx(roll)."""
+    """URDF rpy (fixed axes x, then y, then z; rad) as 3x3 rotation: Rz(yaw) Ry(pitch) Rx(roll)."""
     cr, sr, cp, sp, cy, sy = (
         math.cos(roll),
         math.sin(roll),
@@ -141,7 +141,7 @@ def quaternion_matrix(xyzw: Sequence[float]) -> np.ndarray:
 
 
 def matrix_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation matrix (Shepperd's method)."""
+    """Return the unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation (Shepperd's method)."""
     R = np.asarray(R, float)
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0:
@@ -290,8 +290,10 @@ class RobotModel:
     def moving_transforms(
         self, positions: Mapping[str, float]
     ) -> list[tuple[str, str, np.ndarray]]:
-        """(parent, child, T_parent_child) of each movable joint named in `positions` (rad or
-        m) or mimicking one named there: /tf. Joints without a position are left out.
+        """Return (parent, child, T_parent_child) of each joint that moves with `positions`: /tf.
+
+        The joints: each movable joint named in `positions` (rad or m) or mimicking one named there.
+        Joints without a position are left out.
         """
         resolved = self.resolve_positions(positions)
         return [
@@ -301,8 +303,9 @@ class RobotModel:
         ]
 
     def link_poses(self, positions: Mapping[str, float]) -> dict[str, np.ndarray]:
-        """T_root_link (4x4, m) of every link reachable with the given positions (a movable joint
-        without one cuts its subtree off). The chain composition a TF listener does.
+        """Return T_root_link (4x4, m) of every link reachable with the given positions.
+
+        A movable joint without one cuts its subtree off. The chain composition a TF listener does.
         """
         resolved = self.resolve_positions(positions)
         children: dict[str, list[Joint]] = {}
@@ -352,7 +355,10 @@ def optical_from_frame() -> np.ndarray:
 
 
 def camera_frame_names(camera_name: str = 'camera') -> tuple[str, str, str]:
-    """realsense2_camera's frame names: (`<n>_link`, `<n>_color_frame`, `<n>_color_optical_frame`)."""
+    """Return realsense2_camera's frame names for camera `<n>`.
+
+    (`<n>_link`, `<n>_color_frame`, `<n>_color_optical_frame`).
+    """
     return f'{camera_name}_link', f'{camera_name}_color_frame', f'{camera_name}_color_optical_frame'
 
 
@@ -363,7 +369,7 @@ def camera_transforms(
     T_link_color: np.ndarray | None = None,
     optical_frames: bool = True,
 ) -> list[tuple[str, str, np.ndarray]]:
-    """The camera's /tf_static edges from the calibration (T_base_optical, 4x4, m).
+    """Return the camera's /tf_static edges from the calibration (T_base_optical, 4x4, m).
 
     base_frame -> `<camera>_link` is chosen so that the chain ends at the calibrated colour
     optical frame: T_base_link = T_base_optical @ inv(T_link_color @ T_color_optical).
@@ -386,7 +392,7 @@ _MESH_PATH = re.compile(r'(<mesh\s+filename=")(?!package://|file://)([^"]+)(")')
 
 
 def ros_urdf_text(render_urdf: str, package: str = PACKAGE) -> str:
-    """The ROS URDF made from the render URDF's text (see the module docstring).
+    """Make the ROS URDF from the render URDF's text (see the module docstring).
 
     Relative mesh paths `meshes/X` become `package://<package>/meshes/X`; link_tcp and its fixed
     joint `joint_tcp` are added after xarm_gripper_base_link's last joint. Raises

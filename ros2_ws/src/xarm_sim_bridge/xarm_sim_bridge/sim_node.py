@@ -320,8 +320,10 @@ class SimNode(Node):
         self.gripper_states_pub.publish(msg)
 
     def _execute_gripper(self, goal_handle) -> GripperCommand.Result:
-        """One goal, in its own executor thread: start it in the physics thread, then relay
-        the driver model's 10 Hz readings as feedback until its result.
+        """Execute one goal, in its own executor thread.
+
+        Start it in the physics thread, then relay the driver model's 10 Hz readings as feedback
+        until its result.
         """
         self._gripper_goals_started += 1
         result = GripperCommand.Result()
@@ -394,7 +396,7 @@ class SimNode(Node):
 
     # --- physics thread -----------------------------------------------------------------------
     def now(self) -> float:
-        """Controller time: sim time when not real time, else the node's (wall) clock."""
+        """Return the controller time: sim time when not real time, else the node's (wall) clock."""
         return self.sim_time if not self.realtime else self.get_clock().now().nanoseconds * 1e-9
 
     def _apply_pending(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -598,8 +600,9 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    """Entry point of `ros2 run xarm_sim_bridge sim`; exits 1 when it cannot start or its
-    physics thread died (supervisors and tests then notice).
+    """Entry point of `ros2 run xarm_sim_bridge sim`.
+
+    Exits 1 when it cannot start or its physics thread died (supervisors and tests then notice).
     """
     # Gripper goals block their thread until done (as the driver's detached threads do).
     return run_node(SimNode, 'sim', args, threads=4)

@@ -243,7 +243,7 @@ class SimWorld:
 
     @property
     def grasped_object(self) -> int | None:
-        """pybullet body id of the object held by the gripper, if any."""
+        """Return the pybullet body id of the object held by the gripper, if any."""
         return None if self._grasped is None else self._grasped[0]
 
     @property

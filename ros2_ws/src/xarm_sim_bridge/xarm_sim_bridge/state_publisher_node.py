@@ -55,7 +55,7 @@ JOINT_STATE_QOS = best_effort(depth=10)  # robot_state_publisher's SensorDataQoS
 
 
 def default_urdf_path() -> Path:
-    """The installed ROS URDF: share/xarm_sim_bridge/urdf/xarm6_with_gripper.urdf."""
+    """Return the installed ROS URDF: share/xarm_sim_bridge/urdf/xarm6_with_gripper.urdf."""
     from ament_index_python.packages import get_package_share_directory
 
     return Path(get_package_share_directory('xarm_sim_bridge')) / ROS_URDF_RELATIVE
@@ -129,7 +129,7 @@ STATE_PUBLISHER_PARAMETERS = {
 
 
 class StatePublisherNode(Node):
-    """/joint_states -> /tf; fixed joints and the camera -> /tf_static; the URDF -> /robot_description."""
+    """/joint_states -> /tf; fixed joints, the camera -> /tf_static; URDF -> /robot_description."""
 
     def __init__(self) -> None:
         super().__init__('state_publisher')

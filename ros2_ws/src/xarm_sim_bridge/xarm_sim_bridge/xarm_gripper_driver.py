@@ -42,7 +42,7 @@ def to_pulses(position: float, config: GripperDriverConfig = GripperDriverConfig
 
 
 def to_position(pulses: float, config: GripperDriverConfig = GripperDriverConfig()) -> float:
-    """gripper pulses -> drive_joint position (rad), as the driver reports readings."""
+    """Convert gripper pulses to the drive_joint position (rad), as the driver reports readings."""
     return abs(config.max_pos - pulses) / 1000.0
 
 
@@ -66,8 +66,10 @@ class GripperGoal:
 
 
 class XArmGripperDriverModel:
-    """Clocked model of the driver's goal handling: start goals, poll them with the gripper's
-    measured drive_joint position, read feedback and results.
+    """Clocked model of the driver's goal handling.
+
+    Start goals, poll them with the gripper's measured drive_joint position, read feedback and
+    results.
     """
 
     def __init__(self, config: GripperDriverConfig = GripperDriverConfig()) -> None:
@@ -75,8 +77,9 @@ class XArmGripperDriverModel:
         self.goals: list[GripperGoal] = []
 
     def start(self, position: float, now: float) -> tuple[GripperGoal, float]:
-        """Accept a goal (drive_joint rad); return it and the drive target the gripper now
-        moves to (rad, the pulses clipped to the gripper's range).
+        """Accept a goal (drive_joint rad); return it and the drive target the gripper now moves to.
+
+        The target is in rad, the pulses clipped to the gripper's range.
         """
         pulses = to_pulses(position, self.config)
         goal = GripperGoal(
@@ -112,7 +115,7 @@ class XArmGripperDriverModel:
                     goal.result = to_position(pulses, c)
 
     def take_feedback(self, goal: GripperGoal) -> list[float]:
-        """The readings (rad) of `goal` since the last call; a finished goal is forgotten."""
+        """Take the readings (rad) of `goal` since the last call; a finished goal is forgotten."""
         readings, goal.feedback = goal.feedback, []
         if goal.done and goal in self.goals:
             self.goals.remove(goal)

@@ -87,7 +87,7 @@ def keyframe(
     ignore_collisions: bool,
     label: str,
 ) -> ExpertKeyframe:
-    """An ExpertKeyframe from a position (m, link_base) and a scipy Rotation of link_tcp."""
+    """Make an ExpertKeyframe from a position (m, link_base) and a scipy Rotation of link_tcp."""
     return ExpertKeyframe(
         np.asarray(position, float),
         rotation.as_quat(),
@@ -139,7 +139,7 @@ def add_box(
     collision: bool = True,
     grasp_links: Sequence[int] = (),
 ) -> int:
-    """A box body (m, kg) at `position` (link_base) registered with the world; returns its id.
+    """Add a box body (m, kg) at `position` (link_base), registered with the world; return its id.
 
     mass 0 = static. collision False = visual only (target markers). grasp_links (-1,) lets
     the gripper pick it up.
@@ -206,7 +206,7 @@ def fixed_base_multibody(
     position: Sequence[float],
     yaw: float,
 ) -> int:
-    """A static base (collision, visual shapes) with `links` each jointed straight to it.
+    """Create a static base (collision, visual shapes) with `links` each jointed straight to it.
 
     Links sit at `link_positions` (m, base frame) with their centre of mass at the link frame
     (so grasp constraints and joint states refer to the same point); all joints share the
@@ -272,7 +272,7 @@ def joint_position(world, body: int, joint: int) -> float:
 
 
 def body_position(world, body: int) -> np.ndarray:
-    """Base position of `body` in link_base (m)."""
+    """Return the base position of `body` in link_base (m)."""
     return np.array(pb.getBasePositionAndOrientation(body, physicsClientId=world.client)[0])
 
 
@@ -312,15 +312,15 @@ class TaskEpisode(ABC):
         self.instruction = instruction
 
     def update(self, world) -> None:
-        """Called after every control tick (100 Hz): latch events the success check needs."""
+        """Latch events the success check needs; called after every control tick (100 Hz)."""
 
     @abstractmethod
     def success(self, world) -> bool:
-        """True if the task is solved in the current simulator state."""
+        """Return True if the task is solved in the current simulator state."""
 
     @abstractmethod
     def expert_keyframes(self, world) -> list[ExpertKeyframe]:
-        """The scripted expert's keyframes, planned from the simulator state right after build."""
+        """Plan the scripted expert's keyframes from the simulator state right after build."""
 
     def state(self, world) -> dict:
         """Task-specific state for /sim/task_state (JSON-friendly)."""
@@ -334,11 +334,11 @@ class Task(ABC):
 
     @abstractmethod
     def variation_count(self) -> int:
-        """Number of variations (instructions)."""
+        """Return the number of variations (instructions)."""
 
     @abstractmethod
     def instruction(self, variation: int) -> str:
-        """The language instruction of `variation`."""
+        """Return the language instruction of `variation`."""
 
     @abstractmethod
     def build(self, world, variation: int, rng: np.random.Generator) -> TaskEpisode:

@@ -29,14 +29,14 @@ class UnknownTask(KeyError):
 
 
 def get_task(name: str) -> Task:
-    """The registered task `name`, or UnknownTask naming the valid ones."""
+    """Return the registered task `name`, or raise UnknownTask naming the valid ones."""
     if name not in TASKS:
         raise UnknownTask(f'unknown task {name!r}; tasks are: {", ".join(TASKS)}')
     return TASKS[name]
 
 
 def episode_rng(seed: int) -> np.random.Generator:
-    """The generator an episode's layout is drawn from (only the seed matters)."""
+    """Return the generator an episode's layout is drawn from (only the seed matters)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f'seed must be a non-negative integer, got {seed!r}')
     return np.random.default_rng(int(seed))
@@ -69,8 +69,9 @@ class EpisodeRequest:
 
 
 def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
-    """Parse the JSON of an /sim/episode message, e.g. {"task": "push_buttons", "variation": 3,
-    "seed": 7, "episode_id": "optional"}; ValueError names the bad field and why.
+    """Parse the JSON of an /sim/episode message; ValueError names the bad field and why.
+
+    E.g. {"task": "push_buttons", "variation": 3, "seed": 7, "episode_id": "optional"}.
     """
     try:
         doc = json.loads(text)

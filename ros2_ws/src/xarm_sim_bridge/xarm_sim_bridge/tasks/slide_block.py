@@ -44,7 +44,7 @@ class SlideBlockEpisode(TaskEpisode):
         self.colour = colour
 
     def distance(self, world) -> float:
-        """xy distance of the block's centre from the instructed target's centre, m."""
+        """Return the xy distance of the block's centre from the instructed target's centre, m."""
         return float(
             np.linalg.norm(body_position(world, self.block)[:2] - self.targets[self.colour])
         )
