@@ -18,6 +18,10 @@ Keyframes, in order of preference:
 Neural-field targets: the views recorded on /sim/nerf_views/* after a mark (one set per mark,
 matched by time) plus the input camera's frame form that keyframe's target views; without ring
 views data.py uses the input views. Units: metres, radians, quaternions xyzw, link_base.
+
+Arm joints: those the bag's /joint_states names before drive_joint (joint1..joint6 for an
+xArm6, joint1..joint7 for an xArm7, as the driver and the sim publish them), or the
+``arm_joints`` given to :func:`load_episode`; joint1..joint6 when the bag names no drive_joint.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import gnfactor_episodes.topics as episode_topics
+from gnfactor_common.contract import XARM6_JOINTS
 from gnfactor_episodes.collection_index import (
     CollectionIndexError,
     index_file,
@@ -62,7 +67,7 @@ NERF_TOPICS = {
     episode_topics.NERF_CAMERA_INFO_TOPIC: 'info',
     episode_topics.NERF_POSE_TOPIC: 'pose',
 }
-ARM_JOINTS = ('joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6')
+ARM_JOINTS = XARM6_JOINTS  # the default arm; an xArm7's bags name joint7 too (arm_joints)
 GRIPPER_JOINT = 'drive_joint'
 GRIPPER_CLOSED = 0.85  # drive_joint radians
 PAIR_TOLERANCE_NS = 10_000_000  # colour/depth pairing, as the voxelizer's pair_tolerance
@@ -98,6 +103,20 @@ def _header_stamp(raw: bytes) -> int:
 
 def _stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def arm_joint_names(joint_states: Sequence[Sequence[str]]) -> tuple[str, ...]:
+    """Return the arm joints of /joint_states name lists: the names before drive_joint.
+
+    The first list with drive_joint after at least one other name decides (the xArm driver's
+    merged /joint_states and the sim's list the arm joints base outwards, then the gripper's);
+    ARM_JOINTS (the xArm6's joint1..joint6) when no list has one.
+    """
+    for names in joint_states:
+        names = list(names)
+        if GRIPPER_JOINT in names and names.index(GRIPPER_JOINT) > 0:
+            return tuple(names[: names.index(GRIPPER_JOINT)])
+    return tuple(ARM_JOINTS)
 
 
 Sources = Union[str, os.PathLike, Sequence[Union[str, os.PathLike]]]
@@ -184,6 +203,7 @@ class _BagScan:
         from gnfactor_perception.sync import StampMatcher
 
         self.joints: list[tuple[int, dict, dict]] = []  # (t, position by name, velocity)
+        self.joint_names: list[list[str]] = []  # each distinct /joint_states name list
         self.frames: list[tuple[int, int, int]] = []  # (t colour, colour stamp, depth stamp)
         self.info = None
         self.marks: list[tuple[int, dict]] = []
@@ -205,6 +225,8 @@ class _BagScan:
             elif m.topic == JOINTS:
                 msg = m.msg
                 names = list(msg.name)
+                if not self.joint_names or names != self.joint_names[-1]:
+                    self.joint_names.append(names)
                 self.joints.append(
                     (
                         m.t_ns,
@@ -276,14 +298,17 @@ def load_episode(
     data_cfg: Optional[DataConfig] = None,
     kinematics=None,
     require_success: bool = True,
+    arm_joints: Optional[Sequence[str]] = None,
 ) -> Episode:
     """Read one recorded bag as an :class:`Episode` (see the module docstring).
 
     With ``data_cfg`` only the frames the cache builder reads (observation frames of the demo
     chains and keyframes) get their images decoded (memory: a 640x480 teleop bag is GBs raw).
     ``kinematics``: an object with ``fk(q) -> 4x4`` (link_tcp in link_base) for the TCP pose of
-    frames; default ``xarm_motion.kinematics.ArmKinematics()``. Raises EpisodeDataError for an
-    unclosed, incomplete or failed (``success`` false) bag, or one without camera frames.
+    frames; default ``xarm_motion.kinematics.ArmKinematics`` of the shipped xArm6 URDF with the
+    arm joints. ``arm_joints``: the joint names of ``Frame.joint_positions``, base outwards;
+    default the bag's (:func:`arm_joint_names`). Raises EpisodeDataError for an unclosed,
+    incomplete or failed (``success`` false) bag, or one without camera frames.
     """
     from gnfactor_episodes.episode_bag import BagNotClosedError, EpisodeError, read_episode_metadata
 
@@ -310,12 +335,13 @@ def load_episode(
         raise EpisodeDataError(f'{bag}: no {JOINTS} messages')
     joint_t = np.array([t for t, _, _ in scan.joints], dtype=np.int64)
     ji = np.clip(np.searchsorted(joint_t, frame_t, side='right') - 1, 0, len(joint_t) - 1)
+    arm = tuple(arm_joints) if arm_joints is not None else arm_joint_names(scan.joint_names)
     try:
-        q = np.array([[scan.joints[j][1][name] for name in ARM_JOINTS] for j in ji])
+        q = np.array([[scan.joints[j][1][name] for name in arm] for j in ji])
         drive = np.array([scan.joints[j][1].get(GRIPPER_JOINT, 0.0) for j in ji])
     except KeyError as exc:
         raise EpisodeDataError(f'{bag}: {JOINTS} lacks joint {exc}') from None
-    v = np.array([[scan.joints[j][2].get(name, 0.0) for name in ARM_JOINTS] for j in ji])
+    v = np.array([[scan.joints[j][2].get(name, 0.0) for name in arm] for j in ji])
 
     # Marks -> frames (the first frame received at or after the mark).
     mark_frames = [min(int(np.searchsorted(frame_t, t, side='left')), n - 1) for t, _ in scan.marks]
@@ -339,7 +365,7 @@ def load_episode(
     if kinematics is None:
         from xarm_motion.kinematics import ArmKinematics
 
-        kinematics = ArmKinematics()
+        kinematics = ArmKinematics(arm_joints=arm)
     poses = [kinematics.fk(q[i]) for i in range(n)]
     tcp_p = [T[:3, 3] for T in poses]
     tcp_q = [Rotation.from_matrix(T[:3, :3]).as_quat() for T in poses]

@@ -129,8 +129,12 @@ def write_bag(
     marks: bool = True,
     nerf: bool = True,
     metadata: dict | None = None,
+    arm_joints=ed.ARM_JOINTS,
 ) -> str:
-    """One recorded episode (see the module docstring); returns the bag path."""
+    """One recorded episode (see the module docstring); returns the bag path.
+
+    Arm joints after joint_trajectory's six (an xArm7's joint7) stand still at 0.7 rad.
+    """
     topics = {
         ed.COLOR: 'sensor_msgs/msg/Image',
         ed.DEPTH: 'sensor_msgs/msg/Image',
@@ -165,11 +169,13 @@ def write_bag(
     w.start({t: (m, eb.qos_profile(False)) for t, m in topics.items()}, start_ns=0)
     msgs: list[tuple[str, int, bytes]] = [(ed.INSTRUCTION, 0, _string(meta['instruction']))]
     end = KEYFRAMES[-1][1] + 0.3
-    names = list(ed.ARM_JOINTS) + [ed.GRIPPER_JOINT]
+    names = list(arm_joints) + [ed.GRIPPER_JOINT]
+    still = [0.7] * (len(arm_joints) - len(HOME))
     for i in range(int(end * 100)):
         t = i * 0.01
         q, v, drive = joint_trajectory(t)
-        msgs.append((ed.JOINTS, int(t * S), _joints(int(t * S), names, [*q, drive], [*v, 0.0])))
+        position, velocity = [*q, *still, drive], [*v, *[0.0] * len(still), 0.0]
+        msgs.append((ed.JOINTS, int(t * S), _joints(int(t * S), names, position, velocity)))
     for i in range(int(end * 10)):
         t = int(i * 0.1 * S) + 1000  # received just after the joint state of that instant
         c, d, info = _images(t, 10 + i)
@@ -271,6 +277,31 @@ def test_teleop_marks_use_forward_kinematics_and_no_marks_use_every_frame(tmp_pa
     plain = ed.load_episode(write_bag(tmp_path / 'b', expert=False, marks=False, nerf=False))
     assert not any(f.keyframe_mark for f in plain.frames)
     assert len(plain.frames) == int((KEYFRAMES[-1][1] + 0.3) * 10)
+
+
+def test_an_xarm7_bag_gives_its_seven_arm_joints(tmp_path):
+    """The arm joints are the bag's names before drive_joint: joint1..joint7 for an xArm7."""
+    joints = [f'joint{i}' for i in range(1, 8)]
+    bag = write_bag(tmp_path, expert=False, nerf=False, arm_joints=joints)
+
+    class Kinematics:  # stands in for an xArm7 model: the TCP at (q1, q7, 0)
+        def fk(self, q):
+            assert len(q) == 7
+            T = np.eye(4)
+            T[:3, 3] = [q[0], q[6], 0.0]
+            return T
+
+    ep = ed.load_episode(bag, kinematics=Kinematics())
+    q, _, _ = joint_trajectory(0.5)
+    assert np.allclose(ep.frames[5].joint_positions, [*q, 0.7])
+    assert np.allclose(ep.frames[5].tcp_position, [q[0], 0.7, 0.0])
+    # Given arm_joints win; the default (xArm6) kinematics refuse joint7 rather than drop it.
+    assert len(ed.load_episode(bag, arm_joints=ed.ARM_JOINTS).frames[5].joint_positions) == 6
+    with pytest.raises(ValueError, match='joint7'):
+        ed.load_episode(bag)
+    gripper = ['drive_joint', 'left_finger_joint']
+    assert ed.arm_joint_names([['drive_joint'], joints + gripper]) == tuple(joints)
+    assert ed.arm_joint_names([['a', 'b']]) == ed.ARM_JOINTS
 
 
 def test_bags_become_cached_samples(tmp_path):
