@@ -8,7 +8,8 @@ setup(
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        # ruff.toml: the workspace's lint settings, for packages built without the repository.
+        ('share/' + package_name, ['package.xml', 'ruff.toml']),
     ],
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
@@ -16,7 +17,8 @@ setup(
     maintainer='GNFactor ROS maintainers',
     maintainer_email='maintainers@gnfactor-ros.dev',
     description=(
-        "Checks shared by the workspace's package tests: package.xml declares every import."
+        "Checks shared by the workspace's package tests: package.xml declares every import, "
+        'ruff finds nothing.'
     ),
     license='Apache-2.0',
     entry_points={
