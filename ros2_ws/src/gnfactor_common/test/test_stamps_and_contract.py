@@ -33,3 +33,16 @@ def test_every_topic_of_the_contract_is_in_docs_interfaces():
         contract.GRIPPER_CLOSED == 0.85
         and contract.GRIPPER_JOINT in contract.XARM_GRIPPER_STATE_JOINTS
     )
+
+
+def test_pose_matrix_is_the_homogeneous_transform():
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from gnfactor_common.geometry import pose_matrix
+
+    q = Rotation.from_euler('xyz', [10, -20, 30], degrees=True).as_quat()
+    T = pose_matrix([0.1, -0.2, 0.3], 2.0 * q)  # scipy normalises
+    np.testing.assert_allclose(T[:3, :3], Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(T[:3, 3], [0.1, -0.2, 0.3])
+    np.testing.assert_allclose(T[3], [0, 0, 0, 1])

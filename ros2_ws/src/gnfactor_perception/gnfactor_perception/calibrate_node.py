@@ -40,6 +40,7 @@ from gnfactor_common.contract import (
     KEYFRAME_STATUS,
     XARM6_JOINTS,
 )
+from gnfactor_common.geometry import pose_matrix
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import best_effort, reliable
 from xarm_motion.kinematics import XARM_GRIPPER_TCP_OFFSET, ArmKinematics
@@ -61,10 +62,7 @@ class CalibrationFailed(RuntimeError):
 
 
 def _pose_matrix(values) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(values[3:7]).as_matrix()
-    T[:3, 3] = values[:3]
-    return T
+    return pose_matrix(values[:3], values[3:7])
 
 
 #: `calibrate`'s parameters (all read at start-up).

@@ -19,7 +19,8 @@ from typing import Any, Sequence
 
 import numpy as np
 import yaml
-from scipy.spatial.transform import Rotation
+
+from gnfactor_common.geometry import pose_matrix
 
 PARENT_FRAME = 'link_base'
 CHILD_FRAME = 'camera_color_optical_frame'
@@ -47,10 +48,7 @@ def extrinsics_matrix(
             f'{where}: rotation_xyzw {q.tolist()} has norm {norm:.6f}, '
             f'expected a unit quaternion (x, y, z, w)'
         )
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
-    T[:3, 3] = t
-    return T
+    return pose_matrix(t, q / norm)
 
 
 def _vector(value: Any, n: int, where: str, field: str, form: str) -> np.ndarray:

@@ -40,6 +40,7 @@ from scipy.spatial.transform import Rotation
 
 import gnfactor_episodes.topics as episode_topics
 from gnfactor_common.contract import XARM6_JOINTS
+from gnfactor_common.geometry import pose_matrix
 from gnfactor_episodes.collection_index import (
     CollectionIndexError,
     index_file,
@@ -189,10 +190,7 @@ def _view(color, depth, info, T: np.ndarray, name: str) -> CameraView:
 
 def _pose_matrix(msg) -> np.ndarray:
     p, o = msg.pose.position, msg.pose.orientation
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
-    T[:3, 3] = [p.x, p.y, p.z]
-    return T
+    return pose_matrix([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
 
 
 class _BagScan:

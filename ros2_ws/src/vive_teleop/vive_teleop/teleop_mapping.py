@@ -24,6 +24,8 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from gnfactor_common.geometry import pose_matrix
+
 
 @dataclass
 class ControllerSample:
@@ -174,10 +176,7 @@ def controller_pose(position: Sequence[float], quaternion_xyzw: Sequence[float])
             f'orientation quaternion has norm {norm:.3g}, not within '
             f'1 +- {QUATERNION_NORM_TOLERANCE:g}'
         )
-    pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_quat(q / norm).as_matrix()
-    pose[:3, 3] = p
-    return pose
+    return pose_matrix(p, q / norm)
 
 
 def check_joy(axes: Sequence[float], buttons: Sequence[int], n_buttons: int = 5) -> None:

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from typing import Generic, Hashable, Sequence, TypeVar
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from gnfactor_common.contract import GRIPPER_CLOSED, GRIPPER_OPEN
+from gnfactor_common.geometry import pose_matrix
 
 from .kinematics import ArmKinematics
 from .trajectory_planning import JointMotionPlanner, SampledTrajectory
@@ -34,10 +34,7 @@ class Keyframe:
 
     def matrix(self) -> np.ndarray:
         """Return the target as a 4x4 homogeneous transform link_base <- link_tcp."""
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_quat(self.quaternion).as_matrix()
-        T[:3, 3] = self.position
-        return T
+        return pose_matrix(self.position, self.quaternion)
 
 
 @dataclass

@@ -10,7 +10,6 @@ import time
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
@@ -23,6 +22,7 @@ from gnfactor_common.contract import (
     SERVO_GRIPPER,
     SERVO_TARGET,
 )
+from gnfactor_common.geometry import pose_matrix
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
@@ -102,9 +102,7 @@ class ServoNode(Node):
             if not self.active:
                 # (Re)start from the measured joints, at rest.
                 self.servo.reset(measured)
-            target = np.eye(4)
-            target[:3, :3] = Rotation.from_quat(quat).as_matrix()
-            target[:3, 3] = position
+            target = pose_matrix(position, quat)
             trajectory = self.servo.follow(target, now)
         except (KeyframeRejected, ServoRejected, JointStateUnavailable, ValueError) as exc:
             return self._refuse(str(exc))
