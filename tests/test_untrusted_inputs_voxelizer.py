@@ -56,12 +56,24 @@ def env(tmp_path_factory):
     probe.close()
 
 
-def exact_cloud_of_a_good_frame(env) -> None:
-    """Check the next good frame still gives the cloud that rebuilds dense_voxels bit for bit."""
-    _, cloud = good_frame_goes_through(env.cam, env.listener)
-    rebuilt = sparse_to_dense(sparse_from_cloud(cloud, SPEC), SPEC)
-    expected = dense_voxels([env.cam.frame()], SPEC)
-    assert rebuilt.view(np.uint32).tobytes() == expected.view(np.uint32).tobytes()
+def exact_cloud_of_a_good_frame(env, tries: int = 5) -> None:
+    """Check a good frame still gives the cloud that rebuilds dense_voxels bit for bit.
+
+    The voxelizer uses each camera's latest CameraInfo. After a test sent other intrinsics,
+    the first good frame may still meet the last of them (CameraInfo and images are separate
+    topics and can arrive out of order under load), so a few good frames are tried.
+    """
+    expected = dense_voxels([env.cam.frame()], SPEC).view(np.uint32)
+    differing = []
+    for _ in range(tries):
+        _, cloud = good_frame_goes_through(env.cam, env.listener)
+        rebuilt = sparse_to_dense(sparse_from_cloud(cloud, SPEC), SPEC).view(np.uint32)
+        if np.array_equal(rebuilt, expected):
+            break
+        # (not `assert bytes == bytes`: pytest's diff of two grids takes many minutes)
+        differing.append(int(np.count_nonzero(rebuilt != expected)))
+    else:
+        pytest.fail(f'no good frame of {tries} gave the exact cloud: cells differing {differing}')
     assert env.graph.alive('voxelizer'), env.graph.log('voxelizer')[-3000:]
 
 

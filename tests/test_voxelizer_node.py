@@ -223,7 +223,10 @@ def test_cloud_of_synthetic_frames_and_every_kind_of_bad_input(graph, probe, tmp
     assert cloud.row_step == cloud.point_step * cloud.width
     rebuilt = sparse_to_dense(sparse_from_cloud(cloud, SPEC), SPEC)
     expected = dense_voxels([cam.frame()], SPEC)
-    assert rebuilt.view(np.uint32).tobytes() == expected.view(np.uint32).tobytes()
+    # np.array_equal, not bytes ==: pytest's diff of two grids would take many minutes
+    assert np.array_equal(rebuilt.view(np.uint32), expected.view(np.uint32)), (
+        f'{int(np.count_nonzero(rebuilt.view(np.uint32) != expected.view(np.uint32)))} cells differ'
+    )
 
     # Each kind of bad input: logged with its topic, nothing published, the next frame works.
     color_topic = '/camera/camera/color/image_raw'
@@ -331,7 +334,10 @@ def test_two_cameras_fuse_and_the_rate_limit_holds(graph, probe, tmp_path):
     assert [(s.nanosec // 1_000_000) for s in got] == [0, 99]  # 10 Hz out of 30 Hz
     fused = sparse_to_dense(sparse_from_cloud(listener.cloud(stamps[0]), SPEC), SPEC)
     expected = dense_voxels([a.frame(), b.frame()], SPEC)
-    assert fused.view(np.uint32).tobytes() == expected.view(np.uint32).tobytes()
+    # np.array_equal, not bytes ==: pytest's diff of two grids would take many minutes
+    assert np.array_equal(fused.view(np.uint32), expected.view(np.uint32)), (
+        f'{int(np.count_nonzero(fused.view(np.uint32) != expected.view(np.uint32)))} cells differ'
+    )
     alone = dense_voxels([a.frame()], SPEC)
     assert np.count_nonzero(fused[9]) > np.count_nonzero(alone[9])
     wait_for(
