@@ -36,29 +36,33 @@ def children_of(pid: int) -> list[int]:
 def test_the_pip_starter_runs_sim_motion_and_stops_it_on_ctrl_c(probe, tmp_path):
     states: list[JointState] = []
     probe.create_subscription(JointState, '/joint_states', states.append, 10)
-    starter = subprocess.Popen(
-        [
-            str(executable_path('gnfactor_bringup', 'graph')),
-            'sim_motion',
-            'realtime:=false',
-            'camera_profile:=128x128',
-            f'calibration_file:={tmp_path / "cam.yaml"}',
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        preexec_fn=die_with_parent,
-    )
+    log = tmp_path / 'starter.log'  # a file, not a pipe: node output never blocks on it
+    with open(log, 'w') as out_file:
+        starter = subprocess.Popen(
+            [
+                str(executable_path('gnfactor_bringup', 'graph')),
+                'sim_motion',
+                'realtime:=false',
+                'camera_profile:=128x128',
+                f'calibration_file:={tmp_path / "cam.yaml"}',
+            ],
+            stdout=out_file,
+            stderr=subprocess.STDOUT,
+            text=True,
+            preexec_fn=die_with_parent,
+        )
     try:
         wait_for(lambda: len(states) > 20, 60.0, "the sim's /joint_states through the starter")
         nodes = children_of(starter.pid)
         assert len(nodes) == 3, f'sim, state_publisher, trajectory expected: {nodes}'
         assert starter.poll() is None
         starter.send_signal(signal.SIGINT)
-        out, _ = starter.communicate(timeout=30)
+        # SIGINT, then SIGTERM and SIGKILL 5 s apart to any node still there: 15 s at most.
+        starter.wait(timeout=60)
     finally:
         if starter.poll() is None:
             starter.kill()
+    out = log.read_text()
     assert starter.returncode == 0, out
     assert 'graph sim_motion: 3 nodes running' in out
     time.sleep(0.5)

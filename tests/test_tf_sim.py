@@ -209,12 +209,23 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
     checked = 0
     with p.lock:
         tf_messages = list(p.tf[-10:])
-        joints, tcp = dict(p.joints), dict(p.tcp)
+    tf_stamps = set()
     for msg in tf_messages:
         stamps = {stamp_ns(t.header.stamp) for t in msg.transforms}
         assert len(stamps) == 1, 'one /tf message carries one joint state stamp'
-        stamp = stamps.pop()
-        assert stamp in joints, 'a /tf stamp that no /joint_states message had'
+        tf_stamps |= stamps
+    # The probe's /joint_states callbacks can run after its /tf ones (two topics, a loaded
+    # process): wait for the joint states of these stamps rather than assume they are in.
+    wait_for(
+        lambda: tf_stamps <= set(p.joints),
+        10.0,
+        '/joint_states with the stamps of the last /tf messages (every /tf stamp must be a '
+        'joint-state stamp)',
+    )
+    with p.lock:
+        joints, tcp = dict(p.joints), dict(p.tcp)
+    for msg in tf_messages:
+        stamp = stamp_ns(msg.transforms[0].header.stamp)
         assert {t.child_frame_id for t in msg.transforms} == MOVING_LINKS
         if stamp not in tcp:
             continue

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import signal
 import sys
-import time
+import threading
 from typing import Sequence
 
 from .graph import GRAPHS, GraphError, build
@@ -74,18 +75,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         for node in graph.nodes:
             print(shlex.join(node.command()))
         return 0
+    # Ctrl-C and SIGTERM set a flag: a KeyboardInterrupt raised at a random point (inside
+    # Popen.poll, holding its lock) could leave the shutdown waiting on that lock forever.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     with ProcessGraph(graph.nodes) as running:
         print(f'graph {args.name}: {len(graph.nodes)} nodes running; Ctrl-C stops them', flush=True)
-        try:
-            while not running.failed():
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            return 0
-        print(
-            f'graph {args.name}: node(s) exited: {running.failed()}; stopping the rest',
-            file=sys.stderr,
-        )
-    return 1
+        while not stop.wait(0.5):
+            if running.failed():
+                print(
+                    f'graph {args.name}: node(s) exited: {running.failed()}; stopping the rest',
+                    file=sys.stderr,
+                )
+                return 1
+        print(f'graph {args.name}: stopping', flush=True)
+    return 0
 
 
 if __name__ == '__main__':
