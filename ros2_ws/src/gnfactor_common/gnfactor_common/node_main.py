@@ -8,6 +8,11 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
+
+class StartupError(ValueError):
+    """A parameter, file or device that makes a node unable to run (`cannot start`, exit 1)."""
+
+
 #: What a node's constructor raises for a bad parameter, file or device: `cannot start`, exit 1.
 STARTUP_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, RuntimeError)
 

@@ -121,3 +121,13 @@ def differing_defaults(
         if not same:
             out[name] = (value, default)
     return out
+
+
+def check_ranges(values: Mapping[str, Any], checks: Iterable[tuple[str, bool]]) -> None:
+    """Raise ValueError naming the first parameter whose check is False, with its value.
+
+    `checks`: (name, condition) pairs, e.g. ('rate', values['rate'] > 0).
+    """
+    for name, ok in checks:
+        if not ok:
+            raise ValueError(f'parameter {name} = {values[name]} is out of range')

@@ -41,3 +41,12 @@ def test_yaml_keys_not_in_the_table_are_found(tmp_path):
     )
     assert yaml_keys(f, 'table_test') == {'rate', 'use_sim_time', 'rat'}
     assert undeclared([f], 'table_test', TABLE) == {'rat'}  # the typo; x is another node's
+
+
+def test_check_ranges_names_the_first_parameter_out_of_range():
+    from gnfactor_common.parameters import check_ranges
+
+    values = {'rate': -1.0, 'depth': 0}
+    check_ranges(values, (('rate', True), ('depth', True)))
+    with pytest.raises(ValueError, match=r'parameter rate = -1.0 is out of range'):
+        check_ranges(values, (('rate', values['rate'] > 0), ('depth', values['depth'] >= 1)))

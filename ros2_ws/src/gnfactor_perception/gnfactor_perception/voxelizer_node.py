@@ -22,8 +22,8 @@ from std_msgs.msg import Header
 
 from gnfactor_common.callback_guard import CallbackGuard
 from gnfactor_common.contract import BASE_FRAME, CAMERA_NAMESPACE, DIAGNOSTICS, VOXELS
-from gnfactor_common.node_main import run_node
-from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.node_main import StartupError, run_node
+from gnfactor_common.parameters import check_ranges, declare_parameters
 from gnfactor_common.qos import reliable
 from gnfactor_common.throttle import LogThrottle
 from gnfactor_perception.calibration import CalibrationError, load_camera_extrinsics
@@ -64,10 +64,6 @@ CLOUD_FIELDS = [
     PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
     for f in VOXEL_CLOUD_FIELDS
 ]
-
-
-class StartupError(Exception):
-    """A parameter or calibration file that makes the node unable to run."""
 
 
 @dataclass
@@ -132,17 +128,10 @@ class VoxelizerNode(Node):
 
     def __init__(self) -> None:
         super().__init__('voxelizer')
-        try:
-            self._configure()
-        except StartupError:
-            self.destroy_node()
-            raise
+        self._configure()
 
     def _configure(self) -> None:
-        try:
-            p = declare_parameters(self, PARAMETERS)
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
+        p = declare_parameters(self, PARAMETERS)
         cameras = list(p['cameras'])
         files = list(p['calibration_files'])
         if not cameras:
@@ -159,17 +148,18 @@ class VoxelizerNode(Node):
             raise StartupError(str(exc)) from None
         if len(set(cameras)) != len(cameras) or not all(cameras):
             raise StartupError(f'cameras must be distinct namespaces, got {cameras}')
-        for name, ok in (
-            ('pair_tolerance', p['pair_tolerance'] >= 0),
-            ('sync_tolerance', p['sync_tolerance'] >= 0),
-            ('max_rate', p['max_rate'] >= 0),
-            ('queue_depth', p['queue_depth'] >= 1),
-            ('max_image_pixels', p['max_image_pixels'] >= 1),
-            ('diagnostics_period', p['diagnostics_period'] > 0),
-            ('log_throttle', p['log_throttle'] >= 0),
-        ):
-            if not ok:
-                raise StartupError(f'parameter {name} = {p[name]} is out of range')
+        check_ranges(
+            p,
+            (
+                ('pair_tolerance', p['pair_tolerance'] >= 0),
+                ('sync_tolerance', p['sync_tolerance'] >= 0),
+                ('max_rate', p['max_rate'] >= 0),
+                ('queue_depth', p['queue_depth'] >= 1),
+                ('max_image_pixels', p['max_image_pixels'] >= 1),
+                ('diagnostics_period', p['diagnostics_period'] > 0),
+                ('log_throttle', p['log_throttle'] >= 0),
+            ),
+        )
         if p['input_reliability'] not in ('best_effort', 'reliable'):
             raise StartupError(
                 f"input_reliability must be 'best_effort' or 'reliable', got "
@@ -378,7 +368,7 @@ class VoxelizerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """`ros2 run gnfactor_perception voxelizer`; exits 1 on a bad parameter or calibration file."""
-    return run_node(VoxelizerNode, 'voxelizer', args, startup_errors=(StartupError,))
+    return run_node(VoxelizerNode, 'voxelizer', args)
 
 
 if __name__ == '__main__':

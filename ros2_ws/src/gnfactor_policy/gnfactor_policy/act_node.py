@@ -38,8 +38,8 @@ from gnfactor_common.contract import (
     POLICY_MARKERS,
     VOXELS,
 )
-from gnfactor_common.node_main import run_node
-from gnfactor_common.parameters import declare_parameters
+from gnfactor_common.node_main import StartupError, run_node
+from gnfactor_common.parameters import check_ranges, declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
 from gnfactor_common.stamps import stamp_ns
 from gnfactor_common.throttle import ThrottledLogger, problem_key
@@ -119,41 +119,31 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 
-class StartupError(Exception):
-    """A parameter or checkpoint that makes the node unable to run."""
-
-
 class ActNode(Node):
     """Runs the keyframe loop; inference on a worker thread so callbacks (estop) stay live."""
 
     def __init__(self) -> None:
         super().__init__('act')
-        try:
-            self._configure()
-        except StartupError:
-            self.destroy_node()
-            raise
+        self._configure()
 
     def _configure(self) -> None:
-        try:
-            p = declare_parameters(self, PARAMETERS)
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
-        for name, ok in (
-            ('keyframe_budget', p['keyframe_budget'] >= 1),
-            ('top_k', p['top_k'] >= 1),
-            ('translation_refinement', p['translation_refinement'] >= 0),
-            ('max_joint_state_age', p['max_joint_state_age'] > 0),
-            ('status_timeout', p['status_timeout'] > 0),
-            ('resend_period', p['resend_period'] >= 0),
-            ('instruction_cache_size', p['instruction_cache_size'] >= 1),
-            ('max_instruction_length', p['max_instruction_length'] >= 1),
-            ('diagnostics_period', p['diagnostics_period'] > 0),
-            ('num_threads', p['num_threads'] >= 0),
-            ('debug_inference_delay', p['debug_inference_delay'] >= 0),
-        ):
-            if not ok:
-                raise StartupError(f'parameter {name} = {p[name]} is out of range')
+        p = declare_parameters(self, PARAMETERS)
+        check_ranges(
+            p,
+            (
+                ('keyframe_budget', p['keyframe_budget'] >= 1),
+                ('top_k', p['top_k'] >= 1),
+                ('translation_refinement', p['translation_refinement'] >= 0),
+                ('max_joint_state_age', p['max_joint_state_age'] > 0),
+                ('status_timeout', p['status_timeout'] > 0),
+                ('resend_period', p['resend_period'] >= 0),
+                ('instruction_cache_size', p['instruction_cache_size'] >= 1),
+                ('max_instruction_length', p['max_instruction_length'] >= 1),
+                ('diagnostics_period', p['diagnostics_period'] > 0),
+                ('num_threads', p['num_threads'] >= 0),
+                ('debug_inference_delay', p['debug_inference_delay'] >= 0),
+            ),
+        )
         if p['num_threads']:
             import torch
 
@@ -622,7 +612,7 @@ def main(args: list[str] | None = None) -> int:
 
     Exits 1 when it cannot start.
     """
-    return run_node(ActNode, 'act', args, startup_errors=(StartupError,))
+    return run_node(ActNode, 'act', args)
 
 
 if __name__ == '__main__':
