@@ -28,7 +28,8 @@ from typing import Sequence
 
 import numpy as np
 
-from gnfactor_common.contract import KEYFRAME_BUDGET
+from gnfactor_common.contract import KEYFRAME_BUDGET, POLICY_EPISODE
+from gnfactor_common.qos import event_history
 from gnfactor_episodes.collection_index import write_json_atomic
 
 from .graph import GraphError, checkpoint_grid, sim_policy_nodes
@@ -172,7 +173,10 @@ class EpisodeEvaluator:
                 durability=DurabilityPolicy.TRANSIENT_LOCAL,
             )
             self.instruction_pub = node.create_publisher(String, '/gnfactor/instruction', latched)
-            node.create_subscription(String, '/gnfactor/policy/episode', self._on_policy, reliable)
+            # Transient local as act publishes it: act's writer can match this reader only after
+            # an episode's 'started' went out (discovery is not symmetric; seen under load:
+            # the episode's events were then never matched to it and it timed out).
+            node.create_subscription(String, POLICY_EPISODE, self._on_policy, event_history())
         policy = config.agent == 'policy'
         # With the policy, also wait until act's event publisher has matched ours: events sent
         # before that (the first keyframe's) would be lost to this volatile subscription.

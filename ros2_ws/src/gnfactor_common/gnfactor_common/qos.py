@@ -26,3 +26,17 @@ def best_effort(depth: int = 10) -> QoSProfile:
     return QoSProfile(
         depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
     )
+
+
+def event_history(depth: int = 50) -> QoSProfile:
+    """Return reliable, transient local, keep the last `depth`, for an event stream.
+
+    A reader that the writer matches after the first events went out (discovery is not
+    symmetric) still gets them: act's episode events.
+    """
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        history=HistoryPolicy.KEEP_LAST,
+    )

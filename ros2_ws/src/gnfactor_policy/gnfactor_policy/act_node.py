@@ -40,7 +40,7 @@ from gnfactor_common.contract import (
 )
 from gnfactor_common.node_main import StartupError, run_node
 from gnfactor_common.parameters import check_ranges, declare_parameters
-from gnfactor_common.qos import LATCHED, reliable
+from gnfactor_common.qos import LATCHED, event_history, reliable
 from gnfactor_common.stamps import stamp_ns
 from gnfactor_common.throttle import ThrottledLogger, problem_key
 from gnfactor_perception.reporting import ERROR, OK, WARN
@@ -196,7 +196,8 @@ class ActNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, KEYFRAME_POSE, reliable())
         self.gripper_pub = self.create_publisher(JointState, KEYFRAME_GRIPPER, reliable())
         self.marker_pub = self.create_publisher(MarkerArray, POLICY_MARKERS, reliable())
-        self.episode_pub = self.create_publisher(String, POLICY_EPISODE, reliable())
+        # Transient local: a reader matched after an episode's first events still gets them.
+        self.episode_pub = self.create_publisher(String, POLICY_EPISODE, event_history())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_subscription(String, INSTRUCTION, g(INSTRUCTION, self._on_instruction), LATCHED)
         self.create_subscription(Bool, ESTOP, g(ESTOP, self._on_estop), LATCHED)

@@ -17,7 +17,7 @@ from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -116,6 +116,9 @@ class TrajectoryNode(Node):
 
     def __init__(self) -> None:
         super().__init__('trajectory')
+        # Hand the GIL over every 1 ms (Python's default: 5 ms): the estop thread then waits at
+        # most that for a busy planning or joint-state thread of this process.
+        sys.setswitchinterval(0.001)
         robot = declare_robot(self)
         p = declare_parameters(self, TRAJECTORY_PARAMETERS)
         self.pair_timeout = p['pair_timeout']
@@ -205,8 +208,11 @@ class TrajectoryNode(Node):
         )
 
     def _spin_estop(self) -> None:
-        while self.context.ok() and not self._estop_stop.is_set():
-            self._estop_executor.spin_once(timeout_sec=0.05)
+        try:
+            while self.context.ok() and not self._estop_stop.is_set():
+                self._estop_executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
+            pass  # rclpy shut down (Ctrl-C) before destroy_node stopped this thread
 
     def destroy_node(self) -> None:
         """Stop the estop thread before the nodes go."""
@@ -263,10 +269,20 @@ class TrajectoryNode(Node):
             self._execute(*pair)
 
     def _on_estop(self, msg: Bool) -> None:
-        with self.lock:  # runs in its own executor thread
-            if msg.data and not self.estop:
-                self.estop = True
-                # A hold point where the arm is (an empty trajectory is dropped by the JTC).
+        # Runs in its own executor thread. The hold goes out first, without the lock: on a
+        # loaded machine the thread holding it (a joint-state callback, the control tick) can
+        # be descheduled for tens of milliseconds, and the stop must not wait for it.
+        # (self.execution and the monitor are only read here; the plan sample is pure.)
+        pressed = msg.data and not self.estop
+        if pressed:
+            self.estop = True  # every other path checks it before sending anything
+            # A hold point where the arm is (an empty trajectory is dropped by the JTC).
+            self.estop_arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
+        with self.lock:
+            if pressed:
+                # Again under the lock: a keyframe that passed its estop check just before the
+                # flag was set has been sent by now (sending holds the lock), so the hold is the
+                # last word. The JTC takes the newest trajectory, and a hold again is harmless.
                 self.estop_arm_pub.publish(hold_message(self.arm_joints, self._hold_positions()))
                 if self.execution and self.execution.phase == 'gripper':
                     self.gripper.cancel()  # accepted and ignored by xarm_api: it finishes
