@@ -157,9 +157,13 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         assert not back, f'{len(back)} messages out of time order, first {back[0]}'
         assert times[0] >= meta['start_time_ns']
         span = (times[-1] - times[0]) * 1e-9
-        # (Under load the recorder's start/stop service calls lag the worker's sim clock reads
-        # by up to ~1.5 s of sim time, so compare loosely.)
-        assert 3.0 < span and abs(span - e['sim_seconds']) < max(2.0, 0.25 * e['sim_seconds'])
+        # The bag spans most of the episode's sim time and never more. (Loosely: under load the
+        # recorder's start/stop answers lag the worker's sim clock reads, and the worker waits for
+        # the recorder's last ring views while the sim runs on.)
+        assert 3.0 < span and 0.5 * e['sim_seconds'] < span < e['sim_seconds'] + 2.0, (
+            span,
+            e['sim_seconds'],
+        )
         assert e['sim_seconds'] > e['wall_seconds'] * 0.8
         n_kf = e['keyframes']
         assert n_kf == 6 and e['messages']['/sim/nerf_views/color'] == 3 * n_kf
