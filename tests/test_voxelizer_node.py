@@ -262,6 +262,12 @@ def test_cloud_of_synthetic_frames_and_every_kind_of_bad_input(graph, probe, tmp
         lambda s: cam.send_info(s, k=np.zeros((3, 3))),
         '/camera/camera/color/camera_info: CameraInfo.k: focal length fx=0.0',
     )
+    # The log line comes first; the diagnostics (every 0.3 s) count the drop in a later message.
+    wait_for(
+        lambda: 'dropped bad_camera_info' in listener.latest_values(),
+        10.0,
+        'the diagnostics counting the bad CameraInfo',
+    )
     before = int(listener.latest_values()['dropped bad_camera_info'])
     bad = [next_stamp() for _ in range(2)]
     for s in bad:
