@@ -474,3 +474,74 @@ def test_the_instruction_parameter_starts_an_episode_without_the_topic(
     assert w.finished()['reason'] == 'budget' and len(w.poses) == 2
     assert 'push the lime button' in seen, seen
     assert "start-up instruction 'push the lime button'" in read_log(tmp_path, 'act')
+
+
+@pytest.fixture(scope='module')
+def carded_checkpoint(tiny_checkpoint, tmp_path_factory):
+    """Save the tiny checkpoint's weights with a model card: trained on two button instructions."""
+    from gnfactor_policy.card import ModelCard
+    from gnfactor_policy.checkpoint import load_model, save_checkpoint
+
+    model, cfg, _ = load_model(tiny_checkpoint, with_field=True)
+    card = ModelCard(
+        config={'name': cfg.name},
+        training={'steps': 0},
+        data={
+            'episodes': 2,
+            'tasks': [
+                {
+                    'task': 'push_buttons',
+                    'variations': [1, 3],
+                    'instructions': ['push the gray button', 'push the lime button'],
+                    'demonstrations': 2,
+                }
+            ],
+        },
+    )
+    return save_checkpoint(tmp_path_factory.mktemp('card') / 'tiny', model, cfg, card=card)
+
+
+def test_an_untrained_instruction_is_warned_about_and_acted_on_by_default(
+    graph, probe, tmp_path, carded_checkpoint
+):
+    w = FakeWorld(probe)
+    graph(act(carded_checkpoint, keyframe_budget=1, debug_inference_delay=0.5))
+    wait_for(lambda: w.act_state.get('state') == 'idle', 40.0, 'act up and idle')
+    log = read_log(tmp_path, 'act')
+    assert 'model card: tiny, 0 steps; trained on push_buttons (2 variations, 2 demos)' in log
+    assert w.act_state['model_card'] == 'yes' and w.act_state['trained_instructions'] == '2'
+    w.instruction_pub.publish(String(data='push the red button'))
+    wait_for(lambda: w.finished() is not None, 30.0, 'the episode of the untrained instruction')
+    started = next(e for e in w.events if e['event'] == 'started')
+    assert started['trained'] is False and 'push the gray button' in started['nearest_trained']
+    assert w.finished()['reason'] == 'budget' and len(w.poses) == 1
+    log = read_log(tmp_path, 'act')
+    assert "instruction 'push the red button' is not one the checkpoint was trained on" in log
+    assert "'push the lime button'" in log
+    wait_for(lambda: w.act_state.get('untrained_instructions') == '1', 3.0, 'the diagnostics')
+    assert w.act_state['instruction_trained'] == 'false'
+    assert 'push the lime button' in json.loads(w.act_state['nearest_trained_instructions'])
+
+
+def test_refuse_unknown_instructions_moves_nothing_until_a_trained_one_comes(
+    graph, probe, tmp_path, carded_checkpoint, tiny_checkpoint
+):
+    w = FakeWorld(probe)
+    g = graph(
+        act(carded_checkpoint, keyframe_budget=1, refuse_unknown_instructions=True),
+        act(tiny_checkpoint, name='act_no_card', refuse_unknown_instructions=True),
+    )
+    wait_for(lambda: w.act_state.get('state') == 'idle', 40.0, 'act up and idle')
+    w.instruction_pub.publish(String(data='push the red button'))
+    wait_for(lambda: any(e['event'] == 'refused' for e in w.events), 10.0, 'the refusal')
+    refused = next(e for e in w.events if e['event'] == 'refused')
+    assert 'not an instruction the checkpoint was trained on' in refused['reason']
+    time.sleep(1.5)  # a refused instruction starts nothing: no keyframe comes
+    assert not w.poses and not any(e['event'] == 'started' for e in w.events)
+    assert 'refused: not an instruction the checkpoint was trained on' in read_log(tmp_path, 'act')
+    w.instruction_pub.publish(String(data='Push the lime button.'))
+    wait_for(lambda: w.finished() is not None, 30.0, 'the episode of the trained instruction')
+    assert w.finished()['reason'] == 'budget' and len(w.poses) == 1
+    # Refusing needs a card to refuse by: without one act does not start.
+    wait_for(lambda: 'act_no_card' in g.failed(), 40.0, 'act without a card to exit')
+    assert 'refuse_unknown_instructions is true but checkpoint' in read_log(tmp_path, 'act_no_card')

@@ -33,6 +33,29 @@ def test_shipped_checkpoints_are_installed_and_valid(task):
     assert cfg.model.grid_size == 50 and cfg.name == 'sim50'
     size = sum(p.stat().st_size for p in ckpt.iterdir())
     assert size < 16 * 2**20, f'shipped checkpoint is {size / 2**20:.1f} MiB'
+    # Its model card (rebuilt by scripts/shipped_cards.py) describes these weights and this task,
+    # with the registry's exact instructions of the trained variations.
+    from gnfactor_policy.card import config_sha256, read_card
+    from xarm_sim_bridge.tasks import get_task
+
+    card = read_card(ckpt, manifest['model_sha256'])
+    assert card is not None and card.task_names() == [task]
+    (trained,) = card.tasks
+    assert card.instructions() == sorted(get_task(task).instruction(v) for v in trained.variations)
+    assert card.config['sha256'] == config_sha256(cfg.to_dict())
+    assert card.training['steps'] == manifest['step'] and card.evaluations
+    assert (ckpt / 'README.md').read_text().startswith('# GNFactor checkpoint: sim50')
+
+
+def test_demo_refuses_a_task_the_checkpoint_was_not_trained_on():
+    from gnfactor_bringup.graph import shipped_checkpoint
+
+    drawer = str(shipped_checkpoint('open_drawer'))
+    r = run(
+        'gnfactor_bringup', 'demo', '--task', 'stack_blocks', '--checkpoint', drawer, timeout=60
+    )
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "was not trained on 'stack_blocks'; its model card lists ['open_drawer']" in r.stderr
 
 
 def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
@@ -92,6 +115,15 @@ def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     checkpoints = sorted((ckpt / 'checkpoints').glob('step_*'))
     assert checkpoints and (checkpoints[-1] / 'manifest.json').is_file(), list(ckpt.rglob('*'))
+    # train wrote the model card from the collect run: task, variation, seed, instruction, source.
+    r = run('gnfactor_policy', 'inspect', '--checkpoint', str(checkpoints[-1]), '--json',
+            timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    card = json.loads(r.stdout)
+    (task,) = card['data']['tasks']
+    assert task['task'] == 'open_drawer' and task['variations'] == [0] and task['seeds'] == [0]
+    assert task['instructions'] == ['open the bottom drawer'] and task['demonstrations'] == 1
+    assert task['sources'] == [f'collect {data} (seed 0)'] and card['training']['steps'] == 3
     r = run(
         'gnfactor_bringup',
         'evaluate',
@@ -111,9 +143,14 @@ def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
         '1',
         '--domain-id',
         DOMAIN,
+        '--record-card',
         '--out',
         str(evaluation),
         timeout=300,
     )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     assert json.loads((evaluation / 'results.json').read_text())['complete']
+    r = run('gnfactor_policy', 'inspect', '--checkpoint', str(checkpoints[-1]), timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert '## Evaluation (test layouts, ' in r.stdout and 'layout seeds 100000-100000' in r.stdout
+    assert '| **open_drawer** | all |' in r.stdout and str(evaluation) in r.stdout

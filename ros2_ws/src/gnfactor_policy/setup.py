@@ -3,7 +3,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 package_name = 'gnfactor_policy'
-# The shipped checkpoints (docs/model.md): weights, config and manifest, no optimizer state.
+# The shipped checkpoints (docs/model.md): weights, config, manifest and model card (card.json,
+# README.md), no optimizer state.
 CHECKPOINTS = ['sim50_push_buttons', 'sim50_open_drawer']
 
 setup(
@@ -21,6 +22,7 @@ setup(
             'share/' + package_name + '/checkpoints/' + name,
             glob(f'checkpoints/{name}/*.json')
             + glob(f'checkpoints/{name}/*.yaml')
+            + glob(f'checkpoints/{name}/README.md')
             + glob(f'checkpoints/{name}/model.safetensors'),
         )
         for name in CHECKPOINTS

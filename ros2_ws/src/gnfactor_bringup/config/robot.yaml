@@ -24,6 +24,9 @@ teleop:
 act:
   ros__parameters:
     num_threads: 0           # torch's default on the robot PC (the sim graph uses 1)
+    # On the robot an instruction the checkpoint was never trained on moves nothing: the policy
+    # would press or grasp something anyway (docs/model.md, "Model cards").
+    refuse_unknown_instructions: true
 voxelizer:
   ros__parameters:
     # realsense2_camera publishes reliable (SYSTEM_DEFAULT) streams; best_effort takes them too

@@ -16,8 +16,10 @@ import json
 import sys
 from pathlib import Path
 
+from .evaluate_command import checkpoint_card
 from .evaluate_command import main as evaluate_main
 from .graph import shipped_checkpoint
+from .sim_workers import UsageError
 
 # task with a checkpoint in share/gnfactor_policy/checkpoints -> the demo's variation and layout
 # seed. 100000 is the first layout of `evaluate`'s first seed group (never a demonstration).
@@ -50,10 +52,32 @@ def main(argv=None) -> int:
         parser.error(
             f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): give --checkpoint'
         )
+    checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)
+    try:
+        card = checkpoint_card(checkpoint)
+    except UsageError as exc:
+        parser.error(str(exc))
+    trained = {t.task: t for t in card.tasks} if card is not None else {}
+    if card is None:
+        print(
+            f'demo: warning: checkpoint {checkpoint} has no model card: which tasks it was '
+            f'trained on is unknown'
+        )
+    elif args.task not in trained:
+        parser.error(
+            f'checkpoint {checkpoint} was not trained on {args.task!r}; its model card lists '
+            f'{sorted(trained)} (ros2 run gnfactor_policy inspect --checkpoint {checkpoint})'
+        )
     variation, seed = SHIPPED.get(args.task, (0, 7))
+    if args.task not in SHIPPED and trained.get(args.task) and trained[args.task].variations:
+        variation = trained[args.task].variations[0]
     args.variation = variation if args.variation is None else args.variation
     args.seed = seed if args.seed is None else args.seed
-    checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)
+    if args.task in trained and args.variation not in trained[args.task].variations:
+        print(
+            f'demo: warning: variation {args.variation} of {args.task} is not among the trained '
+            f'ones {trained[args.task].variations}'
+        )
     out = (
         Path(args.out)
         if args.out

@@ -4,7 +4,8 @@ Runs episodes through the ROS graph (per worker: `sim` faster than real time, `t
 the policy also `voxelizer` and `act` with --checkpoint) and reports the success rate per task
 and variation as mean +- std over the S evaluation seeds (GNFactor's Tables 7/8 form): each seed
 s runs N episodes per variation with layout seeds `--seed + 1000 s + i`. Writes results.json
-and results.md in --out (optionally a GIF of each episode's camera stream with --gif).
+and results.md in --out (optionally a GIF of each episode's camera stream with --gif); with
+--record-card a complete policy run also goes into the checkpoint's model card (card.json).
 
 Success is the sim's /sim/task_state flag of the episode. The expert agent runs the sim's
 scripted keyframes; the policy is driven by the instruction the sim publishes at the episode
@@ -488,6 +489,19 @@ def _parse(argv):
         help=f'policy: keyframes per episode (default {KEYFRAME_BUDGET})',
     )
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
+    ap.add_argument(
+        '--record-card',
+        action='store_true',
+        help="policy: append this run's success table and layout seeds to the checkpoint's "
+        'model card (card.json, README.md)',
+    )
+    ap.add_argument(
+        '--split',
+        choices=('test', 'validation'),
+        default='test',
+        help='--record-card: what these layouts are to the checkpoint: test (no choice of '
+        'checkpoint or setting saw them) or validation (default test)',
+    )
     return ap.parse_args(argv)
 
 
@@ -520,7 +534,29 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
             raise UsageError(f'--agent policy: {exc}') from None
     elif args.checkpoint:
         raise UsageError('--checkpoint is only used with --agent policy')
+    if args.record_card:
+        if args.agent != 'policy':
+            raise UsageError('--record-card records into a checkpoint: use it with --agent policy')
+        checkpoint_card(args.checkpoint, required=True)
     return tasks, check_output_dir(args.out)
+
+
+def checkpoint_card(checkpoint: str | Path, required: bool = False):
+    """Return a checkpoint's model card (None without one, unless `required`); UsageError."""
+    from gnfactor_policy.card import CARD_NAME, read_card
+
+    ckpt = Path(checkpoint).expanduser()
+    try:
+        manifest = json.loads((ckpt / 'manifest.json').read_text())
+        card = read_card(ckpt, manifest.get('model_sha256'))
+    except (OSError, ValueError) as exc:  # CardError is a ValueError
+        raise UsageError(f'--checkpoint {ckpt}: {exc}') from None
+    if card is None and required:
+        raise UsageError(
+            f'--checkpoint {ckpt} has no {CARD_NAME} to record into (train writes one; '
+            f'docs/model.md, "Model cards")'
+        )
+    return card
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -533,6 +569,14 @@ def main(argv: list[str] | None = None) -> int:
                 checkpoint_grid(args.checkpoint)  # readable before any worker starts
             except GraphError as exc:
                 raise UsageError(str(exc)) from None
+            card = checkpoint_card(args.checkpoint)
+            untrained = [t for t in tasks if card is not None and t not in card.task_names()]
+            if untrained:  # e.g. a generalisation task: evaluated, but said
+                print(
+                    f'evaluate: warning: the checkpoint was not trained on {untrained} (its card '
+                    f'lists {card.task_names()})',
+                    file=sys.stderr,
+                )
         jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed)
         domain = default_domain(args)
         domain_ids(domain, min(args.workers, len(jobs)))
@@ -571,6 +615,8 @@ def main(argv: list[str] | None = None) -> int:
         'seeds': args.seeds,
         'episodes_per_variation_and_seed': args.episodes,
         'first_seed': args.seed,
+        'seed_stride': SEED_STRIDE,
+        'keyframe_budget': args.keyframe_budget if args.agent == 'policy' else None,
         'complete': complete,
         'errors': errors,
         'wall_seconds': round(time.monotonic() - t0, 1),
@@ -591,7 +637,20 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     for e in errors:
         print(f'evaluate: error: {e}', file=sys.stderr)
+    if args.record_card:
+        if complete:
+            record_card(config.checkpoint, doc, out / 'results.json', args.split)
+        else:
+            print('evaluate: incomplete run: nothing recorded in the model card', file=sys.stderr)
     return 0 if complete else 1
+
+
+def record_card(checkpoint: str, doc: dict, results_path: Path, split: str) -> None:
+    """Append the run's success table to the checkpoint's card.json and README.md."""
+    from gnfactor_policy.card import add_evaluation, evaluation_from_results
+
+    add_evaluation(checkpoint, evaluation_from_results(doc, str(results_path.absolute()), split))
+    print(f'evaluate: recorded in the model card {Path(checkpoint) / "card.json"} ({split})')
 
 
 if __name__ == '__main__':

@@ -20,6 +20,9 @@
     instruction_cache_size: 64   # encoded instructions kept, least recently used dropped (118 KB each with MiniLM: 7.6 MB)
     max_instruction_length: 512  # characters; a longer /gnfactor/instruction is refused (the tokenizer keeps 77 tokens)
     instruction: ''       # start an episode with it at start-up ('' = wait for /gnfactor/instruction)
+    # An instruction the checkpoint's card.json does not list: false = warn (log, diagnostics)
+    # and act on it; true = refuse it, no motion (needs a checkpoint with a card).
+    refuse_unknown_instructions: false
     voxel_topic: /gnfactor/voxels
     warmup: true
     diagnostics_period: 1.0

@@ -45,6 +45,8 @@ from gnfactor_common.stamps import stamp_ns
 from gnfactor_common.throttle import ThrottledLogger, problem_key
 from gnfactor_perception.reporting import ERROR, OK, WARN
 
+from .card import TrainedInstructions
+from .card import summary as card_summary
 from .policy_runner import (
     EpisodeEvent,
     EpisodeLoop,
@@ -107,6 +109,11 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
         'start an episode with this instruction once the node is ready, as if it came on '
         "/gnfactor/instruction ('' = wait for that topic; robot.launch.py's instruction:=)",
     ),
+    'refuse_unknown_instructions': (
+        False,
+        "refuse (no motion) an instruction that is not among the checkpoint card's trained "
+        'ones; false: warn and act on it. True needs a checkpoint with a card.json',
+    ),
     'voxel_topic': (VOXELS, 'sensor_msgs/PointCloud2 from the voxelizer'),
     'warmup': (True, 'run one forward on an empty grid at start-up (keeps set-up off keyframe 0)'),
     'diagnostics_period': (1.0, 'seconds between /diagnostics messages'),
@@ -162,13 +169,23 @@ class ActNode(Node):
         except (FileNotFoundError, ValueError, ImportError) as exc:
             raise StartupError(str(exc)) from None
         self.params = p
+        card = self.runner.card
+        if card is None and p['refuse_unknown_instructions']:
+            raise StartupError(
+                f'refuse_unknown_instructions is true but checkpoint {p["checkpoint"]} has no '
+                f'card.json: its trained instructions are unknown (docs/model.md, "Model cards")'
+            )
+        self.trained = TrainedInstructions(card.instructions()) if card is not None else None
         self.loop = EpisodeLoop(
             int(p['keyframe_budget']),
             int(p['max_joint_state_age'] * 1e9),
             int(p['status_timeout'] * 1e9),
             int(p['resend_period'] * 1e9),
             max_instruction_length=int(p['max_instruction_length']),
+            trained=self.trained,
+            refuse_unknown=bool(p['refuse_unknown_instructions']),
         )
+        self.instruction_check: dict = {}  # the last instruction's 'trained' / 'nearest_trained'
         self.sent_keyframe: tuple[JointState, PoseStamped] | None = None
         self.lock = threading.Condition()
         self.log = ThrottledLogger(self.get_logger(), p['log_throttle'])
@@ -186,6 +203,7 @@ class ActNode(Node):
             'last_error': '',
             'joint_states_refused': 0,
             'instructions_refused': 0,
+            'untrained_instructions': 0,
         }
         # Last line of defence behind the checks in each callback: an unforeseen exception is logged
         # with the topic and the node keeps running.
@@ -230,6 +248,13 @@ class ActNode(Node):
             f'budget {p["keyframe_budget"]} '
             f'keyframes, language {self.runner.encoder.name}'
         )
+        if card is not None:
+            self.get_logger().info(f'model card: {card_summary(card)}')
+        else:
+            self.get_logger().warn(
+                f'checkpoint {p["checkpoint"]} has no model card (card.json): its trained tasks '
+                f'and instructions are unknown, so instructions are not checked against them'
+            )
         if p['instruction'].strip():
             self.get_logger().info(
                 f'start-up instruction {p["instruction"]!r} (parameter instruction)'
@@ -253,9 +278,25 @@ class ActNode(Node):
             self.wait_since = time.monotonic()
             self.lock.notify_all()
         for ev in events:
-            if ev.data.get('event') == 'refused':
+            kind = ev.data.get('event')
+            if kind in ('started', 'refused') and 'trained' in ev.data:
+                self.instruction_check = {
+                    'instruction': ev.data['instruction'],
+                    'trained': ev.data['trained'],
+                    'nearest_trained': ev.data.get('nearest_trained', []),
+                }
+                if not ev.data['trained']:
+                    self.stats['untrained_instructions'] += 1
+            if kind == 'refused':
                 self.stats['instructions_refused'] += 1
                 self.get_logger().warn(f'/gnfactor/instruction refused: {ev.data["reason"]}')
+            elif kind == 'started' and ev.data.get('trained') is False:
+                nearest = '; '.join(repr(i) for i in ev.data['nearest_trained'])
+                self.get_logger().warn(
+                    f'instruction {ev.data["instruction"]!r} is not one the checkpoint was '
+                    f'trained on (nearest trained: {nearest}); acting on it anyway '
+                    f'(refuse_unknown_instructions: false)'
+                )
         self._emit(events)
 
     def _on_estop(self, msg: Bool) -> None:
@@ -539,6 +580,7 @@ class ActNode(Node):
                 'estop': str(loop.estop).lower(),
                 'instruction': loop.instruction if loop.active else '',
             }
+            check = dict(self.instruction_check)
         s = self.stats
         inf, lat = s['inference_ms'], s['latency_ms']
         values = dict(state)
@@ -566,6 +608,14 @@ class ActNode(Node):
                 'instructions_refused': str(s['instructions_refused']),
                 'joint_states_refused': str(s['joint_states_refused']),
                 'callback_errors': str(self.guard.total),
+                'model_card': 'yes' if self.trained is not None else 'none',
+                'trained_instructions': str(len(self.trained)) if self.trained is not None else '',
+                'untrained_instructions': str(s['untrained_instructions']),
+                'instruction_trained': '' if not check else str(check['trained']).lower(),
+                'nearest_trained_instructions': json.dumps(check.get('nearest_trained', [])),
+                'refuse_unknown_instructions': str(
+                    self.params['refuse_unknown_instructions']
+                ).lower(),
             }
         )
         level, message = OK, state['state']
@@ -573,6 +623,11 @@ class ActNode(Node):
             level, message = ERROR, self.voxelizer_error
         elif s['clouds_refused']:
             level, message = WARN, f'{state["state"]}; {s["clouds_refused"]} clouds refused'
+        elif check and not check['trained']:
+            level, message = (
+                WARN,
+                (f'{state["state"]}; instruction {check["instruction"]!r} is not a trained one'),
+            )
         status = DiagnosticStatus(
             level=bytes([level]),
             name='policy: act',

@@ -7,6 +7,7 @@
   tensor. Loading verifies the hash and the tensor names and shapes against the model it builds
   and raises ValueError saying what does not match.
 - training state (optional): optimizer.safetensors (tensors) + trainer.json (step, param groups).
+- card.json + README.md (optional): the model card (gnfactor_policy.card) of these weights.
 Directories are written under a temporary name and renamed, so a crash never leaves half a
 checkpoint under the final name.
 """
@@ -23,6 +24,7 @@ from typing import Dict, Iterable, Optional, Tuple, Union
 import torch
 from safetensors.torch import load_file, save_file
 
+from .card import ModelCard, write_card
 from .config import GNFactorConfig
 
 FORMAT = 'gnfactor-checkpoint-1'
@@ -52,8 +54,12 @@ def save_checkpoint(
     step: int = 0,
     optimizer: Optional[torch.optim.Optimizer] = None,
     extra: Optional[dict] = None,
+    card: Optional[ModelCard] = None,
 ) -> Path:
-    """Write a checkpoint directory atomically; returns its path."""
+    """Write a checkpoint directory atomically; returns its path.
+
+    ``card``: the model card to write beside the weights (its model_sha256 is set here).
+    """
     out = Path(directory)
     tmp = out.with_name(f'.{out.name}.tmp')
     if tmp.exists():
@@ -82,6 +88,9 @@ def save_checkpoint(
         (tmp / 'trainer.json').write_text(json.dumps({'step': int(step), 'optimizer': opt_meta}))
         manifest['optimizer_sha256'] = sha256_file(tmp / 'optimizer.safetensors')
     (tmp / 'manifest.json').write_text(json.dumps(manifest, indent=1))
+    if card is not None:
+        card.model_sha256 = manifest['model_sha256']
+        write_card(tmp, card)
     if out.exists():
         old = out.with_name(f'.{out.name}.old')
         if old.exists():

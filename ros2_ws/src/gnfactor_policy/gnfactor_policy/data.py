@@ -72,6 +72,8 @@ class Episode:
     instruction: str
     frames: List[Frame]
     name: str = ''
+    # Where it came from, for the model card: task, variation, seed (layout), bag (its path).
+    info: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -378,6 +380,7 @@ def _write_shard(args) -> Tuple[str, int]:
     meta = {
         'instruction': episode.instruction,
         'name': episode.name,
+        'episode': {'instruction': episode.instruction, **episode.info},
         'keyframes': kfs,
         'samples': rows,
     }
@@ -434,6 +437,40 @@ def build_cache(
     return manifest
 
 
+def fill_teacher_features(cache_dir: str, teacher, progress: bool = True) -> int:
+    """Give every shard of a sample cache its teacher's features of the target views.
+
+    A shard without `tgt_feat.npy`, or whose cache was filled by another teacher (manifest
+    `teacher`), gets [keyframes, views, channels, h, w] float16 features of its `tgt_rgb.npy`
+    (written atomically); the manifest then names the teacher. Returns the shards filled.
+    """
+    from tqdm import tqdm
+
+    out = Path(cache_dir)
+    mpath = out / 'manifest.json'
+    manifest = json.loads(mpath.read_text())
+    same = manifest.get('teacher') == teacher.name
+    todo = [
+        sh['name']
+        for sh in manifest['shards']
+        if not (same and (out / sh['name'] / 'tgt_feat.npy').is_file())
+        and (out / sh['name'] / 'tgt_rgb.npy').is_file()
+    ]
+    for name in tqdm(todo, desc='teacher features', unit='episode', disable=not progress):
+        rgb = np.load(out / name / 'tgt_rgb.npy')  # [K, V, h, w, 3] uint8
+        feats = np.stack([teacher.features(img) for img in rgb.reshape((-1,) + rgb.shape[2:])])
+        feats = feats.astype(np.float16).reshape(rgb.shape[:2] + feats.shape[1:])
+        tmp = out / name / '.tgt_feat.tmp.npy'
+        np.save(tmp, feats)
+        os.replace(tmp, out / name / 'tgt_feat.npy')
+    if todo or not same:
+        manifest['teacher'] = teacher.name
+        tmp = out / '.manifest.json.tmp'
+        tmp.write_text(json.dumps(manifest, indent=1))
+        os.replace(tmp, mpath)
+    return len(todo)
+
+
 class SampleCache:
     """Random access to cached samples; voxelises (with optional SE(3) augmentation) on read."""
 
@@ -480,6 +517,16 @@ class SampleCache:
     def instructions(self) -> List[str]:
         """Distinct instructions (to pre-encode)."""
         return sorted({m['instruction'] for m in self._meta.values()})
+
+    def episode_infos(self) -> List[dict]:
+        """Return one dict per cached episode, in shard order.
+
+        Each has the instruction and, where the shard knows them, task, variation, seed and bag
+        (shards cached before 2026-12-20 have only the instruction).
+        """
+        return [
+            dict(m.get('episode') or {'instruction': m['instruction']}) for m in self._meta.values()
+        ]
 
     def keyframe_numbers(self) -> List[int]:
         """For each sample (in index order), the number of the keyframe it targets (0-based)."""

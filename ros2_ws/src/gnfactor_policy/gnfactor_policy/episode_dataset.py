@@ -48,6 +48,7 @@ from gnfactor_episodes.collection_index import (
 )
 from gnfactor_episodes.events import parse_keyframe_event
 
+from .card import DataSource
 from .config import DataConfig
 from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
 
@@ -435,7 +436,9 @@ def load_episode(
     instruction = meta.get('instruction') or scan.instruction
     if not instruction:
         raise EpisodeDataError(f'{bag}: no instruction (metadata or {INSTRUCTION})')
-    return Episode(instruction=str(instruction), frames=frames, name=bag.name)
+    info = {k: meta[k] for k in ('task', 'variation', 'seed') if meta.get(k) not in (None, '')}
+    info['bag'] = str(bag.absolute())
+    return Episode(instruction=str(instruction), frames=frames, name=bag.name, info=info)
 
 
 def _assign_nerf_sets(
@@ -518,6 +521,14 @@ class BagEpisode(Episode):
     def instruction(self, value) -> None:
         raise AttributeError('BagEpisode instruction comes from the bag')
 
+    @property
+    def info(self) -> dict:  # type: ignore[override]
+        return self._load().info
+
+    @info.setter
+    def info(self, value) -> None:
+        raise AttributeError('BagEpisode info comes from the bag')
+
     def __getstate__(self) -> dict:
         return {
             'bag': self.bag,
@@ -550,6 +561,41 @@ def is_episode_source(path: Sources) -> bool:
         return bool(bag_paths(p))
     except EpisodeDataError:
         return False
+
+
+def describe_sources(data: Sources) -> list[tuple[DataSource, list[str]]]:
+    """Describe each training source for the model card: (DataSource, its bag paths).
+
+    A collect index gives kind 'collect' with its run's task, variations, seed, requested,
+    replaced, failed, nerf_views and approach_noise; bags without an index (teleop recordings)
+    kind 'bags'; anything else is a sample cache (kind 'sample_cache', no bags). Bag paths are
+    absolute, as `Episode.info['bag']`.
+    """
+    out = []
+    for one in data if isinstance(data, (list, tuple)) else [data]:
+        p = Path(one).expanduser()
+        if not is_episode_source(p):
+            out.append((DataSource('sample_cache', str(one)), []))
+            continue
+        bags = [str(b.absolute()) for b in bag_paths(p)]
+        index = index_file(p)
+        if index.is_file():
+            run = read_collection_index(index)
+            details = {
+                'task': run.task,
+                'variations': list(run.variations),
+                'seed': run.seed,
+                'requested': run.requested,
+                'replaced': run.replaced,
+                'failed': len(run.failed),
+                'nerf_views': run.nerf_views,
+                'approach_noise': run.approach_noise,
+                'complete': run.complete,
+            }
+            out.append((DataSource('collect', str(one), len(bags), details), bags))
+        else:
+            out.append((DataSource('bags', str(one), len(bags)), bags))
+    return out
 
 
 def build_cache_from_bags(

@@ -1,18 +1,24 @@
-"""`ros2 run gnfactor_policy inspect --config C`: parameter counts and forward shapes as JSON.
+"""`ros2 run gnfactor_policy inspect`: a config's shapes, or a checkpoint's model card.
 
-By default the forward pass runs on PyTorch's meta device (shapes without arithmetic, instant even
-for `full`); `--device cpu` runs it for real and adds the wall time.
+- `inspect --config C`: parameter counts and forward shapes as JSON. By default the forward pass
+  runs on PyTorch's meta device (shapes without arithmetic, instant even for `full`);
+  `--device cpu` runs it for real and adds the wall time.
+- `inspect --checkpoint DIR [--json]`: the checkpoint's model card (gnfactor_policy.card): what
+  it was trained on, how, and its recorded evaluations; exit 1 when it has none.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 from typing import Dict, List, Optional
 
 import torch
 
+from .card import CARD_NAME, read_card, render_markdown
 from .config import GNFactorConfig
 from .field import render_rays
 from .model import GNFactorModel, module_parameter_counts
@@ -95,13 +101,41 @@ def inspect(cfg: GNFactorConfig, device: str = 'meta', rays: int = 8) -> Dict[st
 def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(
-        description='Print GNFactor parameter counts and forward shapes as JSON.'
+        description="Print a config's parameter counts and forward shapes, or a checkpoint's card."
     )
-    ap.add_argument('--config', required=True, help='YAML file or bundled name (tiny, full)')
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument('--config', help='YAML file or bundled name (tiny, full): shapes as JSON')
+    what.add_argument('--checkpoint', help='checkpoint directory: print its model card')
     ap.add_argument('--device', default='meta', help='meta (shapes only, default), cpu or cuda')
+    ap.add_argument('--json', action='store_true', help='--checkpoint: the card as JSON')
     args = ap.parse_args(argv)
+    if args.checkpoint:
+        return print_card(args.checkpoint, args.json)
     cfg = GNFactorConfig.from_yaml(args.config)
     print(json.dumps(inspect(cfg, args.device), indent=1))
+    return 0
+
+
+def print_card(directory: str, as_json: bool = False) -> int:
+    """Print a checkpoint's card (Markdown, or JSON); 1 with a message on stderr without one."""
+    d = Path(directory).expanduser()
+    try:
+        manifest = json.loads((d / 'manifest.json').read_text())
+        card = read_card(d, manifest.get('model_sha256'))
+    except (OSError, ValueError) as exc:  # CardError is a ValueError
+        print(f'inspect: error: checkpoint {d}: {exc}', file=sys.stderr)
+        return 1
+    if card is None:
+        print(
+            f'inspect: error: checkpoint {d} has no {CARD_NAME} (written by train since '
+            f'2026-12-20; this one: step {manifest.get("step")}, language encoder '
+            f'{manifest.get("language_encoder")}): what it was trained on is not recorded',
+            file=sys.stderr,
+        )
+        return 1
+    print(json.dumps(card.to_dict(), indent=1) if as_json else render_markdown(card), end='')
+    if as_json:
+        print()
     return 0
 
 

@@ -35,6 +35,7 @@ from gnfactor_perception.voxel_cloud import sparse_from_cloud
 from gnfactor_perception.voxelization import DenseGrid, SparseVoxels, VoxelGridSpec
 
 from .action import Keyframe, decode_keyframe, proprio_vector, refine_position
+from .card import ModelCard, TrainedInstructions, read_card
 from .checkpoint import check_scene, load_model
 from .config import GNFactorConfig
 from .data import gripper_open_states
@@ -207,6 +208,7 @@ class PolicyRunner:
             )
         self.refine_radius = int(refine_radius)
         self.cfg = cfg
+        self.card: Optional[ModelCard] = None  # from_checkpoint sets the checkpoint's card
         self.device = torch.device(device)
         self.precision = precision
         self.top_k = int(top_k)
@@ -252,7 +254,9 @@ class PolicyRunner:
         """Load and validate a checkpoint directory; refuse one whose bounds/grid are not the given.
 
         Raises FileNotFoundError (no such directory) or ValueError naming the problem (corrupted
-        weights, tensors that do not fit, scene bounds or grid size mismatch, bad device/precision).
+        weights, tensors that do not fit, scene bounds or grid size mismatch, bad device/precision,
+        a card.json that is unreadable or describes other weights). The runner's ``card`` is the
+        checkpoint's model card, or None when it has none.
         """
         if not path:
             raise FileNotFoundError(
@@ -260,7 +264,8 @@ class PolicyRunner:
                 'with model.safetensors, config.yaml and manifest.json)'
             )
         check_precision(device, precision)
-        model, cfg, _ = load_model(path, with_field=False, device='cpu')
+        model, cfg, manifest = load_model(path, with_field=False, device='cpu')
+        card = read_card(path, manifest.get('model_sha256'))  # CardError (a ValueError)
         if scene_bounds is not None or grid_size is not None:
             try:
                 check_scene(
@@ -273,7 +278,7 @@ class PolicyRunner:
                     f"checkpoint {path}: the voxelizer's {exc} (parameters scene_bounds/"
                     "grid_size must be the voxelizer's)"
                 ) from None
-        return cls(
+        runner = cls(
             model,
             cfg,
             device,
@@ -283,6 +288,8 @@ class PolicyRunner:
             refine_radius=refine_radius,
             instruction_cache_size=instruction_cache_size,
         )
+        runner.card = card
+        return runner
 
     # -- inputs -----------------------------------------------------------------------------
     def decode_cloud(self, msg: Any) -> SparseVoxels:
@@ -481,6 +488,11 @@ class EpisodeLoop:
     status_timeout_ns: int
     resend_period_ns: int = 1_000_000_000
     max_instruction_length: int = 512  # characters; a longer instruction is refused
+    # The checkpoint card's instructions (None: no card, nothing to check against). An instruction
+    # not among them starts with 'trained': false and the nearest trained ones in its `started`
+    # event, or with refuse_unknown is refused.
+    trained: Optional[TrainedInstructions] = None
+    refuse_unknown: bool = False
     max_cloud_future_ns: int = 1_000_000_000  # a cloud stamped later than now + this is refused
     phase: Phase = Phase.IDLE
     episode: int = 0
@@ -520,6 +532,9 @@ class EpisodeLoop:
 
         An instruction over max_instruction_length characters is refused (a `refused` event
         with the reason and the start of the text) and changes nothing: a running episode goes on.
+        With ``trained`` set, the `started` event says whether the instruction is a trained one
+        ('trained') and, if not, the nearest trained ones ('nearest_trained'); with
+        ``refuse_unknown`` too an untrained instruction is refused like a too-long one.
         """
         if len(instruction) > self.max_instruction_length:
             preview = instruction[:80] + '...'
@@ -533,6 +548,25 @@ class EpisodeLoop:
                     }
                 )
             ]
+        checked = {}
+        if instruction and self.trained is not None:
+            known = self.trained.known(instruction)
+            checked = {'trained': known}
+            if not known:
+                checked['nearest_trained'] = self.trained.nearest(instruction)
+                if self.refuse_unknown:
+                    return [
+                        EpisodeEvent(
+                            {
+                                'event': 'refused',
+                                'instruction': instruction,
+                                'reason': 'not an instruction the checkpoint was trained on '
+                                '(refuse_unknown_instructions); nearest trained: '
+                                + '; '.join(repr(i) for i in checked['nearest_trained']),
+                                **checked,
+                            }
+                        )
+                    ]
         events = []
         if self.active:
             events += self.end(
@@ -560,6 +594,7 @@ class EpisodeLoop:
                     'episode': self.episode,
                     'instruction': instruction,
                     'budget': self.budget,
+                    **checked,
                 }
             )
         ]

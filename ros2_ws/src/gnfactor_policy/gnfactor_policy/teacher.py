@@ -4,8 +4,10 @@ The default teacher follows GNFactor/ODISE: the Stable Diffusion v1.x VAE, image
 decoder, and the output of the decoder's first up block (512 channels at 1/4 of the input size;
 128 x 128 for a 512 x 512 input) taken as a per-pixel feature, resized to the target view. It is
 loaded from a *local* diffusers model directory (``<dir>/vae`` or a bare AutoencoderKL directory).
-Features are computed once per image and cached on disk by image hash. Without a teacher the
-feature loss is off (logged once); it is never replaced by random targets.
+Features are computed once per image and cached on disk by image hash. With `teacher.kind: none`
+the feature loss is off (logged once); it is never replaced by random targets. A configured
+teacher that cannot be loaded stops training (TeacherError): asked-for distillation never
+silently turns into none.
 """
 
 from __future__ import annotations
@@ -118,16 +120,27 @@ class CachedTeacher:
         return feat
 
 
+class TeacherError(RuntimeError):
+    """The configured teacher cannot be built; the message names the setting and the cause."""
+
+
 def build_teacher(cfg: TeacherConfig, device: str = 'cpu') -> Optional[CachedTeacher]:
-    """Build the configured teacher, or None (feature loss off) with a log line saying why."""
+    """Build the configured teacher; None for `kind: none` (feature loss off, logged).
+
+    Raises TeacherError when `kind: sd_vae` cannot be loaded (no such directory, no
+    AutoencoderKL config, unreadable weights, diffusers missing).
+    """
     if cfg.kind == 'none':
         log.warning('no teacher configured (teacher.kind: none): the feature loss is switched off')
         return None
     if cfg.kind == 'sd_vae':
         try:
             teacher = StableDiffusionVAETeacher(cfg.path, cfg.image_size, device)
-        except (FileNotFoundError, ImportError, OSError) as exc:
-            log.warning('teacher sd_vae not available (%s): the feature loss is switched off', exc)
-            return None
+        except (FileNotFoundError, ImportError, OSError, ValueError) as exc:
+            raise TeacherError(
+                f'teacher.kind sd_vae with teacher.path {cfg.path!r}: cannot load the teacher '
+                f'({exc}); give a local diffusers Stable Diffusion (or AutoencoderKL) directory, '
+                f'or set teacher.kind: none to train without the feature loss'
+            ) from None
         return CachedTeacher(teacher, cfg.cache_dir)
     raise ValueError(f'teacher.kind: unknown teacher {cfg.kind!r}')

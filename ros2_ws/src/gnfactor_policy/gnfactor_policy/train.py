@@ -1,8 +1,9 @@
 """`ros2 run gnfactor_policy train --config C --data D --out O`: train GNFactor from a sample cache.
 
-Progress bar, TensorBoard scalars (tensorboardX) in O/tb, rendered RGB / feature / depth images
-in O/images (PNG, also in TensorBoard), checkpoints in O/checkpoints/step_NNNNNNN with resume
-from the latest, bf16 autocast on CUDA, multi-GPU DDP under torchrun, seeds.
+Progress bar, TensorBoard scalars (tensorboardX) in O/tb and O/losses.jsonl, rendered RGB /
+feature / depth images in O/images (PNG, also in TensorBoard), checkpoints in
+O/checkpoints/step_NNNNNNN, each with its model card, and resume from the latest; bf16 autocast
+on CUDA, multi-GPU DDP under torchrun, seeds.
 """
 
 from __future__ import annotations
@@ -14,18 +15,30 @@ import logging
 import math
 import os
 import random
+import shlex
+import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
 
+from .card import (
+    DataSource,
+    ModelCard,
+    config_sha256,
+    machine_description,
+    read_card,
+    tasks_from_episodes,
+    unknowns_of,
+)
 from .checkpoint import check_state_dict, load_optimizer_state, read_checkpoint, save_checkpoint
 from .config import GNFactorConfig, TrainConfig
-from .data import Sample, SampleCache, VoxelizeFn
+from .data import Sample, SampleCache, VoxelizeFn, fill_teacher_features
 from .field import camera_rays, field_losses, render_rays
 from .language import build_language_encoder
 from .model import GNFactorModel, policy_losses
@@ -261,6 +274,54 @@ def latest_checkpoint(out_dir: Path) -> Optional[Path]:
     return cands[-1] if cands else None
 
 
+def training_card(
+    cfg: GNFactorConfig,
+    episodes: Sequence[dict],
+    sources: Sequence[Tuple[DataSource, List[str]]],
+    *,
+    step: int,
+    wall_seconds: float,
+    language_encoder: str,
+    device: torch.device,
+    feature_loss: bool,
+    command: str = '',
+) -> ModelCard:
+    """Return the model card of a checkpoint at ``step`` (model_sha256 is set when it is saved).
+
+    episodes: the sample cache's episode infos; sources: episode_dataset.describe_sources of the
+    `--data` arguments (empty when train() was given a cache directly); wall_seconds: the run's
+    training time so far, resumed runs included.
+    """
+    labels = {bag: src.label() for src, bags in sources for bag in bags}
+    tasks = tasks_from_episodes(episodes, labels)
+    caches = [src.label() for src, bags in sources if not bags]
+    for t in tasks:
+        if not t.sources:
+            t.sources = list(caches)
+    unknown = unknowns_of(episodes)
+    if not sources:
+        unknown.append('the training sources (train() was given a sample cache directly)')
+    gpu = torch.cuda.get_device_name(device) if device.type == 'cuda' else ''
+    return ModelCard(
+        config={'name': cfg.name, 'sha256': config_sha256(cfg.to_dict())},
+        training={
+            'steps': int(step),
+            'wall_seconds': round(float(wall_seconds), 1),
+            'machine': machine_description(str(device), torch.__version__, gpu),
+            'language_encoder': language_encoder,
+            'feature_loss': bool(feature_loss),
+            'command': command,
+            'date': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+        },
+        data={
+            'episodes': len(episodes),
+            'tasks': [asdict(t) for t in tasks],
+            'sources': [asdict(src) for src, _ in sources],
+        },
+        unknown=unknown,
+    )
+
+
 def train(
     cfg: GNFactorConfig,
     data_dir: str,
@@ -270,8 +331,14 @@ def train(
     device: Optional[str] = None,
     resume: bool = True,
     progress: bool = True,
+    sources: Sequence[Tuple[DataSource, List[str]]] = (),
+    command: str = '',
 ) -> Dict[str, float]:
-    """Train from a sample cache; returns the last logged losses (rank 0). See module docstring."""
+    """Train from a sample cache; returns the last logged losses (rank 0). See module docstring.
+
+    Each checkpoint gets its model card (gnfactor_policy.card); ``sources`` and ``command`` go
+    into it (see :func:`training_card`).
+    """
     world = int(os.environ.get('WORLD_SIZE', '1'))
     rank = int(os.environ.get('RANK', '0'))
     local_rank = int(os.environ.get('LOCAL_RANK', '0'))
@@ -298,6 +365,11 @@ def train(
     dataset = SampleCache(data_dir, cfg, voxelize, augment=tc.augment, seed=tc.seed + 1000 * rank)
     if len(dataset) == 0:
         raise ValueError(f'sample cache {data_dir}: no samples')
+    if cfg.teacher.kind != 'none' and cfg.field.enabled and not dataset.manifest.get('teacher'):
+        raise ValueError(
+            f'teacher.kind is {cfg.teacher.kind} but sample cache {data_dir} holds no teacher '
+            f'features: the `train` command fills them (data.fill_teacher_features)'
+        )
     lang_enc.encode(dataset.instructions())  # every instruction encoded once, then cached
 
     model = GNFactorModel(cfg, lang_width=lang_enc.width).to(dev)
@@ -312,12 +384,15 @@ def train(
         trust_clip=tc.trust_clip,
     )
     step = 0
+    wall_before = 0.0  # training wall time of the run before this resume, s
     ck = latest_checkpoint(out) if resume else None
     if ck is not None:
         _, state, _ = read_checkpoint(ck)
         check_state_dict(model, state)
         model.load_state_dict(state)
         step = load_optimizer_state(ck, opt)
+        previous = read_card(ck)
+        wall_before = float((previous.training if previous else {}).get('wall_seconds') or 0.0)
         if is_main:
             log.info('resumed from %s at step %d', ck, step)
     stepper: nn.Module = TrainStep(model)
@@ -364,7 +439,10 @@ def train(
         if feat_on is None:
             feat_on = 'target_feat' in batch
             if is_main and model.field is not None and not feat_on:
-                log.warning('no teacher features in the cache: the feature loss is switched off')
+                log.warning(
+                    'no teacher features in the cache (teacher.kind: none): the feature loss is '
+                    'switched off'
+                )
             if feat_on and batch['target_feat'].shape[2] != cfg.field.feature_dim:
                 raise ValueError(
                     f'teacher features have {batch["target_feat"].shape[2]} channels but '
@@ -395,6 +473,8 @@ def train(
             last = {k: float(v.detach()) for k, v in losses.items()}
             for k, v in last.items():
                 writer.add_scalar(f'loss/{k}', v, step)
+            with open(out / 'losses.jsonl', 'a') as f:  # the same scalars, for scripts and tests
+                f.write(json.dumps({'step': step, 'lr': lr, **last}) + '\n')
             writer.add_scalar('time/step_s', (time.time() - t0) / max(1, step - start_step), step)
             writer.add_scalar('train/lr', lr, step)
             bar.set_postfix(loss=f'{last["total"]:.3f}')
@@ -405,6 +485,17 @@ def train(
         ):
             _log_images(model, tensors, writer, out / 'images', step)
         if is_main and (step % tc.checkpoint_every == 0 or step == total_iters):
+            card = training_card(
+                cfg,
+                dataset.episode_infos(),
+                sources,
+                step=step,
+                wall_seconds=wall_before + time.time() - t0,
+                language_encoder=lang_enc.name,
+                device=dev,
+                feature_loss=bool(feat_on),
+                command=command,
+            )
             save_checkpoint(
                 out / 'checkpoints' / f'step_{step:07d}',
                 model,
@@ -412,6 +503,7 @@ def train(
                 step,
                 opt,
                 extra={'language_encoder_name': lang_enc.name},
+                card=card,
             )
         if world > 1 and (step % tc.checkpoint_every == 0):
             dist.barrier()
@@ -471,11 +563,35 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = GNFactorConfig.from_yaml(args.config)
-    from .episode_dataset import prepare_training_data
+    from .episode_dataset import describe_sources, prepare_training_data
+    from .teacher import TeacherError, build_teacher
 
-    data = prepare_training_data(
-        args.data, args.out, cfg, workers=args.cache_workers, rank=int(os.environ.get('RANK', '0'))
-    )
+    rank = int(os.environ.get('RANK', '0'))
+    try:
+        teacher = build_teacher(cfg.teacher) if cfg.field.enabled else None
+    except TeacherError as exc:
+        print(f'train: error: {exc}', file=sys.stderr)
+        return 2
+    if teacher is not None and teacher.channels != cfg.field.feature_dim:
+        print(
+            f'train: error: the teacher gives {teacher.channels}-channel features but '
+            f'field.feature_dim is {cfg.field.feature_dim}: set field.feature_dim: '
+            f'{teacher.channels}',
+            file=sys.stderr,
+        )
+        return 2
+    data = prepare_training_data(args.data, args.out, cfg, workers=args.cache_workers, rank=rank)
+    if teacher is not None:
+        # Features of every target view, once (cached by image hash); a resumed or given cache
+        # made without them, or with another teacher, is completed here (rank 0; others wait).
+        if rank == 0:
+            fill_teacher_features(data, teacher)
+        else:
+            while json.loads((Path(data) / 'manifest.json').read_text()).get('teacher') != (
+                teacher.name
+            ):
+                time.sleep(1.0)
+    raw = sys.argv[1:] if argv is None else list(argv)
     result = train(
         cfg,
         data,
@@ -484,6 +600,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         iterations=args.iterations,
         device=args.device,
         resume=not args.no_resume,
+        sources=describe_sources(args.data),
+        command=shlex.join(['ros2', 'run', 'gnfactor_policy', 'train', *raw]),
     )
     if int(os.environ.get('RANK', '0')) == 0:
         print(json.dumps({'final_losses': result}))

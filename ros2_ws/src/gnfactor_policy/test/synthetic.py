@@ -44,3 +44,20 @@ def synthetic_episode(n=30, seed=0, instruction='pick up the red block', mark=No
             )
         )
     return Episode(instruction=instruction, frames=frames, name=f'synthetic_{seed}')
+
+
+def tiny_vae_dir(d):
+    """Save a randomly initialised diffusers AutoencoderKL (16-channel features) in d/vae."""
+    import torch
+    from diffusers import AutoencoderKL
+
+    torch.manual_seed(0)
+    AutoencoderKL(
+        block_out_channels=(8, 16),
+        down_block_types=('DownEncoderBlock2D',) * 2,
+        up_block_types=('UpDecoderBlock2D',) * 2,
+        latent_channels=4,
+        norm_num_groups=4,
+        layers_per_block=1,
+    ).save_pretrained(str(d / 'vae'))
+    return d

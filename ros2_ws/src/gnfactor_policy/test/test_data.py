@@ -9,6 +9,7 @@ from gnfactor_policy.data import (
     demo_chains,
     downscale_view,
     extract_keyframes,
+    fill_teacher_features,
     make_sample,
     sample_se3_augmentation,
     transform_pose,
@@ -134,3 +135,28 @@ def test_cache_build_resume_parallel_and_read(tmp_path):
     bad['model']['grid_size'] = 25
     with pytest.raises(ValueError, match='bounds/grid'):
         SampleCache(str(tmp_path / 'c'), GNFactorConfig.from_dict(bad), vox_fn)
+
+
+def test_teacher_features_fill_a_cache_once_per_teacher(tmp_path):
+    class MeanTeacher:
+        channels, calls = 3, 0
+
+        def __init__(self, name):
+            self.name = name
+
+        def features(self, rgb):
+            MeanTeacher.calls += 1
+            return np.moveaxis(rgb.astype(np.float16) / 255.0, -1, 0)  # [3, h, w]
+
+    cfg = GNFactorConfig.from_yaml('tiny')
+    build_cache([synthetic_episode(seed=0)], str(tmp_path / 'c'), cfg, progress=False)
+    rgb = np.load(next((tmp_path / 'c').glob('ep_*')) / 'tgt_rgb.npy')
+    assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('a'), progress=False) == 1
+    assert MeanTeacher.calls == rgb.shape[0] * rgb.shape[1]
+    feat = np.load(next((tmp_path / 'c').glob('ep_*')) / 'tgt_feat.npy')
+    assert feat.shape == rgb.shape[:2] + (3,) + rgb.shape[2:4] and feat.dtype == np.float16
+    np.testing.assert_allclose(feat[1, 0, 2], rgb[1, 0, ..., 2] / 255.0, atol=1e-3)
+    assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('a'), progress=False) == 0
+    assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('b'), progress=False) == 1
+    sample = SampleCache(str(tmp_path / 'c'), cfg, perception_voxelizer(cfg))[0]
+    assert sample.target_feat is not None and sample.target_feat.shape[1] == 3

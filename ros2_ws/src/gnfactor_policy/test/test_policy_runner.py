@@ -1,5 +1,6 @@
 """Core of the act node (no rclpy): checkpoint loading, cloud -> keyframe, the episode loop."""
 
+import json
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 from gnfactor_perception.voxel_cloud import VOXEL_CLOUD_FIELDS, pack_voxel_cloud
 from gnfactor_perception.voxelization import SparseVoxels, VoxelGridSpec, sparse_to_dense
 from gnfactor_policy.action import index_to_position, refine_position
+from gnfactor_policy.card import ModelCard, TrainedInstructions, write_card
 from gnfactor_policy.checkpoint import save_checkpoint
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.model import GNFactorModel, decode_outputs
@@ -398,6 +400,35 @@ def test_too_long_instructions_are_refused_and_change_nothing():
         )
 
 
+def test_untrained_instructions_are_flagged_with_the_nearest_or_refused():
+    trained = TrainedInstructions(['push the lime button', 'push the gray button'])
+    loop = EpisodeLoop(
+        budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S, trained=trained
+    )
+    ev = loop.start('Push the lime button.', S)[0].data
+    assert ev['event'] == 'started' and ev['trained'] is True and 'nearest_trained' not in ev
+    ev = loop.start('push the red button', 2 * S)[-1].data
+    assert ev['event'] == 'started' and ev['trained'] is False and loop.active
+    assert sorted(ev['nearest_trained']) == ['push the gray button', 'push the lime button']
+    # Refusing: no episode starts, and a running (trained) one goes on as with a too-long one.
+    strict = EpisodeLoop(
+        budget=2,
+        max_joint_state_age_ns=S,
+        status_timeout_ns=10 * S,
+        trained=trained,
+        refuse_unknown=True,
+    )
+    assert strict.start('push the gray button', S)[0].data['event'] == 'started'
+    events = strict.start('push the red button', 2 * S)
+    assert [e.data['event'] for e in events] == ['refused']
+    assert 'not an instruction the checkpoint was trained on' in events[0].data['reason']
+    assert "'push the gray button'" in events[0].data['reason']
+    assert strict.active and strict.instruction == 'push the gray button' and strict.episode == 1
+    # Without a card nothing is checked.
+    plain = EpisodeLoop(budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S)
+    assert 'trained' not in plain.start('push the red button', S)[0].data
+
+
 def test_clouds_stamped_in_the_future_are_no_observation():
     loop = EpisodeLoop(budget=2, max_joint_state_age_ns=S, status_timeout_ns=10 * S)
     assert loop.cloud_stamp_problem(10 * S + S // 2, 10 * S) is None
@@ -430,3 +461,24 @@ def test_voxelizer_diagnostics_that_cannot_be_parsed_are_a_mismatch():
     assert 'scene_bounds [inf' in voxelizer_mismatch(
         {'scene_bounds': '[1e999, 0, 0, 1, 1, 1]'}, spec
     )
+
+
+def test_the_runner_reads_the_checkpoints_card_and_refuses_one_of_other_weights(tiny, tmp_path):
+    cfg, model = tiny
+    card = ModelCard(
+        config={'name': 'tiny'},
+        data={'tasks': [{'task': 't', 'instructions': ['push the lime button']}]},
+    )
+    path = save_checkpoint(tmp_path / 'with_card', model, cfg, card=card)
+    runner = PolicyRunner.from_checkpoint(str(path))
+    assert runner.card.instructions() == ['push the lime button']
+    assert (
+        runner.card.model_sha256 == json.loads((path / 'manifest.json').read_text())['model_sha256']
+    )
+    assert (
+        PolicyRunner.from_checkpoint(str(save_checkpoint(tmp_path / 'no', model, cfg))).card is None
+    )
+    card.model_sha256 = 'ef' * 32
+    write_card(path, card)
+    with pytest.raises(ValueError, match='belongs to another checkpoint'):
+        PolicyRunner.from_checkpoint(str(path))

@@ -1,29 +1,21 @@
 import logging
 
 import numpy as np
-import torch
+import pytest
 
 from gnfactor_policy.config import TeacherConfig
-from gnfactor_policy.teacher import CachedTeacher, StableDiffusionVAETeacher, build_teacher
+from gnfactor_policy.teacher import (
+    CachedTeacher,
+    StableDiffusionVAETeacher,
+    TeacherError,
+    build_teacher,
+)
 
-
-def _tiny_vae(d):
-    from diffusers import AutoencoderKL
-
-    torch.manual_seed(0)
-    vae = AutoencoderKL(
-        block_out_channels=(8, 16),
-        down_block_types=('DownEncoderBlock2D',) * 2,
-        up_block_types=('UpDecoderBlock2D',) * 2,
-        latent_channels=4,
-        norm_num_groups=4,
-        layers_per_block=1,
-    )
-    vae.save_pretrained(str(d / 'vae'))
+from synthetic import tiny_vae_dir
 
 
 def test_sd_vae_teacher_from_a_local_directory(tmp_path):
-    _tiny_vae(tmp_path)
+    tiny_vae_dir(tmp_path)
     t = StableDiffusionVAETeacher(str(tmp_path), image_size=32)
     rgb = np.random.default_rng(0).integers(0, 255, (12, 20, 3), dtype=np.uint8)
     f = t.features(rgb)
@@ -51,10 +43,9 @@ def test_features_are_computed_once_per_image(tmp_path):
     assert Counting.calls == 2
 
 
-def test_no_teacher_switches_the_feature_loss_off_with_a_log_line(tmp_path, caplog):
+def test_no_teacher_is_logged_and_a_missing_one_is_an_error(tmp_path, caplog):
     caplog.set_level(logging.WARNING)
     assert build_teacher(TeacherConfig(kind='none')) is None
     assert 'feature loss is switched off' in caplog.text
-    caplog.clear()
-    assert build_teacher(TeacherConfig(kind='sd_vae', path=str(tmp_path / 'missing'))) is None
-    assert 'not available' in caplog.text and 'switched off' in caplog.text
+    with pytest.raises(TeacherError, match='cannot load the teacher .*teacher.path: no Autoenc'):
+        build_teacher(TeacherConfig(kind='sd_vae', path=str(tmp_path / 'missing')))

@@ -1,16 +1,20 @@
+import json
 import os
 import socket
 
 import numpy as np
+import pytest
 import torch
 import torch.multiprocessing as tmp_mp
 
+from gnfactor_policy.card import read_card
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import build_cache
 from gnfactor_policy.train import latest_checkpoint, perception_voxelizer, train
+from gnfactor_policy.train import main as train_main
 
-from synthetic import synthetic_episode
+from synthetic import synthetic_episode, tiny_vae_dir
 
 
 def _setup(tmp_path, iterations=4):
@@ -48,6 +52,84 @@ def test_training_writes_checkpoints_images_scalars_and_resumes(tmp_path, caplog
     train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=6, device='cpu', progress=False)
     assert load_model(latest_checkpoint(out))[1].train.iterations == 6 and cfg.train.iterations == 4
     assert GNFactorConfig.from_yaml(out / 'config.yaml').train.iterations == 6
+
+
+def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path):
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['train'].update(iterations=2, checkpoint_every=2, log_every=1, image_every=100)
+    cfg = GNFactorConfig.from_dict(d)
+    eps = [synthetic_episode(seed=s, instruction=f'lift block {s}') for s in (0, 1)]
+    for s, ep in enumerate(eps):
+        ep.info = {'task': 'lift', 'variation': s, 'seed': 40 + s, 'bag': f'/bags/ep{s}'}
+    build_cache(eps, str(tmp_path / 'cache'), cfg, progress=False)
+    out = tmp_path / 'run'
+    vox = perception_voxelizer(cfg)
+    train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=2, device='cpu', progress=False,
+          command='train --config tiny')  # fmt: skip
+    ck = latest_checkpoint(out)
+    _, _, manifest = load_model(ck)
+    card = read_card(ck, manifest['model_sha256'])
+    assert card.model_sha256 == manifest['model_sha256']
+    assert card.training['steps'] == 2 and card.training['command'] == 'train --config tiny'
+    assert card.training['machine']['device'] == 'cpu' and card.training['feature_loss'] is False
+    assert card.config['name'] == 'tiny' and card.data['episodes'] == 2
+    (task,) = card.tasks
+    assert (task.task, task.variations, task.seeds) == ('lift', [0, 1], [40, 41])
+    assert task.instructions == ['lift block 0', 'lift block 1'] and task.demonstrations == 2
+    assert 'the training sources' in ' '.join(card.unknown)  # a cache was given, not episodes
+    assert (ck / 'README.md').read_text().startswith('# GNFactor checkpoint: tiny, 2 steps')
+    first_wall = card.training['wall_seconds']
+    train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=4, device='cpu', progress=False)
+    resumed = read_card(latest_checkpoint(out))
+    assert resumed.training['steps'] == 4 and resumed.training['wall_seconds'] > first_wall
+
+
+def _teacher_config(tmp_path, path, iterations=40):
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['teacher'].update(kind='sd_vae', path=str(path), image_size=32)
+    d['field'].update(feature_dim=16, lambda_feat=1.0)
+    d['train'].update(
+        iterations=iterations, checkpoint_every=iterations, log_every=1, image_every=1000, lr=3e-3
+    )
+    cfg_file = tmp_path / 'teacher.yaml'
+    GNFactorConfig.from_dict(d).to_yaml(cfg_file)
+    return cfg_file
+
+
+def test_the_train_command_distils_the_configured_teacher(tmp_path):
+    cfg_file = _teacher_config(tmp_path, tiny_vae_dir(tmp_path / 'sd'))
+    cfg = GNFactorConfig.from_yaml(cfg_file)
+    build_cache([synthetic_episode(seed=0)], str(tmp_path / 'cache'), cfg, progress=False)
+    out = tmp_path / 'run'
+    args = ['--config', str(cfg_file), '--data', str(tmp_path / 'cache'), '--out', str(out)]
+    assert train_main(args) == 0
+    rows = [json.loads(line) for line in (out / 'losses.jsonl').read_text().splitlines()]
+    assert len(rows) == 40 and all('feat' in r and np.isfinite(r['feat']) for r in rows)
+    first, last = np.mean([r['feat'] for r in rows[:8]]), np.mean([r['feat'] for r in rows[-8:]])
+    assert last < 0.8 * first, (first, last)
+    # The cache now holds the teacher's features; the card says the loss was on.
+    manifest = json.loads((tmp_path / 'cache' / 'manifest.json').read_text())
+    assert manifest['teacher'].startswith('sd_vae:')
+    assert read_card(latest_checkpoint(out)).training['feature_loss'] is True
+
+
+def test_a_missing_or_broken_teacher_stops_train_with_the_reason(tmp_path, capsys):
+    for name, path in (('missing', tmp_path / 'nothing'), ('broken', tmp_path / 'broken')):
+        if name == 'broken':
+            (path / 'vae').mkdir(parents=True)
+            (path / 'vae' / 'config.json').write_text('{"_class_name": "AutoencoderKL"}')
+        cfg_file = _teacher_config(tmp_path, path)
+        out = tmp_path / f'run_{name}'
+        args = ['--config', str(cfg_file), '--data', str(tmp_path / 'x'), '--out', str(out)]
+        assert train_main(args) == 2, name
+        err = capsys.readouterr().err
+        assert 'train: error: teacher.kind sd_vae with teacher.path' in err, err
+        assert 'cannot load the teacher' in err and not out.exists()
+    # train() itself refuses a cache without the configured teacher's features.
+    cfg = GNFactorConfig.from_yaml(_teacher_config(tmp_path, tmp_path / 'nothing'))
+    build_cache([synthetic_episode(seed=0)], str(tmp_path / 'cache'), cfg, progress=False)
+    with pytest.raises(ValueError, match='holds no teacher features'):
+        train(cfg, str(tmp_path / 'cache'), str(tmp_path / 'r'), perception_voxelizer(cfg))
 
 
 def _ddp_worker(rank, world, port, cache, out, cfg_dict):
