@@ -448,7 +448,11 @@ class ActNode(Node):
         self.stats['observation_age_ms'] = (start_ns - job.cloud_stamp_ns) * 1e-6
         try:
             pred = self.runner.predict(
-                job.observation, job.instruction, job.drive_joint, job.keyframe_index
+                job.observation,
+                job.instruction,
+                job.drive_joint,
+                job.keyframe_index,
+                job.commanded_open,
             )
             error = (
                 None
@@ -489,7 +493,9 @@ class ActNode(Node):
                 stamp = self.get_clock().now().to_msg()
                 # The cancellation check and the publish happen under the lock the estop
                 # callback takes: after an estop has been handled, nothing is published.
-                if self.loop.issued(job, (stamp.sec, stamp.nanosec), stamp_ns(stamp)):
+                if self.loop.issued(
+                    job, (stamp.sec, stamp.nanosec), stamp_ns(stamp), pred.keyframe.gripper_open
+                ):
                     self._publish_keyframe(pred, stamp)
                     latency = (stamp_ns(stamp) - job.cloud_stamp_ns) * 1e-6
                     self._record(pred.timings_ms['total'], latency)

@@ -6,7 +6,8 @@
 - manifest.json: format, step, sha256 of model.safetensors, and the name/shape/dtype of every
   tensor. Loading verifies the hash and the tensor names and shapes against the model it builds
   and raises ValueError saying what does not match.
-- training state (optional): optimizer.safetensors (tensors) + trainer.json (step, param groups).
+- training state (optional): optimizer.safetensors (tensors) + trainer.json (step, param groups,
+  and what `train` needs to continue exactly: the torch RNG states).
 - card.json + README.md (optional): the model card (gnfactor_policy.card) of these weights.
 Directories are written under a temporary name and renamed, so a crash never leaves half a
 checkpoint under the final name.
@@ -55,10 +56,12 @@ def save_checkpoint(
     optimizer: Optional[torch.optim.Optimizer] = None,
     extra: Optional[dict] = None,
     card: Optional[ModelCard] = None,
+    trainer_state: Optional[dict] = None,
 ) -> Path:
     """Write a checkpoint directory atomically; returns its path.
 
     ``card``: the model card to write beside the weights (its model_sha256 is set here).
+    ``trainer_state``: JSON-able values stored with the optimizer in trainer.json (resume).
     """
     out = Path(directory)
     tmp = out.with_name(f'.{out.name}.tmp')
@@ -85,7 +88,9 @@ def save_checkpoint(
     if optimizer is not None:
         opt_tensors, opt_meta = _flatten_optimizer(optimizer)
         save_file(opt_tensors, str(tmp / 'optimizer.safetensors'))
-        (tmp / 'trainer.json').write_text(json.dumps({'step': int(step), 'optimizer': opt_meta}))
+        (tmp / 'trainer.json').write_text(
+            json.dumps({'step': int(step), 'optimizer': opt_meta, **(trainer_state or {})})
+        )
         manifest['optimizer_sha256'] = sha256_file(tmp / 'optimizer.safetensors')
     (tmp / 'manifest.json').write_text(json.dumps(manifest, indent=1))
     if card is not None:
@@ -136,7 +141,24 @@ def load_optimizer_state(directory: PathLike, optimizer: torch.optim.Optimizer) 
     for pid, sc in meta['optimizer']['scalars'].items():
         state.setdefault(int(pid), {}).update(sc)
     optimizer.load_state_dict({'state': state, 'param_groups': meta['optimizer']['param_groups']})
+    # Saved tensors come back contiguous; give each the strides of its parameter (channels-last
+    # volumes), or the optimiser's norms sum in another order and a resumed run drifts by
+    # rounding from one that never stopped.
+    for group in optimizer.param_groups:
+        for p in group['params']:
+            st = optimizer.state.get(p, {})
+            for key, val in st.items():
+                if torch.is_tensor(val) and val.shape == p.shape and val.stride() != p.stride():
+                    st[key] = torch.empty_like(p, dtype=val.dtype).copy_(val)
     return int(meta['step'])
+
+
+def load_trainer_state(directory: PathLike) -> dict:
+    """Return trainer.json of a training checkpoint (step, optimizer meta, train's extras)."""
+    path = Path(directory) / 'trainer.json'
+    if not path.is_file():
+        raise ValueError(f'checkpoint {directory}: no trainer.json (not a training checkpoint)')
+    return json.loads(path.read_text())
 
 
 def _read_manifest(d: Path) -> dict:

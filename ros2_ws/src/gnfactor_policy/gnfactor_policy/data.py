@@ -101,6 +101,23 @@ def gripper_open_states(gripper_joint: np.ndarray, threshold: float = 0.425) -> 
     return np.asarray(gripper_joint, dtype=np.float64) < threshold
 
 
+def proprio_gripper_open(
+    drive_joint: float, commanded_open: Optional[bool], threshold: float = 0.425
+) -> bool:
+    """Return the proprio's gripper state; the one definition of training and of `act`.
+
+    The gripper command of the last keyframe reached, when there is one: a gripper closed on an
+    object stops at about 0.3 rad, which the drive_joint threshold would call open. Before any
+    keyframe command (an episode's start, a teleop bag without commands) it is
+    drive_joint < threshold (rad). The sample cache gets it from `Frame.gripper_joint`, which
+    episode_dataset sets to the command from each keyframe on; act from the last SUCCEEDED
+    keyframe it sent.
+    """
+    if commanded_open is not None:
+        return bool(commanded_open)
+    return bool(gripper_open_states(np.array([drive_joint]), threshold)[0])
+
+
 def extract_keyframes(
     joint_velocities: np.ndarray,
     gripper_open: np.ndarray,
@@ -502,7 +519,9 @@ class SampleCache:
                 f"{self.manifest['grid_size']} differ from the config's"
             )
         self.cfg, self.voxelize, self.augment, self.seed = cfg, voxelize, augment, seed
-        self._calls = 0
+        # Samples read so far: each read's augmentation is drawn from (seed, index, calls); train
+        # sets it on resume so the draws go on as in an uninterrupted run.
+        self.calls = 0
         self.index: List[Tuple[str, int]] = []
         self._meta: dict = {}
         for sh in self.manifest['shards']:
@@ -557,9 +576,9 @@ class SampleCache:
         meta = self._meta[shard]
         row = meta['samples'][i]
         feat = self._arr(shard, 'tgt_feat')
-        self._calls += 1
+        self.calls += 1
         # Seeded per (seed, sample, call): reproducible runs, a new draw each time a sample is read.
-        rng = np.random.default_rng([self.seed, idx, self._calls]) if self.augment else None
+        rng = np.random.default_rng([self.seed, idx, self.calls]) if self.augment else None
         return make_sample(
             self._views(shard, 'obs', row['obs']),
             self._views(shard, 'tgt', row['kf']),

@@ -38,7 +38,7 @@ from .action import Keyframe, decode_keyframe, proprio_vector, refine_position
 from .card import ModelCard, TrainedInstructions, read_card
 from .checkpoint import check_scene, load_model
 from .config import GNFactorConfig
-from .data import gripper_open_states
+from .data import proprio_gripper_open
 from .language import CachedEncoder, build_language_encoder
 from .model import decode_outputs
 
@@ -116,17 +116,21 @@ def in_scene(position: Sequence[float], spec: VoxelGridSpec) -> bool:
 
 
 def proprio_from_drive_joint(
-    drive_joint: float, keyframe_index: int, cfg: GNFactorConfig
+    drive_joint: float,
+    keyframe_index: int,
+    cfg: GNFactorConfig,
+    commanded_open: Optional[bool] = None,
 ) -> np.ndarray:
     """Return the proprio vector the model was trained with, from /joint_states drive_joint (rad).
 
-    gripper_open = drive_joint < data.gripper_open_threshold (``data.gripper_open_states``, as
-    the sample cache labels frames), both finger values = drive_joint (the xArm gripper's finger
-    joints mimic it; the training frames store [drive_joint, drive_joint]), time from the number
-    of keyframes already executed (``action.proprio_vector``).
+    gripper_open: ``data.proprio_gripper_open`` (the last reached keyframe's command, else
+    drive_joint < data.gripper_open_threshold), as the sample cache labels frames; both finger
+    values = drive_joint (the xArm gripper's finger joints mimic it; the training frames store
+    [drive_joint, drive_joint]); time from the number of keyframes already executed
+    (``action.proprio_vector``).
     """
     d = cfg.data
-    is_open = bool(gripper_open_states(np.array([drive_joint]), d.gripper_open_threshold)[0])
+    is_open = proprio_gripper_open(drive_joint, commanded_open, d.gripper_open_threshold)
     return proprio_vector(
         is_open, [drive_joint, drive_joint], keyframe_index, d.episode_length, d.finger_range
     )
@@ -321,12 +325,18 @@ class PolicyRunner:
         return torch.autocast(self.device.type, dtype=self._dtype)
 
     def predict(
-        self, sparse: SparseVoxels, instruction: str, drive_joint: float, keyframe_index: int
+        self,
+        sparse: SparseVoxels,
+        instruction: str,
+        drive_joint: float,
+        keyframe_index: int,
+        commanded_open: Optional[bool] = None,
     ) -> Prediction:
         """Infer one keyframe (link_tcp target, m, link_base) from an observation and the state.
 
         drive_joint: gripper joint in radians (0 open .. 0.85 closed); keyframe_index: keyframes
-        already executed in this episode (the time feature).
+        already executed in this episode (the time feature); commanded_open: the gripper command
+        of the last keyframe reached in this episode (None before one: drive_joint decides).
         """
         t0 = time.perf_counter()
         dense = self.grid.update(sparse)
@@ -335,9 +345,9 @@ class PolicyRunner:
             # Cast while transposing: one pass writing half the bytes (autocast would cast anyway).
             vox = vox.to(dtype=self._dtype, memory_format=torch.channels_last_3d)
         vox = vox.to(self.device, non_blocking=True)
-        pro = torch.from_numpy(proprio_from_drive_joint(drive_joint, keyframe_index, self.cfg))[
-            None
-        ].to(self.device)
+        pro = torch.from_numpy(
+            proprio_from_drive_joint(drive_joint, keyframe_index, self.cfg, commanded_open)
+        )[None].to(self.device)
         lang = self.instruction_features(instruction)
         t1 = time.perf_counter()
         with torch.inference_mode(), self._autocast():
@@ -461,6 +471,7 @@ class Job:
     observation: Any  # the decoded cloud (SparseVoxels)
     cloud_stamp_ns: int
     drive_joint: float
+    commanded_open: Optional[bool] = None  # the last reached keyframe's gripper command
 
 
 @dataclass
@@ -512,6 +523,8 @@ class EpisodeLoop:
     drive_joint: Optional[float] = None
     joint_stamp_ns: int = -1
     issued_total: int = 0
+    pending_gripper_open: Optional[bool] = None  # the keyframe in flight's gripper command
+    commanded_open: Optional[bool] = None  # the last SUCCEEDED keyframe's, this episode
 
     def __post_init__(self) -> None:
         if self.budget < 1:
@@ -586,6 +599,7 @@ class EpisodeLoop:
         self.keyframe_index = 0
         self.finished_ns = now_ns
         self.outcomes = []
+        self.commanded_open = None
         self.phase = Phase.WAIT_OBSERVATION
         return events + [
             EpisodeEvent(
@@ -654,6 +668,8 @@ class EpisodeLoop:
         if status not in FINAL_STATUSES:
             return []
         self.outcomes.append(FINAL_STATUSES[status])
+        if FINAL_STATUSES[status] == 'SUCCEEDED' and self.pending_gripper_open is not None:
+            self.commanded_open = self.pending_gripper_open  # (ABORTED: the gripper never moved)
         self.keyframe_index += 1
         self.finished_ns = int(now_ns)
         self.pending = None
@@ -702,16 +718,27 @@ class EpisodeLoop:
             self.observation,
             self.cloud_stamp_ns,
             float(self.drive_joint),
+            self.commanded_open,
         )
 
     def is_current(self, job: Job) -> bool:
         """Return False when the episode ended (estop, instruction) since the job started."""
         return self.phase is Phase.INFERRING and job.generation == self.generation
 
-    def issued(self, job: Job, stamp: Tuple[int, int], now_ns: int) -> bool:
-        """Mark the job's keyframe published with `stamp`; False (publish nothing) if cancelled."""
+    def issued(
+        self,
+        job: Job,
+        stamp: Tuple[int, int],
+        now_ns: int,
+        gripper_open: Optional[bool] = None,
+    ) -> bool:
+        """Mark the job's keyframe published with `stamp`; False (publish nothing) if cancelled.
+
+        gripper_open: its gripper command, the proprio's gripper state once it SUCCEEDED.
+        """
         if not self.is_current(job):
             return False
+        self.pending_gripper_open = gripper_open
         self.phase = Phase.WAIT_STATUS
         self.pending = (int(stamp[0]), int(stamp[1]))
         self.sent_ns = self.resent_ns = int(now_ns)

@@ -16,11 +16,13 @@ import math
 import os
 import random
 import shlex
+import signal
 import sys
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
@@ -36,7 +38,13 @@ from .card import (
     tasks_from_episodes,
     unknowns_of,
 )
-from .checkpoint import check_state_dict, load_optimizer_state, read_checkpoint, save_checkpoint
+from .checkpoint import (
+    check_state_dict,
+    load_optimizer_state,
+    load_trainer_state,
+    read_checkpoint,
+    save_checkpoint,
+)
 from .config import GNFactorConfig, TrainConfig
 from .data import Sample, SampleCache, VoxelizeFn, fill_teacher_features
 from .field import camera_rays, field_losses, render_rays
@@ -241,23 +249,43 @@ def keyframe_balanced_weights(keyframe_numbers: Sequence[int]) -> np.ndarray:
     return 1.0 / counts[kf]
 
 
-class EndlessWeightedSampler(torch.utils.data.Sampler):
-    """Indices drawn with replacement from fixed weights, without end, 1024 at a time.
+def stream_seed(*keys: int) -> int:
+    """Return a 63-bit seed for one stream of random numbers, e.g. (train.seed, rank, step)."""
+    return int(np.random.SeedSequence([int(k) for k in keys]).generate_state(2, np.uint64)[0]) >> 1
 
-    torch's WeightedRandomSampler draws all of num_samples up front.
+
+class PositionSampler(torch.utils.data.Sampler):
+    """Endless sample indices where the i-th index depends only on (seed, i): resumable exactly.
+
+    Indices are drawn with replacement, uniformly or from fixed weights (keyframe-balanced),
+    ``chunk`` at a time from a generator seeded by (seed, chunk number); ``start`` skips to
+    position ``start`` (a resumed run: step x batch size), so N steps and a resume for M more
+    draw the same indices as N + M steps in one go. (torch's WeightedRandomSampler draws all of
+    num_samples up front, and a generator's position is lost with the process.)
     """
 
     def __init__(
-        self, weights: Sequence[float], generator: torch.Generator, chunk: int = 1024
+        self,
+        size: int,
+        seed: int,
+        weights: Optional[Sequence[float]] = None,
+        start: int = 0,
+        chunk: int = 1024,
     ) -> None:
-        self.weights = torch.as_tensor(np.asarray(weights, dtype=np.float64))
-        self.generator, self.chunk = generator, int(chunk)
+        self.size, self.seed, self.start, self.chunk = int(size), int(seed), int(start), int(chunk)
+        self.weights = None if weights is None else torch.as_tensor(np.asarray(weights, np.float64))
+
+    def _chunk(self, c: int) -> List[int]:
+        gen = torch.Generator().manual_seed(stream_seed(self.seed, c))
+        if self.weights is None:
+            return torch.randint(0, self.size, (self.chunk,), generator=gen).tolist()
+        return torch.multinomial(self.weights, self.chunk, True, generator=gen).tolist()
 
     def __iter__(self):
+        c, offset = divmod(self.start, self.chunk)
         while True:
-            yield from torch.multinomial(
-                self.weights, self.chunk, True, generator=self.generator
-            ).tolist()
+            yield from self._chunk(c)[offset:]
+            c, offset = c + 1, 0
 
     def __len__(self) -> int:
         return 10**9
@@ -329,15 +357,20 @@ def train(
     voxelize: VoxelizeFn,
     iterations: Optional[int] = None,
     device: Optional[str] = None,
-    resume: bool = True,
+    resume: Union[bool, str] = True,
     progress: bool = True,
     sources: Sequence[Tuple[DataSource, List[str]]] = (),
     command: str = '',
+    stop_at: Optional[int] = None,
 ) -> Dict[str, float]:
     """Train from a sample cache; returns the last logged losses (rank 0). See module docstring.
 
     Each checkpoint gets its model card (gnfactor_policy.card); ``sources`` and ``command`` go
-    into it (see :func:`training_card`).
+    into it (see :func:`training_card`). ``resume``: True continues from the newest checkpoint
+    if there is one, 'required' insists on one (ValueError without), False starts afresh.
+    ``stop_at``: stop after this step with a checkpoint, the schedule still that of
+    ``iterations``; a later call continues exactly (as does one after SIGINT/SIGTERM, which stop
+    after the step in progress).
     """
     world = int(os.environ.get('WORLD_SIZE', '1'))
     rank = int(os.environ.get('RANK', '0'))
@@ -385,16 +418,20 @@ def train(
     )
     step = 0
     wall_before = 0.0  # training wall time of the run before this resume, s
+    rng_saved = None  # the torch RNG states the checkpoint was saved with
     ck = latest_checkpoint(out) if resume else None
     if ck is not None:
         _, state, _ = read_checkpoint(ck)
         check_state_dict(model, state)
         model.load_state_dict(state)
         step = load_optimizer_state(ck, opt)
+        rng_saved = load_trainer_state(ck).get('rng')
         previous = read_card(ck)
         wall_before = float((previous.training if previous else {}).get('wall_seconds') or 0.0)
         if is_main:
             log.info('resumed from %s at step %d', ck, step)
+    elif resume == 'required':
+        raise ValueError(f'--resume: no checkpoint to resume from in {out / "checkpoints"}')
     stepper: nn.Module = TrainStep(model)
     if world > 1:
         stepper = nn.parallel.DistributedDataParallel(
@@ -402,15 +439,19 @@ def train(
         )
 
     total_iters = tc.iterations
-    sample_gen = torch.Generator().manual_seed(tc.seed + rank + step)
-    if tc.sampling == 'keyframe_balanced':
-        sampler = EndlessWeightedSampler(
-            keyframe_balanced_weights(dataset.keyframe_numbers()), sample_gen
-        )
-    else:
-        sampler = torch.utils.data.RandomSampler(
-            dataset, replacement=True, num_samples=10**9, generator=sample_gen
-        )
+    stop = total_iters if stop_at is None else min(int(stop_at), total_iters)
+    # Every random stream is a function of (seed, rank, step or position), or saved with the
+    # checkpoint (torch's global RNG: dropout, stratified ray samples), so a resumed run goes on
+    # exactly as one that never stopped (with train.num_workers 0; workers draw on their own).
+    sampler = PositionSampler(
+        len(dataset),
+        stream_seed(tc.seed, rank, 1),
+        keyframe_balanced_weights(dataset.keyframe_numbers())
+        if tc.sampling == 'keyframe_balanced'
+        else None,
+        start=step * tc.batch_size,
+    )
+    dataset.calls = step * tc.batch_size  # the augmentation draw of each sample read
     loader = torch.utils.data.DataLoader(
         dataset,
         batch_size=tc.batch_size,
@@ -419,8 +460,11 @@ def train(
         num_workers=tc.num_workers,
         persistent_workers=tc.num_workers > 0,
     )
-    it = iter(loader)
-    ray_gen = torch.Generator().manual_seed(tc.seed + 7 * rank + step)
+    it = iter(loader)  # (draws a base seed from torch's global RNG: restore it after this)
+    if rng_saved is not None:
+        torch.set_rng_state(torch.tensor(rng_saved['torch'], dtype=torch.uint8))
+        if dev.type == 'cuda' and rng_saved.get('cuda') is not None:
+            torch.cuda.set_rng_state(torch.tensor(rng_saved['cuda'], dtype=torch.uint8), dev)
     feat_on = None
     writer = None
     if is_main:
@@ -434,7 +478,10 @@ def train(
     last: Dict[str, float] = {}
     model.train()
     t0, start_step = time.time(), step
-    while step < total_iters:
+    interrupted = _StopOnSignal()
+    while step < stop:
+        np.random.seed(stream_seed(tc.seed, rank, 2, step) % 2**32)  # collate's view picks
+        ray_gen = torch.Generator().manual_seed(stream_seed(tc.seed, rank, 3, step))
         batch = next(it)
         if feat_on is None:
             feat_on = 'target_feat' in batch
@@ -469,6 +516,12 @@ def train(
         opt.step()
         step += 1
         bar.update(1)
+        requested = interrupted.requested
+        if world > 1:  # every rank stops after the same step
+            flag = torch.tensor([float(requested)], device=dev)
+            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+            requested = bool(flag.item())
+        stopping = step == stop or requested
         if is_main and (step % tc.log_every == 0 or step == total_iters):
             last = {k: float(v.detach()) for k, v in losses.items()}
             for k, v in last.items():
@@ -484,7 +537,7 @@ def train(
             and (step % tc.image_every == 0 or step == total_iters)
         ):
             _log_images(model, tensors, writer, out / 'images', step)
-        if is_main and (step % tc.checkpoint_every == 0 or step == total_iters):
+        if is_main and (step % tc.checkpoint_every == 0 or stopping):
             card = training_card(
                 cfg,
                 dataset.episode_infos(),
@@ -504,15 +557,60 @@ def train(
                 opt,
                 extra={'language_encoder_name': lang_enc.name},
                 card=card,
+                trainer_state={'rng': _rng_state(dev)},
             )
+        if stopping and step < total_iters:
+            if is_main:
+                log.info(
+                    'stopped at step %d of %d; the same command resumes exactly', step, total_iters
+                )
+            break
         if world > 1 and (step % tc.checkpoint_every == 0):
             dist.barrier()
     bar.close()
+    interrupted.restore()
     if writer is not None:
         writer.close()
     if world > 1:
         dist.barrier()
     return last
+
+
+def _rng_state(dev: torch.device) -> dict:
+    """Return torch's global RNG states as JSON-able lists (trainer.json)."""
+    return {
+        'torch': torch.get_rng_state().tolist(),
+        'cuda': torch.cuda.get_rng_state(dev).tolist() if dev.type == 'cuda' else None,
+    }
+
+
+class _StopOnSignal:
+    """Turn SIGINT/SIGTERM into a request to stop after the step in progress (and save it).
+
+    A KeyboardInterrupt inside the optimiser step could leave half-updated weights; this way
+    Ctrl-C saves a checkpoint that resumes exactly. A second signal interrupts at once.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, _frame) -> None:
+        if self.requested:
+            self.restore()
+            raise KeyboardInterrupt
+        self.requested = True
+        log.warning('signal %d: stopping after this step (a checkpoint is saved)', signum)
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
 
 
 def _log_images(
@@ -554,8 +652,22 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument('--out', required=True, help='output directory (checkpoints, tb, images)')
     ap.add_argument('--iterations', type=int, default=None, help='override train.iterations')
     ap.add_argument('--device', default=None, help='cpu, cuda, cuda:N (default: cuda if available)')
-    ap.add_argument(
+    resume = ap.add_mutually_exclusive_group()
+    resume.add_argument(
         '--no-resume', action='store_true', help='start fresh even if checkpoints exist'
+    )
+    resume.add_argument(
+        '--resume',
+        action='store_true',
+        help='continue exactly from the newest checkpoint in --out, and fail if there is none '
+        '(the default continues when there is one, else starts)',
+    )
+    ap.add_argument(
+        '--stop-at',
+        type=int,
+        default=None,
+        help='stop after this step with a checkpoint (the schedule stays that of the full '
+        'run; run the command again to continue). Ctrl-C also stops after the current step',
     )
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = torch default)')
     args = ap.parse_args(argv)
@@ -567,6 +679,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     from .teacher import TeacherError, build_teacher
 
     rank = int(os.environ.get('RANK', '0'))
+    if args.resume and latest_checkpoint(Path(args.out)) is None:
+        print(
+            f'train: error: --resume: no checkpoint in {Path(args.out) / "checkpoints"}',
+            file=sys.stderr,
+        )
+        return 2
     try:
         teacher = build_teacher(cfg.teacher) if cfg.field.enabled else None
     except TeacherError as exc:
@@ -599,7 +717,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         perception_voxelizer(cfg),
         iterations=args.iterations,
         device=args.device,
-        resume=not args.no_resume,
+        resume='required' if args.resume else not args.no_resume,
+        stop_at=args.stop_at,
         sources=describe_sources(args.data),
         command=shlex.join(['ros2', 'run', 'gnfactor_policy', 'train', *raw]),
     )

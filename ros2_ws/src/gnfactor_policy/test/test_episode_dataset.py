@@ -304,6 +304,41 @@ def test_an_xarm7_bag_gives_its_seven_arm_joints(tmp_path):
     assert ed.arm_joint_names([['a', 'b']]) == ed.ARM_JOINTS
 
 
+def test_training_and_act_give_a_held_object_the_same_gripper_state(tmp_path):
+    """A grasp: the fingers stop on the object at 0.3 rad (below the 0.425 threshold).
+
+    The cached samples' proprio and act's (EpisodeLoop -> proprio_from_drive_joint, with the
+    keyframes' commands as the motion node reports them SUCCEEDED) agree on every observation.
+    """
+    from gnfactor_policy.policy_runner import EpisodeLoop, proprio_from_drive_joint
+
+    cfg = GNFactorConfig.from_yaml('tiny')
+    cache = ed.prepare_training_data(str(write_bag(tmp_path / 'bags')), tmp_path / 'run', cfg)
+    shard = next(p for p in Path(cache).iterdir() if p.is_dir())
+    rows = json.loads((shard / 'samples.json').read_text())['samples']
+    s = 1_000_000_000
+    checked = 0
+    for row in rows:
+        loop = EpisodeLoop(budget=8, max_joint_state_age_ns=s, status_timeout_ns=10 * s)
+        loop.start('slide the block to green target', 0)
+        for k in range(row['kf']):  # the keyframes before this sample's target, all reached
+            loop.on_observation(object(), (k + 1) * s)
+            loop.on_joint_state(row['proprio'][1], (k + 1) * s)
+            job = loop.take_job((k + 1) * s)
+            assert loop.issued(job, (k + 1, 0), (k + 1) * s, KEYFRAMES[k][3])
+            loop.on_status((k + 1, 0), 4, (k + 1) * s + 1)  # SUCCEEDED
+        loop.on_observation(object(), 9 * s)
+        loop.on_joint_state(row['proprio'][1], 9 * s)
+        job = loop.take_job(9 * s)
+        act = proprio_from_drive_joint(job.drive_joint, job.keyframe_index, cfg, job.commanded_open)
+        assert act[0] == row['proprio'][0], (row, act)
+        checked += row['proprio'][1] > 0.2 and row['proprio'][0] == 0.0  # holding, and closed
+    assert checked > 0, 'no observation with the object in the hand'
+    # Without the command, drive_joint alone calls the held object's gripper open.
+    assert proprio_from_drive_joint(0.3, 1, cfg)[0] == 1.0
+    assert proprio_from_drive_joint(0.3, 1, cfg, commanded_open=False)[0] == 0.0
+
+
 def test_bags_become_cached_samples(tmp_path):
     cfg = GNFactorConfig.from_yaml('tiny')
     bags = tmp_path / 'bags'

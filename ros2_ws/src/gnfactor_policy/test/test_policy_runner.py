@@ -482,3 +482,27 @@ def test_the_runner_reads_the_checkpoints_card_and_refuses_one_of_other_weights(
     write_card(path, card)
     with pytest.raises(ValueError, match='belongs to another checkpoint'):
         PolicyRunner.from_checkpoint(str(path))
+
+
+def test_the_loop_carries_the_last_reached_gripper_command_into_the_next_job():
+    loop = EpisodeLoop(budget=4, max_joint_state_age_ns=S, status_timeout_ns=10 * S)
+
+    def step(t: int, gripper_open: bool, status: int):
+        loop.on_observation(object(), t * S)
+        loop.on_joint_state(0.3, t * S)
+        job = loop.take_job(t * S)
+        assert loop.issued(job, (t, 0), t * S, gripper_open)
+        loop.on_status((t, 0), status, t * S + 1)
+        return job
+
+    loop.start('pick up the cup', 0)
+    assert step(1, False, 4).commanded_open is None  # keyframe 0: nothing reached yet
+    assert step(2, True, 6).commanded_open is False  # after the grasp SUCCEEDED (4)
+    assert step(3, True, 4).commanded_open is False  # the open keyframe was ABORTED (6)
+    loop.on_observation(object(), 4 * S)
+    loop.on_joint_state(0.0, 4 * S)
+    assert loop.take_job(4 * S).commanded_open is True
+    loop.start('pick up the plate', 5 * S)  # a new episode starts from drive_joint again
+    loop.on_observation(object(), 6 * S)
+    loop.on_joint_state(0.0, 6 * S)
+    assert loop.take_job(6 * S).commanded_open is None

@@ -225,17 +225,79 @@ def test_channels_last_training_step_matches_contiguous(tmp_path):
 
 
 def test_keyframe_balanced_sampling_draws_each_keyframe_number_equally():
-    from gnfactor_policy.train import EndlessWeightedSampler, keyframe_balanced_weights
+    from gnfactor_policy.train import PositionSampler, keyframe_balanced_weights
 
     kf = [0] * 2 + [1] * 10 + [2] * 28  # the first keyframe is rare, as in collected demonstrations
     w = keyframe_balanced_weights(kf)
     assert np.allclose([w[np.asarray(kf) == k].sum() for k in (0, 1, 2)], 1.0)
-    it = iter(EndlessWeightedSampler(w, torch.Generator().manual_seed(0), chunk=100))
+    it = iter(PositionSampler(len(kf), 0, w, chunk=100))
     drawn = np.asarray([kf[next(it)] for _ in range(6000)])  # crosses many chunks
     shares = np.bincount(drawn, minlength=3) / len(drawn)
     assert np.all(np.abs(shares - 1 / 3) < 0.03), shares
     uniform = np.bincount(np.asarray(kf)[torch.randint(0, 40, (6000,)).numpy()], minlength=3) / 6000
     assert uniform[0] < 0.1  # what uniform sampling gives the first keyframe (2 of 40 samples)
+
+
+def test_the_sampler_resumes_at_any_position_with_the_same_indices():
+    from gnfactor_policy.train import PositionSampler
+
+    for weights in (None, np.arange(1, 41, dtype=float)):
+        whole = iter(PositionSampler(40, 7, weights, chunk=16))
+        ref = [next(whole) for _ in range(100)]
+        for start in (0, 5, 16, 37):
+            it = iter(PositionSampler(40, 7, weights, start=start, chunk=16))
+            assert [next(it) for _ in range(100 - start)] == ref[start:], (weights, start)
+        other = iter(PositionSampler(40, 8, weights, chunk=16))
+        assert [next(other) for _ in range(100)] != ref  # another seed, other draws
+
+
+def test_n_steps_then_a_resume_for_m_equal_n_plus_m_in_one_go(tmp_path):
+    """Stopped at step 3 and resumed to 7 gives the weights and losses of 7 steps in one go.
+
+    Augmentation, dropout, stratified rays, view picks and keyframe-balanced sampling are all on.
+    """
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['train'].update(
+        iterations=7, checkpoint_every=100, log_every=1, image_every=100, batch_size=2,
+        augment=True, sampling='keyframe_balanced', lr_schedule='cosine', warmup_steps=2,
+    )  # fmt: skip
+    d['model']['attn_dropout'] = 0.1
+    cfg = GNFactorConfig.from_dict(d)
+    eps = [synthetic_episode(seed=s) for s in (0, 1)]
+    build_cache(eps, str(tmp_path / 'cache'), cfg, progress=False)
+    vox = perception_voxelizer(cfg)
+    cache = str(tmp_path / 'cache')
+    torch.manual_seed(123)  # whatever ran before: train seeds itself
+    train(cfg, cache, str(tmp_path / 'whole'), vox, device='cpu', progress=False)
+    train(cfg, cache, str(tmp_path / 'split'), vox, device='cpu', progress=False, stop_at=3)
+    assert latest_checkpoint(tmp_path / 'split').name == 'step_0000003'
+    torch.manual_seed(456)
+    train(cfg, cache, str(tmp_path / 'split'), vox, device='cpu', progress=False, resume='required')
+    a = load_model(latest_checkpoint(tmp_path / 'whole'), with_field=True)[0].state_dict()
+    b = load_model(latest_checkpoint(tmp_path / 'split'), with_field=True)[0].state_dict()
+    assert latest_checkpoint(tmp_path / 'split').name == 'step_0000007'
+    assert set(a) == set(b) and all(torch.equal(a[k], b[k]) for k in a), [
+        k for k in a if not torch.equal(a[k], b[k])
+    ][:5]
+    rows = [
+        [json.loads(x) for x in (tmp_path / r / 'losses.jsonl').read_text().splitlines()]
+        for r in ('whole', 'split')
+    ]
+    assert rows[0] == rows[1] and [r['step'] for r in rows[1]] == list(range(1, 8))
+    # Without the restored state the continuation differs (the test can fail).
+    train(cfg, cache, str(tmp_path / 'fresh'), vox, device='cpu', progress=False, stop_at=3)
+    (latest_checkpoint(tmp_path / 'fresh') / 'trainer.json').write_text(
+        json.dumps({k: v for k, v in json.loads(
+            (latest_checkpoint(tmp_path / 'fresh') / 'trainer.json').read_text()).items()
+            if k != 'rng'})
+    )  # fmt: skip
+    train(cfg, cache, str(tmp_path / 'fresh'), vox, device='cpu', progress=False)
+    c = load_model(latest_checkpoint(tmp_path / 'fresh'), with_field=True)[0].state_dict()
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    with pytest.raises(ValueError, match='no checkpoint to resume from'):
+        train(
+            cfg, cache, str(tmp_path / 'none'), vox, device='cpu', progress=False, resume='required'
+        )
 
 
 def test_training_runs_with_keyframe_balanced_sampling(tmp_path):
