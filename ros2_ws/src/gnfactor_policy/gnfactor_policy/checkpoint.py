@@ -140,7 +140,14 @@ def load_optimizer_state(directory: PathLike, optimizer: torch.optim.Optimizer) 
         state.setdefault(int(pid), {})[key] = t
     for pid, sc in meta['optimizer']['scalars'].items():
         state.setdefault(int(pid), {}).update(sc)
-    optimizer.load_state_dict({'state': state, 'param_groups': meta['optimizer']['param_groups']})
+    groups = meta['optimizer']['param_groups']
+    if len(groups) != len(optimizer.param_groups):
+        raise ValueError(
+            f'checkpoint {d}: {len(groups)} optimizer parameter group(s), this model trains '
+            f'{len(optimizer.param_groups)} (a run from before the plain-step group of '
+            f'zero-initialised layers); start a new run (--no-resume)'
+        )
+    optimizer.load_state_dict({'state': state, 'param_groups': groups})
     # Saved tensors come back contiguous; give each the strides of its parameter (channels-last
     # volumes), or the optimiser's norms sum in another order and a resumed run drifts by
     # rounding from one that never stopped.

@@ -2,6 +2,11 @@
 
 No bias correction; the weight norm in the trust ratio is clamped to ``trust_clip`` (10); weight
 decay is added to the Adam step before the trust ratio (decoupled, as in the LAMB paper).
+
+A parameter group with ``adapt: False`` takes the plain (Adam-like) step, trust ratio 1. LAMB's
+step is proportional to the weight's norm, so a zero-initialised weight takes one step of ~lr
+per element and then steps of ~lr^2: it never grows (model.proprio_skip's FiLM stayed below
+9e-4 over 5000 steps). Zero-initialised layers go in such a group (train.optimizer_groups).
 """
 
 from __future__ import annotations
@@ -64,7 +69,9 @@ class Lamb(Optimizer):
                 w_norm = pf.norm().clamp(0.0, group['trust_clip'])
                 u_norm = update.norm()
                 trust = torch.where(
-                    (w_norm > 0) & (u_norm > 0), w_norm / u_norm, torch.ones_like(w_norm)
+                    (w_norm > 0) & (u_norm > 0) & group.get('adapt', True),
+                    w_norm / u_norm,
+                    torch.ones_like(w_norm),
                 )
                 p.add_((update * (-group['lr'] * trust)).to(p.dtype))
         return loss

@@ -118,7 +118,8 @@ class PerceiverIO(nn.Module):
             self.layers.append(
                 nn.ModuleList(
                     [
-                        PreNormAttention(latent_dim, None, self_heads, self_dim_head, 0.0),
+                        # Dropout in the self-attention too, as the official code (attn_dropout).
+                        PreNormAttention(latent_dim, None, self_heads, self_dim_head, dropout),
                         PreNormFF(latent_dim, ff_mult),
                     ]
                 )

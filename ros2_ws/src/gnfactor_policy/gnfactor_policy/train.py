@@ -291,6 +291,17 @@ class PositionSampler(torch.utils.data.Sampler):
         return 10**9
 
 
+# Zero-initialised layers: LAMB's norm-proportional step would keep them at zero (optim.Lamb).
+PLAIN_STEP_PREFIXES = ('policy.proprio_skip.',)
+
+
+def optimizer_groups(model: nn.Module) -> List[dict]:
+    """Return LAMB parameter groups: the zero-initialised layers without the trust ratio."""
+    plain = [p for n, p in model.named_parameters() if n.startswith(PLAIN_STEP_PREFIXES)]
+    rest = [p for n, p in model.named_parameters() if not n.startswith(PLAIN_STEP_PREFIXES)]
+    return [{'params': rest}] + ([{'params': plain, 'adapt': False}] if plain else [])
+
+
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
     """Return the newest complete step_* checkpoint under out_dir/checkpoints."""
     ck = out_dir / 'checkpoints'
@@ -409,7 +420,7 @@ def train(
     memory_format = torch.channels_last_3d if tc.channels_last else torch.contiguous_format
     model.policy.to(memory_format=memory_format)
     opt = Lamb(
-        model.parameters(),
+        optimizer_groups(model),
         lr=tc.lr,
         betas=tuple(tc.betas),
         eps=tc.eps,

@@ -29,3 +29,33 @@ def test_zero_weights_use_trust_one():
     p.grad = torch.ones(3)
     Lamb([p], lr=0.5).step()
     assert torch.allclose(p.detach(), -0.5 * torch.ones(3) * (0.1 / (0.001**0.5 + 1e-6)), atol=1e-5)
+
+
+def test_a_zero_initialised_weight_only_grows_without_the_trust_ratio():
+    """LAMB's step scales with |w|: from zero, one ~lr step, then ~lr^2 steps (proprio_skip)."""
+    grown = {}
+    for adapt in (True, False):
+        w = torch.nn.Parameter(torch.zeros(64))
+        opt = Lamb([{'params': [w], 'adapt': adapt}], lr=3e-3)
+        for _ in range(100):
+            w.grad = torch.ones(64)  # a steady gradient: the weight should move steadily
+            opt.step()
+        grown[adapt] = float(w.abs().max())
+    # With LAMB: the first step (trust 1, ~3 lr), then x(1 + lr) per step: 0.013 after 100.
+    assert grown[True] < 0.02, grown
+    assert grown[False] > 0.5, grown  # ~3 lr per step (no bias correction), 100 steps
+
+
+def test_train_puts_the_zero_initialised_film_in_the_plain_step_group():
+    from gnfactor_policy.config import GNFactorConfig
+    from gnfactor_policy.model import GNFactorModel
+    from gnfactor_policy.train import optimizer_groups
+
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['model']['proprio_skip'] = True
+    model = GNFactorModel(GNFactorConfig.from_dict(d))
+    groups = optimizer_groups(model)
+    film = {id(p) for p in model.policy.proprio_skip.parameters()}
+    assert [g.get('adapt', True) for g in groups] == [True, False]
+    assert {id(p) for p in groups[1]['params']} == film
+    assert sum(len(g['params']) for g in groups) == len(list(model.parameters()))
