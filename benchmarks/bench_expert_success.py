@@ -1,15 +1,16 @@
-"""Expert success over the task suite, in-process (no ROS): per task and variation, 20 seeds.
+"""Expert success over the task suite, in-process (no ROS): every variation, seeds 0..N-1.
 
 Each episode runs the task's scripted expert through xarm_motion's KeyframePlanner and the
 sim's JointTrajectoryFollower (xarm_sim_bridge.expert, the same planning code as the ROS graph).
 Baselines in the same run: the no-action success rate of the same episodes (the success check
 must be false), and the real-time pace of the ROS graph (episodes/minute at 1x sim speed).
+Also the mean keyframes per expert episode (GNFactor Table 5's "Avg. Keyframes").
 
-Usage (single core):
-  taskset -c 0 python benchmarks/bench_expert_success.py [--seeds 20] [--sample-large 10]
-Small tasks run every variation; push_buttons and stack_blocks run --sample-large variations
-spread evenly over their list (stack_blocks: whole colour groups, so every count is covered).
-Prints JSON.
+Usage (one core per process; split the tasks over the cores):
+  taskset -c 0 python benchmarks/bench_expert_success.py [--tasks ...] [--out a.json]
+Seeds: 20 per variation for tasks with <= 4 variations, 10 for the others (--seeds N: N for
+all); every variation (--sample-large K: K evenly spread variations of push_buttons, push_d and
+stack_blocks instead, stack_blocks in whole colour groups). Prints JSON.
 """
 
 from __future__ import annotations
@@ -30,13 +31,13 @@ from xarm_sim_bridge.expert import (
 from xarm_sim_bridge.sim_world import SimConfig, SimWorld  # noqa: E402
 from xarm_sim_bridge.tasks import TASKS, start_episode  # noqa: E402
 
-LARGE = ('push_buttons', 'stack_blocks')
+LARGE = ('push_buttons', 'push_d', 'stack_blocks')
 
 
 def chosen_variations(name: str, sample: int) -> list[int]:
     """All variations of a small task; `sample` evenly spread ones of a large task."""
     n = TASKS[name].variation_count()
-    if name not in LARGE or sample >= n:
+    if name not in LARGE or sample <= 0 or sample >= n:
         return list(range(n))
     if name == 'stack_blocks':  # whole colour groups: each count 2, 3, 4 equally often
         groups = max(1, sample // 3)
@@ -58,8 +59,13 @@ def motion_parameters() -> dict | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seeds', type=int, default=20)
-    parser.add_argument('--sample-large', type=int, default=10)
+    parser.add_argument(
+        '--seeds', type=int, default=0, help='per variation (0: 20 if <= 4 variations, else 10)'
+    )
+    parser.add_argument('--sample-large', type=int, default=0, help='0: every variation')
+    parser.add_argument(
+        '--variations', type=int, nargs='*', help='only these (to split one task over cores)'
+    )
     parser.add_argument('--tasks', nargs='*', default=list(TASKS))
     parser.add_argument('--out', help='also write the JSON here')
     args = parser.parse_args()
@@ -71,22 +77,27 @@ def main() -> None:
             'python': platform.python_version(),
             'affinity': sorted(os.sched_getaffinity(0)),
         },
-        'seeds': args.seeds,
+        'seeds': args.seeds or '20 if <= 4 variations, else 10',
         'tasks': {},
     }
     for name in args.tasks:
         per_variation, failures = {}, []
         wall = sim = 0.0
         episodes = successes = no_action_successes = 0
-        for v in chosen_variations(name, args.sample_large):
+        keyframes: list[int] = []
+        seeds = args.seeds or (20 if TASKS[name].variation_count() <= 4 else 10)
+        chosen = chosen_variations(name, args.sample_large)
+        for v in [v for v in chosen if args.variations is None or v in args.variations]:
             ok = 0
-            for seed in range(args.seeds):
+            for seed in range(seeds):
                 episode = start_episode(world, name, v, seed)
                 executor.reset(on_tick=episode.update)
                 executor.run_for(0.5)
                 no_action_successes += bool(episode.success(world))
                 result = run_expert_episode(world, executor, name, v, seed)
                 ok += result.success
+                if result.success:
+                    keyframes.append(len(result.outcomes))
                 wall += result.wall_time
                 sim += result.sim_time
                 if not result.success:
@@ -96,11 +107,14 @@ def main() -> None:
                         if o.status != 'SUCCEEDED'
                     ]
                     failures.append({'variation': v, 'seed': seed, 'aborted': bad})
-            per_variation[v] = ok / args.seeds
-            episodes += args.seeds
+            per_variation[v] = ok / seeds
+            episodes += seeds
             successes += ok
-            print(f'{name} v{v}: {ok}/{args.seeds}', file=sys.stderr, flush=True)
+            print(f'{name} v{v}: {ok}/{seeds}', file=sys.stderr, flush=True)
         report['tasks'][name] = {
+            'base_task': TASKS[name].base_task or None,
+            'seeds_per_variation': seeds,
+            'mean_keyframes': sum(keyframes) / max(1, len(keyframes)),
             'variations_run': len(per_variation),
             'variations_total': TASKS[name].variation_count(),
             'episodes': episodes,

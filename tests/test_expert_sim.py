@@ -27,6 +27,11 @@ CASES = [
     ('slide_block', 2, 4),
     ('push_buttons', 1, 4),
     ('stack_blocks', 0, 4),
+    ('close_jar', 3, 4),
+    ('meat_off_grill', 1, 4),
+    ('put_in_drawer', 1, 4),
+    ('drag_stick', 2, 4),
+    ('sweep_to_dustpan', 0, 4),
 ]
 
 

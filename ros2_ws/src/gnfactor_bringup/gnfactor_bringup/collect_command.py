@@ -449,6 +449,14 @@ def validate(args) -> tuple[list[int], Path]:
     if getattr(args, 'camera_rate', 1.0) <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     variations = resolve_variations(args.task, args.variations)
+    from xarm_sim_bridge.tasks import get_task
+
+    base = get_task(args.task).base_task
+    if base:
+        raise UsageError(
+            f'{args.task} is a generalisation task of {base} (GNFactor Table 6): it is only '
+            f'evaluated, never collected for training; collect {base} instead'
+        )
     out = check_output_dir(args.out)
     return variations, out
 

@@ -139,6 +139,29 @@ def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def table8(results: Sequence[dict], seeds: int) -> str:
+    """Return successes out of N per task and evaluation seed, GNFactor's Table 8 form (Markdown).
+
+    One row per task: each seed's `successes/episodes` (all its variations together), then the
+    success rate mean +- std over the seeds (%).
+    """
+    lines = [
+        '| task | ' + ' | '.join(f'seed {s}' for s in range(seeds)) + ' | success % |',
+        '|---|' + '---|' * seeds + '---|',
+    ]
+    for task in dict.fromkeys(r['task'] for r in results):
+        cells, rates = [], []
+        for s in range(seeds):
+            group = [bool(r['success']) for r in results if r['task'] == task and r['group'] == s]
+            cells.append(f'{sum(group)}/{len(group)}')
+            if group:
+                rates.append(100.0 * sum(group) / len(group))
+        mean = float(np.mean(rates)) if rates else float('nan')
+        std = float(np.std(rates)) if rates else float('nan')
+        lines.append(f'| {task} | ' + ' | '.join(cells) + f' | {mean:.1f} +- {std:.1f} |')
+    return '\n'.join(lines) + '\n'
+
+
 # ------------------------------------------------------------------------------ worker
 class EpisodeEvaluator:
     """Runs evaluation episodes on a started SimSession."""
@@ -490,6 +513,11 @@ def _parse(argv):
     )
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     ap.add_argument(
+        '--table8',
+        action='store_true',
+        help="also print successes out of N per task and seed (GNFactor's Table 8 form)",
+    )
+    ap.add_argument(
         '--record-card',
         action='store_true',
         help="policy: append this run's success table and layout seeds to the checkpoint's "
@@ -627,6 +655,8 @@ def main(argv: list[str] | None = None) -> int:
     md = markdown(summary, args.agent, args.seeds, args.episodes)
     if not complete:
         md = f'**INCOMPLETE** ({len(results)} of {len(jobs)} episodes): {errors}\n\n' + md
+    if args.table8:
+        md += '\n## Successes per seed (Table 8 form)\n\n' + table8(results, args.seeds)
     tmp = out / '.results.md.tmp'
     tmp.write_text(md)
     os.replace(tmp, out / 'results.md')

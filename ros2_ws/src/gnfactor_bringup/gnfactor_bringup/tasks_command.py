@@ -34,7 +34,7 @@ with _stdout_to_stderr():
 
 
 def listing(task: str | None = None, variation: int | None = None) -> list[dict]:
-    """[{name, variations, instructions: [..]}] for all tasks, one task, or one variation.
+    """[{name, variations, instructions, base_task}] for all tasks, one task, or one variation.
 
     Raises UnknownTask or ValueError (bad variation) with a message naming the valid values.
     """
@@ -48,6 +48,8 @@ def listing(task: str | None = None, variation: int | None = None) -> list[dict]
                 'name': name,
                 'variations': t.variation_count(),
                 'instructions': {str(v): t.instruction(v) for v in wanted},
+                # A generalisation task's base (GNFactor Table 6); None for a training task.
+                'base_task': t.base_task or None,
             }
         )
     return out
@@ -69,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(tasks, indent=2))
         return 0
     for t in tasks:
-        print(f'{t["name"]}: {t["variations"]} variations')
+        base = f' (generalisation task of {t["base_task"]})' if t['base_task'] else ''
+        print(f'{t["name"]}: {t["variations"]} variations{base}')
         for v, text in t['instructions'].items():
             print(f'  {v:>3}  {text}')
     return 0

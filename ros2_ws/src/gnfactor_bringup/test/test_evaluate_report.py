@@ -6,6 +6,7 @@ from gnfactor_bringup.evaluate_command import (
     evaluation_plan,
     own_episode,
     summarise,
+    table8,
 )
 
 
@@ -73,6 +74,14 @@ def test_summary_is_mean_and_population_std_over_seeds():
     assert s['variations']['0']['per_seed'] == [100.0, 50.0]
     assert s['variations']['0']['mean'] == 75.0 and s['variations']['0']['std'] == 25.0
     assert s['all']['per_seed'] == [50.0, 25.0] and s['all']['episodes'] == 8
+    # Table 8's form: successes out of N per seed, all variations of a task together.
+    rows += [{'task': 'open_n', 'variation': 0, 'group': g, 'success': g == 1} for g in (0, 1)]
+    assert table8(rows, seeds=2).splitlines() == [
+        '| task | seed 0 | seed 1 | success % |',
+        '|---|---|---|---|',
+        '| open_drawer | 2/4 | 1/4 | 37.5 +- 12.5 |',
+        '| open_n | 0/1 | 1/1 | 50.0 +- 50.0 |',
+    ]
 
 
 def test_an_episode_is_matched_to_its_own_act_episode():

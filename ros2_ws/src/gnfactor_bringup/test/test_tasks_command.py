@@ -10,14 +10,19 @@ from gnfactor_bringup.tasks_command import listing, main
 def test_json_lists_every_task_with_all_instructions(capsys):
     assert main(['--json']) == 0
     doc = json.loads(capsys.readouterr().out)
-    counts = {t['name']: t['variations'] for t in doc}
-    assert counts == {
-        'open_drawer': 3,
-        'turn_tap': 2,
-        'slide_block': 4,
-        'push_buttons': 50,
-        'stack_blocks': 60,
+    from xarm_sim_bridge.tasks import TASKS
+
+    # Every registered task, in the registry's order, with its count and base (the registry's
+    # own values are tested in xarm_sim_bridge's test_tasks.py).
+    assert [t['name'] for t in doc] == list(TASKS)
+    assert {t['name']: t['variations'] for t in doc} == {
+        n: task.variation_count() for n, task in TASKS.items()
     }
+    assert {t['name']: t['base_task'] for t in doc} == {
+        n: task.base_task or None for n, task in TASKS.items()
+    }
+    assert sum(t['variations'] for t in doc if not t['base_task']) == 166  # Table 5's total
+    assert next(t for t in doc if t['name'] == 'open_n')['base_task'] == 'open_drawer'
     for t in doc:
         assert len(t['instructions']) == t['variations']
     stack = next(t for t in doc if t['name'] == 'stack_blocks')
@@ -48,3 +53,13 @@ def test_bad_task_or_variation_is_an_error(capsys, argv, message):
 def test_listing_filters():
     assert [t['name'] for t in listing('slide_block')] == ['slide_block']
     assert listing('open_drawer', 2)[0]['instructions'] == {'2': 'open the top drawer'}
+
+
+def test_a_generalisation_task_is_never_collected(tmp_path, capsys):
+    from gnfactor_bringup.collect_command import main as collect_main
+
+    out = tmp_path / 'd'
+    assert collect_main(['--task', 'open_n', '--episodes', '1', '--out', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert 'open_n is a generalisation task of open_drawer' in err and 'collect open_drawer' in err
+    assert not out.exists()

@@ -26,8 +26,35 @@ TEMPLATES = {
     'slide_block': rf'slide the block to {COLOUR} target',
     'push_buttons': rf'push the {COLOUR} button(, then the {COLOUR} button){{0,2}}',
     'stack_blocks': rf'stack [234] {COLOUR} blocks',
+    'close_jar': rf'close the {COLOUR} jar',
+    'meat_off_grill': r'take the (chicken|steak) off the grill',
+    'put_in_drawer': r'put the item in the (top|middle|bottom) drawer',
+    'drag_stick': rf'use the stick to drag the cube onto the {COLOUR} target',
+    'sweep_to_dustpan': r'sweep dirt to the (short|tall) dustpan',
 }
-COUNTS = {'open_drawer': 3, 'turn_tap': 2, 'slide_block': 4, 'push_buttons': 50, 'stack_blocks': 60}
+COUNTS = {
+    'open_drawer': 3,
+    'turn_tap': 2,
+    'slide_block': 4,
+    'push_buttons': 50,
+    'stack_blocks': 60,
+    'close_jar': 20,
+    'meat_off_grill': 2,
+    'put_in_drawer': 3,
+    'drag_stick': 20,
+    'sweep_to_dustpan': 2,
+}
+# The generalisation tasks (GNFactor Table 6) and the task each varies.
+GENERALISATION = {
+    'slide_l': 'slide_block',
+    'slide_s': 'slide_block',
+    'open_n': 'open_drawer',
+    'turn_n': 'turn_tap',
+    'push_d': 'push_buttons',
+    'drag_d': 'drag_stick',
+}
+for _name, _base in GENERALISATION.items():
+    TEMPLATES[_name], COUNTS[_name] = TEMPLATES[_base], COUNTS[_base]
 # One (variation, seed) per task for the expert run: the slowest kinds are avoided.
 EXPERT_CASES = {
     'open_drawer': (2, 11),
@@ -35,6 +62,17 @@ EXPERT_CASES = {
     'slide_block': (3, 11),
     'push_buttons': (7, 11),
     'stack_blocks': (3, 11),
+    'close_jar': (4, 11),
+    'meat_off_grill': (1, 11),
+    'slide_l': (3, 11),
+    'slide_s': (3, 11),
+    'open_n': (2, 11),
+    'turn_n': (1, 11),
+    'push_d': (7, 11),
+    'put_in_drawer': (1, 11),
+    'drag_stick': (5, 11),
+    'sweep_to_dustpan': (1, 11),
+    'drag_d': (5, 11),
 }
 
 
@@ -72,6 +110,43 @@ def test_variations_and_instruction_templates(name):
     for bad in (-1, task.variation_count(), 1.5, True):
         with pytest.raises(ValueError, match='variation'):
             task.instruction(bad)
+
+
+@pytest.mark.parametrize('name', list(GENERALISATION))
+def test_generalisation_tasks_keep_their_base_tasks_instructions(name):
+    task, base = get_task(name), get_task(GENERALISATION[name])
+    assert task.base_task == base.name and base.base_task == ''
+    assert [task.instruction(v) for v in range(task.variation_count())] == [
+        base.instruction(v) for v in range(base.variation_count())
+    ]
+
+
+def test_generalisation_scenes_differ_from_their_base_as_named(world):
+    def first_body_size(name):
+        start_episode(world, name, 0, 3)
+        return [pb.getVisualShapeData(b, physicsClientId=world.client)[0][3] for b in world.objects]
+
+    def body_count(name):
+        start_episode(world, name, 0, 3)
+        return len(world.objects)
+
+    from xarm_sim_bridge.tasks.slide_block import BLOCK_HALF
+
+    block = [s for s in first_body_size('slide_block') if s[2] > 0.01]  # the block, not targets
+    assert np.allclose(block[0], [2 * BLOCK_HALF] * 3)
+    assert np.allclose([s for s in first_body_size('slide_l') if s[2] > 0.01][0], [0.06] * 3)
+    assert np.allclose([s for s in first_body_size('slide_s') if s[2] > 0.01][0], [0.03] * 3)
+    assert body_count('push_d') == body_count('push_buttons') + 2  # the two jars
+    assert body_count('drag_d') == body_count('drag_stick') + 2  # the two buttons
+    for name, base, limit in (('open_n', 'open_drawer', 0.08), ('turn_n', 'turn_tap', 0.10)):
+        ys = []
+        for seed in range(8):
+            start_episode(world, name, 0, seed)
+            pos = pb.getBasePositionAndOrientation(world.objects[0], physicsClientId=world.client)[
+                0
+            ]
+            ys.append(abs(pos[1]))
+        assert min(ys) > limit + 0.05, (name, ys)  # never where the base task puts it
 
 
 def test_push_button_sequences_and_stack_variations():
@@ -115,6 +190,7 @@ def test_success_after_the_expert_and_not_after_no_action(world, executor, name)
     executor.reset()
     executor.run_for(1.0)
     assert not episode.success(world), 'solved without doing anything'
+    json.dumps(episode.state(world))  # /sim/task_state: plain JSON (numpy scalars are not)
     result = run_expert_episode(world, executor, name, variation, seed)
     assert [o.status for o in result.outcomes] == ['SUCCEEDED'] * len(result.outcomes), (
         result.outcomes
@@ -220,3 +296,34 @@ def test_every_object_is_seen_by_the_128px_camera(world, name):
     seg = np.asarray(seg).reshape(128, 128) & ((1 << 24) - 1)  # body id in the low 24 bits
     for body in world.objects:
         assert np.count_nonzero(seg == body) >= 4, f'{name}: body {body} hardly visible'
+
+
+def _swapped(name: str, episode):
+    """Return a copy of `episode` whose expert does the wrong thing: the distractor as target."""
+    import copy
+
+    wrong = copy.copy(episode)
+    if name == 'close_jar':
+        wrong.jars = episode.jars[::-1]
+    elif name == 'meat_off_grill':
+        wrong.pieces = episode.pieces[::-1]
+    elif name == 'put_in_drawer':
+        wrong.drawer = (episode.drawer + 1) % 3
+    elif name == 'sweep_to_dustpan':
+        wrong.pan, wrong.pan_yaw = episode.other_pan
+    return wrong
+
+
+@pytest.mark.parametrize(
+    'name', ['close_jar', 'meat_off_grill', 'put_in_drawer', 'sweep_to_dustpan']
+)
+def test_doing_it_to_the_distractor_is_a_failure(world, executor, name):
+    variation, seed = EXPERT_CASES[name]
+    episode = start_episode(world, name, variation, seed)
+    wrong = _swapped(name, episode)
+    executor.reset(on_tick=episode.update)
+    outcomes = [executor.execute(kf).status for kf in wrong.expert_keyframes(world)]
+    executor.run_for(0.3)
+    assert outcomes == ['SUCCEEDED'] * len(outcomes), outcomes
+    assert wrong.success(world), 'the swapped expert did not do its (wrong) job'
+    assert not episode.success(world), f'{name}: the distractor counted as the instructed one'

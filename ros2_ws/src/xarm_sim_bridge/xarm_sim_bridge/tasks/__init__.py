@@ -1,4 +1,4 @@
-"""The simulated task suite: five of GNFactor's ten RLBench tasks, on the pybullet xArm (no ROS).
+"""The simulated task suite: GNFactor's ten RLBench tasks and its generalisation tasks (no ROS).
 
 `TASKS[name]` is a Task; `start_episode(world, name, variation, seed)` builds a reproducible
 episode and returns its TaskEpisode (success check, expert keyframes). See docs/tasks.md.

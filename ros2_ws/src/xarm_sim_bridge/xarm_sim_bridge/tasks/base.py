@@ -97,14 +97,44 @@ def keyframe(
     )
 
 
+def wrap_heading(yaw: float) -> float:
+    """Return `yaw` moved by half turns into [-pi/2, pi/2) (rad): the tool headings used."""
+    return (yaw + np.pi / 2) % np.pi - np.pi / 2
+
+
 def tool_down(yaw: float) -> Rotation:
     """Tool z down, tool x at heading `yaw` (rad about world z); fingers close along tool y.
 
     The gripper is symmetric under a half turn about tool z, so the yaw is wrapped into
-    [-pi/2, pi/2) to keep the wrist near its home angle.
+    [-pi/2, pi/2) (`wrap_heading`) to keep the wrist near its home angle. A held object
+    that is not symmetric (a stick, a broom) then points along -tool x when `yaw` was wrapped.
     """
-    yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2
-    return Rotation.from_euler('z', yaw) * TOOL_DOWN
+    return Rotation.from_euler('z', wrap_heading(yaw)) * TOOL_DOWN
+
+
+def pick_and_place(
+    grasp: Sequence[float],
+    place: Sequence[float],
+    rotation: Rotation,
+    lift: float,
+    retreat: float,
+    what: str,
+    where: str,
+) -> list[ExpertKeyframe]:
+    """Return the five keyframes of a pick and place, tool orientation kept throughout.
+
+    grasp / place: link_tcp positions (m, link_base) to close / open the gripper at; lift: the
+    carrying height (m); retreat: the height reached after letting go (m). Grasp and release
+    approach from above (ignore_collisions off: the motion node comes down along tool z).
+    """
+    g, p = np.asarray(grasp, float), np.asarray(place, float)
+    return [
+        keyframe(g, rotation, False, False, f'grasp {what}'),
+        keyframe([g[0], g[1], lift], rotation, False, True, 'lift it'),
+        keyframe([p[0], p[1], lift], rotation, False, True, f'carry it above {where}'),
+        keyframe(p, rotation, True, False, f'put it on {where}'),
+        keyframe([p[0], p[1], retreat], rotation, True, True, 'retreat upwards'),
+    ]
 
 
 def tool_horizontal(heading: float) -> Rotation:
@@ -163,6 +193,32 @@ def add_box(
             rollingFriction=0.0,
             physicsClientId=c,
         )
+    return world.add_object(body, grasp_links=grasp_links)
+
+
+def add_cylinder(
+    world,
+    radius: float,
+    height: float,
+    position: Sequence[float],
+    colour: Sequence[float],
+    mass: float = 0.0,
+    grasp_links: Sequence[int] = (),
+) -> int:
+    """Add an upright cylinder (m, kg) centred at `position` (link_base); return its id.
+
+    mass 0 = static; grasp_links (-1,) lets the gripper pick it up.
+    """
+    c = world.client
+    shape = pb.createCollisionShape(
+        pb.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=c
+    )
+    visual = pb.createVisualShape(
+        pb.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=list(colour), physicsClientId=c
+    )
+    body = pb.createMultiBody(mass, shape, visual, list(position), physicsClientId=c)
+    if mass > 0:
+        pb.changeDynamics(body, -1, lateralFriction=0.8, spinningFriction=0.001, physicsClientId=c)
     return world.add_object(body, grasp_links=grasp_links)
 
 
@@ -331,6 +387,10 @@ class Task(ABC):
     """A task of the suite: its variations, their instructions, and how to build an episode."""
 
     name: str = ''
+    # A generalisation task (GNFactor Table 6) names the task it varies: it keeps that task's
+    # variations and instructions, is evaluated on checkpoints trained on it, and is never
+    # collected for training. '' for the training tasks.
+    base_task: str = ''
 
     @abstractmethod
     def variation_count(self) -> int:

@@ -91,47 +91,78 @@ class OpenDrawer(ChoiceTask):
     name = 'open_drawer'
     choices = PLACES
     template = 'open the {} drawer'
+    # Where the cabinet's centre is drawn (m, link_base): x range, and |y| range with a random
+    # side (0 = centred: y in +-y_max).
+    x_range = (0.70, 0.74)
+    y_range = (0.0, 0.08)
 
     def build(self, world, variation, rng) -> OpenDrawerEpisode:
         drawer = self.check_variation(variation)
-        c = world.client
-        # Far enough out that the pulled handle stays where the horizontal gripper reaches well.
-        xy = np.array([rng.uniform(0.70, 0.74), rng.uniform(-0.08, 0.08)])
-        # Facing the robot's base, give or take a little.
-        yaw = float(np.arctan2(xy[1], xy[0]) + rng.uniform(-0.15, 0.15))
-        height = PLINTH + len(PLACES) * DRAWER_H + WALL
-        d, w = DEPTH / 2, WIDTH / 2
-        shell = [
-            Part((d, w, PLINTH / 2), (0, 0, PLINTH / 2), GREY),
-            Part((d, w, WALL / 2), (0, 0, height - WALL / 2), GREY),
-            Part((d, WALL / 2, height / 2), (0, w - WALL / 2, height / 2), GREY),
-            Part((d, WALL / 2, height / 2), (0, -w + WALL / 2, height / 2), GREY),
-            Part((WALL / 2, w, height / 2), (d - WALL / 2, 0, height / 2), GREY),
-        ]
-        col, vis = compound_shapes(c, shell)
-        front = (0.9, 0.9, 0.92, 1.0)
-        metal = (0.2, 0.2, 0.2, 1.0)
-        drawer_parts = [
-            Part((0.008, w - WALL - 0.003, DRAWER_H / 2 - 0.004), (-d + 0.008, 0, 0), front),
-            Part((0.0075, 0.0075, 0.035), (-d - STANDOFF, 0, 0), metal),  # the bar
-            Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, 0.031), metal),
-            Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, -0.031), metal),
-            Part((d - 0.02, w - WALL - 0.005, 0.004), (0, 0, -DRAWER_H / 2 + 0.008), front),
-        ]
-        shapes = [compound_shapes(c, drawer_parts) for _ in PLACES]
-        n = len(PLACES)
-        body = fixed_base_multibody(
-            world,
-            (col, vis),
-            shapes,
-            [[0, 0, PLINTH + (k + 0.5) * DRAWER_H] for k in range(n)],
-            pb.JOINT_PRISMATIC,
-            [-1, 0, 0],
-            0.3,
-            [*xy, 0.0],
-            yaw,
-        )
-        set_joint_limits(world, body, range(n), 0.0, TRAVEL)
-        set_joint_friction(world, body, range(n), FRICTION)
-        world.add_object(body, grasp_links=tuple(range(n)))
+        body = build_cabinet(world, rng, self.x_range, self.y_range)
         return OpenDrawerEpisode(self.name, variation, self.instruction(variation), body, drawer)
+
+
+def build_cabinet(world, rng, x_range, y_range) -> int:
+    """Add the three-drawer cabinet, drawn in x_range and +-y_range (m), facing the robot.
+
+    Returns its body (drawer links / prismatic joints 0, 1, 2 = bottom, middle, top; the
+    gripper may hold their handles).
+    """
+    c = world.client
+    # Far enough out that the pulled handle stays where the horizontal gripper reaches well.
+    xy = np.array([rng.uniform(*x_range), _offset(rng, y_range)])
+    # Facing the robot's base, give or take a little.
+    yaw = float(np.arctan2(xy[1], xy[0]) + rng.uniform(-0.15, 0.15))
+    height = PLINTH + len(PLACES) * DRAWER_H + WALL
+    d, w = DEPTH / 2, WIDTH / 2
+    shell = [
+        Part((d, w, PLINTH / 2), (0, 0, PLINTH / 2), GREY),
+        Part((d, w, WALL / 2), (0, 0, height - WALL / 2), GREY),
+        Part((d, WALL / 2, height / 2), (0, w - WALL / 2, height / 2), GREY),
+        Part((d, WALL / 2, height / 2), (0, -w + WALL / 2, height / 2), GREY),
+        Part((WALL / 2, w, height / 2), (d - WALL / 2, 0, height / 2), GREY),
+    ]
+    col, vis = compound_shapes(c, shell)
+    front = (0.9, 0.9, 0.92, 1.0)
+    metal = (0.2, 0.2, 0.2, 1.0)
+    drawer_parts = [
+        Part((0.008, w - WALL - 0.003, DRAWER_H / 2 - 0.004), (-d + 0.008, 0, 0), front),
+        Part((0.0075, 0.0075, 0.035), (-d - STANDOFF, 0, 0), metal),  # the bar
+        Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, 0.031), metal),
+        Part((STANDOFF / 2, 0.005, 0.004), (-d - STANDOFF / 2, 0, -0.031), metal),
+        Part((d - 0.02, w - WALL - 0.005, 0.004), (0, 0, -DRAWER_H / 2 + 0.008), front),
+    ]
+    shapes = [compound_shapes(c, drawer_parts) for _ in PLACES]
+    n = len(PLACES)
+    body = fixed_base_multibody(
+        world,
+        (col, vis),
+        shapes,
+        [[0, 0, PLINTH + (k + 0.5) * DRAWER_H] for k in range(n)],
+        pb.JOINT_PRISMATIC,
+        [-1, 0, 0],
+        0.3,
+        [*xy, 0.0],
+        yaw,
+    )
+    set_joint_limits(world, body, range(n), 0.0, TRAVEL)
+    set_joint_friction(world, body, range(n), FRICTION)
+    world.add_object(body, grasp_links=tuple(range(n)))
+    return body
+
+
+def _offset(rng: np.random.Generator, magnitude: tuple[float, float]) -> float:
+    """Return y in +-[lo, hi] with a random sign; lo 0 draws uniformly in [-hi, hi] (m)."""
+    lo, hi = magnitude
+    if lo <= 0.0:
+        return float(rng.uniform(-hi, hi))
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi))
+
+
+class OpenDrawerNewPosition(OpenDrawer):
+    """open_n (Table 6): open_drawer with the cabinet off to one side, 14-20 cm from the centre."""
+
+    name = 'open_n'
+    base_task = 'open_drawer'
+    x_range = (0.66, 0.70)
+    y_range = (0.14, 0.20)

@@ -17,6 +17,7 @@ from .base import (
     Part,
     Task,
     TaskEpisode,
+    add_cylinder,
     compound_shapes,
     fixed_base_multibody,
     joint_position,
@@ -26,6 +27,7 @@ from .base import (
     set_joint_limits,
     tool_down,
 )
+from .close_jar import JAR_HEIGHT, JAR_RADIUS
 
 VARIATION_SEED = 2023  # the 50 sequences are drawn once from this seed
 VARIATIONS = 50
@@ -105,6 +107,7 @@ class PushButtons(Task):
     """50 fixed colour sequences of 1-3 buttons."""
 
     name = 'push_buttons'
+    jars = 0  # distractor jars beside the buttons
 
     def variation_count(self) -> int:
         return VARIATIONS
@@ -121,7 +124,7 @@ class PushButtons(Task):
         ]
         colours = list(seq) + distractors
         order = rng.permutation(BUTTONS)
-        xy = sample_layout(rng, BUTTONS, (0.32, 0.56), (-0.25, 0.25), 0.11)
+        xy = sample_layout(rng, BUTTONS + self.jars, (0.32, 0.56), (-0.25, 0.25), 0.11)
         yaws = rng.uniform(-np.pi / 4, np.pi / 4, BUTTONS)
         buttons: dict[int, str] = {}
         by_colour: dict[str, int] = {}
@@ -129,6 +132,11 @@ class PushButtons(Task):
             body = _make_button(world, xy[slot], float(yaws[slot]), colours[k])
             buttons[body] = colours[k]
             by_colour[colours[k]] = body
+        for j in range(self.jars):  # distractor jars (push_d), in any palette colour
+            colour = COLOUR_NAMES[int(rng.integers(len(COLOUR_NAMES)))]
+            add_cylinder(
+                world, JAR_RADIUS, JAR_HEIGHT, (*xy[BUTTONS + j], JAR_HEIGHT / 2), rgba(colour)
+            )
         return PushButtonsEpisode(
             self.name, variation, self.instruction(variation), buttons, [by_colour[c] for c in seq]
         )
@@ -166,3 +174,11 @@ def _make_button(world, xy, yaw: float, colour: str) -> int:
         physicsClientId=c,
     )
     return world.add_object(body, grasp_links=())
+
+
+class PushButtonsDistractors(PushButtons):
+    """push_d (Table 6): push_buttons with two colourful jars among the buttons."""
+
+    name = 'push_d'
+    base_task = 'push_buttons'
+    jars = 2

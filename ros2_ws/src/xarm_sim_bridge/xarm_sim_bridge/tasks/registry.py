@@ -8,14 +8,38 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Task, TaskEpisode
-from .open_drawer import OpenDrawer
-from .push_buttons import PushButtons
-from .slide_block import SlideBlock
+from .close_jar import CloseJar
+from .drag_stick import DragStick, DragStickDistractors
+from .meat_off_grill import MeatOffGrill
+from .open_drawer import OpenDrawer, OpenDrawerNewPosition
+from .push_buttons import PushButtons, PushButtonsDistractors
+from .put_in_drawer import PutInDrawer
+from .slide_block import SlideBlock, SlideLarge, SlideSmall
 from .stack_blocks import StackBlocks
-from .turn_tap import TurnTap
+from .sweep_to_dustpan import SweepToDustpan
+from .turn_tap import TurnTap, TurnTapNewPosition
 
 TASKS: dict[str, Task] = {
-    t.name: t for t in (OpenDrawer(), TurnTap(), SlideBlock(), PushButtons(), StackBlocks())
+    t.name: t
+    for t in (
+        OpenDrawer(),
+        TurnTap(),
+        SlideBlock(),
+        PushButtons(),
+        StackBlocks(),
+        CloseJar(),
+        MeatOffGrill(),
+        PutInDrawer(),
+        DragStick(),
+        SweepToDustpan(),
+        # The generalisation tasks (Table 6): evaluated, never collected.
+        SlideLarge(),
+        SlideSmall(),
+        OpenDrawerNewPosition(),
+        TurnTapNewPosition(),
+        PushButtonsDistractors(),
+        DragStickDistractors(),
+    )
 }
 # Physics steps run after building, so objects placed at rest heights settle identically.
 SETTLE_STEPS = 40

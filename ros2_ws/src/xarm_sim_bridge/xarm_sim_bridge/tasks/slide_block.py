@@ -36,12 +36,20 @@ class SlideBlockEpisode(TaskEpisode):
     """The block body and the target centres (link_base xy, m) by colour."""
 
     def __init__(
-        self, task, variation, instruction, block: int, targets: dict[str, np.ndarray], colour: str
+        self,
+        task,
+        variation,
+        instruction,
+        block: int,
+        targets: dict[str, np.ndarray],
+        colour: str,
+        block_half: float = 0.0225,
     ) -> None:
         super().__init__(task, variation, instruction)
         self.block = block
         self.targets = targets
         self.colour = colour
+        self.block_half = block_half
 
     def distance(self, world) -> float:
         """Return the xy distance of the block's centre from the instructed target's centre, m."""
@@ -61,7 +69,7 @@ class SlideBlockEpisode(TaskEpisode):
         d = (goal - start) / np.linalg.norm(goal - start)
         rot = tool_down(float(np.arctan2(d[1], d[0])))  # a flat finger side faces the push
         z = PUSH_HEIGHT + FINGERTIP_BELOW_TCP
-        contact = BLOCK_HALF + FINGER_HALF_THICKNESS
+        contact = self.block_half + FINGER_HALF_THICKNESS
         behind = start - d * (contact + 0.03)
         end = goal - d * contact
         kfs = [
@@ -90,6 +98,7 @@ class SlideBlock(ChoiceTask):
     name = 'slide_block'
     choices = TARGET_COLOURS
     template = 'slide the block to {} target'
+    block_half = BLOCK_HALF  # m
 
     def build(self, world, variation, rng) -> SlideBlockEpisode:
         colour = TARGET_COLOURS[self.check_variation(variation)]
@@ -113,13 +122,30 @@ class SlideBlock(ChoiceTask):
         block_yaw = layout_yaw + rng.uniform(-0.2, 0.2)
         block = add_box(
             world,
-            (BLOCK_HALF,) * 3,
-            (*centre, BLOCK_HALF),
+            (self.block_half,) * 3,
+            (*centre, self.block_half),
             block_yaw,
             BLOCK_RGBA,
             mass=0.1,
             grasp_links=(),
         )
         return SlideBlockEpisode(
-            self.name, variation, self.instruction(variation), block, targets, colour
-        )
+            self.name, variation, self.instruction(variation), block, targets, colour,
+            self.block_half,
+        )  # fmt: skip
+
+
+class SlideLarge(SlideBlock):
+    """slide_l (Table 6): slide_block with a 6 cm block instead of 4.5 cm."""
+
+    name = 'slide_l'
+    base_task = 'slide_block'
+    block_half = 0.03
+
+
+class SlideSmall(SlideBlock):
+    """slide_s (Table 6): slide_block with a 3 cm block."""
+
+    name = 'slide_s'
+    base_task = 'slide_block'
+    block_half = 0.015

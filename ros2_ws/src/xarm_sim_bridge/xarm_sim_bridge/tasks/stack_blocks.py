@@ -21,6 +21,7 @@ from .base import (
     rgba,
     sample_layout,
     tool_down,
+    wrap_heading,
 )
 
 COUNTS = (2, 3, 4)
@@ -110,7 +111,14 @@ class StackBlocksEpisode(TaskEpisode):
             others = [body_position(world, b)[:2] for b in remaining]
             yaw = self._grasp_yaw(world, block, others)
             # The block turns with the gripper; aligning it with the zone keeps the column neat.
-            place_yaw = self.zone_yaw + (yaw - body_yaw(world, block))
+            # A cube lines up every quarter turn: take the heading nearest the grasp's, so the
+            # wrist hardly turns on the way (a large turn at the far edge of the table led the
+            # planner past joint5's limit; bench_expert_success, variation 2 seed 3).
+            base = self.zone_yaw + (yaw - body_yaw(world, block))
+            place_yaw = min(
+                (wrap_heading(base + k * np.pi / 2) for k in range(4)),
+                key=lambda y: abs(y - wrap_heading(yaw)),
+            )
             grasp = tool_down(yaw)
             place = tool_down(place_yaw)
             z_grasp = p[2] + GRASP_DEPTH

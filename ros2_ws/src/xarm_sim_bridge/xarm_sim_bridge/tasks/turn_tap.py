@@ -77,11 +77,16 @@ class TurnTap(ChoiceTask):
     name = 'turn_tap'
     choices = SIDES
     template = 'turn {} tap'
+    x_range = (0.40, 0.50)  # m, where the tap's centre is drawn
+    y_range = (-0.10, 0.10)
+    mirror_y = False  # draw y on either side (y_range then positive)
 
     def build(self, world, variation, rng) -> TurnTapEpisode:
         side = self.check_variation(variation)
         c = world.client
-        xy = np.array([rng.uniform(0.40, 0.50), rng.uniform(-0.10, 0.10)])
+        xy = np.array([rng.uniform(*self.x_range), rng.uniform(*self.y_range)])
+        if self.mirror_y and rng.random() < 0.5:
+            xy[1] = -xy[1]
         yaw = float(rng.uniform(-0.3, 0.3))
         col, vis = compound_shapes(
             c, [Part(PEDESTAL_HALF, (0, 0, PEDESTAL_HALF[2]), (0.75, 0.75, 0.78, 1))]
@@ -120,3 +125,13 @@ class TurnTap(ChoiceTask):
         set_joint_friction(world, body, (0, 1), FRICTION)
         world.add_object(body, grasp_links=(0, 1))
         return TurnTapEpisode(self.name, variation, self.instruction(variation), body, side)
+
+
+class TurnTapNewPosition(TurnTap):
+    """turn_n (Table 6): turn_tap with the tap nearer or farther and off to one side."""
+
+    name = 'turn_n'
+    base_task = 'turn_tap'
+    x_range = (0.34, 0.56)
+    y_range = (0.16, 0.24)
+    mirror_y = True
