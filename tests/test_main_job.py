@@ -63,6 +63,7 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
     r = run('gnfactor_bringup', 'demo', '--out', str(out), timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'keyframe 0: TCP' in r.stdout
+    assert 'demo: model card: sim50, 5000 steps; trained on push_buttons (4 variations' in r.stdout
     assert 'episode outcome: ' in r.stdout
     doc = json.loads((out / 'results.json').read_text())
     assert doc['complete'] and doc['agent'] == 'policy' and len(doc['episodes']) == 1

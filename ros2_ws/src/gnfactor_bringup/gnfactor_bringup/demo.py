@@ -88,6 +88,10 @@ def main(argv=None) -> int:
     print(
         f'demo: {args.task} variation {args.variation}, seed {args.seed}, checkpoint {checkpoint}'
     )
+    if card is not None:
+        from gnfactor_policy.card import summary
+
+        print(f'demo: model card: {summary(card)}')
     code = evaluate_main(
         [
             '--task',
