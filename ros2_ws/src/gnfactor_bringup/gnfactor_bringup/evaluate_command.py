@@ -508,8 +508,9 @@ def _parse(argv):
     ap.add_argument(
         '--keyframe-budget',
         type=int,
-        default=KEYFRAME_BUDGET,
-        help=f'policy: keyframes per episode (default {KEYFRAME_BUDGET})',
+        default=None,
+        help=f"policy: keyframes per episode (default: the tasks' keyframe_budget, `tasks "
+        f'--json`: {KEYFRAME_BUDGET}, more for put_in_drawer and stack_blocks)',
     )
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     ap.add_argument(
@@ -546,6 +547,12 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
     if args.camera_rate <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     tasks = {t: resolve_variations(t, args.variations) for t in dict.fromkeys(args.task)}
+    if args.keyframe_budget is None:  # one act per worker: the largest of the tasks' budgets
+        from xarm_sim_bridge.tasks import get_task
+
+        args.keyframe_budget = max(get_task(t).keyframe_budget for t in tasks)
+    elif args.keyframe_budget < 1:
+        raise UsageError(f'--keyframe-budget must be >= 1, got {args.keyframe_budget}')
     if args.agent == 'policy':
         if not args.checkpoint:
             raise UsageError('--agent policy needs --checkpoint DIR')

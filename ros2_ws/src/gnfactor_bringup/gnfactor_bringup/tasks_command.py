@@ -50,6 +50,8 @@ def listing(task: str | None = None, variation: int | None = None) -> list[dict]
                 'instructions': {str(v): t.instruction(v) for v in wanted},
                 # A generalisation task's base (GNFactor Table 6); None for a training task.
                 'base_task': t.base_task or None,
+                # evaluate's default keyframe budget for the task's policy episodes
+                'keyframe_budget': t.keyframe_budget,
             }
         )
     return out

@@ -144,3 +144,17 @@ def test_gif_frames_last_as_long_as_the_stamps_say():
     # frames lost under load: 0.1 s, then 0.5 s gaps; a backward stamp gets one period
     assert gif_durations_ms([1.0, 1.1, 1.6, 1.5], 10.0) == [100, 500, 100, 100]
     assert gif_durations_ms([2.0], 10.0) == [100]
+
+
+def test_the_default_keyframe_budget_is_the_tasks_largest(tmp_path):
+    from gnfactor_bringup.evaluate_command import _parse, validate
+
+    def budget(*argv):
+        args = _parse(['--episodes', '1', '--out', str(tmp_path / 'o'), *argv])
+        validate(args)
+        return args.keyframe_budget
+
+    assert budget('--task', 'push_buttons') == 8  # act's KEYFRAME_BUDGET
+    assert budget('--task', 'push_buttons', 'stack_blocks') == 20  # 16 expert keyframes at most
+    assert budget('--task', 'put_in_drawer') == 16
+    assert budget('--task', 'stack_blocks', '--keyframe-budget', '5') == 5

@@ -22,6 +22,9 @@ def test_json_lists_every_task_with_all_instructions(capsys):
         n: task.base_task or None for n, task in TASKS.items()
     }
     assert sum(t['variations'] for t in doc if not t['base_task']) == 166  # Table 5's total
+    assert {t['name']: t['keyframe_budget'] for t in doc} == {
+        n: task.keyframe_budget for n, task in TASKS.items()
+    }
     assert next(t for t in doc if t['name'] == 'open_n')['base_task'] == 'open_drawer'
     for t in doc:
         assert len(t['instructions']) == t['variations']

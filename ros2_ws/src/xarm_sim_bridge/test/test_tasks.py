@@ -196,6 +196,8 @@ def test_success_after_the_expert_and_not_after_no_action(world, executor, name)
         result.outcomes
     )
     assert result.success
+    # A policy gets enough keyframes to do what the expert does (evaluate's default budget).
+    assert len(result.outcomes) <= get_task(name).keyframe_budget
 
 
 def test_push_buttons_wrong_order_is_a_failure(world):
@@ -327,3 +329,10 @@ def test_doing_it_to_the_distractor_is_a_failure(world, executor, name):
     assert outcomes == ['SUCCEEDED'] * len(outcomes), outcomes
     assert wrong.success(world), 'the swapped expert did not do its (wrong) job'
     assert not episode.success(world), f'{name}: the distractor counted as the instructed one'
+
+
+def test_the_keyframe_budget_covers_the_longest_expert_plans(world):
+    for name, variation in (('stack_blocks', 2), ('put_in_drawer', 0)):  # 4 blocks; 13 steps
+        episode = start_episode(world, name, variation, 0)
+        n = len(episode.expert_keyframes(world))
+        assert n <= get_task(name).keyframe_budget < n + 8, (name, n)

@@ -391,6 +391,9 @@ class Task(ABC):
     # variations and instructions, is evaluated on checkpoints trained on it, and is never
     # collected for training. '' for the training tasks.
     base_task: str = ''
+    # Keyframes a policy episode may take (evaluate's default --keyframe-budget): act's 8, or more
+    # where the expert itself needs more (its keyframe count plus a margin for corrections).
+    keyframe_budget: int = 8
 
     @abstractmethod
     def variation_count(self) -> int:

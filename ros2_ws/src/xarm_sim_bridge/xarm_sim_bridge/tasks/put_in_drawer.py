@@ -124,6 +124,7 @@ class PutInDrawer(ChoiceTask):
     name = 'put_in_drawer'
     choices = PLACES
     template = 'put the item in the {} drawer'
+    keyframe_budget = 16  # the expert takes 13
 
     def build(self, world, variation, rng) -> PutInDrawerEpisode:
         drawer = self.check_variation(variation)

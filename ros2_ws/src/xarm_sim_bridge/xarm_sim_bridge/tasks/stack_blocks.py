@@ -138,6 +138,7 @@ class StackBlocks(Task):
     """20 colours x counts 2, 3, 4 (variation = 3 * colour index + count index)."""
 
     name = 'stack_blocks'
+    keyframe_budget = 20  # the expert takes 4 per block: 16 for 4
 
     def variation_count(self) -> int:
         return len(COLOUR_NAMES) * len(COUNTS)
