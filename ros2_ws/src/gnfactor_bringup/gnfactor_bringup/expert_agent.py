@@ -188,6 +188,7 @@ class ExpertAgent:
                         note=kf.get('label', ''),
                         stamp=key,
                         episode_id=result.episode_id,
+                        time=self.node.get_clock().now().seconds_nanoseconds(),
                     )
                 )
             )

@@ -63,7 +63,7 @@ from rosbags.rosbag2.storage_mcap import (
 from rosbags.typesys import Stores, get_typestore
 
 # keyframe_event and the DEFAULT_* topics are re-exported (eb.keyframe_event, ...).
-from .events import keyframe_event, parse_keyframe_event  # noqa: F401
+from .events import event_time_ns, keyframe_event, parse_keyframe_event  # noqa: F401
 from .topics import DEFAULT_TOPIC_TYPES, DEFAULT_TRANSIENT_LOCAL, EVENT_TOPIC  # noqa: F401
 
 BAG_VERSION = 9
@@ -1057,13 +1057,18 @@ def read_episode(
 def keyframe_marks(
     bag_path: str | os.PathLike, topic: str = EVENT_TOPIC
 ) -> list[tuple[int, dict[str, Any]]]:
-    """Return the (receive time ns, event dict) of each keyframe mark on the episode-event topic."""
+    """Return the (time ns, event dict) of each keyframe mark on the episode-event topic, by time.
+
+    The time is the event's own `time` where it has one (events.keyframe_event), else its
+    receive time: under load a recorder received all of an episode's marks together at its end.
+    """
     marks = []
     for m in read_episode(bag_path, [topic]):
         event = parse_keyframe_event(m.msg.data)  # None: malformed or another event
         if event is not None:
-            marks.append((m.t_ns, event))
-    return marks
+            t = event_time_ns(event)
+            marks.append((m.t_ns if t is None else t, event))
+    return sorted(marks, key=lambda mark: mark[0])
 
 
 def is_known_type(msgtype: str) -> bool:

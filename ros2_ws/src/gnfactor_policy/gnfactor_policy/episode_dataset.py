@@ -46,7 +46,7 @@ from gnfactor_episodes.collection_index import (
     index_file,
     read_collection_index,
 )
-from gnfactor_episodes.events import parse_keyframe_event
+from gnfactor_episodes.events import event_time_ns, parse_keyframe_event
 
 from .card import DataSource
 from .config import DataConfig
@@ -240,7 +240,10 @@ class _BagScan:
             elif m.topic == EVENT:
                 event = parse_keyframe_event(m.msg.data)  # None: malformed or another event
                 if event is not None:
-                    self.marks.append((m.t_ns, event))
+                    # At the event's own time where it has one: under load the recorder
+                    # received all of an episode's marks together, at its end.
+                    t = event_time_ns(event)
+                    self.marks.append((m.t_ns if t is None else t, event))
             elif m.topic == KF_POSE:
                 stamp = _stamp_ns(m.msg.header.stamp)
                 T = _pose_matrix(m.msg)

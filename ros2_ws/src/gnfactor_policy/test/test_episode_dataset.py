@@ -130,10 +130,13 @@ def write_bag(
     nerf: bool = True,
     metadata: dict | None = None,
     arm_joints=ed.ARM_JOINTS,
+    late_marks: str = '',
 ) -> str:
     """One recorded episode (see the module docstring); returns the bag path.
 
     Arm joints after joint_trajectory's six (an xArm7's joint7) stand still at 0.7 rad.
+    late_marks 'timed' / 'untimed': the recorder receives every mark at the end (as under load),
+    with / without the event's own `time`.
     """
     topics = {
         ed.COLOR: 'sensor_msgs/msg/Image',
@@ -203,7 +206,12 @@ def write_bag(
                 'source': 'expert',
                 'stamp': [stamp // S, stamp % S],
             }
-            msgs.append((ed.EVENT, int(reached * S), _string(json.dumps(event))))
+            received = int(reached * S)
+            if late_marks == 'timed':
+                event['time'] = [received // S, received % S]
+            if late_marks:
+                received = int((end - 0.05) * S) + k
+            msgs.append((ed.EVENT, received, _string(json.dumps(event))))
         if nerf:
             t = int(reached * S) + 5_000_000
             for view in range(NERF_VIEWS):
@@ -302,6 +310,26 @@ def test_an_xarm7_bag_gives_its_seven_arm_joints(tmp_path):
     gripper = ['drive_joint', 'left_finger_joint']
     assert ed.arm_joint_names([['drive_joint'], joints + gripper]) == tuple(joints)
     assert ed.arm_joint_names([['a', 'b']]) == ed.ARM_JOINTS
+
+
+def test_marks_received_late_stay_at_their_own_time(tmp_path):
+    on_time = ed.load_episode(write_bag(tmp_path / 'a'))
+    late = ed.load_episode(write_bag(tmp_path / 'b', late_marks='timed'))
+
+    def marked(ep):
+        return [i for i, f in enumerate(ep.frames) if f.keyframe_mark]
+
+    assert marked(late) == marked(on_time) and len(marked(late)) == len(KEYFRAMES)
+    assert [f.tcp_position.tolist() for f in late.frames] == [
+        f.tcp_position.tolist() for f in on_time.frames
+    ]
+    # Without the event's time the marks fall on the last frame together (what collect's test
+    # saw under load before events carried their time).
+    untimed = ed.load_episode(write_bag(tmp_path / 'c', late_marks='untimed'))
+    assert len(marked(untimed)) == 1
+    assert [t for t, _ in eb.keyframe_marks(write_bag(tmp_path / 'd', late_marks='timed'))] == [
+        int(reached * S) for _, reached, *_ in KEYFRAMES
+    ]
 
 
 def test_training_and_act_give_a_held_object_the_same_gripper_state(tmp_path):

@@ -235,7 +235,13 @@ class TeleopNode(Node):
             self._pulse(0.5)
         if out.mark_keyframe:
             self.event_pub.publish(
-                String(data=keyframe_event(self.keyframes_marked, source='teleop'))
+                String(
+                    data=keyframe_event(
+                        self.keyframes_marked,
+                        source='teleop',
+                        time=self.get_clock().now().seconds_nanoseconds(),
+                    )
+                )
             )
             self.keyframes_marked += 1
             self._pulse(1.0)
