@@ -285,8 +285,11 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
 
 
 def test_estop_during_planning_wins(graph, probe, tmp_path):
-    # Planning made slow (1.5 s): the estop is handled at once, in its own executor thread, and
-    # the keyframe being planned is never sent to the controller.
+    # Planning made slow (3 s): the estop is handled at once, in its own executor thread, and
+    # the keyframe being planned is never sent to the controller. The estop goes out 1 s after
+    # the keyframe, so it lands inside the planning even when a loaded machine delivers the
+    # keyframe a second late (at 0.5 s after a 1.5 s delay, one loaded run's keyframe arrived
+    # after the estop and was refused as 'estop is active': safe, but not this test's case).
     sim_yaml = share_path('xarm_sim_bridge', 'config', 'sim.yaml')
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
     g = graph(
@@ -296,7 +299,7 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
             [sim_yaml],
             {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
         ),
-        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 1.5}),
+        NodeProcess('xarm_motion', 'trajectory', [motion_yaml], {'debug_planning_delay': 3.0}),
     )
     robot = Probe(probe)
     arm_msgs: list[tuple[float, bool]] = []  # (receive time, is a hold) of each arm trajectory
@@ -318,17 +321,22 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
     time.sleep(0.5)
     before = robot.last_joints()
     key = robot.send((0.35, 0.05, 0.25))
-    time.sleep(0.5)  # inside the 1.5 s planning
+    time.sleep(1.0)  # inside the 3 s planning
     t_estop = time.time()
     robot.estop_pub.publish(Bool(data=True))
     wait_for(lambda: any(t > t_estop and h for t, h in arm_msgs), 2.0, 'the hold trajectory')
     hold = next(t for t, h in arm_msgs if t > t_estop and h)
     assert hold - t_estop < 0.5, f'the hold came {(hold - t_estop) * 1000:.0f} ms after the estop'
-    assert robot.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
+    assert robot.final_status(key, 8.0) == GoalStatus.STATUS_ABORTED
     time.sleep(0.5)
     assert all(h for _, h in arm_msgs), 'the keyframe planned during the estop was sent'
     assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'the arm moved'
-    assert 'estop pressed while it was being planned' in read_log(tmp_path, 'trajectory')
+    # The status goes out before the log line: a descheduled node writes it a little later.
+    wait_for(
+        lambda: 'estop pressed while it was being planned' in read_log(tmp_path, 'trajectory'),
+        5.0,
+        "trajectory's log of the keyframe refused after its planning",
+    )
     assert not g.failed()
 
 
