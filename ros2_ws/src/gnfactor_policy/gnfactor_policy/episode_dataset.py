@@ -347,6 +347,10 @@ def load_episode(
 
     # Marks -> frames (the first frame received at or after the mark).
     mark_frames = [min(int(np.searchsorted(frame_t, t, side='left')), n - 1) for t, _ in scan.marks]
+    # Two marks on one frame would merge two keyframes (under load the camera can skip a frame
+    # between two quick keyframes): each later mark takes the frame after the previous one.
+    for i in range(1, len(mark_frames)):
+        mark_frames[i] = min(max(mark_frames[i], mark_frames[i - 1] + 1), n - 1)
     commands = [
         c for c in scan.commands.values() if c.quaternion is not None and c.gripper_open is not None
     ]

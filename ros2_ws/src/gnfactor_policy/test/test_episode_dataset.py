@@ -131,6 +131,7 @@ def write_bag(
     metadata: dict | None = None,
     arm_joints=ed.ARM_JOINTS,
     late_marks: str = '',
+    mark_times: list[float] | None = None,
 ) -> str:
     """One recorded episode (see the module docstring); returns the bag path.
 
@@ -207,7 +208,9 @@ def write_bag(
                 'stamp': [stamp // S, stamp % S],
             }
             received = int(reached * S)
-            if late_marks == 'timed':
+            if mark_times is not None:  # the marks' own times, s
+                received = int(mark_times[k] * S)
+            if late_marks == 'timed' or mark_times is not None:
                 event['time'] = [received // S, received % S]
             if late_marks:
                 received = int((end - 0.05) * S) + k
@@ -330,6 +333,13 @@ def test_marks_received_late_stay_at_their_own_time(tmp_path):
     assert [t for t, _ in eb.keyframe_marks(write_bag(tmp_path / 'd', late_marks='timed'))] == [
         int(reached * S) for _, reached, *_ in KEYFRAMES
     ]
+
+
+def test_two_marks_within_one_camera_frame_stay_two_keyframes(tmp_path):
+    # Keyframes 1 and 2 marked 20 ms apart: the first frame at or after both is the same one.
+    ep = ed.load_episode(write_bag(tmp_path, mark_times=[0.9, 1.61, 1.63]))
+    marked = [i for i, f in enumerate(ep.frames) if f.keyframe_mark]
+    assert len(marked) == 3 and marked[2] == marked[1] + 1, marked
 
 
 def test_training_and_act_give_a_held_object_the_same_gripper_state(tmp_path):
