@@ -335,7 +335,10 @@ def test_on_the_robot_only_the_camera_edge_comes_from_state_publisher(graph, pro
         )
     )
     p = TfProbe(probe)
-    wait_for(lambda: bool(p.static), 20.0, '/tf_static')
+    # The calibration is read by a timer: under load /tf_static comes a moment after start-up
+    # (never empty: the node publishes it once it has an edge).
+    wait_for(lambda: bool(p.static_edges()), 20.0, 'a /tf_static edge')
+    assert all(m.transforms for m in p.static), 'an empty /tf_static was published'
     edges = p.static_edges()
     assert set(edges) == {'camera_link'}, f'expected only link_base -> camera_link: {edges}'
     assert edges['camera_link'][0] == 'link_base'

@@ -234,7 +234,12 @@ class StatePublisherNode(Node):
 
     # --- /tf_static ----------------------------------------------------------------------
     def _publish_static(self) -> None:
-        self.static_pub.publish(TFMessage(transforms=self.robot_static + self.camera_static))
+        transforms = self.robot_static + self.camera_static
+        if not transforms:
+            # Nothing yet (publish_robot false, calibration not read): an empty latched message
+            # would be what a late subscriber gets until the camera comes.
+            return
+        self.static_pub.publish(TFMessage(transforms=transforms))
 
     def _check_calibration(self) -> None:
         path = Path(self.calibration_file)
