@@ -578,12 +578,11 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
 
 def checkpoint_card(checkpoint: str | Path, required: bool = False):
     """Return a checkpoint's model card (None without one, unless `required`); UsageError."""
-    from gnfactor_policy.card import CARD_NAME, read_card
+    from gnfactor_policy.card import CARD_NAME, read_checkpoint_card
 
     ckpt = Path(checkpoint).expanduser()
     try:
-        manifest = json.loads((ckpt / 'manifest.json').read_text())
-        card = read_card(ckpt, manifest.get('model_sha256'))
+        card, _ = read_checkpoint_card(ckpt)
     except (OSError, ValueError) as exc:  # CardError is a ValueError
         raise UsageError(f'--checkpoint {ckpt}: {exc}') from None
     if card is None and required:

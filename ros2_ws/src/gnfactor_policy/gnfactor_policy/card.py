@@ -268,6 +268,16 @@ def read_card(directory: PathLike, model_sha256: Optional[str] = None) -> Option
     return card
 
 
+def read_checkpoint_card(directory: PathLike) -> tuple[Optional[ModelCard], dict]:
+    """Return (card or None, manifest) of a checkpoint, the card checked against its weights.
+
+    Reads manifest.json only (no weights); OSError / ValueError (CardError) say what is wrong.
+    """
+    d = Path(directory).expanduser()
+    manifest = json.loads((d / 'manifest.json').read_text())
+    return read_card(d, manifest.get('model_sha256')), manifest
+
+
 def write_card(directory: PathLike, card: ModelCard) -> Path:
     """Write card.json and README.md into a checkpoint directory (each atomically)."""
     d = Path(directory)

@@ -18,7 +18,7 @@ from typing import Dict, List, Optional
 
 import torch
 
-from .card import CARD_NAME, read_card, render_markdown
+from .card import CARD_NAME, read_checkpoint_card, render_markdown
 from .config import GNFactorConfig
 from .field import render_rays
 from .model import GNFactorModel, module_parameter_counts
@@ -120,8 +120,7 @@ def print_card(directory: str, as_json: bool = False) -> int:
     """Print a checkpoint's card (Markdown, or JSON); 1 with a message on stderr without one."""
     d = Path(directory).expanduser()
     try:
-        manifest = json.loads((d / 'manifest.json').read_text())
-        card = read_card(d, manifest.get('model_sha256'))
+        card, manifest = read_checkpoint_card(d)
     except (OSError, ValueError) as exc:  # CardError is a ValueError
         print(f'inspect: error: checkpoint {d}: {exc}', file=sys.stderr)
         return 1
