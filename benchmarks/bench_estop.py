@@ -192,9 +192,12 @@ def main() -> None:
                 'benchmark': 'estop_to_rest',
                 'machine': platform.processor() or platform.machine(),
                 'cpus': len(__import__('os').sched_getaffinity(0)),
-                'measured_on': 'sim /joint_states stamps (wall clock, real-time mode), all joints '
+                'measured_on': 'sim /joint_states stamps (its tick schedule on the wall clock, '
+                'real-time mode), all joints '
                 f'< {AT_REST} rad/s, from moving > {MOVING} rad/s',
                 'estop_hold_point': stats(ours),
+                'estop_hold_point_tries_ms': [round(x * 1e3, 1) for x in ours],
+                'hold_message_tries_ms': [round(x * 1e3, 1) for x in hold_latency[: len(ours)]],
                 'estop_to_hold_message_here': stats(
                     [h for h in hold_latency[: len(ours)] if h == h]
                 ),

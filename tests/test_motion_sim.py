@@ -242,12 +242,26 @@ def test_refused_keyframes_abort_without_motion(robot, tmp_path, kwargs, reason)
     wait_for(lambda: reason in read_log(tmp_path, 'trajectory'), 5.0, f'log line: {reason}')
 
 
+def test_real_time_stamps_are_the_tick_schedule(robot):
+    # Each /joint_states stamp is when that state was true: consecutive ones exactly one
+    # control period (10 ms) apart, however late a loaded machine lets the physics thread run
+    # a tick. Only a thread more than 100 ms behind gives up catching up and jumps ahead.
+    time.sleep(1.0)
+    with robot.lock:
+        stamps = np.array([t for t, _, _ in robot.joints[-90:]])
+    steps = np.diff(stamps)
+    assert len(steps) > 50
+    on_grid = np.abs(steps - 0.01) < 2e-6
+    assert np.all(on_grid | (steps > 0.1)), f'stamp steps off the 10 ms grid: {steps[~on_grid]}'
+
+
 def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
     key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
     wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
     wait_for(lambda: np.max(np.abs(robot.joints[-1][2])) > 0.5, 5.0, 'the arm moving fast')
-    # Measured on the sim's stamps (its wall clock, not sim time, in real-time mode): the
-    # bound covers estop delivery, the motion node and the arm's deceleration, not the
+    # Measured on the sim's stamps (in real-time mode its tick schedule on the wall clock; a
+    # command acts from the first tick after DDS received it): the bound covers the estop's
+    # delivery, the motion node, the hold's delivery and the arm's deceleration, not the
     # delivery of joint states back to this process, which a loaded CI machine can delay.
     t_estop = time.time()
     robot.estop_pub.publish(Bool(data=True))

@@ -182,3 +182,24 @@ def test_the_real_xarms_merged_joint_states_with_nan_gripper_velocities_are_take
     assert 'non-finite velocity of joint2' in feed(
         m, 0.2, [0.1, 0.2] + [0.4] * 6, names=names, v=[0.0, np.nan] + [np.nan] * 6
     )
+
+
+def test_predicted_moves_the_last_sample_on_by_its_velocity_from_its_stamp():
+    # The estop's hold point: a sample stamped 0.00, received 0.02, read at 0.03 is 30 ms old.
+    m = monitor()
+    feed(m, 0.02, [0.1, 0.2], stamp=0.0, v=[1.0, -2.0])
+    np.testing.assert_allclose(m.predicted(0.03), [0.13, 0.14])
+    # No further than the horizon: a stale velocity must not fling the hold point away.
+    np.testing.assert_allclose(m.predicted(0.4, horizon=0.1), [0.2, 0.0])
+    with pytest.raises(JointStateUnavailable, match='s old'):
+        m.predicted(0.9)
+    # A sample stamped ahead of the reader's clock (skew) is not extrapolated backwards.
+    ahead = monitor()
+    feed(ahead, 0.02, [0.1, 0.2], stamp=0.05, v=[1.0, -2.0])
+    np.testing.assert_allclose(ahead.predicted(0.03), [0.1, 0.2])
+
+
+def test_predicted_without_a_stamp_ages_from_the_arrival():
+    m = JointStateMonitor(JOINTS, [2.0, 2.0], max_age=0.5)
+    m.update(JOINTS, [0.0, 0.0], [0.5, 0.5], 1.0, None)
+    np.testing.assert_allclose(m.predicted(1.04), [0.02, 0.02])

@@ -223,6 +223,18 @@ class JointStateMonitor:
         t = self.other_time.get(name)
         return None if t is None or now - t > self.max_age else self.other[name]
 
+    def predicted(self, now: float, horizon: float = 0.1) -> np.ndarray:
+        """Return where the arm joints are at `now` (rad), from the last accepted sample.
+
+        That sample moved on by its velocities for its age (from its stamp, else its arrival; at
+        most `horizon` s). The estop's hold point: a sample is one /joint_states period plus
+        delivery old, and a hold behind a moving arm makes it spring back. Raise
+        JointStateUnavailable as `state` does.
+        """
+        q, v = self.state(now)
+        since = self._last_stamp if self._last_stamp is not None else self._last_receive
+        return q + v * float(np.clip(now - since, 0.0, horizon))
+
     def latest(self) -> np.ndarray:
         """Return the last accepted positions (rad; NaN for joints never received), unchecked."""
         return self._q.copy()

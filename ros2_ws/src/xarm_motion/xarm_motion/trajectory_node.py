@@ -17,7 +17,6 @@ from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -34,6 +33,7 @@ from gnfactor_common.contract import (
     KEYFRAME_STATUS,
     PLANNED_PATH,
 )
+from gnfactor_common.dedicated_executor import DedicatedExecutorNode
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
@@ -156,10 +156,9 @@ class TrajectoryNode(Node):
         )
         self.estop = False
         self.execution: _Execution | None = None
-        # The estop runs in its own callback group (a second executor thread), so it is handled
-        # at once even while a keyframe is being planned; this lock orders the two.
+        # The estop runs on a node and thread of its own (below), so it is handled at once even
+        # while a keyframe is being planned; this lock orders the two.
         self.lock = threading.RLock()
-        self._estop_stop = threading.Event()
 
         self.arm_pub = self.create_publisher(JointTrajectory, robot.arm_topic, reliable())
         self.gripper = GripperActionClient(self, robot.gripper_action)
@@ -190,15 +189,12 @@ class TrajectoryNode(Node):
         # The estop lives on a node of its own with its own single-threaded executor and
         # thread: it is handled at once whatever this node's executor is busy with (planning,
         # a burst of joint states), and its hold goes out on its own publisher.
-        self.estop_node = Node('trajectory_estop', context=self.context)
-        self.estop_arm_pub = self.estop_node.create_publisher(
+        self.estop_listener = DedicatedExecutorNode('trajectory_estop', self.context, 'estop')
+        self.estop_arm_pub = self.estop_listener.node.create_publisher(
             JointTrajectory, robot.arm_topic, reliable()
         )
-        self.estop_node.create_subscription(Bool, ESTOP, self._on_estop, LATCHED)
-        self._estop_executor = SingleThreadedExecutor(context=self.context)
-        self._estop_executor.add_node(self.estop_node)
-        self._estop_thread = threading.Thread(target=self._spin_estop, name='estop', daemon=True)
-        self._estop_thread.start()
+        self.estop_listener.node.create_subscription(Bool, ESTOP, self._on_estop, LATCHED)
+        self.estop_listener.start()
         self.create_timer(0.02, self._tick)
         lim = robot.limits
         self.get_logger().info(
@@ -207,19 +203,9 @@ class TrajectoryNode(Node):
             f'{lim.max_jerk[0]} rad/s^3'
         )
 
-    def _spin_estop(self) -> None:
-        try:
-            while self.context.ok() and not self._estop_stop.is_set():
-                self._estop_executor.spin_once(timeout_sec=0.05)
-        except ExternalShutdownException:
-            pass  # rclpy shut down (Ctrl-C) before destroy_node stopped this thread
-
     def destroy_node(self) -> None:
         """Stop the estop thread before the nodes go."""
-        self._estop_stop.set()
-        self._estop_thread.join(timeout=2.0)
-        self._estop_executor.shutdown()
-        self.estop_node.destroy_node()
+        self.estop_listener.stop()
         super().destroy_node()
 
     def _now(self) -> float:
@@ -311,21 +297,14 @@ class TrajectoryNode(Node):
             time.sleep(0.01)
 
     def _hold_positions(self) -> np.ndarray:
-        """Return where to stop (rad).
+        """Return where to stop (rad): where the measured arm is now, else the last measured.
 
-        During an arm motion, where the plan has the arm now (what the controller commands; the
-        measured joints lag it by one /joint_states period plus delivery, and a hold behind the arm
-        would make it spring back), else the measured joints, else the last ones measured.
+        The last /joint_states sample moved on by its velocities for its age, not the plan's
+        position now: the arm lags the plan by the trajectory's delivery and its tracking error
+        (hundreds of ms on a loaded machine), and a hold ahead of or behind the arm makes it jump.
         """
-        now = self._now()
-        ex = self.execution
-        if ex is not None and ex.phase == 'arm':
-            traj = ex.plan.trajectory
-            t = now - (ex.phase_end - traj.duration)
-            i = int(np.clip(np.searchsorted(traj.times, t), 0, len(traj.times) - 1))
-            return traj.positions[i]
         try:
-            return self.joints.state(now)[0]
+            return self.joints.predicted(self._now())
         except JointStateUnavailable as exc:
             self.get_logger().error(f'estop: {exc}; holding at the last measured position')
             return np.nan_to_num(self.joints.latest())

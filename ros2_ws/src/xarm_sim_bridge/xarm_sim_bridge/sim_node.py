@@ -45,6 +45,7 @@ from gnfactor_common.contract import (
     XARM_GRIPPER_STATE_JOINTS,
     XARM_JOINT_STATES,
 )
+from gnfactor_common.dedicated_executor import DedicatedExecutorNode
 from gnfactor_common.node_main import run_node
 from gnfactor_common.parameters import declare_parameters
 from gnfactor_common.qos import LATCHED, reliable
@@ -188,12 +189,17 @@ class SimNode(Node):
         )
         self.info_pub = self.create_publisher(CameraInfo, f'{ns}/color/camera_info', camera_qos)
         self.clock_pub = None if self.realtime else self.create_publisher(Clock, '/clock', 10)
-        self.create_subscription(
+        # The controller's command topic on a node of its own (named as the controller, like
+        # the JTC's), spun by its own thread: a command's arrival time, which decides its physics
+        # tick, is then not delayed by gripper goals, services or the physics thread's GIL use.
+        self.controller_listener = DedicatedExecutorNode(controller, self.context)
+        self.controller_listener.node.create_subscription(
             JointTrajectory,
             f'/{controller}/joint_trajectory',
-            lambda m: self._on_trajectory(m, self.arm, controller),
+            lambda m, info: self._on_trajectory(m, info, self.arm, controller),
             reliable(),
         )
+        self.controller_listener.start()
         # The gripper as xarm_api serves it: an action, its goals run in their own threads
         # (the driver detaches one per goal), and the gripper joints on <hw_ns>/joint_states.
         self.gripper_states_pub = self.create_publisher(JointState, XARM_JOINT_STATES, 10)
@@ -284,10 +290,13 @@ class SimNode(Node):
 
     # --- ROS callbacks (executor thread): queue work for the physics thread ---------------
     def _on_trajectory(
-        self, msg: JointTrajectory, follower: JointTrajectoryFollower, controller: str
+        self, msg: JointTrajectory, info: dict, follower: JointTrajectoryFollower, controller: str
     ) -> None:
+        # When DDS received it (its own thread, no GIL needed), as a C++ controller would see it.
+        dds_received = info.get('received_timestamp') or 0
+        received = dds_received * 1e-9 if self.realtime and dds_received else self._receive_time()
         with self._lock:
-            self._pending.append((follower, msg, controller))
+            self._pending.append((follower, msg, controller, received))
 
     def _accept_gripper_goal(self, goal_request) -> GoalResponse:
         c = goal_request.command
@@ -334,8 +343,9 @@ class SimNode(Node):
             result.position = float(self.world_drive_position)
             return result
         started: list = []
+        received = self._receive_time()
         with self._lock:
-            self._gripper_requests.append((position, started))
+            self._gripper_requests.append((position, started, received))
         goal = None
         while rclpy.ok(context=self.context) and self._running:
             with self._lock:
@@ -399,13 +409,25 @@ class SimNode(Node):
         """Return the controller time: sim time when not real time, else the node's (wall) clock."""
         return self.sim_time if not self.realtime else self.get_clock().now().nanoseconds * 1e-9
 
-    def _apply_pending(self, q: np.ndarray, v: np.ndarray) -> None:
+    def _receive_time(self) -> float:
+        """Return when a command arrived, s on the ROS clock (-inf: apply at the next tick).
+
+        In real time, a command takes effect at the first physics tick at or after its arrival,
+        even when the physics thread runs that tick late: the simulated arm then moves as an
+        unstarved controller would, and a starved process delays only the publishing.
+        """
+        return self.now() if self.realtime else -math.inf
+
+    def _apply_pending(self, q: np.ndarray, v: np.ndarray, t: float) -> None:
+        """Physics thread: apply the requests that arrived by tick time t (s, ROS clock)."""
         with self._lock:
-            pending, self._pending = self._pending, []
+            pending = [p for p in self._pending if p[3] <= t]
+            self._pending = [p for p in self._pending if p[3] > t]
+            gripper = [g for g in self._gripper_requests if g[2] <= t]
+            self._gripper_requests = [g for g in self._gripper_requests if g[2] > t]
             reset, self._reset_request = self._reset_request, None
             episode, self._episode_request = self._episode_request, None
             nerf, self._nerf_requests = self._nerf_requests, 0
-            gripper, self._gripper_requests = self._gripper_requests, []
         if episode is not None:
             self._start_episode(episode)
             _, q, v = self.world.joint_state()
@@ -415,14 +437,14 @@ class SimNode(Node):
             _, q, v = self.world.joint_state()
             self.arm.hold(q[:6])
             reset.set()
-        for position, started in gripper:
-            goal, drive = self.gripper_driver.start(position, self.now())
+        for position, started, _ in gripper:
+            goal, drive = self.gripper_driver.start(position, t)
             self.world.set_gripper_target(drive)
             started.append(goal)
         if nerf:
             # Rendered here, between physics steps: every view shows the same instant.
-            self._publish_nerf_views(time_msg(self.now()))
-        for follower, msg, controller in pending:
+            self._publish_nerf_views(time_msg(t))
+        for follower, msg, controller, _ in pending:
             current, current_v = q[:6], v[:6]
             points = [
                 TrajectoryPoint(
@@ -436,9 +458,7 @@ class SimNode(Node):
             ]
             start = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             try:
-                follower.set_trajectory(
-                    msg.joint_names, points, start, self.now(), current, current_v
-                )
+                follower.set_trajectory(msg.joint_names, points, start, t, current, current_v)
             except TrajectoryRejected as exc:
                 self.get_logger().error(f'/{controller}/joint_trajectory refused: {exc}')
 
@@ -488,36 +508,46 @@ class SimNode(Node):
                 rclpy.try_shutdown(context=self.context)
 
     def _run(self) -> None:
+        """Physics thread: one control tick per `control_period`.
+
+        Each tick publishes the state at its tick time t, applies the commands that arrived by
+        t, samples the controllers at t and steps to the next tick. In real time, t is the tick's
+        schedule on the ROS (wall) clock, not when a starved thread got to run it: stamps say
+        when a state was true, as a robot's do, and a state is never published before its time.
+        """
         camera_period = 1.0 / self.camera_rate if self.camera_rate > 0 else None
         next_frame = 0.0
         next_state = 0.0
         next_tick = time.monotonic()
+        ros_minus_monotonic = self.now() - next_tick
         while self._running and rclpy.ok(context=self.context):
+            t = next_tick + ros_minus_monotonic if self.realtime else self.sim_time
+            # Sim time starts at 0, the stamp ROS reads as "not set": nothing goes out at t = 0.
+            if t > 0.0:
+                if self.clock_pub is not None:
+                    self.clock_pub.publish(Clock(clock=time_msg(t)))
+                stamp = time_msg(t)
+                self._publish_joint_state(stamp)
+                if camera_period is not None and self.sim_time >= next_frame:
+                    next_frame = max(next_frame + camera_period, self.sim_time - camera_period)
+                    self._publish_camera(stamp)
             _, q, v = self.world.joint_state()
             self.world_drive_position = float(q[6])
-            self._apply_pending(q, v)
-            now = self.now()
-            violation = self.arm.check_tolerances(now, q[:6])
+            self._apply_pending(q, v, t)
+            violation = self.arm.check_tolerances(t, q[:6])
             if violation:
                 self.get_logger().error(f'{self.arm_controller}: {violation}')
-            arm_q, arm_v = self.arm.sample(now)
+            arm_q, arm_v = self.arm.sample(t)
             self.world.set_arm_targets(arm_q, arm_v)
             self.world.step(self.substeps)
             with self._lock:
-                self.gripper_driver.poll(self.now(), float(q[6]))
+                self.gripper_driver.poll(t, float(q[6]))
             self.sim_time += self.control_period
             if self.episode is not None:
                 self.episode.update(self.world)
                 if self.sim_time >= next_state:
                     next_state = self.sim_time + self.task_state_period
                     self._publish_task_state()
-            if self.clock_pub is not None:
-                self.clock_pub.publish(Clock(clock=time_msg(self.sim_time)))
-            stamp = time_msg(self.now())
-            self._publish_joint_state(stamp)
-            if camera_period is not None and self.sim_time >= next_frame:
-                next_frame = max(next_frame + camera_period, self.sim_time - camera_period)
-                self._publish_camera(stamp)
             self.stats['ticks'] += 1
             if self.realtime:
                 next_tick += self.control_period
@@ -527,6 +557,7 @@ class SimNode(Node):
                 elif delay < -0.1:  # far behind: don't try to catch up in a burst
                     self.stats['behind'] += 1
                     next_tick = time.monotonic()
+                    ros_minus_monotonic = self.now() - next_tick
 
     def _publish_joint_state(self, stamp: Time) -> None:
         names, q, v = self.world.joint_state()
@@ -596,6 +627,7 @@ class SimNode(Node):
         """Stop the physics thread and the pybullet client."""
         self._running = False
         self._thread.join(timeout=2.0)
+        self.controller_listener.stop()
         self.world.close()
 
 
