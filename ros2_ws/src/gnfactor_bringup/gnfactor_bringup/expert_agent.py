@@ -139,7 +139,9 @@ class ExpertAgent:
         if built is not None:
             deadline = time.monotonic() + timeout
             with self._cond:
-                while self._joint_stamp < float(built['sim_time']) + SETTLE:
+                # 'stamp' is on the joint states' clock also in real time ('sim_time' is not).
+                settled = float(built.get('stamp', built['sim_time'])) + SETTLE
+                while self._joint_stamp < settled:
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break

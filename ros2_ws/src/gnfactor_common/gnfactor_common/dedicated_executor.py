@@ -18,7 +18,9 @@ class DedicatedExecutorNode:
     """`node`: a Node named `name` in `context`, spun in its own thread until `stop()`."""
 
     def __init__(self, name: str, context: Context, thread_name: str | None = None) -> None:
-        self.node = Node(name, context=context)
+        # No parameter services or /rosout of its own: fewer endpoints for DDS discovery to
+        # match at start-up (its callbacks log through the main node's logger).
+        self.node = Node(name, context=context, start_parameter_services=False, enable_rosout=False)
         self._context = context
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=context)

@@ -258,6 +258,7 @@ class SimNode(Node):
             except (KeyError, ValueError) as exc:
                 self.get_logger().error(f'parameters task/variation/seed: {exc}; no episode')
         self.sim_time = 0.0
+        self._tick_time = 0.0  # the physics tick's time on the stamp clock (s)
         self._wall_start = time.monotonic()
         self.stats = {'ticks': 0, 'frames': 0, 'behind': 0}
         self._running = True
@@ -492,6 +493,8 @@ class SimNode(Node):
             **self.episode_info,
             'success': bool(self.episode.success(self.world)),
             'sim_time': round(self.sim_time, 3),
+            # On the clock of the /joint_states stamps (sim time, or the wall clock in real time).
+            'stamp': round(self._tick_time, 3),
             **self.episode.state(self.world),
         }
         self.task_state_pub.publish(String(data=json.dumps(state)))
@@ -522,6 +525,7 @@ class SimNode(Node):
         ros_minus_monotonic = self.now() - next_tick
         while self._running and rclpy.ok(context=self.context):
             t = next_tick + ros_minus_monotonic if self.realtime else self.sim_time
+            self._tick_time = t
             # Sim time starts at 0, the stamp ROS reads as "not set": nothing goes out at t = 0.
             if t > 0.0:
                 if self.clock_pub is not None:
