@@ -32,6 +32,7 @@ CASES = [
     ('put_in_drawer', 1, 4),
     ('drag_stick', 2, 4),
     ('sweep_to_dustpan', 0, 4),
+    ('kitchen_oven', 1, 4),  # the compact kitchen with distractors, the longest kitchen expert
 ]
 
 

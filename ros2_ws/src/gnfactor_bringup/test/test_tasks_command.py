@@ -21,7 +21,10 @@ def test_json_lists_every_task_with_all_instructions(capsys):
     assert {t['name']: t['base_task'] for t in doc} == {
         n: task.base_task or None for n, task in TASKS.items()
     }
-    assert sum(t['variations'] for t in doc if not t['base_task']) == 166  # Table 5's total
+    table5 = [t for t in doc if not t['base_task'] and not t['name'].startswith('kitchen_')]
+    assert sum(t['variations'] for t in table5) == 166  # Table 5's total
+    kitchen = {t['name']: t['variations'] for t in doc if t['name'].startswith('kitchen_')}
+    assert kitchen == {'kitchen_oven': 4, 'kitchen_faucet': 4, 'kitchen_teapot': 4}
     assert {t['name']: t['keyframe_budget'] for t in doc} == {
         n: task.keyframe_budget for n, task in TASKS.items()
     }

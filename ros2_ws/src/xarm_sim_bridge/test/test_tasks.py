@@ -6,6 +6,7 @@ import re
 import numpy as np
 import pybullet as pb
 import pytest
+from scipy.spatial.transform import Rotation
 
 from xarm_sim_bridge.expert import InProcessExecutor, run_expert_episode
 from xarm_sim_bridge.sim_world import SimConfig, SimWorld
@@ -31,7 +32,12 @@ TEMPLATES = {
     'put_in_drawer': r'put the item in the (top|middle|bottom) drawer',
     'drag_stick': rf'use the stick to drag the cube onto the {COLOUR} target',
     'sweep_to_dustpan': r'sweep dirt to the (short|tall) dustpan',
+    'kitchen_oven': r'open the oven door',
+    'kitchen_faucet': r'turn the faucet back to the centre',
+    'kitchen_teapot': r'put the teapot on the stove',
 }
+# The kitchen tasks: one instruction, variations = kitchen x distractors.
+KITCHEN_TASKS = ('kitchen_oven', 'kitchen_faucet', 'kitchen_teapot')
 COUNTS = {
     'open_drawer': 3,
     'turn_tap': 2,
@@ -43,6 +49,9 @@ COUNTS = {
     'put_in_drawer': 3,
     'drag_stick': 20,
     'sweep_to_dustpan': 2,
+    'kitchen_oven': 4,
+    'kitchen_faucet': 4,
+    'kitchen_teapot': 4,
 }
 # The generalisation tasks (GNFactor Table 6) and the task each varies.
 GENERALISATION = {
@@ -73,6 +82,9 @@ EXPERT_CASES = {
     'drag_stick': (5, 11),
     'sweep_to_dustpan': (1, 11),
     'drag_d': (5, 11),
+    'kitchen_oven': (3, 11),
+    'kitchen_faucet': (1, 11),
+    'kitchen_teapot': (2, 11),
 }
 
 
@@ -106,7 +118,10 @@ def test_variations_and_instruction_templates(name):
     texts = [task.instruction(v) for v in range(task.variation_count())]
     for text in texts:
         assert re.fullmatch(TEMPLATES[name], text), text
-    assert len(set(texts)) == len(texts), 'two variations share an instruction'
+    if name in KITCHEN_TASKS:  # one instruction for every kitchen and distractor setting
+        assert len(set(texts)) == 1
+    else:
+        assert len(set(texts)) == len(texts), 'two variations share an instruction'
     for bad in (-1, task.variation_count(), 1.5, True):
         with pytest.raises(ValueError, match='variation'):
             task.instruction(bad)
@@ -336,3 +351,60 @@ def test_the_keyframe_budget_covers_the_longest_expert_plans(world):
         episode = start_episode(world, name, variation, 0)
         n = len(episode.expert_keyframes(world))
         assert n <= get_task(name).keyframe_budget < n + 8, (name, n)
+
+
+def test_kitchen_variations_are_kitchen_times_distractors(world):
+    from xarm_sim_bridge.tasks.kitchen import KITCHENS
+
+    scenes = [start_episode(world, 'kitchen_oven', v, 3).scene for v in range(4)]
+    assert [sc.kitchen.name for sc in scenes] == ['compact', 'compact', 'wide', 'wide']
+    assert [len(sc.distractors) for sc in scenes] == [0, 3, 0, 3]
+    assert [len(sc.burners) for sc in scenes] == [2, 2, 4, 4]
+    compact, wide = KITCHENS
+    size = [(k.counter[1] - k.counter[0]) * (k.counter[3] - k.counter[2]) for k in KITCHENS]
+    assert size[1] > 1.2 * size[0]
+    # Mirrored layouts: the oven and the stove swap sides.
+    assert np.sign(compact.oven[1]) == -np.sign(wide.oven[1]) == np.sign(wide.stove[1])
+
+
+def test_kitchen_oven_needs_the_door_open_far_enough(world):
+    episode = start_episode(world, 'kitchen_oven', 0, 5)
+    assert episode.door_angle(world) == pytest.approx(0.0, abs=0.02)
+    pb.resetJointState(episode.scene.oven, 0, 0.6, physicsClientId=world.client)
+    assert not episode.success(world)
+    pb.resetJointState(episode.scene.oven, 0, 1.0, physicsClientId=world.client)
+    assert episode.success(world)
+
+
+def test_kitchen_faucet_starts_turned_and_needs_the_centre(world):
+    starts = [start_episode(world, 'kitchen_faucet', 0, s).faucet_angle(world) for s in range(8)]
+    assert all(0.45 < abs(a) < 0.95 for a in starts), starts
+    assert min(starts) < 0 < max(starts), 'the faucet starts turned to either side'
+    episode = start_episode(world, 'kitchen_faucet', 2, 0)
+    assert not episode.success(world)
+    pb.resetJointState(episode.scene.faucet, 0, 0.3, physicsClientId=world.client)
+    assert not episode.success(world)
+    pb.resetJointState(episode.scene.faucet, 0, -0.05, physicsClientId=world.client)
+    assert episode.success(world)
+
+
+def test_kitchen_teapot_must_stand_upright_on_a_burner(world):
+    from xarm_sim_bridge.tasks.kitchen import STOVE_TOP, place_teapot
+
+    episode = start_episode(world, 'kitchen_teapot', 0, 2)
+    scene = episode.scene
+    assert not episode.success(world)  # it starts on the counter
+    place_teapot(world, scene.teapot, scene.burners[0], 0.3, STOVE_TOP)
+    world.step(60)
+    assert episode.success(world)
+    place_teapot(world, scene.teapot, scene.burners[0] + [0.07, 0.0], 0.3, STOVE_TOP)
+    world.step(60)
+    assert not episode.success(world), 'on the hob but off the burner'
+    c = world.client
+    pos, _ = pb.getBasePositionAndOrientation(scene.teapot, physicsClientId=c)
+    lying = Rotation.from_euler('x', 90, degrees=True).as_quat().tolist()
+    pb.resetBasePositionAndOrientation(
+        scene.teapot, [*scene.burners[0], STOVE_TOP + 0.06], lying, physicsClientId=c
+    )
+    world.step(60)
+    assert not episode.success(world), 'a teapot on its side is not on the stove'

@@ -10,6 +10,7 @@ import numpy as np
 from .base import Task, TaskEpisode
 from .close_jar import CloseJar
 from .drag_stick import DragStick, DragStickDistractors
+from .kitchen import KitchenFaucet, KitchenOven, KitchenTeapot
 from .meat_off_grill import MeatOffGrill
 from .open_drawer import OpenDrawer, OpenDrawerNewPosition
 from .push_buttons import PushButtons, PushButtonsDistractors
@@ -39,6 +40,10 @@ TASKS: dict[str, Task] = {
         TurnTapNewPosition(),
         PushButtonsDistractors(),
         DragStickDistractors(),
+        # The real robot's tasks in two simulated kitchens.
+        KitchenOven(),
+        KitchenFaucet(),
+        KitchenTeapot(),
     )
 }
 # Physics steps run after building, so objects placed at rest heights settle identically.
