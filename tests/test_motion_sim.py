@@ -354,9 +354,10 @@ def test_estop_during_planning_wins(graph, probe, tmp_path):
     assert not g.failed()
 
 
-def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
+def _motion_node_alone(graph, probe, **parameters) -> Probe:
+    """Start `trajectory` with no robot (no /joint_states); return a probe it has matched."""
     motion_yaml = share_path('xarm_motion', 'config', 'trajectory.yaml')
-    graph(NodeProcess('xarm_motion', 'trajectory', [motion_yaml]))
+    graph(NodeProcess('xarm_motion', 'trajectory', [motion_yaml], parameters))
     p = Probe(probe)
     wait_for(
         lambda: p.pose_pub.get_subscription_count() > 0 and p.grip_pub.get_subscription_count() > 0,
@@ -364,8 +365,16 @@ def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
         'trajectory subscriptions',
     )
     time.sleep(0.3)
+    return p
+
+
+def test_no_motion_without_fresh_joint_states(graph, probe, tmp_path):
+    # No robot state ever: the keyframe waits first_state_wait (here 2 s), then is refused.
+    p = _motion_node_alone(graph, probe, first_state_wait=2.0)
+    t0 = time.monotonic()
     key = p.send((0.3, 0.0, 0.3))
-    assert p.final_status(key, 5.0) == GoalStatus.STATUS_ABORTED
+    assert p.final_status(key, 8.0) == GoalStatus.STATUS_ABORTED
+    assert time.monotonic() - t0 > 1.9, 'refused before first_state_wait'
     wait_for(lambda: 'no /joint_states yet' in read_log(tmp_path, 'trajectory'), 5.0, 'reason')
 
 
@@ -634,3 +643,25 @@ def test_a_gripper_that_does_not_answer_aborts_the_keyframe(graph, probe, tmp_pa
     assert robot.final_status(key, 20.0) == GoalStatus.STATUS_ABORTED
     reason = 'gripper action server /no_gripper/gripper_action not available'
     wait_for(lambda: reason in read_log(tmp_path, 'trajectory'), 5.0, f'the log: {reason}')
+
+
+def test_a_keyframe_before_the_robot_is_seen_waits_for_its_first_state(graph, probe, tmp_path):
+    # Start-up order on a loaded machine: the motion node is up, the driver's /joint_states not
+    # yet matched. The keyframe waits (first_state_wait, 10 s), nothing moves meanwhile, and it
+    # runs once the robot is seen, instead of being refused after state_wait (1 s).
+    p = _motion_node_alone(graph, probe)
+    key = p.send((0.35, 0.05, 0.25))
+    time.sleep(2.5)  # longer than state_wait: the keyframe would have been refused by now
+    assert p.statuses.get(key, []) == [], 'a keyframe was answered before any robot state'
+    graph(
+        NodeProcess(
+            'xarm_sim_bridge',
+            'sim',
+            [share_path('xarm_sim_bridge', 'config', 'sim.yaml')],
+            {'camera_rate': 0.0, 'calibration_file': str(tmp_path / 'cam.yaml')},
+        )
+    )
+    assert p.final_status(key, 20.0) == GoalStatus.STATUS_SUCCEEDED, read_log(
+        tmp_path, 'trajectory'
+    )
+    assert 'refused' not in read_log(tmp_path, 'trajectory')

@@ -26,6 +26,7 @@
     pair_timeout: 0.5
     max_joint_state_age: 0.5
     state_wait: 1.0            # a keyframe waits for a fresh, consistent state (a sim reset)
+    first_state_wait: 10.0     # ... and before the first sample ever came (start-up discovery)
     ik_position_tolerance: 0.001
     ik_rotation_tolerance: 0.01
     arrival_tolerance: 0.01

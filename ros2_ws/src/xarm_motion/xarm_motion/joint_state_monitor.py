@@ -50,6 +50,10 @@ class JointStateCounts:
     reanchored: int = 0
     last_refusal: str = ''
 
+    def seen(self) -> int:
+        """Return how many samples arrived at all, accepted or refused."""
+        return self.accepted + self.non_finite + self.malformed + self.implausible
+
 
 @dataclass
 class _Candidate:

@@ -76,6 +76,11 @@ TRAJECTORY_PARAMETERS = {
         1.0,
         'a keyframe waits this long for a fresh, consistent /joint_states before it is refused, s',
     ),
+    'first_state_wait': (
+        10.0,
+        'the same wait before the first /joint_states sample ever arrived (start-up: DDS '
+        'discovery of the driver can take seconds on a loaded machine), s',
+    ),
     'ik_position_tolerance': (0.001, 'IK residual accepted, m'),
     'ik_rotation_tolerance': (0.01, 'IK residual accepted, rad'),
     'arrival_tolerance': (0.01, 'joint error counted as arrived, rad'),
@@ -124,6 +129,7 @@ class TrajectoryNode(Node):
         self.pair_timeout = p['pair_timeout']
         self.max_state_age = p['max_joint_state_age']
         self.state_wait = p['state_wait']
+        self.first_state_wait = max(p['first_state_wait'], self.state_wait)
         self.arrival_tolerance = p['arrival_tolerance']
         self.settle_timeout = p['settle_timeout']
         self.debug_planning_delay = p['debug_planning_delay']
@@ -284,9 +290,15 @@ class TrajectoryNode(Node):
         """Return the trusted arm joints (rad), waiting up to `state_wait` for them.
 
         A keyframe that arrives with the first samples after a jump (a sim episode build teleports
-        the arm) starts once the state is consistent again instead of being refused.
+        the arm) starts once the state is consistent again instead of being refused. Before the
+        first sample ever arrived (start-up), it waits up to `first_state_wait`: nothing moves
+        either way, but a graph started on a loaded machine does not refuse its first keyframe
+        while DDS is still matching the driver's /joint_states (seen: 1.9 s).
         """
-        deadline = time.monotonic() + self.state_wait
+        with self.lock:
+            started = self.joints.counts.seen() > 0
+        wait = self.state_wait if started else self.first_state_wait
+        deadline = time.monotonic() + wait
         while True:
             with self.lock:
                 try:
