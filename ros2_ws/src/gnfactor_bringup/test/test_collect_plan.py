@@ -3,6 +3,7 @@
 Fake workers in plain processes: no ROS graph.
 """
 
+import multiprocessing as mp
 import time
 
 from gnfactor_bringup.collect_command import DemonstrationQuota, episode_plan
@@ -74,11 +75,22 @@ def test_pool_runs_the_replacements_that_results_ask_for():
 
 
 def _failing_worker(k, domain_id, config, jobs_q, out_q):
-    """Worker 0 dies on its first job at once; the others report theirs slowly."""
+    """Worker 0 dies on its first job at once; the others report theirs only after that.
+
+    The others wait for worker 0's error to be in the queue (config['dead']): under load a
+    spawned worker 0 can start after worker 1 has already reported, and the replacement that
+    earlier result asked for would then rightly run.
+    """
     for job in worker_jobs(jobs_q):
         if k == 0:
             out_q.put({'type': 'error', 'worker': k, 'error': 'graph failed'})
-            break
+            out_q.put({'type': 'done', 'worker': k})
+            out_q.close()
+            out_q.join_thread()  # the error is in the pipe before the others report
+            config['dead'].set()
+            return
+        if not config['dead'].wait(timeout=60.0):
+            raise RuntimeError('worker 0 never failed')
         time.sleep(0.2)
         out_q.put(
             {
@@ -103,7 +115,8 @@ def test_results_after_a_worker_error_are_still_recorded_but_add_no_jobs():
         return [EpisodeJob(100 + r['index'], r['task'], r['variation'], 100 + r['seed'])]
 
     jobs = episode_plan('open_drawer', [0], 4, seed=0)
-    errors = run_pool(_failing_worker, {}, jobs, 2, 150, on_result, 'test')
+    dead = mp.get_context('spawn').Event()
+    errors = run_pool(_failing_worker, {'dead': dead}, jobs, 2, 150, on_result, 'test')
     assert errors == ['worker 0: graph failed']
     # Worker 0 took one job and died; worker 1 ran the other three, which reached on_result
     # after the error; the replacements they asked for were not run.
