@@ -243,16 +243,19 @@ def test_refused_keyframes_abort_without_motion(robot, tmp_path, kwargs, reason)
 
 
 def test_real_time_stamps_are_the_tick_schedule(robot):
-    # Each /joint_states stamp is when that state was true: consecutive ones exactly one
-    # control period (10 ms) apart, however late a loaded machine lets the physics thread run
-    # a tick. Only a thread more than 100 ms behind gives up catching up and jumps ahead.
+    # Each /joint_states stamp is when that state was true: on the tick grid, a whole number of
+    # control periods (10 ms) after the previous one, however late a loaded machine lets the
+    # physics thread run a tick. (More than one period where this process's depth-10 queue
+    # dropped samples it read too late; only a thread over 100 ms behind re-anchors the grid.)
     time.sleep(1.0)
     with robot.lock:
         stamps = np.array([t for t, _, _ in robot.joints[-90:]])
-    steps = np.diff(stamps)
-    assert len(steps) > 50
-    on_grid = np.abs(steps - 0.01) < 2e-6
-    assert np.all(on_grid | (steps > 0.1)), f'stamp steps off the 10 ms grid: {steps[~on_grid]}'
+    ticks = np.diff(stamps) / 0.01
+    assert len(ticks) > 50
+    whole = np.round(ticks)
+    on_grid = (np.abs(ticks - whole) < 2e-4) & (whole >= 1)
+    assert np.all(on_grid | (ticks > 10)), f'stamp steps off the 10 ms grid: {ticks[~on_grid]}'
+    assert np.median(ticks) == pytest.approx(1.0), 'most stamps are one tick apart'
 
 
 def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
