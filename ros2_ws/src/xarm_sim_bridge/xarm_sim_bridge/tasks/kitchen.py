@@ -580,11 +580,6 @@ class KitchenTask(Task):
         self.check_variation(variation)
         return self.instruction_text
 
-    def variation_name(self, variation: int) -> str:
-        """Return e.g. 'wide kitchen, distractors' for docs and logs."""
-        v = self.check_variation(variation)
-        return f'{KITCHENS[v // 2].name} kitchen{", distractors" if v % 2 else ""}'
-
     def _scene(self, world, variation, rng, teapot_on_stove=True) -> KitchenScene:
         v = self.check_variation(variation)
         return build_kitchen(world, KITCHENS[v // 2], bool(v % 2), rng, teapot_on_stove)
