@@ -145,6 +145,8 @@ def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
         '--domain-id',
         DOMAIN,
         '--record-card',
+        '--split',
+        'test',
         '--out',
         str(evaluation),
         timeout=300,
@@ -153,5 +155,5 @@ def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
     assert json.loads((evaluation / 'results.json').read_text())['complete']
     r = run('gnfactor_policy', 'inspect', '--checkpoint', str(checkpoints[-1]), timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert '## Evaluation (test layouts, ' in r.stdout and 'layout seeds 100000-100000' in r.stdout
+    assert '## Evaluation (test layouts, ' in r.stdout and 'layout seeds 200000-200000' in r.stdout
     assert '| **open_drawer** | all |' in r.stdout and str(evaluation) in r.stdout

@@ -3,7 +3,9 @@
 Runs episodes through the ROS graph (per worker: `sim` faster than real time, `trajectory`; for
 the policy also `voxelizer` and `act` with --checkpoint) and reports the success rate per task
 and variation as mean +- std over the S evaluation seeds (GNFactor's Tables 7/8 form): each seed
-s runs N episodes per variation with layout seeds `--seed + 1000 s + i`. Writes results.json
+s runs N episodes per variation with layout seeds `--seed + 1000 s + i`. `--split validation`
+(choosing steps and settings) or `--split test` (reporting) starts at that range's first seed
+and refuses layout seeds outside it (gnfactor_bringup.layout_splits). Writes results.json
 and results.md in --out (optionally a GIF of each episode's camera stream with --gif); with
 --record-card a complete policy run also goes into the checkpoint's model card (card.json).
 
@@ -34,6 +36,7 @@ from gnfactor_common.qos import event_history
 from gnfactor_episodes.collection_index import write_json_atomic
 
 from .graph import GraphError, checkpoint_grid, sim_policy_nodes
+from .layout_splits import SPLITS, check_split, splits_of
 from .process_graph import executable_path
 from .sim_workers import (
     EpisodeJob,
@@ -490,8 +493,9 @@ def _parse(argv):
     ap.add_argument(
         '--seed',
         type=int,
-        default=100000,
-        help="first layout seed (default away from collect's 0..)",
+        default=None,
+        help="first layout seed (default: --split's first, else 100000, the validation "
+        "layouts, away from collect's)",
     )
     ap.add_argument('--out', required=True, help='new or empty results directory')
     ap.add_argument('--gif', action='store_true', help='a GIF of each episode (camera)')
@@ -526,16 +530,20 @@ def _parse(argv):
     )
     ap.add_argument(
         '--split',
-        choices=('test', 'validation'),
-        default='test',
-        help='--record-card: what these layouts are to the checkpoint: test (no choice of '
-        'checkpoint or setting saw them) or validation (default test)',
+        choices=tuple(SPLITS),
+        default=None,
+        help='the layouts: validation (to choose checkpoints and settings on), test (to report '
+        "on; no choice may see them) or train (the demonstrations' range); every layout seed "
+        'must lie in its range (gnfactor_bringup.layout_splits). --record-card needs '
+        'validation or test',
     )
     return ap.parse_args(argv)
 
 
 def validate(args) -> tuple[dict[str, list[int]], Path]:
     """{task: variations} and the output directory; UsageError on any bad value."""
+    if args.seed is None:
+        args.seed = SPLITS[args.split or 'validation'][0]
     for name, value, low in (
         ('--episodes', args.episodes, 1),
         ('--seeds', args.seeds, 1),
@@ -544,6 +552,19 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
     ):
         if value < low:
             raise UsageError(f'{name} must be >= {low}, got {value}')
+    if args.episodes > SEED_STRIDE:
+        raise UsageError(
+            f'--episodes must be <= {SEED_STRIDE} (seed group s starts at --seed + '
+            f'{SEED_STRIDE} s), got {args.episodes}'
+        )
+    if args.split:
+        seeds = [
+            args.seed + SEED_STRIDE * s + i for s in range(args.seeds) for i in range(args.episodes)
+        ]
+        try:
+            check_split(args.split, seeds, f'evaluate --split {args.split}')
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.camera_rate <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     tasks = {t: resolve_variations(t, args.variations) for t in dict.fromkeys(args.task)}
@@ -572,6 +593,11 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
     if args.record_card:
         if args.agent != 'policy':
             raise UsageError('--record-card records into a checkpoint: use it with --agent policy')
+        if args.split not in ('validation', 'test'):
+            raise UsageError(
+                '--record-card needs --split validation (layouts a choice was made on) or '
+                '--split test (layouts no choice saw)'
+            )
         checkpoint_card(args.checkpoint, required=True)
     return tasks, check_output_dir(args.out)
 
@@ -650,6 +676,10 @@ def main(argv: list[str] | None = None) -> int:
         'episodes_per_variation_and_seed': args.episodes,
         'first_seed': args.seed,
         'seed_stride': SEED_STRIDE,
+        # The layout ranges the seeds fall in (gnfactor_bringup.layout_splits), checked when
+        # --split was given.
+        'split': args.split,
+        'layout_splits': splits_of(j.seed for j in jobs),
         'keyframe_budget': args.keyframe_budget if args.agent == 'policy' else None,
         'complete': complete,
         'errors': errors,
