@@ -166,12 +166,18 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         )
         assert e['sim_seconds'] > e['wall_seconds'] * 0.8
         n_kf = e['keyframes']
-        assert n_kf == 6 and e['messages']['/sim/nerf_views/color'] == 3 * n_kf
+        # A keyframe set of 3 views per keyframe, and observation sets (--nerf-every 10).
+        assert n_kf == 6 and eb.keyframe_view_count(bag) == 3 * n_kf
+        assert e['messages']['/sim/nerf_views/color'] >= 3 * n_kf + 3
         assert e['messages']['/camera/camera/color/image_raw'] >= 8 * span  # ~10 Hz
         ep = load_episode(bag)
         marked = [f for f in ep.frames if f.keyframe_mark]
         assert len(marked) == n_kf and ep.frames[-1].keyframe_mark
         assert all(len(f.target_views) == 4 for f in marked)
+        # Observation sets: on their own camera frames (the same header stamp), every 10th.
+        own = [i for i, f in enumerate(ep.frames) if f.target_views and not f.keyframe_mark]
+        assert len(own) >= 2 and all(len(ep.frames[i].target_views) == 4 for i in own)
+        assert all(b - a >= 9 for a, b in zip(own, own[1:])), own
         assert ep.instruction == meta['instruction']
     assert len(bag_paths(out)) == 2
 
@@ -184,12 +190,14 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         'slide the block to blue target',
         'slide the block to rose target',
     ]
-    for i in (0, len(samples) - 1):
+    for i in range(len(samples)):
         s = samples[i]
         assert s.voxels.shape == (10, n, n, n) and s.voxels[9].sum() > 20
         assert np.all((s.target.trans_index >= 0) & (s.target.trans_index < n))
         w, h = cfg.data.target_size  # the 128x128 views downscaled to the config's size
-        assert s.target_rgb.shape == (4, h, w, 3)  # input view + 3 ring views
+        # Input view + 3 ring views, of the observation's own moment: every chain starts at an
+        # observation set, and the keyframes along it have theirs.
+        assert s.target_rgb.shape == (4, h, w, 3)
         assert s.instruction in samples.instructions()
 
 

@@ -4,17 +4,19 @@ Starts, per worker process, one long-lived graph on its own ROS_DOMAIN_ID: `sim`
 real time, publishing /clock; 128x128 camera; optional NeRF ring views), `trajectory` and
 `record` (both on sim time). Each episode: the sim builds (task, variation, seed), the recorder
 gets the episode metadata and starts a bag, the scripted expert runs its keyframes (a mark per
-reached keyframe; the sim renders the ring views there), the success flag goes into the
+reached keyframe; the sim renders the ring views there, and with every --nerf-every-th camera
+frame: the observation-time field targets), the success flag goes into the
 metadata and the bag is closed. Failed expert episodes are discarded (they are no
 demonstrations) and counted; each is replaced by an episode of the same variation on a new
 layout, up to --max-replacements, so that --episodes demonstrations are kept. DIR gets one bag
 per successful episode and `index.json`, rewritten atomically after every episode with
 `"complete": false` until the run has finished. Seeds are `--seed + episode index` (the
 replacements continue the numbering after the planned episodes); variations cycle through
-`--variations`. `--approach-noise M` shifts the expert's free-space approach keyframes by a
-seeded random offset of up to M metres per axis (gnfactor_bringup.expert_noise), so that the
-demonstrations show recovering from a slightly wrong start; the shifts go into the bag's
-metadata and index.json.
+`--variations`; they must stay in the train range [0, 100000) (gnfactor_bringup.layout_splits:
+the validation and test layouts are never demonstrated). `--approach-noise M` shifts the
+expert's free-space approach keyframes by a seeded random offset of up to M metres per axis
+(gnfactor_bringup.expert_noise), so that the demonstrations show recovering from a slightly
+wrong start; the shifts go into the bag's metadata and index.json.
 
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
@@ -43,10 +45,12 @@ from gnfactor_episodes.topics import (
     DEFAULT_TOPIC_TYPES,
     NERF_COLOR_TOPIC,
     NERF_VIEW_TOPIC_TYPES,
+    OBSERVATION_SET_PREFIX,
     topic_type_entries,
 )
 
 from .expert_agent import ExpertAgent
+from .layout_splits import check_split
 from .process_graph import NodeProcess, share_path
 from .sim_workers import (
     EpisodeJob,
@@ -186,7 +190,8 @@ class EpisodeCollector:
         )
         self.meta_pub = node.create_publisher(String, '/recorder/metadata', latched)
         self.nerf_views = int(config.nerf_views)
-        self._nerf_images = 0
+        self._nerf_images = 0  # colour images of keyframe sets received
+        self._nerf_observation_images = 0  # ... and of observation sets
         if self.nerf_views:
             # Counts the colour images, which the sim publishes last per view (the pose first):
             # counting poses let a bag close while a view's images were still on their way.
@@ -234,7 +239,10 @@ class EpisodeCollector:
                 }
 
     def _on_nerf_image(self, msg) -> None:
-        self._nerf_images += 1
+        if msg.header.frame_id.startswith(OBSERVATION_SET_PREFIX):
+            self._nerf_observation_images += 1
+        else:
+            self._nerf_images += 1
 
     def _metadata(self, values: dict) -> None:
         from std_msgs.msg import String
@@ -255,6 +263,7 @@ class EpisodeCollector:
             'episode_id': plan['episode_id'],
             'source': 'expert',
             'nerf_views': self.nerf_views,
+            'nerf_observation_every': int(cfg.nerf_observation_every) if self.nerf_views else 0,
             'keyframes_planned': len(plan['keyframes']),
             'approach_noise': noise,
         }
@@ -266,6 +275,7 @@ class EpisodeCollector:
         # Merged into the open episode too, in case the setup reached the recorder after start.
         self._metadata(setup)
         nerf_before = self._nerf_images
+        observation_before = self._nerf_observation_images
         # The first camera frames (the observation of keyframe 0) go into the bag first.
         session.sleep_sim(float(cfg.settle_time))
         result = self.agent.run(
@@ -280,8 +290,9 @@ class EpisodeCollector:
             want = nerf_before + reached * self.nerf_views
             session.wait(lambda: self._nerf_images >= want, 30.0, 'the NeRF views')
             # The recorder is another process and may be behind this one (a loaded machine):
-            # stopping now would leave its last views out of the bag.
-            n = reached * self.nerf_views
+            # stopping now would leave its last views out of the bag. It has recorded since
+            # before `observation_before`, so it has at least the observation sets seen since.
+            n = reached * self.nerf_views + self._nerf_observation_images - observation_before
             session.wait(
                 lambda: all(self._recorder_received.get(t, 0) >= n for t in NERF_VIEW_TOPIC_TYPES),
                 30.0,
@@ -315,6 +326,10 @@ class EpisodeCollector:
             )
             return entry.to_dict()
         stopped = session.call_trigger('/recorder/stop')
+        # A kept episode lasts until its bag closed (under load the recorder answers late, and
+        # the sim, faster than real time, runs on meanwhile: the bag holds that time too).
+        entry.sim_seconds = round(session.sim_now() - t_sim, 3)
+        entry.wall_seconds = round(time.monotonic() - t_wall, 3)
         summary = json.loads(stopped.message) if stopped.message.startswith('{') else {}
         problem = self._check_bag(stopped.success, summary, reached)
         if problem:
@@ -331,17 +346,23 @@ class EpisodeCollector:
 
     def _check_bag(self, complete: bool, summary: dict, reached: int) -> str:
         """'' when the closed bag is a usable demonstration, else why not."""
-        from gnfactor_episodes.episode_bag import read_episode_metadata
+        from gnfactor_episodes.episode_bag import keyframe_view_count, read_episode_metadata
 
         if not complete or not summary.get('path'):
             return f'recorder: incomplete bag: {summary.get("reason", summary)}'
         counts = summary.get('topics', {})
         if counts.get(COLOR_TOPIC, {}).get('written', 0) == 0:
             return 'recorder: no camera frames in the bag'
+        want = reached * self.nerf_views
         for topic in NERF_VIEW_TOPIC_TYPES if self.nerf_views else ():
             n = counts.get(topic, {}).get('written', 0)
-            if n != reached * self.nerf_views:
-                return f'recorder: {topic} has {n} messages, want {reached * self.nerf_views}'
+            if n < want:
+                return f'recorder: {topic} has {n} messages, want at least {want}'
+        if self.nerf_views:
+            # Observation sets come and go with the camera; every keyframe needs its own set.
+            n = keyframe_view_count(summary['path'])
+            if n != want:
+                return f'recorder: {n} keyframe ring views in the bag, want {want}'
         meta = read_episode_metadata(summary['path'])
         if meta.get('success') is not True:
             return 'recorder: the success flag did not reach the bag metadata'
@@ -414,6 +435,13 @@ def _parse(argv):
         default=0,
         help='ring views rendered at each keyframe (neural-field targets)',
     )
+    ap.add_argument(
+        '--nerf-every',
+        type=int,
+        default=10,
+        help='with --nerf-views: the ring views also with every N-th camera frame, the '
+        'observation-time field targets (data.field_views: observation; 0 = keyframes only)',
+    )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='input camera rate, Hz')
     ap.add_argument(
         '--settle-time',
@@ -446,6 +474,16 @@ def validate(args) -> tuple[list[int], Path]:
         raise UsageError(f'--approach-noise must be in [0, 0.1] m, got {noise}')
     if getattr(args, 'nerf_views', 0) < 0:
         raise UsageError(f'--nerf-views must be >= 0, got {args.nerf_views}')
+    if getattr(args, 'nerf_every', 0) < 0:
+        raise UsageError(f'--nerf-every must be >= 0, got {args.nerf_every}')
+    replacements = getattr(args, 'max_replacements', None)
+    planned = args.episodes + (args.episodes if replacements is None else replacements)
+    try:  # demonstrations come from the train layouts only; validation and test stay unseen
+        check_split(
+            'train', range(args.seed, args.seed + planned), 'collect (with its replacements)'
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if getattr(args, 'camera_rate', 1.0) <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     variations = resolve_variations(args.task, args.variations)
@@ -497,6 +535,7 @@ def main(argv: list[str] | None = None) -> int:
     config = CollectConfig(
         out=str(out),
         nerf_views=args.nerf_views,
+        nerf_observation_every=args.nerf_every if args.nerf_views else 0,
         camera_rate=args.camera_rate,
         settle_time=args.settle_time,
         keyframe_timeout=args.keyframe_timeout,

@@ -138,12 +138,14 @@ def sim_node(
     camera_rate: float = 10.0,
     camera_profile: str = '128x128',
     nerf_views: int = 0,
+    nerf_observation_every: int = 0,
     episode: Mapping[str, object] | None = None,
 ) -> NodeProcess:
     """Return the pybullet stand-in for the xArm driver and the RealSense.
 
     realtime false: faster than real time, publishing /clock. It writes its camera calibration to
-    `calibration_file`.
+    `calibration_file`. nerf_views: ring views per keyframe mark; nerf_observation_every: also with
+    every N-th camera frame (0 = keyframes only).
     """
     if camera_profile not in CAMERA_PROFILES:
         raise GraphError(f'camera_profile must be one of {CAMERA_PROFILES}, got {camera_profile!r}')
@@ -158,6 +160,7 @@ def sim_node(
             'realtime': realtime,
             'camera_rate': float(camera_rate),
             'nerf_views': int(nerf_views),
+            'nerf_observation_every': int(nerf_observation_every),
             'calibration_file': str(calibration_file),
             **(episode or {}),
         },

@@ -29,6 +29,7 @@ class SimWorkerConfig:
 
     out: the command's output directory; camera_rate: sim camera, Hz; realtime: wall-clock
     pace (else faster, on /clock); nerf_views: ring views per keyframe mark (0 = none);
+    nerf_observation_every: also with every N-th camera frame (0 = keyframes only);
     start_timeout: s a worker's graph may take to come up.
     """
 
@@ -36,6 +37,7 @@ class SimWorkerConfig:
     camera_rate: float = 10.0
     realtime: bool = False
     nerf_views: int = 0
+    nerf_observation_every: int = 0
     start_timeout: float = 120.0
 
 
@@ -288,6 +290,7 @@ def sim_nodes(config: SimWorkerConfig, calibration_file: Path) -> list[NodeProce
             realtime=config.realtime,
             camera_rate=config.camera_rate,
             nerf_views=config.nerf_views,
+            nerf_observation_every=config.nerf_observation_every,
         ),
         trajectory_node(use_sim_time=not config.realtime),
     ]

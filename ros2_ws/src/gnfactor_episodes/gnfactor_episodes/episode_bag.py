@@ -1071,6 +1071,19 @@ def keyframe_marks(
     return sorted(marks, key=lambda mark: mark[0])
 
 
+def keyframe_view_count(bag_path: str | os.PathLike) -> int:
+    """Return how many ring views of keyframe sets (not observation sets) a bag holds.
+
+    Counted on the ring views' camera_info (frame_id nerf_view_<k>; topics.py).
+    """
+    from .topics import KEYFRAME_SET_PREFIX, NERF_CAMERA_INFO_TOPIC
+
+    return sum(
+        m.msg.header.frame_id.startswith(KEYFRAME_SET_PREFIX)
+        for m in read_episode(bag_path, [NERF_CAMERA_INFO_TOPIC])
+    )
+
+
 def is_known_type(msgtype: str) -> bool:
     """Return True if the Jazzy typestore knows `msgtype` (to write its schema into the bag)."""
     return msgtype in typestore().fielddefs

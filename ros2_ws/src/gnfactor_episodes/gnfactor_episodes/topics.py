@@ -34,7 +34,11 @@ DEFAULT_TOPIC_TYPES: dict[str, str] = {
 }
 DEFAULT_TRANSIENT_LOCAL = (INSTRUCTION_TOPIC,)
 
-# The sim's ring views (one set per keyframe mark; view k has frame_id nerf_view_<k>).
+# The sim's ring views: a keyframe set after each mark (view k has frame_id nerf_view_<k>) and,
+# with the sim's nerf_observation_every, an observation set with every N-th camera frame, under
+# that frame's stamp (frame_id nerf_obs_view_<k>).
+KEYFRAME_SET_PREFIX = 'nerf_view_'
+OBSERVATION_SET_PREFIX = 'nerf_obs_view_'
 NERF_NS = '/sim/nerf_views'
 NERF_COLOR_TOPIC = f'{NERF_NS}/color'
 NERF_DEPTH_TOPIC = f'{NERF_NS}/depth'

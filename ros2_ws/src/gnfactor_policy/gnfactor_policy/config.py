@@ -126,6 +126,11 @@ class DataConfig:
     episode_length: int = 25
     target_size: list = _dc_field(default_factory=lambda: [128, 128])  # [width, height]
     demo_augmentation_every: int = 10
+    # The neural field's target views: `observation` (the paper's and the official code's): the
+    # views of the moment the sample's voxels were made from (the ring views recorded with that
+    # camera frame, else its input views); `keyframe`: the views recorded at the sample's target
+    # keyframe, i.e. the future (how the checkpoints shipped before 2026-12-21 were trained).
+    field_views: str = 'observation'
     se3_translation_fraction: float = 0.125
     se3_yaw_deg: float = 45.0
     se3_yaw_step_deg: float = 5.0
@@ -203,6 +208,10 @@ class GNFactorConfig:
             raise ValueError('model.up_kernel must be odd')
         if self.data.episode_length < 2:
             raise ValueError('data.episode_length must be >= 2')
+        if self.data.field_views not in ('observation', 'keyframe'):
+            raise ValueError(
+                f'data.field_views must be observation or keyframe, got {self.data.field_views!r}'
+            )
         if self.language.encoder not in ('minilm', 'clip', 'hash'):
             raise ValueError(
                 f'language.encoder must be minilm, clip or hash, got {self.language.encoder!r}'

@@ -31,7 +31,8 @@ from .config import DataConfig, GNFactorConfig
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+# 2 (2026-12-21): target views stored flat with tgt_offsets, grouped per observation or keyframe.
+CACHE_VERSION = 2
 
 
 @dataclass
@@ -164,17 +165,26 @@ def extract_keyframes(
     return keyframes
 
 
-def demo_chains(n_frames: int, keyframes: Sequence[int], every: int) -> List[Tuple[int, int, int]]:
+def demo_chains(
+    n_frames: int,
+    keyframes: Sequence[int],
+    every: int,
+    starts: Optional[Sequence[int]] = None,
+) -> List[Tuple[int, int, int]]:
     """(observation frame, target keyframe frame, keyframes done before the observation).
 
-    Every ``every``-th frame before the last keyframe starts a chain frame -> next keyframe ->
-    next keyframe ...; transitions between keyframes repeat on purpose (as in the original).
+    Every ``every``-th frame before the last keyframe (or each of ``starts``, when given) starts
+    a chain frame -> next keyframe -> next keyframe ...; transitions between keyframes repeat on
+    purpose (as in the original).
     """
     kf = sorted(keyframes)
     out: List[Tuple[int, int, int]] = []
     if not kf:
         return out
-    for start in range(0, kf[-1], max(1, every)):
+    first = range(0, kf[-1], max(1, every)) if starts is None else sorted(set(starts))
+    for start in first:
+        if start >= kf[-1]:
+            continue
         obs = start
         for k in kf:
             if k <= obs:
@@ -183,6 +193,21 @@ def demo_chains(n_frames: int, keyframes: Sequence[int], every: int) -> List[Tup
             out.append((obs, k, done))
             obs = k
     return out
+
+
+def chain_starts(
+    keyframes: Sequence[int], every: int, ring_frames: Iterable[int] = ()
+) -> Optional[List[int]]:
+    """Return the frames that start demo chains: None for every ``every``-th (demo_chains).
+
+    With observation-time field targets and ring views recorded at some frames between the
+    keyframes (``ring_frames``: collect's periodic sets), the chains start at those frames
+    instead, so every observation a sample is made from has its own ring views; the keyframes'
+    own ring views cover the observations along the chains.
+    """
+    kf = set(keyframes)
+    ring = sorted(f for f in ring_frames if f not in kf and f < max(kf, default=-1))
+    return ring if ring else None
 
 
 # ----------------------------------------------------------------------------- SE(3) augmentation
@@ -329,6 +354,11 @@ def episode_key(index: int, episode: Episode) -> str:
     return f'ep_{index:06d}_{h}'
 
 
+def _shard_stamp(d: DataConfig, samples: int) -> dict:
+    """Return a shard's DONE record: what a resumed build must agree with to reuse it."""
+    return {'samples': samples, 'version': CACHE_VERSION, 'field_views': d.field_views}
+
+
 def _write_shard(args) -> Tuple[str, int]:
     index, episode, out_dir, cfg_dict, teacher = args
     cfg = GNFactorConfig.from_dict(cfg_dict)
@@ -336,7 +366,12 @@ def _write_shard(args) -> Tuple[str, int]:
     key = episode_key(index, episode)
     shard = Path(out_dir) / key
     if (shard / 'DONE').is_file():
-        return key, json.loads((shard / 'DONE').read_text())['samples']
+        done = json.loads((shard / 'DONE').read_text())
+        if {k: done.get(k) for k in ('version', 'field_views')} == {
+            k: v for k, v in _shard_stamp(d, 0).items() if k != 'samples'
+        }:
+            return key, done['samples']
+        # Made by another cache format or field-target choice: built again.
     frames = episode.frames
     if not frames:
         raise ValueError(f'episode {episode.name or index}: no frames')
@@ -348,10 +383,16 @@ def _write_shard(args) -> Tuple[str, int]:
     kfs = extract_keyframes(
         vel, grip_open, marks, d.keyframe_velocity_threshold, d.keyframe_cooldown
     )
-    chains = demo_chains(len(frames), kfs, d.demo_augmentation_every)
+    # Observation-time targets (the default): one target group per observation frame, the views
+    # recorded with that frame; keyframe targets: one per keyframe, the views at that keyframe.
+    observation = d.field_views == 'observation'
+    ring = [i for i, f in enumerate(frames) if f.target_views is not None] if observation else []
+    starts = chain_starts(kfs, d.demo_augmentation_every, ring)
+    chains = demo_chains(len(frames), kfs, d.demo_augmentation_every, starts)
     obs_frames = sorted({c[0] for c in chains})
     obs_pos = {f: i for i, f in enumerate(obs_frames)}
     kf_pos = {k: i for i, k in enumerate(kfs)}
+    groups = obs_frames if observation else kfs
     tmp = shard.with_name(f'.{key}.tmp')
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -360,19 +401,26 @@ def _write_shard(args) -> Tuple[str, int]:
         for name, arr in _views_arrays([v for f in obs_frames for v in frames[f].views]).items():
             nv = len(frames[obs_frames[0]].views)
             np.save(tmp / f'obs_{name}.npy', arr.reshape((len(obs_frames), nv) + arr.shape[1:]))
-        tgt = [
-            downscale_view(v, d.target_size)
-            for k in kfs
-            for v in (
-                frames[k].target_views if frames[k].target_views is not None else frames[k].views
-            )
+        # Groups can differ in size (a frame with ring views, one with its input views only):
+        # the views are stored flat, group g being tgt_*[tgt_offsets[g]:tgt_offsets[g + 1]].
+        tgt_groups = [
+            [
+                downscale_view(v, d.target_size)
+                for v in (
+                    frames[g].target_views
+                    if frames[g].target_views is not None
+                    else frames[g].views
+                )
+            ]
+            for g in groups
         ]
-        nt = len(tgt) // len(kfs)
+        tgt = [v for group in tgt_groups for v in group]
+        np.save(tmp / 'tgt_offsets.npy', np.cumsum([0] + [len(g) for g in tgt_groups]))
         for name, arr in _views_arrays(tgt).items():
-            np.save(tmp / f'tgt_{name}.npy', arr.reshape((len(kfs), nt) + arr.shape[1:]))
+            np.save(tmp / f'tgt_{name}.npy', arr)
         if teacher is not None:
             feats = np.stack([teacher.features(v.rgb) for v in tgt]).astype(np.float16)
-            np.save(tmp / 'tgt_feat.npy', feats.reshape((len(kfs), nt) + feats.shape[1:]))
+            np.save(tmp / 'tgt_feat.npy', feats)
     rows = []
     for obs, k, done in chains:
         f_obs, f_k = frames[obs], frames[k]
@@ -381,6 +429,7 @@ def _write_shard(args) -> Tuple[str, int]:
             {
                 'obs': obs_pos[obs],
                 'kf': kf_pos[k],
+                'tgt': obs_pos[obs] if observation else kf_pos[k],
                 'proprio': proprio_vector(
                     bool(grip_open[obs]),
                     f_obs.finger_positions,
@@ -399,10 +448,11 @@ def _write_shard(args) -> Tuple[str, int]:
         'name': episode.name,
         'episode': {'instruction': episode.instruction, **episode.info},
         'keyframes': kfs,
+        'field_views': d.field_views,
         'samples': rows,
     }
     (tmp / 'samples.json').write_text(json.dumps(meta))
-    (tmp / 'DONE').write_text(json.dumps({'samples': len(rows)}))
+    (tmp / 'DONE').write_text(json.dumps(_shard_stamp(d, len(rows))))
     if shard.exists():
         shutil.rmtree(shard)
     os.replace(tmp, shard)
@@ -458,8 +508,9 @@ def fill_teacher_features(cache_dir: str, teacher, progress: bool = True) -> int
     """Give every shard of a sample cache its teacher's features of the target views.
 
     A shard without `tgt_feat.npy`, or whose cache was filled by another teacher (manifest
-    `teacher`), gets [keyframes, views, channels, h, w] float16 features of its `tgt_rgb.npy`
-    (written atomically); the manifest then names the teacher. Returns the shards filled.
+    `teacher`), gets [views, channels, h, w] float16 features of its `tgt_rgb.npy` (the target
+    views, flat; written atomically); the manifest then names the teacher. Returns the shards
+    filled.
     """
     from tqdm import tqdm
 
@@ -474,9 +525,8 @@ def fill_teacher_features(cache_dir: str, teacher, progress: bool = True) -> int
         and (out / sh['name'] / 'tgt_rgb.npy').is_file()
     ]
     for name in tqdm(todo, desc='teacher features', unit='episode', disable=not progress):
-        rgb = np.load(out / name / 'tgt_rgb.npy')  # [K, V, h, w, 3] uint8
-        feats = np.stack([teacher.features(img) for img in rgb.reshape((-1,) + rgb.shape[2:])])
-        feats = feats.astype(np.float16).reshape(rgb.shape[:2] + feats.shape[1:])
+        rgb = np.load(out / name / 'tgt_rgb.npy')  # [N, h, w, 3] uint8
+        feats = np.stack([teacher.features(img) for img in rgb]).astype(np.float16)
         tmp = out / name / '.tgt_feat.tmp.npy'
         np.save(tmp, feats)
         os.replace(tmp, out / name / 'tgt_feat.npy')
@@ -508,8 +558,16 @@ class SampleCache:
         self.manifest = json.loads(mpath.read_text())
         if self.manifest.get('version') != CACHE_VERSION:
             raise ValueError(
-                f'sample cache {self.dir}: version {self.manifest.get("version")}, '
-                f'want {CACHE_VERSION}'
+                f'sample cache {self.dir}: version {self.manifest.get("version")}, want '
+                f'{CACHE_VERSION}: build it again (train --data BAGS rebuilds OUT/sample_cache '
+                f'in place, keeping nothing of the old format)'
+            )
+        made = self.manifest.get('data', {}).get('field_views')
+        if made != cfg.data.field_views:
+            raise ValueError(
+                f'sample cache {self.dir}: its field targets are {made!r} views but the config '
+                f'asks for data.field_views {cfg.data.field_views!r}; build it again with this '
+                f'config, or set data.field_views: {made}'
             )
         if int(self.manifest['grid_size']) != cfg.model.grid_size or any(
             abs(a - b) > 1e-9 for a, b in zip(self.manifest['scene_bounds'], cfg.model.scene_bounds)
@@ -558,7 +616,11 @@ class SampleCache:
             self._arrays[key] = np.load(p, mmap_mode='r') if p.is_file() else None
         return self._arrays[key]
 
-    def _views(self, shard: str, prefix: str, i: int) -> List[CameraView]:
+    def _target_range(self, shard: str, group: int) -> slice:
+        offsets = self._arr(shard, 'tgt_offsets')
+        return slice(int(offsets[group]), int(offsets[group + 1]))
+
+    def _views(self, shard: str, prefix: str, i) -> List[CameraView]:
         rgb, depth = self._arr(shard, f'{prefix}_rgb')[i], self._arr(shard, f'{prefix}_depth')[i]
         ks, ts = self._arr(shard, f'{prefix}_K')[i], self._arr(shard, f'{prefix}_T')[i]
         return [
@@ -579,9 +641,10 @@ class SampleCache:
         self.calls += 1
         # Seeded per (seed, sample, call): reproducible runs, a new draw each time a sample is read.
         rng = np.random.default_rng([self.seed, idx, self.calls]) if self.augment else None
+        group = self._target_range(shard, row['tgt'])
         return make_sample(
             self._views(shard, 'obs', row['obs']),
-            self._views(shard, 'tgt', row['kf']),
+            self._views(shard, 'tgt', group),
             meta['instruction'],
             np.asarray(row['proprio'], dtype=np.float32),
             np.asarray(row['position']),
@@ -591,5 +654,5 @@ class SampleCache:
             self.cfg,
             self.voxelize,
             rng,
-            None if feat is None else np.asarray(feat[row['kf']]),
+            None if feat is None else np.asarray(feat[group]),
         )

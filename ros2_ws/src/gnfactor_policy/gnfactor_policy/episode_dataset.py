@@ -15,9 +15,13 @@ Keyframes, in order of preference:
   their joint states, the measured gripper state;
 - no marks: every frame, and ``data.extract_keyframes``' heuristic decides.
 
-Neural-field targets: the views recorded on /sim/nerf_views/* after a mark (one set per mark,
-matched by time) plus the input camera's frame form that keyframe's target views; without ring
-views data.py uses the input views. Units: metres, radians, quaternions xyzw, link_base.
+Neural-field targets (ring views on /sim/nerf_views/*, two kinds told apart by their frame_id):
+a keyframe set (`nerf_view_<k>`, rendered after each mark, matched to the marks by order or time)
+belongs to the mark's frame; an observation set (`nerf_obs_view_<k>`, rendered with every N-th
+camera frame, collect --nerf-every) to the camera frame with the same header stamp. A frame's
+set plus its input view are its target views; data.py picks the frames' by data.field_views
+(observation or keyframe) and uses the input views where a frame has no set. Units: metres,
+radians, quaternions xyzw, link_base.
 
 Arm joints: those the bag's /joint_states names before drive_joint (joint1..joint6 for an
 xArm6, joint1..joint7 for an xArm7, as the driver and the sim publish them), or the
@@ -50,7 +54,15 @@ from gnfactor_episodes.events import event_time_ns, parse_keyframe_event
 
 from .card import DataSource
 from .config import DataConfig
-from .data import CameraView, Episode, Frame, demo_chains, extract_keyframes, gripper_open_states
+from .data import (
+    CameraView,
+    Episode,
+    Frame,
+    chain_starts,
+    demo_chains,
+    extract_keyframes,
+    gripper_open_states,
+)
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +107,7 @@ class _NerfSet:
     colors: list = field(default_factory=list)
     depths: list = field(default_factory=list)
     infos: list = field(default_factory=list)
+    observation: bool = False  # an observation set (rendered with a camera frame), by frame_id
 
 
 def _header_stamp(raw: bytes) -> int:
@@ -268,6 +281,8 @@ class _BagScan:
                     s.poses.append(_pose_matrix(m.msg))
                 elif kind == 'info':
                     s.infos.append(m.msg)
+                    if m.msg.header.frame_id.startswith(episode_topics.OBSERVATION_SET_PREFIX):
+                        s.observation = True
         self.marks.sort(key=lambda x: x[0])
 
 
@@ -391,6 +406,11 @@ def load_episode(
             gripper[f:] = 0.0 if cmd.gripper_open else GRIPPER_CLOSED
             start = f + 1
 
+    # Ring views: keyframe sets to the marks' frames, observation sets to their camera frames.
+    nerf_for_frame = {
+        **_observation_sets(scan, n),
+        **(_assign_nerf_sets(scan, mark_frames, frame_t, bag) if scan.marks else {}),
+    }
     # Which frames need images: all, or what the cache builder will read.
     if data_cfg is not None:
         open_state = gripper_open_states(gripper, data_cfg.gripper_open_threshold)
@@ -401,11 +421,13 @@ def load_episode(
             data_cfg.keyframe_velocity_threshold,
             data_cfg.keyframe_cooldown,
         )
-        needed = {c[0] for c in demo_chains(n, kfs, data_cfg.demo_augmentation_every)} | set(kfs)
+        every = data_cfg.demo_augmentation_every
+        observation = data_cfg.field_views == 'observation'
+        starts = chain_starts(kfs, every, nerf_for_frame if observation else ())
+        needed = {c[0] for c in demo_chains(n, kfs, every, starts)} | set(kfs)
     else:
         needed = set(range(n))
 
-    nerf_for_frame = _assign_nerf_sets(scan, mark_frames, frame_t, bag) if scan.marks else {}
     nerf_needed = {s for f, s in nerf_for_frame.items() if f in needed}
     colors, depths, nerf_images = _load_images(
         bag, {scan.frames[i][1] for i in needed} | {scan.frames[i][2] for i in needed}, nerf_needed
@@ -448,6 +470,22 @@ def load_episode(
     return Episode(instruction=str(instruction), frames=frames, name=bag.name, info=info)
 
 
+def _observation_sets(scan: _BagScan, n: int) -> dict[int, int]:
+    """Return {frame: observation set stamp} for the first n camera frames.
+
+    Each complete observation set goes to the camera frame whose colour image has its header
+    stamp (the sim renders both in one tick).
+    """
+    by_stamp = {cs: i for i, (_, cs, _) in enumerate(scan.frames[:n])}
+    sizes = {len(s.poses) for s in scan.nerf.values() if s.observation}
+    out = {}
+    for stamp, s in scan.nerf.items():
+        if s.observation and s.poses and len(s.poses) == len(s.infos) == max(sizes):
+            if stamp in by_stamp:
+                out[by_stamp[stamp]] = stamp
+    return out
+
+
 def _assign_nerf_sets(
     scan: _BagScan, mark_frames: Sequence[int], frame_t: np.ndarray, bag: Path
 ) -> dict[int, int]:
@@ -463,10 +501,11 @@ def _assign_nerf_sets(
     Only when every mark has a complete set of the same size (data.py stores the same number of
     target views per keyframe); otherwise none are used.
     """
-    if not scan.nerf:
+    keyframe_sets = {stamp: s for stamp, s in scan.nerf.items() if not s.observation}
+    if not keyframe_sets:
         return {}
     complete = sorted(
-        (stamp, s) for stamp, s in scan.nerf.items() if s.poses and len(s.poses) == len(s.infos)
+        (stamp, s) for stamp, s in keyframe_sets.items() if s.poses and len(s.poses) == len(s.infos)
     )
     out: dict[int, int] = {}
     sizes = {len(s.poses) for _, s in complete}

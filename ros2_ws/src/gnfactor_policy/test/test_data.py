@@ -6,6 +6,7 @@ from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import (
     SampleCache,
     build_cache,
+    chain_starts,
     demo_chains,
     downscale_view,
     extract_keyframes,
@@ -46,6 +47,10 @@ def test_demo_chains():
     assert chains[:4] == [(0, 9, 0), (9, 15, 1), (15, 22, 2), (22, 29, 3)]
     assert (10, 15, 1) in chains and (20, 22, 2) in chains
     assert len(chains) == 4 + 3 + 2
+    # Given starts (observation sets): those frames; keyframes and frames after the last skipped.
+    assert chain_starts([9, 15, 22, 29], 10, [3, 9, 13, 30]) == [3, 13]
+    assert chain_starts([9, 15, 22, 29], 10, [9, 15]) is None
+    assert demo_chains(30, [9, 15, 22, 29], 10, [13])[0] == (13, 15, 1)
 
 
 def _rot_err(q1, q2):
@@ -152,11 +157,86 @@ def test_teacher_features_fill_a_cache_once_per_teacher(tmp_path):
     build_cache([synthetic_episode(seed=0)], str(tmp_path / 'c'), cfg, progress=False)
     rgb = np.load(next((tmp_path / 'c').glob('ep_*')) / 'tgt_rgb.npy')
     assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('a'), progress=False) == 1
-    assert MeanTeacher.calls == rgb.shape[0] * rgb.shape[1]
+    assert MeanTeacher.calls == rgb.shape[0]  # the target views, flat
     feat = np.load(next((tmp_path / 'c').glob('ep_*')) / 'tgt_feat.npy')
-    assert feat.shape == rgb.shape[:2] + (3,) + rgb.shape[2:4] and feat.dtype == np.float16
-    np.testing.assert_allclose(feat[1, 0, 2], rgb[1, 0, ..., 2] / 255.0, atol=1e-3)
+    assert feat.shape == rgb.shape[:1] + (3,) + rgb.shape[1:3] and feat.dtype == np.float16
+    np.testing.assert_allclose(feat[1, 2], rgb[1, ..., 2] / 255.0, atol=1e-3)
     assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('a'), progress=False) == 0
     assert fill_teacher_features(str(tmp_path / 'c'), MeanTeacher('b'), progress=False) == 1
     sample = SampleCache(str(tmp_path / 'c'), cfg, perception_voxelizer(cfg))[0]
     assert sample.target_feat is not None and sample.target_feat.shape[1] == 3
+
+
+def _numbered_episode(ring_frames):
+    """Return synthetic_episode with every view filled by its frame number.
+
+    Input views i, ring views 100 + i (two per set) at ring_frames.
+    """
+    ep = synthetic_episode(seed=0)
+    for i, f in enumerate(ep.frames):
+        f.views[0].rgb[...] = i
+        if i in ring_frames:
+            ring = [plane_view(seed=i), plane_view(seed=i + 50)]
+            for v in ring:
+                v.rgb[...] = 100 + i
+            f.target_views = [f.views[0]] + ring
+    return ep
+
+
+def _target_frames(cache_dir, cfg):
+    """(frame number of the target views, number of views) of every sample."""
+    ds = SampleCache(cache_dir, cfg, perception_voxelizer(cfg))
+    out = []
+    for k in range(len(ds)):
+        rgb = ds[k].target_rgb
+        i = int(rgb[0, 0, 0, 0])
+        assert np.all(rgb[0] == i) and np.all(rgb[1:] == 100 + i)  # input view, then its ring
+        out.append((i, len(rgb)))
+    return out
+
+
+def test_field_targets_are_the_observation_views_by_default(tmp_path):
+    # Keyframes of synthetic_episode: 9, 15, 22, 29. Ring sets at keyframes 9, 15, 22 (collect's
+    # keyframe sets) and at frames 3, 13, 19 (its observation sets): the chains start at those.
+    cfg = GNFactorConfig.from_yaml('tiny')
+    assert cfg.data.field_views == 'observation'
+    build_cache(
+        [_numbered_episode({3, 9, 13, 15, 19, 22})], str(tmp_path / 'o'), cfg, progress=False
+    )
+    assert _target_frames(str(tmp_path / 'o'), cfg) == [
+        (f, 3) for f in (3, 9, 15, 22, 13, 15, 22, 19, 22)
+    ]
+    # Without observation sets (ring views at keyframes only): chains every 10th frame, each
+    # observation's own views, its ring where it has one.
+    build_cache([_numbered_episode({9, 15, 22})], str(tmp_path / 'k'), cfg, progress=False)
+    got = _target_frames(str(tmp_path / 'k'), cfg)
+    assert [f for f, _ in got] == [0, 9, 15, 22, 10, 15, 22, 20, 22]
+    assert [n for _, n in got] == [1, 3, 3, 3, 1, 3, 3, 1, 3]
+
+
+def test_keyframe_field_targets_are_an_option(tmp_path):
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['data']['field_views'] = 'keyframe'
+    cfg = GNFactorConfig.from_dict(d)
+    build_cache(
+        [_numbered_episode({3, 9, 13, 15, 19, 22})], str(tmp_path / 'c'), cfg, progress=False
+    )
+    got = _target_frames(str(tmp_path / 'c'), cfg)
+    assert [f for f, _ in got] == [9, 15, 22, 29, 15, 22, 29, 22, 29]  # the future
+    assert [n for _, n in got] == [3, 3, 3, 1, 3, 3, 1, 3, 1]
+    # A cache made for one choice is refused under the other, by name.
+    with pytest.raises(ValueError, match="field targets are 'keyframe' views"):
+        SampleCache(
+            str(tmp_path / 'c'), GNFactorConfig.from_yaml('tiny'), perception_voxelizer(cfg)
+        )
+    # A resumed build with the other choice builds the shard again instead of reusing it.
+    build_cache(
+        [_numbered_episode({3, 9, 13, 15, 19, 22})],
+        str(tmp_path / 'c'),
+        GNFactorConfig.from_yaml('tiny'),
+        progress=False,
+    )
+    assert _target_frames(str(tmp_path / 'c'), GNFactorConfig.from_yaml('tiny'))[0] == (3, 3)
+    with pytest.raises(ValueError, match='data.field_views must be observation or keyframe'):
+        d['data']['field_views'] = 'future'
+        GNFactorConfig.from_dict(d)

@@ -122,6 +122,28 @@ def joint_trajectory(t: float) -> tuple[np.ndarray, np.ndarray, float]:
     return q, v, drive
 
 
+def _ring(t: int, shades: list[int], kind: str) -> list[tuple[str, int, bytes]]:
+    """One ring set under stamp t (view k: frame_id <kind>_<k>, colour shades[k])."""
+    msgs = []
+    for view, shade in enumerate(shades):
+        c, d, info = _images(t, shade, f'{kind}_{view}')
+        msgs += [
+            (
+                f'{ed.NERF}/pose',
+                t + 1,
+                _pose(
+                    t,
+                    [0.5 + view, 0.7, 0.5],
+                    Rotation.from_euler('x', 120, degrees=True).as_quat(),
+                ),
+            ),
+            (f'{ed.NERF}/camera_info', t + 2, info),
+            (f'{ed.NERF}/depth', t + 3, d),
+            (f'{ed.NERF}/color', t + 4, c),
+        ]
+    return msgs
+
+
 def write_bag(
     out_dir,
     *,
@@ -132,8 +154,13 @@ def write_bag(
     arm_joints=ed.ARM_JOINTS,
     late_marks: str = '',
     mark_times: list[float] | None = None,
+    observation_every: int = 0,
 ) -> str:
     """One recorded episode (see the module docstring); returns the bag path.
+
+    observation_every N: an observation ring set (frame_id nerf_obs_view_<k>, shade 100 + i / N
+    for camera frame i) under the stamp of every N-th camera frame, as the sim's
+    nerf_observation_every renders them.
 
     Arm joints after joint_trajectory's six (an xArm7's joint7) stand still at 0.7 rad.
     late_marks 'timed' / 'untimed': the recorder receives every mark at the end (as under load),
@@ -184,6 +211,8 @@ def write_bag(
         t = int(i * 0.1 * S) + 1000  # received just after the joint state of that instant
         c, d, info = _images(t, 10 + i)
         msgs += [(ed.COLOR, t, c), (ed.DEPTH, t + 10, d), (ed.INFO, t + 20, info)]
+        if observation_every and i % observation_every == 0:
+            msgs += _ring(t, [100 + i // observation_every] * NERF_VIEWS, 'nerf_obs_view')
     for k, (sent, reached, position, grip_open, ignore) in enumerate(KEYFRAMES):
         stamp = int(sent * S)
         if expert:
@@ -217,22 +246,7 @@ def write_bag(
             msgs.append((ed.EVENT, received, _string(json.dumps(event))))
         if nerf:
             t = int(reached * S) + 5_000_000
-            for view in range(NERF_VIEWS):
-                c, d, info = _images(t, 200 + 10 * k + view, f'nerf_view_{view}')
-                msgs += [
-                    (
-                        f'{ed.NERF}/pose',
-                        t + 1,
-                        _pose(
-                            t,
-                            [0.5 + view, 0.7, 0.5],
-                            Rotation.from_euler('x', 120, degrees=True).as_quat(),
-                        ),
-                    ),
-                    (f'{ed.NERF}/camera_info', t + 2, info),
-                    (f'{ed.NERF}/depth', t + 3, d),
-                    (f'{ed.NERF}/color', t + 4, c),
-                ]
+            msgs += _ring(t, [200 + 10 * k + view for view in range(NERF_VIEWS)], 'nerf_view')
     for topic, t, data in sorted(msgs, key=lambda m: m[1]):
         assert w.put(topic, t, data)
     assert w.stop().complete
@@ -273,6 +287,36 @@ def test_expert_bag_gives_the_sent_keyframes_as_targets(tmp_path):
     assert all(f.target_views is None for i, f in enumerate(ep.frames) if i not in marked)
     cam = ep.frames[0].views[0]
     assert np.allclose(cam.T_base_optical[:3, 3], [0.5, 0.0, 0.8])
+
+
+def test_observation_sets_are_the_targets_of_their_own_camera_frames(tmp_path):
+    bag = write_bag(tmp_path, observation_every=5)
+    ep = ed.load_episode(bag)
+    marked = [i for i, f in enumerate(ep.frames) if f.keyframe_mark]
+    for i, f in enumerate(ep.frames):
+        if i in marked:  # a mark's frame keeps its keyframe set, even on an observation frame
+            k = marked.index(i)
+            assert f.target_views[1].rgb[0, 0, 0] == 200 + 10 * k
+        elif i % 5 == 0:  # the set with this frame's stamp: its own moment
+            assert len(f.target_views) == 1 + NERF_VIEWS
+            assert [v.rgb[0, 0, 0] for v in f.target_views[1:]] == [100 + i // 5] * NERF_VIEWS
+            assert f.target_views[0].rgb[0, 0, 0] == 10 + i  # the input view of that frame
+        else:
+            assert f.target_views is None
+    # The cache's chains start at the observation sets' frames; each sample's target views are
+    # those of the frame its voxels come from (data.field_views: observation, the default).
+    cfg = GNFactorConfig.from_yaml('tiny')
+    ep = ed.load_episode(bag, cfg.data)
+    starts = [i for i in range(0, marked[-1], 5) if i not in marked]
+    assert all(ep.frames[i].views for i in starts)
+    cache = ed.build_cache_from_bags(bag, tmp_path / 'cache', cfg, progress=False)
+    samples = SampleCache(str(tmp_path / 'cache'), cfg, perception_voxelizer(cfg))
+    obs_shades = {10 + i for i in starts} | {10 + i for i in marked}
+    for j in range(cache['samples']):
+        rgb = samples[j].target_rgb
+        assert rgb[0, 0, 0, 0] in obs_shades and len(rgb) == 1 + NERF_VIEWS
+    # Chains: one per start, through every keyframe after it.
+    assert cache['samples'] == sum(sum(1 for m in marked if m > i) for i in starts)
 
 
 def test_teleop_marks_use_forward_kinematics_and_no_marks_use_every_frame(tmp_path):
@@ -381,7 +425,7 @@ def test_bags_become_cached_samples(tmp_path):
     cfg = GNFactorConfig.from_yaml('tiny')
     bags = tmp_path / 'bags'
     for _ in range(2):
-        write_bag(bags)
+        write_bag(bags, observation_every=5)
     # Only the frames the cache reads have images decoded.
     ep = ed.load_episode(ed.bag_paths(bags)[0], cfg.data)
     with_views = [i for i, f in enumerate(ep.frames) if f.views]
@@ -408,7 +452,7 @@ def test_bags_become_cached_samples(tmp_path):
     assert ed.build_cache_from_bags(bags, cache, cfg, progress=False)['samples'] == len(samples)
     # Several sources are joined in order, into the same (resumed) cache.
     more = tmp_path / 'more'
-    write_bag(more)
+    write_bag(more, observation_every=5)
     joined = ed.prepare_training_data([str(bags), str(more)], tmp_path / 'run', cfg)
     assert joined == cache
     manifest = json.loads((Path(cache) / 'manifest.json').read_text())

@@ -28,6 +28,9 @@
     # Neural-field targets: N extra RGB-D views on a ring, rendered at each keyframe mark
     # (/gnfactor/episode/event) and on /sim/nerf_views/request; 0 = off.
     nerf_views: 0
+    # ... and with every N-th camera frame of an episode, under its stamp (observation-time
+    # field targets; collect --nerf-every); 0 = keyframes only.
+    nerf_observation_every: 0
     nerf_image_size: [128, 128]
     nerf_focal_length: 110.0
     nerf_centre: [0.45, 0.0, 0.1]

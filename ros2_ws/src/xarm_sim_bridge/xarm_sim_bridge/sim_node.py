@@ -8,7 +8,10 @@ request on /sim/episode builds (task, variation, seed); the instruction goes out
 /gnfactor/instruction, the expert's keyframes on /sim/expert_keyframes, success and task state on
 /sim/task_state. With `nerf_views` > 0 it renders that many extra RGB-D views on a ring
 around the workspace at each keyframe mark on /gnfactor/episode/event (or a request on
-/sim/nerf_views/request) and publishes them on /sim/nerf_views/* (the neural-field targets).
+/sim/nerf_views/request) and publishes them on /sim/nerf_views/* (the neural-field targets,
+frame_id nerf_view_<k>); with `nerf_observation_every` N > 0 also with every N-th camera frame of
+an episode from its first, under that frame's stamp (frame_id nerf_obs_view_<k>: the views of an
+observation's own moment).
 Physics runs in its own thread (the only thread that touches pybullet); ROS callbacks only hand
 it requests.
 """
@@ -95,6 +98,11 @@ SIM_PARAMETERS = {
         'extra RGB-D views rendered on a ring at each keyframe mark (neural-field '
         'targets; 0 = off)',
     ),
+    'nerf_observation_every': (
+        0,
+        'also render the ring views with every N-th camera frame of an episode, from its first, '
+        "under the frame's stamp (observation-time neural-field targets; 0 = keyframes only)",
+    ),
     'nerf_image_size': ([128, 128], 'width, height of the ring views, px'),
     'nerf_focal_length': (110.0, 'fx = fy of the ring views, px'),
     'nerf_centre': ([0.45, 0.0, 0.1], 'point the ring views look at, m'),
@@ -149,6 +157,13 @@ class SimNode(Node):
         nerf_centre = p['nerf_centre']
         nerf_radius = p['nerf_radius']
         nerf_height = p['nerf_height']
+        self.nerf_observation_every = int(p['nerf_observation_every'])
+        if self.nerf_observation_every < 0:
+            raise ValueError(
+                f'nerf_observation_every must be >= 0, got {self.nerf_observation_every}'
+            )
+        self._episode_frames = 0  # camera frames since the episode was built
+        self._observation_set_tick = -math.inf  # tick time of the last observation set
 
         self.camera = PinholeCamera.centred(width, height, focal, look_at(eye, target))
         self.nerf_cameras = ring_cameras(
@@ -442,7 +457,12 @@ class SimNode(Node):
             goal, drive = self.gripper_driver.start(position, t)
             self.world.set_gripper_target(drive)
             started.append(goal)
-        if nerf:
+        if nerf and self._observation_set_tick == t:
+            # This tick's stamp is an observation set's already: one set per stamp (readers key
+            # sets by stamp), so the keyframe set goes out at the next tick, 10 ms later.
+            with self._lock:
+                self._nerf_requests += nerf
+        elif nerf:
             # Rendered here, between physics steps: every view shows the same instant.
             self._publish_nerf_views(time_msg(t))
         for follower, msg, controller, _ in pending:
@@ -467,6 +487,7 @@ class SimNode(Node):
         """Physics thread: arm home, previous objects removed, the requested episode built."""
         t0 = time.perf_counter()
         self.episode = start_episode(self.world, request.task, request.variation, request.seed)
+        self._episode_frames = 0
         self.episode_info = {
             'task': request.task,
             'variation': request.variation,
@@ -535,6 +556,7 @@ class SimNode(Node):
                 if camera_period is not None and self.sim_time >= next_frame:
                     next_frame = max(next_frame + camera_period, self.sim_time - camera_period)
                     self._publish_camera(stamp)
+                    self._observation_views(t, stamp)
             _, q, v = self.world.joint_state()
             self.world_drive_position = float(q[6])
             self._apply_pending(q, v, t)
@@ -604,11 +626,22 @@ class SimNode(Node):
         self.info_pub.publish(info)
         self.stats['frames'] += 1
 
-    def _publish_nerf_views(self, stamp: Time) -> None:
-        """Physics thread: the ring views, one stamp; view k has frame_id nerf_view_<k>."""
+    def _observation_views(self, t: float, stamp: Time) -> None:
+        """Physics thread, after a camera frame: the observation ring set when one is due."""
+        n = self.nerf_observation_every
+        if not n or not self.nerf_cameras or self.episode is None:
+            return
+        due = self._episode_frames % n == 0
+        self._episode_frames += 1
+        if due:
+            self._publish_nerf_views(stamp, 'nerf_obs_view')
+            self._observation_set_tick = t
+
+    def _publish_nerf_views(self, stamp: Time, kind: str = 'nerf_view') -> None:
+        """Physics thread: the ring views, one stamp; view k has frame_id <kind>_<k>."""
         color_pub, depth_pub, info_pub, pose_pub = self.nerf_pubs
         for k, cam in enumerate(self.nerf_cameras):
-            color, depth, info = self._render_messages(cam, stamp, f'nerf_view_{k}')
+            color, depth, info = self._render_messages(cam, stamp, f'{kind}_{k}')
             pose = PoseStamped()
             pose.header.stamp, pose.header.frame_id = stamp, 'link_base'
             T = cam.T_base_optical

@@ -85,6 +85,7 @@ data:
   finger_range:
   - 0.0
   - 0.85
+  field_views: keyframe
 train:
   lr: 0.003
   lr_schedule: cosine
