@@ -190,15 +190,19 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         'slide the block to blue target',
         'slide the block to rose target',
     ]
+    input_only = 0
     for i in range(len(samples)):
         s = samples[i]
         assert s.voxels.shape == (10, n, n, n) and s.voxels[9].sum() > 20
         assert np.all((s.target.trans_index >= 0) & (s.target.trans_index < n))
         w, h = cfg.data.target_size  # the 128x128 views downscaled to the config's size
-        # Input view + 3 ring views, of the observation's own moment: every chain starts at an
-        # observation set, and the keyframes along it have theirs.
-        assert s.target_rgb.shape == (4, h, w, 3)
+        # Input view + 3 ring views, of the observation's own moment: the chains start at the
+        # observation sets, and the keyframes along them have theirs. Frame 0 starts one too
+        # (keyframe 0's observation; the sim's first set came before the bag): its input view.
+        assert s.target_rgb.shape in ((4, h, w, 3), (1, h, w, 3))
+        input_only += len(s.target_rgb) == 1
         assert s.instruction in samples.instructions()
+    assert input_only <= 2  # at most frame 0 of each of the two episodes
 
 
 def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):

@@ -203,11 +203,13 @@ def chain_starts(
     With observation-time field targets and ring views recorded at some frames between the
     keyframes (``ring_frames``: collect's periodic sets), the chains start at those frames
     instead, so every observation a sample is made from has its own ring views; the keyframes'
-    own ring views cover the observations along the chains.
+    own ring views cover the observations along the chains. Frame 0 always starts one: it is
+    the observation of keyframe 0 (collect's first observation set usually comes before the bag
+    starts, and without frame 0 keyframe 0 would be seen only from a moving arm).
     """
     kf = set(keyframes)
     ring = sorted(f for f in ring_frames if f not in kf and f < max(kf, default=-1))
-    return ring if ring else None
+    return sorted({0, *ring}) if ring else None
 
 
 # ----------------------------------------------------------------------------- SE(3) augmentation

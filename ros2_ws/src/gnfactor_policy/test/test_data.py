@@ -48,7 +48,7 @@ def test_demo_chains():
     assert (10, 15, 1) in chains and (20, 22, 2) in chains
     assert len(chains) == 4 + 3 + 2
     # Given starts (observation sets): those frames; keyframes and frames after the last skipped.
-    assert chain_starts([9, 15, 22, 29], 10, [3, 9, 13, 30]) == [3, 13]
+    assert chain_starts([9, 15, 22, 29], 10, [3, 9, 13, 30]) == [0, 3, 13]
     assert chain_starts([9, 15, 22, 29], 10, [9, 15]) is None
     assert demo_chains(30, [9, 15, 22, 29], 10, [13])[0] == (13, 15, 1)
 
@@ -203,7 +203,8 @@ def test_field_targets_are_the_observation_views_by_default(tmp_path):
     build_cache(
         [_numbered_episode({3, 9, 13, 15, 19, 22})], str(tmp_path / 'o'), cfg, progress=False
     )
-    assert _target_frames(str(tmp_path / 'o'), cfg) == [
+    # Frame 0 (no ring) starts a chain too: the observation of keyframe 0, its input view alone.
+    assert _target_frames(str(tmp_path / 'o'), cfg) == [(0, 1), (9, 3), (15, 3), (22, 3)] + [
         (f, 3) for f in (3, 9, 15, 22, 13, 15, 22, 19, 22)
     ]
     # Without observation sets (ring views at keyframes only): chains every 10th frame, each
@@ -236,7 +237,9 @@ def test_keyframe_field_targets_are_an_option(tmp_path):
         GNFactorConfig.from_yaml('tiny'),
         progress=False,
     )
-    assert _target_frames(str(tmp_path / 'c'), GNFactorConfig.from_yaml('tiny'))[0] == (3, 3)
+    assert _target_frames(str(tmp_path / 'c'), GNFactorConfig.from_yaml('tiny'))[:5] == [
+        (0, 1), (9, 3), (15, 3), (22, 3), (3, 3)
+    ]  # fmt: skip
     with pytest.raises(ValueError, match='data.field_views must be observation or keyframe'):
         d['data']['field_views'] = 'future'
         GNFactorConfig.from_dict(d)

@@ -307,7 +307,7 @@ def test_observation_sets_are_the_targets_of_their_own_camera_frames(tmp_path):
     # those of the frame its voxels come from (data.field_views: observation, the default).
     cfg = GNFactorConfig.from_yaml('tiny')
     ep = ed.load_episode(bag, cfg.data)
-    starts = [i for i in range(0, marked[-1], 5) if i not in marked]
+    starts = [i for i in range(0, marked[-1], 5) if i not in marked]  # (frame 0 has a set)
     assert all(ep.frames[i].views for i in starts)
     cache = ed.build_cache_from_bags(bag, tmp_path / 'cache', cfg, progress=False)
     samples = SampleCache(str(tmp_path / 'cache'), cfg, perception_voxelizer(cfg))
