@@ -43,6 +43,17 @@ def stats(mean: float, std: float, episodes: int, per_seed=()) -> dict:
     return {'per_seed': list(per_seed), 'mean': mean, 'std': std, 'episodes': episodes}
 
 
+def recorded_evaluations(directory: Path, reconstructed: Evaluation) -> list[Evaluation]:
+    """Return the evaluations of the card in `directory` other than the reconstructed one."""
+    from gnfactor_policy.card import read_card
+
+    card = read_card(directory) if (directory / 'card.json').is_file() else None
+    old = [] if card is None else card.evaluations
+    return [e for e in old if (e.date, e.split, e.results) != (
+        reconstructed.date, reconstructed.split, reconstructed.results
+    )]  # fmt: skip
+
+
 def card_for(
     name: str,
     task: str,
@@ -83,7 +94,9 @@ def card_for(
             'tasks': [asdict(data)],
             'sources': [asdict(source)],
         },
-        evaluations=[evaluation],
+        # The reconstructed evaluation, then every one `evaluate --record-card` added since
+        # (the test-layout runs of 2026-12-21): rebuilding a card keeps them.
+        evaluations=[evaluation] + recorded_evaluations(d, evaluation),
         unknown=unknown,
         notes=notes
         + ['Card rebuilt on 2026-12-20 by scripts/shipped_cards.py from docs/model.md.'],
