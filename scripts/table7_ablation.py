@@ -17,7 +17,7 @@ std over the test seeds) and every figure go to OUT/table7.md and OUT/table7.jso
 resumes: a finished collect, training or evaluation directory is used as it is, so a run can span
 sessions (train continues exactly from its newest checkpoint).
 
-Run (the CPU recipe: sim50, 5000 steps, ~50 min per model on 2 cores):
+Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
 Smoke run: --config tiny --demos 2 --iterations 2 --validation-episodes 1 --test-episodes 1
   --seeds 1
@@ -39,12 +39,28 @@ MODELS = ('peract_ablation', 'gnfactor_no_diffusion')
 
 def _run(cmd: list[str], log: Path) -> None:
     """Run a command with its output in `log`; stop the protocol with its tail on failure."""
+    _wait([_start(cmd, log)])
+
+
+def _start(cmd: list[str], log: Path) -> tuple[subprocess.Popen, list[str], Path]:
+    """Start a command with its output appended to `log`; returns what `_wait` needs."""
     log.parent.mkdir(parents=True, exist_ok=True)
     print('+', ' '.join(cmd), flush=True)
     with log.open('a') as f:
-        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
-    if code != 0:
-        sys.exit(f'failed ({code}): {" ".join(cmd)}\n{log.read_text()[-3000:]}')
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), cmd, log
+
+
+def _wait(started: list[tuple[subprocess.Popen, list[str], Path]]) -> None:
+    """Wait for every started command; stop the protocol with a failed one's log tail."""
+    codes = [(proc.wait(), cmd, log) for proc, cmd, log in started]
+    for code, cmd, log in codes:
+        if code != 0:
+            sys.exit(f'failed ({code}): {" ".join(cmd)}\n{log.read_text()[-3000:]}')
+
+
+def _per_variation(episodes: int, variations: list[int]) -> int:
+    """Episodes per variation so that a task and seed get at least `episodes` in all."""
+    return -(-episodes // len(variations))
 
 
 def _results(out: Path) -> dict | None:
@@ -86,11 +102,23 @@ def main() -> None:
     ap.add_argument('--config', default='sim50', help='the field-on config (YAML or bundled)')
     ap.add_argument('--demos', type=int, default=20, help='demonstrations per variation')
     ap.add_argument('--iterations', type=int, default=None, help="default: the config's")
-    ap.add_argument('--validation-episodes', type=int, default=4, help='per variation and seed')
-    ap.add_argument('--test-episodes', type=int, default=25, help='per variation and seed')
+    ap.add_argument(
+        '--validation-episodes', type=int, default=16,
+        help='per task and checkpoint (at least; split evenly over the variations)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--test-episodes', type=int, default=25,
+        help="per task and seed (at least; Table 7's 25, split evenly over the variations)",
+    )  # fmt: skip
     ap.add_argument('--seeds', type=int, default=3, help='test seed groups (mean +- std)')
     ap.add_argument('--workers', type=int, default=2)
-    ap.add_argument('--threads', type=int, default=2, help='torch threads per training')
+    ap.add_argument(
+        '--threads', type=int, default=1,
+        help='torch threads per training (the two models train at the same time)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--cache-workers', type=int, default=1, help='processes building each sample cache'
+    )
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,14 +150,24 @@ def main() -> None:
                 '--workers', str(args.workers),
                 '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
             ], out / task / 'collect.log')  # fmt: skip
+        # Both models train at the same time (one torch thread each: on 2 cores that is more
+        # steps per second in all than one 2-thread run after the other), then every evaluation
+        # runs alone, since a free-running simulation's success depends on the machine's load.
+        runs = {name: out / task / name for name in MODELS}
+        _wait([
+            _start([
+                str(executable_path('gnfactor_policy', 'train')), '--config', str(configs[name]),
+                '--data', str(data), '--out', str(runs[name]), '--threads', str(args.threads),
+                '--cache-workers', str(args.cache_workers),
+            ] + (['--iterations', str(args.iterations)] if args.iterations else []),
+                out / task / f'{name}.train.log')
+            for name in MODELS
+        ])  # fmt: skip
+        validation_episodes = _per_variation(args.validation_episodes, variations)
+        test_episodes = _per_variation(args.test_episodes, variations)
         row = {}
         for name in MODELS:
-            run = out / task / name
-            cmd = [
-                str(executable_path('gnfactor_policy', 'train')), '--config', str(configs[name]),
-                '--data', str(data), '--out', str(run), '--threads', str(args.threads),
-            ] + (['--iterations', str(args.iterations)] if args.iterations else [])  # fmt: skip
-            _run(cmd, out / task / f'{name}.train.log')
+            run = runs[name]
             steps = sorted((run / 'checkpoints').glob('step_*'))
             validation = {
                 c.name: _evaluate(
@@ -138,7 +176,7 @@ def main() -> None:
                     variations,
                     c,
                     'validation',
-                    args.validation_episodes,
+                    validation_episodes,
                     1,
                     run / 'validation' / c.name,
                     False,
@@ -147,7 +185,7 @@ def main() -> None:
             }
             # The best validation step (the later one on a tie); only it sees the test layouts.
             best = max(steps, key=lambda c: (validation[c.name]['mean'], c.name))
-            test = _evaluate(args, task, variations, best, 'test', args.test_episodes, args.seeds,
+            test = _evaluate(args, task, variations, best, 'test', test_episodes, args.seeds,
                              run / 'test', True)  # fmt: skip
             row[name] = {
                 'validation': {k: v['mean'] for k, v in validation.items()},
@@ -158,8 +196,8 @@ def main() -> None:
     (out / 'table7.json').write_text(json.dumps(table, indent=1))
     lines = [
         f'Success on test layouts (%), mean +- std over {args.seeds} seed(s), '
-        f'{args.test_episodes} episode(s) per variation and seed; step chosen on validation '
-        'layouts.',
+        f'at least {args.test_episodes} episode(s) per task and seed (split evenly over the '
+        'variations); step chosen on validation layouts.',
         '',
         '| task | PerAct ablation (field off) | GNFactor w/o diffusion (field on) |',
         '|---|---|---|',
