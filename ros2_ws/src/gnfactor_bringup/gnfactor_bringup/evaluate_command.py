@@ -3,7 +3,9 @@
 Runs episodes through the ROS graph (per worker: `sim` faster than real time, `trajectory`; for
 the policy also `voxelizer` and `act` with --checkpoint) and reports the success rate per task
 and variation as mean +- std over the S evaluation seeds (GNFactor's Tables 7/8 form): each seed
-s runs N episodes per variation with layout seeds `--seed + 1000 s + i`. `--split validation`
+s runs N episodes per variation with layout seeds `--seed + 1000 s + i`, or with
+`--episodes-per-task N` N episodes per task whose variations take turns (episode i: the
+(i mod V)-th variation; RLBench's protocol, for tasks with many variations). `--split validation`
 (choosing steps and settings) or `--split test` (reporting) starts at that range's first seed
 and refuses layout seeds outside it (gnfactor_bringup.layout_splits). Writes results.json
 and results.md in --out (optionally a GIF of each episode's camera stream with --gif); with
@@ -74,15 +76,22 @@ class EvaluateConfig(SimWorkerConfig):
 
 
 def evaluation_plan(
-    tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int
+    tasks: dict[str, list[int]], episodes: int, seeds: int, seed: int, per_task: bool = False
 ) -> list[EpisodeJob]:
-    """Every (task, variation) x evaluation seed s x episode i; layout seed seed + 1000 s + i."""
+    """Every task x evaluation seed s x episode i, with layout seed seed + 1000 s + i.
+
+    `episodes` per (task, variation) and seed, or with `per_task` per task and seed, episode i
+    then taking the task's (i mod V)-th variation.
+    """
     jobs = []
     for task, variations in tasks.items():
         for s in range(seeds):
-            for v in variations:
-                for i in range(episodes):
-                    jobs.append(EpisodeJob(len(jobs), task, v, seed + SEED_STRIDE * s + i, s))
+            if per_task:
+                runs = [(variations[i % len(variations)], i) for i in range(episodes)]
+            else:
+                runs = [(v, i) for v in variations for i in range(episodes)]
+            for v, i in runs:
+                jobs.append(EpisodeJob(len(jobs), task, v, seed + SEED_STRIDE * s + i, s))
     return jobs
 
 
@@ -116,13 +125,13 @@ def summarise(results: Sequence[dict], seeds: int) -> dict:
     return out
 
 
-def markdown(summary: dict, agent: str, seeds: int, episodes: int) -> str:
+def markdown(summary: dict, agent: str, seeds: int, episodes: int, per_task: bool = False) -> str:
     """Return the success table in Markdown (mean +- std over seeds, %)."""
     lines = [
         f'# Evaluation: {agent}',
         '',
         f'Success rate (%), mean +- std over {seeds} seed(s), {episodes} episode(s) per '
-        f'variation and seed.',
+        + ('task and seed (its variations in turn).' if per_task else 'variation and seed.'),
         '',
         '| task | variation | instruction | success % | per seed | episodes |',
         '|---|---|---|---|---|---|',
@@ -486,7 +495,13 @@ def _parse(argv):
     ap.add_argument(
         '--variations', type=int, nargs='+', help='variations (default: all of each task)'
     )
-    ap.add_argument('--episodes', type=int, required=True, help='per variation and seed')
+    count = ap.add_mutually_exclusive_group(required=True)
+    count.add_argument('--episodes', type=int, help='per variation and seed')
+    count.add_argument(
+        '--episodes-per-task',
+        type=int,
+        help="per task and seed, the task's variations in turn (instead of --episodes)",
+    )
     ap.add_argument('--agent', choices=('expert', 'policy'), default='expert')
     ap.add_argument('--checkpoint', help='checkpoint directory (--agent policy)')
     ap.add_argument('--seeds', type=int, default=3, help='evaluation seeds (mean +- std)')
@@ -541,11 +556,17 @@ def _parse(argv):
 
 
 def validate(args) -> tuple[dict[str, list[int]], Path]:
-    """{task: variations} and the output directory; UsageError on any bad value."""
+    """{task: variations} and the output directory; UsageError on any bad value.
+
+    Sets args.per_task, and args.episodes to the episodes per variation or per task (and seed).
+    """
+    args.per_task = args.episodes is None
+    if args.per_task:
+        args.episodes = args.episodes_per_task
     if args.seed is None:
         args.seed = SPLITS[args.split or 'validation'][0]
     for name, value, low in (
-        ('--episodes', args.episodes, 1),
+        ('--episodes-per-task' if args.per_task else '--episodes', args.episodes, 1),
         ('--seeds', args.seeds, 1),
         ('--workers', args.workers, 1),
         ('--seed', args.seed, 0),
@@ -554,7 +575,8 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
             raise UsageError(f'{name} must be >= {low}, got {value}')
     if args.episodes > SEED_STRIDE:
         raise UsageError(
-            f'--episodes must be <= {SEED_STRIDE} (seed group s starts at --seed + '
+            f'--episodes{"-per-task" if args.per_task else ""} must be <= {SEED_STRIDE} '
+            f'(seed group s starts at --seed + '
             f'{SEED_STRIDE} s), got {args.episodes}'
         )
     if args.split:
@@ -637,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
                     f'lists {card.task_names()})',
                     file=sys.stderr,
                 )
-        jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed)
+        jobs = evaluation_plan(tasks, args.episodes, args.seeds, args.seed, args.per_task)
         domain = default_domain(args)
         domain_ids(domain, min(args.workers, len(jobs)))
     except UsageError as exc:
@@ -673,7 +695,8 @@ def main(argv: list[str] | None = None) -> int:
         'agent': args.agent,
         'checkpoint': config.checkpoint,
         'seeds': args.seeds,
-        'episodes_per_variation_and_seed': args.episodes,
+        'episodes_per_variation_and_seed': None if args.per_task else args.episodes,
+        'episodes_per_task_and_seed': args.episodes if args.per_task else None,
         'first_seed': args.seed,
         'seed_stride': SEED_STRIDE,
         # The layout ranges the seeds fall in (gnfactor_bringup.layout_splits), checked when
@@ -688,7 +711,7 @@ def main(argv: list[str] | None = None) -> int:
         'episodes': results,
     }
     write_json_atomic(out / 'results.json', doc)
-    md = markdown(summary, args.agent, args.seeds, args.episodes)
+    md = markdown(summary, args.agent, args.seeds, args.episodes, args.per_task)
     if not complete:
         md = f'**INCOMPLETE** ({len(results)} of {len(jobs)} episodes): {errors}\n\n' + md
     if args.table8:

@@ -4,6 +4,7 @@ from gnfactor_bringup.evaluate_command import (
     active_episode,
     episode_trace,
     evaluation_plan,
+    markdown,
     own_episode,
     summarise,
     table8,
@@ -158,3 +159,44 @@ def test_the_default_keyframe_budget_is_the_tasks_largest(tmp_path):
     assert budget('--task', 'push_buttons', 'stack_blocks') == 20  # 16 expert keyframes at most
     assert budget('--task', 'put_in_drawer') == 16
     assert budget('--task', 'stack_blocks', '--keyframe-budget', '5') == 5
+
+
+def test_per_task_plan_takes_the_variations_in_turn():
+    # RLBench's protocol: N episodes per task and seed, episode i on the (i mod V)-th variation.
+    jobs = evaluation_plan({'push_buttons': [1, 3, 4]}, episodes=5, seeds=2, seed=200000,
+                           per_task=True)  # fmt: skip
+    assert len(jobs) == 10 and [j.index for j in jobs] == list(range(10))
+    assert [(j.variation, j.seed, j.group) for j in jobs[:5]] == [
+        (1, 200000, 0), (3, 200001, 0), (4, 200002, 0), (1, 200003, 0), (3, 200004, 0),
+    ]  # fmt: skip
+    assert [j.seed for j in jobs[5:]] == [201000, 201001, 201002, 201003, 201004]
+    rows = [{'task': j.task, 'variation': j.variation, 'group': j.group, 'success': j.seed % 2 == 0}
+            for j in jobs]  # fmt: skip
+    s = summarise(rows, seeds=2)['push_buttons']
+    assert s['all']['episodes'] == 10 and s['all']['per_seed'] == [60.0, 60.0]
+    assert s['variations']['1']['episodes'] == 4
+    md = markdown(summarise(rows, seeds=2), 'policy', 2, 5, per_task=True)
+    assert '5 episode(s) per task and seed (its variations in turn).' in md
+
+
+def test_episodes_per_task_replaces_episodes_and_is_checked_the_same(tmp_path):
+    import pytest
+
+    from gnfactor_bringup.evaluate_command import _parse, validate
+    from gnfactor_bringup.sim_workers import UsageError
+
+    def args(*argv):
+        a = _parse(['--task', 'push_buttons', '--out', str(tmp_path / 'o'), *argv])
+        validate(a)
+        return a
+
+    a = args('--episodes-per-task', '25', '--split', 'test')
+    assert a.per_task and a.episodes == 25 and a.seed == 200_000
+    assert not args('--episodes', '7').per_task
+    with pytest.raises(SystemExit):  # one or the other, as argparse says
+        _parse(['--task', 'push_buttons', '--out', 'o', '--episodes', '1',
+                '--episodes-per-task', '2'])  # fmt: skip
+    with pytest.raises(UsageError, match='--episodes-per-task must be >= 1, got 0'):
+        args('--episodes-per-task', '0')
+    with pytest.raises(UsageError, match='--episodes-per-task must be <= 1000'):
+        args('--episodes-per-task', '1001')

@@ -73,6 +73,8 @@ class Evaluation:
     """One `evaluate` run of this checkpoint: its layouts and its success table (%).
 
     seed_ranges: the layout seeds of each evaluation seed group, [first, last] inclusive.
+    episodes_per_variation_and_seed, or (evaluate --episodes-per-task, None in the other)
+    episodes_per_task_and_seed: how many episodes each seed group ran.
     summary: evaluate's per task {'all': stats, 'variations': {v: stats}} (mean, std, per_seed,
     episodes).
     """
@@ -80,13 +82,14 @@ class Evaluation:
     date: str
     tasks: list[str]
     seeds: int
-    episodes_per_variation_and_seed: int
+    episodes_per_variation_and_seed: Optional[int]
     seed_ranges: list[list[int]]
     summary: dict[str, Any]
     split: str = 'test'  # 'test' (no choice saw these layouts) or 'validation'
     keyframe_budget: Optional[int] = None
     results: str = ''  # the results.json it came from
     complete: bool = True
+    episodes_per_task_and_seed: Optional[int] = None
 
 
 @dataclass
@@ -229,13 +232,15 @@ def evaluation_from_results(
 
     stride = int(results.get('seed_stride', 1000))
     first = int(results['first_seed'])
-    n = int(results['episodes_per_variation_and_seed'])
+    per_task = results.get('episodes_per_task_and_seed')
+    n = int(per_task if per_task is not None else results['episodes_per_variation_and_seed'])
     seeds = int(results['seeds'])
     return Evaluation(
         date=date or datetime.now(timezone.utc).strftime('%Y-%m-%dT%H:%M:%SZ'),
         tasks=list(results['summary']),
         seeds=seeds,
-        episodes_per_variation_and_seed=n,
+        episodes_per_variation_and_seed=None if per_task is not None else n,
+        episodes_per_task_and_seed=None if per_task is None else n,
         seed_ranges=[[first + stride * s, first + stride * s + n - 1] for s in range(seeds)],
         summary=dict(results['summary']),
         split=split,
@@ -379,8 +384,13 @@ def render_markdown(card: ModelCard) -> str:
             '',
             f'## Evaluation ({ev.split} layouts, {ev.date})',
             '',
-            f'{ev.seeds} seed(s) x {ev.episodes_per_variation_and_seed} episode(s) per variation; '
-            'layout seeds '
+            f'{ev.seeds} seed(s) x '
+            + (
+                f'{ev.episodes_per_task_and_seed} episode(s) per task (variations in turn); '
+                if ev.episodes_per_task_and_seed is not None
+                else f'{ev.episodes_per_variation_and_seed} episode(s) per variation; '
+            )
+            + 'layout seeds '
             + ', '.join(f'{a}-{b}' for a, b in ev.seed_ranges)
             + (f'; keyframe budget {ev.keyframe_budget}' if ev.keyframe_budget else '')
             + ('' if ev.complete else '; **INCOMPLETE**'),

@@ -136,6 +136,19 @@ def test_an_evaluation_is_recorded_with_its_layout_seed_ranges(tmp_path):
     assert '| **push_buttons** | all | **75.0 +- 25.0 %** | 50, 100 | 6 |' in readme
 
 
+def test_a_per_task_evaluation_keeps_its_episode_count_per_task(tmp_path):
+    # evaluate --episodes-per-task 25: seed group s ran layouts first + 1000 s + [0, 24].
+    doc = dict(RESULTS, episodes_per_variation_and_seed=None, episodes_per_task_and_seed=25)
+    ev = evaluation_from_results(doc, split='test', date='2026-12-21')
+    assert ev.episodes_per_task_and_seed == 25 and ev.episodes_per_variation_and_seed is None
+    assert ev.seed_ranges == [[100000, 100024], [101000, 101024]]
+    write_card(tmp_path, make_card())
+    add_evaluation(tmp_path, ev)
+    assert read_card(tmp_path).evaluations == [ev]
+    readme = (tmp_path / 'README.md').read_text()
+    assert '2 seed(s) x 25 episode(s) per task (variations in turn); layout seeds' in readme
+
+
 def test_instructions_match_up_to_case_spaces_and_a_final_stop():
     trained = TrainedInstructions(['push the lime button', 'push the gray button'])
     assert normalize_instruction('  Push  the LIME button. ') == 'push the lime button'
