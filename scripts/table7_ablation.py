@@ -1,24 +1,32 @@
 """GNFactor's Table 7 ablation on this project's tasks (does the neural field help here).
 
-For each task: demonstrations on train layouts (`collect`, ring views at the keyframes and with
-every 10th camera frame: the field's observation-time targets), then two models trained on the
-same cache, steps and seeds, differing only in `field.enabled`:
+Demonstrations on train layouts (`collect`, ring views at the keyframes and with every 10th
+camera frame: the field's observation-time targets), then two models trained on the same cache,
+steps and seeds, differing only in `field.enabled`:
 
 - `gnfactor_no_diffusion`: the config as it is (field on; RGB reconstruction only, since no
   Stable Diffusion weights exist offline: teacher kind none);
 - `peract_ablation`: the same with the field off (the PerAct-equivalent: voxel encoder,
   Perceiver, heads).
 
-Every `train.checkpoint_every` steps checkpoint of each is evaluated on validation layouts
-(`evaluate --split validation`), the best step per model is chosen there, and only that step is
-evaluated on test layouts (`evaluate --split test`, 3 seeds, --episodes per variation and seed,
-recorded in its model card). The table (task | PerAct ablation | GNFactor w/o diffusion, mean +-
-std over the test seeds) and every figure go to OUT/table7.md and OUT/table7.json. Each stage
-resumes: a finished collect, training or evaluation directory is used as it is, so a run can span
-sessions (train continues exactly from its newest checkpoint).
+Single-task (default): a model pair per task, `--demos` demonstrations per variation. With
+`--multitask` (the paper's form): one model pair on every task together, `--demos-per-task`
+demonstrations per task (the paper's 20, the variations in turn), evaluated task by task with
+`evaluate --episodes-per-task` (push_buttons' 50 variations in turn, not 25 of each); that
+field-on model is the multi-task checkpoint.
+
+Every `train.checkpoint_every` steps checkpoint of each model is evaluated on validation layouts
+(`evaluate --split validation`), the best step per model is chosen there (multi-task: by the
+mean over tasks), and only that step is evaluated on test layouts (`evaluate --split test`,
+3 seeds, at least --test-episodes per task and seed, recorded in its model card). The table
+(task | PerAct ablation | GNFactor w/o diffusion, mean +- std over the test seeds) and every
+figure go to OUT/table7.md and OUT/table7.json. Each stage resumes: a finished collect, training
+or evaluation directory is used as it is, so a run can span sessions (train continues exactly
+from its newest checkpoint).
 
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
+Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 20000
 Smoke run: --config tiny --demos 2 --iterations 2 --validation-episodes 1 --test-episodes 1
   --seeds 1
 """
@@ -72,24 +80,107 @@ def _results(out: Path) -> dict | None:
     return doc if doc.get('complete') else None
 
 
-def _evaluate(args, task: str, variations: list[int], checkpoint: Path, split: str,
-              episodes: int, seeds: int, out: Path, record: bool) -> dict:  # fmt: skip
+def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, episodes: int,
+              seeds: int, out: Path, record: bool) -> dict:  # fmt: skip
+    """Evaluate (or reuse a finished `out`); returns results.json's per-task summary.
+
+    One task: `episodes` at least per seed, split evenly over its variations (`--episodes`).
+    Several (multi-task): `episodes` per task and seed, the variations in turn.
+    """
     doc = _results(out)
     if doc is None:
         if out.exists():  # an interrupted evaluation: evaluate wants a new or empty directory
             import shutil
 
             shutil.rmtree(out)
+        if len(tasks) == 1:
+            (variations,) = tasks.values()
+            count = ['--variations', *map(str, variations),
+                     '--episodes', str(_per_variation(episodes, variations))]  # fmt: skip
+        else:
+            count = ['--episodes-per-task', str(episodes)]
         cmd = [
-            str(executable_path('gnfactor_bringup', 'evaluate')),
-            '--task', task, '--variations', *map(str, variations),
-            '--episodes', str(episodes), '--seeds', str(seeds),
-            '--agent', 'policy', '--checkpoint', str(checkpoint), '--split', split,
-            '--workers', str(args.workers), '--out', str(out),
+            str(executable_path('gnfactor_bringup', 'evaluate')), '--task', *tasks, *count,
+            '--seeds', str(seeds), '--agent', 'policy', '--checkpoint', str(checkpoint),
+            '--split', split, '--workers', str(args.workers), '--out', str(out),
         ] + (['--record-card'] if record else [])  # fmt: skip
         _run(cmd, out.parent / f'{out.name}.log')
         doc = _results(out)
-    return doc['summary'][task]['all']
+    return doc['summary']
+
+
+def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -> Path:
+    """Demonstrations of `task` in OUT/<task>/demos (a complete collection is reused)."""
+    data = out / task / 'demos'
+    index = data / 'index.json'
+    if not index.is_file() or not json.loads(index.read_text()).get('complete'):
+        if data.exists():
+            import shutil
+
+            shutil.rmtree(data)
+        _run([
+            str(executable_path('gnfactor_bringup', 'collect')), '--task', task,
+            '--variations', *map(str, variations), '--episodes', str(episodes),
+            '--workers', str(args.workers),
+            '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
+        ], out / task / 'collect.log')  # fmt: skip
+    return data
+
+
+def _train_pair(args, configs: dict[str, Path], data: list[Path], root: Path) -> dict[str, Path]:
+    """Train both models on the same demonstrations in ROOT/<model> (resuming); their runs.
+
+    They train at the same time, one torch thread each, so that both see the same machine (a
+    VM's speed varies by up to 3x over an hour); every evaluation then runs alone, since a
+    free-running simulation's success depends on the machine's load.
+    """
+    runs = {name: root / name for name in MODELS}
+    _wait([
+        _start([
+            str(executable_path('gnfactor_policy', 'train')), '--config', str(configs[name]),
+            '--data', *map(str, data), '--out', str(runs[name]), '--threads', str(args.threads),
+            '--cache-workers', str(args.cache_workers),
+        ] + (['--iterations', str(args.iterations)] if args.iterations else []),
+            root / f'{name}.train.log')
+        for name in MODELS
+    ])  # fmt: skip
+    return runs
+
+
+def _mean_over_tasks(summary: dict) -> float:
+    """Mean of the tasks' success rates (%): the multi-task figure (Table 7's 'average')."""
+    return sum(t['all']['mean'] for t in summary.values()) / len(summary)
+
+
+def _choose_and_test(args, tasks: dict[str, list[int]], run: Path) -> dict:
+    """Validate every checkpoint of `run`, test the best one; the model's row of the table."""
+    steps = sorted((run / 'checkpoints').glob('step_*'))
+    if not steps:
+        sys.exit(f'{run}: no checkpoints')
+    validation = {
+        c.name: _mean_over_tasks(
+            _evaluate(
+                args,
+                tasks,
+                c,
+                'validation',
+                args.validation_episodes,
+                1,
+                run / 'validation' / c.name,
+                False,
+            )  # fmt: skip
+        )
+        for c in steps
+    }
+    # The best validation step (the later one on a tie); only it sees the test layouts.
+    best = max(steps, key=lambda c: (validation[c.name], c.name))
+    test = _evaluate(args, tasks, best, 'test', args.test_episodes, args.seeds, run / 'test', True)
+    return {
+        'validation': {k: round(v, 2) for k, v in validation.items()},
+        'chosen': best.name,
+        'test': {task: t['all'] for task, t in test.items()},
+        'test_average': round(_mean_over_tasks(test), 2),
+    }
 
 
 def main() -> None:
@@ -99,16 +190,23 @@ def main() -> None:
     ap.add_argument(
         '--variations', type=int, nargs='+', help='of every task (default: all of each)'
     )
+    ap.add_argument(
+        '--multitask', action='store_true', help='one model pair on every task together'
+    )
     ap.add_argument('--config', default='sim50', help='the field-on config (YAML or bundled)')
     ap.add_argument('--demos', type=int, default=20, help='demonstrations per variation')
+    ap.add_argument(
+        '--demos-per-task', type=int, default=20, help='--multitask: demonstrations per task'
+    )
     ap.add_argument('--iterations', type=int, default=None, help="default: the config's")
     ap.add_argument(
         '--validation-episodes', type=int, default=16,
-        help='per task and checkpoint (at least; split evenly over the variations)',
+        help='per task and checkpoint (at least; one task: split evenly over its variations)',
     )  # fmt: skip
     ap.add_argument(
         '--test-episodes', type=int, default=25,
-        help="per task and seed (at least; Table 7's 25, split evenly over the variations)",
+        help="per task and seed (at least; Table 7's 25; one task: split evenly over its "
+        'variations)',
     )  # fmt: skip
     ap.add_argument('--seeds', type=int, default=3, help='test seed groups (mean +- std)')
     ap.add_argument('--workers', type=int, default=2)
@@ -132,81 +230,46 @@ def main() -> None:
         GNFactorConfig.from_dict(d).to_yaml(configs[name])
     from xarm_sim_bridge.tasks import get_task
 
+    tasks = {t: args.variations or list(range(get_task(t).variation_count())) for t in args.tasks}
     table = {}
-    for task in args.tasks:
-        variations = args.variations or list(range(get_task(task).variation_count()))
-        chosen = ['--variations', *map(str, variations)]
-        data = out / task / 'demos'
-        if not (data / 'index.json').is_file() or not json.loads(
-            (data / 'index.json').read_text()
-        ).get('complete'):
-            if data.exists():
-                import shutil
-
-                shutil.rmtree(data)
-            _run([
-                str(executable_path('gnfactor_bringup', 'collect')), '--task', task,
-                *chosen, '--episodes', str(args.demos * len(variations)),
-                '--workers', str(args.workers),
-                '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
-            ], out / task / 'collect.log')  # fmt: skip
-        # Both models train at the same time (one torch thread each: on 2 cores that is more
-        # steps per second in all than one 2-thread run after the other), then every evaluation
-        # runs alone, since a free-running simulation's success depends on the machine's load.
-        runs = {name: out / task / name for name in MODELS}
-        _wait([
-            _start([
-                str(executable_path('gnfactor_policy', 'train')), '--config', str(configs[name]),
-                '--data', str(data), '--out', str(runs[name]), '--threads', str(args.threads),
-                '--cache-workers', str(args.cache_workers),
-            ] + (['--iterations', str(args.iterations)] if args.iterations else []),
-                out / task / f'{name}.train.log')
+    if args.multitask:
+        data = [_collect(args, out, t, v, args.demos_per_task) for t, v in tasks.items()]
+        runs = _train_pair(args, configs, data, out / 'multitask')
+        rows = {name: _choose_and_test(args, tasks, runs[name]) for name in MODELS}
+        for task in tasks:
+            table[task] = {name: {**rows[name], 'test': rows[name]['test'][task]}
+                           for name in MODELS}  # fmt: skip
+        table['average'] = {
+            name: {'chosen': rows[name]['chosen'],
+                   'test': {'mean': rows[name]['test_average'], 'std': float('nan')}}
             for name in MODELS
-        ])  # fmt: skip
-        validation_episodes = _per_variation(args.validation_episodes, variations)
-        test_episodes = _per_variation(args.test_episodes, variations)
-        row = {}
-        for name in MODELS:
-            run = runs[name]
-            steps = sorted((run / 'checkpoints').glob('step_*'))
-            validation = {
-                c.name: _evaluate(
-                    args,
-                    task,
-                    variations,
-                    c,
-                    'validation',
-                    validation_episodes,
-                    1,
-                    run / 'validation' / c.name,
-                    False,
-                )  # fmt: skip
-                for c in steps
-            }
-            # The best validation step (the later one on a tie); only it sees the test layouts.
-            best = max(steps, key=lambda c: (validation[c.name]['mean'], c.name))
-            test = _evaluate(args, task, variations, best, 'test', test_episodes, args.seeds,
-                             run / 'test', True)  # fmt: skip
-            row[name] = {
-                'validation': {k: v['mean'] for k, v in validation.items()},
-                'chosen': best.name,
-                'test': test,
-            }
-        table[task] = row
+        }  # fmt: skip
+    else:
+        for task, variations in tasks.items():
+            data = _collect(args, out, task, variations, args.demos * len(variations))
+            runs = _train_pair(args, configs, [data], out / task)
+            rows = {name: _choose_and_test(args, {task: variations}, runs[name])
+                    for name in MODELS}  # fmt: skip
+            table[task] = {name: {**rows[name], 'test': rows[name]['test'][task]}
+                           for name in MODELS}  # fmt: skip
     (out / 'table7.json').write_text(json.dumps(table, indent=1))
+    form = (
+        f'one model pair on all {len(tasks)} tasks' if args.multitask else 'one model pair per task'
+    )
     lines = [
-        f'Success on test layouts (%), mean +- std over {args.seeds} seed(s), '
-        f'at least {args.test_episodes} episode(s) per task and seed (split evenly over the '
-        'variations); step chosen on validation layouts.',
+        f'Success on test layouts (%), mean +- std over {args.seeds} seed(s), at least '
+        f'{args.test_episodes} episode(s) per task and seed; {form}; step chosen on validation '
+        'layouts.',
         '',
         '| task | PerAct ablation (field off) | GNFactor w/o diffusion (field on) |',
         '|---|---|---|',
     ]
     for task, row in table.items():
-        cells = [
-            f'{row[m]["test"]["mean"]:.1f} +- {row[m]["test"]["std"]:.1f} ({row[m]["chosen"]})'
-            for m in MODELS
-        ]
+        cells = []
+        for m in MODELS:
+            t = row[m]['test']
+            std = '' if t['std'] != t['std'] else f' +- {t["std"]:.1f}'  # NaN: the average
+            cells.append(f'{t["mean"]:.1f}{std} ({row[m]["chosen"]})')
         lines.append(f'| {task} | {cells[0]} | {cells[1]} |')
     (out / 'table7.md').write_text('\n'.join(lines) + '\n')
     print('\n'.join(lines))
