@@ -157,3 +157,12 @@ def test_recipe_collect_train_evaluate_at_tiny_scale(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert '## Evaluation (test layouts, ' in r.stdout and 'layout seeds 200000-200000' in r.stdout
     assert '| **open_drawer** | all |' in r.stdout and str(evaluation) in r.stdout
+
+
+def test_demo_says_which_tasks_the_installed_checkpoints_cover():
+    r = run('gnfactor_bringup', 'demo', '--task', 'stack_blocks', timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert (
+        "no installed checkpoint was trained on 'stack_blocks' (they cover ['open_drawer', "
+        "'push_buttons']): give --checkpoint" in r.stderr
+    )

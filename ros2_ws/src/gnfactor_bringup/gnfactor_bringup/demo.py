@@ -1,11 +1,13 @@
 """`ros2 run gnfactor_bringup demo`: the main job, one policy episode in simulation, headless.
 
 Runs the full graph, each node its own process: `sim` (128x128 camera, faster than real time),
-`voxelizer`, `act` with the checkpoint that ships in gnfactor_policy (trained by this project's
+`voxelizer`, `act` with a checkpoint that ships in gnfactor_policy (trained by this project's
 `train` on demonstrations from its `collect`: docs/model.md, "The shipped checkpoint") and
-`trajectory`. Prints every keyframe the policy emits and the episode's outcome, and writes a
-GIF of the camera stream, results.json and results.md under --out. This is `evaluate --agent
-policy` with one episode; use `evaluate` for success rates.
+`trajectory`. `--task T` takes the installed checkpoint whose model card lists T (a single-task
+one first; `--multitask`: the one trained on the most tasks). Prints every keyframe the policy
+emits and the episode's outcome, and writes a GIF of the camera stream, results.json and
+results.md under --out. This is `evaluate --agent policy` with one episode; use `evaluate` for
+success rates.
 """
 
 from __future__ import annotations
@@ -18,20 +20,26 @@ from pathlib import Path
 
 from .evaluate_command import checkpoint_card
 from .evaluate_command import main as evaluate_main
-from .graph import shipped_checkpoint
+from .graph import GraphError, checkpoint_for_task
 from .sim_workers import UsageError
 
-# task with a checkpoint in share/gnfactor_policy/checkpoints -> the demo's variation and layout
-# seed. 100000 is the first layout of `evaluate`'s first seed group (never a demonstration).
+# task -> the demo's variation and layout seed, where one was picked. 100000 is the first
+# validation layout (never a demonstration); other tasks: their first trained variation there.
 SHIPPED = {'push_buttons': (1, 100000), 'open_drawer': (0, 7)}
 SHIPPED_TASK = 'push_buttons'
+DEFAULT_SEED = 100000
 
 
 def main(argv=None) -> int:
     """One episode of the shipped policy; exit code 0 when it ran (success or not)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        '--task', default=SHIPPED_TASK, help=f'task; checkpoints ship for {sorted(SHIPPED)}'
+        '--task', default=SHIPPED_TASK, help='task (an installed checkpoint must list it)'
+    )
+    parser.add_argument(
+        '--multitask',
+        action='store_true',
+        help='use the installed checkpoint trained on the most tasks, not a single-task one',
     )
     parser.add_argument(
         '--variation',
@@ -43,16 +51,20 @@ def main(argv=None) -> int:
         '--seed',
         type=int,
         default=None,
-        help="layout seed of the episode (default: the shipped task's, else 7)",
+        help=f"layout seed of the episode (default: the shipped task's, else {DEFAULT_SEED})",
     )
     parser.add_argument('--checkpoint', default=None, help='default: the shipped checkpoint')
     parser.add_argument('--out', default=None, help='default: out/demo/<UTC time>')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if not args.checkpoint and args.task not in SHIPPED:
-        parser.error(
-            f'no checkpoint ships for {args.task!r} (only {sorted(SHIPPED)}): give --checkpoint'
-        )
-    checkpoint = Path(args.checkpoint) if args.checkpoint else shipped_checkpoint(args.task)
+    if args.multitask and args.checkpoint:
+        parser.error('--multitask picks an installed checkpoint: give it or --checkpoint')
+    if args.checkpoint:
+        checkpoint = Path(args.checkpoint)
+    else:
+        try:
+            checkpoint = checkpoint_for_task(args.task, args.multitask)
+        except GraphError as exc:
+            parser.error(f'{exc}: give --checkpoint')
     try:
         card = checkpoint_card(checkpoint)
     except UsageError as exc:
@@ -68,7 +80,7 @@ def main(argv=None) -> int:
             f'checkpoint {checkpoint} was not trained on {args.task!r}; its model card lists '
             f'{sorted(trained)} (ros2 run gnfactor_policy inspect --checkpoint {checkpoint})'
         )
-    variation, seed = SHIPPED.get(args.task, (0, 7))
+    variation, seed = SHIPPED.get(args.task, (0, DEFAULT_SEED))
     if args.task not in SHIPPED and trained.get(args.task) and trained[args.task].variations:
         variation = trained[args.task].variations[0]
     args.variation = variation if args.variation is None else args.variation

@@ -258,6 +258,39 @@ def shipped_checkpoint(task: str) -> Path:
     return share_path('gnfactor_policy', 'checkpoints', f'sim50_{task}')
 
 
+def shipped_tasks(root: Path | None = None) -> dict[Path, list[str]]:
+    """Every checkpoint installed under `root` (gnfactor_policy's checkpoints) -> its trained tasks.
+
+    The tasks come from each checkpoint's model card; a directory without a readable card is left
+    out (nothing says what it was trained on).
+    """
+    from gnfactor_policy.card import read_checkpoint_card
+
+    root = share_path('gnfactor_policy', 'checkpoints') if root is None else Path(root)
+    out = {}
+    for d in sorted(p for p in root.iterdir() if (p / 'manifest.json').is_file()):
+        try:
+            card, _ = read_checkpoint_card(d)
+        except (OSError, ValueError):
+            continue
+        if card is not None:
+            out[d] = card.task_names()
+    return out
+
+
+def checkpoint_for_task(task: str, multitask: bool = False, root: Path | None = None) -> Path:
+    """Return the installed checkpoint trained on `task` (GraphError when none is).
+
+    A single-task checkpoint is preferred; with `multitask` the one trained on the most tasks.
+    """
+    found = {d: tasks for d, tasks in shipped_tasks(root).items() if task in tasks}
+    if not found:
+        every = sorted({t for tasks in shipped_tasks(root).values() for t in tasks})
+        raise GraphError(f'no installed checkpoint was trained on {task!r} (they cover {every})')
+    sign = -1 if multitask else 1
+    return min(found, key=lambda d: (sign * len(found[d]), d.name))
+
+
 def sim_policy_nodes(
     checkpoint: str | Path,
     calibration_file: str | Path,

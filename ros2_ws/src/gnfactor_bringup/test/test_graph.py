@@ -267,3 +267,40 @@ def test_robot_motion_is_the_drivers_and_trajectory_without_a_calibration(robot_
     assert len(graph.includes) == 2
     assert params_of(by_executable(graph)['trajectory'])['speed_scale'] == 0.25
     assert 'calibration_file' not in {a.name for a in GRAPHS['robot_motion'].arguments}
+
+
+def _fake_checkpoint(root, name, tasks):
+    import json
+
+    from gnfactor_policy.card import ModelCard, write_card
+
+    d = root / name
+    d.mkdir()
+    sha = f'{len(tasks):02d}' * 32
+    (d / 'manifest.json').write_text(json.dumps({'model_sha256': sha}))
+    write_card(d, ModelCard(model_sha256=sha, data={'tasks': [{'task': t} for t in tasks]}))
+    return d
+
+
+def test_a_task_gets_the_installed_checkpoint_whose_card_lists_it(tmp_path):
+    from gnfactor_bringup.graph import checkpoint_for_task, shipped_tasks
+
+    single = _fake_checkpoint(tmp_path, 'sim50_push_buttons', ['push_buttons'])
+    multi = _fake_checkpoint(tmp_path, 'sim50_multitask', ['push_buttons', 'turn_tap'])
+    (tmp_path / 'no_card').mkdir()
+    (tmp_path / 'no_card' / 'manifest.json').write_text('{}')  # says nothing: left out
+    assert shipped_tasks(tmp_path) == {multi: ['push_buttons', 'turn_tap'],
+                                       single: ['push_buttons']}  # fmt: skip
+    assert checkpoint_for_task('push_buttons', root=tmp_path) == single  # single-task first
+    assert checkpoint_for_task('push_buttons', multitask=True, root=tmp_path) == multi
+    assert checkpoint_for_task('turn_tap', root=tmp_path) == multi  # the only one with it
+    with pytest.raises(GraphError, match=r"no installed checkpoint was trained on 'stack_blocks' "
+                       r"\(they cover \['push_buttons', 'turn_tap'\]\)"):  # fmt: skip
+        checkpoint_for_task('stack_blocks', root=tmp_path)
+
+
+def test_the_installed_checkpoints_are_found_by_their_cards():
+    from gnfactor_bringup.graph import checkpoint_for_task
+
+    for task in ('push_buttons', 'open_drawer'):
+        assert checkpoint_for_task(task) == shipped_checkpoint(task)
