@@ -61,6 +61,9 @@ class ModelConfig:
     # In a short CPU run the paper's only path, proprio tiled onto the perceiver's input tokens,
     # was learned away, so the policy could not tell which keyframe came next (docs/model.md).
     proprio_skip: bool = False
+    # With proprio_skip: the FiLM of the perceiver's output (False: only the concatenation into
+    # the MLP head, the FiLM-less arm that measures what the FiLM adds; docs/model.md).
+    proprio_film: bool = True
 
     @property
     def rotation_bins(self) -> int:

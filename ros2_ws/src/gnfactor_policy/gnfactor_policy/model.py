@@ -139,12 +139,14 @@ class GNFactorPolicy(nn.Module):
         self.trans_out = nn.Conv3d(cfg.final_channels, 1, 3, padding=1)
         self.spatial_softmax = SpatialSoftmax3D(cfg.spatial_softmax_temperature)
         feat_dim = 4 * (cfg.volume_channels + cfg.token_dim + cfg.final_channels)
-        if cfg.proprio_skip:
+        self.proprio_skip = None
+        if cfg.proprio_skip and cfg.proprio_film:
             # FiLM of the perceiver's output by the proprio (scale in (0, 2) through tanh, and
             # shift, per channel), starting as the identity.
             self.proprio_skip = nn.Linear(proprio_encoding_dim(cfg.proprio_dim), 2 * cfg.token_dim)
             nn.init.zeros_(self.proprio_skip.weight)
             nn.init.zeros_(self.proprio_skip.bias)
+        if cfg.proprio_skip:
             feat_dim += proprio_encoding_dim(cfg.proprio_dim)
         h0, h1 = cfg.head_hidden
         self.mlp = nn.Sequential(
@@ -181,7 +183,7 @@ class GNFactorPolicy(nn.Module):
         x = self.perceiver(tokens)[:, cfg.lang_tokens :]
         x = x.transpose(1, 2).reshape(b, cfg.token_dim, g, g, g)
         pe = proprio_encoding(proprio.float()) if cfg.proprio_skip else None
-        if pe is not None:
+        if self.proprio_skip is not None:
             scale, shift = self.proprio_skip(pe.to(x.dtype))[:, :, None, None, None].chunk(2, dim=1)
             x = x * (1.0 + torch.tanh(scale)) + shift
         feats += self._pool(x)

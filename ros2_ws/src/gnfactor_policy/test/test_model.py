@@ -166,6 +166,26 @@ def test_proprio_skip_is_optional_and_off_by_default():
     assert {'policy.proprio_skip.weight', 'policy.proprio_skip.bias'} <= names
 
 
+def test_proprio_film_off_keeps_only_the_concatenation():
+    d = _with_proprio_skip(True).to_dict()
+    d['model']['proprio_film'] = False
+    cfg = GNFactorConfig.from_dict(d)
+    torch.manual_seed(0)
+    model = GNFactorModel(cfg, with_field=False)
+    assert not any('proprio_skip' in n for n, _ in model.named_parameters())
+    # The proprio still reaches the heads: the MLP takes the pooled features and its encoding.
+    assert (
+        model.policy.mlp[0].in_features
+        == GNFactorModel(_with_proprio_skip(True), with_field=False).policy.mlp[0].in_features
+    )
+    vox, _, lang = _batch(cfg, b=1)
+    vox, lang = vox.expand(2, -1, -1, -1, -1), lang.expand(2, -1, -1)
+    pro = torch.tensor([[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 11 / 12]])
+    with torch.no_grad():
+        out = model.policy(vox, pro, lang)
+    assert not torch.allclose(out['rot'][0], out['rot'][1])
+
+
 def test_proprio_skip_lets_the_time_feature_pick_the_keyframe():
     """One observation, two keyframe indices (time feature only) -> two different targets."""
     cfg = _with_proprio_skip(True)
