@@ -26,7 +26,7 @@ from its newest checkpoint).
 
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
-Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 20000
+Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 20000 --validate-every 5000
 Smoke run: --config tiny --demos 2 --iterations 2 --validation-episodes 1 --test-episodes 1
   --seeds 1
 """
@@ -155,6 +155,11 @@ def _mean_over_tasks(summary: dict) -> float:
 def _choose_and_test(args, tasks: dict[str, list[int]], run: Path) -> dict:
     """Validate every checkpoint of `run`, test the best one; the model's row of the table."""
     steps = sorted((run / 'checkpoints').glob('step_*'))
+    if args.validate_every and steps:  # a long multi-task run has many; the last always counts
+        steps = [
+            c for c in steps
+            if int(c.name.split('_')[1]) % args.validate_every == 0 or c == steps[-1]
+        ]  # fmt: skip
     if not steps:
         sys.exit(f'{run}: no checkpoints')
     validation = {
@@ -207,6 +212,10 @@ def main() -> None:
         '--test-episodes', type=int, default=25,
         help="per task and seed (at least; Table 7's 25; one task: split evenly over its "
         'variations)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--validate-every', type=int, default=0,
+        help='validate the checkpoints of every N-th step only (default: every checkpoint)',
     )  # fmt: skip
     ap.add_argument('--seeds', type=int, default=3, help='test seed groups (mean +- std)')
     ap.add_argument('--workers', type=int, default=2)
