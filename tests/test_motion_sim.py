@@ -520,7 +520,12 @@ def test_rogue_joint_states_are_refused_and_block_motion(robot, probe, tmp_path)
         )
         key = robot.send((0.3, 0.1, 0.3))
         assert robot.final_status(key, 10.0) == GoalStatus.STATUS_ABORTED
-        assert 'inconsistent' in read_log(tmp_path, 'trajectory')
+        # The node's log is another process's stdout: the result can arrive before its line.
+        wait_for(
+            lambda: 'inconsistent' in read_log(tmp_path, 'trajectory'),
+            5.0,
+            'the keyframe refused as inconsistent',
+        )
         time.sleep(0.3)
         assert np.max(np.abs(robot.last_joints() - q0)) < 1e-3, 'the arm moved'
     finally:
@@ -582,7 +587,7 @@ def test_dry_run_plans_and_shows_but_never_moves(graph, probe, tmp_path):
     assert len(line.points) > 10 and line.header.frame_id == 'link_base'
     time.sleep(0.5)
     assert np.max(np.abs(robot.last_joints() - before)) < 1e-3, 'a dry run moved the arm'
-    assert 'dry run: planned' in read_log(tmp_path, 'trajectory')
+    wait_for(lambda: 'dry run: planned' in read_log(tmp_path, 'trajectory'), 5.0, 'the dry run log')
 
 
 def test_confirm_speed_scale_and_table_plane(graph, probe, tmp_path):
