@@ -250,7 +250,7 @@ def main() -> None:
                            for name in MODELS}  # fmt: skip
         table['average'] = {
             name: {'chosen': rows[name]['chosen'],
-                   'test': {'mean': rows[name]['test_average'], 'std': float('nan')}}
+                   'test': {'mean': rows[name]['test_average'], 'std': None}}
             for name in MODELS
         }  # fmt: skip
     else:
@@ -277,7 +277,7 @@ def main() -> None:
         cells = []
         for m in MODELS:
             t = row[m]['test']
-            std = '' if t['std'] != t['std'] else f' +- {t["std"]:.1f}'  # NaN: the average
+            std = '' if t['std'] is None else f' +- {t["std"]:.1f}'  # None: the average
             cells.append(f'{t["mean"]:.1f}{std} ({row[m]["chosen"]})')
         lines.append(f'| {task} | {cells[0]} | {cells[1]} |')
     (out / 'table7.md').write_text('\n'.join(lines) + '\n')
