@@ -62,8 +62,9 @@ class EvaluateConfig(SimWorkerConfig):
     """An evaluate worker's settings.
 
     agent ('expert' or 'policy'), gif (record the camera), checkpoint (policy), keyframe_timeout
-    (expert, wall s), episode_timeout (policy, wall s), keyframe_budget (policy), verbose (print
-    act's keyframes).
+    (wall s per keyframe: the expert's; with the policy, the wait for the episode's last keyframe
+    to end before the next episode), episode_timeout (policy, wall s), keyframe_budget (policy),
+    verbose (print act's keyframes).
     """
 
     agent: str = 'expert'
@@ -335,6 +336,9 @@ class EpisodeEvaluator:
             time.sleep(0.05)
         if reason in ('success', 'timeout'):
             self._end_act_episode()
+        with self._lock:
+            events = own_episode(self._policy_events[seen:], plan['instruction'])
+        self._wait_for_motion(last_keyframe_stamp(events))
         self.session.sleep_sim(0.5)  # the last motion settles before success is read
         with self._lock:
             success = episode_id in self._success
@@ -345,6 +349,25 @@ class EpisodeEvaluator:
             'end': reason,
             **episode_trace(events),
         }
+
+    def _wait_for_motion(self, stamp: tuple[int, int] | None) -> None:
+        """Wait for the final status of act's last keyframe (stamp): the arm is at rest then.
+
+        The sim reports success the moment the task state holds, often halfway through the
+        last keyframe's motion. Building the next episode then would reset the arm and the
+        gripper under a running trajectory (seen under load: a closing gripper reset to open
+        read as a grasp, and every later episode of that worker failed).
+        """
+        if stamp is None:
+            return
+        timeout = float(self.config.keyframe_timeout)
+        status = self.agent.keyframes.wait(stamp, timeout)
+        if status == 'TIMEOUT':
+            raise RuntimeError(
+                f"keyframe {stamp[0]}.{stamp[1]:09d} (the episode's last) had no final status "
+                f'on /gnfactor/keyframe/status within {timeout:.0f} s (--keyframe-timeout); '
+                'the next episode would reset the arm under a running motion'
+            )
 
     def _end_act_episode(self, timeout: float = 10.0) -> None:
         """End act's running episode (an empty instruction) and wait until act says so."""
@@ -395,6 +418,25 @@ def active_episode(events: Sequence[dict]) -> int | None:
         elif e.get('event') == 'finished' and e.get('episode') == running:
             running = None
     return running
+
+
+def last_keyframe_stamp(events: Sequence[dict]) -> tuple[int, int] | None:
+    """Return the header stamp (sec, nanosec) of the last keyframe act published in `events`.
+
+    None when it published none, or when the event carries no valid stamp.
+    """
+    for e in reversed(events):
+        if e.get('event') != 'keyframe':
+            continue
+        stamp = e.get('stamp')
+        if (
+            isinstance(stamp, (list, tuple))
+            and len(stamp) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in stamp)
+        ):
+            return int(stamp[0]), int(stamp[1])
+        return None
+    return None
 
 
 def episode_trace(events: Sequence[dict]) -> dict:
@@ -522,7 +564,12 @@ def _parse(argv):
         help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)',
     )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
-    ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='expert, wall s')
+    ap.add_argument(
+        '--keyframe-timeout',
+        type=float,
+        default=60.0,
+        help="wall s per keyframe: the expert's, and the policy's last before the next episode",
+    )
     ap.add_argument('--episode-timeout', type=float, default=300.0, help='policy, wall s')
     ap.add_argument(
         '--keyframe-budget',

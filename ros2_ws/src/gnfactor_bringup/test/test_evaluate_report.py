@@ -4,6 +4,7 @@ from gnfactor_bringup.evaluate_command import (
     active_episode,
     episode_trace,
     evaluation_plan,
+    last_keyframe_stamp,
     markdown,
     own_episode,
     summarise,
@@ -200,3 +201,18 @@ def test_episodes_per_task_replaces_episodes_and_is_checked_the_same(tmp_path):
         args('--episodes-per-task', '0')
     with pytest.raises(UsageError, match='--episodes-per-task must be <= 1000'):
         args('--episodes-per-task', '1001')
+
+
+def test_last_keyframe_stamp_is_the_stamp_of_the_episodes_last_keyframe():
+    events = [
+        {'event': 'started', 'episode': 3},
+        {'event': 'keyframe', 'index': 0, 'stamp': [117, 240000000]},
+        {'event': 'keyframe', 'index': 1, 'stamp': [122, 870000000]},
+        {'event': 'finished', 'episode': 3, 'reason': 'instruction cleared'},
+    ]
+    assert last_keyframe_stamp(events) == (122, 870000000)
+    assert last_keyframe_stamp(events[:2]) == (117, 240000000)
+    assert last_keyframe_stamp(events[:1]) is None
+    # A malformed stamp is no stamp to wait for (not an exception in the worker).
+    assert last_keyframe_stamp([{'event': 'keyframe', 'stamp': [1.5, 'x']}]) is None
+    assert last_keyframe_stamp([{'event': 'keyframe'}]) is None

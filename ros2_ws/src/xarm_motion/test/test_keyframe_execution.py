@@ -10,6 +10,7 @@ from xarm_motion.keyframe_execution import (
     StampPairer,
     StatusMemory,
     Workspace,
+    gripper_outcome,
     make_keyframe,
 )
 from xarm_motion.kinematics import ArmKinematics
@@ -129,3 +130,24 @@ def test_the_planned_tcp_path_follows_fk():
     path = tcp_path(kin, traj, stride=5)
     np.testing.assert_allclose(path[0], kin.fk(q0)[:3, 3])
     np.testing.assert_allclose(path[-1], kin.fk(q0 + 0.2)[:3, 3])
+
+
+@pytest.mark.parametrize(
+    'target, final, start, ok, words',
+    [
+        (0.85, 0.851, 0.0, True, 'reached'),
+        (0.85, 0.31, 0.0, True, 'holding an object'),  # a grasp: stopped on the object
+        (0.85, 0.29, 0.31, True, 'holding an object'),  # re-closing on it: a little spring-back
+        (0.85, 0.31, None, True, 'holding an object'),  # no reading: judged on the result alone
+        # Closed, then reset to open under the goal (a sim episode build): not a grasp.
+        (0.85, 0.0, 0.85, False, 'moved away from its target'),
+        (0.0, 0.4, 0.85, False, 'stuck at 0.400 rad opening'),
+        (0.0, 0.85, 0.0, False, 'moved away from its target'),
+    ],
+)
+def test_gripper_outcome_tells_a_grasp_from_a_gripper_moved_by_something_else(
+    target, final, start, ok, words
+):
+    succeeded, what = gripper_outcome(target, final, start)
+    assert succeeded is ok
+    assert words in what

@@ -209,19 +209,35 @@ def check_tcp_path(path: np.ndarray, workspace: Workspace, min_height: float) ->
 # How far (rad) a gripper result may end from its target and count as reached: xarm_api's own
 # "reached" window, 15 pulses (xarm_driver.cpp).
 GRIPPER_REACHED_TOLERANCE = 0.015
+# How much further (rad) from its target than at the start a gripper result may end and still be
+# judged as the gripper's own move: fingers closing on an object can spring back a little.
+GRIPPER_MOVED_AWAY_MARGIN = 0.05
 
 
 def gripper_outcome(
-    target: float, final_position: float, tolerance: float = GRIPPER_REACHED_TOLERANCE
+    target: float,
+    final_position: float,
+    start_position: float | None = None,
+    tolerance: float = GRIPPER_REACHED_TOLERANCE,
 ) -> tuple[bool, str]:
     """Judge a gripper action's result: (succeeded, what happened), drive_joint rad.
 
     xarm_api's GripperCommand result carries only the final position (it never sets stalled or
     reached_goal), so a grasp is a closing move that stopped short of its target: the fingers
-    met an object. An opening move that stopped short did not open: a failure.
+    met an object. An opening move that stopped short did not open: a failure. start_position
+    (the reading when the goal went out; None: unknown) rules out a "grasp" that ended further
+    from the target than it began: something else moved the gripper (a sim episode reset, a
+    command from another client), and that result must not be taken for a hold.
     """
     if abs(final_position - target) <= tolerance:
         return True, f'gripper reached {final_position:.3f} rad'
+    if start_position is not None and (
+        abs(final_position - target) > abs(start_position - target) + GRIPPER_MOVED_AWAY_MARGIN
+    ):
+        return False, (
+            f'gripper moved away from its target: {start_position:.3f} -> '
+            f'{final_position:.3f} rad while going to {target:.3f} (moved by something else?)'
+        )
     if target > final_position:
         return True, (
             f'gripper holding an object: stopped at {final_position:.3f} rad closing '

@@ -114,6 +114,7 @@ class _Execution:
     phase_end: float  # node-clock seconds when the phase's motion time is over
     settle_deadline: float = 0.0  # the phase's deadline (s): confirmation, arrival, gripper result
     gripper_sent: bool = False  # False: the gripper is at the target already
+    gripper_start: float | None = None  # drive_joint (rad) when the gripper goal went out
 
 
 class TrajectoryNode(Node):
@@ -468,6 +469,7 @@ class TrajectoryNode(Node):
                         self.gripper_done = None
                         self.gripper.send(target)
                         ex.gripper_sent = True
+                        ex.gripper_start = self.joints.other_position(GRIPPER_JOINT, now)
                 elif now > ex.settle_deadline:
                     self._finish(
                         GoalStatus.STATUS_ABORTED,
@@ -502,7 +504,7 @@ class TrajectoryNode(Node):
         if error:
             self._finish(GoalStatus.STATUS_ABORTED, error)
             return
-        ok, what = gripper_outcome(ex.plan.gripper_position, position)
+        ok, what = gripper_outcome(ex.plan.gripper_position, position, ex.gripper_start)
         if ok:
             self.gripper_done = (ex.plan.gripper_position, position)
         self._finish(
