@@ -57,6 +57,7 @@ from .sim_workers import (
     SimSession,
     SimWorkerConfig,
     UsageError,
+    add_sim_speed_argument,
     check_output_dir,
     default_domain,
     domain_ids,
@@ -455,6 +456,7 @@ def _parse(argv):
         action='store_true',
         help='pace the sim to the wall clock (the slow baseline of bench_collect)',
     )
+    add_sim_speed_argument(ap)
     ap.add_argument('--min-free-mb', type=int, default=512, help="recorder's min free space")
     return ap.parse_args(argv)
 
@@ -542,6 +544,7 @@ def main(argv: list[str] | None = None) -> int:
         approach_noise=args.approach_noise,
         min_free_bytes=args.min_free_mb << 20,
         realtime=args.realtime,
+        max_speed=args.sim_speed,
     )
     t0 = time.monotonic()
 

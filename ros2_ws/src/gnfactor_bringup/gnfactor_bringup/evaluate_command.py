@@ -45,6 +45,7 @@ from .sim_workers import (
     SimSession,
     SimWorkerConfig,
     UsageError,
+    add_sim_speed_argument,
     check_output_dir,
     default_domain,
     domain_ids,
@@ -513,6 +514,7 @@ def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out
                 config.checkpoint,
                 calibration,
                 realtime=False,
+                max_speed=float(config.max_speed),
                 camera_rate=float(config.camera_rate),
                 keyframe_budget=int(config.keyframe_budget),
             )
@@ -564,6 +566,9 @@ def _parse(argv):
         help='ROS_DOMAIN_ID of worker 0 (+1 per worker; default: $ROS_DOMAIN_ID or 40)',
     )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
+    # Paced to real time on /clock: act's inference then gets the CPU a flat-out sim would take
+    # (bench_evaluate_speed: 25 % less wall time for the same episodes, the same outcomes).
+    add_sim_speed_argument(ap, default=1.0)
     ap.add_argument(
         '--keyframe-timeout',
         type=float,
@@ -719,6 +724,7 @@ def main(argv: list[str] | None = None) -> int:
         gif=args.gif,
         checkpoint=str(Path(args.checkpoint).expanduser().absolute()) if args.checkpoint else '',
         camera_rate=args.camera_rate,
+        max_speed=args.sim_speed,
         keyframe_timeout=args.keyframe_timeout,
         episode_timeout=args.episode_timeout,
         keyframe_budget=args.keyframe_budget,

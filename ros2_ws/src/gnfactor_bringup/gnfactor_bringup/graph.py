@@ -135,6 +135,7 @@ def sim_node(
     calibration_file: str | Path,
     *,
     realtime: bool = False,
+    max_speed: float = 0.0,
     camera_rate: float = 10.0,
     camera_profile: str = '128x128',
     nerf_views: int = 0,
@@ -143,7 +144,8 @@ def sim_node(
 ) -> NodeProcess:
     """Return the pybullet stand-in for the xArm driver and the RealSense.
 
-    realtime false: faster than real time, publishing /clock. It writes its camera calibration to
+    realtime false: faster than real time, publishing /clock, at most `max_speed` sim seconds per
+    wall second (0 = no limit). It writes its camera calibration to
     `calibration_file`. nerf_views: ring views per keyframe mark; nerf_observation_every: also with
     every N-th camera frame (0 = keyframes only).
     """
@@ -158,6 +160,7 @@ def sim_node(
         files,
         {
             'realtime': realtime,
+            'max_speed': float(max_speed),
             'camera_rate': float(camera_rate),
             'nerf_views': int(nerf_views),
             'nerf_observation_every': int(nerf_observation_every),
@@ -299,11 +302,21 @@ def sim_policy_nodes(
     camera_rate: float,
     keyframe_budget: int,
     episode: Mapping[str, object] | None = None,
+    max_speed: float = 0.0,
 ) -> list[NodeProcess]:
-    """Return sim + trajectory + voxelizer + act: the policy graph of evaluate, demo, the launch."""
+    """Return sim + trajectory + voxelizer + act: the policy graph of evaluate, demo, the launch.
+
+    max_speed: realtime false, the sim's limit in sim seconds per wall second (0 = none).
+    """
     grid = checkpoint_grid(checkpoint)
     return [
-        sim_node(calibration_file, realtime=realtime, camera_rate=camera_rate, episode=episode),
+        sim_node(
+            calibration_file,
+            realtime=realtime,
+            max_speed=max_speed,
+            camera_rate=camera_rate,
+            episode=episode,
+        ),
         trajectory_node(use_sim_time=not realtime),
         voxelizer_node(
             calibration_file, grid, use_sim_time=not realtime, wait_for_calibration=True

@@ -28,7 +28,8 @@ class SimWorkerConfig:
     """What every sim worker needs (pickled to the worker processes).
 
     out: the command's output directory; camera_rate: sim camera, Hz; realtime: wall-clock
-    pace (else faster, on /clock); nerf_views: ring views per keyframe mark (0 = none);
+    pace (else faster, on /clock); max_speed: realtime off, at most this many sim seconds per wall
+    second (0 = no limit); nerf_views: ring views per keyframe mark (0 = none);
     nerf_observation_every: also with every N-th camera frame (0 = keyframes only);
     start_timeout: s a worker's graph may take to come up.
     """
@@ -36,6 +37,7 @@ class SimWorkerConfig:
     out: str
     camera_rate: float = 10.0
     realtime: bool = False
+    max_speed: float = 0.0
     nerf_views: int = 0
     nerf_observation_every: int = 0
     start_timeout: float = 120.0
@@ -43,6 +45,30 @@ class SimWorkerConfig:
 
 class UsageError(ValueError):
     """A bad command-line value (task, variation, output path); the command exits 2."""
+
+
+def _sim_speed(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f'must be >= 0 (0 = no limit), got {text}')
+    return value
+
+
+def add_sim_speed_argument(ap, default: float = 0.0) -> None:
+    """Add --sim-speed (the sim's max_speed) to a collect/evaluate argument parser."""
+    ap.add_argument(
+        '--sim-speed',
+        type=_sim_speed,
+        default=default,
+        help='at most this many sim seconds per wall second (0 = as fast as it can; '
+        f'default {default:g}). A flat-out sim takes the CPU act and the voxelizer need',
+    )
 
 
 def resolve_variations(task: str, variations: Sequence[int] | None) -> list[int]:
@@ -288,6 +314,7 @@ def sim_nodes(config: SimWorkerConfig, calibration_file: Path) -> list[NodeProce
         sim_node(
             calibration_file,
             realtime=config.realtime,
+            max_speed=config.max_speed,
             camera_rate=config.camera_rate,
             nerf_views=config.nerf_views,
             nerf_observation_every=config.nerf_observation_every,

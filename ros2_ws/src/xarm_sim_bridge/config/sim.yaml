@@ -4,6 +4,7 @@
     control_period: 0.01
     physics_timestep: 0.0025
     realtime: true
+    max_speed: 0.0           # realtime false: sim s per wall s at most (0 = no limit)
     controller_name: xarm6_traj_controller
     gripper_action_name: /xarm_gripper/gripper_action
     path_tolerance: 1.0

@@ -75,6 +75,11 @@ SIM_PARAMETERS = {
         'pace to the wall clock; false = as fast as possible, publishing /clock '
         '(run the other nodes with use_sim_time:=true)',
     ),
+    'max_speed': (
+        0.0,
+        'realtime false: at most this many sim seconds per wall second (0 = no limit). A sim '
+        'running flat out takes the CPU that act and the voxelizer need on a small machine',
+    ),
     'controller_name': ('xarm6_traj_controller', 'arm controller name'),
     'gripper_action_name': (GRIPPER_ACTION, "xarm_api's GripperCommand action server name"),
     'camera_namespace': (CAMERA_NAMESPACE, 'realsense-ros namespace of the camera'),
@@ -135,6 +140,9 @@ class SimNode(Node):
         self.control_period = p['control_period']
         physics_dt = p['physics_timestep']
         self.realtime = p['realtime']
+        self.max_speed = p['max_speed']
+        if not math.isfinite(self.max_speed) or self.max_speed < 0:
+            raise ValueError(f'max_speed must be >= 0 (0 = no limit), got {self.max_speed}')
         controller = p['controller_name']
         self.arm_controller = controller
         gripper_action = p['gripper_action_name']
@@ -283,9 +291,16 @@ class SimNode(Node):
         self._thread.start()
         self.get_logger().info(
             f'sim ready: {width}x{height} camera at {self.camera_rate} Hz on {ns}, '
-            f'{"real time" if self.realtime else "faster than real time (/clock)"}, '
+            f'{self._pace()}, '
             f'calibration written to {self.calibration_file}'
         )
+
+    def _pace(self) -> str:
+        if self.realtime:
+            return 'real time'
+        if self.max_speed > 0:
+            return f'at most {self.max_speed:g}x real time (/clock)'
+        return 'faster than real time (/clock)'
 
     def _next_episode_id(self) -> str:
         self._episode_count += 1
@@ -575,15 +590,16 @@ class SimNode(Node):
                     next_state = self.sim_time + self.task_state_period
                     self._publish_task_state()
             self.stats['ticks'] += 1
-            if self.realtime:
-                next_tick += self.control_period
+            if self.realtime or self.max_speed > 0:
+                next_tick += self.control_period / (1.0 if self.realtime else self.max_speed)
                 delay = next_tick - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
                 elif delay < -0.1:  # far behind: don't try to catch up in a burst
                     self.stats['behind'] += 1
                     next_tick = time.monotonic()
-                    ros_minus_monotonic = self.now() - next_tick
+                    if self.realtime:
+                        ros_minus_monotonic = self.now() - next_tick
 
     def _publish_joint_state(self, stamp: Time) -> None:
         names, q, v = self.world.joint_state()
