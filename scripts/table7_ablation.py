@@ -131,8 +131,9 @@ def _train_pair(args, configs: dict[str, Path], data: list[Path], root: Path) ->
     """Train both models on the same demonstrations in ROOT/<model> (resuming); their runs.
 
     They train at the same time, one torch thread each, so that both see the same machine (a
-    VM's speed varies by up to 3x over an hour); every evaluation then runs alone, since a
-    free-running simulation's success depends on the machine's load.
+    VM's speed varies by up to 3x over an hour). The evaluations come after both. (Before
+    06ae343 an evaluation beside other work could lose episodes to a race; now a long run can
+    go under `chrt -i 0`, and other work takes the CPU first.)
     """
     runs = {name: root / name for name in MODELS}
     _wait([

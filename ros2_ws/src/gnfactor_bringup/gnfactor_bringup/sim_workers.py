@@ -255,8 +255,16 @@ class SimSession:
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
         self._clients: dict = {}
-        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._stop = threading.Event()
+        self._spin = threading.Thread(target=self._spin_until_stopped, daemon=True)
         self._spin.start()
+
+    def _spin_until_stopped(self) -> None:
+        # spin_once in a loop, not executor.spin(): close() can then end the loop before the
+        # executor goes. Shutting an executor down under a spinning thread destroys the guard
+        # condition that thread waits on (AttributeError 'handle' at the end of a collect).
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
 
     def sim_now(self) -> float:
         """Return the node clock (sim time, s)."""
@@ -296,9 +304,10 @@ class SimSession:
         """Stop the spinner, the node and every node process."""
         import rclpy
 
+        self._stop.set()
+        # The spinner must leave its wait before the executor and the context go.
+        self._spin.join(timeout=5.0)
         self.executor.shutdown()
-        # The spinner must leave its wait before the context goes (else it raises on exit).
-        self._spin.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self.graph.stop()
