@@ -57,6 +57,7 @@ from .sim_workers import (
     SimSession,
     SimWorkerConfig,
     UsageError,
+    WaitTimeout,
     add_sim_speed_argument,
     check_output_dir,
     default_domain,
@@ -73,12 +74,13 @@ class CollectConfig(SimWorkerConfig):
     """A collect worker's settings.
 
     settle_time (sim s before and after the expert's keyframes), keyframe_timeout (wall s per
-    keyframe), approach_noise (m, expert_noise), min_free_bytes (the recorder stops an episode
-    below it).
+    keyframe), nerf_timeout (wall s for an episode's ring views to arrive), approach_noise
+    (m, expert_noise), min_free_bytes (the recorder stops an episode below it).
     """
 
     settle_time: float = 0.5
     keyframe_timeout: float = 60.0
+    nerf_timeout: float = 30.0
     approach_noise: float = 0.0
     min_free_bytes: int = 512 << 20
 
@@ -287,18 +289,12 @@ class EpisodeCollector:
             approach_noise=noise,
         )
         reached = sum(s == 'SUCCEEDED' for s in result.statuses)
+        late = None
         if self.nerf_views and reached:
-            want = nerf_before + reached * self.nerf_views
-            session.wait(lambda: self._nerf_images >= want, 30.0, 'the NeRF views')
-            # The recorder is another process and may be behind this one (a loaded machine):
-            # stopping now would leave its last views out of the bag. It has recorded since
-            # before `observation_before`, so it has at least the observation sets seen since.
-            n = reached * self.nerf_views + self._nerf_observation_images - observation_before
-            session.wait(
-                lambda: all(self._recorder_received.get(t, 0) >= n for t in NERF_VIEW_TOPIC_TYPES),
-                30.0,
-                'the recorder to receive the NeRF views',
-            )
+            try:
+                self._wait_for_views(reached, nerf_before, observation_before)
+            except WaitTimeout as exc:  # the graph works: this episode fails, not the worker
+                late = str(exc)
         session.sleep_sim(float(cfg.settle_time))  # the frames at the last keyframe
         self._metadata(
             {
@@ -317,12 +313,14 @@ class EpisodeCollector:
             sim_seconds=round(session.sim_now() - t_sim, 3),
             wall_seconds=round(time.monotonic() - t_wall, 3),
         )
-        if not result.success:
+        if not result.success or late:
             session.call_trigger('/recorder/discard')
             self.failures += 1
             entry.success = False
             entry.reason = (
-                f'expert failed: statuses {result.statuses}, last state '
+                f'{late}: the recording is discarded'
+                if late
+                else f'expert failed: statuses {result.statuses}, last state '
                 f'{json.dumps(result.last_state)[:300]}'
             )
             return entry.to_dict()
@@ -344,6 +342,24 @@ class EpisodeCollector:
         entry.path, entry.nerf_views = name, self.nerf_views
         entry.messages = {t: c['written'] for t, c in summary['topics'].items()}
         return entry.to_dict()
+
+    def _wait_for_views(self, reached: int, nerf_before: int, observation_before: int) -> None:
+        """Wait until the sim's ring views of `reached` keyframes are here and in the bag.
+
+        WaitTimeout after nerf_timeout s (wall) per stage.
+        """
+        timeout = float(self.config.nerf_timeout)
+        want = nerf_before + reached * self.nerf_views
+        self.session.wait(lambda: self._nerf_images >= want, timeout, 'the NeRF views')
+        # The recorder is another process and may be behind this one (a loaded machine):
+        # stopping now would leave its last views out of the bag. It has recorded since
+        # before `observation_before`, so it has at least the observation sets seen since.
+        n = reached * self.nerf_views + self._nerf_observation_images - observation_before
+        self.session.wait(
+            lambda: all(self._recorder_received.get(t, 0) >= n for t in NERF_VIEW_TOPIC_TYPES),
+            timeout,
+            'the recorder to receive the NeRF views',
+        )
 
     def _check_bag(self, complete: bool, summary: dict, reached: int) -> str:
         """'' when the closed bag is a usable demonstration, else why not."""
@@ -452,6 +468,13 @@ def _parse(argv):
     )
     ap.add_argument('--keyframe-timeout', type=float, default=60.0, help='per keyframe, wall s')
     ap.add_argument(
+        '--nerf-timeout',
+        type=float,
+        default=30.0,
+        help="wall s for an episode's ring views to arrive and reach the bag (else the episode "
+        'fails and is replaced)',
+    )
+    ap.add_argument(
         '--realtime',
         action='store_true',
         help='pace the sim to the wall clock (the slow baseline of bench_collect)',
@@ -471,6 +494,8 @@ def validate(args) -> tuple[list[int], Path]:
         raise UsageError(f'--seed must be >= 0, got {args.seed}')
     if getattr(args, 'max_replacements', None) is not None and args.max_replacements < 0:
         raise UsageError(f'--max-replacements must be >= 0, got {args.max_replacements}')
+    if getattr(args, 'nerf_timeout', 1.0) <= 0:
+        raise UsageError(f'--nerf-timeout must be > 0 s, got {args.nerf_timeout}')
     noise = getattr(args, 'approach_noise', 0.0)
     if not math.isfinite(noise) or not 0.0 <= noise <= 0.1:
         raise UsageError(f'--approach-noise must be in [0, 0.1] m, got {noise}')
@@ -541,6 +566,7 @@ def main(argv: list[str] | None = None) -> int:
         camera_rate=args.camera_rate,
         settle_time=args.settle_time,
         keyframe_timeout=args.keyframe_timeout,
+        nerf_timeout=args.nerf_timeout,
         approach_noise=args.approach_noise,
         min_free_bytes=args.min_free_mb << 20,
         realtime=args.realtime,

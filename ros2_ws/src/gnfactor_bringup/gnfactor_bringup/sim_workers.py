@@ -43,6 +43,10 @@ class SimWorkerConfig:
     start_timeout: float = 120.0
 
 
+class WaitTimeout(RuntimeError):
+    """SimSession.wait ran out of time while every node was alive (the graph still works)."""
+
+
 class UsageError(ValueError):
     """A bad command-line value (task, variation, output path); the command exits 2."""
 
@@ -271,15 +275,18 @@ class SimSession:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
-        """Poll until true; RuntimeError naming `what` (and dead nodes) after `timeout` s wall."""
+        """Poll until true; WaitTimeout naming `what` after `timeout` s wall.
+
+        RuntimeError (not WaitTimeout) when a node of the graph exited: the graph is broken.
+        """
         deadline = time.monotonic() + timeout
         while not predicate():
             dead = self.graph.failed()
             if dead:
                 raise RuntimeError(f'node(s) exited: {dead} (logs in {self.log_dir})')
             if time.monotonic() > deadline:
-                raise RuntimeError(
-                    f'timed out after {timeout:.0f} s waiting for {what} (logs in {self.log_dir})'
+                raise WaitTimeout(
+                    f'timed out after {timeout:g} s waiting for {what} (logs in {self.log_dir})'
                 )
             time.sleep(0.01)
 

@@ -121,3 +121,66 @@ def test_results_after_a_worker_error_are_still_recorded_but_add_no_jobs():
     # Worker 0 took one job and died; worker 1 ran the other three, which reached on_result
     # after the error; the replacements they asked for were not run.
     assert len(results) == 3 and all(r['index'] < 4 for r in results)
+
+
+class _FakeSession:
+    """A SimSession whose waits for the ring views run out of time (the graph still works)."""
+
+    def __init__(self):
+        self.triggers: list[str] = []
+        self.t = 0.0
+
+    def sim_now(self) -> float:
+        self.t += 0.1
+        return self.t
+
+    def sleep_sim(self, seconds: float, timeout: float = 30.0) -> None:
+        self.t += seconds
+
+    def call_trigger(self, service: str, timeout: float = 30.0):
+        from types import SimpleNamespace
+
+        self.triggers.append(service)
+        return SimpleNamespace(success=True, message='')
+
+    def wait(self, predicate, timeout: float, what: str) -> None:
+        from gnfactor_bringup.sim_workers import WaitTimeout
+
+        if not predicate():
+            raise WaitTimeout(f'timed out after {timeout:g} s waiting for {what} (logs in x)')
+
+
+class _FakeExpert:
+    def prepare(self, task, variation, seed):
+        return {'instruction': 'open the top drawer', 'episode_id': 'e1', 'keyframes': [{}] * 3}
+
+    def run(self, task, variation, seed, keyframe_timeout, approach_noise):
+        from gnfactor_bringup.expert_agent import ExpertEpisode
+
+        return ExpertEpisode(
+            task, variation, seed, 'e1', 'open the top drawer', ['SUCCEEDED'] * 3, success=True
+        )
+
+
+def test_ring_views_that_never_arrive_fail_the_episode_not_the_worker(tmp_path):
+    from gnfactor_bringup.collect_command import CollectConfig, EpisodeCollector
+
+    collector = EpisodeCollector.__new__(EpisodeCollector)  # no ROS graph: fakes around run()
+    collector.session = _FakeSession()
+    collector.config = CollectConfig(out=str(tmp_path), nerf_views=8, nerf_timeout=0.5)
+    collector.agent = _FakeExpert()
+    collector.meta_pub = type('Pub', (), {'publish': lambda self, msg: None})()
+    collector.nerf_views = 8
+    collector._nerf_images = collector._nerf_observation_images = 0
+    collector._recorder_received = {}
+    collector.successes = collector.failures = 0
+
+    entry = collector.run(EpisodeJob(0, 'open_drawer', 0, 7))
+
+    # A failed entry (collect replaces it on a new layout), the bag discarded, nothing raised.
+    assert entry['success'] is False
+    assert entry['reason'] == (
+        'timed out after 0.5 s waiting for the NeRF views (logs in x): the recording is discarded'
+    )
+    assert collector.session.triggers == ['/recorder/start', '/recorder/discard']
+    assert (collector.successes, collector.failures) == (0, 1)
