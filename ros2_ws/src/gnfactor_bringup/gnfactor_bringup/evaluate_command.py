@@ -567,7 +567,7 @@ def _parse(argv):
     )
     ap.add_argument('--camera-rate', type=float, default=10.0, help='camera rate, Hz')
     # Paced to real time on /clock: act's inference then gets the CPU a flat-out sim would take
-    # (bench_evaluate_speed: 25 % less wall time for the same episodes, the same outcomes).
+    # (bench_evaluate_speed, 2 workers: 17 % less wall time, the same outcomes per episode).
     add_sim_speed_argument(ap, default=1.0)
     ap.add_argument(
         '--keyframe-timeout',

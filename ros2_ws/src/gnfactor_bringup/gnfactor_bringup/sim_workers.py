@@ -8,6 +8,8 @@ needs travel to it as a typed `SimWorkerConfig` (collect and evaluate extend it)
 
 from __future__ import annotations
 
+import argparse
+import math
 import multiprocessing as mp
 import os
 import queue
@@ -52,9 +54,6 @@ class UsageError(ValueError):
 
 
 def _sim_speed(text: str) -> float:
-    import argparse
-    import math
-
     try:
         value = float(text)
     except ValueError:

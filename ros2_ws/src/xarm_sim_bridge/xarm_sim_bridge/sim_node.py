@@ -72,7 +72,7 @@ SIM_PARAMETERS = {
     'physics_timestep': (0.0025, 'physics step, s (4 per control period)'),
     'realtime': (
         True,
-        'pace to the wall clock; false = as fast as possible, publishing /clock '
+        'pace to the wall clock; false = sim time on /clock, as fast as max_speed allows '
         '(run the other nodes with use_sim_time:=true)',
     ),
     'max_speed': (
