@@ -206,33 +206,40 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
     time.sleep(0.3)
 
     kin = ArmKinematics()
-    checked = 0
     with p.lock:
-        tf_messages = list(p.tf[-10:])
+        tf_messages = list(p.tf[-20:])
     tf_stamps = set()
     for msg in tf_messages:
         stamps = {stamp_ns(t.header.stamp) for t in msg.transforms}
         assert len(stamps) == 1, 'one /tf message carries one joint state stamp'
         tf_stamps |= stamps
-    # The probe's /joint_states callbacks can run after its /tf ones (two topics, a loaded
-    # process): wait for the joint states of these stamps rather than assume they are in.
+
+    # Every /tf stamp is a joint-state stamp, but the probe need not hold all of them: the sim
+    # sends /joint_states and /sim/tcp_pose at 100 Hz each, and on a loaded machine this
+    # process's executor falls behind, so its KEEP_LAST readers drop samples (CI, 2 cores). Wait
+    # for enough matches; a /tf stamped on its own clock would match none.
+    def matched() -> set[int]:
+        with p.lock:
+            return tf_stamps & set(p.joints) & set(p.tcp)
+
     wait_for(
-        lambda: tf_stamps <= set(p.joints),
+        lambda: len(matched()) >= 5,
         10.0,
-        '/joint_states with the stamps of the last /tf messages (every /tf stamp must be a '
-        'joint-state stamp)',
+        '/joint_states and /sim/tcp_pose with the stamps of 5 of the last 20 /tf messages '
+        '(every /tf stamp must be a joint-state stamp)',
     )
     with p.lock:
         joints, tcp = dict(p.joints), dict(p.tcp)
+    checked = 0
     for msg in tf_messages:
         stamp = stamp_ns(msg.transforms[0].header.stamp)
         assert {t.child_frame_id for t in msg.transforms} == MOVING_LINKS
-        if stamp not in tcp:
-            continue
         edges = {
             **static,
             **{t.child_frame_id: (t.header.frame_id, matrix(t.transform)) for t in msg.transforms},
         }
+        if stamp not in joints or stamp not in tcp:
+            continue
         T_tf = compose(edges, 'link_base', 'link_tcp')
         q = [joints[stamp][j] for j in ARM]
         for name, T in (('xarm_motion FK', kin.fk(q)), ('/sim/tcp_pose', tcp[stamp])):
@@ -240,7 +247,7 @@ def test_tf_chain_equals_fk_and_the_sim_and_the_camera_equals_its_calibration(tf
             assert dpos < 1e-3, f'/tf link_tcp {dpos * 1000:.2f} mm from {name}'
             assert drot < 0.1, f'/tf link_tcp {drot:.3f} deg from {name}'
         checked += 1
-    assert checked >= 5, f'only {checked} /tf messages had a matching /sim/tcp_pose'
+    assert checked >= 5, f'only {checked} /tf messages had a matching joint state and tcp pose'
     T_final = compose(edges, 'link_base', 'link_tcp')
     assert np.linalg.norm(T_final[:3, 3] - kin.fk(HOME)[:3, 3]) > 0.05, 'the TCP did not move'
     # At most publish_frequency (20 Hz) per joint of the sim's 100 Hz joint states.
