@@ -206,6 +206,11 @@ def main() -> None:
     )
     ap.add_argument('--iterations', type=int, default=None, help="default: the config's")
     ap.add_argument(
+        '--checkpoint-every', type=int, default=None,
+        help="default: the config's; a run that spans sessions loses at most this many steps "
+        'when its process is killed (SIGINT/SIGTERM save at once)',
+    )  # fmt: skip
+    ap.add_argument(
         '--validation-episodes', type=int, default=16,
         help='per task and checkpoint (at least; one task: split evenly over its variations)',
     )  # fmt: skip
@@ -236,6 +241,8 @@ def main() -> None:
         d = base.to_dict()
         d['name'] = f'{base.name}_{name}'
         d['field']['enabled'] = name != 'peract_ablation'
+        if args.checkpoint_every:
+            d['train']['checkpoint_every'] = args.checkpoint_every
         configs[name] = out / f'{name}.yaml'
         GNFactorConfig.from_dict(d).to_yaml(configs[name])
     from xarm_sim_bridge.tasks import get_task
