@@ -110,20 +110,19 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
 
 
 def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -> Path:
-    """Demonstrations of `task` in OUT/<task>/demos (a complete collection is reused)."""
+    """Collect `task`'s demonstrations in OUT/<task>/demos; the directory.
+
+    A complete collection is reused, an interrupted one resumed (`collect --resume`).
+    """
     data = out / task / 'demos'
     index = data / 'index.json'
     if not index.is_file() or not json.loads(index.read_text()).get('complete'):
-        if data.exists():
-            import shutil
-
-            shutil.rmtree(data)
         _run([
             str(executable_path('gnfactor_bringup', 'collect')), '--task', task,
             '--variations', *map(str, variations), '--episodes', str(episodes),
             '--workers', str(args.workers),
             '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
-        ], out / task / 'collect.log')  # fmt: skip
+        ] + (['--resume'] if index.is_file() else []), out / task / 'collect.log')  # fmt: skip
     return data
 
 

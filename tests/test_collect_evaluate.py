@@ -204,6 +204,29 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
         assert s.instruction in samples.instructions()
     assert input_only <= 2  # at most frame 0 of each of the two episodes
 
+    # Interrupted: episode 1's bag was moved into place but its entry never reached index.json
+    # (a kill between the two), and a worker's .incoming is left over.
+    args = ['collect', '--task', 'slide_block', '--variations', '1', '2', '--episodes', '2',
+            '--nerf-views', '3', '--seed', '5', '--out', str(out)]  # fmt: skip
+    first = out / index['episodes'][0]['path']
+    first_mtime = (first / 'metadata.yaml').stat().st_mtime_ns
+    index['episodes'], index['complete'] = index['episodes'][:1], False
+    (out / 'index.json').write_text(json.dumps(index))
+    (out / '.incoming' / 'worker_0').mkdir(parents=True)
+    (out / '.incoming' / 'worker_0' / 'sim.log').write_text('the killed run')
+    r = run(*args[:-4], '--seed', '6', '--out', str(out), '--resume')
+    assert r.returncode == 2 and 'collected with --seed 5, this run asks for 6' in r.stderr
+    r = run(*args, '--resume', timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    assert 'removing episode_000001' in r.stderr and '1 kept, 0 discarded, 1 to run' in r.stderr
+    resumed = json.loads((out / 'index.json').read_text())
+    assert resumed['complete'] and resumed['failed'] == []
+    assert [(e['variation'], e['seed']) for e in resumed['episodes']] == [(1, 5), (2, 6)]
+    assert (first / 'metadata.yaml').stat().st_mtime_ns == first_mtime  # kept as it was
+    assert eb.read_episode_metadata(out / resumed['episodes'][1]['path'])['seed'] == 6
+    assert not (out / '.incoming').exists() and not (out / '.interrupted').exists()
+    assert len(bag_paths(out)) == 2
+
 
 def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
     out = tmp_path / 'eval'

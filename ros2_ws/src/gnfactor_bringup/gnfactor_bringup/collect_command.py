@@ -18,6 +18,13 @@ expert's free-space approach keyframes by a seeded random offset of up to M metr
 (gnfactor_bringup.expert_noise), so that the demonstrations show recovering from a slightly
 wrong start; the shifts go into the bag's metadata and index.json.
 
+`--resume` continues an interrupted collection in DIR (a killed process, a session's end): its
+index.json must have been written by a collect with the same settings. Kept and discarded
+episodes stay as they are; planned episodes without an entry run on their own layouts; a
+variation still short of its planned demonstrations (a failure whose replacement never finished)
+gets new replacements on unused layouts, within --max-replacements. Unfinished bags of the
+interrupted run are moved to DIR/.interrupted (removed once the collection is complete).
+
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
 
@@ -30,6 +37,7 @@ import os
 import shutil
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -37,7 +45,9 @@ from typing import Sequence
 from gnfactor_episodes.collection_index import (
     INDEX_NAME,
     CollectionIndex,
+    CollectionIndexError,
     IndexEntry,
+    read_collection_index,
     write_collection_index,
 )
 from gnfactor_episodes.topics import (
@@ -125,6 +135,71 @@ class DemonstrationQuota:
         self.replaced += 1
         index = self.requested + self.replaced - 1
         return [EpisodeJob(index, job.task, job.variation, self.seed + index, job.group)]
+
+
+def resume_jobs(index: CollectionIndex) -> tuple[list[EpisodeJob], int]:
+    """Return the jobs an interrupted collection still has to run, and its replacements count.
+
+    Planned episodes (index < requested) without an entry run again on their own layouts. A
+    variation whose kept plus still-planned episodes fall short of its planned count (a failure
+    whose replacement was queued but never finished) gets new replacements on indices after every
+    one used so far (an unfinished replacement's index counts as used), while
+    `index.max_replacements` allows.
+    """
+    plan = episode_plan(index.task, index.variations, index.requested, index.seed)
+    done = {e.index for e in index.episodes + index.failed}
+    jobs = [j for j in plan if j.index not in done]
+    planned = Counter(j.variation for j in plan)
+    covered = Counter(e.variation for e in index.episodes) + Counter(j.variation for j in jobs)
+    next_index = max([index.requested + index.replaced - 1, *done]) + 1
+    replaced = next_index - index.requested
+    for variation in sorted(planned):
+        for _ in range(planned[variation] - covered[variation]):
+            if replaced >= index.max_replacements:
+                break
+            jobs.append(EpisodeJob(next_index, index.task, variation, index.seed + next_index))
+            next_index += 1
+            replaced += 1
+    return jobs, replaced
+
+
+def check_resumable(out: Path, expected: CollectionIndex) -> CollectionIndex:
+    """Return the index of the collection in `out` to resume; UsageError when it is not one.
+
+    Its settings must equal `expected`'s (this run's arguments), and every kept episode's bag must
+    be there.
+    """
+    path = out / INDEX_NAME
+    if not path.is_file():
+        raise UsageError(f'--resume: {path} does not exist (nothing to resume; drop --resume)')
+    try:
+        index = read_collection_index(path)
+    except CollectionIndexError as exc:
+        raise UsageError(f'--resume: {exc}') from None
+    settings = (
+        ('task', '--task'),
+        ('variations', '--variations'),
+        ('requested', '--episodes'),
+        ('seed', '--seed'),
+        ('nerf_views', '--nerf-views'),
+        ('nerf_every', '--nerf-every'),
+        ('camera_rate', '--camera-rate'),
+        ('max_replacements', '--max-replacements'),
+        ('approach_noise', '--approach-noise'),
+    )
+    for name, flag in settings:
+        before, now = getattr(index, name), getattr(expected, name)
+        if before is not None and before != now:
+            raise UsageError(
+                f'--resume: {path} was collected with {flag} {before}, this run asks for {now} '
+                '(resume with the same arguments, or collect into a new directory)'
+            )
+    missing = [p for p in index.bag_paths(out) if not p.is_dir()]
+    if missing:
+        raise UsageError(
+            f'--resume: {len(missing)} kept bag(s) of {path} are missing, e.g. {missing[0]}'
+        )
+    return index
 
 
 # ------------------------------------------------------------------------------ worker pool
@@ -432,6 +507,11 @@ def _parse(argv):
     )
     ap.add_argument('--out', required=True, help='new or empty output directory')
     ap.add_argument(
+        '--resume',
+        action='store_true',
+        help='continue the interrupted collection in --out (same arguments)',
+    )
+    ap.add_argument(
         '--approach-noise',
         type=float,
         default=0.0,
@@ -522,6 +602,11 @@ def validate(args) -> tuple[list[int], Path]:
             f'{args.task} is a generalisation task of {base} (GNFactor Table 6): it is only '
             f'evaluated, never collected for training; collect {base} instead'
         )
+    if getattr(args, 'resume', False):
+        out = Path(args.out).expanduser().absolute()
+        if not out.is_dir() or not os.access(out, os.W_OK | os.X_OK):
+            raise UsageError(f'--resume: --out {out} is not a writable directory')
+        return variations, out
     out = check_output_dir(args.out)
     return variations, out
 
@@ -540,22 +625,39 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f'collect: error: {exc}', file=sys.stderr)
         return 2
-    jobs = episode_plan(args.task, variations, args.episodes, args.seed)
-    out.mkdir(parents=True, exist_ok=True)
-    quota = DemonstrationQuota(
-        args.episodes,
-        args.seed,
-        args.episodes if args.max_replacements is None else args.max_replacements,
-    )
     index = CollectionIndex(
         task=args.task,
         variations=variations,
         requested=args.episodes,
         seed=args.seed,
         nerf_views=args.nerf_views,
+        nerf_every=args.nerf_every if args.nerf_views else 0,
         camera_rate=args.camera_rate,
-        max_replacements=quota.max_replacements,
+        max_replacements=args.episodes if args.max_replacements is None else args.max_replacements,
         approach_noise=args.approach_noise,
+    )
+    jobs = episode_plan(args.task, variations, args.episodes, args.seed)
+    if args.resume:
+        try:
+            before = check_resumable(out, index)
+        except UsageError as exc:
+            print(f'collect: error: {exc}', file=sys.stderr)
+            return 2
+        index.episodes, index.failed = before.episodes, before.failed
+        jobs, index.replaced = resume_jobs(before)
+        _drop_unfinished(out, index)
+        print(
+            f'collect: resuming {out}: {len(index.episodes)} kept, {len(index.failed)} '
+            f'discarded, {len(jobs)} to run',
+            file=sys.stderr,
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    quota = DemonstrationQuota(
+        args.episodes,
+        args.seed,
+        index.max_replacements,
+        kept=len(index.episodes),
+        replaced=index.replaced,
     )
     index_path = out / INDEX_NAME
     write_collection_index(index_path, index)
@@ -573,25 +675,28 @@ def main(argv: list[str] | None = None) -> int:
         max_speed=args.sim_speed,
     )
     t0 = time.monotonic()
+    scheduled, finished = len(jobs), 0
 
     def on_result(result: dict) -> list[EpisodeJob]:
+        nonlocal scheduled, finished
         entry = IndexEntry.from_dict(result)
         index.add(entry)
         job = EpisodeJob(entry.index, entry.task, entry.variation, entry.seed)
         more = quota.on_result(job, bool(entry.success))
         index.replaced = quota.replaced
         write_collection_index(index_path, index)
+        finished += 1
+        scheduled += len(more)
         return more
 
     errors = run_pool(_collect_worker, config, jobs, args.workers, domain, on_result, 'collect')
     wall = time.monotonic() - t0
     index.errors = errors
-    index.complete = (
-        not errors and len(index.episodes) + len(index.failed) == len(jobs) + quota.replaced
-    )
+    index.complete = not errors and finished == scheduled
     write_collection_index(index_path, index)
     if index.complete:  # failed runs keep their logs and unfinished bags for a post-mortem
         shutil.rmtree(out / '.incoming', ignore_errors=True)
+        shutil.rmtree(out / '.interrupted', ignore_errors=True)
     sim = sum(e.sim_seconds for e in index.episodes + index.failed)
     print(
         json.dumps(
@@ -618,6 +723,26 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     return 0 if index.complete else 1
+
+
+def _drop_unfinished(out: Path, index: CollectionIndex) -> None:
+    """Remove what an interrupted run left unfinished in `out`.
+
+    That is .incoming (the killed run's partial bags: renamed .interrupted, kept for a post-mortem
+    until the collection completes), and bags moved into place whose index entry was never
+    written (their episodes run again, on the same layouts).
+    """
+    if (out / '.incoming').exists():
+        shutil.rmtree(out / '.interrupted', ignore_errors=True)
+        os.replace(out / '.incoming', out / '.interrupted')
+    kept = {e.path for e in index.episodes}
+    for bag in sorted(out.glob('episode_*')):
+        if bag.is_dir() and bag.name not in kept:
+            print(
+                f'collect: removing {bag.name}: not in {INDEX_NAME} (it runs again)',
+                file=sys.stderr,
+            )
+            shutil.rmtree(bag)
 
 
 if __name__ == '__main__':

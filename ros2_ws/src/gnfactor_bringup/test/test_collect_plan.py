@@ -6,8 +6,20 @@ Fake workers in plain processes: no ROS graph.
 import multiprocessing as mp
 import time
 
-from gnfactor_bringup.collect_command import DemonstrationQuota, episode_plan
-from gnfactor_bringup.sim_workers import EpisodeJob, run_pool, worker_jobs
+import pytest
+
+from gnfactor_bringup.collect_command import (
+    DemonstrationQuota,
+    check_resumable,
+    episode_plan,
+    resume_jobs,
+)
+from gnfactor_bringup.sim_workers import EpisodeJob, UsageError, run_pool, worker_jobs
+from gnfactor_episodes.collection_index import (
+    CollectionIndex,
+    IndexEntry,
+    write_collection_index,
+)
 
 
 def test_failed_episodes_are_replaced_on_new_layouts_until_the_budget_runs_out():
@@ -184,3 +196,54 @@ def test_ring_views_that_never_arrive_fail_the_episode_not_the_worker(tmp_path):
     )
     assert collector.session.triggers == ['/recorder/start', '/recorder/discard']
     assert (collector.successes, collector.failures) == (0, 1)
+
+
+def _interrupted(max_replacements: int) -> CollectionIndex:
+    """Return a killed collection: 4 planned over variations 0, 1 (seed 10).
+
+    Episode 0 kept, 1 failed (its replacement 4 queued, never finished), 2 kept, 3 never ran.
+    """
+    index = CollectionIndex(
+        task='turn_tap', variations=[0, 1], requested=4, seed=10,
+        max_replacements=max_replacements, replaced=1,
+    )  # fmt: skip
+    index.add(IndexEntry(0, 'turn_tap', 0, 10, path='episode_000000'))
+    index.add(IndexEntry(1, 'turn_tap', 1, 11, success=False, reason='expert failed'))
+    index.add(IndexEntry(2, 'turn_tap', 0, 12, path='episode_000002'))
+    return index
+
+
+def test_resume_runs_the_missing_planned_episodes_and_replaces_the_lost_replacement():
+    jobs, replaced = resume_jobs(_interrupted(max_replacements=4))
+    # Planned episode 3 on its own layout; variation 1's lost replacement on a fresh index (4
+    # was handed out before the kill, so it counts as used), its seed 10 + 5.
+    assert [(j.index, j.variation, j.seed) for j in jobs] == [(3, 1, 13), (5, 1, 15)]
+    assert replaced == 2
+    quota = DemonstrationQuota(4, 10, 4, kept=2, replaced=replaced)
+    more = quota.on_result(jobs[1], False)  # and the next replacement goes on after it
+    assert [(j.index, j.seed) for j in more] == [(6, 16)]
+
+
+def test_resume_keeps_within_the_replacement_budget_and_a_finished_run_has_nothing_to_do():
+    jobs, replaced = resume_jobs(_interrupted(max_replacements=1))
+    assert [(j.index, j.variation) for j in jobs] == [(3, 1)] and replaced == 1
+    done = CollectionIndex(task='turn_tap', variations=[0], requested=2, max_replacements=2)
+    done.add(IndexEntry(0, 'turn_tap', 0, 0, path='a'))
+    done.add(IndexEntry(1, 'turn_tap', 0, 1, path='b'))
+    assert resume_jobs(done) == ([], 0)
+
+
+def test_resume_refuses_other_settings_missing_bags_and_no_index(tmp_path):
+    index = _interrupted(max_replacements=4)
+    with pytest.raises(UsageError, match='does not exist'):
+        check_resumable(tmp_path, index)
+    write_collection_index(tmp_path, index)
+    (tmp_path / 'episode_000000').mkdir()
+    with pytest.raises(UsageError, match='1 kept bag.*missing.*episode_000002'):
+        check_resumable(tmp_path, index)
+    (tmp_path / 'episode_000002').mkdir()
+    assert check_resumable(tmp_path, index).replaced == 1
+    other = _interrupted(max_replacements=4)
+    other.variations = [0, 1, 2]
+    with pytest.raises(UsageError, match=r'--variations \[0, 1\], this run asks for \[0, 1, 2\]'):
+        check_resumable(tmp_path, other)

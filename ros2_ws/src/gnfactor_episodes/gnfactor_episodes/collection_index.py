@@ -6,7 +6,8 @@ Written by `ros2 run gnfactor_bringup collect` (atomically, after every episode,
 
     {"format": "gnfactor-episodes/1", "task": ..., "variations": [...], "requested": N,
      "seed": S, "nerf_views": V, "camera_rate": Hz, "max_replacements": R,
-     "approach_noise": m, "replaced": n, "episodes": [entry, ...], "failed": [entry, ...],
+     "approach_noise": m, "nerf_every": N, "replaced": n, "episodes": [entry, ...],
+     "failed": [entry, ...],
      "complete": bool, "errors": [str, ...]}
 
 An entry (`IndexEntry`) is one episode: index, task, variation, seed, instruction, keyframes
@@ -101,6 +102,7 @@ class CollectionIndex:
     camera_rate: float = 0.0
     max_replacements: int = 0
     approach_noise: float = 0.0  # m, gnfactor_bringup.expert_noise.perturb_approach
+    nerf_every: int | None = None  # ring views with every N-th camera frame; None: not recorded
     replaced: int = 0  # failed expert episodes replaced so far
     episodes: list[IndexEntry] = field(default_factory=list)
     failed: list[IndexEntry] = field(default_factory=list)
@@ -120,7 +122,7 @@ class CollectionIndex:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the JSON object (format tag first)."""
-        doc = _to_dict(self, ())
+        doc = _to_dict(self, ('nerf_every',))  # absent in indexes written before it existed
         doc['episodes'] = [e.to_dict() for e in self.episodes]
         doc['failed'] = [e.to_dict() for e in self.failed]
         return {'format': INDEX_FORMAT, **doc}
