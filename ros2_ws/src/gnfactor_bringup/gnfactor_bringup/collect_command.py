@@ -78,6 +78,8 @@ from .sim_workers import (
     sim_nodes,
 )
 
+RECORDER_QUEUE_DEPTH = 500  # the recorder's keep-last depth per topic in collect's graphs
+
 
 @dataclass
 class CollectConfig(SimWorkerConfig):
@@ -234,6 +236,10 @@ def _collect_worker(k: int, domain_id: int, config: CollectConfig, jobs_q, out_q
                     'min_free_bytes': int(config.min_free_bytes),
                     'chunk_period': 1.0,
                     'recover_on_start': False,
+                    # A flat-out sim on a loaded machine outruns the recorder's executor: its
+                    # keep-last queues overflow and drop views (not merely late). 500 per topic
+                    # is a 5x margin; the memory is used only while the recorder lags.
+                    'queue_depth': RECORDER_QUEUE_DEPTH,
                 },
             ),
         ]
@@ -275,11 +281,14 @@ class EpisodeCollector:
             # counting poses let a bag close while a view's images were still on their way.
             from sensor_msgs.msg import Image
 
+            # Keep-last: a starved executor loses what overflows the queue, and a lost image is a
+            # count never reached (the views "timed out" under load at depth 100). 2000 colour
+            # images of 128x128 are ~100 MB at most, and only while this process lags.
             node.create_subscription(
                 Image,
                 NERF_COLOR_TOPIC,
                 self._on_nerf_image,
-                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+                QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE),
             )
         self.successes = self.failures = 0
         # The recorder stamps messages with its clock: it must have /clock before an episode
