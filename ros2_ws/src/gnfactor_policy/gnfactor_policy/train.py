@@ -643,8 +643,15 @@ def _log_images(
         model.train()
 
 
+EXIT_STOPPED = 3  # train's exit code when a signal stopped it before its last step
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    """Command-line entry point."""
+    """Command-line entry point; its exit code.
+
+    0 when trained to the last step, 2 on bad arguments or a bad teacher, EXIT_STOPPED (3) when
+    SIGINT/SIGTERM stopped it earlier (a checkpoint saved; the same command resumes).
+    """
     ap = argparse.ArgumentParser(
         description='Train GNFactor from a sample cache (see docs/model.md).'
     )
@@ -737,6 +744,20 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(json.dumps({'final_losses': result}))
     if dist.is_initialized():
         dist.destroy_process_group()
+    # A run stopped by a signal is not finished: a caller that goes on to evaluate (the table7
+    # protocol) must not take its last checkpoint for the final one.
+    goal = cfg.train.iterations if args.iterations is None else args.iterations
+    if args.stop_at is not None:
+        goal = min(goal, args.stop_at)
+    newest = latest_checkpoint(Path(args.out))
+    reached = int(newest.name.split('_')[1]) if newest is not None else 0
+    if reached < goal:
+        print(
+            f'train: stopped at step {reached} of {goal} (a signal); the same command resumes '
+            'exactly',
+            file=sys.stderr,
+        )
+        return EXIT_STOPPED
     return 0
 
 

@@ -11,7 +11,7 @@ from gnfactor_policy.card import read_card
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import build_cache
-from gnfactor_policy.train import latest_checkpoint, perception_voxelizer, train
+from gnfactor_policy.train import EXIT_STOPPED, latest_checkpoint, perception_voxelizer, train
 from gnfactor_policy.train import main as train_main
 
 from synthetic import synthetic_episode, tiny_vae_dir
@@ -329,3 +329,30 @@ def test_bad_sampling_is_refused_with_the_key():
     d['train']['sampling'] = 'balanced'
     with pytest.raises(ValueError, match='train.sampling'):
         GNFactorConfig.from_dict(d)
+
+
+def test_a_signal_stops_train_with_a_checkpoint_and_exit_code_3(tmp_path, capsys):
+    import signal
+    import threading
+    import time
+
+    cfg, _ = _setup(tmp_path, iterations=500)
+    cfg.train.checkpoint_every = 1000  # only the stop saves one
+    cfg_file = tmp_path / 'tiny.yaml'
+    cfg.to_yaml(cfg_file)
+    out = tmp_path / 'run'
+
+    def kill_after_the_first_step() -> None:  # SIGTERM as a session's end sends it
+        deadline = time.monotonic() + 60.0
+        while not (out / 'losses.jsonl').is_file() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=kill_after_the_first_step, daemon=True).start()
+    args = ['--config', str(cfg_file), '--data', str(tmp_path / 'cache'), '--out', str(out)]
+    assert train_main(args) == EXIT_STOPPED == 3
+    step = int(latest_checkpoint(out).name.split('_')[1])
+    assert 1 <= step < 500
+    assert f'stopped at step {step} of 500' in capsys.readouterr().err
+    # Finished (here: --stop-at the saved step), it exits 0.
+    assert train_main([*args, '--stop-at', str(step)]) == 0
