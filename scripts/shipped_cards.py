@@ -1,11 +1,12 @@
-"""Write the model cards of the two shipped checkpoints from what docs/model.md recorded.
+"""Write the model card of the shipped open_drawer checkpoint from what docs/model.md recorded.
 
-They were trained (2026-12-14) before `train` wrote cards, and their data and runs were not kept,
-so their cards are rebuilt here from the recorded commands and results; what was not recorded
-is listed under "unknown". The exact instructions come from the task registry.
+It was trained (2026-12-14) before `train` wrote cards, and its data and run were not kept, so
+its card is rebuilt here from the recorded commands and results; what was not recorded is
+listed under "unknown". The exact instructions come from the task registry. (The push_buttons
+checkpoint shipped since 2026-12-22 carries the card `train` and `evaluate` wrote.)
 
 Run: `. scripts/env.sh && python scripts/shipped_cards.py` (rewrites card.json and README.md in
-ros2_ws/src/gnfactor_policy/checkpoints/sim50_*; then rebuild gnfactor_policy).
+ros2_ws/src/gnfactor_policy/checkpoints/sim50_open_drawer; then rebuild gnfactor_policy).
 """
 
 from __future__ import annotations
@@ -103,69 +104,6 @@ def card_for(
     )
 
 
-def push_buttons() -> ModelCard:
-    """sim50_push_buttons: docs/model.md, "The main job's checkpoint"."""
-    summary = {
-        'push_buttons': {
-            'all': stats(79.76, 6.07, 84, [71.43, 85.71, 82.14]),
-            'variations': {
-                '1': {'instruction': 'push the lime button', **stats(90.48, 6.73, 21)},
-                '3': {'instruction': 'push the gray button', **stats(71.43, 0.0, 21)},
-                '4': {'instruction': 'push the azure button', **stats(71.43, 11.66, 21)},
-                '5': {'instruction': 'push the orange button', **stats(85.71, 11.66, 21)},
-            },
-        }
-    }
-    ev = Evaluation(
-        date='2026-12-14',
-        tasks=['push_buttons'],
-        seeds=3,
-        episodes_per_variation_and_seed=7,
-        seed_ranges=[[100000, 100006], [101000, 101006], [102000, 102006]],
-        summary=summary,
-        split='validation',
-        keyframe_budget=8,
-        results='eval/sim50_push_buttons/results.json (not kept)',
-    )
-    return card_for(
-        'sim50_push_buttons',
-        'push_buttons',
-        [1, 3, 4, 5],
-        80,
-        {
-            'out': 'data/push_single4_80',
-            'task': 'push_buttons',
-            'variations': [1, 3, 4, 5],
-            'seed': 0,
-            'requested': 80,
-            'replaced': 2,
-            'failed': 2,
-            'nerf_views': 8,
-            'approach_noise': 0.0,
-            'complete': True,
-        },
-        {
-            'wall_seconds': 51.7 * 60,
-            'command': 'ros2 run gnfactor_policy train --config sim50 --data '
-            'data/push_single4_80 --out runs/sim50_push_buttons --threads 2',
-            'date': '2026-12-14',
-        },
-        ev,
-        [
-            'the exact layout seeds of the 80 demonstrations: collect gave episode i variation '
-            '[1, 3, 4, 5][i % 4] and layout seed i (0-79); two expert failures were replaced '
-            'by seeds 80 and 81 of the same variations, and which two was not recorded',
-            "the evaluation's per-seed rates per variation (only their mean and std were recorded)",
-        ],
-        [
-            'Demonstrations: 20 per variation (collect --task push_buttons --variations 1 3 4 5 '
-            '--episodes 80 --workers 2 --nerf-views 8 --out data/push_single4_80).',
-            'The evaluation is marked validation: the shipped step (5000, against 4000 at '
-            '72.6 %) was chosen on these same layouts, so it is not a test-layout figure.',
-        ],
-    )
-
-
 def open_drawer() -> ModelCard:
     """sim50_open_drawer: docs/model.md, "The open_drawer checkpoint"."""
     summary = {
@@ -230,12 +168,8 @@ def open_drawer() -> ModelCard:
 
 
 def main() -> None:
-    """Write both cards."""
-    for name, card in (
-        ('sim50_push_buttons', push_buttons()),
-        ('sim50_open_drawer', open_drawer()),
-    ):
-        print(write_card(ROOT / name, card))
+    """Write the open_drawer checkpoint's card."""
+    print(write_card(ROOT / 'sim50_open_drawer', open_drawer()))
 
 
 if __name__ == '__main__':

@@ -30,7 +30,7 @@ def test_shipped_checkpoints_are_installed_and_valid(task):
     ckpt = shipped_checkpoint(task)
     _, cfg, manifest = load_model(ckpt)
     assert manifest['step'] > 0
-    assert cfg.model.grid_size == 50 and cfg.name == 'sim50'
+    assert cfg.model.grid_size == 50 and cfg.name.startswith('sim50')  # the sim50 class
     size = sum(p.stat().st_size for p in ckpt.iterdir())
     assert size < 16 * 2**20, f'shipped checkpoint is {size / 2**20:.1f} MiB'
     # Its model card (rebuilt by scripts/shipped_cards.py) describes these weights and this task,
@@ -63,7 +63,10 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
     r = run('gnfactor_bringup', 'demo', '--out', str(out), timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'keyframe 0: TCP' in r.stdout
-    assert 'demo: model card: sim50, 5000 steps; trained on push_buttons (4 variations' in r.stdout
+    assert (
+        'demo: model card: sim50_gnfactor_no_diffusion, 5000 steps; trained on push_buttons '
+        '(4 variations' in r.stdout
+    )
     assert 'episode outcome: ' in r.stdout
     doc = json.loads((out / 'results.json').read_text())
     assert doc['complete'] and doc['agent'] == 'policy' and len(doc['episodes']) == 1

@@ -1,4 +1,4 @@
-name: sim50
+name: sim50_gnfactor_no_diffusion
 model:
   grid_size: 50
   scene_bounds:
@@ -75,6 +75,7 @@ data:
   - 128
   - 128
   demo_augmentation_every: 10
+  field_views: observation
   se3_translation_fraction: 0.125
   se3_yaw_deg: 15.0
   se3_yaw_step_deg: 5.0
@@ -85,7 +86,6 @@ data:
   finger_range:
   - 0.0
   - 0.85
-  field_views: keyframe
 train:
   lr: 0.003
   lr_schedule: cosine
