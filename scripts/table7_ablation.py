@@ -21,8 +21,10 @@ mean over tasks), and only that step is evaluated on test layouts (`evaluate --s
 3 seeds, at least --test-episodes per task and seed, recorded in its model card). The table
 (task | PerAct ablation | GNFactor w/o diffusion, mean +- std over the test seeds) and every
 figure go to OUT/table7.md and OUT/table7.json. Each stage resumes: a finished collect, training
-or evaluation directory is used as it is, so a run can span sessions (train continues exactly
-from its newest checkpoint).
+or evaluation directory is used as it is, an interrupted collection continues (`collect
+--resume`) and train continues exactly from its newest checkpoint, so a run can span sessions.
+To stop one without losing steps, stop this script first, then send SIGTERM to the two `train`
+processes: they save a checkpoint and exit 3.
 
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
