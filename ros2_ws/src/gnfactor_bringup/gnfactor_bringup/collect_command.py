@@ -23,7 +23,9 @@ index.json must have been written by a collect with the same settings. Kept and 
 episodes stay as they are; planned episodes without an entry run on their own layouts; a
 variation still short of its planned demonstrations (a failure whose replacement never finished)
 gets new replacements on unused layouts, within --max-replacements. Unfinished bags of the
-interrupted run are moved to DIR/.interrupted (removed once the collection is complete).
+interrupted run are moved to DIR/.interrupted (removed once the collection is complete); a bag
+moved into place whose index entry was never written is removed, and its episode runs again on
+the same layout.
 
 A bad task, variation or output path prints an error and exits 2 before anything is written.
 """
