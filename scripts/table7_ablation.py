@@ -26,6 +26,12 @@ or evaluation directory is used as it is, an interrupted collection continues (`
 To stop one without losing steps, stop this script first, then send SIGTERM to the two `train`
 processes: they save a checkpoint and exit 3.
 
+On machines that keep nothing between sessions but the git checkout, `--carry DIR --carry-save`
+copies what the stopped run needs (newest checkpoints whole, validation candidates, finished
+evaluations, collection indexes; tens of MB, not the GB of demonstrations) into DIR to commit,
+and the next session's run with `--carry DIR` puts it back, collects the demonstrations again
+from the same seeds and goes on.
+
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
 Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 20000 --validate-every 5000
@@ -125,7 +131,33 @@ def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -
             '--workers', str(args.workers),
             '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
         ] + (['--resume'] if index.is_file() else []), out / task / 'collect.log')  # fmt: skip
+    carried = out / task / 'carried_index.json'
+    if carried.is_file():
+        print(f'{task}: {_compare_collections(carried, index)}', flush=True)
     return data
+
+
+def _compare_collections(carried: Path, index: Path) -> str:
+    """Say whether a collection made again matches the carried run's (layout, keyframes, counts).
+
+    The same seeds and scripted expert give the same episodes; the recorded message counts can
+    still differ where the machine's timing does (a resumed training then goes on with data
+    that is equivalent, not identical).
+    """
+
+    def key(doc: dict) -> dict:
+        return {
+            e['path']: (e['seed'], e['variation'], e['keyframes'], e.get('messages'))
+            for e in doc['episodes']
+        }
+
+    a, b = key(json.loads(carried.read_text())), key(json.loads(index.read_text()))
+    same_layouts = sum(1 for p in a if p in b and a[p][:3] == b[p][:3])
+    same_counts = sum(1 for p in a if p in b and a[p] == b[p])
+    return (
+        f'collected again: {same_layouts} of {len(a)} carried episodes with the same layout and '
+        f'keyframes, {same_counts} also with the same message counts'
+    )
 
 
 def _train_pair(args, configs: dict[str, Path], data: list[Path], root: Path) -> dict[str, Path]:
@@ -149,6 +181,96 @@ def _train_pair(args, configs: dict[str, Path], data: list[Path], root: Path) ->
     return runs
 
 
+# Files of a checkpoint that evaluation needs; training's resume also needs the optimizer.
+_INFERENCE_FILES = ('model.safetensors', 'config.yaml', 'manifest.json', 'card.json', 'README.md')
+_TRAINING_FILES = ('optimizer.safetensors', 'trainer.json')
+
+
+def _candidates(checkpoints: list[Path], validate_every: int) -> list[Path]:
+    """Return the checkpoints `_choose_and_test` validates: every N-th step's and the newest."""
+    if not validate_every or not checkpoints:
+        return list(checkpoints)
+    return [
+        c for c in checkpoints
+        if int(c.name.split('_')[1]) % validate_every == 0 or c == checkpoints[-1]
+    ]  # fmt: skip
+
+
+def _copy_files(src: Path, dst: Path, names: tuple[str, ...]) -> None:
+    """Copy the named files of `src` that exist into `dst` (made), through a temporary folder."""
+    import shutil
+
+    tmp = dst.with_name(f'.{dst.name}.tmp')
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    for name in names:
+        if (src / name).is_file():
+            shutil.copy2(src / name, tmp / name)
+    if dst.exists():
+        shutil.rmtree(dst)
+    tmp.rename(dst)
+
+
+def carry_save(out: Path, carry: Path, validate_every: int) -> list[str]:
+    """Copy what a stopped run needs to go on on another machine from OUT into CARRY; the paths.
+
+    For a run that spans sessions on machines that keep nothing but the git checkout. CARRY
+    gets, relative to OUT: each training run's newest checkpoint whole (weights, optimizer and
+    trainer state: `train` resumes from it exactly), its other validation candidates as
+    inference copies (weights, config, manifest, card), every finished evaluation's
+    results.json, and each collection's index.json (to check that the demonstrations collected
+    again match). The demonstrations themselves (GBs) are collected again from the same seeds.
+    CARRY is replaced as a whole.
+    """
+    import shutil
+
+    if carry.exists():
+        shutil.rmtree(carry)
+    carry.mkdir(parents=True)
+    saved = []
+    for ck_dir in sorted(out.rglob('checkpoints')):
+        steps = sorted(p for p in ck_dir.glob('step_*') if (p / 'manifest.json').is_file())
+        for c in _candidates(steps, validate_every):
+            names = _INFERENCE_FILES + (_TRAINING_FILES if c == steps[-1] else ())
+            _copy_files(c, carry / c.relative_to(out), names)
+            saved.append(str(c.relative_to(out)))
+    for results in sorted(out.rglob('results.json')):
+        if _results(results.parent) is not None:
+            _copy_files(results.parent, carry / results.parent.relative_to(out), ('results.json',))
+            saved.append(str(results.relative_to(out)))
+    for index in sorted(out.glob('*/demos/index.json')):
+        _copy_files(index.parent, carry / index.parent.relative_to(out), ('index.json',))
+        saved.append(str(index.relative_to(out)))
+    return saved
+
+
+def carry_restore(carry: Path, out: Path) -> list[str]:
+    """Put a carried run's checkpoints and finished evaluations into OUT; the paths restored.
+
+    What OUT already holds is kept (a checkpoint or evaluation of the same name there is this
+    machine's own). The carried collection indexes go to OUT/<task>/carried_index.json, beside
+    the demonstrations to be collected again, for comparison.
+    """
+    restored = []
+    for src in sorted(carry.rglob('step_*')):
+        dst = out / src.relative_to(carry)
+        if src.is_dir() and not (dst / 'manifest.json').is_file():
+            _copy_files(src, dst, _INFERENCE_FILES + _TRAINING_FILES)
+            restored.append(str(dst.relative_to(out)))
+    for results in sorted(carry.rglob('results.json')):
+        dst = out / results.parent.relative_to(carry)
+        if _results(dst) is None:
+            _copy_files(results.parent, dst, ('results.json',))
+            restored.append(str(dst.relative_to(out) / 'results.json'))
+    for index in sorted(carry.glob('*/demos/index.json')):
+        task = index.parent.parent.name
+        (out / task).mkdir(parents=True, exist_ok=True)
+        (out / task / 'carried_index.json').write_bytes(index.read_bytes())
+        restored.append(f'{task}/carried_index.json')
+    return restored
+
+
 def _mean_over_tasks(summary: dict) -> float:
     """Mean of the tasks' success rates (%): the multi-task figure (Table 7's 'average')."""
     return sum(t['all']['mean'] for t in summary.values()) / len(summary)
@@ -156,12 +278,8 @@ def _mean_over_tasks(summary: dict) -> float:
 
 def _choose_and_test(args, tasks: dict[str, list[int]], run: Path) -> dict:
     """Validate every checkpoint of `run`, test the best one; the model's row of the table."""
-    steps = sorted((run / 'checkpoints').glob('step_*'))
-    if args.validate_every and steps:  # a long multi-task run has many; the last always counts
-        steps = [
-            c for c in steps
-            if int(c.name.split('_')[1]) % args.validate_every == 0 or c == steps[-1]
-        ]  # fmt: skip
+    # A long multi-task run has many; the newest always counts.
+    steps = _candidates(sorted((run / 'checkpoints').glob('step_*')), args.validate_every)
     if not steps:
         sys.exit(f'{run}: no checkpoints')
     validation = {
@@ -233,9 +351,28 @@ def main() -> None:
     ap.add_argument(
         '--cache-workers', type=int, default=1, help='processes building each sample cache'
     )
+    ap.add_argument(
+        '--carry', metavar='DIR',
+        help='a run carried between machines (e.g. a folder in the git checkout): its '
+        'checkpoints and finished evaluations are put into OUT before the run goes on',
+    )  # fmt: skip
+    ap.add_argument(
+        '--carry-save', action='store_true',
+        help='copy what the stopped run in OUT needs to go on into --carry DIR, and exit '
+        '(stop the run first: this script, then SIGTERM to both trains)',
+    )  # fmt: skip
     args = ap.parse_args()
     out = Path(args.out)
+    if args.carry_save:
+        if not args.carry:
+            ap.error('--carry-save needs --carry DIR')
+        saved = carry_save(out, Path(args.carry), args.validate_every)
+        print(f'carried {len(saved)} item(s) from {out} to {args.carry}:', *saved, sep='\n  ')
+        return
     out.mkdir(parents=True, exist_ok=True)
+    if args.carry and Path(args.carry).is_dir():
+        restored = carry_restore(Path(args.carry), out)
+        print(f'restored {len(restored)} item(s) from {args.carry}:', *restored, sep='\n  ')
     base = GNFactorConfig.from_yaml(args.config)
     configs = {}
     for name in MODELS:
