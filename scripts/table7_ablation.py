@@ -34,7 +34,7 @@ from the same seeds and goes on.
 
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
-Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 20000 --validate-every 5000
+Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 10000 --validate-every 5000
 Smoke run: --config tiny --demos 2 --iterations 2 --validation-episodes 1 --test-episodes 1
   --seeds 1
 """
@@ -131,6 +131,15 @@ def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -
             '--workers', str(args.workers),
             '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
         ] + (['--resume'] if index.is_file() else []), out / task / 'collect.log')  # fmt: skip
+    doc = json.loads(index.read_text())
+    if len(doc['episodes']) < episodes:
+        # collect only warns (a user may accept fewer); the protocol compares models on the
+        # demonstrations it asked for, so a short set stops it instead of training on it.
+        sys.exit(
+            f'{task}: {len(doc["episodes"])} of {episodes} demonstrations in {data} '
+            f'({len(doc["failed"])} expert episodes failed, reasons in its index.json "failed"); '
+            f'delete {data} and collect again on a machine without other load'
+        )
     carried = out / task / 'carried_index.json'
     if carried.is_file():
         print(f'{task}: {_compare_collections(carried, index)}', flush=True)

@@ -128,3 +128,19 @@ def test_a_collection_made_again_is_compared_with_the_carried_one(tmp_path):
         'collected again: 1 of 2 carried episodes with the same layout and keyframes, '
         '0 also with the same message counts'
     )
+
+
+def test_a_collection_short_of_the_requested_demonstrations_stops_the_protocol(tmp_path):
+    # collect gives up after --max-replacements failed expert episodes and only warns; training
+    # one model pair on 8 of 20 demonstrations of a task would skew the comparison.
+    t7 = _protocol()
+    data = tmp_path / 'open_drawer' / 'demos'
+    data.mkdir(parents=True)
+    failed = [{'seed': 8, 'reason': 'timed out after 30 s waiting for the NeRF views'}] * 3
+    doc = {'complete': True, 'episodes': [{'path': f'e{i}'} for i in range(8)], 'failed': failed}
+    (data / 'index.json').write_text(json.dumps(doc))
+    with pytest.raises(SystemExit, match=r'open_drawer: 8 of 20 demonstrations .*3 expert'):
+        t7._collect(None, tmp_path, 'open_drawer', [0, 1, 2], 20)
+    doc['episodes'] = [{'path': f'e{i}'} for i in range(20)]
+    (data / 'index.json').write_text(json.dumps(doc))
+    assert t7._collect(None, tmp_path, 'open_drawer', [0, 1, 2], 20) == data
