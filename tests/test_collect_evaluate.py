@@ -164,7 +164,10 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
             span,
             e['sim_seconds'],
         )
-        assert e['sim_seconds'] > e['wall_seconds'] * 0.8
+        # Paced at real time (--sim-speed 1), never stalled: a fresh-clone CI run beside a
+        # 2-worker collection measured 0.58 (2026-12-22); a sim that waits on its
+        # subscribers or never steps falls far below that.
+        assert e['sim_seconds'] > e['wall_seconds'] * 0.4
         n_kf = e['keyframes']
         # A keyframe set of 3 views per keyframe, and observation sets (--nerf-every 10).
         assert n_kf == 6 and eb.keyframe_view_count(bag) == 3 * n_kf
