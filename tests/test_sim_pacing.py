@@ -15,7 +15,7 @@ from rosgraph_msgs.msg import Clock
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 
-from support import wait_for
+from support import read_log, wait_for
 
 
 def _sim(tmp_path, **parameters) -> NodeProcess:
@@ -68,3 +68,19 @@ def test_a_negative_max_speed_stops_the_sim_with_a_message(tmp_path):
     done = subprocess.run(node.command(), capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
     assert 'max_speed must be >= 0 (0 = no limit), got -1.0' in done.stdout + done.stderr
+
+
+def test_a_real_time_sim_that_falls_behind_says_so_and_runs_on(graph, probe, tmp_path):
+    # 2000 control ticks per wall second is more than this Python loop can do: it falls more than
+    # 0.1 s behind, gives up catching up (its stamps jump ahead, docs/interfaces.md), and must say
+    # so in its log, since an episode's outcome can depend on it.
+    g = graph(_sim(tmp_path, realtime=True, control_period=0.0005, physics_timestep=0.0005))
+    wait_for(
+        lambda: (
+            'behind its pace: not caught up, the clock jumps ahead' in read_log(tmp_path, 'sim')
+        ),
+        30.0,
+        "the sim's warning that it fell behind",
+    )
+    time.sleep(2.0)
+    assert not g.failed(), read_log(tmp_path, 'sim')

@@ -597,6 +597,14 @@ class SimNode(Node):
                     time.sleep(delay)
                 elif delay < -0.1:  # far behind: don't try to catch up in a burst
                     self.stats['behind'] += 1
+                    # Said, so that a loaded machine's effect on an episode can be told apart:
+                    # in real time the stamps jump ahead by the lag and physics does not.
+                    effect = 'the clock jumps ahead' if self.realtime else 'sim time runs slower'
+                    self.get_logger().warn(
+                        f'physics {-delay:.2f} s behind its pace: not caught up, {effect} '
+                        f'({self.stats["behind"]} times so far)',
+                        throttle_duration_sec=5.0,
+                    )
                     next_tick = time.monotonic()
                     if self.realtime:
                         ros_minus_monotonic = self.now() - next_tick
