@@ -23,8 +23,13 @@ mean over tasks), and only that step is evaluated on test layouts (`evaluate --s
 figure go to OUT/table7.md and OUT/table7.json. Each stage resumes: a finished collect, training
 or evaluation directory is used as it is, an interrupted collection continues (`collect
 --resume`) and train continues exactly from its newest checkpoint, so a run can span sessions.
-To stop one without losing steps, stop this script first, then send SIGTERM to the two `train`
-processes: they save a checkpoint and exit 3.
+
+The trainings run under SCHED_IDLE (the script sets it: run the script itself without `chrt`).
+Each checkpoint is validated as soon as it is written, at the script's priority, beside the
+trainings, one evaluation at a time; a model whose training is done is tested while the other
+still trains. To stop the run without losing steps, send SIGTERM (or Ctrl-C) to this script:
+it passes SIGTERM to its trainings, which save a checkpoint and exit 3, and to a running
+evaluation, which the next run does again.
 
 On machines that keep nothing between sessions but the git checkout, `--carry DIR --carry-save`
 copies what the stopped run needs (newest checkpoints whole, validation candidates, finished
@@ -43,14 +48,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
+import threading
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from gnfactor_bringup.process_graph import executable_path
 from gnfactor_policy.config import GNFactorConfig
 
 MODELS = ('peract_ablation', 'gnfactor_no_diffusion')
+# Commands started and not yet waited for (both models' pipelines run in threads).
+_RUNNING: set[subprocess.Popen] = set()
+# Set once the protocol stops: no command starts after it.
+_STOPPING = threading.Event()
+# One evaluation at a time: each runs --workers sims, and two side by side starve them.
+_EVALUATION = threading.Lock()
+# How often a model's pipeline looks for a new checkpoint to validate while it trains, s.
+_POLL_S = 30.0
 
 
 def _run(cmd: list[str], log: Path) -> None:
@@ -58,17 +75,43 @@ def _run(cmd: list[str], log: Path) -> None:
     _wait([_start(cmd, log)])
 
 
-def _start(cmd: list[str], log: Path) -> tuple[subprocess.Popen, list[str], Path]:
-    """Start a command with its output appended to `log`; returns what `_wait` needs."""
+def _start(
+    cmd: list[str], log: Path, idle: bool = False
+) -> tuple[subprocess.Popen, list[str], Path]:
+    """Start a command with its output appended to `log`; returns what `_wait` needs.
+
+    `idle`: under SCHED_IDLE (Linux), so that evaluations beside it keep their pace.
+    """
+    if _STOPPING.is_set():  # a pipeline that was waiting for the evaluation lock
+        sys.exit(f'stopped before: {" ".join(cmd)}')
     log.parent.mkdir(parents=True, exist_ok=True)
     print('+', ' '.join(cmd), flush=True)
     with log.open('a') as f:
-        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), cmd, log
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+    if idle:
+        # From here, not as preexec_fn (unsafe beside threads). Popen returns once the child
+        # has exec'd, before torch starts its threads, and they inherit the policy.
+        os.sched_setscheduler(proc.pid, os.SCHED_IDLE, os.sched_param(0))
+    _RUNNING.add(proc)
+    return proc, cmd, log
+
+
+def _stop_all(*_signal) -> None:
+    """SIGTERM every command still running and start no other (a training saves and exits 3).
+
+    Also the handler of this script's SIGINT and SIGTERM: the pipelines then end as their
+    commands do, and the next run of the same command goes on from there.
+    """
+    _STOPPING.set()
+    for proc in list(_RUNNING):
+        proc.terminate()
 
 
 def _wait(started: list[tuple[subprocess.Popen, list[str], Path]]) -> None:
     """Wait for every started command; stop the protocol with a failed one's log tail."""
     codes = [(proc.wait(), cmd, log) for proc, cmd, log in started]
+    for proc, _, _ in started:
+        _RUNNING.discard(proc)
     for code, cmd, log in codes:
         if code != 0:
             sys.exit(f'failed ({code}): {" ".join(cmd)}\n{log.read_text()[-3000:]}')
@@ -112,7 +155,8 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
             '--seeds', str(seeds), '--agent', 'policy', '--checkpoint', str(checkpoint),
             '--split', split, '--workers', str(args.workers), '--out', str(out),
         ] + (['--record-card'] if record else [])  # fmt: skip
-        _run(cmd, out.parent / f'{out.name}.log')
+        with _EVALUATION:  # one at a time: two would starve each other's sims
+            _run(cmd, out.parent / f'{out.name}.log')
         doc = _results(out)
     return doc['summary']
 
@@ -169,25 +213,59 @@ def _compare_collections(carried: Path, index: Path) -> str:
     )
 
 
-def _train_pair(args, configs: dict[str, Path], data: list[Path], root: Path) -> dict[str, Path]:
-    """Train both models on the same demonstrations in ROOT/<model> (resuming); their runs.
+def _train_and_choose(
+    args, config: Path, data: list[Path], run: Path, tasks: dict[str, list[int]]
+) -> dict:
+    """Train one model in RUN (resuming), validating its checkpoints as they come; its row.
+
+    `train` runs under SCHED_IDLE and the evaluations at this script's priority, so an
+    evaluation keeps its pace and training takes the CPU it leaves (each evaluation alone:
+    `_evaluate`). A model whose training is done is validated and tested while the other
+    still trains, so the second core is not idle while one model trains alone.
+    """
+    train = _start([
+        str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
+        '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
+        '--cache-workers', str(args.cache_workers),
+    ] + (['--iterations', str(args.iterations)] if args.iterations else []),
+        run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
+    try:
+        while train[0].poll() is None:
+            for c in _candidates(_checkpoints(run), args.validate_every, final=False):
+                _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
+                          run / 'validation' / c.name, False)  # fmt: skip
+            _STOPPING.wait(_POLL_S)
+    except BaseException:  # a failed or stopped evaluation: training saves and stops too
+        train[0].terminate()
+        train[0].wait()
+        _RUNNING.discard(train[0])
+        raise
+    _wait([train])
+    return _choose_and_test(args, tasks, run)
+
+
+def _train_pair_and_choose(
+    args, configs: dict[str, Path], data: list[Path], root: Path, tasks: dict[str, list[int]]
+) -> dict[str, dict]:
+    """Train both models on the same demonstrations in ROOT/<model>; each model's row.
 
     They train at the same time, one torch thread each, so that both see the same machine (a
-    VM's speed varies by up to 3x over an hour). The evaluations come after both. (Before
-    06ae343 an evaluation beside other work could lose episodes to a race; now a long run can
-    go under `chrt -i 0`, and other work takes the CPU first.)
+    VM's speed varies by up to 3x over an hour). The first failure stops everything this script
+    started (a training saves a checkpoint first) and stops the protocol with its message.
     """
-    runs = {name: root / name for name in MODELS}
-    _wait([
-        _start([
-            str(executable_path('gnfactor_policy', 'train')), '--config', str(configs[name]),
-            '--data', *map(str, data), '--out', str(runs[name]), '--threads', str(args.threads),
-            '--cache-workers', str(args.cache_workers),
-        ] + (['--iterations', str(args.iterations)] if args.iterations else []),
-            root / f'{name}.train.log')
-        for name in MODELS
-    ])  # fmt: skip
-    return runs
+    with ThreadPoolExecutor(len(MODELS)) as pool:
+        futures = {
+            name: pool.submit(_train_and_choose, args, configs[name], data, root / name, tasks)
+            for name in MODELS
+        }
+        done, _ = wait(futures.values(), return_when=FIRST_EXCEPTION)
+        failed = [f for f in done if f.exception() is not None]
+        if failed and not _STOPPING.is_set():
+            _stop_all()
+            raise failed[0].exception()
+    if _STOPPING.is_set():
+        sys.exit('stopped by a signal: the same command goes on from the newest checkpoints')
+    return {name: f.result() for name, f in futures.items()}
 
 
 # Files of a checkpoint that evaluation needs; training's resume also needs the optimizer.
@@ -195,13 +273,29 @@ _INFERENCE_FILES = ('model.safetensors', 'config.yaml', 'manifest.json', 'card.j
 _TRAINING_FILES = ('optimizer.safetensors', 'trainer.json')
 
 
-def _candidates(checkpoints: list[Path], validate_every: int) -> list[Path]:
-    """Return the checkpoints `_choose_and_test` validates: every N-th step's and the newest."""
+def _step(checkpoint: Path) -> int:
+    """Return the training step of a step_NNNNNNN checkpoint directory."""
+    return int(checkpoint.name.split('_')[1])
+
+
+def _checkpoints(run: Path) -> list[Path]:
+    """Return a training run's complete checkpoints (manifest written), oldest first."""
+    return sorted(
+        p for p in (run / 'checkpoints').glob('step_*') if (p / 'manifest.json').is_file()
+    )
+
+
+def _candidates(checkpoints: list[Path], validate_every: int, final: bool = True) -> list[Path]:
+    """Return the checkpoints `_choose_and_test` validates: every N-th step's and the newest.
+
+    `final=False`, for a run that still trains: its newest checkpoint is not yet the last, so
+    it counts only if it is an N-th step's.
+    """
     if not validate_every or not checkpoints:
         return list(checkpoints)
     return [
         c for c in checkpoints
-        if int(c.name.split('_')[1]) % validate_every == 0 or c == checkpoints[-1]
+        if _step(c) % validate_every == 0 or (final and c == checkpoints[-1])
     ]  # fmt: skip
 
 
@@ -239,7 +333,7 @@ def carry_save(out: Path, carry: Path, validate_every: int) -> list[str]:
     carry.mkdir(parents=True)
     saved = []
     for ck_dir in sorted(out.rglob('checkpoints')):
-        steps = sorted(p for p in ck_dir.glob('step_*') if (p / 'manifest.json').is_file())
+        steps = _checkpoints(ck_dir.parent)
         for c in _candidates(steps, validate_every):
             names = _INFERENCE_FILES + (_TRAINING_FILES if c == steps[-1] else ())
             _copy_files(c, carry / c.relative_to(out), names)
@@ -288,7 +382,7 @@ def _mean_over_tasks(summary: dict) -> float:
 def _choose_and_test(args, tasks: dict[str, list[int]], run: Path) -> dict:
     """Validate every checkpoint of `run`, test the best one; the model's row of the table."""
     # A long multi-task run has many; the newest always counts.
-    steps = _candidates(sorted((run / 'checkpoints').glob('step_*')), args.validate_every)
+    steps = _candidates(_checkpoints(run), args.validate_every)
     if not steps:
         sys.exit(f'{run}: no checkpoints')
     validation = {
@@ -368,9 +462,11 @@ def main() -> None:
     ap.add_argument(
         '--carry-save', action='store_true',
         help='copy what the stopped run in OUT needs to go on into --carry DIR, and exit '
-        '(stop the run first: this script, then SIGTERM to both trains)',
+        '(stop the run first: SIGTERM to this script)',
     )  # fmt: skip
     args = ap.parse_args()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _stop_all)
     out = Path(args.out)
     if args.carry_save:
         if not args.carry:
@@ -398,8 +494,7 @@ def main() -> None:
     table = {}
     if args.multitask:
         data = [_collect(args, out, t, v, args.demos_per_task) for t, v in tasks.items()]
-        runs = _train_pair(args, configs, data, out / 'multitask')
-        rows = {name: _choose_and_test(args, tasks, runs[name]) for name in MODELS}
+        rows = _train_pair_and_choose(args, configs, data, out / 'multitask', tasks)
         for task in tasks:
             table[task] = {name: {**rows[name], 'test': rows[name]['test'][task]}
                            for name in MODELS}  # fmt: skip
@@ -411,9 +506,7 @@ def main() -> None:
     else:
         for task, variations in tasks.items():
             data = _collect(args, out, task, variations, args.demos * len(variations))
-            runs = _train_pair(args, configs, [data], out / task)
-            rows = {name: _choose_and_test(args, {task: variations}, runs[name])
-                    for name in MODELS}  # fmt: skip
+            rows = _train_pair_and_choose(args, configs, [data], out / task, {task: variations})
             table[task] = {name: {**rows[name], 'test': rows[name]['test'][task]}
                            for name in MODELS}  # fmt: skip
     (out / 'table7.json').write_text(json.dumps(table, indent=1))

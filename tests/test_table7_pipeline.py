@@ -1,0 +1,161 @@
+"""table7_ablation.py's schedule: validation beside training, one evaluation at a time.
+
+Also: trainings under SCHED_IDLE, and a failure or a signal stops it all.
+
+The protocol's own code (`_train_pair_and_choose`, `_evaluate`) runs with stand-in `train` and
+`evaluate` executables: small Python scripts that write checkpoints and results.json in the
+real layout and log when and at which scheduling policy they ran. The real commands take hours;
+what is tested here is the schedule around them.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import sys
+import threading
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Writes step_0000001..5 (a checkpoint every 0.3 s, manifest last, as save_checkpoint does),
+# then exits 0; FAKE_FAIL=<run name> exits 1 after step 1; SIGTERM exits 3 as train does.
+FAKE_TRAIN = r"""
+import json, os, signal, sys, time
+from pathlib import Path
+out = Path(sys.argv[sys.argv.index('--out') + 1])
+log = Path(os.environ['FAKE_LOG'])
+def note(**kw):
+    with log.open('a') as f:
+        f.write(json.dumps({'run': out.name, 't': time.time(), **kw}) + '\n')
+def stop(*_):
+    note(event='train_signal')
+    sys.exit(3)
+signal.signal(signal.SIGTERM, stop)
+note(event='train_start', policy=os.sched_getscheduler(0))
+for step in range(1, 6):
+    time.sleep(0.3)
+    ck = out / 'checkpoints' / f'step_{step:07d}'
+    ck.mkdir(parents=True)
+    (ck / 'manifest.json').write_text('{}')
+    if os.environ.get('FAKE_FAIL') == out.name:
+        print('loss is nan at step 1')
+        sys.exit(1)
+note(event='train_end')
+"""
+
+# Scores each checkpoint from FAKE_SCORES ({run: {step: %}}), taking 0.2 s.
+FAKE_EVALUATE = r"""
+import json, os, sys, time
+from pathlib import Path
+a = sys.argv
+ck = Path(a[a.index('--checkpoint') + 1])
+out = Path(a[a.index('--out') + 1])
+split = a[a.index('--split') + 1]
+task = a[a.index('--task') + 1]
+log = Path(os.environ['FAKE_LOG'])
+run = ck.parent.parent.name
+t0 = time.time()
+time.sleep(0.2)
+score = json.loads(os.environ['FAKE_SCORES'])[run][str(int(ck.name.split('_')[1]))]
+out.mkdir(parents=True)
+summary = {task: {'all': {'mean': score, 'std': 0.0}}}
+(out / 'results.json').write_text(json.dumps({'complete': True, 'summary': summary}))
+with log.open('a') as f:
+    f.write(json.dumps({'run': run, 'event': 'evaluate', 'split': split, 'step': ck.name,
+                        't0': t0, 't1': time.time(), 'policy': os.sched_getscheduler(0)}) + '\n')
+"""
+
+SCORES = {
+    'peract_ablation': {'2': 40.0, '4': 30.0, '5': 35.0},
+    'gnfactor_no_diffusion': {'2': 10.0, '4': 50.0, '5': 20.0},
+}
+
+
+@pytest.fixture
+def protocol(tmp_path, monkeypatch):
+    """Load the protocol with stand-in executables; returns (module, args, configs, root, log)."""
+    spec = importlib.util.spec_from_file_location('table7', ROOT / 'scripts' / 'table7_ablation.py')
+    t7 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(t7)
+    bins = {}
+    for name, text in (('train', FAKE_TRAIN), ('evaluate', FAKE_EVALUATE)):
+        path = tmp_path / 'bin' / name
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(f'#!{sys.executable}\n{text}')
+        path.chmod(0o755)
+        bins[name] = path
+    monkeypatch.setattr(t7, 'executable_path', lambda pkg, exe: bins[exe])
+    monkeypatch.setattr(t7, '_POLL_S', 0.05)
+    log = tmp_path / 'events.jsonl'
+    monkeypatch.setenv('FAKE_LOG', str(log))
+    monkeypatch.setenv('FAKE_SCORES', json.dumps(SCORES))
+    args = SimpleNamespace(
+        threads=1, cache_workers=1, iterations=None, validate_every=2, validation_episodes=1,
+        test_episodes=1, seeds=1, workers=1,
+    )  # fmt: skip
+    configs = {name: tmp_path / f'{name}.yaml' for name in t7.MODELS}
+    return t7, args, configs, tmp_path / 'multitask', log
+
+
+def _events(log: Path) -> list[dict]:
+    return [json.loads(line) for line in log.read_text().splitlines()]
+
+
+def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(protocol):
+    t7, args, configs, root, log = protocol
+    rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    events = _events(log)
+    # The best validation step of each model, and only it, is tested.
+    assert rows['peract_ablation']['chosen'] == 'step_0000002'
+    assert rows['gnfactor_no_diffusion']['chosen'] == 'step_0000004'
+    assert rows['gnfactor_no_diffusion']['test_average'] == 50.0
+    for name in t7.MODELS:
+        ev = [e for e in events if e['run'] == name]
+        end = next(e['t'] for e in ev if e['event'] == 'train_end')
+        validated = {e['step']: e for e in ev if e.get('split') == 'validation'}
+        # --validate-every 2 over steps 1..5: the even steps and the last.
+        assert sorted(validated) == ['step_0000002', 'step_0000004', 'step_0000005']
+        # Step 2 was validated while the model still trained; the last only once it was last.
+        assert validated['step_0000002']['t0'] < end
+        assert validated['step_0000005']['t0'] > end
+        start = next(e for e in ev if e['event'] == 'train_start')
+        assert start['policy'] == os.SCHED_IDLE
+        assert all(e['policy'] == os.SCHED_OTHER for e in ev if e['event'] == 'evaluate')
+        assert [e['step'] for e in ev if e.get('split') == 'test'] == [rows[name]['chosen']]
+    spans = sorted((e['t0'], e['t1']) for e in events if e['event'] == 'evaluate')
+    assert len(spans) == 8
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), 'two evaluations at once'
+
+
+def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    monkeypatch.setenv('FAKE_FAIL', 'peract_ablation')
+    with pytest.raises(SystemExit, match=r'(?s)failed \(1\): .*train.*loss is nan at step 1'):
+        t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    events = _events(log)
+    other = [e['event'] for e in events if e['run'] == 'gnfactor_no_diffusion']
+    assert 'train_signal' in other and 'train_end' not in other
+    assert not t7._RUNNING
+
+
+def test_a_signal_stops_trainings_and_evaluations_and_starts_nothing_after(protocol):
+    t7, args, configs, root, log = protocol
+    # As SIGTERM to the script does (its handler), once both models have a validated step.
+    timer = threading.Timer(0.9, t7._stop_all)
+    timer.start()
+    with pytest.raises(SystemExit, match='stopped by a signal'):
+        t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    timer.join()
+    events = _events(log)
+    for name in t7.MODELS:
+        ev = [e['event'] for e in events if e['run'] == name]
+        assert 'train_signal' in ev and 'train_end' not in ev
+    stop_t = max(e['t'] for e in events if e['event'] == 'train_signal')
+    assert not [e for e in events if e['event'] == 'evaluate' and e['t0'] > stop_t]
+    assert not [e for e in events if e.get('split') == 'test']
+    assert not t7._RUNNING
