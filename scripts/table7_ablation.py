@@ -21,21 +21,22 @@ mean over tasks), and only that step is evaluated on test layouts (`evaluate --s
 3 seeds, at least --test-episodes per task and seed, recorded in its model card). The table
 (task | PerAct ablation | GNFactor w/o diffusion, mean +- std over the test seeds) and every
 figure go to OUT/table7.md and OUT/table7.json. Each stage resumes: a finished collect, training
-or evaluation directory is used as it is, an interrupted collection continues (`collect
---resume`) and train continues exactly from its newest checkpoint, so a run can span sessions.
+or evaluation directory is used as it is, an interrupted collection or evaluation continues
+(`collect --resume`, `evaluate --resume`: finished episodes are kept) and train continues
+exactly from its newest checkpoint, so a run can span sessions.
 
 The trainings run under SCHED_IDLE (the script sets it: run the script itself without `chrt`).
 Each checkpoint is validated as soon as it is written, at the script's priority, beside the
 trainings, one evaluation at a time; a model whose training is done is tested while the other
 still trains. To stop the run without losing steps, send SIGTERM (or Ctrl-C) to this script:
 it passes SIGTERM to its trainings, which save a checkpoint and exit 3, and to a running
-evaluation, which the next run does again.
+evaluation, whose finished episodes the next run keeps.
 
 On machines that keep nothing between sessions but the git checkout, `--carry DIR --carry-save`
-copies what the stopped run needs (newest checkpoints whole, validation candidates, finished
-evaluations, collection indexes; tens of MB, not the GB of demonstrations) into DIR to commit,
-and the next session's run with `--carry DIR` puts it back, collects the demonstrations again
-from the same seeds and goes on.
+copies what the stopped run needs (newest checkpoints whole, validation candidates,
+evaluations with their finished episodes, collection indexes; tens of MB, not the GB of
+demonstrations) into DIR to commit, and the next session's run with `--carry DIR` puts it back,
+collects the demonstrations again from the same seeds and goes on.
 
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
@@ -122,6 +123,14 @@ def _per_variation(episodes: int, variations: list[int]) -> int:
     return -(-episodes // len(variations))
 
 
+def _episodes(results: Path) -> int:
+    """Return how many episodes a results.json holds (-1 without one): the further evaluation."""
+    if not results.is_file():
+        return -1
+    doc = json.loads(results.read_text())
+    return len(doc.get('episodes', [])) + (1 if doc.get('complete') else 0)
+
+
 def _results(out: Path) -> dict | None:
     """Return a finished evaluation's results.json, else None (also for an incomplete one)."""
     p = out / 'results.json'
@@ -140,7 +149,9 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
     """
     doc = _results(out)
     if doc is None:
-        if out.exists():  # an interrupted evaluation: evaluate wants a new or empty directory
+        if (out / 'results.json').is_file() and 'settings' not in json.loads(
+            (out / 'results.json').read_text()
+        ):  # a failed run of an evaluate from before --resume: nothing it can go on from
             import shutil
 
             shutil.rmtree(out)
@@ -154,7 +165,9 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
             str(executable_path('gnfactor_bringup', 'evaluate')), '--task', *tasks, *count,
             '--seeds', str(seeds), '--agent', 'policy', '--checkpoint', str(checkpoint),
             '--split', split, '--workers', str(args.workers), '--out', str(out),
-        ] + (['--record-card'] if record else [])  # fmt: skip
+        ] + (['--record-card'] if record else []) + (
+            # an interrupted one (this machine's or carried) goes on from its finished episodes
+            ['--resume'] if (out / 'results.json').is_file() else [])  # fmt: skip
         with _EVALUATION:  # one at a time: two would starve each other's sims
             _run(cmd, out.parent / f'{out.name}.log')
         doc = _results(out)
@@ -321,10 +334,10 @@ def carry_save(out: Path, carry: Path, validate_every: int) -> list[str]:
     For a run that spans sessions on machines that keep nothing but the git checkout. CARRY
     gets, relative to OUT: each training run's newest checkpoint whole (weights, optimizer and
     trainer state: `train` resumes from it exactly), its other validation candidates as
-    inference copies (weights, config, manifest, card), every finished evaluation's
-    results.json, and each collection's index.json (to check that the demonstrations collected
-    again match). The demonstrations themselves (GBs) are collected again from the same seeds.
-    CARRY is replaced as a whole.
+    inference copies (weights, config, manifest, card), every evaluation's results.json (an
+    interrupted one goes on from its finished episodes), and each collection's index.json (to
+    check that the demonstrations collected again match). The demonstrations themselves (GBs)
+    are collected again from the same seeds. CARRY is replaced as a whole.
     """
     import shutil
 
@@ -338,10 +351,9 @@ def carry_save(out: Path, carry: Path, validate_every: int) -> list[str]:
             names = _INFERENCE_FILES + (_TRAINING_FILES if c == steps[-1] else ())
             _copy_files(c, carry / c.relative_to(out), names)
             saved.append(str(c.relative_to(out)))
-    for results in sorted(out.rglob('results.json')):
-        if _results(results.parent) is not None:
-            _copy_files(results.parent, carry / results.parent.relative_to(out), ('results.json',))
-            saved.append(str(results.relative_to(out)))
+    for results in sorted(out.rglob('results.json')):  # finished and interrupted ones
+        _copy_files(results.parent, carry / results.parent.relative_to(out), ('results.json',))
+        saved.append(str(results.relative_to(out)))
     for index in sorted(out.glob('*/demos/index.json')):
         _copy_files(index.parent, carry / index.parent.relative_to(out), ('index.json',))
         saved.append(str(index.relative_to(out)))
@@ -349,21 +361,22 @@ def carry_save(out: Path, carry: Path, validate_every: int) -> list[str]:
 
 
 def carry_restore(carry: Path, out: Path) -> list[str]:
-    """Put a carried run's checkpoints and finished evaluations into OUT; the paths restored.
+    """Put a carried run's checkpoints and evaluations into OUT; the paths restored.
 
-    What OUT already holds is kept (a checkpoint or evaluation of the same name there is this
-    machine's own). The carried collection indexes go to OUT/<task>/carried_index.json, beside
-    the demonstrations to be collected again, for comparison.
+    What OUT already holds is kept: a checkpoint of the same name there is this machine's own,
+    and so is an evaluation there that got at least as far as the carried one. The carried
+    collection indexes go to OUT/<task>/carried_index.json, beside the demonstrations to be
+    collected again, for comparison.
     """
     restored = []
-    for src in sorted(carry.rglob('step_*')):
+    for src in sorted(carry.rglob('checkpoints/step_*')):  # not validation/step_* (results)
         dst = out / src.relative_to(carry)
         if src.is_dir() and not (dst / 'manifest.json').is_file():
             _copy_files(src, dst, _INFERENCE_FILES + _TRAINING_FILES)
             restored.append(str(dst.relative_to(out)))
     for results in sorted(carry.rglob('results.json')):
         dst = out / results.parent.relative_to(carry)
-        if _results(dst) is None:
+        if _episodes(results) > _episodes(dst / 'results.json'):
             _copy_files(results.parent, dst, ('results.json',))
             restored.append(str(dst.relative_to(out) / 'results.json'))
     for index in sorted(carry.glob('*/demos/index.json')):
@@ -457,7 +470,7 @@ def main() -> None:
     ap.add_argument(
         '--carry', metavar='DIR',
         help='a run carried between machines (e.g. a folder in the git checkout): its '
-        'checkpoints and finished evaluations are put into OUT before the run goes on',
+        'checkpoints and evaluations are put into OUT before the run goes on',
     )  # fmt: skip
     ap.add_argument(
         '--carry-save', action='store_true',

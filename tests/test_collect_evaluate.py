@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -266,6 +267,48 @@ def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
 
         with Image.open(out / e['gif']) as gif:
             assert gif.n_frames > 10 and gif.size == (128, 128)
+
+
+def test_a_killed_evaluation_keeps_its_episodes_and_resumes(tmp_path):
+    """SIGKILL (a session's end) after the first episode; --resume runs only the others."""
+    out = tmp_path / 'eval'
+    args = ['--task', 'turn_tap', '--variations', '1', '--episodes', '3', '--seeds', '1',
+            '--agent', 'expert', '--out', str(out)]  # fmt: skip
+    exe = executable_path('gnfactor_bringup', 'evaluate')
+    proc = subprocess.Popen(
+        [str(exe), *args, '--domain-id', DOMAIN],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, 'OMP_NUM_THREADS': '1'},
+    )
+    deadline, doc = time.monotonic() + 150.0, None
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / 'results.json').is_file():
+                doc = json.loads((out / 'results.json').read_text())
+                if doc['episodes']:
+                    break
+            time.sleep(0.2)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert doc is not None and doc['episodes'], 'no episode finished in 150 s'
+    time.sleep(2.0)  # the killed run's worker and graph end (PR_SET_PDEATHSIG)
+    killed = json.loads((out / 'results.json').read_text())
+    assert not killed['complete'] and 1 <= len(killed['episodes']) < 3
+    r = run('evaluate', *args[:-2], '--seed', '100001', '--out', str(out), '--resume')
+    assert r.returncode == 2 and 'another episode plan' in r.stderr, r.stderr
+    r = run('evaluate', *args, '--resume', timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    n = len(killed['episodes'])
+    assert f'{n} kept, {3 - n} to run' in r.stderr
+    done = json.loads((out / 'results.json').read_text())
+    assert done['complete'] and [e['seed'] for e in done['episodes']] == [100000, 100001, 100002]
+    assert done['episodes'][:n] == killed['episodes']  # kept as they were, not run again
+    assert done['summary']['turn_tap']['all']['episodes'] == 3
+    assert done['wall_seconds'] >= killed['wall_seconds']
+    r = run('evaluate', *args, '--resume')
+    assert r.returncode == 0 and 'is complete: nothing to resume' in r.stdout
 
 
 def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path):

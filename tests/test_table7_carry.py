@@ -49,8 +49,9 @@ def run(tmp_path):
     val = out / 'multitask' / 'gnfactor_no_diffusion' / 'validation'
     (val / 'step_0001000').mkdir(parents=True)
     (val / 'step_0001000' / 'results.json').write_text(json.dumps({'complete': True, 'x': 1}))
-    (val / 'step_0001500').mkdir(parents=True)  # interrupted: not carried
-    (val / 'step_0001500' / 'results.json').write_text(json.dumps({'complete': False}))
+    (val / 'step_0001500').mkdir(parents=True)  # interrupted: goes on from its 2 episodes
+    interrupted = {'complete': False, 'episodes': [{'index': 0}, {'index': 1}]}
+    (val / 'step_0001500' / 'results.json').write_text(json.dumps(interrupted))
     (out / 'open_drawer' / 'demos').mkdir(parents=True)
     (out / 'open_drawer' / 'demos' / 'index.json').write_text('{"episodes": []}')
     (out / 'open_drawer' / 'demos' / 'episode_000000').mkdir()  # a bag: never carried
@@ -67,6 +68,7 @@ def test_carry_save_and_restore_resume_the_run(run, tmp_path):
         f'{model_dir}/checkpoints/step_0001000',
         f'{model_dir}/checkpoints/step_0001500',
         f'{model_dir}/validation/step_0001000/results.json',
+        f'{model_dir}/validation/step_0001500/results.json',
         'open_drawer/demos/index.json',
     ])  # fmt: skip
     ck = carry / model_dir / 'checkpoints'
@@ -91,7 +93,9 @@ def test_carry_save_and_restore_resume_the_run(run, tmp_path):
         'complete': True,
         'x': 1,
     }
-    assert t7._results(fresh / model_dir / 'validation' / 'step_0001500') is None
+    assert t7._results(fresh / model_dir / 'validation' / 'step_0001500') is None  # not done
+    resumable = fresh / model_dir / 'validation' / 'step_0001500' / 'results.json'
+    assert len(json.loads(resumable.read_text())['episodes']) == 2  # evaluate --resume keeps
     assert (fresh / 'open_drawer' / 'carried_index.json').read_text() == '{"episodes": []}'
 
 
@@ -104,9 +108,24 @@ def test_restore_keeps_what_the_machine_has(run, tmp_path):
     before = (mine / 'model.safetensors').read_bytes()
     (carry / 'multitask' / 'gnfactor_no_diffusion' / 'checkpoints' / 'step_0001500' /
      'model.safetensors').write_bytes(b'other')  # fmt: skip
+    # This machine's interrupted evaluation got further than the carried one: it stays. One
+    # that got less far than the carried one is replaced by it.
+    val = out / 'multitask' / 'gnfactor_no_diffusion' / 'validation'
+    further = {'complete': False, 'episodes': [{'index': i} for i in range(3)]}
+    (val / 'step_0001500' / 'results.json').write_text(json.dumps(further))
+    carried = carry / 'multitask' / 'gnfactor_no_diffusion' / 'validation' / 'step_0001000'
+    (carried / 'results.json').write_text(
+        json.dumps({'complete': True, 'episodes': [{'index': 0}]})
+    )
+    (val / 'step_0001000' / 'results.json').write_text(json.dumps({'complete': False}))
     restored = t7.carry_restore(carry, out)
     assert not any('checkpoints' in r for r in restored)
     assert (mine / 'model.safetensors').read_bytes() == before
+    assert json.loads((val / 'step_0001500' / 'results.json').read_text()) == further
+    assert t7._results(val / 'step_0001000') == {'complete': True, 'episodes': [{'index': 0}]}
+    assert [r for r in restored if 'validation' in r] == [
+        'multitask/gnfactor_no_diffusion/validation/step_0001000/results.json'
+    ]
 
 
 def test_a_collection_made_again_is_compared_with_the_carried_one(tmp_path):

@@ -16,6 +16,11 @@ scripted keyframes; the policy is driven by the instruction the sim publishes at
 start (`act` starts on /gnfactor/instruction) and the episode ends when `act` reports it
 finished on /gnfactor/policy/episode, the task succeeds, or --episode-timeout passes.
 
+results.json is rewritten after every episode (`"complete": false` until the run has ended),
+so a killed evaluation keeps what it finished. `--resume` continues it in the same --out: its
+results.json must come from an evaluate with the same settings (episode plan, agent, the
+checkpoint's weights, budget, timeouts, camera rate, sim speed); kept episodes are not run again.
+
 A bad task, variation, output path or checkpoint prints an error and exits 2, writing nothing.
 """
 
@@ -557,6 +562,12 @@ def _parse(argv):
         "layouts, away from collect's)",
     )
     ap.add_argument('--out', required=True, help='new or empty results directory')
+    ap.add_argument(
+        '--resume',
+        action='store_true',
+        help='continue the interrupted evaluation in --out (same arguments; kept episodes are '
+        'not run again)',
+    )
     ap.add_argument('--gif', action='store_true', help='a GIF of each episode (camera)')
     ap.add_argument('--workers', type=int, default=1)
     ap.add_argument(
@@ -673,7 +684,64 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
                 '--split test (layouts no choice saw)'
             )
         checkpoint_card(args.checkpoint, required=True)
+    if args.resume:
+        out = Path(args.out).expanduser().absolute()
+        if not (out / 'results.json').is_file():
+            raise UsageError(f'--resume: {out / "results.json"} does not exist (nothing to resume)')
+        return tasks, out
     return tasks, check_output_dir(args.out)
+
+
+def run_settings(config: EvaluateConfig, jobs: Sequence[EpisodeJob]) -> dict:
+    """Return what decides an evaluation's outcomes: a resumed run must agree on all of it.
+
+    The episode plan ([index, task, variation, layout seed, seed group] each), the agent, the
+    checkpoint's weights (by sha256, not by path: a carried run sits elsewhere), the keyframe
+    budget, the timeouts (wall s), the camera rate (Hz) and the sim's speed. Not the workers.
+    """
+    sha = None
+    if config.checkpoint:
+        sha = json.loads((Path(config.checkpoint) / 'manifest.json').read_text()).get(
+            'model_sha256'
+        )
+    return {
+        'jobs': [[j.index, j.task, j.variation, j.seed, j.group] for j in jobs],
+        'agent': config.agent,
+        'checkpoint_sha256': sha,
+        'keyframe_budget': config.keyframe_budget if config.agent == 'policy' else None,
+        'keyframe_timeout': config.keyframe_timeout,
+        'episode_timeout': config.episode_timeout if config.agent == 'policy' else None,
+        'camera_rate': config.camera_rate,
+        'sim_speed': config.max_speed,
+    }
+
+
+def check_resumable(path: Path, settings: dict) -> tuple[list[dict], float, bool]:
+    """Return an evaluation's finished episodes, its wall s so far and whether it is complete.
+
+    `path`: its results.json. UsageError when it was made with other settings (`run_settings`)
+    or is not readable.
+    """
+    try:
+        doc = json.loads(path.read_text())
+        before = doc['settings']
+        kept = doc['episodes']
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f'--resume: {path} is not a resumable results.json ({exc!r})') from None
+    for key, now in settings.items():
+        if before.get(key) != now:
+            what = (
+                'another episode plan (--task, --variations, --episodes, --seeds or --seed)'
+                if key == 'jobs'
+                else f'{key} {before.get(key)!r}, this run asks for {now!r}'
+            )
+            raise UsageError(
+                f'--resume: {path} was evaluated with {what} (resume with the same arguments, '
+                'or evaluate into a new directory)'
+            )
+    planned = {j[0] for j in settings['jobs']}
+    kept = [r for r in kept if r.get('index') in planned]
+    return kept, float(doc.get('wall_seconds', 0.0)), bool(doc.get('complete'))
 
 
 def checkpoint_card(checkpoint: str | Path, required: bool = False):
@@ -730,40 +798,74 @@ def main(argv: list[str] | None = None) -> int:
         keyframe_budget=args.keyframe_budget,
         verbose=args.verbose,
     )
+    settings = run_settings(config, jobs)
     results: list[dict] = []
+    wall_before = 0.0  # s, the interrupted runs' before a resume
+    if args.resume:
+        try:
+            results, wall_before, was_complete = check_resumable(out / 'results.json', settings)
+        except UsageError as exc:
+            print(f'evaluate: error: {exc}', file=sys.stderr)
+            return 2
+        if was_complete:  # nothing to run, and its card entry (if any) is already there
+            print(f'evaluate: {out / "results.json"} is complete: nothing to resume')
+            return 0
+        done = {r['index'] for r in results}
+        print(
+            f'evaluate: resuming {out}: {len(done)} kept, {len(jobs) - len(done)} to run',
+            file=sys.stderr,
+        )
+        todo = [j for j in jobs if j.index not in done]
+    else:
+        todo = list(jobs)
     t0 = time.monotonic()
-    errors = run_pool(
-        _evaluate_worker,
-        config,
-        jobs,
-        args.workers,
-        domain,
-        results.append,
-        f'evaluate {args.agent}',
+
+    def write(errors: list[str], complete: bool) -> dict:
+        results.sort(key=lambda r: r['index'])
+        doc = {
+            'agent': args.agent,
+            'checkpoint': config.checkpoint,
+            'seeds': args.seeds,
+            'episodes_per_variation_and_seed': None if args.per_task else args.episodes,
+            'episodes_per_task_and_seed': args.episodes if args.per_task else None,
+            'first_seed': args.seed,
+            'seed_stride': SEED_STRIDE,
+            # The layout ranges the seeds fall in (gnfactor_bringup.layout_splits), checked
+            # when --split was given.
+            'split': args.split,
+            'layout_splits': splits_of(j.seed for j in jobs),
+            'keyframe_budget': args.keyframe_budget if args.agent == 'policy' else None,
+            'complete': complete,
+            'errors': errors,
+            'wall_seconds': round(wall_before + time.monotonic() - t0, 1),
+            'summary': summarise(results, args.seeds),
+            'settings': settings,
+            'episodes': results,
+        }
+        write_json_atomic(out / 'results.json', doc)
+        return doc
+
+    def on_result(row: dict) -> None:  # kept at once: a killed run loses only running episodes
+        results.append(row)
+        write([], False)
+
+    write([], False)
+    errors = (
+        run_pool(
+            _evaluate_worker,
+            config,
+            todo,
+            args.workers,
+            domain,
+            on_result,
+            f'evaluate {args.agent}',
+        )
+        if todo
+        else []
     )
-    results.sort(key=lambda r: r['index'])
     complete = not errors and len(results) == len(jobs)
-    summary = summarise(results, args.seeds)
-    doc = {
-        'agent': args.agent,
-        'checkpoint': config.checkpoint,
-        'seeds': args.seeds,
-        'episodes_per_variation_and_seed': None if args.per_task else args.episodes,
-        'episodes_per_task_and_seed': args.episodes if args.per_task else None,
-        'first_seed': args.seed,
-        'seed_stride': SEED_STRIDE,
-        # The layout ranges the seeds fall in (gnfactor_bringup.layout_splits), checked when
-        # --split was given.
-        'split': args.split,
-        'layout_splits': splits_of(j.seed for j in jobs),
-        'keyframe_budget': args.keyframe_budget if args.agent == 'policy' else None,
-        'complete': complete,
-        'errors': errors,
-        'wall_seconds': round(time.monotonic() - t0, 1),
-        'summary': summary,
-        'episodes': results,
-    }
-    write_json_atomic(out / 'results.json', doc)
+    doc = write(errors, complete)
+    summary = doc['summary']
     md = markdown(summary, args.agent, args.seeds, args.episodes, args.per_task)
     if not complete:
         md = f'**INCOMPLETE** ({len(results)} of {len(jobs)} episodes): {errors}\n\n' + md
