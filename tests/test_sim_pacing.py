@@ -7,11 +7,16 @@ second. A bad value stops the node at start with a message that names it.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import threading
 import time
 
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
 
@@ -83,4 +88,59 @@ def test_a_real_time_sim_that_falls_behind_says_so_and_runs_on(graph, probe, tmp
         "the sim's warning that it fell behind",
     )
     time.sleep(2.0)
+    assert not g.failed(), read_log(tmp_path, 'sim')
+
+
+def test_a_real_time_sim_that_stood_still_goes_on_along_its_trajectory(graph, probe, tmp_path):
+    # A starved sim's physics stands still while the wall clock goes on (SIGSTOP for 0.6 s
+    # mid-trajectory stands in for a loaded machine). The controllers must wait with physics:
+    # the arm goes on from where it was at the planned speed, and the trajectory takes its 2 s
+    # of physics, instead of its setpoint jumping 0.6 s ahead (a jerk that knocked the stick and
+    # the brush of drag_stick and sweep_to_dustpan off course under load).
+    g = graph(_sim(tmp_path, realtime=True))
+    names = [f'joint{i}' for i in range(1, 7)]
+    lock = threading.Lock()
+    states: list[tuple[float, np.ndarray]] = []  # (stamp s, joint1..6 rad)
+
+    def on_joints(msg: JointState) -> None:
+        q = np.array([msg.position[msg.name.index(n)] for n in names])
+        with lock:
+            states.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, q))
+
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    probe.create_subscription(JointState, '/joint_states', on_joints, reliable)
+    pub = probe.create_publisher(JointTrajectory, '/xarm6_traj_controller/joint_trajectory', 10)
+    wait_for(lambda: len(states) > 20 and pub.get_subscription_count() > 0, 30.0, 'the sim')
+    with lock:
+        start, home = len(states), states[-1][1]
+    target = home + np.array([0.6, 0, 0, 0, 0, 0])
+    point = JointTrajectoryPoint(positions=target.tolist(), velocities=[0.0] * 6)
+    point.time_from_start.sec = 2  # cubic: peak 1.5 x 0.3 = 0.45 rad/s
+    pub.publish(JointTrajectory(joint_names=names, points=[point]))
+
+    def joint1() -> float:
+        with lock:
+            return float(states[-1][1][0])
+
+    wait_for(lambda: abs(joint1() - home[0]) > 0.01, 10.0, 'the arm moving')
+    time.sleep(0.5)
+    sim = g.processes['sim']
+    sim.send_signal(signal.SIGSTOP)
+    time.sleep(0.6)
+    sim.send_signal(signal.SIGCONT)
+    wait_for(lambda: abs(joint1() - target[0]) < 0.002, 15.0, 'the arm at the target')
+    time.sleep(0.5)
+    with lock:
+        t = np.array([s for s, _ in states[start:]])
+        q = np.array([q[0] for _, q in states[start:]])
+    dt, dq = np.diff(t), np.diff(q)
+    ticks = dt < 0.05  # consecutive control ticks (0.01 s), not the stamps' jump
+    assert (~ticks).any() and dt[~ticks].max() > 0.4, 'the sim did not stand still'
+    speed = np.abs(dq[ticks] / dt[ticks])
+    assert speed.max() < 0.6, f'{speed.max():.2f} rad/s: the setpoint jumped ahead'
+    first = np.flatnonzero(np.abs(q - home[0]) > 0.005)[0]
+    arrived = np.flatnonzero(np.abs(q - target[0]) < 0.01)[0]
+    physics = dt[first:arrived][ticks[first:arrived]].sum()
+    assert 1.6 < physics < 2.4, f'the trajectory took {physics:.2f} s of physics, not 2'
+    assert 'the controllers wait' in read_log(tmp_path, 'sim')
     assert not g.failed(), read_log(tmp_path, 'sim')

@@ -198,3 +198,20 @@ def test_bad_trajectories_are_refused_and_change_nothing(names, points, stamp, m
     with pytest.raises(TrajectoryRejected, match=match):
         f.set_trajectory(names, points, stamp, 10.0, [0.5, 0.5])
     np.testing.assert_allclose(f.sample(10.0)[0], [0.5, 0.5])  # the old one goes on
+
+
+def test_a_delay_resumes_the_trajectory_where_it_was():
+    # A sim whose physics stood still for 0.4 s while its clock went on: the setpoint must go
+    # on from where it was, not jump 0.4 s ahead along the trajectory.
+    f = follower()
+    f.set_trajectory(
+        NAMES, [TrajectoryPoint(1.0, np.array([1.0, -2.0]))], 0.0, now=10.0,
+        current_positions=[0.0, 0.0],
+    )  # fmt: skip
+    before = f.sample(10.3)[0]
+    f.delay(0.4)
+    np.testing.assert_allclose(f.sample(10.7)[0], before)
+    assert f.end_time == pytest.approx(11.4)
+    f.hold([0.2, 0.2])
+    f.delay(5.0)  # nothing running: holds stay as they are
+    np.testing.assert_allclose(f.sample(20.0)[0], [0.2, 0.2])

@@ -69,3 +69,20 @@ def test_a_newer_goal_moves_the_gripper_and_the_older_ends_where_it_is():
     assert drive == 0.0
     ticks = run(model, second, [0.0] * 300, start=0.05)
     assert ticks is not None and first.done and first.result == pytest.approx(0.0)
+
+
+def test_a_delay_does_not_count_a_pause_as_a_stopped_gripper():
+    # The gripper closing, then the sim's physics stands still for 2 s while its clock goes on.
+    # Polled at the new time without the delay, the 20 missed polls would all read the same
+    # position and end the goal "stopped" at 0.34 rad; with it, the goal waits for the gripper.
+    for delayed in (False, True):
+        model = XArmGripperDriverModel()
+        goal, _ = model.start(0.85, 0.0)
+        assert run(model, goal, [0.85 * k / 50 for k in range(1, 21)]) is None  # 0.2 s closing
+        if delayed:
+            model.delay(2.0)
+        model.poll(2.2, 0.34)
+        assert goal.done is not delayed
+        if delayed:  # goes on closing, and ends at the target
+            ticks = run(model, goal, [min(0.85, 0.34 + 0.017 * k) for k in range(400)], 2.2)
+            assert ticks is not None and goal.result == pytest.approx(0.85)

@@ -132,6 +132,16 @@ class JointTrajectoryFollower:
         """True while a trajectory is set (it keeps holding its last point after the end)."""
         return bool(self._points)
 
+    def delay(self, seconds: float) -> None:
+        """Start the active trajectory `seconds` later (controller clock, s).
+
+        For a sim whose physics stood still that long while its clock went on (a starved
+        process): the trajectory then goes on from the point it had reached, as if the whole
+        world had paused, instead of its setpoint jumping ahead by the pause.
+        """
+        if self._points:
+            self._start += float(seconds)
+
     def hold(self, positions: Sequence[float]) -> None:
         """Drop any trajectory and hold `positions` (rad)."""
         self._points = []

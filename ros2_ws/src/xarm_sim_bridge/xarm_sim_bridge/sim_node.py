@@ -597,17 +597,28 @@ class SimNode(Node):
                     time.sleep(delay)
                 elif delay < -0.1:  # far behind: don't try to catch up in a burst
                     self.stats['behind'] += 1
-                    # Said, so that a loaded machine's effect on an episode can be told apart:
-                    # in real time the stamps jump ahead by the lag and physics does not.
-                    effect = 'the clock jumps ahead' if self.realtime else 'sim time runs slower'
+                    # Said, so that a loaded machine's effect on an episode can be told apart.
+                    effect = (
+                        'the clock jumps ahead, the controllers wait'
+                        if self.realtime
+                        else 'sim time runs slower'
+                    )
                     self.get_logger().warn(
                         f'physics {-delay:.2f} s behind its pace: not caught up, {effect} '
                         f'({self.stats["behind"]} times so far)',
                         throttle_duration_sec=5.0,
                     )
+                    scheduled = next_tick + ros_minus_monotonic
                     next_tick = time.monotonic()
                     if self.realtime:
                         ros_minus_monotonic = self.now() - next_tick
+                        # The stamps jump ahead by the lag and physics does not, so the world
+                        # paused: so do the controllers, or the arm's setpoint would jump ahead
+                        # along its trajectory (a jerk that knocks what it pushes or drags).
+                        lag = next_tick + ros_minus_monotonic - scheduled
+                        self.arm.delay(lag)
+                        with self._lock:
+                            self.gripper_driver.delay(lag)
 
     def _publish_joint_state(self, stamp: Time) -> None:
         names, q, v = self.world.joint_state()

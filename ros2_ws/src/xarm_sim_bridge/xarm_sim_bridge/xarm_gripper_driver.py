@@ -89,6 +89,17 @@ class XArmGripperDriverModel:
         drive = to_position(min(max(pulses, 0.0), self.config.max_pos), self.config)
         return goal, drive
 
+    def delay(self, seconds: float) -> None:
+        """Move every running goal's clock `seconds` later (s; see JointTrajectoryFollower.delay).
+
+        Otherwise the polls of a pause would all run at once on one unchanged reading, count
+        the gripper as stopped and end a goal whose gripper had not moved yet.
+        """
+        for goal in self.goals:
+            if not goal.done:
+                goal.started += seconds
+                goal.next_poll += seconds
+
     def poll(self, now: float, drive_position: float) -> None:
         """Advance every running goal to `now` with the gripper at `drive_position` (rad)."""
         c = self.config
