@@ -27,10 +27,11 @@ exactly from its newest checkpoint, so a run can span sessions.
 
 The trainings run under SCHED_IDLE (the script sets it: run the script itself without `chrt`).
 Each checkpoint is validated as soon as it is written, at the script's priority, beside the
-trainings, one evaluation at a time; a model whose training is done is tested while the other
-still trains. To stop the run without losing steps, send SIGTERM (or Ctrl-C) to this script:
-it passes SIGTERM to its trainings, which save a checkpoint and exit 3, and to a running
-evaluation, whose finished episodes the next run keeps.
+trainings; a model whose training is done is tested while the other still trains. An
+evaluation beside a training or another evaluation runs one worker, one alone --workers. To
+stop the run without losing steps, send SIGTERM (or Ctrl-C) to this script: it passes SIGTERM
+to its trainings, which save a checkpoint and exit 3, and to a running evaluation, whose
+finished episodes the next run keeps.
 
 On machines that keep nothing between sessions but the git checkout, `--carry DIR --carry-save`
 copies what the stopped run needs (newest checkpoints whole, validation candidates,
@@ -65,8 +66,35 @@ MODELS = ('peract_ablation', 'gnfactor_no_diffusion')
 _RUNNING: set[subprocess.Popen] = set()
 # Set once the protocol stops: no command starts after it.
 _STOPPING = threading.Event()
-# One evaluation at a time: each runs --workers sims, and two side by side starve them.
-_EVALUATION = threading.Lock()
+# Evaluation workers (one sim graph each) running, at most --workers in all; and the trainings
+# running. An evaluation beside a training or another evaluation runs one worker: one graph
+# and a 1-thread SCHED_IDLE training share 2 cores well, where two graphs starve the training
+# and each other (docs/performance.md, "Evaluation speed by sim pacing": 8.6 s per episode with
+# one worker, 13.8 core-s with two). Alone, an evaluation runs --workers.
+_SLOTS = threading.Condition()
+_busy_workers = 0
+_TRAINING: set[subprocess.Popen] = set()
+
+
+def _take_workers(most: int) -> int:
+    """Wait for a free evaluation worker; return how many this evaluation runs (see _SLOTS)."""
+    global _busy_workers
+    with _SLOTS:
+        while _busy_workers >= most:
+            _SLOTS.wait()
+        n = 1 if (_TRAINING or _busy_workers) else most
+        _busy_workers += n
+        return n
+
+
+def _give_workers(n: int) -> None:
+    """Return an evaluation's workers (see _take_workers)."""
+    global _busy_workers
+    with _SLOTS:
+        _busy_workers -= n
+        _SLOTS.notify_all()
+
+
 # How often a model's pipeline looks for a new checkpoint to validate while it trains, s.
 _POLL_S = 30.0
 
@@ -164,12 +192,15 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
         cmd = [
             str(executable_path('gnfactor_bringup', 'evaluate')), '--task', *tasks, *count,
             '--seeds', str(seeds), '--agent', 'policy', '--checkpoint', str(checkpoint),
-            '--split', split, '--workers', str(args.workers), '--out', str(out),
+            '--split', split, '--out', str(out),
         ] + (['--record-card'] if record else []) + (
             # an interrupted one (this machine's or carried) goes on from its finished episodes
             ['--resume'] if (out / 'results.json').is_file() else [])  # fmt: skip
-        with _EVALUATION:  # one at a time: two would starve each other's sims
-            _run(cmd, out.parent / f'{out.name}.log')
+        workers = _take_workers(args.workers)
+        try:
+            _run(cmd + ['--workers', str(workers)], out.parent / f'{out.name}.log')
+        finally:
+            _give_workers(workers)
         doc = _results(out)
     return doc['summary']
 
@@ -242,6 +273,8 @@ def _train_and_choose(
         '--cache-workers', str(args.cache_workers),
     ] + (['--iterations', str(args.iterations)] if args.iterations else []),
         run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
+    with _SLOTS:
+        _TRAINING.add(train[0])
     try:
         while train[0].poll() is None:
             for c in _candidates(_checkpoints(run), args.validate_every, final=False):
@@ -253,6 +286,9 @@ def _train_and_choose(
         train[0].wait()
         _RUNNING.discard(train[0])
         raise
+    finally:
+        with _SLOTS:
+            _TRAINING.discard(train[0])
     _wait([train])
     return _choose_and_test(args, tasks, run)
 
@@ -459,7 +495,11 @@ def main() -> None:
         help='validate the checkpoints of every N-th step only (default: every checkpoint)',
     )  # fmt: skip
     ap.add_argument('--seeds', type=int, default=3, help='test seed groups (mean +- std)')
-    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument(
+        '--workers', type=int, default=2,
+        help="collect's workers, and evaluation workers in all (one per evaluation beside a "
+        'training or another evaluation, all of them for one alone)',
+    )  # fmt: skip
     ap.add_argument(
         '--threads', type=int, default=1,
         help='torch threads per training (the two models train at the same time)',

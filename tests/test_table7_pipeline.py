@@ -22,7 +22,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Writes step_0000001..5 (a checkpoint every 0.3 s, manifest last, as save_checkpoint does),
+# Writes step_0000001..5 (a checkpoint every 0.3 s or FAKE_STEP_S[run], manifest last, as
+# save_checkpoint does),
 # then exits 0; FAKE_FAIL=<run name> exits 1 after step 1; SIGTERM exits 3 as train does.
 FAKE_TRAIN = r"""
 import json, os, signal, sys, time
@@ -38,7 +39,7 @@ def stop(*_):
 signal.signal(signal.SIGTERM, stop)
 note(event='train_start', policy=os.sched_getscheduler(0))
 for step in range(1, 6):
-    time.sleep(0.3)
+    time.sleep(json.loads(os.environ.get('FAKE_STEP_S', '{}')).get(out.name, 0.3))
     ck = out / 'checkpoints' / f'step_{step:07d}'
     ck.mkdir(parents=True)
     (ck / 'manifest.json').write_text('{}')
@@ -67,7 +68,8 @@ summary = {task: {'all': {'mean': score, 'std': 0.0}}}
 (out / 'results.json').write_text(json.dumps({'complete': True, 'summary': summary}))
 with log.open('a') as f:
     f.write(json.dumps({'run': run, 'event': 'evaluate', 'split': split, 'step': ck.name,
-                        't0': t0, 't1': time.time(), 'policy': os.sched_getscheduler(0)}) + '\n')
+                        't0': t0, 't1': time.time(), 'policy': os.sched_getscheduler(0),
+                        'workers': int(a[a.index('--workers') + 1])}) + '\n')
 """
 
 SCORES = {
@@ -129,7 +131,35 @@ def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(
         assert [e['step'] for e in ev if e.get('split') == 'test'] == [rows[name]['chosen']]
     spans = sorted((e['t0'], e['t1']) for e in events if e['event'] == 'evaluate')
     assert len(spans) == 8
+    # --workers 1: one evaluation at a time, with one worker.
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), 'two evaluations at once'
+    assert {e['workers'] for e in events if e['event'] == 'evaluate'} == {1}
+
+
+def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # The PerAct ablation trains fast: all its evaluations run beside the other's training.
+    # The field-on model's last validation and its test then run alone.
+    steps = {'peract_ablation': 0.05, 'gnfactor_no_diffusion': 0.6}
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps(steps))
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    events = _events(log)
+    evaluations = [e for e in events if e['event'] == 'evaluate']
+    slow_end = next(e['t'] for e in events if e['event'] == 'train_end' and
+                    e['run'] == 'gnfactor_no_diffusion')  # fmt: skip
+    for e in evaluations:
+        beside = e['t0'] < slow_end  # the field-on model still training
+        assert e['workers'] == (1 if beside else 2), e
+    alone = [(e['run'], e['step'], e['split']) for e in evaluations if e['workers'] == 2]
+    assert alone == [
+        ('gnfactor_no_diffusion', 'step_0000005', 'validation'),
+        ('gnfactor_no_diffusion', 'step_0000004', 'test'),
+    ]
+    # Never more than --workers evaluation workers at once.
+    for e in evaluations:
+        at_once = sum(o['workers'] for o in evaluations if o['t0'] <= e['t0'] < o['t1'])
+        assert at_once <= 2, e
 
 
 def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatch):
