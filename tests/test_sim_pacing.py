@@ -76,10 +76,24 @@ def test_a_negative_max_speed_stops_the_sim_with_a_message(tmp_path):
 
 
 def test_a_real_time_sim_that_falls_behind_says_so_and_runs_on(graph, probe, tmp_path):
-    # 2000 control ticks per wall second is more than this Python loop can do: it falls more than
-    # 0.1 s behind, gives up catching up (its stamps jump ahead, docs/interfaces.md), and must say
-    # so in its log, since an episode's outcome can depend on it.
-    g = graph(_sim(tmp_path, realtime=True, control_period=0.0005, physics_timestep=0.0005))
+    # A starved sim falls more than 0.1 s behind, gives up catching up (its stamps jump ahead,
+    # docs/interfaces.md), and must say so in its log, since an episode's outcome can depend on
+    # it. SIGSTOP for 0.5 s starves it on any machine: a tick rate too high for the loop did not
+    # (a 2-core EPYC VM of 2026-12-22 ran 2000 ticks per wall second and never fell behind).
+    g = graph(_sim(tmp_path, realtime=True))
+    stamps: list[float] = []
+    probe.create_subscription(
+        JointState,
+        '/joint_states',
+        lambda msg: stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9),
+        100,
+    )
+    wait_for(lambda: len(stamps) > 20, 30.0, "the sim's /joint_states")
+    assert 'behind its pace' not in read_log(tmp_path, 'sim')
+    sim = g.processes['sim']
+    sim.send_signal(signal.SIGSTOP)
+    time.sleep(0.5)
+    sim.send_signal(signal.SIGCONT)
     wait_for(
         lambda: (
             'behind its pace: not caught up, the clock jumps ahead' in read_log(tmp_path, 'sim')
@@ -87,7 +101,8 @@ def test_a_real_time_sim_that_falls_behind_says_so_and_runs_on(graph, probe, tmp
         30.0,
         "the sim's warning that it fell behind",
     )
-    time.sleep(2.0)
+    after = len(stamps)
+    wait_for(lambda: len(stamps) > after + 50, 10.0, '/joint_states going on after the warning')
     assert not g.failed(), read_log(tmp_path, 'sim')
 
 
