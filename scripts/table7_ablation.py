@@ -514,8 +514,9 @@ def main() -> None:
     )  # fmt: skip
     ap.add_argument(
         '--carry-save', action='store_true',
-        help='copy what the stopped run in OUT needs to go on into --carry DIR, and exit '
-        '(stop the run first: SIGTERM to this script)',
+        help='copy what the run in OUT needs to go on into --carry DIR, and exit. Stop the '
+        'run first (SIGTERM to this script) to carry its newest state; beside a running run it '
+        'carries the newest complete checkpoints (written atomically), an insurance copy',
     )  # fmt: skip
     args = ap.parse_args()
     for sig in (signal.SIGINT, signal.SIGTERM):

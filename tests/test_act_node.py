@@ -440,6 +440,35 @@ def test_a_keyframe_the_motion_node_never_heard_is_published_again(world, tmp_pa
     wait_for(lambda: w.act_state.get('keyframes resent') == '2', 3.0, "diagnostics' resend count")
 
 
+def test_the_keyframe_budget_set_at_run_time_counts_from_the_next_episode(world, probe, tmp_path):
+    # evaluate sets each task's own budget through act's standard parameter services (`ros2
+    # param set /act keyframe_budget N` does the same); the other parameters stay read only.
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    w = world(keyframe_budget=3)
+    client = AsyncParameterClient(probe, 'act')
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_parameter(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        wait_for(future.done, 10.0, f'the answer to {name}')
+        return future.result().results[0]
+
+    refused = set_parameter('keyframe_budget', 0)
+    assert not refused.successful and 'keyframe_budget must be an integer >= 1, got 0' in (
+        refused.reason
+    )
+    assert not set_parameter('top_k', 5).successful  # read only
+    assert set_parameter('keyframe_budget', 1).successful
+    w.instruction_pub.publish(String(data='open the drawer'))
+    wait_for(lambda: w.finished() is not None, 20.0, 'the episode')
+    started = next(e for e in w.events if e['event'] == 'started')
+    assert started['budget'] == 1
+    assert w.finished()['reason'] == 'budget' and len(w.poses) == 1
+    assert 'keyframe_budget is now 1 keyframes (from the next episode)' in read_log(tmp_path, 'act')
+
+
 def test_the_instruction_parameter_starts_an_episode_without_the_topic(
     graph, probe, tmp_path, tiny_checkpoint
 ):

@@ -312,10 +312,11 @@ def test_a_killed_evaluation_keeps_its_episodes_and_resumes(tmp_path):
 
 
 def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path):
-    """The policy path end to end with a tiny random checkpoint.
+    """The policy path end to end with a tiny random checkpoint, on two tasks.
 
-    act's keyframes are printed, it stops at its budget, and the episode is scored (a random
-    policy is expected to fail).
+    act's keyframes are printed, and each task's episode stops at that task's own budget (8 for
+    turn_tap, 16 for put_in_drawer: act's keyframe_budget is set between them), not at the
+    largest; each episode is scored (a random policy is expected to fail).
     """
     from gnfactor_policy.checkpoint import save_checkpoint
     from gnfactor_policy.config import GNFactorConfig
@@ -328,6 +329,7 @@ def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path
         'evaluate',
         '--task',
         'turn_tap',
+        'put_in_drawer',
         '--variations',
         '0',
         '--episodes',
@@ -338,16 +340,18 @@ def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path
         'policy',
         '--checkpoint',
         str(checkpoint),
-        '--keyframe-budget',
-        '2',
         '--verbose',
         '--out',
         str(out),
-        timeout=240,
+        timeout=400,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'keyframe 0: TCP' in r.stdout and 'keyframe 1: TCP' in r.stdout
     assert 'episode finished (budget)' in r.stdout
     doc = json.loads((out / 'results.json').read_text())
-    assert doc['complete'] and len(doc['episodes']) == 1
-    assert doc['episodes'][0]['end'] in ('budget', 'success')
+    assert doc['complete'] and len(doc['episodes']) == 2
+    assert doc['keyframe_budget'] == {'turn_tap': 8, 'put_in_drawer': 16}
+    for episode, budget in zip(doc['episodes'], (8, 16)):
+        assert episode['end'] in ('budget', 'success'), episode
+        if episode['end'] == 'budget':
+            assert len(episode['outcomes']) == budget, (episode['task'], episode['outcomes'])

@@ -32,9 +32,9 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -54,6 +54,7 @@ from .sim_workers import (
     check_output_dir,
     default_domain,
     domain_ids,
+    resend_until_answered,
     resolve_variations,
     run_pool,
     serve_worker,
@@ -69,8 +70,9 @@ class EvaluateConfig(SimWorkerConfig):
 
     agent ('expert' or 'policy'), gif (record the camera), checkpoint (policy), keyframe_timeout
     (wall s per keyframe: the expert's; with the policy, the wait for the episode's last keyframe
-    to end before the next episode), episode_timeout (policy, wall s), keyframe_budget (policy),
-    verbose (print act's keyframes).
+    to end before the next episode), episode_timeout (policy, wall s), keyframe_budgets (policy:
+    keyframes per episode of each task, set on act before the task's episodes), verbose (print
+    act's keyframes).
     """
 
     agent: str = 'expert'
@@ -78,8 +80,16 @@ class EvaluateConfig(SimWorkerConfig):
     checkpoint: str = ''
     keyframe_timeout: float = 60.0
     episode_timeout: float = 300.0
-    keyframe_budget: int = KEYFRAME_BUDGET
+    keyframe_budgets: dict[str, int] = field(default_factory=dict)
     verbose: bool = False
+
+
+def budget_record(budgets: Mapping[str, int]) -> int | dict[str, int] | None:
+    """Return the keyframe budget results.json records: one number when every task has it."""
+    if not budgets:
+        return None
+    values = set(budgets.values())
+    return next(iter(values)) if len(values) == 1 else dict(budgets)
 
 
 def evaluation_plan(
@@ -220,6 +230,11 @@ class EpisodeEvaluator:
             # an episode's 'started' went out (discovery is not symmetric; seen under load:
             # the episode's events were then never matched to it and it timed out).
             node.create_subscription(String, POLICY_EPISODE, self._on_policy, event_history())
+            from rclpy.parameter_client import AsyncParameterClient
+
+            # act's keyframe_budget, set (standard parameter services) to each task's own.
+            self._act_parameters = AsyncParameterClient(node, 'act')
+            self._act_budget = max(config.keyframe_budgets.values(), default=KEYFRAME_BUDGET)
         policy = config.agent == 'policy'
         # With the policy, also wait until act's event publisher has matched ours: events sent
         # before that (the first keyframe's) would be lost to this volatile subscription.
@@ -318,8 +333,33 @@ class EpisodeEvaluator:
             row['gif'] = str(gif.relative_to(out))
         return row
 
+    def _set_act_budget(self, budget: int, timeout: float = 30.0) -> None:
+        """Set act's keyframe_budget (counted from act's next episode); RuntimeError if refused."""
+        from rclpy.parameter import Parameter
+
+        if budget == self._act_budget:
+            return
+        self.session.wait(
+            lambda: self._act_parameters.services_are_ready(), timeout, "act's parameter services"
+        )
+        # Setting it is idempotent, so it may be sent again (see resend_until_answered).
+        future = resend_until_answered(
+            self.session.wait,
+            lambda: self._act_parameters.set_parameters(
+                [Parameter('keyframe_budget', value=budget)]
+            ),
+            "act's answer to keyframe_budget",
+            timeout,
+        )
+        (result,) = future.result().results
+        if not result.successful:
+            raise RuntimeError(f'act refused keyframe_budget {budget}: {result.reason}')
+        self._act_budget = budget
+
     def _run_policy(self, job: EpisodeJob) -> dict:
         self._end_act_episode()  # a stale act episode would take the new instruction for its end
+        budget = int(self.config.keyframe_budgets.get(job.task, self._act_budget))
+        self._set_act_budget(budget)
         with self._lock:
             seen = len(self._policy_events)
         plan = self.agent.start(job.task, job.variation, job.seed)  # the sim publishes the
@@ -330,6 +370,12 @@ class EpisodeEvaluator:
             with self._lock:
                 events = own_episode(self._policy_events[seen:], plan['instruction'])
                 success = episode_id in self._success
+            started = [e for e in events if e.get('event') == 'started']
+            if started and started[0].get('budget') not in (None, budget):
+                raise RuntimeError(
+                    f"act started {job.task}'s episode with a budget of {started[0]['budget']} "
+                    f'keyframes, not its {budget}'
+                )
             finished = [e for e in events if e.get('event') == 'finished']
             if finished:
                 reason = str(finished[-1].get('reason', 'finished'))
@@ -521,7 +567,8 @@ def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out
                 realtime=False,
                 max_speed=float(config.max_speed),
                 camera_rate=float(config.camera_rate),
-                keyframe_budget=int(config.keyframe_budget),
+                # The largest; each task's own is set before its episodes (EpisodeEvaluator).
+                keyframe_budget=max(config.keyframe_budgets.values(), default=KEYFRAME_BUDGET),
             )
         else:
             nodes = sim_nodes(config, calibration)
@@ -653,12 +700,13 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
     if args.camera_rate <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     tasks = {t: resolve_variations(t, args.variations) for t in dict.fromkeys(args.task)}
-    if args.keyframe_budget is None:  # one act per worker: the largest of the tasks' budgets
-        from xarm_sim_bridge.tasks import get_task
-
-        args.keyframe_budget = max(get_task(t).keyframe_budget for t in tasks)
-    elif args.keyframe_budget < 1:
+    if args.keyframe_budget is not None and args.keyframe_budget < 1:
         raise UsageError(f'--keyframe-budget must be >= 1, got {args.keyframe_budget}')
+    from xarm_sim_bridge.tasks import get_task
+
+    # Each task's episodes get its own budget (act's keyframe_budget is set between episodes),
+    # so a multi-task run scores each task as a run of that task alone would.
+    args.keyframe_budgets = {t: args.keyframe_budget or get_task(t).keyframe_budget for t in tasks}
     if args.agent == 'policy':
         if not args.checkpoint:
             raise UsageError('--agent policy needs --checkpoint DIR')
@@ -708,7 +756,9 @@ def run_settings(config: EvaluateConfig, jobs: Sequence[EpisodeJob]) -> dict:
         'jobs': [[j.index, j.task, j.variation, j.seed, j.group] for j in jobs],
         'agent': config.agent,
         'checkpoint_sha256': sha,
-        'keyframe_budget': config.keyframe_budget if config.agent == 'policy' else None,
+        'keyframe_budget': budget_record(config.keyframe_budgets)
+        if config.agent == 'policy'
+        else None,
         'keyframe_timeout': config.keyframe_timeout,
         'episode_timeout': config.episode_timeout if config.agent == 'policy' else None,
         'camera_rate': config.camera_rate,
@@ -795,7 +845,7 @@ def main(argv: list[str] | None = None) -> int:
         max_speed=args.sim_speed,
         keyframe_timeout=args.keyframe_timeout,
         episode_timeout=args.episode_timeout,
-        keyframe_budget=args.keyframe_budget,
+        keyframe_budgets=args.keyframe_budgets,
         verbose=args.verbose,
     )
     settings = run_settings(config, jobs)
@@ -834,7 +884,7 @@ def main(argv: list[str] | None = None) -> int:
             # when --split was given.
             'split': args.split,
             'layout_splits': splits_of(j.seed for j in jobs),
-            'keyframe_budget': args.keyframe_budget if args.agent == 'policy' else None,
+            'keyframe_budget': settings['keyframe_budget'],
             'complete': complete,
             'errors': errors,
             'wall_seconds': round(wall_before + time.monotonic() - t0, 1),

@@ -230,6 +230,38 @@ def worker_jobs(jobs_q) -> Iterable[EpisodeJob]:
         yield EpisodeJob(**item)
 
 
+def resend_until_answered(
+    wait: Callable[[Callable[[], bool], float, str], None],
+    send: Callable[[], Any],
+    what: str,
+    timeout: float,
+    resend_period: float = 2.0,
+) -> Any:
+    """Send an idempotent service request again every `resend_period` s until one is answered.
+
+    `send()` returns the request's future; `wait` is SimSession.wait. Returns the first future
+    that is done; WaitTimeout naming `what` when none is within `timeout` s (wall). Why: a
+    service's response is lost while the server's response writer has not yet matched the
+    client's reader (DDS discovery is not symmetric; seen: act took a keyframe_budget and no
+    answer came in 30 s), and service_is_ready says nothing about that reader.
+    """
+    deadline = time.monotonic() + timeout
+    futures = []
+    while True:
+        futures.append(send())
+        try:
+            wait(
+                lambda: any(f.done() for f in futures),
+                max(0.0, min(resend_period, deadline - time.monotonic())),
+                what,
+            )
+        except WaitTimeout:
+            if time.monotonic() >= deadline:
+                raise WaitTimeout(f'timed out after {timeout:g} s waiting for {what}') from None
+            continue
+        return next(f for f in futures if f.done())
+
+
 class SimSession:
     """A worker's graph (node processes on one domain) and its rclpy node on sim time."""
 

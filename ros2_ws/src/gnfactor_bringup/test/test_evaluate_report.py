@@ -1,5 +1,9 @@
 """evaluate's per-episode trace of act's events and its success summary (no ROS graph)."""
 
+import time
+
+import pytest
+
 from gnfactor_bringup.evaluate_command import (
     active_episode,
     episode_trace,
@@ -148,18 +152,29 @@ def test_gif_frames_last_as_long_as_the_stamps_say():
     assert gif_durations_ms([2.0], 10.0) == [100]
 
 
-def test_the_default_keyframe_budget_is_the_tasks_largest(tmp_path):
-    from gnfactor_bringup.evaluate_command import _parse, validate
+def test_each_task_gets_its_own_keyframe_budget(tmp_path):
+    from gnfactor_bringup.evaluate_command import _parse, budget_record, validate
 
-    def budget(*argv):
+    def budgets(*argv):
         args = _parse(['--episodes', '1', '--out', str(tmp_path / 'o'), *argv])
         validate(args)
-        return args.keyframe_budget
+        return args.keyframe_budgets
 
-    assert budget('--task', 'push_buttons') == 8  # act's KEYFRAME_BUDGET
-    assert budget('--task', 'push_buttons', 'stack_blocks') == 20  # 16 expert keyframes at most
-    assert budget('--task', 'put_in_drawer') == 16
-    assert budget('--task', 'stack_blocks', '--keyframe-budget', '5') == 5
+    assert budgets('--task', 'push_buttons') == {'push_buttons': 8}  # act's KEYFRAME_BUDGET
+    # Not the largest for all (20 keyframes for push_buttons would score another task).
+    assert budgets('--task', 'push_buttons', 'stack_blocks') == {
+        'push_buttons': 8,
+        'stack_blocks': 20,
+    }
+    assert budgets('--task', 'put_in_drawer') == {'put_in_drawer': 16}
+    assert budgets('--task', 'stack_blocks', 'push_buttons', '--keyframe-budget', '5') == {
+        'stack_blocks': 5,
+        'push_buttons': 5,
+    }
+    # results.json and the card: one number when every task has it, else each task's.
+    assert budget_record({'a': 8, 'b': 8}) == 8
+    assert budget_record({'a': 8, 'b': 20}) == {'a': 8, 'b': 20}
+    assert budget_record({}) is None
 
 
 def test_per_task_plan_takes_the_variations_in_turn():
@@ -216,3 +231,38 @@ def test_last_keyframe_stamp_is_the_stamp_of_the_episodes_last_keyframe():
     # A malformed stamp is no stamp to wait for (not an exception in the worker).
     assert last_keyframe_stamp([{'event': 'keyframe', 'stamp': [1.5, 'x']}]) is None
     assert last_keyframe_stamp([{'event': 'keyframe'}]) is None
+
+
+class _Future:
+    def __init__(self, answered: bool) -> None:
+        self.answered = answered
+
+    def done(self) -> bool:
+        return self.answered
+
+
+def _wait(predicate, timeout, what):
+    from gnfactor_bringup.sim_workers import WaitTimeout
+
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise WaitTimeout(f'timed out after {timeout:g} s waiting for {what}')
+        time.sleep(0.001)
+
+
+def test_a_lost_service_answer_is_asked_for_again():
+    from gnfactor_bringup.sim_workers import WaitTimeout, resend_until_answered
+
+    sent = []
+
+    def send():  # the first two answers are lost (a response writer not yet matched)
+        sent.append(_Future(answered=len(sent) >= 2))
+        return sent[-1]
+
+    future = resend_until_answered(_wait, send, 'the answer', 5.0, resend_period=0.05)
+    assert future is sent[2] and len(sent) == 3
+    t0 = time.monotonic()
+    with pytest.raises(WaitTimeout, match='timed out after 0.2 s waiting for nothing'):
+        resend_until_answered(_wait, lambda: _Future(False), 'nothing', 0.2, resend_period=0.05)
+    assert time.monotonic() - t0 < 1.0

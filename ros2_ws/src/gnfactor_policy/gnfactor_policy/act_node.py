@@ -11,12 +11,12 @@ import json
 import sys
 import threading
 import time
-from typing import Any
 
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool, ColorRGBA, String
@@ -39,7 +39,7 @@ from gnfactor_common.contract import (
     VOXELS,
 )
 from gnfactor_common.node_main import StartupError, run_node
-from gnfactor_common.parameters import check_ranges, declare_parameters
+from gnfactor_common.parameters import Entry, Param, check_ranges, declare_parameters
 from gnfactor_common.qos import LATCHED, event_history, reliable
 from gnfactor_common.stamps import stamp_ns
 from gnfactor_common.throttle import ThrottledLogger, problem_key
@@ -63,7 +63,7 @@ from .policy_runner import (
 
 FRAME_ID = BASE_FRAME
 
-PARAMETERS: dict[str, tuple[Any, str]] = {
+PARAMETERS: dict[str, Entry] = {
     'checkpoint': (
         '',
         'REQUIRED: checkpoint directory (model.safetensors, config.yaml, manifest.json)',
@@ -77,7 +77,12 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'device': ('cpu', "torch device: 'cpu', 'cuda' or 'cuda:N'"),
     'precision': ('bf16', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
     'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
-    'keyframe_budget': (KEYFRAME_BUDGET, 'keyframes per episode before it ends with reason budget'),
+    'keyframe_budget': Param(
+        KEYFRAME_BUDGET,
+        'keyframes per episode before it ends with reason budget; may be set at run time '
+        "(from the next episode; evaluate sets each task's own)",
+        read_only=False,
+    ),
     'top_k': (20, 'translation cells shown on /gnfactor/policy/markers'),
     'translation_refinement': (
         2,
@@ -135,6 +140,8 @@ class ActNode(Node):
 
     def _configure(self) -> None:
         p = declare_parameters(self, PARAMETERS)
+        # At once: the parameter services answer from here, while the model still loads.
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         check_ranges(
             p,
             (
@@ -272,6 +279,28 @@ class ActNode(Node):
             self.get_logger().info(f'episode: {text}')
 
     # -- callbacks ----------------------------------------------------------------------------
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Take a new keyframe_budget, from the next episode (rclpy refuses the read-only rest)."""
+        loop = getattr(self, 'loop', None)
+        for param in (p for p in params if p.name == 'keyframe_budget'):
+            if loop is None:
+                return SetParametersResult(
+                    successful=False, reason='act is still starting (loading its checkpoint)'
+                )
+            if not isinstance(param.value, int) or isinstance(param.value, bool) or param.value < 1:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'keyframe_budget must be an integer >= 1, got {param.value!r}',
+                )
+        for param in (p for p in params if p.name == 'keyframe_budget'):
+            with self.lock:
+                loop.budget = int(param.value)
+                self.params['keyframe_budget'] = int(param.value)
+            self.get_logger().info(
+                f'keyframe_budget is now {param.value} keyframes (from the next episode)'
+            )
+        return SetParametersResult(successful=True)
+
     def _on_instruction(self, msg: String) -> None:
         with self.lock:
             events = self.loop.start(msg.data.strip(), self._now_ns())

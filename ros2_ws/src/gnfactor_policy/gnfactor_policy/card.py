@@ -86,7 +86,8 @@ class Evaluation:
     seed_ranges: list[list[int]]
     summary: dict[str, Any]
     split: str = 'test'  # 'test' (no choice saw these layouts) or 'validation'
-    keyframe_budget: Optional[int] = None
+    # Keyframes per episode: one number, or each task's ({task: n}) when they differ.
+    keyframe_budget: Optional[Union[int, dict[str, int]]] = None
     results: str = ''  # the results.json it came from
     complete: bool = True
     episodes_per_task_and_seed: Optional[int] = None
@@ -336,6 +337,15 @@ def summary(card: ModelCard) -> str:
     return line
 
 
+def _budget_text(budget: Optional[Union[int, dict[str, int]]]) -> str:
+    """Return an evaluation's keyframe budget for the card's text ('' when unknown)."""
+    if not budget:
+        return ''
+    if isinstance(budget, dict):
+        return '; keyframe budgets ' + ', '.join(f'{t} {n}' for t, n in budget.items())
+    return f'; keyframe budget {budget}'
+
+
 def render_markdown(card: ModelCard) -> str:
     """Return the card as a README.md a person reads."""
     tr, cfg = card.training, card.config
@@ -392,7 +402,7 @@ def render_markdown(card: ModelCard) -> str:
             )
             + 'layout seeds '
             + ', '.join(f'{a}-{b}' for a, b in ev.seed_ranges)
-            + (f'; keyframe budget {ev.keyframe_budget}' if ev.keyframe_budget else '')
+            + _budget_text(ev.keyframe_budget)
             + ('' if ev.complete else '; **INCOMPLETE**'),
             '',
             '| task | variation | success % | per seed | episodes |',

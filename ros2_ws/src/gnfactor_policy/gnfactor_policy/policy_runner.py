@@ -485,10 +485,12 @@ class EpisodeEvent:
 class EpisodeLoop:
     """The keyframe loop's state (thread-safety is the caller's: one lock around every call).
 
-    budget: keyframes per episode; max_joint_state_age_ns: the newest /joint_states must be
-    younger than this to act; status_timeout_ns: no final status for a published keyframe within
-    this ends the episode with an error; resend_period_ns: a published keyframe that got no status
-    at all (not even EXECUTING) within this is published again, with its stamp (0: never). DDS
+    budget: keyframes per episode, taken by each episode at its start (a new value, act's
+    keyframe_budget set at run time, counts from the next episode); max_joint_state_age_ns: the
+    newest /joint_states must be younger than this to act; status_timeout_ns: no final status
+    for a published keyframe within this ends the episode with an error; resend_period_ns: a
+    published keyframe that got no status at all (not even EXECUTING) within this is published
+    again, with its stamp (0: never). DDS
     discovery is not symmetric: our publisher can match the motion node's subscription before that
     subscription matches us, and the motion node then never sees the keyframe. The motion node
     executes a stamp once and answers a repeat with the status it already has.
@@ -510,6 +512,7 @@ class EpisodeLoop:
     generation: int = 0
     instruction: str = ''
     keyframe_index: int = 0
+    episode_budget: int = 0  # the running episode's budget (budget at its start)
     finished_ns: int = 0  # the last keyframe's end (or the episode's start)
     pending: Optional[Tuple[int, int]] = None  # stamp (sec, nanosec) of the keyframe in flight
     sent_ns: int = 0
@@ -597,6 +600,7 @@ class EpisodeLoop:
         self.generation += 1
         self.instruction = instruction
         self.keyframe_index = 0
+        self.episode_budget = self.budget
         self.finished_ns = now_ns
         self.outcomes = []
         self.commanded_open = None
@@ -607,7 +611,7 @@ class EpisodeLoop:
                     'event': 'started',
                     'episode': self.episode,
                     'instruction': instruction,
-                    'budget': self.budget,
+                    'budget': self.episode_budget,
                     **checked,
                 }
             )
@@ -673,7 +677,7 @@ class EpisodeLoop:
         self.keyframe_index += 1
         self.finished_ns = int(now_ns)
         self.pending = None
-        if self.keyframe_index >= self.budget:
+        if self.keyframe_index >= self.episode_budget:
             return self.end('budget', now_ns)
         self.phase = Phase.WAIT_OBSERVATION
         return []

@@ -189,3 +189,14 @@ def test_inspect_prints_the_card_or_says_there_is_none(tmp_path, capsys):
     (tmp_path / 'manifest.json').write_text(json.dumps({'step': 1, 'model_sha256': 'ef' * 32}))
     assert inspect_main(['--checkpoint', str(tmp_path)]) == 1
     assert 'belongs to another checkpoint' in capsys.readouterr().err
+
+
+def test_a_multi_task_evaluation_keeps_each_tasks_keyframe_budget(tmp_path):
+    budgets = {'push_buttons': 8, 'stack_blocks': 20}
+    ev = evaluation_from_results({**RESULTS, 'keyframe_budget': budgets}, split='test', date='x')
+    assert ev.keyframe_budget == budgets
+    write_card(tmp_path, make_card())
+    add_evaluation(tmp_path, ev)
+    assert read_card(tmp_path).evaluations[0].keyframe_budget == budgets
+    readme = (tmp_path / 'README.md').read_text()
+    assert 'keyframe budgets push_buttons 8, stack_blocks 20' in readme

@@ -263,6 +263,25 @@ def test_loop_runs_keyframes_until_the_budget():
     assert not loop.active and loop.issued_total == 2
 
 
+def test_a_new_budget_counts_from_the_next_episode():
+    # act's keyframe_budget may be set at run time (evaluate sets each task's own): the running
+    # episode keeps the budget it started with, the next one takes the new one.
+    loop = EpisodeLoop(budget=3, max_joint_state_age_ns=S, status_timeout_ns=10 * S)
+    assert loop.start('x', 0)[0].data['budget'] == 3
+    loop.budget = 1
+    _ready(loop, 1, 1)
+    assert loop.issued(loop.take_job(1), (2, 0), 2)
+    assert loop.on_status((2, 0), STATUS_SUCCEEDED, 3) == []  # 1 of 3: goes on
+    assert loop.active and loop.keyframe_index == 1
+    events = loop.start('y', 4)
+    assert [e.data['event'] for e in events] == ['finished', 'started']
+    assert events[1].data['budget'] == 1
+    _ready(loop, 5, 5)
+    assert loop.issued(loop.take_job(5), (6, 0), 6)
+    (event,) = loop.on_status((6, 0), STATUS_SUCCEEDED, 7)
+    assert event.data['reason'] == 'budget' and event.data['keyframes'] == 1
+
+
 def test_loop_needs_recent_joint_states():
     loop = EpisodeLoop(budget=3, max_joint_state_age_ns=S // 2, status_timeout_ns=10 * S)
     loop.start('x', 0)
