@@ -351,6 +351,14 @@ def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path
     doc = json.loads((out / 'results.json').read_text())
     assert doc['complete'] and len(doc['episodes']) == 2
     assert doc['keyframe_budget'] == {'turn_tap': 8, 'put_in_drawer': 16}
+    # --precision auto, resolved where it runs (fp32 on a CPU without native bf16) and passed to
+    # act as that, so that results.json says which precision made its outcomes.
+    from gnfactor_policy.policy_runner import resolve_precision
+
+    precision = resolve_precision('cpu', 'auto')
+    assert doc['settings']['precision'] == precision
+    act_log = (out / '.logs' / 'worker_0' / 'act.log').read_text(errors='replace')
+    assert f'on cpu ({precision}), grid' in act_log
     for episode, budget in zip(doc['episodes'], (8, 16)):
         assert episode['end'] in ('budget', 'success'), episode
         if episode['end'] == 'budget':

@@ -81,6 +81,7 @@ class EvaluateConfig(SimWorkerConfig):
     keyframe_timeout: float = 60.0
     episode_timeout: float = 300.0
     keyframe_budgets: dict[str, int] = field(default_factory=dict)
+    precision: str = 'fp32'  # act's, resolved (not 'auto'): it can change outcomes
     verbose: bool = False
 
 
@@ -569,6 +570,7 @@ def _evaluate_worker(k: int, domain_id: int, config: EvaluateConfig, jobs_q, out
                 camera_rate=float(config.camera_rate),
                 # The largest; each task's own is set before its episodes (EpisodeEvaluator).
                 keyframe_budget=max(config.keyframe_budgets.values(), default=KEYFRAME_BUDGET),
+                precision=config.precision,
             )
         else:
             nodes = sim_nodes(config, calibration)
@@ -641,6 +643,13 @@ def _parse(argv):
         help=f"policy: keyframes per episode (default: the tasks' keyframe_budget, `tasks "
         f'--json`: {KEYFRAME_BUDGET}, more for put_in_drawer and stack_blocks)',
     )
+    ap.add_argument(
+        '--precision',
+        choices=('auto', 'fp32', 'bf16'),
+        default='auto',
+        help="policy: act's precision (default auto: bf16 where this CPU runs it natively, else "
+        'fp32; recorded resolved)',
+    )
     ap.add_argument('--verbose', action='store_true', help="print act's keyframes as they come")
     ap.add_argument(
         '--table8',
@@ -700,6 +709,10 @@ def validate(args) -> tuple[dict[str, list[int]], Path]:
     if args.camera_rate <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     tasks = {t: resolve_variations(t, args.variations) for t in dict.fromkeys(args.task)}
+    if args.agent == 'policy':  # resolved here, so that results.json says which it was
+        from gnfactor_policy.policy_runner import resolve_precision
+
+        args.precision = resolve_precision('cpu', args.precision)
     if args.keyframe_budget is not None and args.keyframe_budget < 1:
         raise UsageError(f'--keyframe-budget must be >= 1, got {args.keyframe_budget}')
     from xarm_sim_bridge.tasks import get_task
@@ -761,6 +774,7 @@ def run_settings(config: EvaluateConfig, jobs: Sequence[EpisodeJob]) -> dict:
         else None,
         'keyframe_timeout': config.keyframe_timeout,
         'episode_timeout': config.episode_timeout if config.agent == 'policy' else None,
+        'precision': config.precision if config.agent == 'policy' else None,
         'camera_rate': config.camera_rate,
         'sim_speed': config.max_speed,
     }
@@ -846,6 +860,7 @@ def main(argv: list[str] | None = None) -> int:
         keyframe_timeout=args.keyframe_timeout,
         episode_timeout=args.episode_timeout,
         keyframe_budgets=args.keyframe_budgets,
+        precision=args.precision,
         verbose=args.verbose,
     )
     settings = run_settings(config, jobs)

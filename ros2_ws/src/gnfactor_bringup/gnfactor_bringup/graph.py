@@ -303,10 +303,12 @@ def sim_policy_nodes(
     keyframe_budget: int,
     episode: Mapping[str, object] | None = None,
     max_speed: float = 0.0,
+    precision: str | None = None,
 ) -> list[NodeProcess]:
     """Return sim + trajectory + voxelizer + act: the policy graph of evaluate, demo, the launch.
 
-    max_speed: realtime false, the sim's limit in sim seconds per wall second (0 = none).
+    max_speed: realtime false, the sim's limit in sim seconds per wall second (0 = none);
+    precision: act's (None: act.yaml's, 'auto').
     """
     grid = checkpoint_grid(checkpoint)
     return [
@@ -321,7 +323,13 @@ def sim_policy_nodes(
         voxelizer_node(
             calibration_file, grid, use_sim_time=not realtime, wait_for_calibration=True
         ),
-        act_node(checkpoint, grid, use_sim_time=not realtime, keyframe_budget=keyframe_budget),
+        act_node(
+            checkpoint,
+            grid,
+            use_sim_time=not realtime,
+            keyframe_budget=keyframe_budget,
+            extra=None if precision is None else {'precision': precision},
+        ),
     ]
 
 

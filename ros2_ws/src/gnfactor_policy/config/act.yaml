@@ -8,7 +8,7 @@
     scene_bounds: [0.2, -0.5, 0.0, 1.2, 0.5, 1.0]
     grid_size: 100
     device: cpu            # cpu, cuda, cuda:N
-    precision: bf16        # fp32, bf16 (autocast; fast on AMX CPUs and GPUs), fp16 (CUDA only)
+    precision: auto        # auto (bf16 where native, else fp32), fp32, bf16 (autocast), fp16 (CUDA)
     num_threads: 0         # torch CPU threads (0 = torch default)
     keyframe_budget: 8     # keyframes per episode (gnfactor_common.contract.KEYFRAME_BUDGET)
     top_k: 20              # translation cells drawn on /gnfactor/policy/markers

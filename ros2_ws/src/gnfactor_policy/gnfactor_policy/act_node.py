@@ -75,7 +75,11 @@ PARAMETERS: dict[str, Entry] = {
     ),
     'grid_size': (100, "the voxelizer's cells per axis; must be the checkpoint's"),
     'device': ('cpu', "torch device: 'cpu', 'cuda' or 'cuda:N'"),
-    'precision': ('bf16', "'fp32', 'bf16' (autocast; AMX CPUs and GPUs) or 'fp16' (CUDA only)"),
+    'precision': (
+        'auto',
+        "'auto' (bf16 where the CPU or GPU runs it natively, else fp32), 'fp32', 'bf16' "
+        "(autocast) or 'fp16' (CUDA only)",
+    ),
     'num_threads': (0, 'torch CPU threads for inference (0 = torch default)'),
     'keyframe_budget': Param(
         KEYFRAME_BUDGET,
@@ -176,6 +180,7 @@ class ActNode(Node):
         except (FileNotFoundError, ValueError, ImportError) as exc:
             raise StartupError(str(exc)) from None
         self.params = p
+        requested, p['precision'] = p['precision'], self.runner.precision  # 'auto' resolved
         card = self.runner.card
         if card is None and p['refuse_unknown_instructions']:
             raise StartupError(
@@ -250,7 +255,8 @@ class ActNode(Node):
         self.worker.start()
         cfg = self.runner.cfg
         self.get_logger().info(
-            f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}), grid '
+            f'policy {cfg.name} from {p["checkpoint"]} on {p["device"]} ({p["precision"]}'
+            f'{", auto" if requested == "auto" else ""}), grid '
             f'{cfg.model.grid_size}^3 in {list(cfg.model.scene_bounds)}, '
             f'budget {p["keyframe_budget"]} '
             f'keyframes, language {self.runner.encoder.name}'

@@ -85,6 +85,21 @@ def fold_batchnorm(module: nn.Module) -> int:
     return folded
 
 
+def resolve_precision(device: str, precision: str) -> str:
+    """Return the precision 'auto' stands for on this machine; any other value unchanged.
+
+    'auto': bf16 where the hardware runs it fast (a CUDA device with bf16, or a CPU with
+    oneDNN's bf16 path: AVX-512 or AMX), else fp32. Why: on a CPU without them bf16 autocast is
+    emulated, 2.7x slower than fp32 (sim50, one thread, AMD EPYC Zen 3: 3203 against 1174 ms,
+    docs/performance.md).
+    """
+    if precision != 'auto':
+        return precision
+    if str(device).startswith('cuda'):
+        return 'bf16' if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else 'fp32'
+    return 'bf16' if torch.ops.mkldnn._is_mkldnn_bf16_supported() else 'fp32'
+
+
 def check_precision(device: str, precision: str) -> None:
     """Raise ValueError for an unknown precision or one the device cannot run (fp16 on CPU)."""
     if precision not in PRECISIONS:
@@ -267,6 +282,7 @@ class PolicyRunner:
                 'no checkpoint given (parameter checkpoint: a checkpoint directory '
                 'with model.safetensors, config.yaml and manifest.json)'
             )
+        precision = resolve_precision(device, precision)
         check_precision(device, precision)
         model, cfg, manifest = load_model(path, with_field=False, device='cpu')
         card = read_card(path, manifest.get('model_sha256'))  # CardError (a ValueError)
@@ -797,6 +813,7 @@ __all__ = [
     'InputError',
     'MAX_DIAGNOSTIC_VALUE',
     'check_precision',
+    'resolve_precision',
     'in_scene',
     'proprio_from_drive_joint',
     'voxelizer_mismatch',

@@ -525,3 +525,16 @@ def test_the_loop_carries_the_last_reached_gripper_command_into_the_next_job():
     loop.on_observation(object(), 6 * S)
     loop.on_joint_state(0.0, 6 * S)
     assert loop.take_job(6 * S).commanded_open is None
+
+
+def test_auto_precision_is_bf16_only_where_the_hardware_runs_it(monkeypatch):
+    import torch
+
+    from gnfactor_policy.policy_runner import resolve_precision
+
+    assert resolve_precision('cpu', 'fp32') == 'fp32' and resolve_precision('cpu', 'bf16') == 'bf16'
+    for native, want in ((True, 'bf16'), (False, 'fp32')):  # AVX-512/AMX or not (Zen 3: not)
+        monkeypatch.setattr(torch.ops.mkldnn, '_is_mkldnn_bf16_supported', lambda n=native: n)
+        assert resolve_precision('cpu', 'auto') == want
+    monkeypatch.setattr(torch.cuda, 'is_available', lambda: False)
+    assert resolve_precision('cuda', 'auto') == 'fp32'
