@@ -96,3 +96,12 @@ def test_render_model_has_the_kinematics_of_pybullets_urdf(world):
             )
             np.testing.assert_allclose(a[4], b[4], atol=1e-9)
             np.testing.assert_allclose(a[5], b[5], atol=1e-9)
+
+
+def test_drive_joint_is_read_within_the_grippers_stroke(world):
+    # A finger pushed past the joint limit by a contact reads as the limit, as a real gripper
+    # reports it; act refuses a reading outside it (and then never acts).
+    for physical, reported in ((1.05, 0.85), (-0.2, 0.0), (0.4, 0.4)):
+        pb.resetJointState(world.robot, world.drive, physical, 0.0, physicsClientId=world.client)
+        names, q, _ = world.joint_state()
+        assert names[-1] == 'drive_joint' and q[-1] == pytest.approx(reported)

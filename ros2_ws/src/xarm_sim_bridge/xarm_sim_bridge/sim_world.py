@@ -253,14 +253,18 @@ class SimWorld:
 
     # --- state ----------------------------------------------------------------------------
     def joint_state(self) -> tuple[list[str], np.ndarray, np.ndarray]:
-        """(names, positions rad, velocities rad/s) of joint1..6 and drive_joint."""
+        """(names, positions rad, velocities rad/s) of joint1..6 and drive_joint.
+
+        drive_joint is read within its stroke, 0 .. GRIPPER_CLOSED (the URDF's limits), as a real
+        gripper reports it: contacts can push pybullet's joint past its limit (1.05 rad seen,
+        closed on turn_tap's handle), a reading act refuses as implausible, so that it waited for
+        a valid /joint_states until the episode timed out.
+        """
         idx = [*self.arm, self.drive]
         states = pb.getJointStates(self.robot, idx, physicsClientId=self.client)
-        return (
-            [*ARM_JOINTS, GRIPPER_JOINT],
-            np.array([s[0] for s in states]),
-            np.array([s[1] for s in states]),
-        )
+        q = np.array([s[0] for s in states])
+        q[-1] = min(max(q[-1], 0.0), GRIPPER_CLOSED)
+        return ([*ARM_JOINTS, GRIPPER_JOINT], q, np.array([s[1] for s in states]))
 
     def tcp_pose(self) -> np.ndarray:
         """link_tcp in link_base (4x4, m) as simulated."""
