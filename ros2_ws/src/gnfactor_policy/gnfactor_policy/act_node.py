@@ -287,9 +287,10 @@ class ActNode(Node):
     # -- callbacks ----------------------------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Take a new keyframe_budget, from the next episode (rclpy refuses the read-only rest)."""
-        loop = getattr(self, 'loop', None)
+        # Both are made while the checkpoint loads (the lock after the loop): until then, refuse.
+        loop, lock = getattr(self, 'loop', None), getattr(self, 'lock', None)
         for param in (p for p in params if p.name == 'keyframe_budget'):
-            if loop is None:
+            if loop is None or lock is None:
                 return SetParametersResult(
                     successful=False, reason='act is still starting (loading its checkpoint)'
                 )
@@ -299,7 +300,7 @@ class ActNode(Node):
                     reason=f'keyframe_budget must be an integer >= 1, got {param.value!r}',
                 )
         for param in (p for p in params if p.name == 'keyframe_budget'):
-            with self.lock:
+            with lock:
                 loop.budget = int(param.value)
                 self.params['keyframe_budget'] = int(param.value)
             self.get_logger().info(
