@@ -91,7 +91,9 @@ def main() -> None:
         with lock:
             statuses.setdefault(msg.goal_info.stamp.sec, []).append(msg.status)
 
-    node.create_subscription(JointState, '/joint_states', on_joints, reliable)
+    # 5 s of 100 Hz states: a starved executor here delays samples but does not drop them.
+    history = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(JointState, '/joint_states', on_joints, history)
     holds: list[float] = []  # wall receive times of the motion node's hold messages
 
     def on_arm(msg: JointTrajectory) -> None:

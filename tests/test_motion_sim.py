@@ -56,7 +56,12 @@ class Probe:
         self.joints: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.tcp: PoseStamped | None = None
         self.statuses: dict[tuple[int, int], list[int]] = {}
-        node.create_subscription(JointState, '/joint_states', self._on_joints, reliable)
+        # 5 s of 100 Hz states: the middleware's thread queues them while this process's
+        # executor is starved, so a loaded machine delays samples here but does not drop them
+        # (a depth-10 queue lost every state older than 100 ms, the estop's rest state among
+        # them, and the first rest state seen came late).
+        history = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(JointState, '/joint_states', self._on_joints, history)
         node.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, reliable)
         node.create_subscription(GoalStatus, '/gnfactor/keyframe/status', self._on_status, reliable)
         # Receive times (wall s) of the motion node's hold trajectories (one point at
@@ -258,6 +263,19 @@ def test_real_time_stamps_are_the_tick_schedule(robot):
     assert np.median(ticks) == pytest.approx(1.0), 'most stamps are one tick apart'
 
 
+def _speed_trace(robot: Probe, since: float, span: float) -> str:
+    """Return the probe's joint states from `since` for `span` s (wall s): stamp and top speed.
+
+    A failure then shows whether the arm was slow to stop (speeds falling late, or springing
+    back) or the states were missing (gaps between stamps).
+    """
+    with robot.lock:
+        rows = [
+            (t, float(np.max(np.abs(v)))) for t, _, v in robot.joints if since < t <= since + span
+        ]
+    return ', '.join(f'{(t - since) * 1000:.0f}: {speed:.2f}' for t, speed in rows)
+
+
 def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
     key = robot.send((0.45, -0.3, 0.1), Rotation.from_euler('z', 90, degrees=True) * DOWN)
     wait_for(lambda: GoalStatus.STATUS_EXECUTING in robot.statuses.get(key, []), 5.0, 'EXECUTING')
@@ -288,7 +306,10 @@ def test_estop_stops_the_arm_within_100ms(robot, tmp_path):
         else f'the hold trajectory reached this process {(hold - t_estop) * 1000:.0f} ms after '
         f'the estop'
     )
-    assert latency < 0.1, f'arm stopped {latency * 1000:.0f} ms after estop ({where})'
+    assert latency < 0.1, (
+        f'arm stopped {latency * 1000:.0f} ms after estop ({where}); the states after the estop '
+        f'(ms after it: fastest joint, rad/s): {_speed_trace(robot, t_estop, latency)}'
+    )
     held = robot.last_joints()
     # While estop is on, keyframes are refused and nothing moves.
     key2 = robot.send((0.3, 0.0, 0.3))
