@@ -59,6 +59,7 @@ from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from gnfactor_bringup.process_graph import executable_path
+from gnfactor_bringup.sim_workers import default_domain
 from gnfactor_policy.config import GNFactorConfig
 
 MODELS = ('peract_ablation', 'gnfactor_no_diffusion')
@@ -72,26 +73,29 @@ _STOPPING = threading.Event()
 # and each other (docs/performance.md, "Evaluation speed by sim pacing": 8.6 s per episode with
 # one worker, 13.8 core-s with two). Alone, an evaluation runs --workers.
 _SLOTS = threading.Condition()
-_busy_workers = 0
+_busy_slots: set[int] = set()  # worker slots in use; slot k runs on ROS domain base + k
 _TRAINING: set[subprocess.Popen] = set()
 
 
-def _take_workers(most: int) -> int:
-    """Wait for a free evaluation worker; return how many this evaluation runs (see _SLOTS)."""
-    global _busy_workers
+def _take_workers(most: int) -> tuple[int, int]:
+    """Wait for a free evaluation worker; return (workers, first slot) (see _SLOTS).
+
+    The evaluation's workers run on ROS domains base + first .. base + first + workers - 1, so
+    two evaluations side by side never share one (their graphs would run each other's episodes).
+    """
     with _SLOTS:
-        while _busy_workers >= most:
+        while len(_busy_slots) >= most:
             _SLOTS.wait()
-        n = 1 if (_TRAINING or _busy_workers) else most
-        _busy_workers += n
-        return n
+        n = 1 if (_TRAINING or _busy_slots) else most
+        first = next(k for k in range(most - n + 1) if _busy_slots.isdisjoint(range(k, k + n)))
+        _busy_slots.update(range(first, first + n))
+        return n, first
 
 
-def _give_workers(n: int) -> None:
+def _give_workers(workers: int, first: int) -> None:
     """Return an evaluation's workers (see _take_workers)."""
-    global _busy_workers
     with _SLOTS:
-        _busy_workers -= n
+        _busy_slots.difference_update(range(first, first + workers))
         _SLOTS.notify_all()
 
 
@@ -196,11 +200,13 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
         ] + (['--record-card'] if record else []) + (
             # an interrupted one (this machine's or carried) goes on from its finished episodes
             ['--resume'] if (out / 'results.json').is_file() else [])  # fmt: skip
-        workers = _take_workers(args.workers)
+        workers, first = _take_workers(args.workers)
+        domain = default_domain(args) + first
         try:
-            _run(cmd + ['--workers', str(workers)], out.parent / f'{out.name}.log')
+            _run(cmd + ['--workers', str(workers), '--domain-id', str(domain)],
+                 out.parent / f'{out.name}.log')  # fmt: skip
         finally:
-            _give_workers(workers)
+            _give_workers(workers, first)
         doc = _results(out)
     return doc['summary']
 
@@ -216,7 +222,7 @@ def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -
         _run([
             str(executable_path('gnfactor_bringup', 'collect')), '--task', task,
             '--variations', *map(str, variations), '--episodes', str(episodes),
-            '--workers', str(args.workers),
+            '--workers', str(args.workers), '--domain-id', str(default_domain(args)),
             '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
         ] + (['--resume'] if index.is_file() else []), out / task / 'collect.log')  # fmt: skip
     doc = json.loads(index.read_text())
@@ -499,6 +505,11 @@ def main() -> None:
         '--workers', type=int, default=2,
         help="collect's workers, and evaluation workers in all (one per evaluation beside a "
         'training or another evaluation, all of them for one alone)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--domain-id', type=int, default=None,
+        help='ROS_DOMAIN_ID of evaluation worker slot 0 (slot k: +k; collect: its workers from '
+        'it; default: $ROS_DOMAIN_ID or 40)',
     )  # fmt: skip
     ap.add_argument(
         '--threads', type=int, default=1,

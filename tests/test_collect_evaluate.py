@@ -363,3 +363,48 @@ def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path
         assert episode['end'] in ('budget', 'success'), episode
         if episode['end'] == 'budget':
             assert len(episode['outcomes']) == budget, (episode['task'], episode['outcomes'])
+
+
+def test_a_second_run_on_a_domain_stops_before_starting_its_graph(tmp_path):
+    # Two graphs on one domain run each other's episodes: each sim builds both runs' layouts and
+    # each act answers both instructions, and neither run sees an error. (Seen when two
+    # evaluations of the multi-task protocol started on domain 40 together.) The lock held here
+    # stands in for the first run's.
+    from gnfactor_bringup.sim_workers import lock_domain
+
+    held = lock_domain(int(DOMAIN))
+    try:
+        out = tmp_path / 'e'
+        r = run('evaluate', '--task', 'turn_tap', '--episodes', '1', '--agent', 'expert',
+                '--out', str(out))  # fmt: skip
+        assert r.returncode != 0, r.stdout
+        assert f'ROS_DOMAIN_ID {DOMAIN} is in use by another evaluate or collect' in r.stderr
+        assert f'(pid {os.getpid()},' in r.stderr, r.stderr
+        assert not (out / '.logs' / 'worker_0' / 'sim.log').exists(), 'its graph was started'
+    finally:
+        held.close()
+    # Released, the domain is free again: the same run goes through.
+    r = run('evaluate', '--task', 'turn_tap', '--variations', '0', '--episodes', '1', '--seeds',
+            '1', '--agent', 'expert', '--out', str(tmp_path / 'e2'))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+
+
+def test_a_graph_already_on_the_domain_is_found_by_its_node_names(probe):
+    # For graphs that collect and evaluate did not start (a launch file's): their node names.
+    import rclpy
+
+    from gnfactor_bringup.sim_workers import UsageError, refuse_a_busy_domain
+
+    refuse_a_busy_domain(probe, int(DOMAIN), ['sim', 'act'], listen=0.5)  # none there: passes
+    # Another participant, as another process's graph is: found through DDS discovery.
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    other_sim = rclpy.create_node('sim', context=context)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(UsageError, match=f'ROS_DOMAIN_ID {DOMAIN} already runs node'):
+            refuse_a_busy_domain(probe, int(DOMAIN), ['sim', 'act'], listen=20.0)
+        assert time.monotonic() - t0 < 19.0  # it answers once discovery has the node
+    finally:
+        other_sim.destroy_node()
+        rclpy.shutdown(context=context)

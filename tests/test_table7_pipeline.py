@@ -49,7 +49,7 @@ for step in range(1, 6):
 note(event='train_end')
 """
 
-# Scores each checkpoint from FAKE_SCORES ({run: {step: %}}), taking 0.2 s.
+# Scores each checkpoint from FAKE_SCORES ({run: {step: %}}), taking 0.2 s or FAKE_EVALUATE_S.
 FAKE_EVALUATE = r"""
 import json, os, sys, time
 from pathlib import Path
@@ -61,7 +61,7 @@ task = a[a.index('--task') + 1]
 log = Path(os.environ['FAKE_LOG'])
 run = ck.parent.parent.name
 t0 = time.time()
-time.sleep(0.2)
+time.sleep(float(os.environ.get('FAKE_EVALUATE_S', '0.2')))
 score = json.loads(os.environ['FAKE_SCORES'])[run][str(int(ck.name.split('_')[1]))]
 out.mkdir(parents=True)
 summary = {task: {'all': {'mean': score, 'std': 0.0}}}
@@ -69,7 +69,8 @@ summary = {task: {'all': {'mean': score, 'std': 0.0}}}
 with log.open('a') as f:
     f.write(json.dumps({'run': run, 'event': 'evaluate', 'split': split, 'step': ck.name,
                         't0': t0, 't1': time.time(), 'policy': os.sched_getscheduler(0),
-                        'workers': int(a[a.index('--workers') + 1])}) + '\n')
+                        'workers': int(a[a.index('--workers') + 1]),
+                        'domain': int(a[a.index('--domain-id') + 1])}) + '\n')
 """
 
 SCORES = {
@@ -98,7 +99,7 @@ def protocol(tmp_path, monkeypatch):
     monkeypatch.setenv('FAKE_SCORES', json.dumps(SCORES))
     args = SimpleNamespace(
         threads=1, cache_workers=1, iterations=None, validate_every=2, validation_episodes=1,
-        test_episodes=1, seeds=1, workers=1,
+        test_episodes=1, seeds=1, workers=1, domain_id=70,
     )  # fmt: skip
     configs = {name: tmp_path / f'{name}.yaml' for name in t7.MODELS}
     return t7, args, configs, tmp_path / 'multitask', log
@@ -157,9 +158,31 @@ def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, mo
         ('gnfactor_no_diffusion', 'step_0000004', 'test'),
     ]
     # Never more than --workers evaluation workers at once.
+    assert max(len(_domains_at_once(evaluations, e)) for e in evaluations) <= 2
+
+
+def _domains_at_once(evaluations: list[dict], e: dict) -> list[int]:
+    """Return the ROS domains of every evaluation running when `e` started (one per worker)."""
+    beside = [o for o in evaluations if o['t0'] <= e['t0'] < o['t1']]
+    return [d for o in beside for d in range(o['domain'], o['domain'] + o['workers'])]
+
+
+def test_evaluations_side_by_side_run_on_ros_domains_of_their_own(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # Both models train at the same pace and each validation takes 1 s, so the two models'
+    # validations of the same step run side by side. Two graphs on one domain run each other's
+    # episodes (each sim builds both evaluations' layouts, each act answers both instructions).
+    monkeypatch.setenv('FAKE_EVALUATE_S', '1.0')
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    evaluations = [e for e in _events(log) if e['event'] == 'evaluate']
+    side_by_side = 0
     for e in evaluations:
-        at_once = sum(o['workers'] for o in evaluations if o['t0'] <= e['t0'] < o['t1'])
-        assert at_once <= 2, e
+        domains = _domains_at_once(evaluations, e)
+        assert len(domains) == len(set(domains)), f'two graphs on one domain: {domains}'
+        assert set(domains) <= {70, 71}, domains  # --domain-id 70, two worker slots
+        side_by_side += len(domains) > 1
+    assert side_by_side, 'no two evaluations ran side by side: nothing was checked'
 
 
 def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatch):

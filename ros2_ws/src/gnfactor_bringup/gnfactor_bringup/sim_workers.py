@@ -262,6 +262,62 @@ def resend_until_answered(
         return next(f for f in futures if f.done())
 
 
+def lock_domain(domain_id: int) -> Any:
+    """Hold this machine's lock of `domain_id` for collect/evaluate; UsageError if taken.
+
+    Two graphs on one domain hear each other: each sim builds the other's episodes and each act
+    answers the other's instructions, so both runs' outcomes are wrong without an error (seen
+    when two evaluations of the multi-task protocol started on domain 40 together). Graphs are
+    local to the machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), so a lock file in the temp
+    directory keeps a second run off the domain at once. Returns the open lock file: the lock
+    lasts until it is closed or this process ends.
+    """
+    import fcntl
+    import tempfile
+
+    path = Path(tempfile.gettempdir()) / f'gnfactor_ros_domain_{domain_id}.lock'
+    f = path.open('a+')
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or 'unknown'
+        f.close()
+        raise UsageError(
+            f'ROS_DOMAIN_ID {domain_id} is in use by another evaluate or collect on this machine '
+            f"(pid {holder}, lock {path}): two graphs on one domain run each other's episodes; "
+            'wait for it or give this run another --domain-id'
+        ) from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    return f
+
+
+def refuse_a_busy_domain(node, domain_id: int, names: Sequence[str], listen: float = 3.0) -> None:
+    """Raise UsageError if `domain_id` already runs a node named like one of `names`.
+
+    For graphs not started by collect or evaluate (a launch file's, a user's): see lock_domain
+    for why. Listens `listen` s (wall) for discovery first (a new participant here learns of
+    the others within about 2.6 s, measured with the project's Fast DDS profile), so it is best
+    effort: a graph that starts after that, or is discovered later, is not seen.
+    """
+    deadline = time.monotonic() + listen
+    wanted = set(names)
+    while True:
+        found = sorted(wanted & {n for n, _ in node.get_node_names_and_namespaces()})
+        if found:
+            raise UsageError(
+                f'ROS_DOMAIN_ID {domain_id} already runs node(s) {", ".join(found)} (another '
+                "evaluate, collect or graph?): two graphs on one domain run each other's "
+                'episodes; stop it or give this run another --domain-id'
+            )
+        if time.monotonic() >= deadline:
+            return
+        time.sleep(0.1)
+
+
 class SimSession:
     """A worker's graph (node processes on one domain) and its rclpy node on sim time."""
 
@@ -279,7 +335,7 @@ class SimSession:
         from rclpy.parameter import Parameter
 
         self.log_dir = log_dir
-        self.graph = ProcessGraph(nodes, log_dir=log_dir).start()
+        self._domain_lock = lock_domain(domain_id)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(
@@ -289,6 +345,15 @@ class SimSession:
         )
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
+        try:
+            refuse_a_busy_domain(self.node, domain_id, [p.name or p.executable for p in nodes])
+        except UsageError:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            rclpy.shutdown(context=self.context)
+            self._domain_lock.close()
+            raise
+        self.graph = ProcessGraph(nodes, log_dir=log_dir).start()
         self._clients: dict = {}
         self._stop = threading.Event()
         self._spin = threading.Thread(target=self._spin_until_stopped, daemon=True)
@@ -349,6 +414,7 @@ class SimSession:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self.graph.stop()
+        self._domain_lock.close()  # after the graph: its nodes are gone from the domain
 
 
 def sim_nodes(config: SimWorkerConfig, calibration_file: Path) -> list[NodeProcess]:
