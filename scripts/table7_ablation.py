@@ -75,6 +75,8 @@ _STOPPING = threading.Event()
 _SLOTS = threading.Condition()
 _busy_slots: set[int] = set()  # worker slots in use; slot k runs on ROS domain base + k
 _TRAINING: set[subprocess.Popen] = set()
+# The trainings' scheduling policy: SCHED_IDLE runs only on CPU nobody else wants.
+_TRAINING_POLICY = os.SCHED_IDLE
 
 
 def _take_workers(most: int) -> tuple[int, int]:
@@ -124,7 +126,7 @@ def _start(
     if idle:
         # From here, not as preexec_fn (unsafe beside threads). Popen returns once the child
         # has exec'd, before torch starts its threads, and they inherit the policy.
-        os.sched_setscheduler(proc.pid, os.SCHED_IDLE, os.sched_param(0))
+        os.sched_setscheduler(proc.pid, _TRAINING_POLICY, os.sched_param(0))
     _RUNNING.add(proc)
     return proc, cmd, log
 

@@ -19,6 +19,13 @@ os.environ.setdefault('PYTHONUNBUFFERED', '1')
 from gnfactor_bringup.process_graph import NodeProcess, ProcessGraph  # noqa: E402
 
 
+def pytest_configure(config) -> None:
+    """Register this suite's markers."""
+    config.addinivalue_line(
+        'markers', 'idle_trainings: table7 stand-in trainings under SCHED_IDLE, as in a real run'
+    )
+
+
 @pytest.fixture
 def graph(tmp_path):
     """Start node processes: `graph(NodeProcess(...), ...)`; all are stopped after the test.

@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import threading
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -80,11 +81,18 @@ SCORES = {
 
 
 @pytest.fixture
-def protocol(tmp_path, monkeypatch):
-    """Load the protocol with stand-in executables; returns (module, args, configs, root, log)."""
+def protocol(tmp_path, monkeypatch, request):
+    """Load the protocol with stand-in executables; returns (module, args, configs, root, log).
+
+    The stand-in trainings run under SCHED_BATCH, except in tests marked `idle_trainings`: a
+    SCHED_IDLE process gets no CPU while others want all of it (a test run beside a busy
+    machine), and the timing these tests set up would then not happen.
+    """
     spec = importlib.util.spec_from_file_location('table7', ROOT / 'scripts' / 'table7_ablation.py')
     t7 = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(t7)
+    if request.node.get_closest_marker('idle_trainings') is None:
+        monkeypatch.setattr(t7, '_TRAINING_POLICY', os.SCHED_BATCH)
     bins = {}
     for name, text in (('train', FAKE_TRAIN), ('evaluate', FAKE_EVALUATE)):
         path = tmp_path / 'bin' / name
@@ -109,8 +117,14 @@ def _events(log: Path) -> list[dict]:
     return [json.loads(line) for line in log.read_text().splitlines()]
 
 
-def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(protocol):
+@pytest.mark.idle_trainings
+def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(
+    protocol, monkeypatch
+):
     t7, args, configs, root, log = protocol
+    # 1 s per step: step 2's validation has 3 s to start before the training ends, also when a
+    # loaded machine takes a second to start a process.
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 1.0)))
     rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
     events = _events(log)
     # The best validation step of each model, and only it, is tested.
@@ -141,8 +155,9 @@ def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, mo
     t7, args, configs, root, log = protocol
     args.workers = 2
     # The PerAct ablation trains fast: all its evaluations run beside the other's training.
-    # The field-on model's last validation and its test then run alone.
-    steps = {'peract_ablation': 0.05, 'gnfactor_no_diffusion': 0.6}
+    # The field-on model's last validation and its test then run alone. (It trains for 10 s,
+    # so the PerAct ablation's four evaluations are over by then also on a loaded machine.)
+    steps = {'peract_ablation': 0.05, 'gnfactor_no_diffusion': 2.0}
     monkeypatch.setenv('FAKE_STEP_S', json.dumps(steps))
     t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
     events = _events(log)
@@ -150,13 +165,18 @@ def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, mo
     slow_end = next(e['t'] for e in events if e['event'] == 'train_end' and
                     e['run'] == 'gnfactor_no_diffusion')  # fmt: skip
     for e in evaluations:
-        beside = e['t0'] < slow_end  # the field-on model still training
-        assert e['workers'] == (1 if beside else 2), e
-    alone = [(e['run'], e['step'], e['split']) for e in evaluations if e['workers'] == 2]
-    assert alone == [
+        if e['t0'] < slow_end:  # the field-on model still training
+            assert e['workers'] == 1, e
+        if e['workers'] == 2:
+            assert e['t0'] >= slow_end, e
+    # (One that starts just after the training's end may still see it running and take one
+    # worker: the protocol learns of the end when the process has exited. These two start
+    # after it for sure: the last validation waits for the last checkpoint, the test for it.)
+    alone = {(e['run'], e['step'], e['split']) for e in evaluations if e['workers'] == 2}
+    assert alone >= {
         ('gnfactor_no_diffusion', 'step_0000005', 'validation'),
         ('gnfactor_no_diffusion', 'step_0000004', 'test'),
-    ]
+    }
     # Never more than --workers evaluation workers at once.
     assert max(len(_domains_at_once(evaluations, e)) for e in evaluations) <= 2
 
@@ -188,6 +208,9 @@ def test_evaluations_side_by_side_run_on_ros_domains_of_their_own(protocol, monk
 def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatch):
     t7, args, configs, root, log = protocol
     monkeypatch.setenv('FAKE_FAIL', 'peract_ablation')
+    # The other model trains for 10 s, so it is still training when the failure comes even on a
+    # machine loaded enough to start the failing one a second late.
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps({'gnfactor_no_diffusion': 2.0}))
     with pytest.raises(SystemExit, match=r'(?s)failed \(1\): .*train.*loss is nan at step 1'):
         t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
     events = _events(log)
@@ -196,14 +219,27 @@ def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatc
     assert not t7._RUNNING
 
 
-def test_a_signal_stops_trainings_and_evaluations_and_starts_nothing_after(protocol):
+def test_a_signal_stops_trainings_and_evaluations_and_starts_nothing_after(protocol, monkeypatch):
     t7, args, configs, root, log = protocol
-    # As SIGTERM to the script does (its handler), once both models have a validated step.
-    timer = threading.Timer(0.9, t7._stop_all)
-    timer.start()
+    # As SIGTERM to the script does (its handler), once both models have a validated step and
+    # while both still train (1 s per step: 5 s of training), however slow the machine.
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 1.0)))
+
+    def stop_once_both_validated() -> None:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            done = {e['run'] for e in _events(log) if e.get('split') == 'validation'} if (
+                log.exists()) else set()  # fmt: skip
+            if done == set(t7.MODELS):
+                break
+            time.sleep(0.02)
+        t7._stop_all()
+
+    stopper = threading.Thread(target=stop_once_both_validated)
+    stopper.start()
     with pytest.raises(SystemExit, match='stopped by a signal'):
         t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
-    timer.join()
+    stopper.join()
     events = _events(log)
     for name in t7.MODELS:
         ev = [e['event'] for e in events if e['run'] == name]
