@@ -198,7 +198,7 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
         cmd = [
             str(executable_path('gnfactor_bringup', 'evaluate')), '--task', *tasks, *count,
             '--seeds', str(seeds), '--agent', 'policy', '--checkpoint', str(checkpoint),
-            '--split', split, '--out', str(out),
+            '--split', split, '--out', str(out), '--precision', args.precision,
         ] + (['--record-card'] if record else []) + (
             # an interrupted one (this machine's or carried) goes on from its finished episodes
             ['--resume'] if (out / 'results.json').is_file() else [])  # fmt: skip
@@ -512,6 +512,12 @@ def main() -> None:
         '--domain-id', type=int, default=None,
         help='ROS_DOMAIN_ID of evaluation worker slot 0 (slot k: +k; collect: its workers from '
         'it; default: $ROS_DOMAIN_ID or 40)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--precision', choices=('fp32', 'bf16'), default='fp32',
+        help="act's precision in every evaluation of the run (default fp32). Fixed, not "
+        "evaluate's 'auto', which resolves per machine: a run spans machines, and its "
+        'checkpoints and models are compared on one precision',
     )  # fmt: skip
     ap.add_argument(
         '--threads', type=int, default=1,

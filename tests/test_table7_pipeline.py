@@ -71,7 +71,9 @@ with log.open('a') as f:
     f.write(json.dumps({'run': run, 'event': 'evaluate', 'split': split, 'step': ck.name,
                         't0': t0, 't1': time.time(), 'policy': os.sched_getscheduler(0),
                         'workers': int(a[a.index('--workers') + 1]),
-                        'domain': int(a[a.index('--domain-id') + 1])}) + '\n')
+                        'domain': int(a[a.index('--domain-id') + 1]),
+                        'precision': a[a.index('--precision') + 1] if '--precision' in a
+                        else None}) + '\n')
 """
 
 SCORES = {
@@ -107,7 +109,7 @@ def protocol(tmp_path, monkeypatch, request):
     monkeypatch.setenv('FAKE_SCORES', json.dumps(SCORES))
     args = SimpleNamespace(
         threads=1, cache_workers=1, iterations=None, validate_every=2, validation_episodes=1,
-        test_episodes=1, seeds=1, workers=1, domain_id=70,
+        test_episodes=1, seeds=1, workers=1, domain_id=70, precision='fp32',
     )  # fmt: skip
     configs = {name: tmp_path / f'{name}.yaml' for name in t7.MODELS}
     return t7, args, configs, tmp_path / 'multitask', log
@@ -203,6 +205,20 @@ def test_evaluations_side_by_side_run_on_ros_domains_of_their_own(protocol, monk
         assert set(domains) <= {70, 71}, domains  # --domain-id 70, two worker slots
         side_by_side += len(domains) > 1
     assert side_by_side, 'no two evaluations ran side by side: nothing was checked'
+
+
+@pytest.mark.parametrize('precision', ['fp32', 'bf16'])
+def test_every_evaluation_of_a_run_uses_the_runs_precision(protocol, precision):
+    # evaluate's default, 'auto', resolves per machine (bf16 on a CPU with oneDNN's bf16 path,
+    # else fp32). A run spans machines: on 2026-12-23 the multi-task run's step-5000 validation,
+    # begun in fp32, was resumed on an AVX-512 VM where 'auto' meant bf16, and evaluate refused
+    # it. Validations and tests that a table compares must share one precision.
+    t7, args, configs, root, log = protocol
+    args.precision = precision
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    evaluations = [e for e in _events(log) if e['event'] == 'evaluate']
+    assert {e['split'] for e in evaluations} == {'validation', 'test'}
+    assert {e['precision'] for e in evaluations} == {precision}
 
 
 def test_a_failed_training_stops_the_other_and_the_protocol(protocol, monkeypatch):
