@@ -28,10 +28,10 @@ exactly from its newest checkpoint, so a run can span sessions.
 The trainings run under SCHED_IDLE (the script sets it: run the script itself without `chrt`).
 Each checkpoint is validated as soon as it is written, at the script's priority, beside the
 trainings; a model whose training is done is tested while the other still trains. An
-evaluation beside a training or another evaluation runs one worker, one alone --workers. To
-stop the run without losing steps, send SIGTERM (or Ctrl-C) to this script: it passes SIGTERM
-to its trainings, which save a checkpoint and exit 3, and to a running evaluation, whose
-finished episodes the next run keeps.
+evaluation beside a training or another evaluation, or while the other model is not yet
+done, runs one worker; one alone --workers. To stop the run without losing steps, send SIGTERM
+(or Ctrl-C) to this script: it passes SIGTERM to its trainings, which save a checkpoint and
+exit 3, and to a running evaluation, whose finished episodes the next run keeps.
 
 On machines that keep nothing between sessions but the git checkout, `--carry DIR --carry-save`
 copies what the stopped run needs (newest checkpoints whole, validation candidates,
@@ -75,6 +75,11 @@ _STOPPING = threading.Event()
 _SLOTS = threading.Condition()
 _busy_slots: set[int] = set()  # worker slots in use; slot k runs on ROS domain base + k
 _TRAINING: set[subprocess.Popen] = set()
+# Model pipelines (`_train_and_choose`) not yet done. While two are, each evaluation runs one
+# worker, also when the other model is between evaluations: the first test to start would
+# otherwise take every worker and the other model's test would wait hours for it (a restart
+# with both trainings done), and the two models would not see the same machine.
+_PIPELINES = [0]
 # The trainings' scheduling policy: SCHED_IDLE runs only on CPU nobody else wants.
 _TRAINING_POLICY = os.SCHED_IDLE
 
@@ -88,7 +93,7 @@ def _take_workers(most: int) -> tuple[int, int]:
     with _SLOTS:
         while len(_busy_slots) >= most:
             _SLOTS.wait()
-        n = 1 if (_TRAINING or _busy_slots) else most
+        n = 1 if (_TRAINING or _busy_slots or _PIPELINES[0] > 1) else most
         first = next(k for k in range(most - n + 1) if _busy_slots.isdisjoint(range(k, k + n)))
         _busy_slots.update(range(first, first + n))
         return n, first
@@ -283,22 +288,28 @@ def _train_and_choose(
         run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
     with _SLOTS:
         _TRAINING.add(train[0])
+        _PIPELINES[0] += 1
     try:
-        while train[0].poll() is None:
-            for c in _candidates(_checkpoints(run), args.validate_every, final=False):
-                _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
-                          run / 'validation' / c.name, False)  # fmt: skip
-            _STOPPING.wait(_POLL_S)
-    except BaseException:  # a failed or stopped evaluation: training saves and stops too
-        train[0].terminate()
-        train[0].wait()
-        _RUNNING.discard(train[0])
-        raise
+        try:
+            while train[0].poll() is None:
+                for c in _candidates(_checkpoints(run), args.validate_every, final=False):
+                    _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
+                              run / 'validation' / c.name, False)  # fmt: skip
+                _STOPPING.wait(_POLL_S)
+        except BaseException:  # a failed or stopped evaluation: training saves and stops too
+            train[0].terminate()
+            train[0].wait()
+            _RUNNING.discard(train[0])
+            raise
+        finally:
+            with _SLOTS:
+                _TRAINING.discard(train[0])
+        _wait([train])
+        return _choose_and_test(args, tasks, run)
     finally:
-        with _SLOTS:
-            _TRAINING.discard(train[0])
-    _wait([train])
-    return _choose_and_test(args, tasks, run)
+        with _SLOTS:  # the model is done: an evaluation of the other may take every worker
+            _PIPELINES[0] -= 1
+            _SLOTS.notify_all()
 
 
 def _train_pair_and_choose(

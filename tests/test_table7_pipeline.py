@@ -183,6 +183,44 @@ def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, mo
     assert max(len(_domains_at_once(evaluations, e)) for e in evaluations) <= 2
 
 
+def test_while_both_models_are_not_done_no_evaluation_takes_every_worker(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # As a restart after both trainings and validations finished: the validations are reused
+    # and both models reach their tests at once, with no evaluation running. The first must
+    # not take both workers, or the other model waits for the whole of its test.
+    for name in t7.MODELS:
+        for step in (2, 4, 5):
+            done = root / name / 'validation' / f'step_{step:07d}'
+            done.mkdir(parents=True)
+            summary = {'open_drawer': {'all': {'mean': SCORES[name][str(step)], 'std': 0.0}}}
+            (done / 'results.json').write_text(json.dumps({'complete': True, 'summary': summary}))
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 0.0)))
+    monkeypatch.setenv('FAKE_EVALUATE_S', '1.0')
+    # The field-on model reaches its test 0.75 s after the PerAct ablation (as reading its
+    # results did on a real restart): both trainings are over and no evaluation runs when the
+    # PerAct ablation's test asks for workers.
+    choose_and_test = t7._choose_and_test
+    late = {'peract_ablation': 0.25, 'gnfactor_no_diffusion': 1.0}
+
+    def reach_test_late(args, tasks, run):
+        time.sleep(late[run.name])
+        return choose_and_test(args, tasks, run)
+
+    monkeypatch.setattr(t7, '_choose_and_test', reach_test_late)
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    evaluations = [e for e in _events(log) if e['event'] == 'evaluate']
+    done = {m: max(e['t1'] for e in evaluations if e['run'] == m) for m in t7.MODELS}
+    for e in evaluations:
+        (other,) = set(t7.MODELS) - {e['run']}
+        if e['t0'] < done[other]:
+            assert e['workers'] == 1, e
+    assert {e['split'] for e in evaluations} == {'test'}  # the validations were reused
+    tests = {e['run']: e for e in evaluations}
+    a, b = (tests[m] for m in t7.MODELS)
+    assert a['t0'] < b['t1'] and b['t0'] < a['t1'], 'the two tests did not run side by side'
+
+
 def _domains_at_once(evaluations: list[dict], e: dict) -> list[int]:
     """Return the ROS domains of every evaluation running when `e` started (one per worker)."""
     beside = [o for o in evaluations if o['t0'] <= e['t0'] < o['t1']]
