@@ -278,8 +278,12 @@ def _train_and_choose(
     `train` runs under SCHED_IDLE and the evaluations at this script's priority, so an
     evaluation keeps its pace and training takes the CPU it leaves (each evaluation alone:
     `_evaluate`). A model whose training is done is validated and tested while the other
-    still trains, so the second core is not idle while one model trains alone.
+    still trains, so the second core is not idle while one model trains alone. A model whose
+    test is finished (a restart) only reads its row: it neither trains nor counts as a model
+    not yet done, so the other's evaluations take every worker from the start.
     """
+    if _results(run / 'test') is not None:  # the test follows the training's end: both done
+        return _choose_and_test(args, tasks, run)
     train = _start([
         str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
         '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),

@@ -119,6 +119,13 @@ def _events(log: Path) -> list[dict]:
     return [json.loads(line) for line in log.read_text().splitlines()]
 
 
+def _finished(out: Path, score: float) -> None:
+    """Write a finished open_drawer evaluation scoring `score` % in OUT, as FAKE_EVALUATE does."""
+    out.mkdir(parents=True)
+    summary = {'open_drawer': {'all': {'mean': score, 'std': 0.0}}}
+    (out / 'results.json').write_text(json.dumps({'complete': True, 'summary': summary}))
+
+
 @pytest.mark.idle_trainings
 def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(
     protocol, monkeypatch
@@ -191,12 +198,10 @@ def test_while_both_models_are_not_done_no_evaluation_takes_every_worker(protoco
     # not take both workers, or the other model waits for the whole of its test.
     for name in t7.MODELS:
         for step in (2, 4, 5):
-            done = root / name / 'validation' / f'step_{step:07d}'
-            done.mkdir(parents=True)
-            summary = {'open_drawer': {'all': {'mean': SCORES[name][str(step)], 'std': 0.0}}}
-            (done / 'results.json').write_text(json.dumps({'complete': True, 'summary': summary}))
+            _finished(root / name / 'validation' / f'step_{step:07d}', SCORES[name][str(step)])
     monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 0.0)))
-    monkeypatch.setenv('FAKE_EVALUATE_S', '1.0')
+    # 3 s per test: the two overlap also when a loaded machine takes a second to start one.
+    monkeypatch.setenv('FAKE_EVALUATE_S', '3.0')
     # The field-on model reaches its test 0.75 s after the PerAct ablation (as reading its
     # results did on a real restart): both trainings are over and no evaluation runs when the
     # PerAct ablation's test asks for workers.
@@ -219,6 +224,28 @@ def test_while_both_models_are_not_done_no_evaluation_takes_every_worker(protoco
     tests = {e['run']: e for e in evaluations}
     a, b = (tests[m] for m in t7.MODELS)
     assert a['t0'] < b['t1'] and b['t0'] < a['t1'], 'the two tests did not run side by side'
+
+
+def test_a_model_whose_test_is_finished_leaves_every_worker_to_the_other(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # A restart once the PerAct ablation's test is finished: its checkpoints, validations and
+    # test are on disk. It must not train again, and the field-on model, training and testing,
+    # is the only model not yet done: alone, its test takes both workers.
+    done = root / 'peract_ablation'
+    for step in range(1, 6):
+        (done / 'checkpoints' / f'step_{step:07d}').mkdir(parents=True)
+        (done / 'checkpoints' / f'step_{step:07d}' / 'manifest.json').write_text('{}')
+    for step in (2, 4, 5):
+        _finished(done / 'validation' / f'step_{step:07d}', SCORES['peract_ablation'][str(step)])
+    _finished(done / 'test', 40.0)
+    rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    assert rows['peract_ablation']['chosen'] == 'step_0000002'
+    assert rows['peract_ablation']['test_average'] == 40.0
+    events = _events(log)
+    assert not [e for e in events if e['run'] == 'peract_ablation'], 'the done model ran again'
+    (test,) = [e for e in events if e['event'] == 'evaluate' and e['split'] == 'test']
+    assert test['run'] == 'gnfactor_no_diffusion' and test['workers'] == 2, test
 
 
 def _domains_at_once(evaluations: list[dict], e: dict) -> list[int]:
