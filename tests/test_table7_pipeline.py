@@ -202,9 +202,9 @@ def test_while_both_models_are_not_done_no_evaluation_takes_every_worker(protoco
     monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 0.0)))
     # 3 s per test: the two overlap also when a loaded machine takes a second to start one.
     monkeypatch.setenv('FAKE_EVALUATE_S', '3.0')
-    # The field-on model reaches its test 0.75 s after the PerAct ablation (as reading its
-    # results did on a real restart): both trainings are over and no evaluation runs when the
-    # PerAct ablation's test asks for workers.
+    # The field-on model reaches its test 0.75 s after the PerAct ablation (on the 2026-12-24
+    # restart the two pipelines reached their tests at different moments too): both trainings
+    # are over and no evaluation runs when the PerAct ablation's test asks for workers.
     choose_and_test = t7._choose_and_test
     late = {'peract_ablation': 0.25, 'gnfactor_no_diffusion': 1.0}
 
