@@ -262,6 +262,11 @@ def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
     assert v['instruction'] == 'turn right tap'
     md = (out / 'results.md').read_text()
     assert '| turn_tap | 1 | turn right tap | 100.0 +- 0.0 | 100, 100 | 2 |' in md
+    assert 'Failed episodes' not in md
+    for e in doc['episodes']:  # the task as the expert left it: the right tap (index 1) turned
+        angles = e['final_state']['angles']
+        assert set(e['final_state']) == {'angles'} and len(angles) == 2, e
+        assert abs(angles[1]) > abs(angles[0]), e
     for e in doc['episodes']:
         from PIL import Image
 
@@ -357,10 +362,17 @@ def test_evaluate_policy_runs_act_and_voxelizer_on_the_checkpoints_grid(tmp_path
 
     precision = resolve_precision('cpu', 'auto')
     assert doc['settings']['precision'] == precision
+    md = (out / 'results.md').read_text()
+    failed = [e for e in doc['episodes'] if not e['success']]
+    for e in failed:  # each failure listed with how the task was left
+        assert f'| {e["task"]} | 0 | {e["seed"]} | {e["instruction"]} | {e["end"]} | ' in md, md
+    assert ('## Failed episodes' in md) == bool(failed), md
     act_log = (out / '.logs' / 'worker_0' / 'act.log').read_text(errors='replace')
     assert f'on cpu ({precision}), grid' in act_log
+    fields = {'turn_tap': {'angles'}, 'put_in_drawer': {'item_in'}}
     for episode, budget in zip(doc['episodes'], (8, 16)):
         assert episode['end'] in ('budget', 'success'), episode
+        assert set(episode['final_state']) == fields[episode['task']], episode['final_state']
         if episode['end'] == 'budget':
             assert len(episode['outcomes']) == budget, (episode['task'], episode['outcomes'])
 

@@ -192,6 +192,35 @@ def table8(results: Sequence[dict], seeds: int) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def failures(results: Sequence[dict], width: int = 160) -> str:
+    """Return the failed episodes in Markdown, each with how the task was left ('' if none).
+
+    One row per failed episode in plan order: task, variation, layout seed, instruction, how it
+    ended (`end`: act's finish reason, or the expert's keyframe statuses) and `final_state`, the
+    task's own /sim/task_state fields after the last motion settled (push_buttons: the colours
+    pressed, in order), cut to `width` characters. Rows written before `final_state` existed
+    show '-'.
+    """
+    failed = sorted((r for r in results if not r['success']), key=lambda r: r['index'])
+    if not failed:
+        return ''
+    lines = [
+        '| task | variation | seed | instruction | end | final task state |',
+        '|---|---|---|---|---|---|',
+    ]
+    for r in failed:
+        end = r.get('end') or ', '.join(r.get('statuses', [])) or '-'
+        state = r.get('final_state')
+        text = '-' if state is None else json.dumps(state, separators=(', ', ': '))
+        if len(text) > width:
+            text = text[: width - 3] + '...'
+        lines.append(
+            f'| {r["task"]} | {r["variation"]} | {r["seed"]} | {r.get("instruction", "")} | '
+            f'{end} | {text} |'
+        )
+    return '\n'.join(lines) + '\n'
+
+
 # ------------------------------------------------------------------------------ worker
 class EpisodeEvaluator:
     """Runs evaluation episodes on a started SimSession."""
@@ -304,6 +333,7 @@ class EpisodeEvaluator:
                 'success': bool(r.success),
                 'keyframes': len(r.statuses),
                 'statuses': r.statuses,
+                'final_state': self.agent.task_fields(r.episode_id),
             }
         else:
             row = self._run_policy(job)
@@ -400,6 +430,8 @@ class EpisodeEvaluator:
             'instruction': plan['instruction'],
             'success': success,
             'end': reason,
+            # read after the settle, as success is: the task as the last motion left it
+            'final_state': self.agent.task_fields(episode_id),
             **episode_trace(events),
         }
 
@@ -936,8 +968,10 @@ def main(argv: list[str] | None = None) -> int:
         md = f'**INCOMPLETE** ({len(results)} of {len(jobs)} episodes): {errors}\n\n' + md
     if args.table8:
         md += '\n## Successes per seed (Table 8 form)\n\n' + table8(results, args.seeds)
+    failed = failures(results)
     tmp = out / '.results.md.tmp'
-    tmp.write_text(md)
+    # The failures go to the file only: a long evaluation fails hundreds of episodes.
+    tmp.write_text(md + (f'\n## Failed episodes\n\n{failed}' if failed else ''))
     os.replace(tmp, out / 'results.md')
     if complete:
         import shutil

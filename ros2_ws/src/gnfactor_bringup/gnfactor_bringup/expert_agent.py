@@ -45,6 +45,10 @@ class ExpertEpisode:
 
 
 SETTLE = 0.1  # s of sim time after an episode build before the first keyframe
+# The fields every /sim/task_state carries; the others are the task's own (docs/interfaces.md).
+TASK_STATE_BOOKKEEPING = frozenset(
+    ('task', 'variation', 'seed', 'episode_id', 'instruction', 'success', 'sim_time', 'stamp')
+)
 
 
 class ExpertAgent:
@@ -201,3 +205,16 @@ class ExpertAgent:
         with self._cond:
             result.last_state = dict(self._states.get(result.episode_id, {}))
         return result
+
+    def task_fields(self, episode_id: str) -> dict | None:
+        """Return the task's own fields of the episode's newest /sim/task_state (None: none came).
+
+        E.g. push_buttons `{'pressed': ['orange']}` (colours in press order), open_drawer
+        `{'openings': [...]}` (m): what the task looked like, which says how an episode failed.
+        The bookkeeping (task, seed, success, sim_time, ...) is left out.
+        """
+        with self._cond:
+            doc = self._states.get(str(episode_id))
+        if doc is None:
+            return None
+        return {k: v for k, v in doc.items() if k not in TASK_STATE_BOOKKEEPING}

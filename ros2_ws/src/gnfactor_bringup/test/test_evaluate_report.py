@@ -8,6 +8,7 @@ from gnfactor_bringup.evaluate_command import (
     active_episode,
     episode_trace,
     evaluation_plan,
+    failures,
     last_keyframe_stamp,
     markdown,
     own_episode,
@@ -88,6 +89,32 @@ def test_summary_is_mean_and_population_std_over_seeds():
         '| open_drawer | 2/4 | 1/4 | 37.5 +- 12.5 |',
         '| open_n | 0/1 | 1/1 | 50.0 +- 50.0 |',
     ]
+
+
+def test_failures_lists_each_failed_episode_with_how_the_task_was_left():
+    rows = [
+        {'index': 2, 'task': 'push_buttons', 'variation': 1, 'seed': 100002, 'success': False,
+         'instruction': 'push the lime button', 'end': 'budget',
+         'final_state': {'pressed': ['orange']}},
+        {'index': 0, 'task': 'push_buttons', 'variation': 1, 'seed': 100000, 'success': True,
+         'instruction': 'push the lime button', 'end': 'success',
+         'final_state': {'pressed': ['lime']}},
+        {'index': 1, 'task': 'open_drawer', 'variation': 0, 'seed': 100001, 'success': False,
+         'instruction': 'open the bottom drawer', 'statuses': ['SUCCEEDED', 'ABORTED'],
+         'final_state': {'openings': [0.0] * 40}},
+        {'index': 3, 'task': 'turn_tap', 'variation': 0, 'seed': 100003, 'success': False,
+         'instruction': 'turn left tap', 'end': 'timeout'},  # written before final_state
+    ]  # fmt: skip
+    lines = failures(rows, width=60).splitlines()
+    assert lines[2:] == [
+        '| open_drawer | 0 | 100001 | open the bottom drawer | SUCCEEDED, ABORTED | '
+        + '{"openings": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0...'
+        + ' |',
+        '| push_buttons | 1 | 100002 | push the lime button | budget | {"pressed": ["orange"]} |',
+        '| turn_tap | 0 | 100003 | turn left tap | timeout | - |',
+    ]
+    assert len(lines[2].split(' | ')[-1]) == 60 + 2  # the cut state and the closing ' |'
+    assert failures([rows[1]]) == ''
 
 
 def test_an_episode_is_matched_to_its_own_act_episode():
