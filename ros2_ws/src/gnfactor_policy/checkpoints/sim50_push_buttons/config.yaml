@@ -1,4 +1,4 @@
-name: sim50_gnfactor_no_diffusion
+name: sim50_gnfactor_no_diffusion_push160_10k
 model:
   grid_size: 50
   scene_bounds:
@@ -42,6 +42,7 @@ model:
   spatial_softmax_temperature: 0.01
   fast_upsample: true
   proprio_skip: true
+  proprio_film: true
 field:
   enabled: true
   hidden: 128
@@ -98,7 +99,7 @@ train:
   eps: 1.0e-06
   trust_clip: 10.0
   batch_size: 2
-  iterations: 5000
+  iterations: 10000
   checkpoint_every: 1000
   log_every: 50
   image_every: 1000
