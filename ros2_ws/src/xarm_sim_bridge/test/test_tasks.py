@@ -18,7 +18,7 @@ from xarm_sim_bridge.tasks import (
     parse_episode_request,
     start_episode,
 )
-from xarm_sim_bridge.tasks.push_buttons import SEQUENCES
+from xarm_sim_bridge.tasks.push_buttons import PRESS_DEPTH, SEQUENCES, TRAVEL
 
 COLOUR = '(' + '|'.join(COLOUR_NAMES) + ')'
 TEMPLATES = {
@@ -223,6 +223,29 @@ def test_push_buttons_wrong_order_is_a_failure(world):
         episode.update(world)
         pb.resetJointState(body, 0, 0.0, physicsClientId=world.client)
     assert not episode.success(world)
+
+
+def test_push_buttons_expert_bottoms_each_cap_out(world, executor):
+    # The demonstrated press is what the policy learns to reach, within a fraction of a voxel
+    # cell: it must go well past PRESS_DEPTH, so the expert presses the whole stroke.
+    variation = next(v for v, s in enumerate(SEQUENCES) if len(s) == 3)
+    episode = start_episode(world, 'push_buttons', variation, 2)
+    deepest = dict.fromkeys(episode.buttons, 0.0)
+
+    def track(w) -> None:
+        episode.update(w)
+        for body in deepest:
+            q = pb.getJointState(body, 0, physicsClientId=w.client)[0]
+            deepest[body] = min(deepest[body], q)
+
+    executor.reset(on_tick=track)
+    outcomes = [executor.execute(kf) for kf in episode.expert_keyframes(world)]
+    assert [o.status for o in outcomes] == ['SUCCEEDED'] * len(outcomes), outcomes
+    assert episode.success(world)
+    for body in episode.targets:  # m, joint down is negative
+        assert deepest[body] < -(TRAVEL - 0.0015) < -(PRESS_DEPTH + 0.005), deepest
+    for body in set(episode.buttons) - set(episode.targets):
+        assert deepest[body] > -0.001, deepest  # the distractor was never touched
 
 
 @pytest.mark.parametrize('name, joint_of_other', [('open_drawer', 0), ('turn_tap', 1)])

@@ -37,7 +37,10 @@ CAP_HALF = (0.02, 0.02, 0.006)  # m
 CAP_REST_Z = 2 * HOUSING_HALF[2] + CAP_HALF[2]  # cap centre at rest, m above the table
 TRAVEL = 0.012  # m, cap stroke
 PRESS_DEPTH = 0.005  # m, counted as pressed beyond this
-EXPERT_PRESS = 0.009  # m, how deep the expert presses
+# m, how deep the expert presses: the whole stroke, as a person bottoms a button out. A
+# shallower demonstration (it was 9 mm) leaves the learned press only the 4 mm between it and
+# PRESS_DEPTH, a third of a sim50 voxel cell, and act's sub-cell estimate fell short by that.
+EXPERT_PRESS = TRAVEL
 SPRING_FORCE = 4.0  # N, the cap's return drive
 
 
