@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         card = checkpoint_card(checkpoint)
     except UsageError as exc:
         parser.error(str(exc))
-    trained = {t.task: t for t in card.tasks} if card is not None else {}
+    trained = {t.task: t for t in card.trained_tasks()} if card is not None else {}
     if card is None:
         print(
             f'demo: warning: checkpoint {checkpoint} has no model card: which tasks it was '

@@ -13,7 +13,10 @@ card.json:
      "model_sha256": sha256 of the model.safetensors it describes,
      "config": {"name", "sha256"},          # sha256 of the config's canonical JSON
      "training": {"steps", "wall_seconds", "machine": {...}, "language_encoder",
-                  "feature_loss", "command", "date"},
+                  "feature_loss", "command", "date",
+                  "init_from": {"checkpoint", "model_sha256", "config", "steps", "tasks"}},
+                  # init_from only for a run that started from other weights (train --init);
+                  # its tasks are those of the initial weights' card
      "data": {"episodes", "tasks": [TaskData], "sources": [DataSource]},
      "evaluations": [Evaluation],
      "unknown": [str],                      # what this card cannot say, and why
@@ -111,13 +114,34 @@ class ModelCard:
         """The trained tasks, in the card's order."""
         return [TaskData(**t) for t in self.data.get('tasks', [])]
 
+    @property
+    def initial_tasks(self) -> list[TaskData]:
+        """The tasks the initial weights were trained on (train --init; else empty)."""
+        return [TaskData(**t) for t in (self.training.get('init_from') or {}).get('tasks', [])]
+
+    def trained_tasks(self) -> list[TaskData]:
+        """Every task the weights learned: this run's, then the initial weights' (merged).
+
+        A task in both gets the union of variations, instructions and seeds, and the sum of
+        demonstrations.
+        """
+        merged: dict[str, TaskData] = {}
+        for t in self.tasks + self.initial_tasks:
+            m = merged.setdefault(t.task, TaskData(t.task))
+            m.variations = sorted(set(m.variations) | set(t.variations))
+            m.instructions = sorted(set(m.instructions) | set(t.instructions))
+            m.seeds = sorted(set(m.seeds) | set(t.seeds))
+            m.demonstrations += t.demonstrations
+            m.sources += [s for s in t.sources if s not in m.sources]
+        return list(merged.values())
+
     def task_names(self) -> list[str]:
         """Return the names of the trained tasks ('unknown' where the data did not say)."""
-        return [t.task for t in self.tasks]
+        return [t.task for t in self.trained_tasks()]
 
     def instructions(self) -> list[str]:
-        """Return every trained instruction, exactly as in the demonstrations."""
-        return sorted({i for t in self.tasks for i in t.instructions})
+        """Return every trained instruction, exactly as in the demonstrations (both runs)."""
+        return sorted({i for t in self.trained_tasks() for i in t.instructions})
 
     def to_dict(self) -> dict[str, Any]:
         """Return the JSON object (format tag first)."""
@@ -324,7 +348,11 @@ def summary(card: ModelCard) -> str:
         f'{t.demonstrations} demos)'
         for t in card.tasks
     )
-    line = f'{cfg}, {steps if steps is not None else "?"} steps; trained on {tasks or "unknown"}'
+    line = f'{cfg}, {steps if steps is not None else "?"} steps'
+    init = card.training.get('init_from')
+    if init:
+        line += f' (initialised from {init.get("config", "?")} at {init.get("steps", "?")} steps)'
+    line += f'; trained on {tasks or "unknown"}'
     line += f'; {len(card.instructions())} instruction(s)'
     if card.evaluations:
         ev = card.evaluations[-1]
@@ -372,6 +400,20 @@ def render_markdown(card: ModelCard) -> str:
         lines.append(f'- command: `{tr["command"]}`')
     if tr.get('date'):
         lines.append(f'- date: {tr["date"]}')
+    init = tr.get('init_from')
+    if init:
+        lines.append(
+            f'- initialised from: `{init.get("checkpoint", "?")}` ({init.get("config", "?")}, '
+            f'{init.get("steps", "?")} steps; model.safetensors sha256 '
+            f'`{init.get("model_sha256", "?")}`), trained on: '
+            + (
+                ', '.join(
+                    f'{t.task} ({len(t.variations)} variations, {t.demonstrations} demos)'
+                    for t in card.initial_tasks
+                )
+                or 'unknown (no card)'
+            )
+        )
     lines += [
         '',
         '## Training data',

@@ -39,11 +39,14 @@ from .card import (
     unknowns_of,
 )
 from .checkpoint import (
+    PathLike,
+    check_scene,
     check_state_dict,
     load_optimizer_state,
     load_trainer_state,
     read_checkpoint,
     save_checkpoint,
+    sha256_file,
 )
 from .config import GNFactorConfig, TrainConfig
 from .data import Sample, SampleCache, VoxelizeFn, fill_teacher_features
@@ -324,12 +327,14 @@ def training_card(
     device: torch.device,
     feature_loss: bool,
     command: str = '',
+    init_from: Optional[dict] = None,
 ) -> ModelCard:
     """Return the model card of a checkpoint at ``step`` (model_sha256 is set when it is saved).
 
     episodes: the sample cache's episode infos; sources: episode_dataset.describe_sources of the
     `--data` arguments (empty when train() was given a cache directly); wall_seconds: the run's
-    training time so far, resumed runs included.
+    training time so far, resumed runs included; init_from: :func:`initial_weights`' record of
+    the weights the run started from (train --init), None for a run from scratch.
     """
     labels = {bag: src.label() for src, bags in sources for bag in bags}
     tasks = tasks_from_episodes(episodes, labels)
@@ -351,6 +356,7 @@ def training_card(
             'feature_loss': bool(feature_loss),
             'command': command,
             'date': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
+            **({'init_from': init_from} if init_from else {}),
         },
         data={
             'episodes': len(episodes),
@@ -359,6 +365,44 @@ def training_card(
         },
         unknown=unknown,
     )
+
+
+class InitError(ValueError):
+    """`--init` names weights this run cannot start from; the message says why."""
+
+
+def initial_weights(
+    directory: PathLike, model: nn.Module, cfg: GNFactorConfig, language_encoder: str
+) -> Tuple[Dict[str, torch.Tensor], dict]:
+    """Read the weights a fine-tuning run starts from (train --init) and their card record.
+
+    The checkpoint in ``directory`` must fit ``model`` tensor for tensor and share ``cfg``'s
+    scene (bounds in metres, link_base; grid) and language encoder: the voxels and the
+    instruction features mean the same to both. ValueError says what differs. Returns (state
+    dict, the card's ``training.init_from``: checkpoint, model_sha256, config, steps, tasks).
+    """
+    try:
+        init_cfg, state, manifest = read_checkpoint(directory)
+        check_state_dict(model, state)
+        check_scene(cfg, init_cfg.model.scene_bounds, init_cfg.model.grid_size)
+    except (ValueError, FileNotFoundError) as exc:
+        raise InitError(f'--init {directory}: {exc}') from None
+    theirs = (manifest.get('extra') or {}).get('language_encoder_name')
+    if theirs is not None and theirs != language_encoder:
+        raise InitError(
+            f'--init {directory}: trained with language encoder {theirs}, this run uses '
+            f'{language_encoder}'
+        )
+    card = read_card(directory)
+    record = {
+        'checkpoint': str(directory),
+        'model_sha256': manifest.get('model_sha256', ''),
+        'config': init_cfg.name,
+        'steps': int(manifest.get('step', 0)),
+        # The initial weights' own tasks, and theirs in turn: what the weights have seen.
+        'tasks': [asdict(t) for t in card.trained_tasks()] if card is not None else [],
+    }
+    return state, record
 
 
 def train(
@@ -373,6 +417,7 @@ def train(
     sources: Sequence[Tuple[DataSource, List[str]]] = (),
     command: str = '',
     stop_at: Optional[int] = None,
+    init_from: Optional[PathLike] = None,
 ) -> Dict[str, float]:
     """Train from a sample cache; returns the last logged losses (rank 0). See module docstring.
 
@@ -381,7 +426,9 @@ def train(
     if there is one, 'required' insists on one (ValueError without), False starts afresh.
     ``stop_at``: stop after this step with a checkpoint, the schedule still that of
     ``iterations``; a later call continues exactly (as does one after SIGINT/SIGTERM, which stop
-    after the step in progress).
+    after the step in progress). ``init_from``: a checkpoint directory whose weights a fresh run
+    starts from (fine-tuning: the optimizer, schedule and step start anew); a resumed run keeps
+    the record of the weights it started from, and must name the same ones.
     """
     world = int(os.environ.get('WORLD_SIZE', '1'))
     rank = int(os.environ.get('RANK', '0'))
@@ -430,6 +477,7 @@ def train(
     step = 0
     wall_before = 0.0  # training wall time of the run before this resume, s
     rng_saved = None  # the torch RNG states the checkpoint was saved with
+    init_record = None  # the card's training.init_from
     ck = latest_checkpoint(out) if resume else None
     if ck is not None:
         _, state, _ = read_checkpoint(ck)
@@ -439,10 +487,24 @@ def train(
         rng_saved = load_trainer_state(ck).get('rng')
         previous = read_card(ck)
         wall_before = float((previous.training if previous else {}).get('wall_seconds') or 0.0)
+        init_record = (previous.training if previous else {}).get('init_from')
+        if init_from is not None:
+            given = sha256_file(Path(init_from) / 'model.safetensors')
+            if (init_record or {}).get('model_sha256') != given:
+                raise InitError(
+                    f'--init {init_from}: the run in {out} did not start from these weights '
+                    f'(its card: {(init_record or {}).get("checkpoint", "from scratch")}); '
+                    f'resume it without --init, or give another --out'
+                )
         if is_main:
             log.info('resumed from %s at step %d', ck, step)
     elif resume == 'required':
         raise ValueError(f'--resume: no checkpoint to resume from in {out / "checkpoints"}')
+    elif init_from is not None:
+        state, init_record = initial_weights(init_from, model, cfg, lang_enc.name)
+        model.load_state_dict(state)
+        if is_main:
+            log.info('initialised from %s (step %d)', init_from, init_record['steps'])
     stepper: nn.Module = TrainStep(model)
     if world > 1:
         stepper = nn.parallel.DistributedDataParallel(
@@ -559,6 +621,7 @@ def train(
                 device=dev,
                 feature_loss=bool(feat_on),
                 command=command,
+                init_from=init_record,
             )
             save_checkpoint(
                 out / 'checkpoints' / f'step_{step:07d}',
@@ -688,6 +751,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         'run; run the command again to continue). Ctrl-C also stops after the current step',
     )
     ap.add_argument('--threads', type=int, default=0, help='torch CPU threads (0 = torch default)')
+    ap.add_argument(
+        '--init',
+        default=None,
+        metavar='CHECKPOINT',
+        help="fine-tune: start from this checkpoint directory's weights (same architecture, "
+        'scene and language encoder) with a fresh optimizer and schedule; the card records it',
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='[%(levelname)s] %(name)s: %(message)s')
     if args.threads:
@@ -703,6 +773,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.init is not None:  # before the data: a cache build can take minutes
+        try:
+            read_checkpoint(args.init)
+        except (ValueError, FileNotFoundError) as exc:
+            print(f'train: error: --init: {exc}', file=sys.stderr)
+            return 2
     try:
         teacher = build_teacher(cfg.teacher) if cfg.field.enabled else None
     except TeacherError as exc:
@@ -728,18 +804,23 @@ def main(argv: Optional[List[str]] = None) -> int:
             ):
                 time.sleep(1.0)
     raw = sys.argv[1:] if argv is None else list(argv)
-    result = train(
-        cfg,
-        data,
-        args.out,
-        perception_voxelizer(cfg),
-        iterations=args.iterations,
-        device=args.device,
-        resume='required' if args.resume else not args.no_resume,
-        stop_at=args.stop_at,
-        sources=describe_sources(args.data),
-        command=shlex.join(['ros2', 'run', 'gnfactor_policy', 'train', *raw]),
-    )
+    try:
+        result = train(
+            cfg,
+            data,
+            args.out,
+            perception_voxelizer(cfg),
+            iterations=args.iterations,
+            device=args.device,
+            resume='required' if args.resume else not args.no_resume,
+            stop_at=args.stop_at,
+            init_from=args.init,
+            sources=describe_sources(args.data),
+            command=shlex.join(['ros2', 'run', 'gnfactor_policy', 'train', *raw]),
+        )
+    except InitError as exc:
+        print(f'train: error: {exc}', file=sys.stderr)
+        return 2
     if int(os.environ.get('RANK', '0')) == 0:
         print(json.dumps({'final_losses': result}))
     if dist.is_initialized():

@@ -356,3 +356,82 @@ def test_a_signal_stops_train_with_a_checkpoint_and_exit_code_3(tmp_path, capsys
     assert f'stopped at step {step} of 500' in capsys.readouterr().err
     # Finished (here: --stop-at the saved step), it exits 0.
     assert train_main([*args, '--stop-at', str(step)]) == 0
+
+
+def test_init_fine_tunes_from_other_weights_and_the_card_says_so(tmp_path):
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['train'].update(iterations=2, checkpoint_every=100, log_every=1, image_every=100)
+    cfg = GNFactorConfig.from_dict(d)
+    vox = perception_voxelizer(cfg)
+    base_eps = [synthetic_episode(seed=s, instruction=f'lift block {s}') for s in (0, 1)]
+    for s, ep in enumerate(base_eps):
+        ep.info = {'task': 'lift', 'variation': s, 'seed': 40 + s, 'bag': f'/bags/lift{s}'}
+    build_cache(base_eps, str(tmp_path / 'base_cache'), cfg, progress=False)
+    train(cfg, str(tmp_path / 'base_cache'), str(tmp_path / 'base'), vox, device='cpu',
+          progress=False)  # fmt: skip
+    base = latest_checkpoint(tmp_path / 'base')
+    new = synthetic_episode(seed=5, instruction='push block 5')
+    new.info = {'task': 'push', 'variation': 0, 'seed': 7, 'bag': '/bags/push0'}
+    build_cache([new], str(tmp_path / 'cache'), cfg, progress=False)
+    # A vanishing lr: the fine-tuning steps leave the parameters where they started, so they
+    # show which weights those were.
+    d['train']['lr'] = 1e-12
+    still = GNFactorConfig.from_dict(d)
+    train(still, str(tmp_path / 'cache'), str(tmp_path / 'ft'), vox, device='cpu',
+          progress=False, init_from=base)  # fmt: skip
+    train(still, str(tmp_path / 'cache'), str(tmp_path / 'scratch'), vox, device='cpu',
+          progress=False)  # fmt: skip
+
+    def params(run):
+        model = load_model(latest_checkpoint(tmp_path / run), with_field=True)[0]
+        return dict(model.named_parameters())
+
+    theirs, ours, scratch = params('base'), params('ft'), params('scratch')
+    assert all(torch.allclose(theirs[k], ours[k], rtol=0, atol=1e-8) for k in theirs)
+    assert not all(torch.allclose(theirs[k], scratch[k], rtol=0, atol=1e-3) for k in theirs)
+    ck = latest_checkpoint(tmp_path / 'ft')
+    card = read_card(ck)
+    init = card.training['init_from']
+    assert init['checkpoint'] == str(base) and init['steps'] == 2 and init['config'] == 'tiny'
+    assert init['model_sha256'] == json.loads((base / 'manifest.json').read_text())['model_sha256']
+    assert [t.task for t in card.tasks] == ['push']  # this run's data
+    assert card.task_names() == ['push', 'lift']  # what the weights learned
+    assert card.instructions() == ['lift block 0', 'lift block 1', 'push block 5']
+    assert 'initialised from tiny at 2 steps' in (ck / 'README.md').read_text()
+    assert 'scratch' not in json.dumps(read_card(latest_checkpoint(tmp_path / 'scratch')).training)
+    assert 'init_from' not in read_card(latest_checkpoint(tmp_path / 'scratch')).training
+    # A resumed run keeps its record; it refuses other initial weights.
+    train(still, str(tmp_path / 'cache'), str(tmp_path / 'ft'), vox, iterations=3, device='cpu',
+          progress=False, init_from=base)  # fmt: skip
+    assert read_card(latest_checkpoint(tmp_path / 'ft')).training['init_from'] == init
+    with pytest.raises(ValueError, match='did not start from these weights'):
+        train(still, str(tmp_path / 'cache'), str(tmp_path / 'scratch'), vox, iterations=3,
+              device='cpu', progress=False, init_from=base)  # fmt: skip
+    # Weights of another shape, or of another scene, are refused before any step.
+    d['model']['latent_dim'] = 48
+    with pytest.raises(ValueError, match=r'--init .*shape mismatches'):
+        train(GNFactorConfig.from_dict(d), str(tmp_path / 'cache'), str(tmp_path / 'wide'), vox,
+              device='cpu', progress=False, init_from=base)  # fmt: skip
+    d['model']['latent_dim'] = 32
+    d['model']['scene_bounds'] = [0.2, -0.5, 0.0, 1.2, 0.5, 1.2]
+    tall = GNFactorConfig.from_dict(d)
+    build_cache([new], str(tmp_path / 'tall_cache'), tall, progress=False)
+    with pytest.raises(ValueError, match=r'--init .*scene bounds'):
+        train(tall, str(tmp_path / 'tall_cache'), str(tmp_path / 'tall'),
+              perception_voxelizer(tall), device='cpu', progress=False, init_from=base)  # fmt: skip
+    assert not (tmp_path / 'wide' / 'checkpoints').exists()
+
+
+def test_the_train_command_refuses_an_init_that_is_not_a_checkpoint(tmp_path, capsys):
+    cfg, _ = _setup(tmp_path)
+    cfg_file = tmp_path / 'tiny.yaml'
+    cfg.to_yaml(cfg_file)
+    (tmp_path / 'not_a_checkpoint').mkdir()
+    for init, what in ((tmp_path / 'missing', 'no such directory'),
+                       (tmp_path / 'not_a_checkpoint', 'manifest.json missing')):  # fmt: skip
+        rc = train_main(['--config', str(cfg_file), '--data', str(tmp_path / 'cache'),
+                         '--out', str(tmp_path / 'run'), '--init', str(init)])  # fmt: skip
+        assert rc == 2
+        err = capsys.readouterr().err
+        assert err.startswith('train: error: --init:') and what in err, err
+    assert not (tmp_path / 'run').exists()  # refused before anything was written
