@@ -378,11 +378,15 @@ def initial_weights(
 
     The checkpoint in ``directory`` must fit ``model`` tensor for tensor and share ``cfg``'s
     scene (bounds in metres, link_base; grid) and language encoder: the voxels and the
-    instruction features mean the same to both. ValueError says what differs. Returns (state
-    dict, the card's ``training.init_from``: checkpoint, model_sha256, config, steps, tasks).
+    instruction features mean the same to both. A run without the field starts its policy from
+    a field-on checkpoint (the field's tensors are left out, as load_model does). InitError (a
+    ValueError) says what differs. Returns (state dict, the card's ``training.init_from``:
+    checkpoint, model_sha256, config, steps, tasks).
     """
     try:
         init_cfg, state, manifest = read_checkpoint(directory)
+        if getattr(model, 'field', None) is None:
+            state = {k: v for k, v in state.items() if not k.startswith('field.')}
         check_state_dict(model, state)
         check_scene(cfg, init_cfg.model.scene_bounds, init_cfg.model.grid_size)
     except (ValueError, FileNotFoundError) as exc:

@@ -407,6 +407,13 @@ def test_init_fine_tunes_from_other_weights_and_the_card_says_so(tmp_path):
     with pytest.raises(ValueError, match='did not start from these weights'):
         train(still, str(tmp_path / 'cache'), str(tmp_path / 'scratch'), vox, iterations=3,
               device='cpu', progress=False, init_from=base)  # fmt: skip
+    # A run without the field fine-tunes the policy of a field-on checkpoint.
+    d['field']['enabled'] = False
+    train(GNFactorConfig.from_dict(d), str(tmp_path / 'cache'), str(tmp_path / 'nofield'), vox,
+          device='cpu', progress=False, init_from=base)  # fmt: skip
+    policy = dict(load_model(latest_checkpoint(tmp_path / 'nofield'))[0].named_parameters())
+    assert policy and all(torch.allclose(theirs[k], policy[k], rtol=0, atol=1e-8) for k in policy)
+    d['field']['enabled'] = True
     # Weights of another shape, or of another scene, are refused before any step.
     d['model']['latent_dim'] = 48
     with pytest.raises(ValueError, match=r'--init .*shape mismatches'):
