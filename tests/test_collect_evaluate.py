@@ -232,6 +232,29 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
     assert len(bag_paths(out)) == 2
 
 
+def test_collect_with_a_distractor_pool_records_what_the_sim_built(tmp_path):
+    out = tmp_path / 'pooled'
+    pool = ['gray', 'azure', 'orange']
+    r = run('collect', '--task', 'turn_tap', '--episodes', '1', '--distractor-pool', 'gray',
+            '--out', str(out), timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "task 'turn_tap' has no distractor pool" in r.stderr, r.stderr
+    assert not out.exists()
+    r = run('collect', '--task', 'push_buttons', '--episodes', '1', '--distractor-pool', 'mauve',
+            '--out', str(out), timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "['mauve'] not in the palette" in r.stderr, r.stderr
+    # Variation 1 is "push the lime button": every layout shows one of the pool's colours.
+    r = run('collect', '--task', 'push_buttons', '--variations', '1', '--episodes', '1',
+            '--distractor-pool', *pool, '--out', str(out), timeout=180)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    index = json.loads((out / 'index.json').read_text())
+    assert index['complete'] and index['distractor_pool'] == pool
+    meta = eb.read_episode_metadata(out / index['episodes'][0]['path'])
+    assert meta['distractor_pool'] == pool and meta['instruction'] == 'push the lime button'
+    r = run('collect', '--task', 'push_buttons', '--variations', '1', '--episodes', '1',
+            '--distractor-pool', 'gray', '--out', str(out), '--resume', timeout=60)  # fmt: skip
+    assert r.returncode == 2 and 'collected with --distractor-pool' in r.stderr, r.stderr
+
+
 def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):
     out = tmp_path / 'eval'
     r = run(

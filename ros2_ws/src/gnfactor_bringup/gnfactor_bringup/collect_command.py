@@ -97,6 +97,7 @@ class CollectConfig(SimWorkerConfig):
     nerf_timeout: float = 30.0
     approach_noise: float = 0.0
     min_free_bytes: int = 512 << 20
+    distractor_pool: tuple[str, ...] = ()
 
 
 # ------------------------------------------------------------------------------ validation
@@ -190,6 +191,7 @@ def check_resumable(out: Path, expected: CollectionIndex) -> CollectionIndex:
         ('camera_rate', '--camera-rate'),
         ('max_replacements', '--max-replacements'),
         ('approach_noise', '--approach-noise'),
+        ('distractor_pool', '--distractor-pool'),
     )
     for name, flag in settings:
         before, now = getattr(index, name), getattr(expected, name)
@@ -268,7 +270,7 @@ class EpisodeCollector:
 
         self.session, self.config = session, config
         node = session.node
-        self.agent = PreparedExpert(node)
+        self.agent = PreparedExpert(node, config.distractor_pool)
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
@@ -356,6 +358,15 @@ class EpisodeCollector:
             'keyframes_planned': len(plan['keyframes']),
             'approach_noise': noise,
         }
+        # The sim's echo, not the request: the bag says how its layout was really built.
+        built_pool = plan.get('distractor_pool', [])
+        if built_pool != list(cfg.distractor_pool):
+            raise RuntimeError(
+                f'the sim built {job.task} seed {job.seed} with distractor pool {built_pool}, '
+                f'not the requested {list(cfg.distractor_pool)} (a sim without the option?)'
+            )
+        if built_pool:
+            setup['distractor_pool'] = built_pool
         self._metadata(setup)
         started = session.call_trigger('/recorder/start')
         if not started.success:
@@ -529,6 +540,15 @@ def _parse(argv):
         help="shift the expert's free-space approach keyframes by up to this many "
         'metres per axis (seeded; demonstrations that recover; default 0)',
     )
+    ap.add_argument(
+        '--distractor-pool',
+        nargs='+',
+        default=[],
+        metavar='COLOUR',
+        help='palette colours each layout draws a distractor from first (push_buttons: the '
+        'colours the other collected instructions name, demonstrations with confusable '
+        "distractors); default: the task's own layouts",
+    )
     ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
     ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
     ap.add_argument(
@@ -605,9 +625,14 @@ def validate(args) -> tuple[list[int], Path]:
     if getattr(args, 'camera_rate', 1.0) <= 0:
         raise UsageError(f'--camera-rate must be > 0 Hz, got {args.camera_rate}')
     variations = resolve_variations(args.task, args.variations)
-    from xarm_sim_bridge.tasks import get_task
+    from xarm_sim_bridge.tasks import check_distractor_pool, get_task
 
-    base = get_task(args.task).base_task
+    task = get_task(args.task)
+    try:
+        check_distractor_pool(task, getattr(args, 'distractor_pool', []))
+    except ValueError as exc:
+        raise UsageError(f'--distractor-pool: {exc}') from None
+    base = task.base_task
     if base:
         raise UsageError(
             f'{args.task} is a generalisation task of {base} (GNFactor Table 6): it is only '
@@ -646,6 +671,7 @@ def main(argv: list[str] | None = None) -> int:
         camera_rate=args.camera_rate,
         max_replacements=args.episodes if args.max_replacements is None else args.max_replacements,
         approach_noise=args.approach_noise,
+        distractor_pool=list(args.distractor_pool),
     )
     jobs = episode_plan(args.task, variations, args.episodes, args.seed)
     if args.resume:
@@ -682,6 +708,7 @@ def main(argv: list[str] | None = None) -> int:
         nerf_timeout=args.nerf_timeout,
         approach_noise=args.approach_noise,
         min_free_bytes=args.min_free_mb << 20,
+        distractor_pool=tuple(args.distractor_pool),
         realtime=args.realtime,
         max_speed=args.sim_speed,
     )

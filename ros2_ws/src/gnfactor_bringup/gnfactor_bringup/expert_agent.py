@@ -15,6 +15,7 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass, field
+from typing import Sequence
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -54,8 +55,10 @@ TASK_STATE_BOOKKEEPING = frozenset(
 class ExpertAgent:
     """Runs (task, variation, seed) episodes with the sim's scripted expert."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, distractor_pool: Sequence[str] = ()) -> None:
+        """distractor_pool: sent with every episode request (collect --distractor-pool)."""
         self.node = node
+        self.distractor_pool = list(distractor_pool)
         self.keyframes = KeyframeClient(node)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(
@@ -118,18 +121,10 @@ class ExpertAgent:
         reports that on /sim/task_state and in its log).
         """
         episode_id = uuid.uuid4().hex[:12]
-        self.episode_pub.publish(
-            String(
-                data=json.dumps(
-                    {
-                        'task': task,
-                        'variation': int(variation),
-                        'seed': int(seed),
-                        'episode_id': episode_id,
-                    }
-                )
-            )
-        )
+        request = {'task': task, 'variation': int(variation), 'seed': int(seed)}
+        if self.distractor_pool:
+            request['distractor_pool'] = self.distractor_pool
+        self.episode_pub.publish(String(data=json.dumps({**request, 'episode_id': episode_id})))
         plan = self._wait(self._plans, episode_id, lambda _: True, timeout)
         if plan is None:
             raise TimeoutError(

@@ -103,6 +103,8 @@ class CollectionIndex:
     max_replacements: int = 0
     approach_noise: float = 0.0  # m, gnfactor_bringup.expert_noise.perturb_approach
     nerf_every: int | None = None  # ring views with every N-th camera frame; None: not recorded
+    # Palette colours each layout drew a distractor from first (collect --distractor-pool).
+    distractor_pool: list[str] = field(default_factory=list)
     replaced: int = 0  # failed expert episodes replaced so far
     episodes: list[IndexEntry] = field(default_factory=list)
     failed: list[IndexEntry] = field(default_factory=list)
@@ -123,6 +125,8 @@ class CollectionIndex:
     def to_dict(self) -> dict[str, Any]:
         """Return the JSON object (format tag first)."""
         doc = _to_dict(self, ('nerf_every',))  # absent in indexes written before it existed
+        if not doc['distractor_pool']:  # written only when used: older indexes stay as they are
+            del doc['distractor_pool']
         doc['episodes'] = [e.to_dict() for e in self.episodes]
         doc['failed'] = [e.to_dict() for e in self.failed]
         return {'format': INDEX_FORMAT, **doc}

@@ -304,9 +304,48 @@ def test_stack_needs_the_right_colour_and_count(world):
     assert episode.stacked(world) == 3 and episode.success(world)
 
 
+TRAINED = ('lime', 'gray', 'azure', 'orange')  # the main job's four single-button variations
+
+
+def test_push_buttons_distractor_pool_puts_a_confusable_colour_in_every_layout(world):
+    single = {s[0]: v for v, s in enumerate(SEQUENCES) if len(s) == 1 and s[0] in TRAINED}
+    assert set(single) == set(TRAINED)
+    own, pooled = [], []
+    for seed in range(40):
+        colour = TRAINED[seed % 4]
+        for pool, into in (((), own), (TRAINED, pooled)):
+            episode = start_episode(world, 'push_buttons', single[colour], seed, pool)
+            distractors = [c for b, c in episode.buttons.items() if b not in episode.targets]
+            assert len(distractors) == 2 and colour not in distractors
+            assert len(set(episode.buttons.values())) == 3
+            into.append(sum(c in TRAINED for c in distractors))
+    assert min(pooled) >= 1  # every pooled layout shows another trained colour
+    assert min(own) == 0  # the task's own layouts often show none (evaluation's distribution)
+    # ... and still untrained colours: the second distractor comes from the whole palette.
+    assert sum(n == 1 for n in pooled) > 20, pooled
+
+
+def test_an_empty_distractor_pool_keeps_the_tasks_own_layouts(world):
+    for seed in (3, 100000, 200004):
+        first = snapshot_after(world, 'push_buttons', 1, seed)
+        start_episode(world, 'push_buttons', 1, seed, ())
+        np.testing.assert_array_equal(snapshot(world), first)
+    colours = lambda pool: sorted(  # noqa: E731
+        start_episode(world, 'push_buttons', 1, 11, pool).buttons.values()
+    )
+    assert colours(()) == colours(())
+    assert colours(TRAINED) == colours(TRAINED)  # the pooled layout is seeded too
+
+
 def test_episode_requests_are_validated():
     ok = parse_episode_request(json.dumps({'task': 'turn_tap', 'variation': 1, 'seed': 4}), 'e1')
     assert (ok.task, ok.variation, ok.seed, ok.episode_id) == ('turn_tap', 1, 4, 'e1')
+    assert ok.distractor_pool == ()
+    pooled = parse_episode_request(
+        json.dumps({'task': 'push_buttons', 'variation': 1, 'seed': 4, 'distractor_pool': TRAINED}),
+        'e2',
+    )
+    assert pooled.distractor_pool == TRAINED
     for text, message in [
         ('{"task": "fly", "variation": 0, "seed": 0}', 'unknown task'),
         ('{"task": "turn_tap", "variation": 2, "seed": 0}', 'variation 2'),
@@ -314,6 +353,15 @@ def test_episode_requests_are_validated():
         ('{"task": "turn_tap", "variation": 0, "seed": -1}', 'seed'),
         ('[1, 2]', 'JSON object'),
         ('task=turn_tap', 'not JSON'),
+        ('{"task": "turn_tap", "variation": 0, "seed": 0, "distractor_pool": ["red"]}', 'has no'),
+        (
+            '{"task": "push_buttons", "variation": 0, "seed": 0, "distractor_pool": ["mauve"]}',
+            'not in the palette',
+        ),
+        (
+            '{"task": "push_buttons", "variation": 0, "seed": 0, "distractor_pool": "gray"}',
+            'list of colour names',
+        ),
     ]:
         with pytest.raises((UnknownTask, ValueError), match=message):
             parse_episode_request(text, 'x')

@@ -501,7 +501,9 @@ class SimNode(Node):
     def _start_episode(self, request: EpisodeRequest) -> None:
         """Physics thread: arm home, previous objects removed, the requested episode built."""
         t0 = time.perf_counter()
-        self.episode = start_episode(self.world, request.task, request.variation, request.seed)
+        self.episode = start_episode(
+            self.world, request.task, request.variation, request.seed, request.distractor_pool
+        )
         self._episode_frames = 0
         self.episode_info = {
             'task': request.task,
@@ -510,6 +512,8 @@ class SimNode(Node):
             'episode_id': request.episode_id,
             'instruction': self.episode.instruction,
         }
+        if request.distractor_pool:
+            self.episode_info['distractor_pool'] = list(request.distractor_pool)
         keyframes = [k.as_dict() for k in self.episode.expert_keyframes(self.world)]
         self.instruction_pub.publish(String(data=self.episode.instruction))
         self.expert_pub.publish(

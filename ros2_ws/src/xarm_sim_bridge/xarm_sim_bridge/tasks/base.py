@@ -394,6 +394,10 @@ class Task(ABC):
     # Keyframes a policy episode may take (evaluate's default --keyframe-budget): act's 8, or more
     # where the expert itself needs more (its keyframe count plus a margin for corrections).
     keyframe_budget: int = 8
+    # Whether `build` takes a `distractor_pool` (palette colours its distractors are drawn from
+    # first): a collect option for demonstrations with confusable distractors, never used by
+    # evaluate, so the evaluation layouts stay the task's own distribution.
+    takes_distractor_pool: bool = False
 
     @abstractmethod
     def variation_count(self) -> int:

@@ -8,6 +8,8 @@ Success: the pressed buttons, in order, are exactly the instructed sequence.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 import pybullet as pb
 
@@ -119,12 +121,14 @@ class PushButtons(Task):
         seq = SEQUENCES[self.check_variation(variation)]
         return 'push the ' + ', then the '.join(f'{c} button' for c in seq)
 
-    def build(self, world, variation, rng) -> PushButtonsEpisode:
+    takes_distractor_pool = True
+
+    def build(
+        self, world, variation, rng, distractor_pool: Sequence[str] = ()
+    ) -> PushButtonsEpisode:
+        """Build the buttons (and push_d's jars); see `distractor_colours` for the colours."""
         seq = SEQUENCES[self.check_variation(variation)]
-        others = [c for c in COLOUR_NAMES if c not in seq]
-        distractors = [
-            others[i] for i in rng.choice(len(others), BUTTONS - len(seq), replace=False)
-        ]
+        distractors = distractor_colours(seq, rng, distractor_pool)
         colours = list(seq) + distractors
         order = rng.permutation(BUTTONS)
         xy = sample_layout(rng, BUTTONS + self.jars, (0.32, 0.56), (-0.25, 0.25), 0.11)
@@ -143,6 +147,28 @@ class PushButtons(Task):
         return PushButtonsEpisode(
             self.name, variation, self.instruction(variation), buttons, [by_colour[c] for c in seq]
         )
+
+
+def distractor_colours(
+    seq: Sequence[str], rng: np.random.Generator, pool: Sequence[str] = ()
+) -> list[str]:
+    """Return the BUTTONS - len(seq) distractor colours of an episode with sequence `seq`.
+
+    Without a pool, drawn from the palette colours not in `seq`, all equally likely (the task's
+    own distribution, the one every evaluation uses). With a pool (collect --distractor-pool),
+    the first distractor is drawn from the pool's colours not in `seq`, when there are any, and
+    the rest as before from the colours left: each demonstration then shows at least one
+    button whose colour another instruction asks for, which is the confusion act makes (it
+    presses another trained colour, never an untrained one), and still shows untrained colours.
+    """
+    others = [c for c in COLOUR_NAMES if c not in seq]
+    count = BUTTONS - len(seq)
+    confusable = [c for c in dict.fromkeys(pool) if c in others]
+    if not pool or not confusable or count == 0:
+        return [others[i] for i in rng.choice(len(others), count, replace=False)]
+    first = confusable[int(rng.integers(len(confusable)))]
+    rest = [c for c in others if c != first]
+    return [first] + [rest[i] for i in rng.choice(len(rest), count - 1, replace=False)]
 
 
 def _make_button(world, xy, yaw: float, colour: str) -> int:

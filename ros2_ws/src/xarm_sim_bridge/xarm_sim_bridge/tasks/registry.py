@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
-from .base import Task, TaskEpisode
+from .base import COLOUR_NAMES, Task, TaskEpisode
 from .close_jar import CloseJar
 from .drag_stick import DragStick, DragStickDistractors
 from .kitchen import KitchenFaucet, KitchenOven, KitchenTeapot
@@ -71,17 +72,47 @@ def episode_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(int(seed))
 
 
-def start_episode(world, task: str, variation: int, seed: int) -> TaskEpisode:
+def check_distractor_pool(task: Task, pool: Sequence[str]) -> tuple[str, ...]:
+    """`pool` as a tuple of palette colours, or ValueError naming what is wrong.
+
+    An empty pool is always valid (the task's own layouts); a non-empty one needs a task whose
+    build takes it (Task.takes_distractor_pool) and colours of the palette.
+    """
+    if isinstance(pool, str) or not all(isinstance(c, str) for c in pool):
+        raise ValueError(f'distractor_pool must be a list of colour names, got {pool!r}')
+    pool = tuple(pool)
+    if not pool:
+        return pool
+    if not task.takes_distractor_pool:
+        takes = [t.name for t in TASKS.values() if t.takes_distractor_pool]
+        raise ValueError(
+            f'task {task.name!r} has no distractor pool (tasks with one: {", ".join(takes)})'
+        )
+    unknown = [c for c in pool if c not in COLOUR_NAMES]
+    if unknown:
+        raise ValueError(
+            f'distractor_pool: {unknown} not in the palette ({", ".join(COLOUR_NAMES)})'
+        )
+    return pool
+
+
+def start_episode(
+    world, task: str, variation: int, seed: int, distractor_pool: Sequence[str] = ()
+) -> TaskEpisode:
     """Clear the previous task's bodies, send the arm home, build (task, variation, seed).
 
-    Raises UnknownTask / ValueError (bad variation or seed) before touching the world.
+    distractor_pool: palette colours the distractors are drawn from first (collect's
+    --distractor-pool; empty: the task's own layouts). Raises UnknownTask / ValueError (bad
+    variation, seed or pool) before touching the world.
     """
     t = get_task(task)
     variation = t.check_variation(variation)
     rng = episode_rng(seed)
+    pool = check_distractor_pool(t, distractor_pool)
     world.clear_objects()
     world.reset()
-    episode = t.build(world, variation, rng)
+    # Only a pool changes the call, so every task's own layouts stay exactly as they were.
+    episode = t.build(world, variation, rng, pool) if pool else t.build(world, variation, rng)
     episode.seed = int(seed)
     world.step(SETTLE_STEPS)
     return episode
@@ -95,12 +126,14 @@ class EpisodeRequest:
     variation: int
     seed: int
     episode_id: str
+    distractor_pool: tuple[str, ...] = ()
 
 
 def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
     """Parse the JSON of an /sim/episode message; ValueError names the bad field and why.
 
-    E.g. {"task": "push_buttons", "variation": 3, "seed": 7, "episode_id": "optional"}.
+    E.g. {"task": "push_buttons", "variation": 3, "seed": 7, "episode_id": "optional"}; an
+    optional "distractor_pool": ["gray", "azure"] for the tasks that take one.
     """
     try:
         doc = json.loads(text)
@@ -119,5 +152,6 @@ def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
         raise ValueError(f'field "variation" must be an integer, got {variation!r}')
     task.check_variation(variation)
     episode_rng(doc['seed'])  # validates the seed
+    pool = check_distractor_pool(task, doc.get('distractor_pool', ()))
     episode_id = doc.get('episode_id', default_id)
-    return EpisodeRequest(task.name, variation, int(doc['seed']), str(episode_id))
+    return EpisodeRequest(task.name, variation, int(doc['seed']), str(episode_id), pool)
