@@ -34,6 +34,7 @@ setup(
             'collect = gnfactor_bringup.collect_command:main',
             'evaluate = gnfactor_bringup.evaluate_command:main',
             'graph = gnfactor_bringup.graph_command:main',
+            'compare_evaluations = gnfactor_bringup.compare_evaluations:main',
         ],
     },
 )
