@@ -510,3 +510,24 @@ def test_nerf_sets_pair_with_their_marks_even_when_received_before_them():
         10: 5_000_000,
         20: 13_000_000,
     }
+
+
+def test_the_card_source_of_a_collect_run_says_whether_its_layouts_had_a_distractor_pool(
+    tmp_path,
+):
+    from gnfactor_episodes.collection_index import (
+        CollectionIndex,
+        IndexEntry,
+        write_collection_index,
+    )
+
+    for name, pool in (('own', []), ('pooled', ['gray', 'azure'])):
+        root = tmp_path / name
+        (root / 'episode_000000').mkdir(parents=True)
+        index = CollectionIndex(task='push_buttons', variations=[1], requested=1)
+        index.distractor_pool = pool
+        index.add(IndexEntry(index=0, task='push_buttons', variation=1, path='episode_000000'))
+        write_collection_index(root, index)
+        [(source, bags)] = ed.describe_sources(root)
+        assert source.kind == 'collect' and bags == [str((root / 'episode_000000').absolute())]
+        assert source.details.get('distractor_pool') == (pool or None)
