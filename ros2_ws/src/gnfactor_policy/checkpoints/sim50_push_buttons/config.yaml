@@ -1,4 +1,4 @@
-name: sim50_gnfactor_no_diffusion_push160_10k
+name: sim50_gnfactor_no_diffusion_push160pool_10k
 model:
   grid_size: 50
   scene_bounds:
