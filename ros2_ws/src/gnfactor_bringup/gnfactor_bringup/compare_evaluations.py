@@ -51,11 +51,18 @@ def read_results(path: str | Path) -> dict:
     return doc
 
 
+def _layout(e: Mapping) -> Layout:
+    return str(e['task']), int(e['variation']), int(e['seed'])
+
+
+def last_per_layout(episodes: Sequence[Mapping]) -> dict[Layout, Mapping]:
+    """Return the episode of each layout (task, variation, seed); one run twice: its last."""
+    return {_layout(e): e for e in episodes}
+
+
 def outcomes(episodes: Sequence[Mapping]) -> dict[Layout, bool]:
-    """Success per layout (task, variation, layout seed); a layout run twice counts its last."""
-    return {
-        (str(e['task']), int(e['variation']), int(e['seed'])): bool(e['success']) for e in episodes
-    }
+    """Return the success per layout (see last_per_layout)."""
+    return {k: bool(e['success']) for k, e in last_per_layout(episodes).items()}
 
 
 def _named_words(episodes: Sequence[Mapping]) -> set[str]:
@@ -102,12 +109,10 @@ def compare(a: Sequence[Mapping], b: Sequence[Mapping]) -> dict:
     only_a, only_b = cells[(True, False)], cells[(False, True)]
     discordant = only_a + only_b
     p = binomtest(only_a, discordant, 0.5).pvalue if discordant else 1.0
-    n, keys = len(shared), set(shared)
+    n = len(shared)
     colours = _named_words(list(a) + list(b))  # the same "trained" set for both sides
-    paired_a, paired_b = (
-        [e for e in run if (str(e['task']), int(e['variation']), int(e['seed'])) in keys]
-        for run in (a, b)
-    )
+    # The same episodes the counts pair: one per shared layout, so failures add up to them.
+    paired_a, paired_b = ([last_per_layout(run)[k] for k in shared] for run in (a, b))
     return {
         'pairs': n,
         'unpaired': len(set(oa) ^ set(ob)),

@@ -44,6 +44,10 @@ def test_layouts_only_one_run_has_are_left_out_and_none_shared_is_an_error():
     b = _run([False, False, True, True, True])  # two layouts more
     doc = compare(a, b)
     assert doc['pairs'] == 3 and doc['unpaired'] == 2 and doc['only_a'] == 1
+    # A layout run twice counts once, its last episode, in the pairs and in the failures.
+    again = compare(a + _run([False]), b)
+    assert again['pairs'] == 3 and again['only_a'] == 0 and again['neither'] == 2
+    assert sum(again['failures']['a'].values()) == 2
     with pytest.raises(ValueError, match='share no layout'):
         compare(a, _run([True], seed0=200000))
 
