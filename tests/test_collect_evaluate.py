@@ -232,7 +232,7 @@ def test_collect_two_episodes_and_read_them_back_as_samples(tmp_path):
     assert len(bag_paths(out)) == 2
 
 
-def test_collect_with_a_distractor_pool_records_what_the_sim_built(tmp_path):
+def test_collect_with_a_distractor_pool_and_counterpart_records_what_the_sim_built(tmp_path):
     out = tmp_path / 'pooled'
     pool = ['gray', 'azure', 'orange']
     r = run('collect', '--task', 'turn_tap', '--episodes', '1', '--distractor-pool', 'gray',
@@ -253,6 +253,35 @@ def test_collect_with_a_distractor_pool_records_what_the_sim_built(tmp_path):
     r = run('collect', '--task', 'push_buttons', '--variations', '1', '--episodes', '1',
             '--distractor-pool', 'gray', '--out', str(out), '--resume', timeout=60)  # fmt: skip
     assert r.returncode == 2 and 'collected with --distractor-pool' in r.stderr, r.stderr
+    # The counterpart of that layout: the same scene, the instruction naming its pool distractor.
+    twin = tmp_path / 'counterpart'
+    r = run('collect', '--task', 'push_buttons', '--variations', '1', '--episodes', '1',
+            '--counterpart', '--out', str(twin), timeout=60)  # fmt: skip
+    assert r.returncode == 2 and '--counterpart: counterpart episodes need a' in r.stderr, r.stderr
+    r = run('collect', '--task', 'push_buttons', '--variations', '1', '--episodes', '1',
+            '--distractor-pool', *pool, '--counterpart', '--out', str(twin),
+            timeout=180)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    twin_index = json.loads((twin / 'index.json').read_text())
+    assert twin_index['complete'] and twin_index['counterpart'] is True
+    entry = twin_index['episodes'][0]
+    twin_meta = eb.read_episode_metadata(twin / entry['path'])
+    named = twin_meta['instruction'].removeprefix('push the ').removesuffix(' button')
+    assert named in pool and twin_meta['counterpart'] and twin_meta['distractor_pool'] == pool
+    assert (entry['variation'], entry['seed']) == (1, 0)  # the layout's
+    assert entry['instruction_variation'] == twin_meta['instruction_variation'] != 1
+    assert twin_meta['success'] is True
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
+
+    def first_image(bag) -> np.ndarray:
+        msg = next(eb.read_episode(bag, ['/camera/camera/color/image_raw']))
+        image = deserialize_message(msg.raw, Image)
+        return np.frombuffer(bytes(image.data), np.uint8).reshape(image.height, image.width, -1)
+
+    own_image = first_image(out / index['episodes'][0]['path'])
+    changed = np.abs(first_image(twin / entry['path']).astype(int) - own_image).max(-1) > 30
+    assert np.count_nonzero(changed) <= 3, np.count_nonzero(changed)  # the very same scene
 
 
 def test_evaluate_expert_reports_mean_and_std_over_seeds(tmp_path):

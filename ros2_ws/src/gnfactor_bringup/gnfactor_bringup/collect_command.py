@@ -98,6 +98,7 @@ class CollectConfig(SimWorkerConfig):
     approach_noise: float = 0.0
     min_free_bytes: int = 512 << 20
     distractor_pool: tuple[str, ...] = ()
+    counterpart: bool = False
 
 
 # ------------------------------------------------------------------------------ validation
@@ -192,6 +193,7 @@ def check_resumable(out: Path, expected: CollectionIndex) -> CollectionIndex:
         ('max_replacements', '--max-replacements'),
         ('approach_noise', '--approach-noise'),
         ('distractor_pool', '--distractor-pool'),
+        ('counterpart', '--counterpart'),
     )
     for name, flag in settings:
         before, now = getattr(index, name), getattr(expected, name)
@@ -270,7 +272,7 @@ class EpisodeCollector:
 
         self.session, self.config = session, config
         node = session.node
-        self.agent = PreparedExpert(node, config.distractor_pool)
+        self.agent = PreparedExpert(node, config.distractor_pool, config.counterpart)
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
@@ -367,6 +369,14 @@ class EpisodeCollector:
             )
         if built_pool:
             setup['distractor_pool'] = built_pool
+        if bool(plan.get('counterpart')) != cfg.counterpart:
+            raise RuntimeError(
+                f'the sim built {job.task} seed {job.seed} with counterpart '
+                f'{bool(plan.get("counterpart"))}, not the requested {cfg.counterpart}'
+            )
+        if cfg.counterpart:  # the layout's variation is `variation`, the instruction's this one
+            setup['counterpart'] = True
+            setup['instruction_variation'] = int(plan['instruction_variation'])
         self._metadata(setup)
         started = session.call_trigger('/recorder/start')
         if not started.success:
@@ -410,6 +420,8 @@ class EpisodeCollector:
             sim_seconds=round(session.sim_now() - t_sim, 3),
             wall_seconds=round(time.monotonic() - t_wall, 3),
         )
+        if cfg.counterpart:
+            entry.extra['instruction_variation'] = setup['instruction_variation']
         if not result.success or late:
             session.call_trigger('/recorder/discard')
             self.failures += 1
@@ -549,6 +561,13 @@ def _parse(argv):
         'colours the other collected instructions name, demonstrations with confusable '
         "distractors); default: the task's own layouts",
     )
+    ap.add_argument(
+        '--counterpart',
+        action='store_true',
+        help="with --distractor-pool: record each layout's counterpart, the same scene with the "
+        'instruction naming its first pool distractor (a collection beside the pooled one '
+        'shows every scene with two answers; push_buttons single-button variations)',
+    )
     ap.add_argument('--seed', type=int, default=0, help='layout seed of episode 0 (+1 each)')
     ap.add_argument('--workers', type=int, default=1, help='worker graphs (one domain each)')
     ap.add_argument(
@@ -632,6 +651,12 @@ def validate(args) -> tuple[list[int], Path]:
         check_distractor_pool(task, getattr(args, 'distractor_pool', []))
     except ValueError as exc:
         raise UsageError(f'--distractor-pool: {exc}') from None
+    if getattr(args, 'counterpart', False):
+        try:
+            for variation in variations:
+                task.check_counterpart(variation, args.distractor_pool)
+        except ValueError as exc:
+            raise UsageError(f'--counterpart: {exc}') from None
     base = task.base_task
     if base:
         raise UsageError(
@@ -672,6 +697,7 @@ def main(argv: list[str] | None = None) -> int:
         max_replacements=args.episodes if args.max_replacements is None else args.max_replacements,
         approach_noise=args.approach_noise,
         distractor_pool=list(args.distractor_pool),
+        counterpart=args.counterpart,
     )
     jobs = episode_plan(args.task, variations, args.episodes, args.seed)
     if args.resume:
@@ -709,6 +735,7 @@ def main(argv: list[str] | None = None) -> int:
         approach_noise=args.approach_noise,
         min_free_bytes=args.min_free_mb << 20,
         distractor_pool=tuple(args.distractor_pool),
+        counterpart=args.counterpart,
         realtime=args.realtime,
         max_speed=args.sim_speed,
     )

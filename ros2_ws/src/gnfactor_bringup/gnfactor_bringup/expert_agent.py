@@ -55,10 +55,13 @@ TASK_STATE_BOOKKEEPING = frozenset(
 class ExpertAgent:
     """Runs (task, variation, seed) episodes with the sim's scripted expert."""
 
-    def __init__(self, node: Node, distractor_pool: Sequence[str] = ()) -> None:
-        """distractor_pool: sent with every episode request (collect --distractor-pool)."""
+    def __init__(
+        self, node: Node, distractor_pool: Sequence[str] = (), counterpart: bool = False
+    ) -> None:
+        """distractor_pool, counterpart: sent with every episode request (collect's options)."""
         self.node = node
         self.distractor_pool = list(distractor_pool)
+        self.counterpart = bool(counterpart)
         self.keyframes = KeyframeClient(node)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(
@@ -124,6 +127,8 @@ class ExpertAgent:
         request = {'task': task, 'variation': int(variation), 'seed': int(seed)}
         if self.distractor_pool:
             request['distractor_pool'] = self.distractor_pool
+        if self.counterpart:
+            request['counterpart'] = True
         self.episode_pub.publish(String(data=json.dumps({**request, 'episode_id': episode_id})))
         plan = self._wait(self._plans, episode_id, lambda _: True, timeout)
         if plan is None:

@@ -247,3 +247,7 @@ def test_resume_refuses_other_settings_missing_bags_and_no_index(tmp_path):
     other.variations = [0, 1, 2]
     with pytest.raises(UsageError, match=r'--variations \[0, 1\], this run asks for \[0, 1, 2\]'):
         check_resumable(tmp_path, other)
+    other = _interrupted(max_replacements=4)
+    other.counterpart = True
+    with pytest.raises(UsageError, match='--counterpart False, this run asks for True'):
+        check_resumable(tmp_path, other)

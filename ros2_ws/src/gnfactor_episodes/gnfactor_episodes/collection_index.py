@@ -105,6 +105,8 @@ class CollectionIndex:
     nerf_every: int | None = None  # ring views with every N-th camera frame; None: not recorded
     # Palette colours each layout drew a distractor from first (collect --distractor-pool).
     distractor_pool: list[str] = field(default_factory=list)
+    # Each layout's counterpart: the instruction names its first pool distractor (--counterpart).
+    counterpart: bool = False
     replaced: int = 0  # failed expert episodes replaced so far
     episodes: list[IndexEntry] = field(default_factory=list)
     failed: list[IndexEntry] = field(default_factory=list)
@@ -127,6 +129,8 @@ class CollectionIndex:
         doc = _to_dict(self, ('nerf_every',))  # absent in indexes written before it existed
         if not doc['distractor_pool']:  # written only when used: older indexes stay as they are
             del doc['distractor_pool']
+        if not doc['counterpart']:
+            del doc['counterpart']
         doc['episodes'] = [e.to_dict() for e in self.episodes]
         doc['failed'] = [e.to_dict() for e in self.failed]
         return {'format': INDEX_FORMAT, **doc}

@@ -613,7 +613,8 @@ def describe_sources(data: Sources) -> list[tuple[DataSource, list[str]]]:
     """Describe each training source for the model card: (DataSource, its bag paths).
 
     A collect index gives kind 'collect' with its run's task, variations, seed, requested,
-    replaced, failed, nerf_views, approach_noise and distractor_pool (when used); bags without
+    replaced, failed, nerf_views, approach_noise, distractor_pool and counterpart (when used);
+    bags without
     an index (teleop recordings) kind 'bags'; anything else is a sample cache (kind
     'sample_cache', no bags). Bag paths are absolute, as `Episode.info['bag']`.
     """
@@ -640,6 +641,8 @@ def describe_sources(data: Sources) -> list[tuple[DataSource, list[str]]]:
             }
             if run.distractor_pool:  # the layouts were not the task's own (collect option)
                 details['distractor_pool'] = list(run.distractor_pool)
+            if run.counterpart:  # each instruction names the layout's pool distractor
+                details['counterpart'] = True
             out.append((DataSource('collect', str(one), len(bags), details), bags))
         else:
             out.append((DataSource('bags', str(one), len(bags)), bags))

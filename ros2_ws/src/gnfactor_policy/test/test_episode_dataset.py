@@ -521,13 +521,18 @@ def test_the_card_source_of_a_collect_run_says_whether_its_layouts_had_a_distrac
         write_collection_index,
     )
 
-    for name, pool in (('own', []), ('pooled', ['gray', 'azure'])):
+    for name, pool, counterpart in (
+        ('own', [], False),
+        ('pooled', ['gray', 'azure'], False),
+        ('counterpart', ['gray', 'azure'], True),
+    ):
         root = tmp_path / name
         (root / 'episode_000000').mkdir(parents=True)
         index = CollectionIndex(task='push_buttons', variations=[1], requested=1)
-        index.distractor_pool = pool
+        index.distractor_pool, index.counterpart = pool, counterpart
         index.add(IndexEntry(index=0, task='push_buttons', variation=1, path='episode_000000'))
         write_collection_index(root, index)
         [(source, bags)] = ed.describe_sources(root)
         assert source.kind == 'collect' and bags == [str((root / 'episode_000000').absolute())]
         assert source.details.get('distractor_pool') == (pool or None)
+        assert source.details.get('counterpart') == (counterpart or None)

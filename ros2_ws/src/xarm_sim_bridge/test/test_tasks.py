@@ -337,6 +337,57 @@ def test_an_empty_distractor_pool_keeps_the_tasks_own_layouts(world):
     assert colours(TRAINED) == colours(TRAINED)  # the pooled layout is seeded too
 
 
+def scene(world, episode) -> list:
+    """Each button's colour and base pose (mm, 1e-3 quaternion), sorted: what a camera sees."""
+    out = []
+    for body, colour in episode.buttons.items():
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
+        out.append((colour, *np.round(np.array(pos) * 1000), *np.round(np.array(orn), 3)))
+    return sorted(out)
+
+
+def test_a_counterpart_is_the_same_scene_with_the_other_answer(world, executor):
+    single = {s[0]: v for v, s in enumerate(SEQUENCES) if len(s) == 1}
+    for seed in range(12):
+        colour = TRAINED[seed % 4]
+        own = start_episode(world, 'push_buttons', single[colour], seed, TRAINED)
+        own_scene, own_target = scene(world, own), own.targets[0]
+        own_pose = pb.getBasePositionAndOrientation(own_target, physicsClientId=world.client)
+        other = start_episode(world, 'push_buttons', single[colour], seed, TRAINED, True)
+        assert scene(world, other) == own_scene
+        named = other.buttons[other.targets[0]]
+        assert named in TRAINED and named != colour and colour in other.buttons.values()
+        assert other.variation == single[named]
+        assert other.instruction == f'push the {named} button'
+        pose = pb.getBasePositionAndOrientation(other.targets[0], physicsClientId=world.client)
+        assert np.linalg.norm(np.subtract(pose[0], own_pose[0])) > 0.1  # the other button
+    # The expert presses the named button, and only it.
+    executor.reset(on_tick=other.update)
+    outcomes = [executor.execute(kf) for kf in other.expert_keyframes(world)]
+    assert [o.status for o in outcomes] == ['SUCCEEDED'] * len(outcomes), outcomes
+    assert other.success(world) and other.state(world) == {'pressed': [named]}
+
+
+def test_counterparts_are_refused_where_there_is_none(world):
+    single = {s[0]: v for v, s in enumerate(SEQUENCES) if len(s) == 1}
+    sequence = next(v for v, s in enumerate(SEQUENCES) if len(s) == 2)
+    untrained = next(c for c in COLOUR_NAMES if c not in single)
+    task = get_task('push_buttons')
+    for variation, pool, message in [
+        (single['lime'], (), 'need a distractor pool'),
+        (sequence, TRAINED, 'single-button variation; variation'),
+        (single['lime'], ('lime',), 'no colour besides'),
+        (single['lime'], ('gray', untrained), f"no single-button variation names \\['{untrained}"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            task.check_counterpart(variation, pool)
+        with pytest.raises(ValueError, match=message):  # before the world is touched
+            start_episode(world, 'push_buttons', variation, 0, pool, True)
+    with pytest.raises(ValueError, match="'turn_tap' has no counterpart"):
+        get_task('turn_tap').check_counterpart(0, TRAINED)
+    task.check_counterpart(single['lime'], TRAINED)  # the main job's pool has them
+
+
 def test_episode_requests_are_validated():
     ok = parse_episode_request(json.dumps({'task': 'turn_tap', 'variation': 1, 'seed': 4}), 'e1')
     assert (ok.task, ok.variation, ok.seed, ok.episode_id) == ('turn_tap', 1, 4, 'e1')
@@ -345,7 +396,9 @@ def test_episode_requests_are_validated():
         json.dumps({'task': 'push_buttons', 'variation': 1, 'seed': 4, 'distractor_pool': TRAINED}),
         'e2',
     )
-    assert pooled.distractor_pool == TRAINED
+    assert pooled.distractor_pool == TRAINED and not pooled.counterpart
+    doc = {'task': 'push_buttons', 'variation': 1, 'seed': 4, 'distractor_pool': TRAINED}
+    assert parse_episode_request(json.dumps({**doc, 'counterpart': True}), 'e3').counterpart
     for text, message in [
         ('{"task": "fly", "variation": 0, "seed": 0}', 'unknown task'),
         ('{"task": "turn_tap", "variation": 2, "seed": 0}', 'variation 2'),
@@ -362,6 +415,12 @@ def test_episode_requests_are_validated():
             '{"task": "push_buttons", "variation": 0, "seed": 0, "distractor_pool": "gray"}',
             'list of colour names',
         ),
+        (
+            '{"task": "push_buttons", "variation": 1, "seed": 0, "distractor_pool": ["gray"], '
+            '"counterpart": 1}',
+            'must be true or false',
+        ),
+        ('{"task": "push_buttons", "variation": 1, "seed": 0, "counterpart": true}', 'need a'),
     ]:
         with pytest.raises((UnknownTask, ValueError), match=message):
             parse_episode_request(text, 'x')

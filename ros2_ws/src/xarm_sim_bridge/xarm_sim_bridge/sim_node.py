@@ -502,7 +502,12 @@ class SimNode(Node):
         """Physics thread: arm home, previous objects removed, the requested episode built."""
         t0 = time.perf_counter()
         self.episode = start_episode(
-            self.world, request.task, request.variation, request.seed, request.distractor_pool
+            self.world,
+            request.task,
+            request.variation,
+            request.seed,
+            request.distractor_pool,
+            request.counterpart,
         )
         self._episode_frames = 0
         self.episode_info = {
@@ -514,6 +519,9 @@ class SimNode(Node):
         }
         if request.distractor_pool:
             self.episode_info['distractor_pool'] = list(request.distractor_pool)
+        if request.counterpart:  # "variation" stays the layout's; the instruction is another's
+            self.episode_info['counterpart'] = True
+            self.episode_info['instruction_variation'] = self.episode.variation
         keyframes = [k.as_dict() for k in self.episode.expert_keyframes(self.world)]
         self.instruction_pub.publish(String(data=self.episode.instruction))
         self.expert_pub.publish(

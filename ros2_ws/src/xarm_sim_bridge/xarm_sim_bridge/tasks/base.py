@@ -399,6 +399,15 @@ class Task(ABC):
     # evaluate, so the evaluation layouts stay the task's own distribution.
     takes_distractor_pool: bool = False
 
+    def check_counterpart(self, variation: int, pool: Sequence[str]) -> None:
+        """ValueError unless `build(..., pool, counterpart=True)` works for `variation`.
+
+        A counterpart episode is the scene (variation, seed, pool) builds, with the instruction
+        naming the layout's first pool distractor instead (collect --counterpart). Only tasks
+        whose distractors are what other instructions name have one.
+        """
+        raise ValueError(f'task {self.name!r} has no counterpart episodes')
+
     @abstractmethod
     def variation_count(self) -> int:
         """Return the number of variations (instructions)."""

@@ -123,10 +123,49 @@ class PushButtons(Task):
 
     takes_distractor_pool = True
 
+    def check_counterpart(self, variation: int, pool: Sequence[str]) -> None:
+        """ValueError unless (variation, pool) has a counterpart (see `build`).
+
+        It needs a pool, a single-button variation, and a single-button variation for every
+        other pool colour, since any of them may be the layout's first distractor.
+        """
+        if not pool:
+            raise ValueError('counterpart episodes need a distractor pool')
+        seq = SEQUENCES[self.check_variation(variation)]
+        if len(seq) != 1:
+            raise ValueError(
+                f'counterpart episodes need a single-button variation; variation {variation} '
+                f'is {self.instruction(variation)!r}'
+            )
+        confusable = [c for c in pool if c not in seq]
+        if not confusable:
+            raise ValueError(
+                f'counterpart episodes: the pool {list(pool)} has no colour besides the one '
+                f'variation {variation} names'
+            )
+        missing = [c for c in confusable if single_button_variation(c) is None]
+        if missing:
+            raise ValueError(
+                f'counterpart episodes: no single-button variation names {missing}, so a '
+                f'layout whose first distractor is one of them has no counterpart'
+            )
+
     def build(
-        self, world, variation, rng, distractor_pool: Sequence[str] = ()
+        self,
+        world,
+        variation,
+        rng,
+        distractor_pool: Sequence[str] = (),
+        counterpart: bool = False,
     ) -> PushButtonsEpisode:
-        """Build the buttons (and push_d's jars); see `distractor_colours` for the colours."""
+        """Build the buttons (and push_d's jars); see `distractor_colours` for the colours.
+
+        counterpart (with a pool, after `check_counterpart`): the very scene (variation, rng,
+        pool) builds, with the instruction and target swapped to its first distractor, the
+        button another instruction names; the variation's own button stays as that
+        distractor. A pair of a layout and its counterpart shows one scene with two answers,
+        which only the instruction tells apart.
+        """
         seq = SEQUENCES[self.check_variation(variation)]
         distractors = distractor_colours(seq, rng, distractor_pool)
         colours = list(seq) + distractors
@@ -144,9 +183,17 @@ class PushButtons(Task):
             add_cylinder(
                 world, JAR_RADIUS, JAR_HEIGHT, (*xy[BUTTONS + j], JAR_HEIGHT / 2), rgba(colour)
             )
+        if counterpart:
+            seq = (distractors[0],)
+            variation = single_button_variation(distractors[0])
         return PushButtonsEpisode(
             self.name, variation, self.instruction(variation), buttons, [by_colour[c] for c in seq]
         )
+
+
+def single_button_variation(colour: str) -> int | None:
+    """Return the variation whose instruction is "push the <colour> button", or None."""
+    return next((v for v, seq in enumerate(SEQUENCES) if seq == (colour,)), None)
 
 
 def distractor_colours(

@@ -97,22 +97,36 @@ def check_distractor_pool(task: Task, pool: Sequence[str]) -> tuple[str, ...]:
 
 
 def start_episode(
-    world, task: str, variation: int, seed: int, distractor_pool: Sequence[str] = ()
+    world,
+    task: str,
+    variation: int,
+    seed: int,
+    distractor_pool: Sequence[str] = (),
+    counterpart: bool = False,
 ) -> TaskEpisode:
     """Clear the previous task's bodies, send the arm home, build (task, variation, seed).
 
     distractor_pool: palette colours the distractors are drawn from first (collect's
-    --distractor-pool; empty: the task's own layouts). Raises UnknownTask / ValueError (bad
-    variation, seed or pool) before touching the world.
+    --distractor-pool; empty: the task's own layouts). counterpart: the same scene, with the
+    instruction naming its first pool distractor (collect's --counterpart; Task.check_counterpart).
+    Raises UnknownTask / ValueError (bad variation, seed, pool or counterpart) before touching
+    the world.
     """
     t = get_task(task)
     variation = t.check_variation(variation)
     rng = episode_rng(seed)
     pool = check_distractor_pool(t, distractor_pool)
+    if counterpart:
+        t.check_counterpart(variation, pool)
     world.clear_objects()
     world.reset()
     # Only a pool changes the call, so every task's own layouts stay exactly as they were.
-    episode = t.build(world, variation, rng, pool) if pool else t.build(world, variation, rng)
+    if counterpart:
+        episode = t.build(world, variation, rng, pool, counterpart=True)
+    elif pool:
+        episode = t.build(world, variation, rng, pool)
+    else:
+        episode = t.build(world, variation, rng)
     episode.seed = int(seed)
     world.step(SETTLE_STEPS)
     return episode
@@ -127,13 +141,15 @@ class EpisodeRequest:
     seed: int
     episode_id: str
     distractor_pool: tuple[str, ...] = ()
+    counterpart: bool = False
 
 
 def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
     """Parse the JSON of an /sim/episode message; ValueError names the bad field and why.
 
     E.g. {"task": "push_buttons", "variation": 3, "seed": 7, "episode_id": "optional"}; an
-    optional "distractor_pool": ["gray", "azure"] for the tasks that take one.
+    optional "distractor_pool": ["gray", "azure"] for the tasks that take one, and with it an
+    optional "counterpart": true (Task.check_counterpart).
     """
     try:
         doc = json.loads(text)
@@ -153,5 +169,12 @@ def parse_episode_request(text: str, default_id: str) -> EpisodeRequest:
     task.check_variation(variation)
     episode_rng(doc['seed'])  # validates the seed
     pool = check_distractor_pool(task, doc.get('distractor_pool', ()))
+    counterpart = doc.get('counterpart', False)
+    if not isinstance(counterpart, bool):
+        raise ValueError(f'field "counterpart" must be true or false, got {counterpart!r}')
+    if counterpart:
+        task.check_counterpart(variation, pool)
     episode_id = doc.get('episode_id', default_id)
-    return EpisodeRequest(task.name, variation, int(doc['seed']), str(episode_id), pool)
+    return EpisodeRequest(
+        task.name, variation, int(doc['seed']), str(episode_id), pool, counterpart
+    )
