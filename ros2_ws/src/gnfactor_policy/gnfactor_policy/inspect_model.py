@@ -14,7 +14,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 import torch
 
@@ -96,6 +96,29 @@ def inspect(cfg: GNFactorConfig, device: str = 'meta', rays: int = 8) -> Dict[st
     if dev.type != 'meta':
         result['forward_s'] = round(elapsed, 4)
     return result
+
+
+@torch.no_grad()
+def instruction_sensitivity(
+    model: torch.nn.Module,
+    voxels: torch.Tensor,
+    proprio: torch.Tensor,
+    langs: Sequence[torch.Tensor],
+) -> float:
+    """Largest change of the translation logits over the cells between the instructions `langs`.
+
+    One observation (voxels [1, 10, X, Y, Z], proprio [1, 4]) under each instruction's token
+    features ([1, tokens, width]); the result is max |logit_i - logit_0| over cells and i. 0, or
+    float rounding (~1e-5 against logits that span ~30), means the policy ignores the words: a
+    check before shipping a language-conditioned checkpoint (scripts/language_probe.py).
+    """
+    was_training = model.training
+    model.eval()
+    try:
+        logits = [model(voxels, proprio, lang)['trans'].flatten(1).float() for lang in langs]
+    finally:
+        model.train(was_training)
+    return max(float((x - logits[0]).abs().max()) for x in logits)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -3,7 +3,7 @@ import torch
 
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.field import render_rays
-from gnfactor_policy.inspect_model import inspect
+from gnfactor_policy.inspect_model import inspect, instruction_sensitivity
 from gnfactor_policy.model import ConcatConv3d, GNFactorModel, decode_outputs, policy_losses
 from gnfactor_policy.optim import Lamb
 from gnfactor_policy.upsample import UpsampleConv3d
@@ -39,6 +39,23 @@ def test_tiny_forward_shapes_on_cpu():
     }
     assert r['module_outputs']['policy.perceiver'] == [1, 77 + 64, 32]
     assert r['forward_s'] < 5.0
+
+
+def test_instruction_sensitivity_tells_a_model_that_ignores_the_words():
+    cfg = GNFactorConfig.from_yaml('tiny')
+    torch.manual_seed(0)
+    width = cfg.language.width
+    model = GNFactorModel(cfg, lang_width=width, with_field=False).policy
+    g = cfg.model.grid_size
+    voxels, proprio = torch.rand(1, 10, g, g, g) * 2 - 1, torch.tensor([[1.0, 0.0, 0.0, 1.0]])
+    langs = [torch.randn(1, cfg.model.lang_tokens, width) for _ in range(3)]
+    assert instruction_sensitivity(model, voxels, proprio, langs) > 1e-3
+    assert instruction_sensitivity(model, voxels, proprio, langs[:1] * 3) == 0.0
+    model.train()
+    with torch.no_grad():  # the words cut off: every instruction is the projection's bias
+        model.lang_proj.weight.zero_()
+    assert instruction_sensitivity(model, voxels, proprio, langs) == 0.0
+    assert model.training  # left as it was
 
 
 def test_fast_upsample_equals_direct_computation():

@@ -1,0 +1,125 @@
+"""Whether a push_buttons checkpoint reads the colour word or recalls a scene's answer (JSON).
+
+Each pair of a pooled demonstration and its counterpart (`collect --counterpart`: the same scene,
+the other colour named) gives one scene with two named buttons, A (the pooled instruction's) and
+B (the counterpart's). The checkpoint sees the scene's first observation (no augmentation, the
+cached sample of the first keyframe) once with each instruction, and its first keyframe (the
+argmax cell, link_base, m) is matched to the nearer of A and B in x-y, or to neither when both are
+more than 3 cm away. Reading the words sends "A" to A and "B" to B; a policy that does not read
+them sends both to the same button (then A's named count mirrors B's other count). The JSON also
+gives how far the instruction moves the translation logits at all (`max_logit_change`, per
+scene the largest change over the cells; float noise, ~1e-5, means the words are not read).
+
+For a checkpoint trained on the pooled half only, the A instruction is its training sample and
+the B one a scene it knows with words it never saw with it. The cache must hold both halves:
+`train --data POOLED COUNTERPART` builds one.
+
+  . scripts/env.sh && python scripts/language_probe.py --checkpoint CKPT \
+      --data RUN/sample_cache --threads 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gnfactor_episodes.collection_index import read_collection_index
+from gnfactor_policy.action import index_to_position, unflatten_index
+from gnfactor_policy.checkpoint import load_model
+from gnfactor_policy.data import SampleCache
+from gnfactor_policy.language import build_language_encoder
+from gnfactor_policy.train import perception_voxelizer
+
+TOLERANCE = 0.03  # m, in x-y: a button cap is 4 cm wide, the buttons are >= 11 cm apart
+
+
+def first_samples(cache: SampleCache) -> dict:
+    """(layout seed, 'pooled' | 'counterpart') -> index of the episode's first kf-0 sample."""
+    out, runs = {}, {}
+    kfs = cache.keyframe_numbers()
+    for idx, (shard, _) in enumerate(cache.index):  # a shard's samples in camera-frame order
+        episode = cache._meta[shard]['episode']
+        run = Path(episode['bag']).parent  # the collection's index.json says which half it is
+        if run not in runs:
+            runs[run] = read_collection_index(run / 'index.json').counterpart
+        kind = 'counterpart' if runs[run] else 'pooled'
+        if kfs[idx] == 0:
+            out.setdefault((int(episode['seed']), kind), idx)
+    return out
+
+
+@torch.no_grad()
+def trans_logits(model, sample, lang: torch.Tensor) -> torch.Tensor:
+    """Return the translation logits [X*Y*Z] for one sample and instruction."""
+    out = model(torch.from_numpy(sample.voxels)[None], torch.from_numpy(sample.proprio)[None], lang)
+    return out['trans'].flatten()
+
+
+def cell_xy(flat_index: int, cfg) -> np.ndarray:
+    """x-y (m, link_base) of a translation cell's centre."""
+    cell = unflatten_index(np.array([flat_index]), cfg.model.grid_size)
+    return index_to_position(cell, cfg.model.scene_bounds, cfg.model.grid_size)[0, :2]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--checkpoint', required=True)
+    ap.add_argument('--data', required=True, help='a sample cache with both halves')
+    ap.add_argument('--threads', type=int, default=0)
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    model, cfg, _ = load_model(args.checkpoint)
+    model.eval()
+    encoder = build_language_encoder(cfg.language)
+    cache = SampleCache(args.data, cfg, perception_voxelizer(cfg), augment=False)
+    firsts = first_samples(cache)
+    seeds = sorted(s for s, kind in firsts if kind == 'pooled' and (s, 'counterpart') in firsts)
+    if not seeds:
+        raise SystemExit(f'{args.data}: no pooled episode has its counterpart in the cache')
+    counts = {'A': Counter(), 'B': Counter()}
+    logit_change = []  # max |logit(A) - logit(B)| over the cells, per scene
+    for seed in seeds:
+        a, b = cache[firsts[(seed, 'pooled')]], cache[firsts[(seed, 'counterpart')]]
+        targets = {'A': a.position[:2], 'B': b.position[:2]}
+        logits = {}
+        for name, sample in (('A', a), ('B', b)):  # the same scene: the first camera frame
+            logits[name] = trans_logits(model, b, encoder.encode([sample.instruction]))
+            xy = cell_xy(int(logits[name].argmax()), cfg)
+            dist = {k: float(np.linalg.norm(xy - t)) for k, t in targets.items()}
+            near = min(dist, key=dist.get)
+            counts[name]['named' if near == name else 'other'] += dist[near] <= TOLERANCE
+            counts[name]['neither'] += dist[near] > TOLERANCE
+        logit_change.append(float((logits['A'] - logits['B']).abs().max()))
+    n = len(seeds)
+    print(
+        json.dumps(
+            {
+                'checkpoint': args.checkpoint,
+                'scenes': n,
+                'tolerance_m': TOLERANCE,
+                **{
+                    f'{name}_instruction': {
+                        k: counts[name][k] for k in ('named', 'other', 'neither')
+                    }
+                    for name in counts
+                },
+                'named_percent': {k: round(100 * counts[k]['named'] / n, 1) for k in counts},
+                # How much the instruction moves the translation logits at all (0: not at all).
+                'max_logit_change': {
+                    'median': float(np.median(logit_change)),
+                    'max': float(np.max(logit_change)),
+                },
+            },
+            indent=1,
+        )
+    )
+
+
+if __name__ == '__main__':
+    main()
