@@ -8,7 +8,8 @@ argmax cell, link_base, m) is matched to the nearer of A and B in x-y, or to nei
 more than 3 cm away. Reading the words sends "A" to A and "B" to B; a policy that does not read
 them sends both to the same button (then A's named count mirrors B's other count). The JSON also
 gives how far the instruction moves the translation logits at all (`max_logit_change`, per
-scene the largest change over the cells; float noise, ~1e-5, means the words are not read).
+scene the largest change over the cells; float noise, ~1e-5, means the words are not read) and
+the share of the perceiver's cross-attention on the language tokens (`language_attention_share`).
 
 For a checkpoint trained on the pooled half only, the A instruction is its training sample and
 the B one a scene it knows with words it never saw with it. The cache must hold both halves:
@@ -60,6 +61,29 @@ def trans_logits(model, sample, lang: torch.Tensor) -> torch.Tensor:
     return out['trans'].flatten()
 
 
+@torch.no_grad()
+def language_attention(model, sample, lang: torch.Tensor) -> float:
+    """Share of the perceiver's cross-attention that the latents put on the language tokens.
+
+    The encoder cross-attention is the only way the language tokens reach the latents (the
+    decoder's language outputs are dropped); the mean over latents and heads of the softmax mass
+    on the first `lang_tokens` context tokens, recomputed from the layer's own projections.
+    """
+    cross = model.policy.perceiver.cross_attn
+    seen = {}
+    hook = cross.register_forward_pre_hook(lambda _m, args: seen.update(x=args[0], ctx=args[1]))
+    try:
+        trans_logits(model, sample, lang)
+    finally:
+        hook.remove()
+    attn = cross.attn
+    x, ctx = cross.norm(seen['x']), cross.norm_context(seen['ctx'])
+    q = attn.to_q(x).view(1, x.shape[1], attn.heads, -1).transpose(1, 2)
+    k = attn.to_kv(ctx).view(1, ctx.shape[1], 2, attn.heads, -1).permute(2, 0, 3, 1, 4)[0]
+    weights = torch.softmax(q @ k.transpose(-1, -2) / q.shape[-1] ** 0.5, -1)
+    return float(weights[..., : model.policy.cfg.lang_tokens].sum(-1).mean())
+
+
 def cell_xy(flat_index: int, cfg) -> np.ndarray:
     """x-y (m, link_base) of a translation cell's centre."""
     cell = unflatten_index(np.array([flat_index]), cfg.model.grid_size)
@@ -84,6 +108,7 @@ def main() -> None:
         raise SystemExit(f'{args.data}: no pooled episode has its counterpart in the cache')
     counts = {'A': Counter(), 'B': Counter()}
     logit_change = []  # max |logit(A) - logit(B)| over the cells, per scene
+    attention = []  # the latents' cross-attention share on the language tokens, per scene
     for seed in seeds:
         a, b = cache[firsts[(seed, 'pooled')]], cache[firsts[(seed, 'counterpart')]]
         targets = {'A': a.position[:2], 'B': b.position[:2]}
@@ -96,6 +121,7 @@ def main() -> None:
             counts[name]['named' if near == name else 'other'] += dist[near] <= TOLERANCE
             counts[name]['neither'] += dist[near] > TOLERANCE
         logit_change.append(float((logits['A'] - logits['B']).abs().max()))
+        attention.append(language_attention(model, b, encoder.encode([b.instruction])))
     n = len(seeds)
     print(
         json.dumps(
@@ -114,6 +140,11 @@ def main() -> None:
                 'max_logit_change': {
                     'median': float(np.median(logit_change)),
                     'max': float(np.max(logit_change)),
+                },
+                # The 77 of 1077 tokens would get 0.0715 of the mass under uniform attention.
+                'language_attention_share': {
+                    'median': float(np.median(attention)),
+                    'max': float(np.max(attention)),
                 },
             },
             indent=1,
