@@ -33,6 +33,7 @@ from gnfactor_episodes.collection_index import read_collection_index
 from gnfactor_policy.action import index_to_position, unflatten_index
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.data import SampleCache
+from gnfactor_policy.inspect_model import instruction_sensitivity
 from gnfactor_policy.language import build_language_encoder
 from gnfactor_policy.train import perception_voxelizer
 
@@ -61,27 +62,20 @@ def trans_logits(model, sample, lang: torch.Tensor) -> torch.Tensor:
     return out['trans'].flatten()
 
 
-@torch.no_grad()
-def language_attention(model, sample, lang: torch.Tensor) -> float:
+def language_attention(cross, seen: dict, lang_tokens: int) -> float:
     """Share of the perceiver's cross-attention that the latents put on the language tokens.
 
     The encoder cross-attention is the only way the language tokens reach the latents (the
     decoder's language outputs are dropped); the mean over latents and heads of the softmax mass
-    on the first `lang_tokens` context tokens, recomputed from the layer's own projections.
+    on the first `lang_tokens` context tokens, recomputed from the layer's own projections and
+    the inputs `seen` (x, ctx) it got in the forward pass just run.
     """
-    cross = model.policy.perceiver.cross_attn
-    seen = {}
-    hook = cross.register_forward_pre_hook(lambda _m, args: seen.update(x=args[0], ctx=args[1]))
-    try:
-        trans_logits(model, sample, lang)
-    finally:
-        hook.remove()
     attn = cross.attn
     x, ctx = cross.norm(seen['x']), cross.norm_context(seen['ctx'])
     q = attn.to_q(x).view(1, x.shape[1], attn.heads, -1).transpose(1, 2)
     k = attn.to_kv(ctx).view(1, ctx.shape[1], 2, attn.heads, -1).permute(2, 0, 3, 1, 4)[0]
     weights = torch.softmax(q @ k.transpose(-1, -2) / q.shape[-1] ** 0.5, -1)
-    return float(weights[..., : model.policy.cfg.lang_tokens].sum(-1).mean())
+    return float(weights[..., :lang_tokens].sum(-1).mean())
 
 
 def cell_xy(flat_index: int, cfg) -> np.ndarray:
@@ -112,16 +106,23 @@ def main() -> None:
     for seed in seeds:
         a, b = cache[firsts[(seed, 'pooled')]], cache[firsts[(seed, 'counterpart')]]
         targets = {'A': a.position[:2], 'B': b.position[:2]}
-        logits = {}
-        for name, sample in (('A', a), ('B', b)):  # the same scene: the first camera frame
-            logits[name] = trans_logits(model, b, encoder.encode([sample.instruction]))
-            xy = cell_xy(int(logits[name].argmax()), cfg)
+        langs = {name: encoder.encode([s.instruction]) for name, s in (('A', a), ('B', b))}
+        for name in langs:  # the same scene (b's first camera frame) under each instruction
+            xy = cell_xy(int(trans_logits(model, b, langs[name]).argmax()), cfg)
             dist = {k: float(np.linalg.norm(xy - t)) for k, t in targets.items()}
             near = min(dist, key=dist.get)
             counts[name]['named' if near == name else 'other'] += dist[near] <= TOLERANCE
             counts[name]['neither'] += dist[near] > TOLERANCE
-        logit_change.append(float((logits['A'] - logits['B']).abs().max()))
-        attention.append(language_attention(model, b, encoder.encode([b.instruction])))
+        vox, pro = torch.from_numpy(b.voxels)[None], torch.from_numpy(b.proprio)[None]
+        seen = {}
+        cross = model.policy.perceiver.cross_attn
+        hook = cross.register_forward_pre_hook(lambda _m, args: seen.update(x=args[0], ctx=args[1]))
+        try:  # the check before shipping; `seen` keeps its last (B) forward pass's inputs
+            logit_change.append(instruction_sensitivity(model, vox, pro, [langs['A'], langs['B']]))
+        finally:
+            hook.remove()
+        with torch.no_grad():
+            attention.append(language_attention(cross, seen, cfg.model.lang_tokens))
     n = len(seeds)
     print(
         json.dumps(
