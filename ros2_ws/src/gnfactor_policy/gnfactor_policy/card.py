@@ -14,9 +14,11 @@ card.json:
      "config": {"name", "sha256"},          # sha256 of the config's canonical JSON
      "training": {"steps", "wall_seconds", "machine": {...}, "language_encoder",
                   "feature_loss", "command", "date",
-                  "init_from": {"checkpoint", "model_sha256", "config", "steps", "tasks"}},
+                  "init_from": {"checkpoint", "model_sha256", "config", "steps", "tasks"},
+                  "instruction_check": {"max_logit_change", "instructions"}},
                   # init_from only for a run that started from other weights (train --init);
-                  # its tasks are those of the initial weights' card
+                  # its tasks are those of the initial weights' card; instruction_check: how
+                  # far the task's instructions move the translation logits (train.py)
      "data": {"episodes", "tasks": [TaskData], "sources": [DataSource]},
      "evaluations": [Evaluation],
      "unknown": [str],                      # what this card cannot say, and why
@@ -38,6 +40,10 @@ CARD_FORMAT = 'gnfactor-card/1'
 CARD_NAME = 'card.json'
 README_NAME = 'README.md'
 PathLike = Union[str, os.PathLike]
+# Below this largest translation-logit change between a task's instructions the policy is taken
+# to ignore its instruction: float rounding gives ~1e-5 against logits that span ~30, a model
+# that reads the words moves them by ~1-10 (train.instruction_check, docs/model.md).
+INSTRUCTION_IGNORED_BELOW = 1e-3
 
 
 class CardError(ValueError):
@@ -400,6 +406,15 @@ def render_markdown(card: ModelCard) -> str:
         lines.append(f'- command: `{tr["command"]}`')
     if tr.get('date'):
         lines.append(f'- date: {tr["date"]}')
+    check = tr.get('instruction_check')
+    if check:
+        change = float(check.get('max_logit_change', 0.0))
+        ignored = change < INSTRUCTION_IGNORED_BELOW
+        lines.append(
+            f'- instruction check: {len(check.get("instructions", []))} instructions of one task '
+            f'move the translation logits by at most {change:.3g} on one training observation'
+            + (' (**the policy ignores its instruction**)' if ignored else '')
+        )
     init = tr.get('init_from')
     if init:
         lines.append(

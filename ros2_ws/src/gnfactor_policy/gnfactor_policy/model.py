@@ -84,6 +84,16 @@ def proprio_encoding_dim(proprio_dim: int) -> int:
     return proprio_dim * (1 + 2 * PROPRIO_FREQUENCIES)
 
 
+def sentence_vector(lang: torch.Tensor) -> torch.Tensor:
+    """[B, T, W] token features -> [B, W]: the mean over the tokens that are not all zero.
+
+    The MiniLM encoder zeroes its padding tokens, so this is its own mean pooling; an encoder
+    without zeroed padding (CLIP) gets the mean over all T tokens.
+    """
+    valid = (lang.abs().amax(-1, keepdim=True) > 0).to(lang.dtype)  # [B, T, 1]
+    return (lang * valid).sum(1) / valid.sum(1).clamp(min=1.0)
+
+
 def proprio_encoding(proprio: torch.Tensor) -> torch.Tensor:
     """[B, P] -> [B, P * 9]: the values and sin/cos(2^j pi v), j = 0..3.
 
@@ -148,6 +158,19 @@ class GNFactorPolicy(nn.Module):
             nn.init.zeros_(self.proprio_skip.bias)
         if cfg.proprio_skip:
             feat_dim += proprio_encoding_dim(cfg.proprio_dim)
+        self.lang_film = None
+        if cfg.lang_film:
+            # Zero-initialised (the identity) and in the plain-step group, like proprio_skip.
+            self.lang_film = nn.Linear(lang_width, 2 * cfg.volume_channels)
+            nn.init.zeros_(self.lang_film.weight)
+            nn.init.zeros_(self.lang_film.bias)
+        self.lang_latents = None
+        if cfg.lang_latents:
+            # Zero-initialised, so the model starts as the paper's; trained with the plain step
+            # (train.PLAIN_STEP_PREFIXES), since LAMB would keep a zero weight at zero.
+            self.lang_latents = nn.Linear(lang_width, cfg.latent_dim)
+            nn.init.zeros_(self.lang_latents.weight)
+            nn.init.zeros_(self.lang_latents.bias)
         h0, h1 = cfg.head_hidden
         self.mlp = nn.Sequential(
             nn.Linear(feat_dim, h0),
@@ -174,13 +197,20 @@ class GNFactorPolicy(nn.Module):
         if tuple(lang.shape[1:2]) != (cfg.lang_tokens,):
             raise ValueError(f'lang: expected {cfg.lang_tokens} tokens, got {list(lang.shape)}')
         volume = self.encoder(voxels)
+        field_volume = volume  # the scene, whatever the instruction: what the field renders
+        sentence = sentence_vector(lang) if cfg.lang_film or cfg.lang_latents else None
+        if self.lang_film is not None:
+            film = self.lang_film(sentence.to(volume.dtype))[:, :, None, None, None]
+            scale, shift = film.chunk(2, dim=1)
+            volume = volume * (1.0 + torch.tanh(scale)) + shift
         feats = self._pool(volume)
         g = cfg.patch_grid
         patches = self.patchify(volume)  # [B, P, g, g, g]
         pro = self.proprio(proprio)[:, :, None, None, None].expand(-1, -1, g, g, g)
         vox_tokens = torch.cat([patches, pro], 1).flatten(2).transpose(1, 2)  # [B, g^3, token]
         tokens = torch.cat([self.lang_proj(lang), vox_tokens], 1) + self.pos_embed
-        x = self.perceiver(tokens)[:, cfg.lang_tokens :]
+        offset = self.lang_latents(sentence) if self.lang_latents is not None else None
+        x = self.perceiver(tokens, offset)[:, cfg.lang_tokens :]
         x = x.transpose(1, 2).reshape(b, cfg.token_dim, g, g, g)
         pe = proprio_encoding(proprio.float()) if cfg.proprio_skip else None
         if self.proprio_skip is not None:
@@ -201,7 +231,7 @@ class GNFactorPolicy(nn.Module):
             'rot': out[:, : 3 * nb].view(b, 3, nb),
             'grip': out[:, 3 * nb : 3 * nb + 2],
             'coll': out[:, 3 * nb + 2 : 3 * nb + 4],
-            'volume': volume,
+            'volume': field_volume,
         }
 
 
@@ -288,6 +318,7 @@ __all__ = [
     'GNFactorPolicy',
     'GNFactorModel',
     'SpatialSoftmax3D',
+    'sentence_vector',
     'ConcatConv3d',
     'decode_outputs',
     'policy_losses',

@@ -128,9 +128,17 @@ class PerceiverIO(nn.Module):
             token_dim, latent_dim, decoder_heads, decoder_dim_head, 0.0
         )
 
-    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        """[B, N, token_dim] -> [B, N, token_dim]."""
+    def forward(
+        self, tokens: torch.Tensor, latent_offset: Optional[torch.Tensor] = None
+    ) -> torch.Tensor:
+        """[B, N, token_dim] -> [B, N, token_dim].
+
+        ``latent_offset`` [B, latent_dim], if given, is added to every latent before the
+        cross-attention (a per-sample conditioning of the queries, e.g. the instruction).
+        """
         x = self.latents.unsqueeze(0).expand(tokens.shape[0], -1, -1)
+        if latent_offset is not None:
+            x = x + latent_offset[:, None, :]
         x = self.cross_attn(x, tokens) + x
         x = self.cross_ff(x) + x
         for attn, ff in self.layers:

@@ -30,6 +30,7 @@ import torch.distributed as dist
 from torch import nn
 
 from .card import (
+    INSTRUCTION_IGNORED_BELOW,
     DataSource,
     ModelCard,
     config_sha256,
@@ -51,6 +52,7 @@ from .checkpoint import (
 from .config import GNFactorConfig, TrainConfig
 from .data import Sample, SampleCache, VoxelizeFn, fill_teacher_features
 from .field import camera_rays, field_losses, render_rays
+from .inspect_model import instruction_sensitivity
 from .language import build_language_encoder
 from .model import GNFactorModel, policy_losses
 from .optim import Lamb
@@ -295,7 +297,7 @@ class PositionSampler(torch.utils.data.Sampler):
 
 
 # Zero-initialised layers: LAMB's norm-proportional step would keep them at zero (optim.Lamb).
-PLAIN_STEP_PREFIXES = ('policy.proprio_skip.',)
+PLAIN_STEP_PREFIXES = ('policy.proprio_skip.', 'policy.lang_latents.', 'policy.lang_film.')
 
 
 def optimizer_groups(model: nn.Module) -> List[dict]:
@@ -303,6 +305,45 @@ def optimizer_groups(model: nn.Module) -> List[dict]:
     plain = [p for n, p in model.named_parameters() if n.startswith(PLAIN_STEP_PREFIXES)]
     rest = [p for n, p in model.named_parameters() if not n.startswith(PLAIN_STEP_PREFIXES)]
     return [{'params': rest}] + ([{'params': plain, 'adapt': False}] if plain else [])
+
+
+# How many of a task's instructions the checkpoint-time language check compares (a forward each).
+INSTRUCTION_CHECK_MAX = 8
+
+
+def instructions_to_compare(episodes: Sequence[dict], instruction: str) -> List[str]:
+    """Return the instructions trained for ``instruction``'s task, ``instruction`` first.
+
+    episodes: the sample cache's episode infos. At most INSTRUCTION_CHECK_MAX, the rest in sorted
+    order; all of the cache's instructions when the episodes do not say their task.
+    """
+    task = next((e.get('task') for e in episodes if e.get('instruction') == instruction), None)
+    same = {
+        e['instruction']
+        for e in episodes
+        if 'instruction' in e and (task is None or e.get('task') == task)
+    }
+    same.discard(instruction)
+    return [instruction] + sorted(same)[: INSTRUCTION_CHECK_MAX - 1]
+
+
+def instruction_check(
+    model: GNFactorModel, tensors: Dict[str, torch.Tensor], instructions: Sequence[str], lang_enc
+) -> Optional[dict]:
+    """How much the instructions move the translation logits on the batch's first observation.
+
+    Returns {'max_logit_change', 'instructions'} (None for fewer than two instructions): the
+    number inspect_model.instruction_sensitivity gives, recorded in each checkpoint's card so an
+    instruction-blind policy is seen before it is evaluated (docs/model.md). No gradient, eval
+    mode, no random draw: the training run is unchanged by it.
+    """
+    if len(instructions) < 2:
+        return None
+    voxels, proprio = tensors['voxels'][:1], tensors['proprio'][:1]
+    dev = voxels.device
+    langs = [lang_enc.encode([t]).to(dev) for t in instructions]
+    change = instruction_sensitivity(model.policy, voxels, proprio, langs)
+    return {'max_logit_change': round(change, 6), 'instructions': list(instructions)}
 
 
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
@@ -328,13 +369,15 @@ def training_card(
     feature_loss: bool,
     command: str = '',
     init_from: Optional[dict] = None,
+    instruction_check: Optional[dict] = None,
 ) -> ModelCard:
     """Return the model card of a checkpoint at ``step`` (model_sha256 is set when it is saved).
 
     episodes: the sample cache's episode infos; sources: episode_dataset.describe_sources of the
     `--data` arguments (empty when train() was given a cache directly); wall_seconds: the run's
     training time so far, resumed runs included; init_from: :func:`initial_weights`' record of
-    the weights the run started from (train --init), None for a run from scratch.
+    the weights the run started from (train --init), None for a run from scratch;
+    instruction_check: :func:`instruction_check`'s record at this step (None: not measured).
     """
     labels = {bag: src.label() for src, bags in sources for bag in bags}
     tasks = tasks_from_episodes(episodes, labels)
@@ -357,6 +400,7 @@ def training_card(
             'command': command,
             'date': time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime()),
             **({'init_from': init_from} if init_from else {}),
+            **({'instruction_check': instruction_check} if instruction_check else {}),
         },
         data={
             'episodes': len(episodes),
@@ -615,6 +659,24 @@ def train(
         ):
             _log_images(model, tensors, writer, out / 'images', step)
         if is_main and (step % tc.checkpoint_every == 0 or stopping):
+            check = instruction_check(
+                model,
+                tensors,
+                instructions_to_compare(dataset.episode_infos(), batch['instruction'][0]),
+                lang_enc,
+            )
+            if check is not None:
+                change = check['max_logit_change']
+                writer.add_scalar('language/max_logit_change', change, step)
+                if change < INSTRUCTION_IGNORED_BELOW:
+                    log.warning(
+                        'step %d: the instructions %s move the translation logits by at most '
+                        '%.2g: the policy ignores its instruction (docs/model.md, '
+                        'model.lang_latents)',
+                        step,
+                        check['instructions'],
+                        change,
+                    )
             card = training_card(
                 cfg,
                 dataset.episode_infos(),
@@ -626,6 +688,7 @@ def train(
                 feature_loss=bool(feat_on),
                 command=command,
                 init_from=init_record,
+                instruction_check=check,
             )
             save_checkpoint(
                 out / 'checkpoints' / f'step_{step:07d}',

@@ -1,10 +1,17 @@
 import numpy as np
+import pytest
 import torch
 
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.field import render_rays
 from gnfactor_policy.inspect_model import inspect, instruction_sensitivity
-from gnfactor_policy.model import ConcatConv3d, GNFactorModel, decode_outputs, policy_losses
+from gnfactor_policy.model import (
+    ConcatConv3d,
+    GNFactorModel,
+    decode_outputs,
+    policy_losses,
+    sentence_vector,
+)
 from gnfactor_policy.optim import Lamb
 from gnfactor_policy.upsample import UpsampleConv3d
 
@@ -56,6 +63,96 @@ def test_instruction_sensitivity_tells_a_model_that_ignores_the_words():
         model.lang_proj.weight.zero_()
     assert instruction_sensitivity(model, voxels, proprio, langs) == 0.0
     assert model.training  # left as it was
+
+
+SENTENCE_ROUTES = ('lang_latents', 'lang_film')  # the instruction's routes beside the word tokens
+
+
+def _with_route(route: str, on: bool) -> GNFactorConfig:
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['model'][route] = on
+    return GNFactorConfig.from_dict(d)
+
+
+def test_sentence_vector_is_the_mean_of_the_non_padding_tokens():
+    lang = torch.zeros(2, 5, 3)
+    lang[0, :2] = torch.tensor([[1.0, 2.0, 3.0], [3.0, 0.0, -1.0]])
+    lang[1] = 1.0
+    v = sentence_vector(lang)
+    assert torch.allclose(v[0], torch.tensor([2.0, 1.0, 1.0]))
+    assert torch.allclose(v[1], torch.ones(3))
+    assert torch.equal(sentence_vector(torch.zeros(1, 5, 3)), torch.zeros(1, 3))  # no 0/0
+
+
+@pytest.mark.parametrize('route', SENTENCE_ROUTES)
+def test_a_sentence_route_is_optional_off_by_default_and_starts_as_the_paper_model(route):
+    for name in ('full', 'tiny', 'sim50'):
+        assert getattr(GNFactorConfig.from_yaml(name).model, route) is False
+    off = {n for n, _ in GNFactorModel(_with_route(route, False)).named_parameters()}
+    assert not any(route in n for n in off)  # older checkpoints load unchanged
+    torch.manual_seed(0)
+    model = GNFactorModel(_with_route(route, True), with_field=False).policy.eval()
+    layer = getattr(model, route)
+    assert layer.weight.abs().sum() == 0  # zero-initialised: the paper's model
+    cfg = model.cfg
+    g, width = cfg.grid_size, model.lang_proj.in_features
+    voxels, proprio = torch.rand(1, 10, g, g, g) * 2 - 1, torch.tensor([[1.0, 0.0, 0.0, 1.0]])
+    langs = [torch.randn(1, cfg.lang_tokens, width) for _ in range(3)]
+    with torch.no_grad():
+        model.lang_proj.weight.zero_()  # the word tokens' route cut off
+    assert instruction_sensitivity(model, voxels, proprio, langs) == 0.0
+    with torch.no_grad():
+        layer.weight.normal_(0.0, 0.1)
+    assert instruction_sensitivity(model, voxels, proprio, langs) > 1e-3  # the second route
+    with torch.no_grad():  # the field's volume is the scene's, whatever the instruction
+        volumes = [model(voxels, proprio, lang)['volume'] for lang in langs]
+    assert all(torch.equal(v, volumes[0]) for v in volumes)
+
+
+@pytest.mark.parametrize('route', SENTENCE_ROUTES)
+def test_a_sentence_route_learns_an_instruction_the_word_tokens_cannot_carry(route):
+    """One scene, two instructions, two target cells; the word tokens' projection frozen at 0.
+
+    Without the route the model cannot tell the instructions apart (each cell's best
+    probability is 1/2); with it, both targets are fitted.
+    """
+    from gnfactor_policy.train import optimizer_groups
+
+    fitted = {}
+    for on in (False, True):
+        torch.manual_seed(0)
+        model = GNFactorModel(_with_route(route, on), with_field=False)
+        pol = model.policy
+        cfg = pol.cfg
+        g, width = cfg.grid_size, pol.lang_proj.in_features
+        with torch.no_grad():
+            pol.lang_proj.weight.zero_()
+        pol.lang_proj.weight.requires_grad_(False)
+        voxels = (torch.rand(1, 10, g, g, g) * 2 - 1).expand(2, -1, -1, -1, -1)
+        proprio = torch.tensor([[1.0, 0.0, 0.0, 1.0]]).expand(2, -1)
+        lang = torch.zeros(2, cfg.lang_tokens, width)
+        lang[:, :3] = torch.randn(2, 3, width)
+        target = torch.tensor([[2, 3, 4], [g - 3, g - 4, 5]])
+        flat = (target[:, 0] * g + target[:, 1]) * g + target[:, 2]
+        groups = [
+            {**grp, 'params': [p for p in grp['params'] if p.requires_grad]}
+            for grp in optimizer_groups(model)
+        ]
+        opt = Lamb(groups, lr=3e-3)
+        pol.train()
+        for _ in range(150):
+            loss = torch.nn.functional.cross_entropy(
+                pol(voxels, proprio, lang)['trans'].flatten(1), flat
+            )
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        pol.eval()
+        with torch.no_grad():
+            prob = pol(voxels, proprio, lang)['trans'].flatten(1).softmax(1)
+        fitted[on] = prob[torch.arange(2), flat].min().item()
+    assert fitted[False] < 0.55, fitted
+    assert fitted[True] > 0.8, fitted
 
 
 def test_fast_upsample_equals_direct_computation():

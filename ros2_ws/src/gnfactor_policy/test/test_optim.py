@@ -59,3 +59,8 @@ def test_train_puts_the_zero_initialised_film_in_the_plain_step_group():
     assert [g.get('adapt', True) for g in groups] == [True, False]
     assert {id(p) for p in groups[1]['params']} == film
     assert sum(len(g['params']) for g in groups) == len(list(model.parameters()))
+    d['model'].update(lang_latents=True, lang_film=True)  # the instruction's routes too
+    model = GNFactorModel(GNFactorConfig.from_dict(d))
+    plain = {id(p) for p in optimizer_groups(model)[1]['params']}
+    zero_init = [model.policy.proprio_skip, model.policy.lang_latents, model.policy.lang_film]
+    assert plain == {id(p) for layer in zero_init for p in layer.parameters()}

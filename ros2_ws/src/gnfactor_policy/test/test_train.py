@@ -78,10 +78,56 @@ def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path):
     assert task.instructions == ['lift block 0', 'lift block 1'] and task.demonstrations == 2
     assert 'the training sources' in ' '.join(card.unknown)  # a cache was given, not episodes
     assert (ck / 'README.md').read_text().startswith('# GNFactor checkpoint: tiny, 2 steps')
+    # The language check at the checkpoint: both of the task's instructions, the batch's first.
+    check = card.training['instruction_check']
+    assert sorted(check['instructions']) == ['lift block 0', 'lift block 1']
+    assert check['max_logit_change'] > 0.0  # a random tiny model reads the words a little
+    assert 'instruction check: 2 instructions' in (ck / 'README.md').read_text()
     first_wall = card.training['wall_seconds']
     train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=4, device='cpu', progress=False)
     resumed = read_card(latest_checkpoint(out))
     assert resumed.training['steps'] == 4 and resumed.training['wall_seconds'] > first_wall
+
+
+def test_the_language_check_compares_the_instructions_of_the_samples_task():
+    from gnfactor_policy.train import INSTRUCTION_CHECK_MAX, instructions_to_compare
+
+    eps = [{'task': 'push', 'instruction': f'push {c}'} for c in 'dcba'] + [
+        {'task': 'lift', 'instruction': 'lift a'},
+        {'task': 'push', 'instruction': 'push c'},  # a second demonstration of one instruction
+    ]
+    assert instructions_to_compare(eps, 'push c') == ['push c', 'push a', 'push b', 'push d']
+    assert instructions_to_compare(eps, 'lift a') == ['lift a']  # one instruction: no check
+    old = [{'instruction': 'x'}, {'instruction': 'y'}]  # shards without a task: all of them
+    assert instructions_to_compare(old, 'y') == ['y', 'x']
+    many = [{'task': 't', 'instruction': f'i{k:02d}'} for k in range(20)]
+    assert len(instructions_to_compare(many, 'i19')) == INSTRUCTION_CHECK_MAX
+
+
+def test_a_policy_that_ignores_its_instruction_is_flagged_in_its_card():
+    from gnfactor_policy.card import ModelCard, render_markdown
+    from gnfactor_policy.language import build_language_encoder
+    from gnfactor_policy.model import GNFactorModel
+    from gnfactor_policy.train import instruction_check
+
+    cfg = GNFactorConfig.from_yaml('tiny')
+    torch.manual_seed(0)
+    enc = build_language_encoder(cfg.language)
+    model = GNFactorModel(cfg, lang_width=enc.width, with_field=False)
+    g = cfg.model.grid_size
+    tensors = {'voxels': torch.rand(2, 10, g, g, g) * 2 - 1, 'proprio': torch.rand(2, 4)}
+    words = ['push the red button', 'push the blue button']
+    read = instruction_check(model, tensors, words, enc)
+    assert read['max_logit_change'] > 0.0 and read['instructions'] == words
+    assert instruction_check(model, tensors, words[:1], enc) is None
+    with torch.no_grad():
+        model.policy.lang_proj.weight.zero_()
+    check = instruction_check(model, tensors, words, enc)
+    assert check == {'max_logit_change': 0.0, 'instructions': words}
+    text = render_markdown(ModelCard(training={'instruction_check': check}))
+    assert 'the policy ignores its instruction' in text
+    reads = {'max_logit_change': 5.0, 'instructions': words}  # a trained model's size
+    assert 'ignores' not in render_markdown(ModelCard(training={'instruction_check': reads}))
 
 
 def _teacher_config(tmp_path, path, iterations=40):
