@@ -8,7 +8,9 @@ argmax cell, link_base, m) is matched to the nearer of A and B in x-y, or to nei
 more than 3 cm away. Reading the words sends "A" to A and "B" to B; a policy that does not read
 them sends both to the same button (then A's named count mirrors B's other count). The JSON also
 gives how far the instruction moves the translation logits at all (`max_logit_change`, per
-scene the largest change over the cells; float noise, ~1e-5, means the words are not read) and
+scene the largest change over the cells; float noise, ~1e-5, means the words are not read), how
+much of the translation probability it moves (`target_shift`, the total-variation distance of
+the two distributions: a change of the logits that keeps every cell's share is no change) and
 the share of the perceiver's cross-attention on the language tokens (`language_attention_share`).
 
 For a checkpoint trained on the pooled half only, the A instruction is its training sample and
@@ -102,6 +104,7 @@ def main() -> None:
         raise SystemExit(f'{args.data}: no pooled episode has its counterpart in the cache')
     counts = {'A': Counter(), 'B': Counter()}
     logit_change = []  # max |logit(A) - logit(B)| over the cells, per scene
+    target_shift = []  # total-variation distance of the two translation distributions, per scene
     attention = []  # the latents' cross-attention share on the language tokens, per scene
     for seed in seeds:
         a, b = cache[firsts[(seed, 'pooled')]], cache[firsts[(seed, 'counterpart')]]
@@ -118,9 +121,11 @@ def main() -> None:
         cross = model.policy.perceiver.cross_attn
         hook = cross.register_forward_pre_hook(lambda _m, args: seen.update(x=args[0], ctx=args[1]))
         try:  # the check before shipping; `seen` keeps its last (B) forward pass's inputs
-            logit_change.append(instruction_sensitivity(model, vox, pro, [langs['A'], langs['B']]))
+            sens = instruction_sensitivity(model, vox, pro, [langs['A'], langs['B']])
         finally:
             hook.remove()
+        logit_change.append(sens.logit_change)
+        target_shift.append(sens.target_shift)
         with torch.no_grad():
             attention.append(language_attention(cross, seen, cfg.model.lang_tokens))
     n = len(seeds)
@@ -141,6 +146,11 @@ def main() -> None:
                 'max_logit_change': {
                     'median': float(np.median(logit_change)),
                     'max': float(np.max(logit_change)),
+                },
+                # How much of the translation probability the instruction moves (0..1).
+                'target_shift': {
+                    'median': float(np.median(target_shift)),
+                    'max': float(np.max(target_shift)),
                 },
                 # The 77 of 1077 tokens would get 0.0715 of the mass under uniform attention.
                 'language_attention_share': {

@@ -15,7 +15,7 @@ card.json:
      "training": {"steps", "wall_seconds", "machine": {...}, "language_encoder",
                   "feature_loss", "command", "date",
                   "init_from": {"checkpoint", "model_sha256", "config", "steps", "tasks"},
-                  "instruction_check": {"max_logit_change", "instructions"}},
+                  "instruction_check": {"max_logit_change", "target_shift", "instructions"}},
                   # init_from only for a run that started from other weights (train --init);
                   # its tasks are those of the initial weights' card; instruction_check: how
                   # far the task's instructions move the translation logits (train.py)
@@ -40,10 +40,9 @@ CARD_FORMAT = 'gnfactor-card/1'
 CARD_NAME = 'card.json'
 README_NAME = 'README.md'
 PathLike = Union[str, os.PathLike]
-# Below this largest translation-logit change between a task's instructions the policy is taken
-# to ignore its instruction: float rounding gives ~1e-5 against logits that span ~30, a model
-# that reads the words moves them by ~1-10 (train.instruction_check, docs/model.md).
-INSTRUCTION_IGNORED_BELOW = 1e-3
+# Below this share of the translation head's probability that a task's instructions move, the
+# policy is taken to ignore its instruction (train.instruction_check, docs/model.md).
+INSTRUCTION_IGNORED_BELOW = 0.01
 
 
 class CardError(ValueError):
@@ -408,11 +407,12 @@ def render_markdown(card: ModelCard) -> str:
         lines.append(f'- date: {tr["date"]}')
     check = tr.get('instruction_check')
     if check:
-        change = float(check.get('max_logit_change', 0.0))
-        ignored = change < INSTRUCTION_IGNORED_BELOW
+        shift = check.get('target_shift')
+        ignored = shift is not None and float(shift) < INSTRUCTION_IGNORED_BELOW
         lines.append(
             f'- instruction check: {len(check.get("instructions", []))} instructions of one task '
-            f'move the translation logits by at most {change:.3g} on one training observation'
+            f'move at most {float(shift or 0.0):.3g} of the translation probability (logits by '
+            f'{float(check.get("max_logit_change", 0.0)):.3g}) on one training observation'
             + (' (**the policy ignores its instruction**)' if ignored else '')
         )
     init = tr.get('init_from')

@@ -14,7 +14,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, NamedTuple, Optional, Sequence
 
 import torch
 
@@ -98,19 +98,32 @@ def inspect(cfg: GNFactorConfig, device: str = 'meta', rays: int = 8) -> Dict[st
     return result
 
 
+class InstructionSensitivity(NamedTuple):
+    """How far the instructions move the translation head (:func:`instruction_sensitivity`)."""
+
+    # max |logit_i - logit_0| over cells and instructions: 0 or float rounding (~1e-5 against
+    # logits that span ~30) means the words do not reach the head at all.
+    logit_change: float
+    # max over instructions of the total-variation distance between the translation
+    # distributions (softmax over every cell), in [0, 1]: how much of the predicted target's
+    # probability the instruction moves. A change that leaves every cell's share as it was (a
+    # shift of all logits) gives 0; sending the target to another button gives ~1.
+    target_shift: float
+
+
 @torch.no_grad()
 def instruction_sensitivity(
     model: torch.nn.Module,
     voxels: torch.Tensor,
     proprio: torch.Tensor,
     langs: Sequence[torch.Tensor],
-) -> float:
-    """Largest change of the translation logits over the cells between the instructions `langs`.
+) -> InstructionSensitivity:
+    """How much the instructions `langs` change the translation head's output on one observation.
 
-    One observation (voxels [1, 10, X, Y, Z], proprio [1, 4]) under each instruction's token
-    features ([1, tokens, width]); the result is max |logit_i - logit_0| over cells and i. 0, or
-    float rounding (~1e-5 against logits that span ~30), means the policy ignores the words: a
-    check before shipping a language-conditioned checkpoint (scripts/language_probe.py).
+    voxels [1, 10, X, Y, Z], proprio [1, 4], each instruction's token features [1, tokens,
+    width]; every instruction is compared with the first. A check before shipping a
+    language-conditioned checkpoint (train's card, scripts/language_probe.py): a policy that
+    reads its instruction moves its target (target_shift ~1), one that ignores it does not.
     """
     was_training = model.training
     model.eval()
@@ -118,7 +131,11 @@ def instruction_sensitivity(
         logits = [model(voxels, proprio, lang)['trans'].flatten(1).float() for lang in langs]
     finally:
         model.train(was_training)
-    return max(float((x - logits[0]).abs().max()) for x in logits)
+    probs = [torch.softmax(x, dim=1) for x in logits]
+    return InstructionSensitivity(
+        logit_change=max(float((x - logits[0]).abs().max()) for x in logits),
+        target_shift=max(float(0.5 * (p - probs[0]).abs().sum(1).max()) for p in probs),
+    )
 
 
 def main(argv: Optional[List[str]] = None) -> int:

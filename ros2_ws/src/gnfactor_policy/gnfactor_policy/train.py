@@ -330,20 +330,24 @@ def instructions_to_compare(episodes: Sequence[dict], instruction: str) -> List[
 def instruction_check(
     model: GNFactorModel, tensors: Dict[str, torch.Tensor], instructions: Sequence[str], lang_enc
 ) -> Optional[dict]:
-    """How much the instructions move the translation logits on the batch's first observation.
+    """How much the instructions move the translation head on the batch's first observation.
 
-    Returns {'max_logit_change', 'instructions'} (None for fewer than two instructions): the
-    number inspect_model.instruction_sensitivity gives, recorded in each checkpoint's card so an
-    instruction-blind policy is seen before it is evaluated (docs/model.md). No gradient, eval
-    mode, no random draw: the training run is unchanged by it.
+    Returns {'max_logit_change', 'target_shift', 'instructions'} (None for fewer than two
+    instructions): inspect_model.instruction_sensitivity's figures, recorded in each
+    checkpoint's card so an instruction-blind policy is seen before it is evaluated
+    (docs/model.md). No gradient, eval mode, no random draw: the training run is unchanged by it.
     """
     if len(instructions) < 2:
         return None
     voxels, proprio = tensors['voxels'][:1], tensors['proprio'][:1]
     dev = voxels.device
     langs = [lang_enc.encode([t]).to(dev) for t in instructions]
-    change = instruction_sensitivity(model.policy, voxels, proprio, langs)
-    return {'max_logit_change': round(change, 6), 'instructions': list(instructions)}
+    sens = instruction_sensitivity(model.policy, voxels, proprio, langs)
+    return {
+        'max_logit_change': round(sens.logit_change, 6),
+        'target_shift': round(sens.target_shift, 6),
+        'instructions': list(instructions),
+    }
 
 
 def latest_checkpoint(out_dir: Path) -> Optional[Path]:
@@ -666,16 +670,16 @@ def train(
                 lang_enc,
             )
             if check is not None:
-                change = check['max_logit_change']
-                writer.add_scalar('language/max_logit_change', change, step)
-                if change < INSTRUCTION_IGNORED_BELOW:
+                shift = check['target_shift']
+                writer.add_scalar('language/max_logit_change', check['max_logit_change'], step)
+                writer.add_scalar('language/target_shift', shift, step)
+                if shift < INSTRUCTION_IGNORED_BELOW:
                     log.warning(
-                        'step %d: the instructions %s move the translation logits by at most '
-                        '%.2g: the policy ignores its instruction (docs/model.md, '
-                        'model.lang_latents)',
+                        'step %d: the instructions %s move at most %.2g of the translation '
+                        "head's probability: the policy ignores its instruction (docs/model.md)",
                         step,
                         check['instructions'],
-                        change,
+                        shift,
                     )
             card = training_card(
                 cfg,

@@ -56,13 +56,31 @@ def test_instruction_sensitivity_tells_a_model_that_ignores_the_words():
     g = cfg.model.grid_size
     voxels, proprio = torch.rand(1, 10, g, g, g) * 2 - 1, torch.tensor([[1.0, 0.0, 0.0, 1.0]])
     langs = [torch.randn(1, cfg.model.lang_tokens, width) for _ in range(3)]
-    assert instruction_sensitivity(model, voxels, proprio, langs) > 1e-3
-    assert instruction_sensitivity(model, voxels, proprio, langs[:1] * 3) == 0.0
+    read = instruction_sensitivity(model, voxels, proprio, langs)
+    assert read.logit_change > 1e-3 and 0.0 < read.target_shift <= 1.0
+    assert instruction_sensitivity(model, voxels, proprio, langs[:1] * 3) == (0.0, 0.0)
     model.train()
     with torch.no_grad():  # the words cut off: every instruction is the projection's bias
         model.lang_proj.weight.zero_()
-    assert instruction_sensitivity(model, voxels, proprio, langs) == 0.0
+    assert instruction_sensitivity(model, voxels, proprio, langs) == (0.0, 0.0)
     assert model.training  # left as it was
+
+
+def test_the_target_shift_is_the_probability_an_instruction_moves():
+    from gnfactor_policy.inspect_model import InstructionSensitivity
+
+    class Fixed(torch.nn.Module):  # the translation logits are the instruction's first value
+        def forward(self, voxels, proprio, lang):
+            return {'trans': lang[:, :1, :4].reshape(1, 4)}
+
+    same, shifted, moved = torch.zeros(1, 1, 4), torch.full((1, 1, 4), 7.0), torch.zeros(1, 1, 4)
+    moved[0, 0, 3] = 50.0  # all the probability on the last cell, from 1/4 uniform
+    r = instruction_sensitivity(Fixed(), None, None, [same, shifted, moved])
+    assert isinstance(r, InstructionSensitivity)
+    assert r.logit_change == 50.0
+    assert abs(r.target_shift - 0.75) < 1e-6
+    r = instruction_sensitivity(Fixed(), None, None, [same, shifted])
+    assert r.logit_change == 7.0 and r.target_shift < 1e-6  # a shift of every logit moves nothing
 
 
 SENTENCE_ROUTES = ('lang_latents', 'lang_film')  # the instruction's routes beside the word tokens
@@ -100,10 +118,10 @@ def test_a_sentence_route_is_optional_off_by_default_and_starts_as_the_paper_mod
     langs = [torch.randn(1, cfg.lang_tokens, width) for _ in range(3)]
     with torch.no_grad():
         model.lang_proj.weight.zero_()  # the word tokens' route cut off
-    assert instruction_sensitivity(model, voxels, proprio, langs) == 0.0
+    assert instruction_sensitivity(model, voxels, proprio, langs) == (0.0, 0.0)
     with torch.no_grad():
         layer.weight.normal_(0.0, 0.1)
-    assert instruction_sensitivity(model, voxels, proprio, langs) > 1e-3  # the second route
+    assert instruction_sensitivity(model, voxels, proprio, langs).logit_change > 1e-3
     with torch.no_grad():  # the field's volume is the scene's, whatever the instruction
         volumes = [model(voxels, proprio, lang)['volume'] for lang in langs]
     assert all(torch.equal(v, volumes[0]) for v in volumes)

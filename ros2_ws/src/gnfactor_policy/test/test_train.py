@@ -82,6 +82,7 @@ def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path):
     check = card.training['instruction_check']
     assert sorted(check['instructions']) == ['lift block 0', 'lift block 1']
     assert check['max_logit_change'] > 0.0  # a random tiny model reads the words a little
+    assert 0.0 <= check['target_shift'] <= 1.0
     assert 'instruction check: 2 instructions' in (ck / 'README.md').read_text()
     first_wall = card.training['wall_seconds']
     train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=4, device='cpu', progress=False)
@@ -119,14 +120,15 @@ def test_a_policy_that_ignores_its_instruction_is_flagged_in_its_card():
     words = ['push the red button', 'push the blue button']
     read = instruction_check(model, tensors, words, enc)
     assert read['max_logit_change'] > 0.0 and read['instructions'] == words
+    assert read['target_shift'] > 0.0
     assert instruction_check(model, tensors, words[:1], enc) is None
     with torch.no_grad():
         model.policy.lang_proj.weight.zero_()
     check = instruction_check(model, tensors, words, enc)
-    assert check == {'max_logit_change': 0.0, 'instructions': words}
+    assert check == {'max_logit_change': 0.0, 'target_shift': 0.0, 'instructions': words}
     text = render_markdown(ModelCard(training={'instruction_check': check}))
     assert 'the policy ignores its instruction' in text
-    reads = {'max_logit_change': 5.0, 'instructions': words}  # a trained model's size
+    reads = {'max_logit_change': 5.0, 'target_shift': 0.9, 'instructions': words}
     assert 'ignores' not in render_markdown(ModelCard(training={'instruction_check': reads}))
 
 
