@@ -176,8 +176,21 @@ class ModelCard:
 
 
 # ------------------------------------------------------------------------------ building
+# Settings added after the first cards were written, at the value that gives the model they had:
+# left out of the hash at that value, so every existing card's config hash stays valid.
+HASH_NEUTRAL_DEFAULTS = {('model', 'lang_latents'): False, ('model', 'lang_film'): False}
+
+
 def config_sha256(config_dict: Mapping[str, Any]) -> str:
-    """Return the sha256 of a config's canonical JSON (sorted keys): same settings, same hash."""
+    """Return the sha256 of a config's canonical JSON (sorted keys): same settings, same hash.
+
+    A setting of HASH_NEUTRAL_DEFAULTS at its default is left out, as if it did not exist.
+    """
+    config_dict = {k: dict(v) if isinstance(v, Mapping) else v for k, v in config_dict.items()}
+    for (section, key), default in HASH_NEUTRAL_DEFAULTS.items():
+        part = config_dict.get(section)
+        if isinstance(part, dict) and key in part and part[key] == default:
+            del part[key]
     text = json.dumps(config_dict, sort_keys=True, separators=(',', ':'))
     return hashlib.sha256(text.encode()).hexdigest()
 

@@ -168,6 +168,17 @@ def test_config_hash_survives_the_yaml_round_trip_and_sees_a_changed_setting(tmp
     assert config_sha256(again.to_dict()) != config_sha256(cfg.to_dict())
 
 
+def test_settings_added_later_leave_the_hash_of_older_configs_alone():
+    cfg = GNFactorConfig.from_yaml('tiny').to_dict()
+    older = {k: dict(v) if isinstance(v, dict) else v for k, v in cfg.items()}
+    for key in ('lang_latents', 'lang_film'):
+        del older['model'][key]  # a config written before the setting existed
+    assert config_sha256(cfg) == config_sha256(older)
+    assert 'lang_film' in cfg['model']  # the caller's dict is not changed
+    cfg['model']['lang_film'] = True
+    assert config_sha256(cfg) != config_sha256(older)
+
+
 def test_data_source_label_names_kind_path_and_seed():
     assert DataSource('collect', 'data/x', 3, {'seed': 7}).label() == 'collect data/x (seed 7)'
     assert DataSource('bags', 'teleop/').label() == 'bags teleop/'
