@@ -18,7 +18,7 @@ card.json:
                   "instruction_check": {"max_logit_change", "target_shift", "instructions"}},
                   # init_from only for a run that started from other weights (train --init);
                   # its tasks are those of the initial weights' card; instruction_check: how
-                  # far the task's instructions move the translation logits (train.py)
+                  # far the task's instructions move the translation head (train.py)
      "data": {"episodes", "tasks": [TaskData], "sources": [DataSource]},
      "evaluations": [Evaluation],
      "unknown": [str],                      # what this card cannot say, and why

@@ -68,15 +68,16 @@ class ModelConfig:
     # features, MiniLM's own pooling) is added, through a zero-initialised linear layer, to every
     # latent before the cross-attention. With one cross-attention head the 77 word tokens compete
     # with the voxel tokens in one softmax; in the push_buttons runs they lost (a median 1e-10 of
-    # the attention), and the policy ignored its instruction. This route cannot be crowded out:
-    # the queries that pick voxels, and through the residual the latents the decoder reads, carry
-    # the instruction (docs/model.md). Off: the paper's only route, the word tokens.
+    # the attention), and the policy ignored its instruction. This gives the queries the
+    # instruction directly; tried once on push_buttons it was learned away by step 3000
+    # (docs/model.md). Off: the paper's only route, the word tokens.
     lang_latents: bool = False
     # Not in the paper: a FiLM (scale 1 + tanh, shift per channel; zero-initialised) of the voxel
     # encoder's output volume by the sentence vector, before the policy reads it (patchify,
-    # pooling, the translation decoder's skip). A colour word can then gate the channels that
-    # respond to that colour in every voxel: the binding of word and voxel that push_buttons
-    # needs, in one multiplication. The field renders the unmodulated volume (docs/model.md).
+    # pooling, the translation decoder's skip), so a colour word can gate the channels that
+    # respond to its colour in every voxel. Tried once on push_buttons it moved the logits but not
+    # the chosen button, and lost 13 points (docs/model.md). The field renders the unmodulated
+    # volume.
     lang_film: bool = False
 
     @property

@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.multiprocessing as tmp_mp
 
-from gnfactor_policy.card import read_card
+from gnfactor_policy.card import INSTRUCTION_IGNORED_BELOW, read_card
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import build_cache
@@ -54,7 +54,7 @@ def test_training_writes_checkpoints_images_scalars_and_resumes(tmp_path, caplog
     assert GNFactorConfig.from_yaml(out / 'config.yaml').train.iterations == 6
 
 
-def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path):
+def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path, caplog):
     d = GNFactorConfig.from_yaml('tiny').to_dict()
     d['train'].update(iterations=2, checkpoint_every=2, log_every=1, image_every=100)
     cfg = GNFactorConfig.from_dict(d)
@@ -83,6 +83,8 @@ def test_every_checkpoint_has_a_card_of_its_data_and_run(tmp_path):
     assert sorted(check['instructions']) == ['lift block 0', 'lift block 1']
     assert check['max_logit_change'] > 0.0  # a random tiny model reads the words a little
     assert 0.0 <= check['target_shift'] <= 1.0
+    warned = 'the policy ignores its instruction' in caplog.text  # the log says what the card does
+    assert warned == (check['target_shift'] < INSTRUCTION_IGNORED_BELOW)
     assert 'instruction check: 2 instructions' in (ck / 'README.md').read_text()
     first_wall = card.training['wall_seconds']
     train(cfg, str(tmp_path / 'cache'), str(out), vox, iterations=4, device='cpu', progress=False)
