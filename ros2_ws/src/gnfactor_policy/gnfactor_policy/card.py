@@ -178,7 +178,13 @@ class ModelCard:
 # ------------------------------------------------------------------------------ building
 # Settings added after the first cards were written, at the value that gives the model they had:
 # left out of the hash at that value, so every existing card's config hash stays valid.
-HASH_NEUTRAL_DEFAULTS = {('model', 'lang_latents'): False, ('model', 'lang_film'): False}
+HASH_NEUTRAL_DEFAULTS = {
+    ('model', 'lang_latents'): False,
+    ('model', 'lang_film'): False,
+    ('model', 'lang_match'): False,
+    ('model', 'lang_gate'): False,
+    ('train', 'train_only'): [],
+}
 
 
 def config_sha256(config_dict: Mapping[str, Any]) -> str:

@@ -79,6 +79,22 @@ class ModelConfig:
     # the chosen button, and lost 13 points (docs/model.md). The field renders the unmodulated
     # volume.
     lang_film: bool = False
+    # Not in the paper: a language-voxel match added to the encoder's output volume. Each voxel
+    # of the observation (its colour, occupancy, place) gets a small code (a 1x1x1 conv, 16
+    # channels); the sentence vector, through a zero-initialised linear layer, picks a bilinear
+    # read-out of that code for each of the volume's channels, so a colour word can mark the
+    # voxels of its colour from the raw RGB, which lang_film could not (it gates channels the
+    # encoder had already trained, which coded "a trained colour" and not which one). The field
+    # renders the unmodulated volume. Trials on push_buttons: docs/model.md.
+    lang_match: bool = False
+    # Not in the paper: an instruction gate on the observation. Each occupied voxel's features
+    # (colour, xyz, occupancy; not the index channels) are scaled by 1 + tanh(s), where s is a
+    # bilinear read-out, by the sentence vector through a zero-initialised linear layer, of the
+    # voxel's own 16-channel code (a 1x1x1 conv). A colour word can so dim or brighten the voxels
+    # of a colour before the encoder sees them, and the policy's own button finding does the
+    # rest. The field renders the ungated scene (a second encoder pass, in training only). On
+    # push_buttons it made the shipped policy follow the colour word (docs/model.md).
+    lang_gate: bool = False
 
     @property
     def rotation_bins(self) -> int:
@@ -190,6 +206,10 @@ class TrainConfig:
     # The first keyframe has one or two observations per demonstration (2 % of sim50's
     # samples) and was the one sim50 never fitted (docs/model.md).
     sampling: str = 'uniform'
+    # Parameter name prefixes (e.g. policy.lang_gate): when given, only these train and every
+    # other weight keeps its initial value (train --init): a new route fitted onto a trained
+    # policy without moving what it already does. Empty: everything trains.
+    train_only: list = _dc_field(default_factory=list)
 
 
 @dataclass

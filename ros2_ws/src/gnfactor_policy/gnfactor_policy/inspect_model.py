@@ -60,7 +60,7 @@ def inspect(cfg: GNFactorConfig, device: str = 'meta', rays: int = 8) -> Dict[st
     lang = torch.zeros(1, m.lang_tokens, cfg.language.width, device=dev)
     t0 = time.perf_counter()
     with torch.no_grad():
-        out = model.policy(vox, pro, lang)
+        out = model.policy(vox, pro, lang, scene_volume=model.field is not None)
         if model.field is not None:
             origins = torch.zeros(1, rays, 3, device=dev)
             dirs = torch.ones(1, rays, 3, device=dev)

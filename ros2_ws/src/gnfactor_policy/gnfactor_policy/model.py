@@ -79,6 +79,36 @@ def _lrelu() -> nn.Module:
 PROPRIO_FREQUENCIES = 4
 
 
+# Channels of the per-voxel code that lang_match and lang_gate read (ModelConfig).
+LANG_MATCH_CHANNELS = 16
+# The observation's index channels, (i, j, k) / grid_size (gnfactor_perception.voxelization):
+# set in empty cells too, so lang_gate leaves them alone.
+INDEX_CHANNELS = slice(6, 9)
+# The opt-in instruction routes' layers: each starts as the identity (its last layer is
+# zero-initialised), so weights trained without them load with them added (train --init).
+INSTRUCTION_ROUTE_PREFIXES = (
+    'policy.lang_latents.',
+    'policy.lang_film.',
+    'policy.lang_match.',
+    'policy.lang_match_code.',
+    'policy.lang_gate.',
+    'policy.lang_gate_code.',
+)
+
+
+def _zero_linear(cin: int, cout: int) -> nn.Linear:
+    """Return a linear layer with zero weight and bias: a route that starts switched off."""
+    layer = nn.Linear(cin, cout)
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def _voxel_code(in_channels: int) -> nn.Module:
+    """Per-voxel code of the observation: 1x1x1 conv to LANG_MATCH_CHANNELS + LeakyReLU."""
+    return nn.Sequential(nn.Conv3d(in_channels, LANG_MATCH_CHANNELS, 1), _lrelu())
+
+
 def proprio_encoding_dim(proprio_dim: int) -> int:
     """Width of ``proprio_encoding`` for a proprio vector of ``proprio_dim`` values."""
     return proprio_dim * (1 + 2 * PROPRIO_FREQUENCIES)
@@ -153,24 +183,34 @@ class GNFactorPolicy(nn.Module):
         if cfg.proprio_skip and cfg.proprio_film:
             # FiLM of the perceiver's output by the proprio (scale in (0, 2) through tanh, and
             # shift, per channel), starting as the identity.
-            self.proprio_skip = nn.Linear(proprio_encoding_dim(cfg.proprio_dim), 2 * cfg.token_dim)
-            nn.init.zeros_(self.proprio_skip.weight)
-            nn.init.zeros_(self.proprio_skip.bias)
+            pe_dim = proprio_encoding_dim(cfg.proprio_dim)
+            self.proprio_skip = _zero_linear(pe_dim, 2 * cfg.token_dim)
         if cfg.proprio_skip:
             feat_dim += proprio_encoding_dim(cfg.proprio_dim)
         self.lang_film = None
         if cfg.lang_film:
             # Zero-initialised (the identity) and in the plain-step group, like proprio_skip.
-            self.lang_film = nn.Linear(lang_width, 2 * cfg.volume_channels)
-            nn.init.zeros_(self.lang_film.weight)
-            nn.init.zeros_(self.lang_film.bias)
+            self.lang_film = _zero_linear(lang_width, 2 * cfg.volume_channels)
         self.lang_latents = None
         if cfg.lang_latents:
             # Zero-initialised, so the model starts as the paper's; trained with the plain step
             # (train.PLAIN_STEP_PREFIXES), since LAMB would keep a zero weight at zero.
-            self.lang_latents = nn.Linear(lang_width, cfg.latent_dim)
-            nn.init.zeros_(self.lang_latents.weight)
-            nn.init.zeros_(self.lang_latents.bias)
+            self.lang_latents = _zero_linear(lang_width, cfg.latent_dim)
+        self.lang_match_code = None
+        self.lang_match = None
+        if cfg.lang_match:
+            self.lang_match_code = _voxel_code(cfg.in_channels)
+            # Zero-initialised (the match starts at 0: the model without it), plain-step group.
+            self.lang_match = _zero_linear(lang_width, cfg.volume_channels * LANG_MATCH_CHANNELS)
+        self.lang_gate_code = None
+        self.lang_gate = None
+        if cfg.lang_gate:
+            self.lang_gate_code = _voxel_code(cfg.in_channels)
+            # Zero-initialised (every gate 1: the model without it), plain-step group.
+            self.lang_gate = _zero_linear(lang_width, LANG_MATCH_CHANNELS)
+            gated = torch.ones(cfg.in_channels)
+            gated[INDEX_CHANNELS] = 0.0
+            self.register_buffer('lang_gate_channels', gated.view(1, -1, 1, 1, 1), persistent=False)
         h0, h1 = cfg.head_hidden
         self.mlp = nn.Sequential(
             nn.Linear(feat_dim, h0),
@@ -184,9 +224,18 @@ class GNFactorPolicy(nn.Module):
         return [self.spatial_softmax(x), x.amax(dim=(2, 3, 4))]
 
     def forward(
-        self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor
+        self,
+        voxels: torch.Tensor,
+        proprio: torch.Tensor,
+        lang: torch.Tensor,
+        scene_volume: bool = False,
     ) -> Dict[str, torch.Tensor]:
-        """See the module docstring for shapes."""
+        """See the module docstring for shapes.
+
+        'volume' in the result is the encoder's output for the observation as it is, what the
+        field renders. With model.lang_gate the policy reads the volume of the gated
+        observation, and 'volume' (a second encoder pass) is there only with scene_volume.
+        """
         cfg = self.cfg
         b = voxels.shape[0]
         n = cfg.grid_size
@@ -196,13 +245,27 @@ class GNFactorPolicy(nn.Module):
             )
         if tuple(lang.shape[1:2]) != (cfg.lang_tokens,):
             raise ValueError(f'lang: expected {cfg.lang_tokens} tokens, got {list(lang.shape)}')
-        volume = self.encoder(voxels)
-        field_volume = volume  # the scene, whatever the instruction: what the field renders
-        sentence = sentence_vector(lang) if cfg.lang_film or cfg.lang_latents else None
+        routes = cfg.lang_film or cfg.lang_latents or cfg.lang_match or cfg.lang_gate
+        sentence = sentence_vector(lang) if routes else None
+        field_volume = None  # the scene, whatever the instruction: what the field renders
+        if self.lang_gate is not None:
+            code = self.lang_gate_code(voxels)  # [B, K, X, Y, Z]
+            read = self.lang_gate(sentence.to(code.dtype))  # [B, K]
+            gate = torch.tanh(torch.einsum('bk,bkxyz->bxyz', read, code.to(read.dtype)))
+            volume = self.encoder(voxels * (1.0 + gate[:, None] * self.lang_gate_channels))
+            if scene_volume:
+                field_volume = self.encoder(voxels)
+        else:
+            volume = field_volume = self.encoder(voxels)
         if self.lang_film is not None:
             film = self.lang_film(sentence.to(volume.dtype))[:, :, None, None, None]
             scale, shift = film.chunk(2, dim=1)
             volume = volume * (1.0 + torch.tanh(scale)) + shift
+        if self.lang_match is not None:
+            code = self.lang_match_code(voxels.to(volume.dtype))  # [B, K, X, Y, Z]
+            read = self.lang_match(sentence.to(volume.dtype))
+            read = read.view(b, cfg.volume_channels, LANG_MATCH_CHANNELS)
+            volume = volume + torch.einsum('bvk,bkxyz->bvxyz', read, code.to(read.dtype))
         feats = self._pool(volume)
         g = cfg.patch_grid
         patches = self.patchify(volume)  # [B, P, g, g, g]
@@ -231,7 +294,7 @@ class GNFactorPolicy(nn.Module):
             'rot': out[:, : 3 * nb].view(b, 3, nb),
             'grip': out[:, 3 * nb : 3 * nb + 2],
             'coll': out[:, 3 * nb + 2 : 3 * nb + 4],
-            'volume': field_volume,
+            **({'volume': field_volume} if field_volume is not None else {}),
         }
 
 
@@ -301,7 +364,7 @@ class GNFactorModel(nn.Module):
         self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor
     ) -> Dict[str, torch.Tensor]:
         """Run the policy forward (the field is driven by the trainer with rays)."""
-        return self.policy(voxels, proprio, lang)
+        return self.policy(voxels, proprio, lang, scene_volume=self.field is not None)
 
 
 def module_parameter_counts(model: nn.Module, depth: int = 2) -> Dict[str, int]:

@@ -54,7 +54,7 @@ from .data import Sample, SampleCache, VoxelizeFn, fill_teacher_features
 from .field import camera_rays, field_losses, render_rays
 from .inspect_model import instruction_sensitivity
 from .language import build_language_encoder
-from .model import GNFactorModel, policy_losses
+from .model import INSTRUCTION_ROUTE_PREFIXES, GNFactorModel, policy_losses
 from .optim import Lamb
 
 log = logging.getLogger('gnfactor_policy.train')
@@ -170,7 +170,10 @@ class TrainStep(nn.Module):
         self, batch: Dict[str, torch.Tensor], rays: Optional[Dict[str, torch.Tensor]]
     ) -> Dict[str, torch.Tensor]:
         cfg = self.model.cfg
-        out = self.model.policy(batch['voxels'], batch['proprio'], batch['lang'])
+        field_on = self.model.field is not None and rays is not None
+        out = self.model.policy(
+            batch['voxels'], batch['proprio'], batch['lang'], scene_volume=field_on
+        )
         losses = policy_losses(
             out,
             batch['trans_index'],
@@ -179,7 +182,7 @@ class TrainStep(nn.Module):
             batch['ignore_collisions'],
         )
         total = sum(losses.values())
-        if self.model.field is not None and rays is not None:
+        if field_on:
             volume = out['volume']
             renders = render_rays(
                 lambda p, d: self.model.field(volume, p, d),
@@ -297,14 +300,42 @@ class PositionSampler(torch.utils.data.Sampler):
 
 
 # Zero-initialised layers: LAMB's norm-proportional step would keep them at zero (optim.Lamb).
-PLAIN_STEP_PREFIXES = ('policy.proprio_skip.', 'policy.lang_latents.', 'policy.lang_film.')
+PLAIN_STEP_PREFIXES = (
+    'policy.proprio_skip.',
+    'policy.lang_latents.',
+    'policy.lang_film.',
+    'policy.lang_match.',
+    'policy.lang_gate.',
+)
 
 
 def optimizer_groups(model: nn.Module) -> List[dict]:
-    """Return LAMB parameter groups: the zero-initialised layers without the trust ratio."""
-    plain = [p for n, p in model.named_parameters() if n.startswith(PLAIN_STEP_PREFIXES)]
-    rest = [p for n, p in model.named_parameters() if not n.startswith(PLAIN_STEP_PREFIXES)]
+    """Return LAMB parameter groups: the zero-initialised layers without the trust ratio.
+
+    Frozen parameters (requires_grad False: train.train_only) are in no group.
+    """
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    plain = [p for n, p in named if n.startswith(PLAIN_STEP_PREFIXES)]
+    rest = [p for n, p in named if not n.startswith(PLAIN_STEP_PREFIXES)]
     return [{'params': rest}] + ([{'params': plain, 'adapt': False}] if plain else [])
+
+
+def freeze_all_but(model: nn.Module, prefixes: Sequence[str]) -> List[str]:
+    """Leave only parameters named with one of ``prefixes`` trainable (train.train_only).
+
+    Empty ``prefixes``: everything trains. Returns the trainable names; ValueError when a
+    prefix names no parameter (a typo would otherwise freeze the whole model).
+    """
+    names = [n for n, _ in model.named_parameters()]
+    if not prefixes:
+        return names
+    unused = [p for p in prefixes if not any(n.startswith(p) for n in names)]
+    if unused:
+        raise ValueError(f'train.train_only: no parameter name starts with {unused}')
+    keep = tuple(prefixes)
+    for n, p in model.named_parameters():
+        p.requires_grad_(n.startswith(keep))
+    return [n for n in names if n.startswith(keep)]
 
 
 # How many of a task's instructions the checkpoint-time language check compares (a forward each).
@@ -427,14 +458,22 @@ def initial_weights(
     The checkpoint in ``directory`` must fit ``model`` tensor for tensor and share ``cfg``'s
     scene (bounds in metres, link_base; grid) and language encoder: the voxels and the
     instruction features mean the same to both. A run without the field starts its policy from
-    a field-on checkpoint (the field's tensors are left out, as load_model does). InitError (a
+    a field-on checkpoint (the field's tensors are left out, as load_model does). An instruction
+    route the checkpoint lacks (model.INSTRUCTION_ROUTE_PREFIXES) keeps ``model``'s own
+    initialisation, the identity, so the run starts from the checkpoint's function. InitError (a
     ValueError) says what differs. Returns (state dict, the card's ``training.init_from``:
-    checkpoint, model_sha256, config, steps, tasks).
+    checkpoint, model_sha256, config, steps, tasks, and ``added``: the routes' tensors added).
     """
     try:
         init_cfg, state, manifest = read_checkpoint(directory)
         if getattr(model, 'field', None) is None:
             state = {k: v for k, v in state.items() if not k.startswith('field.')}
+        added = sorted(
+            k
+            for k in model.state_dict()
+            if k.startswith(INSTRUCTION_ROUTE_PREFIXES) and k not in state
+        )
+        state = {**state, **{k: model.state_dict()[k] for k in added}}
         check_state_dict(model, state)
         check_scene(cfg, init_cfg.model.scene_bounds, init_cfg.model.grid_size)
     except (ValueError, FileNotFoundError) as exc:
@@ -453,6 +492,7 @@ def initial_weights(
         'steps': int(manifest.get('step', 0)),
         # The initial weights' own tasks, and theirs in turn: what the weights have seen.
         'tasks': [asdict(t) for t in card.trained_tasks()] if card is not None else [],
+        **({'added': added} if added else {}),
     }
     return state, record
 
@@ -518,6 +558,9 @@ def train(
     model = GNFactorModel(cfg, lang_width=lang_enc.width).to(dev)
     memory_format = torch.channels_last_3d if tc.channels_last else torch.contiguous_format
     model.policy.to(memory_format=memory_format)
+    trainable = freeze_all_but(model, tc.train_only)
+    if tc.train_only and is_main:
+        log.info('train.train_only: %d of the tensors train: %s', len(trainable), trainable)
     opt = Lamb(
         optimizer_groups(model),
         lr=tc.lr,
@@ -764,7 +807,9 @@ def _log_images(
     was_training = model.training
     model.eval()
     with torch.no_grad():
-        vol = model.policy(batch['voxels'][:1], batch['proprio'][:1], batch['lang'][:1])['volume']
+        vol = model.policy(
+            batch['voxels'][:1], batch['proprio'][:1], batch['lang'][:1], scene_volume=True
+        )['volume']
         rgb = batch['target_rgb'][0, 0]
         h, w = rgb.shape[:2]
         imgs = render_view(model, vol, batch['target_K'][0, 0], batch['target_T'][0, 0], h, w)

@@ -171,8 +171,9 @@ def test_config_hash_survives_the_yaml_round_trip_and_sees_a_changed_setting(tmp
 def test_settings_added_later_leave_the_hash_of_older_configs_alone():
     cfg = GNFactorConfig.from_yaml('tiny').to_dict()
     older = {k: dict(v) if isinstance(v, dict) else v for k, v in cfg.items()}
-    for key in ('lang_latents', 'lang_film'):
+    for key in ('lang_latents', 'lang_film', 'lang_match', 'lang_gate'):
         del older['model'][key]  # a config written before the setting existed
+    del older['train']['train_only']
     assert config_sha256(cfg) == config_sha256(older)
     assert 'lang_film' in cfg['model']  # the caller's dict is not changed
     cfg['model']['lang_film'] = True

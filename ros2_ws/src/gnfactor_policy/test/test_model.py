@@ -83,7 +83,8 @@ def test_the_target_shift_is_the_probability_an_instruction_moves():
     assert r.logit_change == 7.0 and r.target_shift < 1e-6  # a shift of every logit moves nothing
 
 
-SENTENCE_ROUTES = ('lang_latents', 'lang_film')  # the instruction's routes beside the word tokens
+# The instruction's routes beside the word tokens.
+SENTENCE_ROUTES = ('lang_latents', 'lang_film', 'lang_match', 'lang_gate')
 
 
 def _with_route(route: str, on: bool) -> GNFactorConfig:
@@ -123,7 +124,7 @@ def test_a_sentence_route_is_optional_off_by_default_and_starts_as_the_paper_mod
         layer.weight.normal_(0.0, 0.1)
     assert instruction_sensitivity(model, voxels, proprio, langs).logit_change > 1e-3
     with torch.no_grad():  # the field's volume is the scene's, whatever the instruction
-        volumes = [model(voxels, proprio, lang)['volume'] for lang in langs]
+        volumes = [model(voxels, proprio, lang, scene_volume=True)['volume'] for lang in langs]
     assert all(torch.equal(v, volumes[0]) for v in volumes)
 
 
@@ -171,6 +172,30 @@ def test_a_sentence_route_learns_an_instruction_the_word_tokens_cannot_carry(rou
         fitted[on] = prob[torch.arange(2), flat].min().item()
     assert fitted[False] < 0.55, fitted
     assert fitted[True] > 0.8, fitted
+
+
+def test_lang_gate_scales_the_voxel_features_but_not_the_index_channels():
+    torch.manual_seed(0)
+    model = GNFactorModel(_with_route('lang_gate', True), with_field=False).policy.eval()
+    cfg = model.cfg
+    g, width = cfg.grid_size, model.lang_proj.in_features
+    voxels = torch.rand(1, 10, g, g, g) * 2 - 1
+    proprio, lang = torch.tensor([[1.0, 0.0, 0.0, 1.0]]), torch.randn(1, cfg.lang_tokens, width)
+    seen = []
+    hook = model.encoder.register_forward_pre_hook(lambda _m, args: seen.append(args[0]))
+    with torch.no_grad():
+        model(voxels, proprio, lang)
+        assert torch.equal(seen[-1], voxels)  # zero-initialised: every gate is 1
+        model.lang_gate.weight.normal_(0.0, 0.5)
+        out = model(voxels, proprio, lang, scene_volume=True)
+        gated, scene = seen[-2], seen[-1]  # the policy's input, then the field's
+    hook.remove()
+    assert torch.equal(gated[:, 6:9], voxels[:, 6:9])  # (i, j, k) / grid_size untouched
+    factor = gated[:, [0, 1, 2, 3, 4, 5, 9]] / voxels[:, [0, 1, 2, 3, 4, 5, 9]]
+    assert factor.min() >= 0.0 and factor.max() <= 2.0 and factor.std() > 1e-3
+    assert torch.allclose(factor, factor[:, :1].expand_as(factor), atol=1e-4)  # one per voxel
+    assert torch.equal(scene, voxels) and 'volume' in out
+    assert 'volume' not in model(voxels, proprio, lang)  # without scene_volume: one pass
 
 
 def test_fast_upsample_equals_direct_computation():

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from gnfactor_policy.optim import Lamb
@@ -59,8 +60,30 @@ def test_train_puts_the_zero_initialised_film_in_the_plain_step_group():
     assert [g.get('adapt', True) for g in groups] == [True, False]
     assert {id(p) for p in groups[1]['params']} == film
     assert sum(len(g['params']) for g in groups) == len(list(model.parameters()))
-    d['model'].update(lang_latents=True, lang_film=True)  # the instruction's routes too
+    routes = ('lang_latents', 'lang_film', 'lang_match', 'lang_gate')
+    d['model'].update({route: True for route in routes})  # the instruction's routes too
     model = GNFactorModel(GNFactorConfig.from_dict(d))
     plain = {id(p) for p in optimizer_groups(model)[1]['params']}
-    zero_init = [model.policy.proprio_skip, model.policy.lang_latents, model.policy.lang_film]
+    zero_init = [model.policy.proprio_skip] + [getattr(model.policy, r) for r in routes]
     assert plain == {id(p) for layer in zero_init for p in layer.parameters()}
+
+
+def test_train_only_freezes_every_other_parameter_and_refuses_an_unknown_prefix():
+    from gnfactor_policy.config import GNFactorConfig
+    from gnfactor_policy.model import GNFactorModel
+    from gnfactor_policy.train import freeze_all_but, optimizer_groups
+
+    d = GNFactorConfig.from_yaml('tiny').to_dict()
+    d['model']['lang_gate'] = True
+    model = GNFactorModel(GNFactorConfig.from_dict(d))
+    everything = [n for n, _ in model.named_parameters()]
+    assert freeze_all_but(model, []) == everything  # nothing named: everything trains
+    assert all(p.requires_grad for p in model.parameters())
+    kept = freeze_all_but(model, ['policy.lang_gate.', 'policy.lang_gate_code.'])
+    assert kept == [n for n in everything if n.startswith('policy.lang_gate')] and len(kept) == 4
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    assert trainable == set(kept)
+    grouped = {id(p) for g in optimizer_groups(model) for p in g['params']}
+    assert grouped == {id(p) for n, p in model.named_parameters() if n in trainable}
+    with pytest.raises(ValueError, match=r"train.train_only: .*\['policy.lang_gates'\]"):
+        freeze_all_but(model, ['policy.lang_gates'])

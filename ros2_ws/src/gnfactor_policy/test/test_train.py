@@ -11,7 +11,14 @@ from gnfactor_policy.card import INSTRUCTION_IGNORED_BELOW, read_card
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.config import GNFactorConfig
 from gnfactor_policy.data import build_cache
-from gnfactor_policy.train import EXIT_STOPPED, latest_checkpoint, perception_voxelizer, train
+from gnfactor_policy.model import GNFactorModel
+from gnfactor_policy.train import (
+    EXIT_STOPPED,
+    initial_weights,
+    latest_checkpoint,
+    perception_voxelizer,
+    train,
+)
 from gnfactor_policy.train import main as train_main
 
 from synthetic import synthetic_episode, tiny_vae_dir
@@ -477,6 +484,38 @@ def test_init_fine_tunes_from_other_weights_and_the_card_says_so(tmp_path):
         train(tall, str(tmp_path / 'tall_cache'), str(tmp_path / 'tall'),
               perception_voxelizer(tall), device='cpu', progress=False, init_from=base)  # fmt: skip
     assert not (tmp_path / 'wide' / 'checkpoints').exists()
+    # An instruction route the base lacks is added at its identity initialisation: the
+    # fine-tuning run starts from the base's outputs, and its card lists what was added.
+    d['model']['scene_bounds'] = cfg.model.scene_bounds
+    d['model']['lang_match'] = True
+    train(GNFactorConfig.from_dict(d), str(tmp_path / 'cache'), str(tmp_path / 'match'), vox,
+          device='cpu', progress=False, init_from=base)  # fmt: skip
+    matched = latest_checkpoint(tmp_path / 'match')
+    added = read_card(matched).training['init_from']['added']
+    assert added and all(k.startswith(('policy.lang_match.', 'policy.lang_match_code.'))
+                         for k in added)  # fmt: skip
+    assert 'policy.lang_match.weight' in added
+    start = GNFactorModel(GNFactorConfig.from_dict(d))  # the run's model before its first step
+    encoder_name = (json.loads((base / 'manifest.json').read_text()).get('extra') or {}).get(
+        'language_encoder_name', ''
+    )
+    start.load_state_dict(initial_weights(base, start, start.cfg, encoder_name)[0])
+    with_route, without = start.policy.eval(), load_model(base)[0].policy.eval()
+    n = cfg.model.grid_size
+    voxels = torch.rand(1, 10, n, n, n) * 2 - 1
+    proprio, lang = torch.rand(1, 4), torch.randn(1, cfg.model.lang_tokens, cfg.language.width)
+    with torch.no_grad():
+        a, b = with_route(voxels, proprio, lang), without(voxels, proprio, lang)
+    assert torch.allclose(a['trans'], b['trans'], atol=1e-5)
+    assert 'added' not in init  # the plain fine-tuning run above added nothing
+    # train.train_only: the gate alone is fitted onto the base, every other weight stays.
+    d['model'].update(lang_match=False, lang_gate=True)
+    d['train'].update(lr=1e-2, train_only=['policy.lang_gate.', 'policy.lang_gate_code.'])
+    train(GNFactorConfig.from_dict(d), str(tmp_path / 'cache'), str(tmp_path / 'gate'), vox,
+          device='cpu', progress=False, init_from=base)  # fmt: skip
+    gated = params('gate')
+    assert all(torch.equal(theirs[k], gated[k]) for k in theirs)
+    assert gated['policy.lang_gate.weight'].abs().sum() > 0  # zero-initialised, now trained
 
 
 def test_the_train_command_refuses_an_init_that_is_not_a_checkpoint(tmp_path, capsys):
