@@ -98,8 +98,10 @@ def test_demo_runs_one_policy_episode_and_writes_a_gif(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert 'keyframe 0: TCP' in r.stdout
     assert (
-        'demo: model card: sim50_gnfactor_no_diffusion_push160pool_10k, 10000 steps; trained on '
-        'push_buttons (4 variations, 160 demos)' in r.stdout
+        'demo: model card: sim50_gnfactor_no_diffusion_push160pool_counterpart_langgate_ft2k, '
+        '2000 steps (initialised from sim50_gnfactor_no_diffusion_push160pool_10k at 10000 '
+        'steps); trained on '
+        'push_buttons (4 variations, 320 demos)' in r.stdout
     )
     assert 'episode outcome: ' in r.stdout
     doc = json.loads((out / 'results.json').read_text())

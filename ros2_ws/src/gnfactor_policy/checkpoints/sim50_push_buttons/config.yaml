@@ -1,4 +1,4 @@
-name: sim50_gnfactor_no_diffusion_push160pool_10k
+name: sim50_gnfactor_no_diffusion_push160pool_counterpart_langgate_ft2k
 model:
   grid_size: 50
   scene_bounds:
@@ -43,6 +43,10 @@ model:
   fast_upsample: true
   proprio_skip: true
   proprio_film: true
+  lang_latents: false
+  lang_film: false
+  lang_match: false
+  lang_gate: true
 field:
   enabled: true
   hidden: 128
@@ -88,9 +92,9 @@ data:
   - 0.0
   - 0.85
 train:
-  lr: 0.003
+  lr: 0.0003
   lr_schedule: cosine
-  warmup_steps: 200
+  warmup_steps: 100
   lr_min_fraction: 0.05
   weight_decay: 1.0e-06
   betas:
@@ -99,8 +103,8 @@ train:
   eps: 1.0e-06
   trust_clip: 10.0
   batch_size: 2
-  iterations: 10000
-  checkpoint_every: 1000
+  iterations: 2000
+  checkpoint_every: 500
   log_every: 50
   image_every: 1000
   seed: 0
@@ -109,3 +113,6 @@ train:
   augment: true
   channels_last: true
   sampling: uniform
+  train_only:
+  - policy.lang_gate.
+  - policy.lang_gate_code.
