@@ -80,7 +80,7 @@ PROPRIO_FREQUENCIES = 4
 
 
 # Channels of the per-voxel code that lang_match and lang_gate read (ModelConfig).
-LANG_MATCH_CHANNELS = 16
+VOXEL_CODE_CHANNELS = 16
 # The observation's index channels, (i, j, k) / grid_size (gnfactor_perception.voxelization):
 # set in empty cells too, so lang_gate leaves them alone.
 INDEX_CHANNELS = slice(6, 9)
@@ -105,8 +105,8 @@ def _zero_linear(cin: int, cout: int) -> nn.Linear:
 
 
 def _voxel_code(in_channels: int) -> nn.Module:
-    """Per-voxel code of the observation: 1x1x1 conv to LANG_MATCH_CHANNELS + LeakyReLU."""
-    return nn.Sequential(nn.Conv3d(in_channels, LANG_MATCH_CHANNELS, 1), _lrelu())
+    """Per-voxel code of the observation: 1x1x1 conv to VOXEL_CODE_CHANNELS + LeakyReLU."""
+    return nn.Sequential(nn.Conv3d(in_channels, VOXEL_CODE_CHANNELS, 1), _lrelu())
 
 
 def proprio_encoding_dim(proprio_dim: int) -> int:
@@ -201,13 +201,13 @@ class GNFactorPolicy(nn.Module):
         if cfg.lang_match:
             self.lang_match_code = _voxel_code(cfg.in_channels)
             # Zero-initialised (the match starts at 0: the model without it), plain-step group.
-            self.lang_match = _zero_linear(lang_width, cfg.volume_channels * LANG_MATCH_CHANNELS)
+            self.lang_match = _zero_linear(lang_width, cfg.volume_channels * VOXEL_CODE_CHANNELS)
         self.lang_gate_code = None
         self.lang_gate = None
         if cfg.lang_gate:
             self.lang_gate_code = _voxel_code(cfg.in_channels)
             # Zero-initialised (every gate 1: the model without it), plain-step group.
-            self.lang_gate = _zero_linear(lang_width, LANG_MATCH_CHANNELS)
+            self.lang_gate = _zero_linear(lang_width, VOXEL_CODE_CHANNELS)
             gated = torch.ones(cfg.in_channels)
             gated[INDEX_CHANNELS] = 0.0
             self.register_buffer('lang_gate_channels', gated.view(1, -1, 1, 1, 1), persistent=False)
@@ -264,7 +264,7 @@ class GNFactorPolicy(nn.Module):
         if self.lang_match is not None:
             code = self.lang_match_code(voxels.to(volume.dtype))  # [B, K, X, Y, Z]
             read = self.lang_match(sentence.to(volume.dtype))
-            read = read.view(b, cfg.volume_channels, LANG_MATCH_CHANNELS)
+            read = read.view(b, cfg.volume_channels, VOXEL_CODE_CHANNELS)
             volume = volume + torch.einsum('bvk,bkxyz->bvxyz', read, code.to(read.dtype))
         feats = self._pool(volume)
         g = cfg.patch_grid

@@ -468,12 +468,10 @@ def initial_weights(
         init_cfg, state, manifest = read_checkpoint(directory)
         if getattr(model, 'field', None) is None:
             state = {k: v for k, v in state.items() if not k.startswith('field.')}
-        added = sorted(
-            k
-            for k in model.state_dict()
-            if k.startswith(INSTRUCTION_ROUTE_PREFIXES) and k not in state
-        )
-        state = {**state, **{k: model.state_dict()[k] for k in added}}
+        own = model.state_dict()
+        routes = INSTRUCTION_ROUTE_PREFIXES
+        added = sorted(k for k in own if k.startswith(routes) and k not in state)
+        state = {**state, **{k: own[k] for k in added}}
         check_state_dict(model, state)
         check_scene(cfg, init_cfg.model.scene_bounds, init_cfg.model.grid_size)
     except (ValueError, FileNotFoundError) as exc:
