@@ -13,6 +13,15 @@ much of the translation probability it moves (`target_shift`, the total-variatio
 the two distributions: a change of the logits that keeps every cell's share is no change) and
 the share of the perceiver's cross-attention on the language tokens (`language_attention_share`).
 
+`--per-task` works on any sample cache (a multi-task one: no counterparts needed). Each
+episode's first observation is seen under its own instruction and under every other instruction
+of its task that the cache holds, and the first keyframe's argmax cell (xyz, link_base, m) is
+compared with the demonstration's: `own_hit` counts scenes whose own instruction lands within
+3 cm of it, `other_same` the (scene, other instruction) cases that land there too, i.e. the same
+answer whatever is asked. A task whose variations share their first keyframe (sweep_to_dustpan's
+broom) has other_same near own_hit by design; elsewhere other_same near own_hit means the words
+are not read.
+
 For a checkpoint trained on the pooled half only, the A instruction is its training sample and
 the B one a scene it knows with words it never saw with it. The cache must hold both halves:
 `train --data POOLED COUNTERPART` builds one.
@@ -37,7 +46,7 @@ from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.data import SampleCache
 from gnfactor_policy.inspect_model import instruction_sensitivity
 from gnfactor_policy.language import build_language_encoder
-from gnfactor_policy.train import perception_voxelizer
+from gnfactor_policy.train import instructions_to_compare, perception_voxelizer
 
 TOLERANCE = 0.03  # m, in x-y: a button cap is 4 cm wide, the buttons are >= 11 cm apart
 
@@ -80,10 +89,49 @@ def language_attention(cross, seen: dict, lang_tokens: int) -> float:
     return float(weights[..., :lang_tokens].sum(-1).mean())
 
 
-def cell_xy(flat_index: int, cfg) -> np.ndarray:
-    """x-y (m, link_base) of a translation cell's centre."""
+def cell_xyz(flat_index: int, cfg) -> np.ndarray:
+    """Return the centre of a translation cell (x, y, z; m, link_base)."""
     cell = unflatten_index(np.array([flat_index]), cfg.model.grid_size)
-    return index_to_position(cell, cfg.model.scene_bounds, cfg.model.grid_size)[0, :2]
+    return index_to_position(cell, cfg.model.scene_bounds, cfg.model.grid_size)[0]
+
+
+def per_task(model, cfg, encoder, cache: SampleCache) -> dict:
+    """Per task: does the first keyframe follow the instruction (module docstring, --per-task)."""
+    kfs, infos = cache.keyframe_numbers(), cache.episode_infos()
+    firsts, seen = [], set()
+    for idx, (shard, _) in enumerate(cache.index):
+        if kfs[idx] == 0 and shard not in seen:
+            seen.add(shard)
+            firsts.append(idx)
+    encoded: dict = {}
+    rows: dict = {}
+    for idx in firsts:
+        sample = cache[idx]
+        langs = instructions_to_compare(infos, sample.instruction)
+        for text in langs:
+            if text not in encoded:
+                encoded[text] = encoder.encode([text])
+        task = next(e.get('task') for e in infos if e.get('instruction') == sample.instruction)
+        row = rows.setdefault(
+            task, {'scenes': 0, 'own_hit': 0, 'other': 0, 'other_same': 0, 'shift': []}
+        )
+        vox, pro = torch.from_numpy(sample.voxels)[None], torch.from_numpy(sample.proprio)[None]
+        hits = [
+            float(np.linalg.norm(cell_xyz(int(trans_logits(model, sample, encoded[t]).argmax()),
+                                          cfg) - sample.position)) <= TOLERANCE
+            for t in langs
+        ]  # fmt: skip
+        row['scenes'] += 1
+        row['own_hit'] += hits[0]
+        row['other'] += len(hits) - 1
+        row['other_same'] += sum(hits[1:])
+        if len(langs) > 1:
+            sens = instruction_sensitivity(model, vox, pro, [encoded[t] for t in langs])
+            row['shift'].append(sens.target_shift)
+    for row in rows.values():
+        shift = row.pop('shift')
+        row['target_shift_median'] = float(np.median(shift)) if shift else None
+    return rows
 
 
 def main() -> None:
@@ -91,6 +139,9 @@ def main() -> None:
     ap.add_argument('--checkpoint', required=True)
     ap.add_argument('--data', required=True, help='a sample cache with both halves')
     ap.add_argument('--threads', type=int, default=0)
+    ap.add_argument(
+        '--per-task', action='store_true', help='any cache: each task against its own instructions'
+    )
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -98,6 +149,11 @@ def main() -> None:
     model.eval()
     encoder = build_language_encoder(cfg.language)
     cache = SampleCache(args.data, cfg, perception_voxelizer(cfg), augment=False)
+    if args.per_task:
+        tasks = per_task(model, cfg, encoder, cache)
+        print(json.dumps({'checkpoint': args.checkpoint, 'tolerance_m': TOLERANCE,
+                          'tasks': tasks}, indent=1))  # fmt: skip
+        return
     firsts = first_samples(cache)
     seeds = sorted(s for s, kind in firsts if kind == 'pooled' and (s, 'counterpart') in firsts)
     if not seeds:
@@ -111,7 +167,7 @@ def main() -> None:
         targets = {'A': a.position[:2], 'B': b.position[:2]}
         langs = {name: encoder.encode([s.instruction]) for name, s in (('A', a), ('B', b))}
         for name in langs:  # the same scene (b's first camera frame) under each instruction
-            xy = cell_xy(int(trans_logits(model, b, langs[name]).argmax()), cfg)
+            xy = cell_xyz(int(trans_logits(model, b, langs[name]).argmax()), cfg)[:2]
             dist = {k: float(np.linalg.norm(xy - t)) for k, t in targets.items()}
             near = min(dist, key=dist.get)
             counts[name]['named' if near == name else 'other'] += dist[near] <= TOLERANCE

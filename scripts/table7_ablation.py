@@ -40,6 +40,11 @@ demonstrations) into DIR to commit, and the next session's run with `--carry DIR
 collects the demonstrations again from the same seeds (unless every model has reached its last
 step: demonstrations feed training only) and goes on.
 
+`--init-from DIR/{model}/checkpoints/step_N` trains each model on from another run's checkpoint
+of the same model (`train --init`: its weights, a fresh optimizer and schedule; `{model}` is
+each model's name), e.g. a second stage of a finished run with the same budget for both: its
+steps count from 0 again, and the card's `init_from` names the start.
+
 Run (the CPU recipe: sim50, 5000 steps; the two models train side by side on 2 cores):
   . scripts/env.sh && python scripts/table7_ablation.py --tasks push_buttons --out runs/table7
 Multi-task: --multitask --tasks open_drawer turn_tap ... --iterations 10000 --validate-every 5000
@@ -304,11 +309,13 @@ def _train_and_choose(
         # the test follows the training's end; a finished training (a restart on a machine
         # that kept only the carried run) goes on with its validations and test
         return _choose_and_test(args, tasks, run)
+    init = init_checkpoint(args.init_from, run.name)
     train = _start([
         str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
         '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
         '--cache-workers', str(args.cache_workers),
-    ] + (['--iterations', str(args.iterations)] if args.iterations else []),
+    ] + (['--iterations', str(args.iterations)] if args.iterations else [])
+      + (['--init', str(init)] if init else []),
         run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
     with _SLOTS:
         _TRAINING.add(train[0])
@@ -334,6 +341,22 @@ def _train_and_choose(
         with _SLOTS:  # the model is done: an evaluation of the other may take every worker
             _PIPELINES[0] -= 1
             _SLOTS.notify_all()
+
+
+def init_checkpoint(template: str | None, model: str) -> Path | None:
+    """Return the checkpoint `--init-from TEMPLATE` names for MODEL (None without one).
+
+    TEMPLATE holds `{model}`, replaced by the model's name; the directory must be a checkpoint
+    (model.safetensors in it), else SystemExit says which model's is missing.
+    """
+    if not template:
+        return None
+    if '{model}' not in template:
+        sys.exit(f'--init-from {template}: the path must hold {{model}} (each model its own)')
+    path = Path(template.replace('{model}', model))
+    if not (path / 'model.safetensors').is_file():
+        sys.exit(f'--init-from: no checkpoint for {model} at {path} (no model.safetensors)')
+    return path
 
 
 def _train_pair_and_choose(
@@ -592,6 +615,11 @@ def main() -> None:
         '--cache-workers', type=int, default=1, help='processes building each sample cache'
     )
     ap.add_argument(
+        '--init-from', metavar='DIR/{model}/...',
+        help="train each model on from this checkpoint ('{model}': the model's name; "
+        'train --init: fresh optimizer and schedule)',
+    )  # fmt: skip
+    ap.add_argument(
         '--carry', metavar='DIR',
         help='a run carried between machines (e.g. a folder in the git checkout): its '
         'checkpoints and evaluations are put into OUT before the run goes on',
@@ -616,6 +644,8 @@ def main() -> None:
     if args.carry and Path(args.carry).is_dir():
         restored = carry_restore(Path(args.carry), out)
         print(f'restored {len(restored)} item(s) from {args.carry}:', *restored, sep='\n  ')
+    for name in MODELS:  # a wrong start stops the run before anything is collected or trained
+        init_checkpoint(args.init_from, name)
     base = GNFactorConfig.from_yaml(args.config)
     configs = {}
     for name in MODELS:

@@ -38,7 +38,8 @@ def stop(*_):
     note(event='train_signal')
     sys.exit(3)
 signal.signal(signal.SIGTERM, stop)
-note(event='train_start', policy=os.sched_getscheduler(0))
+note(event='train_start', policy=os.sched_getscheduler(0),
+     init=sys.argv[sys.argv.index('--init') + 1] if '--init' in sys.argv else None)
 for step in range(1, 6):
     time.sleep(json.loads(os.environ.get('FAKE_STEP_S', '{}')).get(out.name, 0.3))
     ck = out / 'checkpoints' / f'step_{step:07d}'
@@ -110,6 +111,7 @@ def protocol(tmp_path, monkeypatch, request):
     args = SimpleNamespace(
         threads=1, cache_workers=1, iterations=None, validate_every=2, validation_episodes=1,
         test_episodes=1, seeds=1, workers=1, domain_id=70, precision='fp32', final_step=5,
+        init_from=None,
     )  # fmt: skip
     configs = {name: tmp_path / f'{name}.yaml' for name in t7.MODELS}
     return t7, args, configs, tmp_path / 'multitask', log
@@ -404,3 +406,26 @@ def test_the_multitask_average_has_the_spread_of_its_per_seed_means(protocol):
     summary['open_drawer']['all']['per_seed'] = [10.0, 0.0]
     assert t7._seed_means_over_tasks(summary) is None
     assert t7._seed_means_over_tasks({'turn_tap': {'all': {'mean': 5.0}}}) is None
+
+
+def test_init_from_starts_each_model_from_its_own_checkpoint(protocol, tmp_path):
+    t7, args, configs, root, log = protocol
+    for name in t7.MODELS:
+        ck = tmp_path / 'stage1' / name / 'checkpoints' / 'step_0000010'
+        ck.mkdir(parents=True)
+        (ck / 'model.safetensors').write_bytes(b'')
+    args.init_from = str(tmp_path / 'stage1' / '{model}' / 'checkpoints' / 'step_0000010')
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    starts = {e['run']: e['init'] for e in _events(log) if e['event'] == 'train_start'}
+    assert starts == {
+        name: str(tmp_path / 'stage1' / name / 'checkpoints' / 'step_0000010') for name in t7.MODELS
+    }
+
+
+def test_init_from_without_a_checkpoint_or_the_placeholder_stops_the_run(protocol, tmp_path):
+    t7 = protocol[0]
+    assert t7.init_checkpoint(None, 'peract_ablation') is None
+    with pytest.raises(SystemExit, match='no checkpoint for peract_ablation'):
+        t7.init_checkpoint(str(tmp_path / '{model}'), 'peract_ablation')
+    with pytest.raises(SystemExit, match='must hold'):
+        t7.init_checkpoint(str(tmp_path), 'peract_ablation')
