@@ -44,11 +44,13 @@ from gnfactor_episodes.collection_index import read_collection_index
 from gnfactor_policy.action import index_to_position, unflatten_index
 from gnfactor_policy.checkpoint import load_model
 from gnfactor_policy.data import SampleCache
-from gnfactor_policy.inspect_model import instruction_sensitivity
+from gnfactor_policy.inspect_model import instruction_sensitivity, logits_sensitivity
 from gnfactor_policy.language import build_language_encoder
 from gnfactor_policy.train import instructions_to_compare, perception_voxelizer
 
-TOLERANCE = 0.03  # m, in x-y: a button cap is 4 cm wide, the buttons are >= 11 cm apart
+# m: in x-y for the scene pairs (a button cap is 4 cm wide, the buttons are >= 11 cm apart),
+# in xyz for --per-task
+TOLERANCE = 0.03
 
 
 def first_samples(cache: SampleCache) -> dict:
@@ -115,19 +117,17 @@ def per_task(model, cfg, encoder, cache: SampleCache) -> dict:
         row = rows.setdefault(
             task, {'scenes': 0, 'own_hit': 0, 'other': 0, 'other_same': 0, 'shift': []}
         )
-        vox, pro = torch.from_numpy(sample.voxels)[None], torch.from_numpy(sample.proprio)[None]
+        logits = [trans_logits(model, sample, encoded[t]) for t in langs]
         hits = [
-            float(np.linalg.norm(cell_xyz(int(trans_logits(model, sample, encoded[t]).argmax()),
-                                          cfg) - sample.position)) <= TOLERANCE
-            for t in langs
-        ]  # fmt: skip
+            float(np.linalg.norm(cell_xyz(int(x.argmax()), cfg) - sample.position)) <= TOLERANCE
+            for x in logits
+        ]
         row['scenes'] += 1
         row['own_hit'] += hits[0]
         row['other'] += len(hits) - 1
         row['other_same'] += sum(hits[1:])
         if len(langs) > 1:
-            sens = instruction_sensitivity(model, vox, pro, [encoded[t] for t in langs])
-            row['shift'].append(sens.target_shift)
+            row['shift'].append(logits_sensitivity([x[None] for x in logits]).target_shift)
     for row in rows.values():
         shift = row.pop('shift')
         row['target_shift_median'] = float(np.median(shift)) if shift else None

@@ -2,8 +2,8 @@
 
 The policy's translation head is replaced by two stand-ins whose answer is known (one that goes
 to the demonstration's first keyframe only under the scene's own instruction, one that goes
-there whatever is asked), so the counts the probe reports can be checked exactly; the target
-shift comes from a real, randomly initialised tiny model.
+there whatever is asked), so the counts and the target shift the probe reports can be checked;
+the model it gets is a real, randomly initialised tiny one.
 """
 
 from __future__ import annotations
@@ -91,8 +91,10 @@ def test_per_task_counts_hits_under_the_own_and_the_other_instructions(setup, mo
     assert (lift['scenes'], lift['own_hit'], lift['other']) == (3, 3, 3)
     assert lift['other_same'] == (0 if reads else 3)
     assert (push['scenes'], push['own_hit'], push['other'], push['other_same']) == (1, 1, 0, 0)
-    # The shift is the real tiny model's: a fraction of the probability moved; none for push.
+    # The shift is the stand-in head's: most of the probability moves for the one that reads,
+    # none for the other; push has no other instruction to compare.
     assert 0.0 <= lift['target_shift_median'] <= 1.0
+    assert (lift['target_shift_median'] > 0.5) == reads
     assert push['target_shift_median'] is None
 
 

@@ -128,9 +128,20 @@ def instruction_sensitivity(
     was_training = model.training
     model.eval()
     try:
-        logits = [model(voxels, proprio, lang)['trans'].flatten(1).float() for lang in langs]
+        logits = [model(voxels, proprio, lang)['trans'] for lang in langs]
     finally:
         model.train(was_training)
+    return logits_sensitivity(logits)
+
+
+def logits_sensitivity(logits: Sequence[torch.Tensor]) -> InstructionSensitivity:
+    """:func:`instruction_sensitivity` of translation logits already computed, one per instruction.
+
+    Each [B, ...] (flattened per row); every one is compared with the first. For a caller that
+    needs the logits themselves too (scripts/language_probe.py --per-task) and so runs the
+    forward passes once.
+    """
+    logits = [x.flatten(1).float() for x in logits]
     probs = [torch.softmax(x, dim=1) for x in logits]
     return InstructionSensitivity(
         logit_change=max(float((x - logits[0]).abs().max()) for x in logits),
