@@ -1,4 +1,6 @@
-"""Whether a push_buttons checkpoint reads the colour word or recalls a scene's answer (JSON).
+"""Whether a checkpoint reads its instruction or recalls a scene's answer (JSON).
+
+Two modes: push_buttons scene pairs (the default), and `--per-task` for any cache.
 
 Each pair of a pooled demonstration and its counterpart (`collect --counterpart`: the same scene,
 the other colour named) gives one scene with two named buttons, A (the pooled instruction's) and
@@ -27,7 +29,7 @@ the B one a scene it knows with words it never saw with it. The cache must hold 
 `train --data POOLED COUNTERPART` builds one.
 
   . scripts/env.sh && python scripts/language_probe.py --checkpoint CKPT \
-      --data RUN/sample_cache --threads 1
+      --data RUN/sample_cache --threads 1 [--per-task]
 """
 
 from __future__ import annotations
@@ -137,7 +139,11 @@ def per_task(model, cfg, encoder, cache: SampleCache) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--checkpoint', required=True)
-    ap.add_argument('--data', required=True, help='a sample cache with both halves')
+    ap.add_argument(
+        '--data',
+        required=True,
+        help='a sample cache (both halves, pooled and counterpart, without --per-task)',
+    )
     ap.add_argument('--threads', type=int, default=0)
     ap.add_argument(
         '--per-task', action='store_true', help='any cache: each task against its own instructions'
