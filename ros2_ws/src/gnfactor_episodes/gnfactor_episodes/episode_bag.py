@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -1022,6 +1023,23 @@ def read_episode_metadata(bag_path: str | os.PathLike) -> dict[str, Any]:
     _check_closed(bag)
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     return decode_custom_data(info.get('custom_data'))
+
+
+def bag_fingerprint(bag_path: str | os.PathLike) -> str:
+    """Return a short fingerprint of a closed bag's content, '' for a bag not closed.
+
+    A hash of metadata.yaml (start time, message counts, the episode's metadata with its
+    random episode_id) and the names and sizes of the bag's files: it changes when the bag is
+    recorded again or rewritten, and is read in milliseconds, without the messages.
+    """
+    bag = Path(bag_path)
+    try:
+        h = hashlib.sha256((bag / 'metadata.yaml').read_bytes())
+        for f in sorted(p for p in bag.iterdir() if p.is_file() and p.name != 'metadata.yaml'):
+            h.update(f'|{f.name}:{f.stat().st_size}'.encode())
+    except OSError:
+        return ''
+    return h.hexdigest()[:16]
 
 
 @dataclass

@@ -75,6 +75,9 @@ class Episode:
     name: str = ''
     # Where it came from, for the model card: task, variation, seed (layout), bag (its path).
     info: dict = field(default_factory=dict)
+    # A fingerprint of the recording it was read from ('' for none): a cache build that finds a
+    # shard with the same one reuses it without decoding the episode (see _write_shard).
+    source_id: str = ''
 
 
 @dataclass
@@ -356,24 +359,61 @@ def episode_key(index: int, episode: Episode) -> str:
     return f'ep_{index:06d}_{h}'
 
 
-def _shard_stamp(d: DataConfig, samples: int) -> dict:
+def _shard_stamp(d: DataConfig, samples: int, source_id: str = '') -> dict:
     """Return a shard's DONE record: what a resumed build must agree with to reuse it."""
-    return {'samples': samples, 'version': CACHE_VERSION, 'field_views': d.field_views}
+    stamp = {'samples': samples, 'version': CACHE_VERSION, 'field_views': d.field_views}
+    if source_id:
+        stamp['source'] = source_id
+    return stamp
+
+
+def _reusable_done(shard: Path, d: DataConfig) -> Optional[dict]:
+    """Return a finished shard's DONE record if this cache format and config can reuse it."""
+    try:
+        done = json.loads((shard / 'DONE').read_text())
+    except (OSError, ValueError):
+        return None
+    # One made by another cache format or field-target choice is built again.
+    same = all(done.get(k) == v for k, v in _shard_stamp(d, 0).items() if k != 'samples')
+    return done if same else None
+
+
+def _shard_of_source(out_dir: Path, index: int, source_id: str, d: DataConfig):
+    """Return (name, samples) of the finished shard of episode `index` made from `source_id`.
+
+    None when there is none: the caller then decodes the episode and checks by its key. This is
+    what lets a restarted `train` check a cache of hundreds of episodes in seconds, where
+    decoding every bag again took up to 12 s each on a busy 2-core machine.
+    """
+    if not source_id:
+        return None
+    for shard in sorted(out_dir.glob(f'ep_{index:06d}_*')):
+        done = _reusable_done(shard, d)
+        if done is not None and done.get('source') == source_id:
+            return shard.name, done['samples']
+    return None
 
 
 def _write_shard(args) -> Tuple[str, int]:
     index, episode, out_dir, cfg_dict, teacher = args
     cfg = GNFactorConfig.from_dict(cfg_dict)
     d = cfg.data
+    source_id = episode.source_id
+    found = _shard_of_source(Path(out_dir), index, source_id, d)
+    if found is not None:
+        return found
     key = episode_key(index, episode)
     shard = Path(out_dir) / key
-    if (shard / 'DONE').is_file():
-        done = json.loads((shard / 'DONE').read_text())
-        if {k: done.get(k) for k in ('version', 'field_views')} == {
-            k: v for k, v in _shard_stamp(d, 0).items() if k != 'samples'
-        }:
-            return key, done['samples']
-        # Made by another cache format or field-target choice: built again.
+    done = _reusable_done(shard, d)
+    if done is not None:
+        if source_id and done.get('source') != source_id:
+            # The same episode by its key (a shard from before fingerprints, or the recording
+            # copied): record the fingerprint so that the next build finds it without decoding.
+            done['source'] = source_id
+            tmp_done = shard / '.DONE.tmp'
+            tmp_done.write_text(json.dumps(done))
+            os.replace(tmp_done, shard / 'DONE')
+        return key, done['samples']
     frames = episode.frames
     if not frames:
         raise ValueError(f'episode {episode.name or index}: no frames')
@@ -454,7 +494,7 @@ def _write_shard(args) -> Tuple[str, int]:
         'samples': rows,
     }
     (tmp / 'samples.json').write_text(json.dumps(meta))
-    (tmp / 'DONE').write_text(json.dumps(_shard_stamp(d, len(rows))))
+    (tmp / 'DONE').write_text(json.dumps(_shard_stamp(d, len(rows), source_id)))
     if shard.exists():
         shutil.rmtree(shard)
     os.replace(tmp, shard)
@@ -473,6 +513,8 @@ def build_cache(
 
     One shard directory per episode (memory-mappable .npy arrays + samples.json), written under a
     temporary name and renamed when complete, so an interrupted build resumes where it stopped.
+    A finished shard whose DONE record holds the episode's ``source_id`` (a bag's fingerprint)
+    is reused without decoding the episode again.
     ``workers`` > 0 builds shards in parallel processes.
     """
     from tqdm import tqdm

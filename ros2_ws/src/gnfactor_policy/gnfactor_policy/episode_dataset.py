@@ -327,7 +327,12 @@ def load_episode(
     default the bag's (:func:`arm_joint_names`). Raises EpisodeDataError for an unclosed,
     incomplete or failed (``success`` false) bag, or one without camera frames.
     """
-    from gnfactor_episodes.episode_bag import BagNotClosedError, EpisodeError, read_episode_metadata
+    from gnfactor_episodes.episode_bag import (
+        BagNotClosedError,
+        EpisodeError,
+        bag_fingerprint,
+        read_episode_metadata,
+    )
 
     bag = Path(bag_path)
     try:
@@ -467,7 +472,13 @@ def load_episode(
         raise EpisodeDataError(f'{bag}: no instruction (metadata or {INSTRUCTION})')
     info = {k: meta[k] for k in ('task', 'variation', 'seed') if meta.get(k) not in (None, '')}
     info['bag'] = str(bag.absolute())
-    return Episode(instruction=str(instruction), frames=frames, name=bag.name, info=info)
+    return Episode(
+        instruction=str(instruction),
+        frames=frames,
+        name=bag.name,
+        info=info,
+        source_id=bag_fingerprint(bag),
+    )
 
 
 def _observation_sets(scan: _BagScan, n: int) -> dict[int, int]:
@@ -570,6 +581,17 @@ class BagEpisode(Episode):
     @property
     def info(self) -> dict:  # type: ignore[override]
         return self._load().info
+
+    @property
+    def source_id(self) -> str:  # type: ignore[override]
+        """The bag's fingerprint, read without loading the episode (see bag_fingerprint)."""
+        from gnfactor_episodes.episode_bag import bag_fingerprint
+
+        return bag_fingerprint(self.bag)
+
+    @source_id.setter
+    def source_id(self, value) -> None:
+        raise AttributeError('BagEpisode source_id comes from the bag')
 
     @info.setter
     def info(self, value) -> None:

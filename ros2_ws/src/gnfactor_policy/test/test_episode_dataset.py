@@ -536,3 +536,47 @@ def test_the_card_source_of_a_collect_run_says_whether_its_layouts_had_a_distrac
         assert source.kind == 'collect' and bags == [str((root / 'episode_000000').absolute())]
         assert source.details.get('distractor_pool') == (pool or None)
         assert source.details.get('counterpart') == (counterpart or None)
+
+
+def test_a_rebuilt_cache_finds_its_shards_by_the_bag_fingerprint_without_decoding(
+    tmp_path, monkeypatch
+):
+    bag = write_bag(tmp_path / 'a', observation_every=5)
+    cfg = GNFactorConfig.from_yaml('tiny')
+    cache = tmp_path / 'cache'
+    first = ed.build_cache_from_bags(bag, cache, cfg, progress=False)
+    (shard,) = [cache / s['name'] for s in first['shards']]
+    fingerprint = eb.bag_fingerprint(bag)
+    assert len(fingerprint) == 16
+    assert json.loads((shard / 'DONE').read_text())['source'] == fingerprint
+
+    decoded = []
+    load = ed.load_episode
+
+    def counting_load(*args, **kwargs):
+        decoded.append(args[0])
+        return load(*args, **kwargs)
+
+    monkeypatch.setattr(ed, 'load_episode', counting_load)
+    assert ed.build_cache_from_bags(bag, cache, cfg, progress=False) == first
+    assert decoded == []  # the fingerprint alone found the shard
+    # A shard from before fingerprints: found by decoding once, then by its fingerprint.
+    done = json.loads((shard / 'DONE').read_text())
+    del done['source']
+    (shard / 'DONE').write_text(json.dumps(done))
+    assert ed.build_cache_from_bags(bag, cache, cfg, progress=False) == first
+    assert len(decoded) == 1
+    assert json.loads((shard / 'DONE').read_text())['source'] == fingerprint
+    assert ed.build_cache_from_bags(bag, cache, cfg, progress=False) == first
+    assert len(decoded) == 1
+    # Another field-target choice never reuses the shard, fingerprint or not.
+    keyframe_cfg = GNFactorConfig.from_yaml('tiny')
+    keyframe_cfg.data.field_views = 'keyframe'
+    ed.build_cache_from_bags(bag, cache, keyframe_cfg, progress=False)
+    assert len(decoded) == 2
+    # The fingerprint changes with the bag's content, and is '' for a bag not closed.
+    meta = Path(bag) / 'metadata.yaml'
+    meta.write_text(meta.read_text() + '# rewritten\n')
+    assert eb.bag_fingerprint(bag) not in ('', fingerprint)
+    meta.unlink()
+    assert eb.bag_fingerprint(bag) == ''
