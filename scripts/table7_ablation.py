@@ -83,10 +83,11 @@ _STOPPING = threading.Event()
 _SLOTS = threading.Condition()
 _busy_slots: set[int] = set()  # worker slots in use; slot k runs on ROS domain base + k
 _TRAINING: set[subprocess.Popen] = set()
-# Model pipelines (`_train_and_choose`) not yet done. While two are, each evaluation runs one
-# worker, also when the other model is between evaluations: the first test to start would
-# otherwise take every worker and the other model's test would wait hours for it (a restart
-# with both trainings done), and the two models would not see the same machine.
+# Model pipelines (`_train_and_choose`) not yet done, counted when the pair starts. While two
+# are, each evaluation runs one worker, also when the other model is between evaluations: the
+# first test to start would otherwise take every worker and the other model's test would wait
+# hours for it (a restart with both trainings done), and the two models would not see the same
+# machine.
 _PIPELINES = [0]
 # The trainings' scheduling policy: SCHED_IDLE runs only on CPU nobody else wants.
 _TRAINING_POLICY = os.SCHED_IDLE
@@ -305,7 +306,21 @@ def _train_and_choose(
     test is finished (a restart) only reads its row: it neither trains nor counts as a model
     not yet done, so the other's evaluations take every worker from the start.
     """
-    if _results(run / 'test') is not None or _trained(run, args.final_step):
+    if _results(run / 'test') is not None:
+        return _choose_and_test(args, tasks, run)  # its row only (not in _PIPELINES)
+    try:
+        return _train_validate_and_test(args, config, data, run, tasks)
+    finally:
+        with _SLOTS:  # the model is done: an evaluation of the other may take every worker
+            _PIPELINES[0] -= 1
+            _SLOTS.notify_all()
+
+
+def _train_validate_and_test(
+    args, config: Path, data: list[Path], run: Path, tasks: dict[str, list[int]]
+) -> dict:
+    """_train_and_choose for a model whose test is not finished (counted in _PIPELINES)."""
+    if _trained(run, args.final_step):
         # the test follows the training's end; a finished training (a restart on a machine
         # that kept only the carried run) goes on with its validations and test
         return _choose_and_test(args, tasks, run)
@@ -319,28 +334,22 @@ def _train_and_choose(
         run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
     with _SLOTS:
         _TRAINING.add(train[0])
-        _PIPELINES[0] += 1
     try:
-        try:
-            while train[0].poll() is None:
-                for c in _candidates(_checkpoints(run), args.validate_every, final=False):
-                    _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
-                              run / 'validation' / c.name, False)  # fmt: skip
-                _STOPPING.wait(_POLL_S)
-        except BaseException:  # a failed or stopped evaluation: training saves and stops too
-            train[0].terminate()
-            train[0].wait()
-            _RUNNING.discard(train[0])
-            raise
-        finally:
-            with _SLOTS:
-                _TRAINING.discard(train[0])
-        _wait([train])
-        return _choose_and_test(args, tasks, run)
+        while train[0].poll() is None:
+            for c in _candidates(_checkpoints(run), args.validate_every, final=False):
+                _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
+                          run / 'validation' / c.name, False)  # fmt: skip
+            _STOPPING.wait(_POLL_S)
+    except BaseException:  # a failed or stopped evaluation: training saves and stops too
+        train[0].terminate()
+        train[0].wait()
+        _RUNNING.discard(train[0])
+        raise
     finally:
-        with _SLOTS:  # the model is done: an evaluation of the other may take every worker
-            _PIPELINES[0] -= 1
-            _SLOTS.notify_all()
+        with _SLOTS:
+            _TRAINING.discard(train[0])
+    _wait([train])
+    return _choose_and_test(args, tasks, run)
 
 
 def init_checkpoint(template: str | None, model: str) -> Path | None:
@@ -368,6 +377,11 @@ def _train_pair_and_choose(
     VM's speed varies by up to 3x over an hour). The first failure stops everything this script
     started (a training saves a checkpoint first) and stops the protocol with its message.
     """
+    # Every model whose test is not finished counts as not done before either pipeline starts:
+    # counted only once its training started, a trained model's first validation (a restart)
+    # took every worker before the other model's training was counted, and starved it.
+    with _SLOTS:
+        _PIPELINES[0] += sum(_results(root / name / 'test') is None for name in MODELS)
     with ThreadPoolExecutor(len(MODELS)) as pool:
         futures = {
             name: pool.submit(_train_and_choose, args, configs[name], data, root / name, tasks)

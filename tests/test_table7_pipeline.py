@@ -429,3 +429,60 @@ def test_init_from_without_a_checkpoint_or_the_placeholder_stops_the_run(protoco
         t7.init_checkpoint(str(tmp_path / '{model}'), 'peract_ablation')
     with pytest.raises(SystemExit, match='must hold'):
         t7.init_checkpoint(str(tmp_path), 'peract_ablation')
+
+
+def _trained_to_the_end(root: Path, name: str) -> None:
+    """Write checkpoints step 1..5 of RUN `name` (its training done), as FAKE_TRAIN does."""
+    for step in range(1, 6):
+        ck = root / name / 'checkpoints' / f'step_{step:07d}'
+        ck.mkdir(parents=True)
+        (ck / 'manifest.json').write_text('{}')
+
+
+def test_a_trained_models_first_validation_leaves_a_core_to_the_other_models_training(
+    protocol, monkeypatch
+):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # The 2026-12-25 restart: the PerAct ablation trained to its last step, the field-on model
+    # not. The PerAct pipeline asked for workers before the field-on training had started, took
+    # both, and the SCHED_IDLE training made 10 steps in 5 min beside its validation.
+    _trained_to_the_end(root, 'peract_ablation')
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps({'gnfactor_no_diffusion': 0.5}))
+    monkeypatch.setenv('FAKE_EVALUATE_S', '1.0')
+    init_checkpoint = t7.init_checkpoint
+
+    def slow_start(template, model):  # the field-on training starts 1 s after the pair
+        time.sleep(1.0)
+        return init_checkpoint(template, model)
+
+    monkeypatch.setattr(t7, 'init_checkpoint', slow_start)
+    t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    events = _events(log)
+    training_end = next(e['t'] for e in events if e['event'] == 'train_end')
+    peract = [e for e in events if e['event'] == 'evaluate' and e['run'] == 'peract_ablation']
+    assert peract and peract[0]['t0'] < training_end  # it did run beside the training
+    for e in peract:
+        if e['t0'] < training_end:
+            assert e['workers'] == 1, e
+
+
+def test_a_restart_with_both_trainings_done_gives_neither_model_every_worker(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.workers = 2
+    # Both trained to their last step, nothing validated: no training runs, so only the count
+    # of models not yet done keeps the first evaluation from taking both workers while the
+    # other model's evaluations wait.
+    for name in t7.MODELS:
+        _trained_to_the_end(root, name)
+    monkeypatch.setenv('FAKE_EVALUATE_S', '1.0')
+    rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    assert rows['gnfactor_no_diffusion']['chosen'] == 'step_0000004'
+    evaluations = [e for e in _events(log) if e['event'] == 'evaluate']
+    assert len(evaluations) == 8  # three validations and a test each
+    done = {m: max(e['t1'] for e in evaluations if e['run'] == m) for m in t7.MODELS}
+    for e in evaluations:
+        (other,) = set(t7.MODELS) - {e['run']}
+        if e['t0'] < done[other]:
+            assert e['workers'] == 1, e
+    assert max(len(_domains_at_once(evaluations, e)) for e in evaluations) <= 2
