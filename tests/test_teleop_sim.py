@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from gnfactor_bringup.process_graph import NodeProcess, share_path
@@ -96,6 +97,14 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
             tcp.append((time.monotonic(), np.array([p.x, p.y, p.z])))
 
     probe.create_subscription(PoseStamped, '/sim/tcp_pose', on_tcp, 10)
+    # The stamps of every /joint_states the sim published, to check the bag against.
+    published: list[int] = []
+
+    def on_joint_state(msg: JointState) -> None:
+        with lock:
+            published.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+    probe.create_subscription(JointState, '/joint_states', on_joint_state, 1000)
     wait_for(lambda: len(tcp) > 20, 30.0, 'sim TCP poses')
     for service in ('/recorder/start', '/recorder/stop'):
         wait_for(
@@ -156,8 +165,11 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
     meta = read_episode_metadata(bags[0])
     assert meta.get('complete') is True, meta
     counts: dict[str, int] = {}
+    recorded: list[int] = []
     for m in read_episode(bags[0]):
         counts[m.topic] = counts.get(m.topic, 0) + 1
+        if m.topic == '/joint_states':
+            recorded.append(m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec)
     for topic in (
         '/camera/camera/color/image_raw',
         '/camera/camera/aligned_depth_to_color/image_raw',
@@ -166,5 +178,14 @@ def test_replayed_hand_drives_the_sim_and_is_recorded(graph, probe, tmp_path):
         '/gnfactor/instruction',
     ):
         assert counts.get(topic, 0) > 0, f'{topic} missing from the bag: {counts}'
-    assert counts['/joint_states'] > 300  # 100 Hz over ~4.5 s
+    # Every state the sim published while the bag recorded is in it. (Not a count at 100 Hz: a
+    # starved real-time sim skips ticks, its stamps jumping ahead, so it publishes fewer.)
+    with lock:
+        window = [t for t in published if recorded[0] <= t <= recorded[-1]]
+    assert len(recorded) > 20, recorded
+    assert len(recorded) >= len(window), (
+        f'the bag has {len(recorded)} /joint_states where the sim published {len(window)} '
+        f'between its first and last'
+    )
+    assert sorted(set(recorded)) == recorded, 'repeated or out-of-order joint states'
     assert len(keyframe_marks(bags[0])) == 1
