@@ -582,6 +582,10 @@ class BagEpisode(Episode):
     def info(self) -> dict:  # type: ignore[override]
         return self._load().info
 
+    @info.setter
+    def info(self, value) -> None:
+        raise AttributeError('BagEpisode info comes from the bag')
+
     @property
     def source_id(self) -> str:  # type: ignore[override]
         """The bag's fingerprint, read without loading the episode (see bag_fingerprint)."""
@@ -592,10 +596,6 @@ class BagEpisode(Episode):
     @source_id.setter
     def source_id(self, value) -> None:
         raise AttributeError('BagEpisode source_id comes from the bag')
-
-    @info.setter
-    def info(self, value) -> None:
-        raise AttributeError('BagEpisode info comes from the bag')
 
     def __getstate__(self) -> dict:
         return {
