@@ -175,6 +175,10 @@ class DataConfig:
     finger_range: list = _dc_field(default_factory=lambda: [0.0, 0.85])
 
 
+#: train.sampling's values (TrainConfig.sampling says what each does).
+SAMPLINGS = ('task_uniform', 'uniform', 'keyframe_balanced')
+
+
 @dataclass
 class TrainConfig:
     """Optimiser and loop (paper Table 9)."""
@@ -201,11 +205,18 @@ class TrainConfig:
     # Policy convolutions on channels-last volumes: 1.5-1.8x faster training steps on the CPU
     # (oneDNN), the preferred cuDNN layout for bf16 as well.
     channels_last: bool = True
-    # uniform: every cached sample alike (the paper's replay buffer). keyframe_balanced: each
-    # keyframe number drawn equally often (weight 1 / count of the sample's keyframe number).
-    # The first keyframe has one or two observations per demonstration (2 % of sim50's
-    # samples) and was the one sim50 never fitted (docs/model.md).
-    sampling: str = 'uniform'
+    # How batches draw the cached samples (with replacement). task_uniform: each task equally
+    # often (or by task_weights), the samples of a task alike: the official code's
+    # TaskUniformReplayBuffer, and for one task the very draws of uniform. uniform: every
+    # sample alike, so a task's share is its share of the samples (in the 10-task run 3.7 %
+    # for turn_tap's 2-3 keyframes, 30 % for stack_blocks' 20). keyframe_balanced: each
+    # keyframe number equally often (weight 1 / count of the sample's keyframe number); the
+    # first keyframe has one or two observations per demonstration (2 % of sim50's samples)
+    # and was the one sim50 never fitted (docs/model.md).
+    sampling: str = 'task_uniform'
+    # task_uniform: a task's relative weight (1 for every task not named), e.g.
+    # {push_buttons: 9} with 9 other tasks: push_buttons gets half the batches.
+    task_weights: dict = _dc_field(default_factory=dict)
     # Parameter name prefixes (e.g. policy.lang_gate): when given, only these train and every
     # other weight keeps its initial value (train --init): a new route fitted onto a trained
     # policy without moving what it already does. Empty: everything trains.
@@ -254,9 +265,24 @@ class GNFactorConfig:
             raise ValueError(
                 f'language.encoder must be minilm, clip or hash, got {self.language.encoder!r}'
             )
-        if self.train.sampling not in ('uniform', 'keyframe_balanced'):
+        if self.train.sampling not in SAMPLINGS:
             raise ValueError(
-                f'train.sampling must be uniform or keyframe_balanced, got {self.train.sampling!r}'
+                f'train.sampling must be one of {", ".join(SAMPLINGS)}, got {self.train.sampling!r}'
+            )
+        weights = self.train.task_weights
+        if not isinstance(weights, dict):
+            raise ValueError(f'train.task_weights must be a mapping task: weight, got {weights!r}')
+        bad = {
+            t: w
+            for t, w in weights.items()
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not w > 0
+        }
+        if bad:
+            raise ValueError(f'train.task_weights must be numbers > 0, got {bad}')
+        if weights and self.train.sampling != 'task_uniform':
+            raise ValueError(
+                f'train.task_weights {weights} need train.sampling task_uniform, '
+                f'not {self.train.sampling!r}'
             )
         if self.train.lr_schedule not in ('constant', 'cosine'):
             raise ValueError(

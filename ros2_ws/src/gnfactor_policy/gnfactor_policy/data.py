@@ -649,6 +649,11 @@ class SampleCache:
             dict(m.get('episode') or {'instruction': m['instruction']}) for m in self._meta.values()
         ]
 
+    def task_names(self) -> List[str]:
+        """For each sample (in index order), its episode's task ('' where the shard has none)."""
+        tasks = {s: str((m.get('episode') or {}).get('task', '')) for s, m in self._meta.items()}
+        return [tasks[shard] for shard, _ in self.index]
+
     def keyframe_numbers(self) -> List[int]:
         """For each sample (in index order), the number of the keyframe it targets (0-based)."""
         return [int(self._meta[shard]['samples'][i]['kf']) for shard, i in self.index]

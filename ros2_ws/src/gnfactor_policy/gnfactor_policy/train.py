@@ -257,6 +257,34 @@ def keyframe_balanced_weights(keyframe_numbers: Sequence[int]) -> np.ndarray:
     return 1.0 / counts[kf]
 
 
+def task_uniform_weights(
+    tasks: Sequence[str], task_weights: Optional[Dict[str, float]] = None
+) -> Tuple[Optional[np.ndarray], Dict[str, float]]:
+    """Return sampling weights that draw each task by its weight and its samples alike.
+
+    ``tasks``: each sample's task; ``task_weights``: relative weights (1 for a task not named).
+    Returns (weights per sample, or None where that is uniform sampling, i.e. one task; each
+    task's share of the draws). ValueError for a weight that names no task of the data (a
+    typo would otherwise leave the weighting off without a word).
+    """
+    task_weights = task_weights or {}
+    names, inverse, counts = np.unique(
+        np.asarray(list(tasks), dtype=str), return_inverse=True, return_counts=True
+    )
+    names = [str(t) for t in names]
+    unknown = sorted(set(task_weights) - set(names))
+    if unknown:
+        raise ValueError(
+            f'train.task_weights names {unknown}: not a task of the data '
+            f'({", ".join(names) or "no samples"})'
+        )
+    per_task = np.asarray([float(task_weights.get(t, 1.0)) for t in names])
+    shares = {t: float(w) for t, w in zip(names, per_task / per_task.sum())}
+    if len(names) <= 1:
+        return None, shares
+    return (per_task / counts)[inverse], shares
+
+
 def stream_seed(*keys: int) -> int:
     """Return a 63-bit seed for one stream of random numbers, e.g. (train.seed, rank, step)."""
     return int(np.random.SeedSequence([int(k) for k in keys]).generate_state(2, np.uint64)[0]) >> 1
@@ -609,13 +637,18 @@ def train(
     # Every random stream is a function of (seed, rank, step or position), or saved with the
     # checkpoint (torch's global RNG: dropout, stratified ray samples), so a resumed run goes on
     # exactly as one that never stopped (with train.num_workers 0; workers draw on their own).
+    weights = None
+    if tc.sampling == 'keyframe_balanced':
+        weights = keyframe_balanced_weights(dataset.keyframe_numbers())
+    elif tc.sampling == 'task_uniform':
+        weights, shares = task_uniform_weights(dataset.task_names(), tc.task_weights)
+        if is_main and len(shares) > 1:
+            log.info(
+                "task_uniform sampling, each task's share of the draws: %s",
+                ', '.join(f'{t or "(no task)"} {100 * v:.1f} %' for t, v in shares.items()),
+            )
     sampler = PositionSampler(
-        len(dataset),
-        stream_seed(tc.seed, rank, 1),
-        keyframe_balanced_weights(dataset.keyframe_numbers())
-        if tc.sampling == 'keyframe_balanced'
-        else None,
-        start=step * tc.batch_size,
+        len(dataset), stream_seed(tc.seed, rank, 1), weights, start=step * tc.batch_size
     )
     dataset.calls = step * tc.batch_size  # the augmentation draw of each sample read
     loader = torch.utils.data.DataLoader(

@@ -295,6 +295,54 @@ def test_keyframe_balanced_sampling_draws_each_keyframe_number_equally():
     assert uniform[0] < 0.1  # what uniform sampling gives the first keyframe (2 of 40 samples)
 
 
+def test_task_uniform_sampling_draws_each_task_by_its_weight():
+    from gnfactor_policy.train import PositionSampler, task_uniform_weights
+
+    # A 2-keyframe task beside a 20-keyframe one: uniform sampling gives the short one 5 %.
+    tasks = ['turn_tap'] * 10 + ['stack_blocks'] * 190
+    for task_weights, want in (({}, 0.5), ({'turn_tap': 3}, 0.75), ({'stack_blocks': 4.0}, 0.2)):
+        w, shares = task_uniform_weights(tasks, task_weights)
+        assert shares['turn_tap'] == pytest.approx(want)
+        it = iter(PositionSampler(len(tasks), 0, w, chunk=100))
+        drawn = np.asarray([tasks[next(it)] == 'turn_tap' for _ in range(6000)])
+        assert abs(drawn.mean() - want) < 0.03, (task_weights, drawn.mean())
+        # every sample of a task alike: the first and last turn_tap sample are drawn as often
+        assert w[0] == w[9] and w[10] == w[199]
+    uniform = np.mean([tasks[i] == 'turn_tap' for i in torch.randint(0, 200, (6000,)).tolist()])
+    assert uniform < 0.1  # what uniform sampling gives it (the test can fail)
+    # One task: the very draws of uniform sampling (None), whatever its weight.
+    assert task_uniform_weights(['push_buttons'] * 5, {'push_buttons': 2})[0] is None
+    with pytest.raises(ValueError, match=r"names \['push_button'\]: not a task of the data"):
+        task_uniform_weights(tasks, {'push_button': 9})
+
+
+def test_train_draws_a_multi_task_cache_by_task(tmp_path, caplog):
+    """Training reads each cached sample's task and weights the draws by it (and says so)."""
+    import logging
+
+    cfg = GNFactorConfig.from_yaml('tiny')
+    short, long_ = synthetic_episode(seed=0, n=14), synthetic_episode(seed=1)
+    short.info, long_.info = {'task': 'turn_tap'}, {'task': 'stack_blocks'}
+    build_cache([short, long_], str(tmp_path / 'cache'), cfg, progress=False)
+    from gnfactor_policy.data import SampleCache
+
+    tasks = SampleCache(str(tmp_path / 'cache'), cfg, perception_voxelizer(cfg)).task_names()
+    assert set(tasks) == {'turn_tap', 'stack_blocks'} and tasks.count('turn_tap') < len(tasks) / 3
+    d = cfg.to_dict()
+    d['train']['task_weights'] = {'turn_tap': 3}
+    cfg = GNFactorConfig.from_dict(d)
+    with caplog.at_level(logging.INFO):
+        train(cfg, str(tmp_path / 'cache'), str(tmp_path / 'run'), perception_voxelizer(cfg),
+              iterations=1, device='cpu', progress=False)  # fmt: skip
+    assert 'stack_blocks 25.0 %, turn_tap 75.0 %' in caplog.text
+    saved = GNFactorConfig.from_yaml(tmp_path / 'run' / 'config.yaml').train
+    assert (saved.sampling, saved.task_weights) == ('task_uniform', {'turn_tap': 3})
+    d['train']['task_weights'] = {'open_drawer': 3}
+    with pytest.raises(ValueError, match='open_drawer'):
+        train(GNFactorConfig.from_dict(d), str(tmp_path / 'cache'), str(tmp_path / 'bad'),
+              perception_voxelizer(cfg), iterations=1, device='cpu', progress=False)  # fmt: skip
+
+
 def test_the_sampler_resumes_at_any_position_with_the_same_indices():
     from gnfactor_policy.train import PositionSampler
 
@@ -380,12 +428,20 @@ def test_training_runs_with_keyframe_balanced_sampling(tmp_path):
 
 
 def test_bad_sampling_is_refused_with_the_key():
-    import pytest
-
     d = GNFactorConfig.from_yaml('tiny').to_dict()
+    assert d['train']['sampling'] == 'task_uniform'  # the official code's, and the default
     d['train']['sampling'] = 'balanced'
     with pytest.raises(ValueError, match='train.sampling'):
         GNFactorConfig.from_dict(d)
+    for sampling, weights, match in (
+        ('uniform', {'push_buttons': 9}, 'need train.sampling task_uniform'),
+        ('task_uniform', {'push_buttons': 0}, 'numbers > 0'),
+        ('task_uniform', {'push_buttons': 'nine'}, 'numbers > 0'),
+        ('task_uniform', ['push_buttons'], 'a mapping task: weight'),
+    ):
+        d['train'].update(sampling=sampling, task_weights=weights)
+        with pytest.raises(ValueError, match=match):
+            GNFactorConfig.from_dict(d)
 
 
 def test_a_signal_stops_train_with_a_checkpoint_and_exit_code_3(tmp_path, capsys):
