@@ -57,6 +57,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -64,7 +65,9 @@ import sys
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
+
+import yaml
 
 from gnfactor_bringup.process_graph import executable_path
 from gnfactor_bringup.sim_workers import default_domain
@@ -91,6 +94,25 @@ _TRAINING: set[subprocess.Popen] = set()
 _PIPELINES = [0]
 # The trainings' scheduling policy: SCHED_IDLE runs only on CPU nobody else wants.
 _TRAINING_POLICY = os.SCHED_IDLE
+# --trainings-in-turn: the models whose training is still to run, in turn order; only the
+# first may train (_wait_for_turn).
+_TURNS: list[str] = []
+_TURN = threading.Condition()
+
+
+def _wait_for_turn(name: str) -> None:
+    """Wait until model `name` may train (--trainings-in-turn), or the protocol stops."""
+    with _TURN:
+        while name in _TURNS and _TURNS[0] != name and not _STOPPING.is_set():
+            _TURN.wait(1.0)
+
+
+def _end_turn(name: str) -> None:
+    """Model `name`'s training has ended (or failed): the next in turn may train."""
+    with _TURN:
+        if name in _TURNS:
+            _TURNS.remove(name)
+        _TURN.notify_all()
 
 
 def _take_workers(most: int) -> tuple[int, int]:
@@ -227,33 +249,70 @@ def _evaluate(args, tasks: dict[str, list[int]], checkpoint: Path, split: str, e
     return doc['summary']
 
 
-def _collect(args, out: Path, task: str, variations: list[int], episodes: int) -> Path:
-    """Collect `task`'s demonstrations in OUT/<task>/demos; the directory.
+def _collect(args, out: Path, name: str, collect_args: list[str], episodes: int) -> Path:
+    """Collect `episodes` demonstrations (`collect COLLECT_ARGS`) in OUT/<name>/demos; the dir.
 
-    A complete collection is reused, an interrupted one resumed (`collect --resume`).
+    The ring views every model pair needs (`--nerf-views 8 --nerf-every 10`), the workers, the
+    ROS domain and the directory are this script's. A complete collection is reused, an
+    interrupted one resumed (`collect --resume`).
     """
-    data = out / task / 'demos'
+    data = out / name / 'demos'
     index = data / 'index.json'
     if not index.is_file() or not json.loads(index.read_text()).get('complete'):
         _run([
-            str(executable_path('gnfactor_bringup', 'collect')), '--task', task,
-            '--variations', *map(str, variations), '--episodes', str(episodes),
+            str(executable_path('gnfactor_bringup', 'collect')), *collect_args,
             '--workers', str(args.workers), '--domain-id', str(default_domain(args)),
             '--nerf-views', '8', '--nerf-every', '10', '--out', str(data),
-        ] + (['--resume'] if index.is_file() else []), out / task / 'collect.log')  # fmt: skip
+        ] + (['--resume'] if index.is_file() else []), out / name / 'collect.log')  # fmt: skip
     doc = json.loads(index.read_text())
     if len(doc['episodes']) < episodes:
         # collect only warns (a user may accept fewer); the protocol compares models on the
         # demonstrations it asked for, so a short set stops it instead of training on it.
         sys.exit(
-            f'{task}: {len(doc["episodes"])} of {episodes} demonstrations in {data} '
+            f'{name}: {len(doc["episodes"])} of {episodes} demonstrations in {data} '
             f'({len(doc["failed"])} expert episodes failed, reasons in its index.json "failed"); '
             f'delete {data} and collect again on a machine without other load'
         )
-    carried = out / task / 'carried_index.json'
+    carried = out / name / 'carried_index.json'
     if carried.is_file():
-        print(f'{task}: {_compare_collections(carried, index)}', flush=True)
+        print(f'{name}: {_compare_collections(carried, index)}', flush=True)
     return data
+
+
+# collect's arguments that this script sets for every collection (_collect).
+_SCRIPT_COLLECT_ARGS = ('--workers', '--domain-id', '--nerf-views', '--nerf-every', '--out')
+
+
+def read_extra_collections(path: Path, tasks: Sequence[str]) -> dict[str, tuple[list[str], int]]:
+    """Read --extra-collections: {name: (collect's arguments, episodes)}, in the file's order.
+
+    The file is YAML, a mapping from a collection's name (its folder in OUT) to the list of
+    `collect` arguments that make it, e.g. `push_buttons_pool160: [--task, push_buttons,
+    --variations, 1, 3, 4, 5, --episodes, 160, --distractor-pool, lime, gray, azure, orange]`.
+    Both models train on these beside every task's demonstrations. ValueError names the entry
+    and what is wrong with it.
+    """
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(doc, dict):
+        raise ValueError(f'{path}: a mapping name: [collect arguments] expected')
+    extras = {}
+    for name, argv in doc.items():
+        where = f'{path}: {name!r}'
+        if not isinstance(argv, list) or not argv:
+            raise ValueError(f'{where}: a list of collect arguments expected, got {argv!r}')
+        argv = [str(a) for a in argv]
+        if name in tasks or not re.fullmatch(r'[A-Za-z0-9_.-]+', str(name)):
+            raise ValueError(f"{where}: a folder name other than the run's tasks expected")
+        taken = sorted(set(argv) & set(_SCRIPT_COLLECT_ARGS))
+        if taken:
+            raise ValueError(f'{where}: {", ".join(taken)} are set by this script, not the file')
+        if '--task' not in argv or '--episodes' not in argv[:-1]:
+            raise ValueError(f'{where}: --task and --episodes N are needed')
+        episodes = argv[argv.index('--episodes') + 1]
+        if not episodes.isdigit() or int(episodes) < 1:
+            raise ValueError(f'{where}: --episodes needs a count >= 1, got {episodes!r}')
+        extras[str(name)] = (argv, int(episodes))
+    return extras
 
 
 def _demonstrations(
@@ -264,11 +323,17 @@ def _demonstrations(
     Demonstrations feed training only: when both models are trained to the last step (a run
     carried to a machine without its GBs of demonstrations) nothing is collected again.
     """
+    extras = getattr(args, 'extra_collections', None) or {}
     if all(_trained(root / name, args.final_step) for name in MODELS):
         print(f'{root.name}: both models trained to step {args.final_step}: no collection',
               flush=True)  # fmt: skip
-        return [out / t / 'demos' for t in tasks]
-    return [_collect(args, out, t, v, episodes(v)) for t, v in tasks.items()]
+        return [out / name / 'demos' for name in [*tasks, *extras]]
+    task_args = {
+        t: (['--task', t, '--variations', *map(str, v), '--episodes', str(episodes(v))],
+            episodes(v))
+        for t, v in tasks.items()
+    }  # fmt: skip
+    return [_collect(args, out, name, a, n) for name, (a, n) in {**task_args, **extras}.items()]
 
 
 def _compare_collections(carried: Path, index: Path) -> str:
@@ -325,30 +390,34 @@ def _train_validate_and_test(
         # that kept only the carried run) goes on with its validations and test
         return _choose_and_test(args, tasks, run)
     init = init_checkpoint(args.init_from, run.name)
-    train = _start([
-        str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
-        '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
-        '--cache-workers', str(args.cache_workers),
-    ] + (['--iterations', str(args.iterations)] if args.iterations else [])
-      + (['--init', str(init)] if init else []),
-        run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
-    with _SLOTS:
-        _TRAINING.add(train[0])
+    _wait_for_turn(run.name)
     try:
-        while train[0].poll() is None:
-            for c in _candidates(_checkpoints(run), args.validate_every, final=False):
-                _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
-                          run / 'validation' / c.name, False)  # fmt: skip
-            _STOPPING.wait(_POLL_S)
-    except BaseException:  # a failed or stopped evaluation: training saves and stops too
-        train[0].terminate()
-        train[0].wait()
-        _RUNNING.discard(train[0])
-        raise
-    finally:
+        train = _start([
+            str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
+            '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
+            '--cache-workers', str(args.cache_workers),
+        ] + (['--iterations', str(args.iterations)] if args.iterations else [])
+          + (['--init', str(init)] if init else []),
+            run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
         with _SLOTS:
-            _TRAINING.discard(train[0])
-    _wait([train])
+            _TRAINING.add(train[0])
+        try:
+            while train[0].poll() is None:
+                for c in _candidates(_checkpoints(run), args.validate_every, final=False):
+                    _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
+                              run / 'validation' / c.name, False)  # fmt: skip
+                _STOPPING.wait(_POLL_S)
+        except BaseException:  # a failed or stopped evaluation: training saves and stops too
+            train[0].terminate()
+            train[0].wait()
+            _RUNNING.discard(train[0])
+            raise
+        finally:
+            with _SLOTS:
+                _TRAINING.discard(train[0])
+        _wait([train])
+    finally:
+        _end_turn(run.name)
     return _choose_and_test(args, tasks, run)
 
 
@@ -374,9 +443,17 @@ def _train_pair_and_choose(
     """Train both models on the same demonstrations in ROOT/<model>; each model's row.
 
     They train at the same time, one torch thread each, so that both see the same machine (a
-    VM's speed varies by up to 3x over an hour). The first failure stops everything this script
-    started (a training saves a checkpoint first) and stops the protocol with its message.
+    VM's speed varies by up to 3x over an hour); with --trainings-in-turn one after the other
+    (a training begun first, then in MODELS order), each with --threads, which on 2 cores
+    gets both done sooner. The first failure stops everything this script started (a
+    training saves a checkpoint first) and stops the protocol with its message.
     """
+    if getattr(args, 'trainings_in_turn', False):
+        todo = [n for n in MODELS if _results(root / n / 'test') is None]
+        todo = [n for n in todo if not _trained(root / n, args.final_step)]
+        newest = {n: max((_step(c) for c in _checkpoints(root / n)), default=0) for n in todo}
+        with _TURN:
+            _TURNS[:] = sorted(todo, key=lambda n: (-newest[n], MODELS.index(n)))
     # Every model whose test is not finished counts as not done before either pipeline starts:
     # counted only once its training started, a trained model's first validation (a restart)
     # took every worker before the other model's training was counted, and starved it.
@@ -585,6 +662,12 @@ def main() -> None:
     ap.add_argument(
         '--demos-per-task', type=int, default=20, help='--multitask: demonstrations per task'
     )
+    ap.add_argument(
+        '--extra-collections', metavar='FILE.yaml',
+        help="--multitask: more collections both models train on beside every task's "
+        "demonstrations, e.g. the main job's (a mapping name: [collect arguments]; "
+        'read_extra_collections)',
+    )  # fmt: skip
     ap.add_argument('--iterations', type=int, default=None, help="default: the config's")
     ap.add_argument(
         '--checkpoint-every', type=int, default=None,
@@ -624,6 +707,11 @@ def main() -> None:
     ap.add_argument(
         '--threads', type=int, default=1,
         help='torch threads per training (the two models train at the same time)',
+    )  # fmt: skip
+    ap.add_argument(
+        '--trainings-in-turn', action='store_true',
+        help='train one model at a time (the other waits; give --threads 2 on 2 cores): '
+        '1.17-1.65 steps/s each against 0.46 side by side at 1 thread (docs/performance.md)',
     )  # fmt: skip
     ap.add_argument(
         '--cache-workers', type=int, default=1, help='processes building each sample cache'
@@ -673,6 +761,16 @@ def main() -> None:
     from xarm_sim_bridge.tasks import get_task
 
     tasks = {t: args.variations or list(range(get_task(t).variation_count())) for t in args.tasks}
+    if args.extra_collections and not args.multitask:
+        ap.error('--extra-collections needs --multitask (one model pair for every collection)')
+    try:
+        args.extra_collections = (
+            read_extra_collections(Path(args.extra_collections), list(tasks))
+            if args.extra_collections
+            else {}
+        )
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        ap.error(f'--extra-collections: {exc}')
     args.final_step = args.iterations or base.train.iterations
     table = {}
     if args.multitask:

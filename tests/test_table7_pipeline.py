@@ -43,7 +43,7 @@ note(event='train_start', policy=os.sched_getscheduler(0),
 for step in range(1, 6):
     time.sleep(json.loads(os.environ.get('FAKE_STEP_S', '{}')).get(out.name, 0.3))
     ck = out / 'checkpoints' / f'step_{step:07d}'
-    ck.mkdir(parents=True)
+    ck.mkdir(parents=True, exist_ok=True)  # (a restart's steps are written again)
     (ck / 'manifest.json').write_text('{}')
     if os.environ.get('FAKE_FAIL') == out.name:
         print('loss is nan at step 1')
@@ -160,6 +160,46 @@ def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(
     # --workers 1: one evaluation at a time, with one worker.
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), 'two evaluations at once'
     assert {e['workers'] for e in events if e['event'] == 'evaluate'} == {1}
+
+
+@pytest.mark.parametrize('begun', [None, 'gnfactor_no_diffusion'])
+def test_trainings_in_turn_never_overlap_and_a_training_begun_goes_first(
+    protocol, monkeypatch, begun
+):
+    """--trainings-in-turn: one training at a time, MODELS order unless one has steps already."""
+    t7, args, configs, root, log = protocol
+    args.trainings_in_turn = True
+    if begun:  # a restart: this model's training stopped at step 1 of 5
+        ck = root / begun / 'checkpoints' / 'step_0000001'
+        ck.mkdir(parents=True)
+        (ck / 'manifest.json').write_text('{}')
+    rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    events = _events(log)
+    spans = {
+        e['run']: (e['t'], next(f['t'] for f in events
+                                if f['run'] == e['run'] and f['event'] == 'train_end'))
+        for e in events if e['event'] == 'train_start'
+    }  # fmt: skip
+    order = sorted(spans, key=lambda n: spans[n][0])
+    assert order == ([begun] + [m for m in t7.MODELS if m != begun] if begun else list(t7.MODELS))
+    assert spans[order[0]][1] <= spans[order[1]][0], 'the trainings overlapped'
+    # The first model's evaluations go on while the second trains; both are chosen and tested.
+    first_test = next(e for e in events if e['event'] == 'evaluate' and e['run'] == order[0]
+                      and e['split'] == 'test')  # fmt: skip
+    assert first_test['t0'] < spans[order[1]][1]
+    assert {rows[m]['chosen'] for m in t7.MODELS} == {'step_0000002', 'step_0000004'}
+    assert t7._TURNS == []
+
+
+def test_a_signal_while_a_model_waits_for_its_turn_starts_no_training(protocol, monkeypatch):
+    t7, args, configs, root, log = protocol
+    args.trainings_in_turn = True
+    monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 1.0)))
+    threading.Timer(1.5, t7._stop_all).start()
+    with pytest.raises(SystemExit, match='stopped by a signal'):
+        t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
+    started = [e['run'] for e in _events(log) if e['event'] == 'train_start']
+    assert started == [t7.MODELS[0]], started
 
 
 def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, monkeypatch):
@@ -279,7 +319,7 @@ def test_demonstrations_are_collected_only_for_a_pair_not_yet_trained(protocol, 
     out = root.parent
     collected = []
     monkeypatch.setattr(
-        t7, '_collect', lambda a, o, t, v, n: collected.append((t, n)) or o / t / 'demos'
+        t7, '_collect', lambda a, o, t, argv, n: collected.append((t, n)) or o / t / 'demos'
     )
     tasks = {'open_drawer': [0, 1, 2], 'turn_tap': [0, 1]}
     ck = root / 'peract_ablation' / 'checkpoints' / 'step_0000005'
@@ -295,6 +335,73 @@ def test_demonstrations_are_collected_only_for_a_pair_not_yet_trained(protocol, 
     collected.clear()
     assert t7._demonstrations(args, out, root, tasks, lambda v: 4 * len(v)) == data
     assert collected == [], 'a trained pair collected its demonstrations again'
+
+
+def test_extra_collections_are_collected_after_the_tasks_and_trained_on_by_both(
+    protocol, monkeypatch
+):
+    """--extra-collections: each one is collected by its own arguments into OUT/<name>/demos."""
+    t7, args, configs, root, log = protocol
+    out = root.parent
+    spec = out / 'extra.yaml'
+    spec.write_text(
+        'push_buttons_pool4: [--task, push_buttons, --variations, 1, 3, --episodes, 4,\n'
+        '  --distractor-pool, lime, gray]\n'
+        'push_buttons_pool4_counterpart: [--task, push_buttons, --variations, 1, 3,\n'
+        '  --episodes, 4, --distractor-pool, lime, gray, --counterpart]\n'
+    )
+    args.extra_collections = t7.read_extra_collections(spec, ['open_drawer'])
+    commands = []
+    monkeypatch.setattr(t7, 'executable_path', lambda pkg, exe: Path('/bin') / exe)
+    monkeypatch.setattr(t7, '_run', lambda cmd, log_path: commands.append(cmd) or _index(cmd))
+    data = t7._demonstrations(args, out, root, {'open_drawer': [0, 1]}, lambda v: 2 * len(v))
+    names = ['open_drawer', 'push_buttons_pool4', 'push_buttons_pool4_counterpart']
+    assert data == [out / n / 'demos' for n in names]
+    assert [c[c.index('--out') + 1] for c in commands] == [str(d) for d in data]
+    assert commands[2][1:13] == [
+        '--task', 'push_buttons', '--variations', '1', '3', '--episodes', '4',
+        '--distractor-pool', 'lime', 'gray', '--counterpart', '--workers',
+    ]  # fmt: skip
+    assert commands[0][1:7] == ['--task', 'open_drawer', '--variations', '0', '1', '--episodes']
+    for cmd in commands:  # the field's ring views for every collection, as for the tasks
+        assert cmd[cmd.index('--nerf-views') + 1] == '8' and '--nerf-every' in cmd
+    for name in t7.MODELS:  # both trained: nothing collected, the same directories
+        ck = root / name / 'checkpoints' / f'step_{args.final_step:07d}'
+        ck.mkdir(parents=True)
+        (ck / 'manifest.json').write_text('{}')
+    commands.clear()
+    assert t7._demonstrations(args, out, root, {'open_drawer': [0, 1]}, lambda v: 2) == data
+    assert commands == []
+
+
+def _index(cmd: list[str]) -> None:
+    """Leave what collect leaves: a complete index.json with the episodes asked for."""
+    out = Path(cmd[cmd.index('--out') + 1])
+    out.mkdir(parents=True, exist_ok=True)
+    n = int(cmd[cmd.index('--episodes') + 1])
+    episodes = [{'path': f'e{i}', 'seed': i, 'variation': 0, 'keyframes': 3} for i in range(n)]
+    (out / 'index.json').write_text(
+        json.dumps({'complete': True, 'episodes': episodes, 'failed': []})
+    )
+
+
+@pytest.mark.parametrize(
+    'text, match',
+    [
+        ('pool: [--task, push_buttons]\n', '--task and --episodes N are needed'),
+        ('pool: [--task, push_buttons, --episodes, many]\n', 'a count >= 1'),
+        ('pool: [--task, push_buttons, --episodes, 4, --workers, 2]\n', 'set by this script'),
+        ('open_drawer: [--task, open_drawer, --episodes, 4]\n', 'other than the run'),
+        ('pool: --task push_buttons\n', 'a list of collect arguments'),
+        ('[--task, push_buttons]\n', 'a mapping'),
+    ],
+)
+def test_a_bad_extra_collection_is_refused_with_its_name_and_reason(protocol, text, match):
+    t7, args, configs, root, log = protocol
+    spec = root.parent / 'extra.yaml'
+    spec.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        t7.read_extra_collections(spec, ['open_drawer'])
 
 
 def test_only_a_checkpoint_at_the_last_step_counts_as_a_finished_training(protocol):
