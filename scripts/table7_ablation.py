@@ -94,25 +94,6 @@ _TRAINING: set[subprocess.Popen] = set()
 _PIPELINES = [0]
 # The trainings' scheduling policy: SCHED_IDLE runs only on CPU nobody else wants.
 _TRAINING_POLICY = os.SCHED_IDLE
-# --trainings-in-turn: the models whose training is still to run, in turn order; only the
-# first may train (_wait_for_turn).
-_TURNS: list[str] = []
-_TURN = threading.Condition()
-
-
-def _wait_for_turn(name: str) -> None:
-    """Wait until model `name` may train (--trainings-in-turn), or the protocol stops."""
-    with _TURN:
-        while name in _TURNS and _TURNS[0] != name and not _STOPPING.is_set():
-            _TURN.wait(1.0)
-
-
-def _end_turn(name: str) -> None:
-    """Model `name`'s training has ended (or failed): the next in turn may train."""
-    with _TURN:
-        if name in _TURNS:
-            _TURNS.remove(name)
-        _TURN.notify_all()
 
 
 def _take_workers(most: int) -> tuple[int, int]:
@@ -390,34 +371,30 @@ def _train_validate_and_test(
         # that kept only the carried run) goes on with its validations and test
         return _choose_and_test(args, tasks, run)
     init = init_checkpoint(args.init_from, run.name)
-    _wait_for_turn(run.name)
+    train = _start([
+        str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
+        '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
+        '--cache-workers', str(args.cache_workers),
+    ] + (['--iterations', str(args.iterations)] if args.iterations else [])
+      + (['--init', str(init)] if init else []),
+        run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
+    with _SLOTS:
+        _TRAINING.add(train[0])
     try:
-        train = _start([
-            str(executable_path('gnfactor_policy', 'train')), '--config', str(config),
-            '--data', *map(str, data), '--out', str(run), '--threads', str(args.threads),
-            '--cache-workers', str(args.cache_workers),
-        ] + (['--iterations', str(args.iterations)] if args.iterations else [])
-          + (['--init', str(init)] if init else []),
-            run.parent / f'{run.name}.train.log', idle=True)  # fmt: skip
-        with _SLOTS:
-            _TRAINING.add(train[0])
-        try:
-            while train[0].poll() is None:
-                for c in _candidates(_checkpoints(run), args.validate_every, final=False):
-                    _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
-                              run / 'validation' / c.name, False)  # fmt: skip
-                _STOPPING.wait(_POLL_S)
-        except BaseException:  # a failed or stopped evaluation: training saves and stops too
-            train[0].terminate()
-            train[0].wait()
-            _RUNNING.discard(train[0])
-            raise
-        finally:
-            with _SLOTS:
-                _TRAINING.discard(train[0])
-        _wait([train])
+        while train[0].poll() is None:
+            for c in _candidates(_checkpoints(run), args.validate_every, final=False):
+                _evaluate(args, tasks, c, 'validation', args.validation_episodes, 1,
+                          run / 'validation' / c.name, False)  # fmt: skip
+            _STOPPING.wait(_POLL_S)
+    except BaseException:  # a failed or stopped evaluation: training saves and stops too
+        train[0].terminate()
+        train[0].wait()
+        _RUNNING.discard(train[0])
+        raise
     finally:
-        _end_turn(run.name)
+        with _SLOTS:
+            _TRAINING.discard(train[0])
+    _wait([train])
     return _choose_and_test(args, tasks, run)
 
 
@@ -443,17 +420,9 @@ def _train_pair_and_choose(
     """Train both models on the same demonstrations in ROOT/<model>; each model's row.
 
     They train at the same time, one torch thread each, so that both see the same machine (a
-    VM's speed varies by up to 3x over an hour); with --trainings-in-turn one after the other
-    (a training begun first, then in MODELS order), each with --threads, which on 2 cores
-    gets both done sooner. The first failure stops everything this script started (a
-    training saves a checkpoint first) and stops the protocol with its message.
+    VM's speed varies by up to 3x over an hour). The first failure stops everything this script
+    started (a training saves a checkpoint first) and stops the protocol with its message.
     """
-    if getattr(args, 'trainings_in_turn', False):
-        todo = [n for n in MODELS if _results(root / n / 'test') is None]
-        todo = [n for n in todo if not _trained(root / n, args.final_step)]
-        newest = {n: max((_step(c) for c in _checkpoints(root / n)), default=0) for n in todo}
-        with _TURN:
-            _TURNS[:] = sorted(todo, key=lambda n: (-newest[n], MODELS.index(n)))
     # Every model whose test is not finished counts as not done before either pipeline starts:
     # counted only once its training started, a trained model's first validation (a restart)
     # took every worker before the other model's training was counted, and starved it.
@@ -707,11 +676,6 @@ def main() -> None:
     ap.add_argument(
         '--threads', type=int, default=1,
         help='torch threads per training (the two models train at the same time)',
-    )  # fmt: skip
-    ap.add_argument(
-        '--trainings-in-turn', action='store_true',
-        help='train one model at a time (the other waits; give --threads 2 on 2 cores): '
-        '1.17-1.65 steps/s each against 0.46 side by side at 1 thread (docs/performance.md)',
     )  # fmt: skip
     ap.add_argument(
         '--cache-workers', type=int, default=1, help='processes building each sample cache'

@@ -43,7 +43,7 @@ note(event='train_start', policy=os.sched_getscheduler(0),
 for step in range(1, 6):
     time.sleep(json.loads(os.environ.get('FAKE_STEP_S', '{}')).get(out.name, 0.3))
     ck = out / 'checkpoints' / f'step_{step:07d}'
-    ck.mkdir(parents=True, exist_ok=True)  # (a restart's steps are written again)
+    ck.mkdir(parents=True)
     (ck / 'manifest.json').write_text('{}')
     if os.environ.get('FAKE_FAIL') == out.name:
         print('loss is nan at step 1')
@@ -160,46 +160,6 @@ def test_checkpoints_are_validated_while_training_and_evaluations_never_overlap(
     # --workers 1: one evaluation at a time, with one worker.
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), 'two evaluations at once'
     assert {e['workers'] for e in events if e['event'] == 'evaluate'} == {1}
-
-
-@pytest.mark.parametrize('begun', [None, 'gnfactor_no_diffusion'])
-def test_trainings_in_turn_never_overlap_and_a_training_begun_goes_first(
-    protocol, monkeypatch, begun
-):
-    """--trainings-in-turn: one training at a time, MODELS order unless one has steps already."""
-    t7, args, configs, root, log = protocol
-    args.trainings_in_turn = True
-    if begun:  # a restart: this model's training stopped at step 1 of 5
-        ck = root / begun / 'checkpoints' / 'step_0000001'
-        ck.mkdir(parents=True)
-        (ck / 'manifest.json').write_text('{}')
-    rows = t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
-    events = _events(log)
-    spans = {
-        e['run']: (e['t'], next(f['t'] for f in events
-                                if f['run'] == e['run'] and f['event'] == 'train_end'))
-        for e in events if e['event'] == 'train_start'
-    }  # fmt: skip
-    order = sorted(spans, key=lambda n: spans[n][0])
-    assert order == ([begun] + [m for m in t7.MODELS if m != begun] if begun else list(t7.MODELS))
-    assert spans[order[0]][1] <= spans[order[1]][0], 'the trainings overlapped'
-    # The first model's evaluations go on while the second trains; both are chosen and tested.
-    first_test = next(e for e in events if e['event'] == 'evaluate' and e['run'] == order[0]
-                      and e['split'] == 'test')  # fmt: skip
-    assert first_test['t0'] < spans[order[1]][1]
-    assert {rows[m]['chosen'] for m in t7.MODELS} == {'step_0000002', 'step_0000004'}
-    assert t7._TURNS == []
-
-
-def test_a_signal_while_a_model_waits_for_its_turn_starts_no_training(protocol, monkeypatch):
-    t7, args, configs, root, log = protocol
-    args.trainings_in_turn = True
-    monkeypatch.setenv('FAKE_STEP_S', json.dumps(dict.fromkeys(t7.MODELS, 1.0)))
-    threading.Timer(1.5, t7._stop_all).start()
-    with pytest.raises(SystemExit, match='stopped by a signal'):
-        t7._train_pair_and_choose(args, configs, [], root, {'open_drawer': [0]})
-    started = [e['run'] for e in _events(log) if e['event'] == 'train_start']
-    assert started == [t7.MODELS[0]], started
 
 
 def test_evaluations_beside_a_training_run_one_worker_and_alone_all(protocol, monkeypatch):
