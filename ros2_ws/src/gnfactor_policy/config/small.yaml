@@ -88,3 +88,5 @@ train:
   bf16: true
   num_workers: 2
   augment: true
+  # each task equally often, as the official code (TaskUniformReplayBuffer; docs/model.md)
+  sampling: task_uniform

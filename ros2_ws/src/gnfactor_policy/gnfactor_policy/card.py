@@ -184,6 +184,7 @@ HASH_NEUTRAL_DEFAULTS = {
     ('model', 'lang_match'): False,
     ('model', 'lang_gate'): False,
     ('train', 'train_only'): [],
+    ('train', 'task_weights'): {},
 }
 
 

@@ -212,8 +212,9 @@ class TrainConfig:
     # for turn_tap's 2-3 keyframes, 30 % for stack_blocks' 20). keyframe_balanced: each
     # keyframe number equally often (weight 1 / count of the sample's keyframe number); the
     # first keyframe has one or two observations per demonstration (2 % of sim50's samples)
-    # and was the one sim50 never fitted (docs/model.md).
-    sampling: str = 'task_uniform'
+    # and was the one sim50 never fitted (docs/model.md). The bundled configs set task_uniform;
+    # the default stays uniform, what a saved config without the key (older) was trained with.
+    sampling: str = 'uniform'
     # task_uniform: a task's relative weight (1 for every task not named), e.g.
     # {push_buttons: 9} with 9 other tasks: push_buttons gets half the batches.
     task_weights: dict = _dc_field(default_factory=dict)
