@@ -1,6 +1,7 @@
 """The model card: building it from episodes, files, checks, rendering, instruction matching."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -174,10 +175,25 @@ def test_settings_added_later_leave_the_hash_of_older_configs_alone():
     for key in ('lang_latents', 'lang_film', 'lang_match', 'lang_gate'):
         del older['model'][key]  # a config written before the setting existed
     del older['train']['train_only']
+    del older['train']['task_weights']
     assert config_sha256(cfg) == config_sha256(older)
     assert 'lang_film' in cfg['model']  # the caller's dict is not changed
     cfg['model']['lang_film'] = True
     assert config_sha256(cfg) != config_sha256(older)
+
+
+@pytest.mark.parametrize(
+    'name', sorted(p.name for p in (Path(__file__).parents[1] / 'checkpoints').iterdir())
+)
+def test_every_shipped_cards_config_hash_is_that_of_its_config_as_read_today(name):
+    """A setting added to the config classes must leave every shipped config's hash alone."""
+    ckpt = Path(__file__).parents[1] / 'checkpoints' / name
+    card = json.loads((ckpt / 'card.json').read_text())
+    cfg = GNFactorConfig.from_yaml(ckpt / 'config.yaml')
+    assert card['config']['sha256'] == config_sha256(cfg.to_dict()), (
+        'a new setting changed what a saved config means or hashes to: give it the value older '
+        'configs were trained with as its default, or add it to HASH_NEUTRAL_DEFAULTS'
+    )
 
 
 def test_data_source_label_names_kind_path_and_seed():
