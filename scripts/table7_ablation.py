@@ -13,7 +13,9 @@ Single-task (default): a model pair per task, `--demos` demonstrations per varia
 `--multitask` (the paper's form): one model pair on every task together, `--demos-per-task`
 demonstrations per task (the paper's 20, the variations in turn), evaluated task by task with
 `evaluate --episodes-per-task` (push_buttons' 50 variations in turn, not 25 of each); that
-field-on model is the multi-task checkpoint.
+field-on model is the multi-task checkpoint. `--extra-collections FILE.yaml` adds more
+collections (each a list of `collect` arguments, e.g. the main job's demonstrations) that both
+models train on beside the tasks' own.
 
 Every `train.checkpoint_every` steps checkpoint of each model is evaluated on validation layouts
 (`evaluate --split validation`), the best step per model is chosen there (multi-task: by the

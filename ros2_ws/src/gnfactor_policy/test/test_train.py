@@ -429,7 +429,7 @@ def test_training_runs_with_keyframe_balanced_sampling(tmp_path):
 
 def test_bad_sampling_is_refused_with_the_key():
     d = GNFactorConfig.from_yaml('tiny').to_dict()
-    assert d['train']['sampling'] == 'task_uniform'  # the official code's, and the default
+    assert d['train']['sampling'] == 'task_uniform'  # the official code's, in every bundled config
     d['train']['sampling'] = 'balanced'
     with pytest.raises(ValueError, match='train.sampling'):
         GNFactorConfig.from_dict(d)
